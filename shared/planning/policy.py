@@ -1,0 +1,279 @@
+"""The policy document of `pcctp/FORMAT.md`: model, statistics, and a world-by-world walker.
+
+The walker reads only the instance and the policy (not the solver's internals): it replays the
+policy in one world, checks every step against the format's semantics and adds up the cost.
+Averaging it over all 2**k worlds is how tests check a solver's reported expected cost.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Self
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from shared.errors import PolicyError
+from shared.planning.instance import Instance, NodeId, format_validation_error
+
+__all__ = [
+    "Branch",
+    "Decision",
+    "Policy",
+    "PolicyStatistics",
+    "WorldOutcome",
+    "branches",
+    "load_policy",
+    "policy_statistics",
+    "walk",
+    "world_outcomes",
+]
+
+
+class Decision(BaseModel):
+    """A path to travel, then an attempt with one subtree per outcome, or the end."""
+
+    model_config = ConfigDict(extra="allow")
+
+    path: list[NodeId] = Field(min_length=1)
+    attempt: tuple[NodeId, NodeId] | None = None
+    if_traversable: Decision | None = None
+    if_blocked: Decision | None = None
+
+    @model_validator(mode="after")
+    def _check_shape(self) -> Self:
+        if self.attempt is None:
+            if self.if_traversable is not None or self.if_blocked is not None:
+                raise ValueError("a decision without attempt ends the mission: it has no subtrees")
+            return self
+        if self.if_traversable is None or self.if_blocked is None:
+            raise ValueError("a decision with an attempt needs if_traversable and if_blocked")
+        if self.attempt[0] != self.path[-1]:
+            raise ValueError(
+                f"attempt starts at {self.attempt[0]!r} but the path ends at {self.path[-1]!r}"
+            )
+        if self.if_traversable.path[0] != self.attempt[1]:
+            raise ValueError("if_traversable must start where the attempted edge leads")
+        if self.if_blocked.path[0] != self.attempt[0]:
+            raise ValueError("if_blocked must start where the attempt began")
+        return self
+
+
+class Policy(BaseModel):
+    """A policy tree with its expected cost."""
+
+    model_config = ConfigDict(extra="allow")
+
+    expected_cost: float = Field(ge=0)
+    root: Decision
+
+    @classmethod
+    def parse(cls, data: Mapping[str, Any] | str | bytes) -> Policy:
+        try:
+            if isinstance(data, str | bytes):
+                return cls.model_validate_json(data)
+            return cls.model_validate(data)
+        except ValidationError as exc:
+            raise PolicyError(format_validation_error(exc, "policy")) from None
+
+
+def load_policy(path: str | Path) -> Policy:
+    path = Path(path)
+    try:
+        return Policy.parse(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise PolicyError(f"{path}: no such policy file") from None
+    except PolicyError as exc:
+        raise PolicyError(f"{path}: {exc}") from None
+
+
+@dataclass(frozen=True)
+class Branch:
+    """One leaf of the tree: the outcomes that lead there, their probability, the walk's cost."""
+
+    outcomes: tuple[tuple[NodeId, NodeId, bool], ...]  # (u, v, traversable)
+    probability: float
+    cost: float
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "probability": self.probability,
+            "cost": self.cost,
+            "outcomes": [
+                {"edge": [u, v], "state": "traversable" if ok else "blocked"}
+                for u, v, ok in self.outcomes
+            ],
+        }
+
+
+class _Graph:
+    """The instance as lookups: edge by unordered pair, target set."""
+
+    def __init__(self, instance: Instance) -> None:
+        self.instance = instance
+        self.edges = {frozenset((e.u, e.v)): e for e in instance.edges}
+        self.targets = set(instance.targets)
+
+    def edge(self, a: NodeId, b: NodeId, where: str) -> Any:
+        found = self.edges.get(frozenset((a, b)))
+        if found is None:
+            raise PolicyError(f"{where}: no edge between {a!r} and {b!r} in the instance")
+        return found
+
+    def path_cost(self, path: list[NodeId]) -> float:
+        return sum(self.edge(a, b, "path").cost for a, b in itertools.pairwise(path))
+
+
+def branches(instance: Instance, policy: Policy) -> list[Branch]:
+    """Every leaf of the policy with its probability (independent edges) and cost."""
+    graph = _Graph(instance)
+    found: list[Branch] = []
+
+    def visit(node: Decision, prob: float, cost: float, outcomes: tuple[Any, ...]) -> None:
+        cost += graph.path_cost(node.path)
+        if node.attempt is None:
+            found.append(Branch(outcomes, prob, cost))
+            return
+        u, v = node.attempt
+        edge = graph.edge(u, v, "attempt")
+        assert node.if_traversable is not None and node.if_blocked is not None
+        visit(node.if_traversable, prob * (1 - edge.p_block), cost + edge.cost,
+              (*outcomes, (u, v, True)))
+        visit(node.if_blocked, prob * edge.p_block, cost + edge.attempt_cost_blocked,
+              (*outcomes, (u, v, False)))
+
+    visit(policy.root, 1.0, 0.0, ())
+    return found
+
+
+@dataclass(frozen=True)
+class PolicyStatistics:
+    expected_cost: float
+    contingencies: int
+    depth: int
+    branches: list[Branch]
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "expected_cost": self.expected_cost,
+            "contingencies": self.contingencies,
+            "depth": self.depth,
+            "branches": [b.as_dict() for b in self.branches],
+        }
+
+
+def policy_statistics(instance: Instance, policy: Policy) -> PolicyStatistics:
+    """Leaves (contingencies), depth (most attempts on one branch) and every branch's outcome."""
+    leaves = branches(instance, policy)
+    return PolicyStatistics(
+        expected_cost=sum(b.probability * b.cost for b in leaves),
+        contingencies=len(leaves),
+        depth=max(len(b.outcomes) for b in leaves),
+        branches=leaves,
+    )
+
+
+def _reachable(instance: Instance, open_edges: set[frozenset[NodeId]]) -> set[NodeId]:
+    adjacency: dict[NodeId, list[NodeId]] = {node.id: [] for node in instance.nodes}
+    for e in instance.edges:
+        if not e.stochastic or frozenset((e.u, e.v)) in open_edges:
+            adjacency[e.u].append(e.v)
+            adjacency[e.v].append(e.u)
+    seen = {instance.start}
+    stack = [instance.start]
+    while stack:
+        for nxt in adjacency[stack.pop()]:
+            if nxt not in seen:
+                seen.add(nxt)
+                stack.append(nxt)
+    return seen
+
+
+def walk(
+    instance: Instance,
+    policy: Policy,
+    open_edges: set[frozenset[NodeId]],
+    *,
+    start_node: NodeId | None = None,
+    visited: set[NodeId] | None = None,
+    known: Mapping[frozenset[NodeId], bool] | None = None,
+) -> float:
+    """Replay the policy in the world where exactly `open_edges` (stochastic) are open.
+
+    Raises `PolicyError` at the first step the semantics forbid: an edge not in the instance,
+    a stochastic edge used before it is known traversable, an attempt of a known edge, an end
+    away from the start or with a reachable target unvisited. Returns the walk's total cost.
+    """
+    graph = _Graph(instance)
+    states: dict[frozenset[NodeId], bool] = dict(known or {})
+    seen = set(visited or ())
+    here = instance.start if start_node is None else start_node
+    cost = 0.0
+    node: Decision | None = policy.root
+    while node is not None:
+        if node.path[0] != here:
+            raise PolicyError(f"a decision starts at {node.path[0]!r} but the robot is at {here!r}")
+        seen.add(here)
+        for a, b in itertools.pairwise(node.path):
+            edge = graph.edge(a, b, "path")
+            pair = frozenset((a, b))
+            if edge.stochastic and states.get(pair) is not True:
+                raise PolicyError(
+                    f"path uses stochastic edge {a!r}-{b!r} before it is known traversable"
+                )
+            cost += edge.cost
+            seen.add(b)
+        here = node.path[-1]
+        if node.attempt is None:
+            if here != instance.start:
+                raise PolicyError(f"the mission ends at {here!r}, not at the start")
+            missing = (graph.targets & _reachable(instance, open_edges)) - seen
+            if missing:
+                raise PolicyError(f"the mission ends with reachable targets unvisited: {missing}")
+            return cost
+        u, v = node.attempt
+        edge = graph.edge(u, v, "attempt")
+        pair = frozenset((u, v))
+        if not edge.stochastic or pair in states:
+            raise PolicyError(f"attempt of {u!r}-{v!r}, which is not an ambiguous edge")
+        states[pair] = pair in open_edges
+        if states[pair]:
+            cost += edge.cost
+            here, node = v, node.if_traversable
+        else:
+            cost += edge.attempt_cost_blocked
+            node = node.if_blocked
+    raise PolicyError("policy tree ended without a final decision")
+
+
+@dataclass(frozen=True)
+class WorldOutcome:
+    open_edges: frozenset[frozenset[NodeId]]
+    probability: float
+    cost: float
+
+
+def world_outcomes(
+    instance: Instance, policy: Policy, **walk_args: Any
+) -> Iterator[WorldOutcome]:
+    """Walk the policy in each of the 2**k worlds (edges already known keep their state)."""
+    known: Mapping[frozenset[NodeId], bool] = walk_args.get("known") or {}
+    stochastic = [e for e in instance.edges if e.stochastic]
+    free = [e for e in stochastic if frozenset((e.u, e.v)) not in known]
+    fixed_open = {pair for pair, ok in known.items() if ok}
+    for outcome in itertools.product((True, False), repeat=len(free)):
+        open_edges = set(fixed_open)
+        prob = 1.0
+        for edge, is_open in zip(free, outcome, strict=True):
+            prob *= (1 - edge.p_block) if is_open else edge.p_block
+            if is_open:
+                open_edges.add(frozenset((edge.u, edge.v)))
+        yield WorldOutcome(frozenset(open_edges), prob,
+                           walk(instance, policy, open_edges, **walk_args))
+
+
+def dumps(policy: dict[str, Any]) -> str:
+    return json.dumps(policy, indent=1)

@@ -1,0 +1,209 @@
+"""`solve()`: the planner's front door, returning a status, never hanging, never raising for
+bad input."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from enum import StrEnum
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from shared.errors import InstanceError, StartStateError
+from shared.planning.aostar import AOStar, SearchStats
+from shared.planning.baselines import tsp_rule
+from shared.planning.heuristic import DEFAULT_TABLE_BUDGET, ClairvoyantBound
+from shared.planning.instance import Instance, NodeId
+from shared.planning.model import State, TreeBuilder
+from shared.planning.policy import Policy, PolicyStatistics, policy_statistics
+from shared.planning.problem import BlockingModel, Problem
+
+__all__ = ["EdgeState", "SolveResult", "SolveStatus", "SolverParameters", "StartState", "solve"]
+
+
+class SolveStatus(StrEnum):
+    EXACT = "exact"
+    """The policy is optimal."""
+    APPROXIMATE = "approximate"
+    """The budget ran out: the best complete policy found, with a lower bound and gap."""
+    INFEASIBLE = "infeasible"
+    """No policy exists (the robot cannot get home from where it is)."""
+    INVALID_INPUT = "invalid_input"
+    """The instance or start state is malformed; see the message."""
+
+
+class SolverParameters(BaseModel):
+    """Declared, typed solver parameters, so that a stored job can carry them as a dict."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    time_limit_s: float | None = Field(default=None, gt=0, description="wall-clock budget")
+    max_expansions: int | None = Field(default=None, gt=0, description="search budget")
+    table_budget: int = Field(
+        default=DEFAULT_TABLE_BUDGET, ge=1, description="heuristic table size, float64 entries"
+    )
+
+
+class EdgeState(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    u: NodeId
+    v: NodeId
+    state: Literal["traversable", "blocked"]
+
+
+class StartState(BaseModel):
+    """Where a mission stands, for replanning on the boat."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    current: NodeId
+    visited: list[NodeId] = Field(default_factory=list)
+    edge_states: list[EdgeState] = Field(default_factory=list)
+
+
+@dataclass
+class SolveResult:
+    status: SolveStatus
+    message: str = ""
+    policy: dict[str, Any] | None = None
+    expected_cost: float | None = None
+    lower_bound: float | None = None
+    statistics: PolicyStatistics | None = None
+    dropped_targets: list[NodeId] = field(default_factory=list)
+    search: SearchStats = field(default_factory=SearchStats)
+    seconds: float = 0.0
+
+    @property
+    def gap(self) -> float | None:
+        """Relative distance between the policy's cost and the lower bound."""
+        if self.expected_cost is None or self.lower_bound is None:
+            return None
+        if self.expected_cost <= 0:
+            return 0.0
+        return max(0.0, (self.expected_cost - self.lower_bound) / self.expected_cost)
+
+    def summary(self) -> dict[str, Any]:
+        """The one-line report of `voyageur plan solve`."""
+        stats = self.statistics
+        return {
+            "status": self.status.value,
+            "message": self.message,
+            "expected_cost": self.expected_cost,
+            "lower_bound": self.lower_bound,
+            "gap": self.gap,
+            "contingencies": stats.contingencies if stats else None,
+            "depth": stats.depth if stats else None,
+            "dropped_targets": self.dropped_targets,
+            "nodes": self.search.nodes,
+            "expanded": self.search.expanded,
+            "seconds": round(self.seconds, 6),
+        }
+
+
+def _root_state(problem: Problem, start: StartState | None) -> State:
+    if start is None:
+        return State(problem.pos_of[problem.start], 0, 0, 0)
+    where = "start_state"
+    if start.current not in problem.index:
+        raise StartStateError(f"{where}.current: node {start.current!r} is not in the instance")
+    visited = 0
+    for i, node in enumerate(start.visited):
+        if node not in problem.index:
+            raise StartStateError(f"{where}.visited[{i}]: node {node!r} is not in the instance")
+        visited |= problem.visited_mask([problem.index[node]])
+    open_mask = blocked_mask = 0
+    for i, es in enumerate(start.edge_states):
+        if es.u not in problem.index or es.v not in problem.index:
+            raise StartStateError(f"{where}.edge_states[{i}]: unknown node in {es.u!r}-{es.v!r}")
+        edge = problem.edge_index(es.u, es.v)
+        if edge < 0:
+            raise StartStateError(
+                f"{where}.edge_states[{i}]: {es.u!r}-{es.v!r} is not a stochastic edge"
+            )
+        if es.state == "traversable":
+            open_mask |= 1 << edge
+        else:
+            blocked_mask |= 1 << edge
+    pos = problem.pos_of[problem.index[start.current]]
+    visited |= problem.visited_mask([problem.positions[pos]])
+    return State(pos, visited, open_mask, blocked_mask)
+
+
+def solve(
+    instance: Instance | Mapping[str, Any],
+    *,
+    time_limit_s: float | None = None,
+    start_state: StartState | Mapping[str, Any] | None = None,
+    parameters: SolverParameters | Mapping[str, Any] | None = None,
+    blocking: BlockingModel | None = None,
+) -> SolveResult:
+    """Solve a PCCTP instance exactly with PCCTP-AO*.
+
+    On a time or expansion limit the result is `APPROXIMATE`: the best complete policy found
+    (the search's choices where it looked, the optimistic-TSP rule elsewhere) with the search's
+    lower bound. Bad input yields `INVALID_INPUT` with a message naming the field.
+    """
+    began = time.perf_counter()
+    try:
+        if not isinstance(instance, Instance):
+            instance = Instance.parse(instance)
+        params = SolverParameters.model_validate(parameters or {})
+        if time_limit_s is not None:
+            params = params.model_copy(update={"time_limit_s": time_limit_s})
+        start = None if start_state is None else StartState.model_validate(start_state)
+        extra = [] if start is None else [start.current]
+        problem = Problem(
+            instance,
+            extra_positions=[e for e in extra if e in {n.id for n in instance.nodes}],
+            blocking=blocking,
+        )
+        root = _root_state(problem, start)
+    except (InstanceError, StartStateError) as exc:
+        return SolveResult(SolveStatus.INVALID_INPUT, str(exc), seconds=time.perf_counter() - began)
+    except ValueError as exc:  # pydantic errors of the parameters or start state
+        return SolveResult(SolveStatus.INVALID_INPUT, str(exc), seconds=time.perf_counter() - began)
+
+    dropped = list(problem.dropped_targets)
+    home = problem.pos_of[problem.start]
+    if not np.isfinite(problem.known(root.open).pos_dist[root.pos, home]):
+        return SolveResult(
+            SolveStatus.INFEASIBLE,
+            f"node {problem.ids[problem.positions[root.pos]]!r} has no known way back to the start",
+            dropped_targets=dropped,
+            seconds=time.perf_counter() - began,
+        )
+
+    deadline = None if params.time_limit_s is None else began + params.time_limit_s
+    bound = ClairvoyantBound(problem, table_budget=params.table_budget)
+    search = AOStar(problem, root, bound)
+    exact = search.run(deadline=deadline, max_expansions=params.max_expansions)
+
+    fallback = tsp_rule(problem)
+    tree, cost = TreeBuilder(problem, search.choose(fallback)).build(root)
+    if not exact:
+        alt_tree, alt_cost = TreeBuilder(problem, fallback).build(root)
+        if alt_cost < cost:
+            tree, cost = alt_tree, alt_cost
+    lower = cost if exact else min(search.lower_bound, cost)
+    policy_doc = {"expected_cost": cost, "root": tree}
+    message = ""
+    if dropped:
+        message = f"dropped targets no world can reach: {dropped}"
+    status = SolveStatus.EXACT if exact else SolveStatus.APPROXIMATE
+    if not exact:
+        message = (message + "; " if message else "") + "search budget ran out before optimality"
+    policy = Policy.model_validate(policy_doc)
+    return SolveResult(
+        status=status,
+        message=message,
+        policy=policy_doc,
+        expected_cost=cost,
+        lower_bound=lower,
+        statistics=policy_statistics(instance, policy),
+        dropped_targets=dropped,
+        search=search.stats,
+        seconds=time.perf_counter() - began,
+    )

@@ -1,0 +1,85 @@
+"""Exact Held-Karp tours over a few targets, vectorised over many metrics ("worlds") at once.
+
+Positions index rows and columns of a distance matrix; targets are a subset of positions and a
+mask over targets is an integer whose bit `i` stands for `target_pos[i]`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+__all__ = ["held_karp_order", "held_karp_table", "masks_by_popcount"]
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+
+_MASK_CACHE: dict[int, list[IntArray]] = {}
+
+
+def masks_by_popcount(n_targets: int) -> list[IntArray]:
+    """All masks over `n_targets` bits, grouped by how many bits they set (index = popcount)."""
+    if n_targets not in _MASK_CACHE:
+        masks = np.arange(1 << n_targets, dtype=np.int64)
+        counts = np.zeros_like(masks)
+        for bit in range(n_targets):
+            counts += (masks >> bit) & 1
+        _MASK_CACHE[n_targets] = [masks[counts == k] for k in range(n_targets + 1)]
+    return _MASK_CACHE[n_targets]
+
+
+def held_karp_table(dist: FloatArray, target_pos: IntArray, home_pos: int) -> FloatArray:
+    """Cheapest walk from each position through every target of each mask, ending at home.
+
+    `dist` has shape (W, P, P) (or (P, P) for one world) and must be a metric closure (shortest
+    path distances, `inf` where unreachable). Returns `F` with shape (W, 2**T, P) (or
+    (2**T, P)) where `F[w, mask, p]` is the cost of the best such walk in world `w`.
+    """
+    single = dist.ndim == 2
+    d = dist[None] if single else dist
+    n_worlds, n_pos, _ = d.shape
+    n_targets = len(target_pos)
+    table = np.full((n_worlds, 1 << n_targets, n_pos), np.inf)
+    table[:, 0, :] = d[:, :, home_pos]
+    groups = masks_by_popcount(n_targets)
+    # to_target[w, p, i]: distance from position p to target i in world w.
+    to_target = d[:, :, target_pos]
+    for size in range(1, n_targets + 1):
+        masks = groups[size]
+        best = np.full((n_worlds, len(masks), n_pos), np.inf)
+        for i in range(n_targets):
+            bit = 1 << i
+            has = masks[(masks & bit) != 0]
+            if has.size == 0:
+                continue
+            rows = np.searchsorted(masks, has)
+            # Arrive at target i, then finish the rest of the mask from there.
+            rest = table[:, has ^ bit, target_pos[i]]  # (W, m)
+            candidate = to_target[:, None, :, i] + rest[:, :, None]  # (W, m, P)
+            np.minimum(best[:, rows, :], candidate, out=candidate)
+            best[:, rows, :] = candidate
+        table[:, masks, :] = best
+    return table[0] if single else table
+
+
+def held_karp_order(
+    table: FloatArray, dist: FloatArray, target_pos: IntArray, start: int, mask: int
+) -> list[int]:
+    """The target order (indices into `target_pos`) of the best walk from `start` for `mask`.
+
+    `table` and `dist` are one world's (2**T, P) table and (P, P) metric.
+    """
+    order: list[int] = []
+    here = start
+    while mask:
+        best_i, best_cost = -1, np.inf
+        for i in range(len(target_pos)):
+            bit = 1 << i
+            if mask & bit:
+                cost = dist[here, target_pos[i]] + table[mask ^ bit, target_pos[i]]
+                if cost < best_cost - 1e-12 * max(1.0, abs(best_cost)) or best_i < 0:
+                    best_i, best_cost = i, cost
+        order.append(best_i)
+        mask ^= 1 << best_i
+        here = int(target_pos[best_i])
+    return order
