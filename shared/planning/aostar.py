@@ -27,7 +27,6 @@ from shared.planning.model import (
     attempt_outcomes,
     finish_cost,
     goto_outcome,
-    is_terminal,
     legal_actions,
 )
 from shared.planning.problem import Problem
@@ -105,16 +104,19 @@ class AOStar:
         self.bound = bound
         self.nodes: dict[State, _Node] = {}
         self.stats = SearchStats()
+        self._home = problem.pos_of[problem.start]
         self.root = self._node(root)
 
     def _node(self, state: State) -> _Node:
         node = self.nodes.get(state)
         if node is None:
-            if is_terminal(self.problem, state):
+            required = self.problem.required(state.visited, state.blocked)
+            if not required and state.pos == self._home:  # the mission is over
                 node = _Node(state, 0.0)
                 node.solved = node.expanded = True
             else:
-                node = _Node(state, self.bound(state.pos, state.visited, state.open, state.blocked))
+                h = self.bound(state.pos, state.visited, state.open, state.blocked, required)
+                node = _Node(state, h)
             self.nodes[state] = node
             self.stats.nodes += 1
         return node

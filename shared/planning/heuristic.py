@@ -9,26 +9,38 @@ edges turn out to be, any policy's walk in that world
   edges alone (such targets are reachable in every completion of the partial world) and ends at
   the start.
 
-So the Held-Karp walk through those targets in that metric is a lower bound in every completion,
-and its expectation over the partial worlds consistent with what is known is a lower bound on the
-optimal expected cost-to-go: the heuristic never over-estimates. With `J` = every edge it is the
-privileged planner's expected cost; `J` is chosen as large as the memory budget allows.
+So the Held-Karp walk through those targets in that metric is a lower bound in every completion.
+
+A clairvoyant robot simply skips a target it knows is cut off; a real one must *learn* it. If a
+target still counted as reachable is cut off even when every unconditioned edge is open, then in
+every completion the robot must attempt some edge that turns out blocked: it must stand at an
+endpoint of an edge that can be blocked in this partial world (a blocked conditioned edge, or any
+unconditioned one) and pay that edge's `blocked_cost`. The walk then also visits one such
+endpoint, with the smallest blocked cost there as a toll; a second Held-Karp table with one
+extra "visit any toll node" stop gives that bound.
+
+The expectation of these per-world bounds over the partial worlds consistent with what is known
+is a lower bound on the optimal expected cost-to-go: the heuristic never over-estimates. With `J`
+= every edge and no tolls it is the privileged planner's expected cost; `J` is chosen as large as
+the memory budget allows.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
+from scipy.sparse.csgraph import connected_components, csgraph_from_dense
 
 from shared.planning.problem import Problem
-from shared.planning.tsp import held_karp_table
+from shared.planning.tsp import held_karp_table, masks_by_popcount
 
 __all__ = ["DEFAULT_TABLE_BUDGET", "ClairvoyantBound", "insert_edges"]
 
-DEFAULT_TABLE_BUDGET = 1 << 23
-"""Entries (float64) of the world x mask x position table: 64 MiB."""
+DEFAULT_TABLE_BUDGET = 1 << 24
+"""Work units (world x mask x stop x target) spent building the tables: about 0.1 s."""
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -56,12 +68,29 @@ def insert_edges(
     return d
 
 
+@dataclass(frozen=True, slots=True)
+class _Worlds:
+    """The partial worlds consistent with one information vector, with their per-world data."""
+
+    worlds: IntArray
+    probs: FloatArray
+    sure: IntArray
+    hopeful: IntArray
+    region_targets: IntArray
+    region_border: IntArray
+
+
 class ClairvoyantBound:
-    """Expected clairvoyant cost-to-go over partial worlds of the most uncertain edges."""
+    """Expected clairvoyant cost-to-go over partial worlds of the most uncertain edges.
+
+    Tables are kept over *stops* only (the start, then the targets); a state standing on any
+    other position adds its first leg at lookup time.
+    """
 
     def __init__(self, problem: Problem, *, table_budget: int = DEFAULT_TABLE_BUDGET) -> None:
         self.problem = p = problem
-        per_world = (1 << p.T) * p.P
+        n_stops = p.T + 1
+        per_world = (1 << p.T) * n_stops * max(1, p.T)
         room = max(0, int(math.log2(max(1, table_budget // per_world))))
         # Condition on the edges whose outcome is least predictable.
         by_entropy = sorted(range(p.k), key=lambda e: -min(p.stochastic[e].p_block, 0.5))
@@ -81,32 +110,247 @@ class ClairvoyantBound:
         sure_open[:, self.conditioned] = open_in[:, self.conditioned]
         pessimistic = insert_edges(base, ends, costs, sure_open)
         start_pos = p.pos_of[p.start]
+        target_bits = 1 << np.arange(p.T, dtype=np.int64)
         sure = np.isfinite(pessimistic[:, start_pos, p.target_pos])  # (W, T)
-        self.sure_targets = (sure * (1 << np.arange(p.T, dtype=np.int64))).sum(axis=1)
-        self.table = held_karp_table(metric, p.target_pos, start_pos)  # (W, 2**T, P)
-        self._worlds: dict[tuple[int, int], tuple[IntArray, FloatArray]] = {}
+        self.sure_targets = (sure * target_bits).sum(axis=1)
+        hopeful = np.isfinite(metric[:, start_pos, p.target_pos])
+        self.hopeful_targets = (hopeful * target_bits).sum(axis=1)
+
+        # toll[w, a]: cheapest blocked attempt that can start at position a in world w.
+        toll = np.full((len(worlds), p.P), np.inf)
+        conditioned = np.zeros(p.k, dtype=bool)
+        conditioned[self.conditioned] = True
+        for edge, e in enumerate(p.stochastic):
+            can_block = ~open_in[:, edge] | ~conditioned[edge]
+            for end in p.edge_pos[edge]:
+                toll[:, end] = np.where(
+                    can_block, np.minimum(toll[:, end], e.blocked_cost), toll[:, end]
+                )
+        stops = np.array([start_pos, *p.target_pos], dtype=np.int64)
+        self.stop_of = np.full(p.P, -1, dtype=np.int64)
+        self.stop_of[stops] = np.arange(n_stops)
+        # leg[w, x, s]: position x to stop s; via[w, x, s]: the same leg with a toll stop on it.
+        self.leg = np.ascontiguousarray(metric[:, :, stops])
+        via = np.full_like(self.leg, np.inf)
+        for a in np.flatnonzero(np.isfinite(toll).any(axis=0)):
+            detour = metric[:, :, a, None] + (toll[:, a, None] + metric[:, a, stops])[:, None, :]
+            np.minimum(via, detour, out=via)
+        self.via = via
+        self.table = held_karp_table(self.leg[:, stops, :], np.arange(1, n_stops), 0)
+        self.proof_table = _toll_table(self.table, self.leg[:, stops, :], via[:, stops, :])
+        self._target_bits = target_bits
+        self._worlds: dict[tuple[int, int], _Worlds] = {}
         self._cond_mask = sum(1 << int(e) for e in self.conditioned)
+        self._columns: dict[int, tuple[FloatArray, FloatArray]] = {}
+        self._uses: dict[int, int] = {}
+        self._border_regions(open_in, conditioned)
+        self._has_regions = bool(self.region_border.any())
+
+    def _border_regions(
+        self, open_in: npt.NDArray[np.bool_], conditioned: npt.NDArray[np.bool_]
+    ) -> None:
+        """Per partial world: the cut-off regions and the border edges that must all be tried.
+
+        Water that stays out of reach even with every unconditioned edge open splits into
+        regions. The robot never stands in one, so it cannot try any edge inside it: to learn
+        that a region's targets are out of reach it must try every border edge whose near end
+        lies in water it surely reaches. Regions and borders are found on the graph of
+        deterministic components joined by stochastic edges.
+        """
+        p = self.problem
+        n_comp, label = connected_components(
+            csgraph_from_dense(p.det_dense, null_value=np.inf), directed=False
+        )
+        ends = [(int(label[e.u]), int(label[e.v])) for e in p.stochastic]
+        home = int(label[p.start])
+        target_comp = [int(label[t]) for t in p.targets]
+        max_regions = max(1, p.k)
+        self.region_targets = np.zeros((len(open_in), max_regions), dtype=np.int64)
+        self.region_border = np.zeros((len(open_in), max_regions), dtype=np.int64)
+
+        def spread(seed: int, usable: list[int]) -> set[int]:
+            reached, stack = {seed}, [seed]
+            while stack:
+                c = stack.pop()
+                for e in usable:
+                    a, b = ends[e]
+                    for x, y in ((a, b), (b, a)):
+                        if x == c and y not in reached:
+                            reached.add(y)
+                            stack.append(y)
+            return reached
+
+        for w in range(len(open_in)):
+            hopeful = spread(home, [e for e in range(p.k) if open_in[w, e]])
+            sure = spread(home, [e for e in range(p.k) if open_in[w, e] and conditioned[e]])
+            outside = [e for e in range(p.k) if ends[e][0] not in hopeful and ends[e][1] not in hopeful]
+            regions: list[set[int]] = []
+            for c in range(n_comp):
+                if c not in hopeful and not any(c in r for r in regions):
+                    regions.append(spread(c, outside))
+            for r, region in enumerate(regions[:max_regions]):
+                tmask = sum(1 << i for i, c in enumerate(target_comp) if c in region)
+                border = 0
+                for e, (a, b) in enumerate(ends):
+                    if (a in region and b in sure) or (b in region and a in sure):
+                        border |= 1 << e
+                self.region_targets[w, r] = tmask
+                self.region_border[w, r] = border
+        # Sums and maxima of blocked costs over edge masks, by bytes of the mask.
+        blocked = [e.blocked_cost for e in p.stochastic] + [0.0] * (-p.k % 8)
+        n_bytes = max(1, len(blocked) // 8)
+        byte = np.arange(256)
+        self._toll_sum = np.zeros((n_bytes, 256))
+        self._toll_max = np.zeros((n_bytes, 256))
+        for k in range(n_bytes):
+            for bit in range(8):
+                on = (byte >> bit) & 1 == 1
+                cost = blocked[8 * k + bit]
+                self._toll_sum[k, on] += cost
+                self._toll_max[k, on] = np.maximum(self._toll_max[k, on], cost)
+
+    def border_tolls(self, bundle: _Worlds, required: int, ambiguous: int) -> FloatArray:
+        """Blocked costs the robot must still pay beyond its most expensive one, per world."""
+        involved = (bundle.region_targets & required) != 0
+        border = np.bitwise_or.reduce(np.where(involved, bundle.region_border, 0), axis=1)
+        border &= ambiguous
+        total = np.zeros(len(border))
+        biggest = np.zeros(len(border))
+        for k in range(self._toll_sum.shape[0]):
+            b = (border >> (8 * k)) & 0xFF
+            total += self._toll_sum[k, b]
+            biggest = np.maximum(biggest, self._toll_max[k, b])
+        return total - biggest
 
     def worlds(self, open_mask: int, blocked_mask: int) -> tuple[IntArray, FloatArray]:
         """Partial worlds consistent with the information vector and their probabilities."""
+        bundle = self._bundle(open_mask, blocked_mask)
+        return bundle.worlds, bundle.probs
+
+    def _bundle(self, open_mask: int, blocked_mask: int) -> _Worlds:
         key = (open_mask & self._cond_mask, blocked_mask & self._cond_mask)
         found = self._worlds.get(key)
         if found is None:
-            found = self.problem.blocking.world_distribution(self.conditioned, *key)
+            worlds, probs = self.problem.blocking.world_distribution(self.conditioned, *key)
+            found = _Worlds(
+                worlds,
+                probs,
+                self.sure_targets[worlds],
+                self.hopeful_targets[worlds],
+                self.region_targets[worlds],
+                self.region_border[worlds],
+            )
             self._worlds[key] = found
         return found
 
-    def __call__(self, pos: int, visited: int, open_mask: int, blocked_mask: int) -> float:
-        """Lower bound on the optimal expected cost-to-go of one state."""
-        worlds, probs = self.worlds(open_mask, blocked_mask)
-        masks = self.sure_targets[worlds] & ~visited
-        return float(probs @ self.table[worlds, masks, pos])
+    def _column(self, pos: int) -> tuple[FloatArray, FloatArray]:
+        """Plain and tolled bounds (W, 2**T) from one position, computed on first use."""
+        found = self._columns.get(pos)
+        if found is not None:
+            return found
+        stop = int(self.stop_of[pos])
+        if stop >= 0:
+            found = (self.table[:, :, stop], self.proof_table[:, :, stop])
+        else:
+            # First leg from a non-stop position to the first stop of the tour.
+            n_worlds, n_masks, _ = self.table.shape
+            masks = np.arange(n_masks)
+            plain = np.full((n_worlds, n_masks), np.inf)
+            tolled = np.full((n_worlds, n_masks), np.inf)
+            plain[:, 0] = self.leg[:, pos, 0]
+            tolled[:, 0] = self.via[:, pos, 0]
+            for i, bit in enumerate(self._target_bits):
+                has = masks[(masks & bit) != 0]
+                rest = has ^ bit
+                leg = self.leg[:, pos, i + 1, None]
+                via = self.via[:, pos, i + 1, None]
+                first = self.table[:, rest, i + 1]
+                plain[:, has] = np.minimum(plain[:, has], leg + first)
+                tolled[:, has] = np.minimum(
+                    tolled[:, has],
+                    np.minimum(leg + self.proof_table[:, rest, i + 1], via + first),
+                )
+            found = (plain, tolled)
+        self._columns[pos] = found
+        return found
 
-    def many(
-        self, pos: IntArray, visited: IntArray, open_mask: int, blocked_mask: int
-    ) -> FloatArray:
-        """The bound for several states sharing one information vector."""
-        worlds, probs = self.worlds(open_mask, blocked_mask)
-        masks = self.sure_targets[worlds][None, :] & ~visited[:, None]
-        values: FloatArray = self.table[worlds[None, :], masks, pos[:, None]] @ probs
-        return values
+    def _lookup(self, pos: int, worlds: IntArray, masks: IntArray) -> tuple[FloatArray, FloatArray]:
+        """Plain and tolled bounds from `pos` for (world, mask) pairs.
+
+        A position used often gets its whole column computed once; until then each lookup
+        adds the first leg itself, which is cheaper for the few states there.
+        """
+        column = self._columns.get(pos)
+        if column is None and self.stop_of[pos] < 0:
+            uses = self._uses.get(pos, 0) + 1
+            self._uses[pos] = uses
+            if uses * len(worlds) < self.table.shape[0] * self.table.shape[1] // 4:
+                return self._first_leg(pos, worlds, masks)
+        plain_col, tolled_col = self._column(pos)
+        return plain_col[worlds, masks], tolled_col[worlds, masks]
+
+    def _first_leg(
+        self, pos: int, worlds: IntArray, masks: IntArray
+    ) -> tuple[FloatArray, FloatArray]:
+        has = (masks[:, None] & self._target_bits[None, :]) != 0  # (n, T)
+        rest = masks[:, None] & ~self._target_bits[None, :]
+        cols = np.arange(1, len(self._target_bits) + 1)[None, :]
+        w = worlds[:, None]
+        leg = self.leg[w, pos, cols]
+        via = self.via[w, pos, cols]
+        plain_rest = self.table[w, rest, cols]
+        plain = np.where(has, leg + plain_rest, np.inf).min(axis=1, initial=np.inf)
+        tolled = np.where(
+            has, np.minimum(leg + self.proof_table[w, rest, cols], via + plain_rest), np.inf
+        ).min(axis=1, initial=np.inf)
+        home = masks == 0
+        plain = np.where(home, self.leg[worlds, pos, 0], plain)
+        tolled = np.where(home, self.via[worlds, pos, 0], tolled)
+        return plain, tolled
+
+    def __call__(
+        self, pos: int, visited: int, open_mask: int, blocked_mask: int, required: int
+    ) -> float:
+        """Lower bound on the optimal expected cost-to-go of one state.
+
+        `required` is the mask of targets still to visit (unvisited, and reachable when every
+        ambiguous edge counts as open).
+        """
+        bundle = self._bundle(open_mask, blocked_mask)
+        masks = bundle.sure & ~visited
+        plain, tolled = self._lookup(pos, bundle.worlds, masks)
+        proof = (required & ~bundle.hopeful) != 0
+        if not proof.any():
+            return float(bundle.probs @ plain)
+        if self._has_regions:
+            ambiguous = self.problem.all_edges & ~(open_mask | blocked_mask)
+            tolled = tolled + self.border_tolls(bundle, required, ambiguous)
+        probs = bundle.probs
+        return float(probs @ np.where(proof, tolled, plain))
+
+
+def _toll_table(table: FloatArray, leg: FloatArray, via: FloatArray) -> FloatArray:
+    """Held-Karp over stops (0 = home, 1.. = targets) with one toll stop on one of the legs.
+
+    `table` is the plain (W, 2**T, S) table over `leg` (W, S, S); `via` (W, S, S) is the leg
+    with the cheapest toll stop inserted.
+    """
+    n_targets = table.shape[2] - 1
+    out = np.empty_like(table)
+    out[:, 0, :] = via[:, :, 0]
+    groups = masks_by_popcount(n_targets)
+    for size in range(1, n_targets + 1):
+        masks = groups[size]
+        best = np.full((table.shape[0], len(masks), table.shape[2]), np.inf)
+        for i in range(n_targets):
+            bit = 1 << i
+            rows = np.flatnonzero(masks & bit)
+            if rows.size == 0:
+                continue
+            rest = masks[rows] ^ bit
+            # Toll later in the tour, or on the leg to this target.
+            later = leg[:, None, :, i + 1] + out[:, rest, i + 1][:, :, None]
+            now = via[:, None, :, i + 1] + table[:, rest, i + 1][:, :, None]
+            best[:, rows, :] = np.minimum(best[:, rows, :], np.minimum(later, now))
+        out[:, masks, :] = best
+    return out

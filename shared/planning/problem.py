@@ -238,6 +238,7 @@ class Problem:
             [(self.pos_of[e.u], self.pos_of[e.v]) for e in self.stochastic], dtype=np.int64
         ).reshape(self.k, 2)
         self._metrics: dict[int, Metric] = {}
+        self._hopeful: dict[int, int] = {}
 
     # -- graphs -------------------------------------------------------------------------------
 
@@ -282,7 +283,10 @@ class Problem:
 
     def required(self, visited: int, blocked_mask: int) -> int:
         """Targets still to visit: unvisited and reachable when ambiguous edges count as open."""
-        return self.optimistic(blocked_mask).reach_targets & ~visited
+        hopeful = self._hopeful.get(blocked_mask)
+        if hopeful is None:
+            hopeful = self._hopeful[blocked_mask] = self.optimistic(blocked_mask).reach_targets
+        return hopeful & ~visited
 
     def edge_label(self, edge: int) -> tuple[NodeId, NodeId]:
         e = self.stochastic[edge]

@@ -1,0 +1,82 @@
+"""Every method on one instance, evaluated exactly over all worlds: expected cost and regret.
+
+Expected regret against the privileged planner is E[cost of method - cost of privileged] over
+the worlds, which is the difference of the two expected costs.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+from shared.planning.baselines import BASELINES, privileged_expected_cost
+from shared.planning.instance import Instance
+from shared.planning.model import State, TreeBuilder
+from shared.planning.problem import Problem
+from shared.planning.solve import SolveStatus, solve
+
+__all__ = ["METHODS", "Comparison", "MethodResult", "compare"]
+
+METHODS = ("pcctp", *BASELINES)
+
+
+@dataclass(frozen=True)
+class MethodResult:
+    expected_cost: float
+    expected_regret: float
+    seconds: float
+    policy: dict[str, Any]
+
+    @property
+    def relative_regret(self) -> float:
+        cost = self.expected_cost - self.expected_regret
+        return self.expected_regret / cost if cost > 0 else 0.0
+
+
+@dataclass(frozen=True)
+class Comparison:
+    privileged_expected_cost: float
+    methods: dict[str, MethodResult]
+    status: SolveStatus
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "status": self.status.value,
+            "privileged": {"expected_cost": self.privileged_expected_cost},
+            **{
+                name: {
+                    "expected_cost": r.expected_cost,
+                    "expected_regret": r.expected_regret,
+                    "relative_regret": r.relative_regret,
+                    "seconds": round(r.seconds, 6),
+                }
+                for name, r in self.methods.items()
+            },
+        }
+
+
+def compare(instance: Instance, *, time_limit_s: float | None = None) -> Comparison:
+    """Solve with PCCTP-AO* and run every baseline; all costs are exact expectations."""
+    problem = Problem(instance)
+    root = State(problem.pos_of[problem.start], 0, 0, 0)
+    privileged = privileged_expected_cost(problem, root)
+    results: dict[str, MethodResult] = {}
+    began = time.perf_counter()
+    solved = solve(instance, time_limit_s=time_limit_s)
+    if solved.policy is None or solved.expected_cost is None:
+        raise RuntimeError(f"the planner returned {solved.status.value}: {solved.message}")
+    results["pcctp"] = MethodResult(
+        solved.expected_cost,
+        solved.expected_cost - privileged,
+        time.perf_counter() - began,
+        solved.policy,
+    )
+    for name, factory in BASELINES.items():
+        began = time.perf_counter()
+        tree, cost = TreeBuilder(problem, factory(problem, root)).build(root)
+        results[name] = MethodResult(
+            cost, cost - privileged, time.perf_counter() - began,
+            {"expected_cost": cost, "root": tree},
+        )
+    return Comparison(privileged, results, solved.status)
