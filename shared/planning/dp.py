@@ -13,12 +13,14 @@ import numpy.typing as npt
 
 from shared.planning.instance import Instance, NodeId
 
-__all__ = ["exhaustive_expected_cost"]
+__all__ = ["ExhaustiveDP", "exhaustive_expected_cost"]
 
 FloatArray = npt.NDArray[np.float64]
 
 
-class _Exhaustive:
+class ExhaustiveDP:
+    """Values of every information state of one instance, computed layer by layer on demand."""
+
     def __init__(self, instance: Instance) -> None:
         self.ids = [node.id for node in instance.nodes]
         index = {node_id: i for i, node_id in enumerate(self.ids)}
@@ -95,6 +97,28 @@ class _Exhaustive:
         return values
 
 
+    def value(
+        self,
+        current: NodeId | None = None,
+        visited: list[NodeId] | None = None,
+        known: dict[frozenset[NodeId], bool] | None = None,
+    ) -> float:
+        """Optimal expected cost-to-go from the start or from a mid-mission state."""
+        index = {node_id: i for i, node_id in enumerate(self.ids)}
+        open_mask = blocked_mask = 0
+        for i, (u, v, *_rest) in enumerate(self.edges):
+            state = (known or {}).get(frozenset((self.ids[u], self.ids[v])))
+            if state is True:
+                open_mask |= 1 << i
+            elif state is False:
+                blocked_mask |= 1 << i
+        here = self.start if current is None else index[current]
+        seen = self.target_mask(here)
+        for node in visited or []:
+            seen |= self.target_mask(index[node])
+        return float(self.layer(open_mask, blocked_mask)[seen, here])
+
+
 def exhaustive_expected_cost(
     instance: Instance,
     *,
@@ -103,17 +127,4 @@ def exhaustive_expected_cost(
     known: dict[frozenset[NodeId], bool] | None = None,
 ) -> float:
     """Optimal expected cost-to-go by exhaustive DP, from the start or a mid-mission state."""
-    dp = _Exhaustive(instance)
-    index = {node_id: i for i, node_id in enumerate(dp.ids)}
-    open_mask = blocked_mask = 0
-    for i, (u, v, *_rest) in enumerate(dp.edges):
-        state = (known or {}).get(frozenset((dp.ids[u], dp.ids[v])))
-        if state is True:
-            open_mask |= 1 << i
-        elif state is False:
-            blocked_mask |= 1 << i
-    here = dp.start if current is None else index[current]
-    seen = dp.target_mask(here)
-    for node in visited or []:
-        seen |= dp.target_mask(index[node])
-    return float(dp.layer(open_mask, blocked_mask)[seen, here])
+    return ExhaustiveDP(instance).value(current, visited, known)

@@ -197,8 +197,8 @@ class ClairvoyantBound:
                 self.region_targets[w, r] = tmask
                 self.region_border[w, r] = border
         # Sums and maxima of blocked costs over edge masks, by bytes of the mask.
-        blocked = [e.blocked_cost for e in p.stochastic] + [0.0] * (-p.k % 8)
-        n_bytes = max(1, len(blocked) // 8)
+        n_bytes = max(1, -(-p.k // 8))
+        blocked = [e.blocked_cost for e in p.stochastic] + [0.0] * (8 * n_bytes - p.k)
         byte = np.arange(256)
         self._toll_sum = np.zeros((n_bytes, 256))
         self._toll_max = np.zeros((n_bytes, 256))

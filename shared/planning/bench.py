@@ -1,0 +1,113 @@
+"""The planner benchmark: solve a seeded suite, check exactness, summarise the timings."""
+
+from __future__ import annotations
+
+import statistics
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from shared.planning.dp import exhaustive_expected_cost
+from shared.planning.instance import Instance
+from shared.planning.solve import solve
+
+__all__ = ["BenchRecord", "run_bench", "summarise"]
+
+
+@dataclass(frozen=True)
+class BenchRecord:
+    name: str
+    targets: int
+    stochastic_edges: int
+    status: str
+    expected_cost: float
+    lower_bound: float
+    seconds: float
+    expanded: int
+    nodes: int
+    dp_expected_cost: float | None
+    dp_seconds: float | None
+
+    @property
+    def matches_dp(self) -> bool | None:
+        if self.dp_expected_cost is None:
+            return None
+        return abs(self.expected_cost - self.dp_expected_cost) <= 1e-6 * max(
+            1.0, self.dp_expected_cost
+        )
+
+
+def run_bench(
+    suite: Iterable[Instance],
+    *,
+    time_limit_s: float | None = None,
+    dp_max_edges: int = 5,
+    dp_max_targets: int = 6,
+    progress: Callable[[BenchRecord], None] | None = None,
+) -> list[BenchRecord]:
+    """Solve every instance (single thread); cross-check small ones with exhaustive DP."""
+    records = []
+    for instance in suite:
+        result = solve(instance, time_limit_s=time_limit_s)
+        assert result.expected_cost is not None and result.lower_bound is not None
+        k, t = len(instance.stochastic_edges), len(instance.targets)
+        dp_cost = dp_seconds = None
+        if k <= dp_max_edges and t <= dp_max_targets:
+            began = time.perf_counter()
+            dp_cost = exhaustive_expected_cost(instance)
+            dp_seconds = time.perf_counter() - began
+        record = BenchRecord(
+            name=str(getattr(instance, "name", "")),
+            targets=t,
+            stochastic_edges=k,
+            status=result.status.value,
+            expected_cost=result.expected_cost,
+            lower_bound=result.lower_bound,
+            seconds=result.seconds,
+            expanded=result.search.expanded,
+            nodes=result.search.nodes,
+            dp_expected_cost=dp_cost,
+            dp_seconds=dp_seconds,
+        )
+        records.append(record)
+        if progress is not None:
+            progress(record)
+    return records
+
+
+def _spread(values: list[float]) -> dict[str, float]:
+    a = np.asarray(values, dtype=float)
+    return {
+        "median": float(np.median(a)),
+        "p90": float(np.percentile(a, 90)),
+        "p99": float(np.percentile(a, 99)),
+        "max": float(a.max()),
+        "mean": float(a.mean()),
+        "stdev": float(statistics.pstdev(values)) if len(values) > 1 else 0.0,
+    }
+
+
+def summarise(records: list[BenchRecord]) -> dict[str, Any]:
+    """Timing percentiles, expansions, exactness against DP, and per-size medians."""
+    checked = [r for r in records if r.matches_dp is not None]
+    by_size: dict[str, list[float]] = {}
+    for r in records:
+        by_size.setdefault(f"t{r.targets}_k{r.stochastic_edges}", []).append(r.seconds)
+    dp_times = [r.dp_seconds for r in checked if r.dp_seconds is not None]
+    return {
+        "instances": len(records),
+        "exact": sum(r.status == "exact" for r in records),
+        "seconds": _spread([r.seconds for r in records]),
+        "expanded": _spread([float(r.expanded) for r in records]),
+        "dp_checked": len(checked),
+        "dp_agree": sum(bool(r.matches_dp) for r in checked),
+        "dp_seconds_median": float(np.median(dp_times)) if dp_times else None,
+        "search_seconds_median_on_dp_set": (
+            float(np.median([r.seconds for r in checked])) if checked else None
+        ),
+        "worst": [asdict(r) for r in sorted(records, key=lambda r: -r.seconds)[:5]],
+        "median_seconds_by_size": {k: float(np.median(v)) for k, v in sorted(by_size.items())},
+    }

@@ -1,0 +1,3 @@
+from voyageur.cli import main
+
+main()
