@@ -87,8 +87,9 @@ def plan_solve(
     time_limit: TimeLimit = None,
     start_state: Annotated[
         Path | None,
-        typer.Option("--start-state", help="JSON {current, visited, edge_states}: replan "
-                     "mid-mission."),
+        typer.Option(
+            "--start-state", help="JSON {current, visited, edge_states}: replan mid-mission."
+        ),
     ] = None,
     show: Annotated[bool, typer.Option("--show", help="Draw the policy tree on stderr.")] = False,
 ) -> None:
@@ -170,8 +171,9 @@ def plan_bench(
     max_edges: Annotated[int, typer.Option(min=1, max=16)] = 10,
     max_targets: Annotated[int, typer.Option(min=2, max=12)] = 10,
     seed: Annotated[int, typer.Option(help="Suite seed: the same seed, the same suite.")] = 2023,
-    dp_max_edges: Annotated[int, typer.Option(help="Cross-check with DP up to this many "
-                                              "stochastic edges.")] = 5,
+    dp_max_edges: Annotated[
+        int, typer.Option(help="Cross-check with DP up to this many stochastic edges.")
+    ] = 5,
     time_limit: TimeLimit = None,
     out_dir: Annotated[Path, typer.Option(help="Where records, summary and plot go.")] = Path(
         "artifacts/bench"
@@ -185,17 +187,26 @@ def plan_bench(
     spec = SuiteSpec(max_edges=max_edges, max_targets=max_targets, per_cell=per_cell, seed=seed)
     suite = generate_suite(spec)
     with Progress(
-        TextColumn("[progress.description]{task.description}"), BarColumn(),
-        MofNCompleteColumn(), TimeElapsedColumn(), console=err,
+        TextColumn("[progress.description]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=err,
     ) as bar:
         task = bar.add_task("solving", total=len(suite))
         records = run_bench(
-            suite, time_limit_s=time_limit, dp_max_edges=dp_max_edges,
+            suite,
+            time_limit_s=time_limit,
+            dp_max_edges=dp_max_edges,
             progress=lambda r: bar.update(task, advance=1, description=f"solving {r.name}"),
         )
     summary = summarise(records)
-    summary["suite"] = {"seed": seed, "per_cell": per_cell, "max_edges": max_edges,
-                        "max_targets": max_targets}
+    summary["suite"] = {
+        "seed": seed,
+        "per_cell": per_cell,
+        "max_edges": max_edges,
+        "max_targets": max_targets,
+    }
     out_dir.mkdir(parents=True, exist_ok=True)
     _write_json(out_dir / "records.json", [r.__dict__ for r in records])
     _write_json(out_dir / "summary.json", summary)
@@ -219,29 +230,43 @@ def demo(
     from voyageur.plots import plot_policy
 
     instance = load_instance(example_instance_path())
-    err.print(f"[bold]Planning {getattr(instance, 'name', 'the example lake')}[/]: "
-              f"{len(instance.targets)} targets, {len(instance.stochastic_edges)} stochastic "
-              "edges")
+    err.print(
+        f"[bold]Planning {getattr(instance, 'name', 'the example lake')}[/]: "
+        f"{len(instance.targets)} targets, {len(instance.stochastic_edges)} stochastic "
+        "edges"
+    )
     comparison = compare(instance)
     best = comparison.methods["pcctp"]
     policy = Policy.model_validate(best.policy)
     stats = policy_statistics(instance, policy)
     err.print(_tree(instance, policy.root, ""))
     for branch in sorted(stats.branches, key=lambda b: -b.probability):
-        outcome = ", ".join(f"{u}–{v} {'open' if ok else 'blocked'}" for u, v, ok in
-                            branch.outcomes) or "no attempts"
+        outcome = (
+            ", ".join(f"{u}–{v} {'open' if ok else 'blocked'}" for u, v, ok in branch.outcomes)
+            or "no attempts"
+        )
         err.print(f"  p = {branch.probability:.3f}  cost {branch.cost:10,.1f}  ({outcome})")
     out_dir.mkdir(parents=True, exist_ok=True)
     _write_json(out_dir / "policy.json", {**best.policy, "statistics": stats.as_dict()})
-    picture = plot_policy(instance, policy, out_dir / "policy.png",
-                          title=f"PCCTP-AO* policy, expected cost {best.expected_cost:,.0f} m")
+    picture = plot_policy(
+        instance,
+        policy,
+        out_dir / "policy.png",
+        title=f"PCCTP-AO* policy, expected cost {best.expected_cost:,.0f} m",
+    )
     err.print(f"policy and map written to {out_dir / 'policy.json'} and {picture}")
     for name, result in comparison.methods.items():
-        err.print(f"  {name:7s} expected cost {result.expected_cost:10,.1f}   regret "
-                  f"{100 * result.relative_regret:5.2f} %")
+        err.print(
+            f"  {name:7s} expected cost {result.expected_cost:10,.1f}   regret "
+            f"{100 * result.relative_regret:5.2f} %"
+        )
     _print_json(
-        {"expected_cost": best.expected_cost, "contingencies": stats.contingencies,
-         "depth": stats.depth, **{"comparison": comparison.summary()}}
+        {
+            "expected_cost": best.expected_cost,
+            "contingencies": stats.contingencies,
+            "depth": stats.depth,
+            **{"comparison": comparison.summary()},
+        }
     )
 
 
@@ -250,6 +275,5 @@ def main() -> None:
     try:
         app()
     except VoyageurError as exc:
-        err.print(f"[red]error:[/] {escape(str(exc))}", highlight=False)
+        err.print(f"[red]error:[/] {escape(str(exc))}", highlight=False, soft_wrap=True)
         sys.exit(2)
-

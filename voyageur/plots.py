@@ -9,13 +9,13 @@ import matplotlib
 
 matplotlib.use("Agg")
 
-import matplotlib.pyplot as plt  # noqa: E402
-import networkx as nx  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import networkx as nx
+import numpy as np
 
-from shared.planning.bench import BenchRecord  # noqa: E402
-from shared.planning.instance import Instance, NodeId  # noqa: E402
-from shared.planning.policy import Decision, Policy  # noqa: E402
+from shared.planning.bench import BenchRecord
+from shared.planning.instance import Instance, NodeId
+from shared.planning.policy import Decision, Policy
 
 __all__ = ["plot_bench", "plot_comparison", "plot_policy"]
 
@@ -61,8 +61,13 @@ def plot_policy(instance: Instance, policy: Policy, out: Path, *, title: str = "
         (x0, y0), (x1, y1) = xy[e.u], xy[e.v]
         if e.stochastic:
             ax.plot([x0, x1], [y0, y1], ls="--", lw=2.2, color=cmap(e.p_block), zorder=2)
-            ax.annotate(f"{e.p_block:.2f}", ((x0 + x1) / 2, (y0 + y1) / 2), fontsize=7,
-                        color=cmap(e.p_block), ha="center")
+            ax.annotate(
+                f"{e.p_block:.2f}",
+                ((x0 + x1) / 2, (y0 + y1) / 2),
+                fontsize=7,
+                color=cmap(e.p_block),
+                ha="center",
+            )
         else:
             ax.plot([x0, x1], [y0, y1], lw=0.6, color="0.82", zorder=1)
     routes = _routes(instance, policy)
@@ -70,14 +75,28 @@ def plot_policy(instance: Instance, policy: Policy, out: Path, *, title: str = "
     for i, (route, prob) in enumerate(sorted(routes, key=lambda r: -r[1])):
         pts = np.array([xy[n] for n in route])
         offset = (i - len(routes) / 2) * 0.002 * float(np.ptp(pts[:, 0]) + 1)
-        ax.plot(pts[:, 0] + offset, pts[:, 1] + offset, lw=1 + 5 * prob, alpha=0.75,
-                color=colours(i % 10), zorder=3, label=f"branch {i + 1}: p = {prob:.3f}")
+        ax.plot(
+            pts[:, 0] + offset,
+            pts[:, 1] + offset,
+            lw=1 + 5 * prob,
+            alpha=0.75,
+            color=colours(i % 10),
+            zorder=3,
+            label=f"branch {i + 1}: p = {prob:.3f}",
+        )
     tx = [xy[t] for t in instance.targets]
-    ax.scatter([p[0] for p in tx], [p[1] for p in tx], marker="^", s=90, color="tab:blue",
-               edgecolor="k", zorder=4, label="target")
+    ax.scatter(
+        [p[0] for p in tx],
+        [p[1] for p in tx],
+        marker="^",
+        s=90,
+        color="tab:blue",
+        edgecolor="k",
+        zorder=4,
+        label="target",
+    )
     sx, sy = xy[instance.start]
-    ax.scatter([sx], [sy], marker="*", s=260, color="gold", edgecolor="k", zorder=5,
-               label="start")
+    ax.scatter([sx], [sy], marker="*", s=260, color="gold", edgecolor="k", zorder=5, label="start")
     for node_id, (x, y) in xy.items():
         ax.annotate(str(node_id), (x, y), fontsize=7, xytext=(3, 3), textcoords="offset points")
     ax.set_aspect("equal", adjustable="datalim")

@@ -53,7 +53,7 @@ class _Node:
 class _Edge:
     """One macro-action out of an OR node, with its cost terms and successor nodes."""
 
-    __slots__ = ("action", "c_blocked", "c_open", "kind", "open", "p", "travel", "closed")
+    __slots__ = ("action", "c_blocked", "c_open", "closed", "kind", "open", "p", "travel")
 
     def __init__(self, action: Action) -> None:
         self.action = action
@@ -71,8 +71,10 @@ class _Edge:
             return self.travel + self.open.f
         if self.kind == 1:
             assert self.open is not None and self.closed is not None
-            return self.travel + (1 - self.p) * (self.c_open + self.open.f) + self.p * (
-                self.c_blocked + self.closed.f
+            return (
+                self.travel
+                + (1 - self.p) * (self.c_open + self.open.f)
+                + self.p * (self.c_blocked + self.closed.f)
             )
         return self.travel
 
@@ -228,4 +230,3 @@ class AOStar:
             return fallback(state)
 
         return rule
-

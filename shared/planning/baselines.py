@@ -109,7 +109,9 @@ BASELINES: dict[str, Callable[[Problem, State], Rule]] = {
 """Baseline name -> rule factory, in the order reports list them."""
 
 
-def privileged_expected_cost(problem: Problem, state: State, *, chunk_entries: int = 1 << 22) -> float:
+def privileged_expected_cost(
+    problem: Problem, state: State, *, chunk_entries: int = 1 << 22
+) -> float:
     """Expected cost of a robot that knows every ambiguous edge's state before it moves."""
     ambiguous = np.array(
         list(bits(problem.all_edges & ~(state.open | state.blocked))), dtype=np.int64
@@ -130,12 +132,16 @@ def privileged_expected_cost(problem: Problem, state: State, *, chunk_entries: i
     for lo in range(0, len(worlds), chunk):
         w = worlds[lo : lo + chunk]
         active = ((w[:, None] >> np.arange(len(ambiguous))) & 1).astype(bool)
-        metric = insert_edges(np.broadcast_to(known, (len(w), problem.P, problem.P)), ends, costs, active)
+        metric = insert_edges(
+            np.broadcast_to(known, (len(w), problem.P, problem.P)), ends, costs, active
+        )
         reach = np.isfinite(metric[:, start_pos, problem.target_pos])
         need = (reach * (1 << np.arange(problem.T, dtype=np.int64))).sum(axis=1) & ~state.visited
         sub = metric[:, stops][:, :, stops]
         table = held_karp_table(
-            sub, np.array([local[int(t)] for t in problem.target_pos], dtype=np.int64), local[start_pos]
+            sub,
+            np.array([local[int(t)] for t in problem.target_pos], dtype=np.int64),
+            local[start_pos],
         )
         tours = table[np.arange(len(w)), need, local[state.pos]]
         total += float(probs[lo : lo + chunk] @ tours)

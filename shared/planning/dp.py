@@ -65,7 +65,10 @@ class ExhaustiveDP:
         )
         ambiguous = [i for i in range(self.k) if not (open_mask | blocked_mask) >> i & 1]
         children = {
-            i: (self.layer(open_mask | 1 << i, blocked_mask), self.layer(open_mask, blocked_mask | 1 << i))
+            i: (
+                self.layer(open_mask | 1 << i, blocked_mask),
+                self.layer(open_mask, blocked_mask | 1 << i),
+            )
             for i in ambiguous
         }
         n_sets = 1 << self.T
@@ -95,7 +98,6 @@ class ExhaustiveDP:
             values[group] = np.min(known[None, :, :] + exits[:, None, :], axis=2)
         self.layers[key] = values
         return values
-
 
     def value(
         self,

@@ -76,7 +76,9 @@ def compare(instance: Instance, *, time_limit_s: float | None = None) -> Compari
         began = time.perf_counter()
         tree, cost = TreeBuilder(problem, factory(problem, root)).build(root)
         results[name] = MethodResult(
-            cost, cost - privileged, time.perf_counter() - began,
+            cost,
+            cost - privileged,
+            time.perf_counter() - began,
             {"expected_cost": cost, "root": tree},
         )
     return Comparison(privileged, results, solved.status)

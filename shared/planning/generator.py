@@ -42,7 +42,7 @@ class SuiteSpec:
 def generate_instance(seed: int, n_targets: int, n_stochastic: int) -> Instance:
     """One lake instance with exactly `n_targets` targets and `n_stochastic` stochastic edges."""
     rng = np.random.default_rng(seed)
-    n_bodies = int(min(1 + n_stochastic // 3, 4, 1 + rng.integers(0, 3)))
+    n_bodies = min(1 + n_stochastic // 3, 4, 1 + int(rng.integers(0, 3)))
     centres = rng.uniform([1000, 1000], [9000, 7000], size=(n_bodies, 2))
     radii = rng.uniform(900, 2200, size=n_bodies)
     xy: list[tuple[float, float]] = []
@@ -129,8 +129,14 @@ def generate_instance(seed: int, n_targets: int, n_stochastic: int) -> Instance:
         for j in range(i + 1, len(xy)):
             if (i, j) in stochastic:
                 spec = stochastic[(i, j)]
-                edges.append({"u": i, "v": j, "cost": round(spec["cost"], 1),
-                              "p_block": round(float(spec["p_block"]), 3)})
+                edges.append(
+                    {
+                        "u": i,
+                        "v": j,
+                        "cost": round(spec["cost"], 1),
+                        "p_block": round(float(spec["p_block"]), 3),
+                    }
+                )
             elif body[i] == body[j]:
                 cost = dist(i, j) * rng.uniform(1.05, 1.35) + detour.get(i, 0) + detour.get(j, 0)
                 edges.append({"u": i, "v": j, "cost": round(cost, 1)})

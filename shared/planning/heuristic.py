@@ -183,7 +183,9 @@ class ClairvoyantBound:
         for w in range(len(open_in)):
             hopeful = spread(home, [e for e in range(p.k) if open_in[w, e]])
             sure = spread(home, [e for e in range(p.k) if open_in[w, e] and conditioned[e]])
-            outside = [e for e in range(p.k) if ends[e][0] not in hopeful and ends[e][1] not in hopeful]
+            outside = [
+                e for e in range(p.k) if ends[e][0] not in hopeful and ends[e][1] not in hopeful
+            ]
             regions: list[set[int]] = []
             for c in range(n_comp):
                 if c not in hopeful and not any(c in r for r in regions):

@@ -80,7 +80,9 @@ class Instance(BaseModel):
         ids: set[NodeId] = set()
         for i, node in enumerate(self.nodes):
             if node.id in ids:
-                problems.append(f"nodes[{i}].id: {node.id!r} appears twice; node ids must be unique")
+                problems.append(
+                    f"nodes[{i}].id: {node.id!r} appears twice; node ids must be unique"
+                )
             ids.add(node.id)
         pairs: dict[frozenset[NodeId], int] = {}
         for i, edge in enumerate(self.edges):

@@ -183,11 +183,11 @@ class TreeBuilder:
                 cost += step
                 state = nxt
             elif isinstance(action, Finish):
-                step = finish_cost(p, state)
-                if step is None:
+                tour = finish_cost(p, state)
+                if tour is None:
                     raise RuntimeError("Finish chosen while a target needs an attempt")
                 path += finish_route(p, state)[1:]
-                return {"path": [p.ids[n] for n in path]}, cost + step
+                return {"path": [p.ids[n] for n in path]}, cost + tour
             else:
                 travel, prob, c_open, s_open, c_blocked, s_blocked = attempt_outcomes(
                     p, state, action

@@ -17,7 +17,7 @@ from typing import Any, Self
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from shared.errors import PolicyError
-from shared.planning.instance import Instance, NodeId, format_validation_error
+from shared.planning.instance import Edge, Instance, NodeId, format_validation_error
 
 __all__ = [
     "Branch",
@@ -117,7 +117,7 @@ class _Graph:
         self.edges = {frozenset((e.u, e.v)): e for e in instance.edges}
         self.targets = set(instance.targets)
 
-    def edge(self, a: NodeId, b: NodeId, where: str) -> Any:
+    def edge(self, a: NodeId, b: NodeId, where: str) -> Edge:
         found = self.edges.get(frozenset((a, b)))
         if found is None:
             raise PolicyError(f"{where}: no edge between {a!r} and {b!r} in the instance")
@@ -140,10 +140,18 @@ def branches(instance: Instance, policy: Policy) -> list[Branch]:
         u, v = node.attempt
         edge = graph.edge(u, v, "attempt")
         assert node.if_traversable is not None and node.if_blocked is not None
-        visit(node.if_traversable, prob * (1 - edge.p_block), cost + edge.cost,
-              (*outcomes, (u, v, True)))
-        visit(node.if_blocked, prob * edge.p_block, cost + edge.attempt_cost_blocked,
-              (*outcomes, (u, v, False)))
+        visit(
+            node.if_traversable,
+            prob * (1 - edge.p_block),
+            cost + edge.cost,
+            (*outcomes, (u, v, True)),
+        )
+        visit(
+            node.if_blocked,
+            prob * edge.p_block,
+            cost + edge.attempt_cost_blocked,
+            (*outcomes, (u, v, False)),
+        )
 
     visit(policy.root, 1.0, 0.0, ())
     return found
@@ -256,9 +264,7 @@ class WorldOutcome:
     cost: float
 
 
-def world_outcomes(
-    instance: Instance, policy: Policy, **walk_args: Any
-) -> Iterator[WorldOutcome]:
+def world_outcomes(instance: Instance, policy: Policy, **walk_args: Any) -> Iterator[WorldOutcome]:
     """Walk the policy in each of the 2**k worlds (edges already known keep their state)."""
     known: Mapping[frozenset[NodeId], bool] = walk_args.get("known") or {}
     stochastic = [e for e in instance.edges if e.stochastic]
@@ -271,8 +277,9 @@ def world_outcomes(
             prob *= (1 - edge.p_block) if is_open else edge.p_block
             if is_open:
                 open_edges.add(frozenset((edge.u, edge.v)))
-        yield WorldOutcome(frozenset(open_edges), prob,
-                           walk(instance, policy, open_edges, **walk_args))
+        yield WorldOutcome(
+            frozenset(open_edges), prob, walk(instance, policy, open_edges, **walk_args)
+        )
 
 
 def dumps(policy: dict[str, Any]) -> str:

@@ -10,13 +10,13 @@ from enum import StrEnum
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from shared.errors import InstanceError, StartStateError
 from shared.planning.aostar import AOStar, SearchStats
 from shared.planning.baselines import tsp_rule
 from shared.planning.heuristic import DEFAULT_TABLE_BUDGET, ClairvoyantBound
-from shared.planning.instance import Instance, NodeId
+from shared.planning.instance import Instance, NodeId, format_validation_error
 from shared.planning.model import State, TreeBuilder
 from shared.planning.policy import Policy, PolicyStatistics, policy_statistics
 from shared.planning.problem import BlockingModel, Problem
@@ -163,8 +163,13 @@ def solve(
         root = _root_state(problem, start)
     except (InstanceError, StartStateError) as exc:
         return SolveResult(SolveStatus.INVALID_INPUT, str(exc), seconds=time.perf_counter() - began)
-    except ValueError as exc:  # pydantic errors of the parameters or start state
-        return SolveResult(SolveStatus.INVALID_INPUT, str(exc), seconds=time.perf_counter() - began)
+    except ValidationError as exc:  # the parameters or the start state
+        what = "start state" if "StartState" in exc.title else "solver parameters"
+        return SolveResult(
+            SolveStatus.INVALID_INPUT,
+            format_validation_error(exc, what),
+            seconds=time.perf_counter() - began,
+        )
 
     dropped = list(problem.dropped_targets)
     home = problem.pos_of[problem.start]

@@ -15,8 +15,11 @@ from shared.planning.solve import SolveStatus, solve
 def doc(**changes):
     base = {
         "nodes": [{"id": 0}, {"id": 1}, {"id": 2}],
-        "edges": [{"u": 0, "v": 1, "cost": 1.0, "p_block": 0.5},
-                  {"u": 0, "v": 2, "cost": 5.0}, {"u": 2, "v": 1, "cost": 5.0}],
+        "edges": [
+            {"u": 0, "v": 1, "cost": 1.0, "p_block": 0.5},
+            {"u": 0, "v": 2, "cost": 5.0},
+            {"u": 2, "v": 1, "cost": 5.0},
+        ],
         "start": 0,
         "targets": [1],
     }
@@ -28,8 +31,10 @@ def doc(**changes):
     ("changes", "expected"),
     [
         ({"edges": [{"u": 0, "v": 9, "cost": 1}]}, "edges[0].v: node 9 is not in nodes"),
-        ({"edges": [{"u": 0, "v": 1, "cost": 1}, {"u": 1, "v": 0, "cost": 2}]},
-         "edges[1]: duplicate edge between 1 and 0"),
+        (
+            {"edges": [{"u": 0, "v": 1, "cost": 1}, {"u": 1, "v": 0, "cost": 2}]},
+            "edges[1]: duplicate edge between 1 and 0",
+        ),
         ({"edges": [{"u": 1, "v": 1, "cost": 1}]}, "edges[0]: self-loop on node 1"),
         ({"edges": [{"u": 0, "v": 1, "cost": -1}]}, "edges[0].cost"),
         ({"edges": [{"u": 0, "v": 1, "cost": 1, "p_block": 1.0}]}, "edges[0].p_block"),
@@ -38,8 +43,10 @@ def doc(**changes):
         ({"targets": [0]}, "targets[0]: 0 is the start"),
         ({"targets": [1, 1]}, "targets[1]: 1 is listed twice"),
         ({"nodes": [{"id": 0}, {"id": 0}, {"id": 1}, {"id": 2}]}, "nodes[1].id: 0 appears twice"),
-        ({"edges": [{"u": 0, "v": 1, "cost": 1, "blocked_cost": 3}]},
-         "edges[0].blocked_cost: only a stochastic edge"),
+        (
+            {"edges": [{"u": 0, "v": 1, "cost": 1, "blocked_cost": 3}]},
+            "edges[0].blocked_cost: only a stochastic edge",
+        ),
         ({"start": None}, "start"),
     ],
 )
@@ -67,9 +74,12 @@ def test_unreachable_target_is_reported_and_dropped():
 
 def test_too_many_stochastic_edges_states_the_limit():
     k = MAX_STOCHASTIC_EDGES + 1
-    d = {"nodes": [{"id": i} for i in range(k + 1)],
-         "edges": [{"u": i, "v": i + 1, "cost": 1, "p_block": 0.5} for i in range(k)],
-         "start": 0, "targets": [k]}
+    d = {
+        "nodes": [{"id": i} for i in range(k + 1)],
+        "edges": [{"u": i, "v": i + 1, "cost": 1, "p_block": 0.5} for i in range(k)],
+        "start": 0,
+        "targets": [k],
+    }
     with pytest.raises(LimitError, match=f"more than the solver's limit of {MAX_STOCHASTIC_EDGES}"):
         Problem(Instance.parse(d))
     result = solve(d)
@@ -78,9 +88,13 @@ def test_too_many_stochastic_edges_states_the_limit():
 
 
 def test_string_ids_round_trip():
-    d = {"nodes": [{"id": "dock"}, {"id": "bay", "x": 1.0, "y": 2.0}], "start": "dock",
-         "edges": [{"u": "dock", "v": "bay", "cost": 3, "p_block": 0.2}], "targets": ["bay"],
-         "name": "kept"}
+    d = {
+        "nodes": [{"id": "dock"}, {"id": "bay", "x": 1.0, "y": 2.0}],
+        "start": "dock",
+        "edges": [{"u": "dock", "v": "bay", "cost": 3, "p_block": 0.2}],
+        "targets": ["bay"],
+        "name": "kept",
+    }
     inst = Instance.parse(d)
     again = Instance.parse(inst.to_json())
     assert again == inst

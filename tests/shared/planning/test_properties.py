@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -17,8 +19,7 @@ from shared.planning.problem import Problem, bits
 from shared.planning.solve import SolveStatus, solve
 from tests.fixtures.instances import small_instances
 
-PROPERTY = settings(max_examples=120, deadline=None,
-                    suppress_health_check=[HealthCheck.too_slow])
+PROPERTY = settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
 def walked_cost(instance: Instance, tree: dict) -> float:
@@ -35,7 +36,8 @@ def test_solver_is_optimal_and_its_cost_is_what_the_walk_costs(instance):
     assert result.expected_cost == pytest.approx(optimum, rel=1e-9, abs=1e-9)
     assert result.policy is not None
     assert walked_cost(instance, result.policy["root"]) == pytest.approx(
-        result.expected_cost, rel=1e-9, abs=1e-9)
+        result.expected_cost, rel=1e-9, abs=1e-9
+    )
 
 
 def _as_start(problem: Problem, state: State) -> dict:
@@ -98,22 +100,32 @@ def test_replanning_mid_mission_agrees_with_the_subtree(instance, rng):
         u, v = node.attempt
         opened = rng.random() < 0.5
         states.append({"u": u, "v": v, "state": "traversable" if opened else "blocked"})
-        node = node.if_traversable if opened else node.if_blocked
-        assert node is not None
+        nxt = node.if_traversable if opened else node.if_blocked
+        assert nxt is not None
+        node = nxt
         if opened:
             visited |= targets & {v}
     subtree_cost = _expected(node, p_block)
-    replanned = solve(instance, start_state={
-        "current": node.path[0], "visited": sorted(visited, key=str), "edge_states": states})
+    replanned = solve(
+        instance,
+        start_state={
+            "current": node.path[0],
+            "visited": sorted(visited, key=str),
+            "edge_states": states,
+        },
+    )
     assert replanned.status is SolveStatus.EXACT
     assert replanned.expected_cost == pytest.approx(subtree_cost, rel=1e-9, abs=1e-9)
 
 
 def _expected(node: Decision, edges: dict) -> float:
-    cost = sum(edges[frozenset(pair)].cost for pair in zip(node.path, node.path[1:]))
+    cost = sum(edges[frozenset(pair)].cost for pair in itertools.pairwise(node.path))
     if node.attempt is None:
         return cost
     e = edges[frozenset(node.attempt)]
     assert node.if_traversable is not None and node.if_blocked is not None
-    return cost + (1 - e.p_block) * (e.cost + _expected(node.if_traversable, edges)) + (
-        e.p_block * (e.attempt_cost_blocked + _expected(node.if_blocked, edges)))
+    return (
+        cost
+        + (1 - e.p_block) * (e.cost + _expected(node.if_traversable, edges))
+        + (e.p_block * (e.attempt_cost_blocked + _expected(node.if_blocked, edges)))
+    )

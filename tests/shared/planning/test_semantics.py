@@ -4,18 +4,22 @@ from __future__ import annotations
 
 import pytest
 
+from shared.errors import PolicyError
 from shared.planning.instance import Instance
-from shared.planning.policy import Policy, PolicyError, policy_statistics, walk
+from shared.planning.policy import Policy, policy_statistics, walk
 from shared.planning.solve import SolveStatus, solve
 
 
 def toy(**edge_changes):
     shortcut = {"u": 0, "v": 1, "cost": 1.0, "p_block": 0.5, **edge_changes}
-    return Instance.parse({
-        "nodes": [{"id": 0}, {"id": 1}, {"id": 2}],
-        "edges": [shortcut, {"u": 0, "v": 2, "cost": 5.0}, {"u": 2, "v": 1, "cost": 5.0}],
-        "start": 0, "targets": [1],
-    })
+    return Instance.parse(
+        {
+            "nodes": [{"id": 0}, {"id": 1}, {"id": 2}],
+            "edges": [shortcut, {"u": 0, "v": 2, "cost": 5.0}, {"u": 2, "v": 1, "cost": 5.0}],
+            "start": 0,
+            "targets": [1],
+        }
+    )
 
 
 def test_format_example_policy():
@@ -23,8 +27,12 @@ def test_format_example_policy():
     result = solve(toy())
     assert result.policy == {
         "expected_cost": 11.5,
-        "root": {"path": [0], "attempt": [0, 1], "if_traversable": {"path": [1, 0]},
-                 "if_blocked": {"path": [0, 2, 1, 2, 0]}},
+        "root": {
+            "path": [0],
+            "attempt": [0, 1],
+            "if_traversable": {"path": [1, 0]},
+            "if_blocked": {"path": [0, 2, 1, 2, 0]},
+        },
     }
 
 
@@ -46,22 +54,28 @@ def test_known_traversable_edge_is_used_without_attempt_and_return_may_use_it():
 
 
 def test_passing_through_a_target_visits_it():
-    inst = Instance.parse({
-        "nodes": [{"id": i} for i in range(3)],
-        "edges": [{"u": 0, "v": 1, "cost": 1}, {"u": 1, "v": 2, "cost": 1}],
-        "start": 0, "targets": [1, 2],
-    })
+    inst = Instance.parse(
+        {
+            "nodes": [{"id": i} for i in range(3)],
+            "edges": [{"u": 0, "v": 1, "cost": 1}, {"u": 1, "v": 2, "cost": 1}],
+            "start": 0,
+            "targets": [1, 2],
+        }
+    )
     result = solve(inst)
     assert result.expected_cost == pytest.approx(4.0)
     assert result.policy is not None and result.policy["root"]["path"] == [0, 1, 2, 1, 0]
 
 
 def test_target_behind_a_blocked_edge_is_skipped_after_the_attempt():
-    inst = Instance.parse({
-        "nodes": [{"id": i} for i in range(3)],
-        "edges": [{"u": 0, "v": 1, "cost": 3}, {"u": 1, "v": 2, "cost": 2, "p_block": 0.25}],
-        "start": 0, "targets": [2],
-    })
+    inst = Instance.parse(
+        {
+            "nodes": [{"id": i} for i in range(3)],
+            "edges": [{"u": 0, "v": 1, "cost": 3}, {"u": 1, "v": 2, "cost": 2, "p_block": 0.25}],
+            "start": 0,
+            "targets": [2],
+        }
+    )
     result = solve(inst)
     # Always go to 1 and try; open: 2 + 2 back; blocked: 2 paid, then home.
     assert result.expected_cost == pytest.approx(3 + 0.75 * 4 + 0.25 * 2 + 3)
@@ -73,8 +87,14 @@ def test_target_behind_a_blocked_edge_is_skipped_after_the_attempt():
 
 
 def test_no_targets_means_stay_home():
-    inst = Instance.parse({"nodes": [{"id": 0}, {"id": 1}], "start": 0, "targets": [],
-                           "edges": [{"u": 0, "v": 1, "cost": 2, "p_block": 0.5}]})
+    inst = Instance.parse(
+        {
+            "nodes": [{"id": 0}, {"id": 1}],
+            "start": 0,
+            "targets": [],
+            "edges": [{"u": 0, "v": 1, "cost": 2, "p_block": 0.5}],
+        }
+    )
     result = solve(inst)
     assert result.status is SolveStatus.EXACT
     assert result.expected_cost == 0.0
@@ -98,9 +118,17 @@ def test_policy_shape_is_validated():
     with pytest.raises(PolicyError, match="needs if_traversable and if_blocked"):
         Policy.parse({"expected_cost": 1, "root": {"path": [0], "attempt": [0, 1]}})
     with pytest.raises(PolicyError, match="the path ends at 2"):
-        Policy.parse({"expected_cost": 1, "root": {
-            "path": [0, 2], "attempt": [0, 1], "if_traversable": {"path": [1]},
-            "if_blocked": {"path": [0]}}})
+        Policy.parse(
+            {
+                "expected_cost": 1,
+                "root": {
+                    "path": [0, 2],
+                    "attempt": [0, 1],
+                    "if_traversable": {"path": [1]},
+                    "if_blocked": {"path": [0]},
+                },
+            }
+        )
 
 
 def test_statistics_of_the_example():
@@ -114,25 +142,39 @@ def test_statistics_of_the_example():
 
 def test_replan_from_mid_mission_state():
     # The robot found the shortcut blocked and stands at 0: go round, 20.
-    result = solve(toy(), start_state={
-        "current": 0, "edge_states": [{"u": 0, "v": 1, "state": "blocked"}]})
+    result = solve(
+        toy(), start_state={"current": 0, "edge_states": [{"u": 0, "v": 1, "state": "blocked"}]}
+    )
     assert result.expected_cost == pytest.approx(20.0)
     # It crossed and sampled 1: come back over the now-known edge, 1.
-    result = solve(toy(), start_state={
-        "current": 1, "visited": [1], "edge_states": [{"u": 1, "v": 0, "state": "traversable"}]})
+    result = solve(
+        toy(),
+        start_state={
+            "current": 1,
+            "visited": [1],
+            "edge_states": [{"u": 1, "v": 0, "state": "traversable"}],
+        },
+    )
     assert result.expected_cost == pytest.approx(1.0)
     assert result.policy is not None and result.policy["root"]["path"] == [1, 0]
 
 
 def test_bad_start_states():
     assert solve(toy(), start_state={"current": 9}).status is SolveStatus.INVALID_INPUT
-    bad_edge = solve(toy(), start_state={"current": 0, "edge_states": [
-        {"u": 0, "v": 2, "state": "blocked"}]})
+    bad_edge = solve(
+        toy(), start_state={"current": 0, "edge_states": [{"u": 0, "v": 2, "state": "blocked"}]}
+    )
     assert bad_edge.status is SolveStatus.INVALID_INPUT
     assert "not a stochastic edge" in bad_edge.message
     # At 1 with the shortcut unknown and no way home: infeasible, not a crash.
-    island = Instance.parse({"nodes": [{"id": 0}, {"id": 1}], "start": 0, "targets": [1],
-                             "edges": [{"u": 0, "v": 1, "cost": 1, "p_block": 0.5}]})
+    island = Instance.parse(
+        {
+            "nodes": [{"id": 0}, {"id": 1}],
+            "start": 0,
+            "targets": [1],
+            "edges": [{"u": 0, "v": 1, "cost": 1, "p_block": 0.5}],
+        }
+    )
     stuck = solve(island, start_state={"current": 1, "visited": [1]})
     assert stuck.status is SolveStatus.INFEASIBLE
     assert "no known way back" in stuck.message

@@ -1,0 +1,1 @@
+"""The boat's runtime: policy executor, perception, mapping, local planning and control."""

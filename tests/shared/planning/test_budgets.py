@@ -1,0 +1,56 @@
+"""Running out of budget is a status with the best policy so far and its bound, never a hang."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+from shared.planning.dp import exhaustive_expected_cost
+from shared.planning.generator import generate_instance
+from shared.planning.policy import Policy, world_outcomes
+from shared.planning.solve import SolverParameters, SolveStatus, solve
+
+# Needs a few hundred expansions to prove optimality; DP still handles it.
+MEDIUM = generate_instance(202313225, 3, 5)
+
+
+def test_expansion_budget_gives_a_valid_policy_bracketing_the_optimum():
+    optimum = exhaustive_expected_cost(MEDIUM)
+    result = solve(MEDIUM, parameters={"max_expansions": 3})
+    assert result.status is SolveStatus.APPROXIMATE
+    assert result.expected_cost is not None and result.lower_bound is not None
+    assert result.lower_bound <= optimum + 1e-6 <= result.expected_cost + 2e-6
+    assert result.gap is not None and 0 <= result.gap < 1
+    assert "budget" in result.message
+    policy = Policy.model_validate(result.policy)
+    walked = sum(o.probability * o.cost for o in world_outcomes(MEDIUM, policy))
+    assert walked == pytest.approx(result.expected_cost, rel=1e-9)
+
+
+def test_time_limit_is_respected_on_a_hard_instance():
+    hard = generate_instance(4, 8, 14)
+    began = time.perf_counter()
+    result = solve(hard, time_limit_s=0.5)
+    elapsed = time.perf_counter() - began
+    assert result.status is SolveStatus.APPROXIMATE
+    assert result.lower_bound is not None and result.expected_cost is not None
+    assert result.lower_bound <= result.expected_cost
+    # The budget covers the search; building and checking the policy adds a little.
+    assert elapsed < 0.5 + 5.0
+
+
+def test_parameters_are_declared_and_checked():
+    assert SolverParameters.model_validate({"time_limit_s": 2}).time_limit_s == 2
+    bad = solve(MEDIUM, parameters={"time_limit_s": -1})
+    assert bad.status is SolveStatus.INVALID_INPUT
+    assert "time_limit_s" in bad.message
+    unknown = solve(MEDIUM, parameters={"speed": "max"})
+    assert unknown.status is SolveStatus.INVALID_INPUT
+    assert "speed" in unknown.message
+
+
+def test_enough_budget_is_exact():
+    result = solve(MEDIUM, parameters={"max_expansions": 100_000})
+    assert result.status is SolveStatus.EXACT
+    assert result.expected_cost == pytest.approx(exhaustive_expected_cost(MEDIUM), rel=1e-9)

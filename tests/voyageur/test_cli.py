@@ -1,0 +1,118 @@
+"""The command line as other tools use it: JSON on stdout, clear errors, exit codes."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tests.fixtures.instances import CASES_DIR
+
+CASE = CASES_DIR / "sparse_2.json"
+
+
+def voyageur(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
+    env = {**os.environ, "COLUMNS": "120"}
+    return subprocess.run(
+        [sys.executable, "-m", "voyageur", *args],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=cwd,
+        env=env,
+        check=False,
+    )
+
+
+def test_plan_solve_prints_only_json_and_writes_the_policy(tmp_path):
+    out = tmp_path / "policy.json"
+    run = voyageur("plan", "solve", str(CASE), "--out", str(out), "--time-limit", "60")
+    assert run.returncode == 0, run.stderr
+    summary = json.loads(run.stdout)
+    for key in ("status", "expected_cost", "lower_bound", "contingencies", "depth", "seconds"):
+        assert key in summary
+    assert summary["status"] == "exact"
+    reference = json.loads(CASE.read_text())["reference"]["optimal_expected_cost"]
+    assert summary["expected_cost"] == pytest.approx(reference, rel=1e-6)
+    policy = json.loads(out.read_text())
+    assert policy["expected_cost"] == pytest.approx(reference, rel=1e-6)
+    assert "root" in policy and "statistics" in policy
+    check = voyageur("plan", "check", str(CASE), str(out))
+    assert check.returncode == 0, check.stderr
+    checked = json.loads(check.stdout)
+    assert checked["valid"] and checked["expected_cost"] == pytest.approx(reference, rel=1e-6)
+
+
+def test_plan_compare_reports_every_method():
+    run = voyageur("plan", "compare", str(CASE))
+    assert run.returncode == 0, run.stderr
+    result = json.loads(run.stdout)
+    reference = json.loads(CASE.read_text())["reference"]
+    assert result["privileged"]["expected_cost"] == pytest.approx(
+        reference["privileged_expected_cost"], rel=1e-6
+    )
+    for method in ("pcctp", "greedy", "tsp", "cr"):
+        assert result[method]["expected_regret"] >= -1e-6
+        assert result[method]["expected_cost"] >= result["pcctp"]["expected_cost"] - 1e-6
+
+
+def test_bad_instance_is_one_clear_line_and_exit_2(tmp_path):
+    bad = tmp_path / "bad.json"
+    bad.write_text(
+        json.dumps(
+            {
+                "nodes": [{"id": 0}],
+                "edges": [{"u": 0, "v": 3, "cost": 1}],
+                "start": 0,
+                "targets": [],
+            }
+        )
+    )
+    run = voyageur("plan", "solve", str(bad))
+    assert run.returncode == 2
+    assert run.stdout == ""
+    assert "edges[0].v: node 3 is not in nodes" in run.stderr
+    assert "Traceback" not in run.stderr
+    missing = voyageur("plan", "solve", str(tmp_path / "nope.json"))
+    assert missing.returncode == 2 and "no such instance file" in missing.stderr
+
+
+def test_demo_writes_policy_and_map(tmp_path):
+    run = voyageur("demo", "--out-dir", str(tmp_path))
+    assert run.returncode == 0, run.stderr
+    result = json.loads(run.stdout)
+    assert result["expected_cost"] > 0 and result["contingencies"] >= 1
+    assert (tmp_path / "policy.json").exists()
+    assert (tmp_path / "policy.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_bench_runs_a_small_suite(tmp_path):
+    run = voyageur(
+        "plan",
+        "bench",
+        "--per-cell",
+        "1",
+        "--max-edges",
+        "3",
+        "--max-targets",
+        "3",
+        "--out-dir",
+        str(tmp_path),
+    )
+    assert run.returncode == 0, run.stderr
+    summary = json.loads(run.stdout)
+    assert summary["instances"] == 3 * 2
+    assert summary["dp_checked"] == summary["dp_agree"] == 6
+    assert (tmp_path / "solve_times.png").exists()
+    assert (tmp_path / "records.json").exists()
+
+
+def test_help_reads_well():
+    run = voyageur("plan", "--help")
+    assert run.returncode == 0
+    for command in ("solve", "compare", "bench", "check", "example"):
+        assert command in run.stdout
