@@ -90,12 +90,13 @@ class _Edge:
 
 @dataclass
 class SearchStats:
-    """What the search did: states created, states expanded, seconds spent."""
+    """What the search did: states created and expanded, seconds, how strong its bound was."""
 
     nodes: int = 0
     expanded: int = 0
     seconds: float = 0.0
-    heuristic_seconds: float = 0.0
+    restarts: int = 0
+    conditioned_edges: int = 0
 
 
 class AOStar:
@@ -165,28 +166,64 @@ class AOStar:
     def _expand(self, node: _Node) -> None:
         p = self.problem
         state = node.state
+        edges: list[tuple[_Edge, State | None, State | None]] = []
         for action in legal_actions(p, state):
             edge = _Edge(action)
+            s_open = s_blocked = None
             if isinstance(action, Goto):
-                edge.travel, child = goto_outcome(p, state, action)
-                edge.open = self._node(child)
-                edge.open.parents.append(node)
+                edge.travel, s_open = goto_outcome(p, state, action)
             elif isinstance(action, Attempt):
                 travel, prob, c_open, s_open, c_blocked, s_blocked = attempt_outcomes(
                     p, state, action
                 )
                 edge.travel, edge.p, edge.c_open, edge.c_blocked = travel, prob, c_open, c_blocked
-                edge.open = self._node(s_open)
-                edge.closed = self._node(s_blocked)
-                edge.open.parents.append(node)
-                edge.closed.parents.append(node)
             else:
                 cost = finish_cost(p, state)
                 assert cost is not None
                 edge.travel = cost
+            edges.append((edge, s_open, s_blocked))
+        self._create_children(state, [s for _, a, b in edges for s in (a, b) if s is not None])
+        for edge, s_open, s_blocked in edges:
+            if s_open is not None:
+                edge.open = self.nodes[s_open]
+                edge.open.parents.append(node)
+            if s_blocked is not None:
+                edge.closed = self.nodes[s_blocked]
+                edge.closed.parents.append(node)
             node.actions.append(edge)
         node.expanded = True
         self.stats.expanded += 1
+
+    def _create_children(self, parent: State, states: list[State]) -> None:
+        """Create the nodes not seen yet, with their heuristic values in one evaluation."""
+        fresh: list[State] = []
+        required: list[int] = []
+        for state in dict.fromkeys(states):
+            if state in self.nodes:
+                continue
+            need = self.problem.required(state.visited, state.blocked)
+            if not need and state.pos == self._home:  # the mission is over
+                node = _Node(state, 0.0)
+                node.solved = node.expanded = True
+                self.nodes[state] = node
+                self.stats.nodes += 1
+            else:
+                fresh.append(state)
+                required.append(need)
+        if not fresh:
+            return
+        values = self.bound.family(
+            parent.open,
+            parent.blocked,
+            [s.pos for s in fresh],
+            [s.visited for s in fresh],
+            [s.open for s in fresh],
+            [s.blocked for s in fresh],
+            required,
+        )
+        for state, h in zip(fresh, values, strict=True):
+            self.nodes[state] = _Node(state, float(h))
+            self.stats.nodes += 1
 
     def _update(self, node: _Node) -> bool:
         """Back up a node's value from its actions; True when its value or status changed."""

@@ -39,6 +39,8 @@ from shared.planning.tsp import held_karp_table, masks_by_popcount
 
 __all__ = ["DEFAULT_TABLE_BUDGET", "ClairvoyantBound", "insert_edges"]
 
+STACK_BUDGET = 1 << 21
+"""Entries per table up to which all positions' columns are kept stacked."""
 DEFAULT_TABLE_BUDGET = 1 << 24
 """Work units (world x mask x stop x target) spent building the tables: about 0.1 s."""
 
@@ -92,9 +94,8 @@ class ClairvoyantBound:
         n_stops = p.T + 1
         per_world = (1 << p.T) * n_stops * max(1, p.T)
         room = max(0, int(math.log2(max(1, table_budget // per_world))))
-        # Condition on the edges whose outcome is least predictable.
-        by_entropy = sorted(range(p.k), key=lambda e: -min(p.stochastic[e].p_block, 0.5))
-        self.conditioned = np.array(sorted(by_entropy[: min(p.k, room)]), dtype=np.int64)
+        ranked = sorted(range(p.k), key=lambda e: -self._impact()[e])
+        self.conditioned = np.array(sorted(ranked[: min(p.k, room)]), dtype=np.int64)
         j = len(self.conditioned)
         worlds = np.arange(1 << j, dtype=np.int64)
         # open_in[w, e]: edge e is open in the metric of partial world w (unconditioned: open).
@@ -143,8 +144,50 @@ class ClairvoyantBound:
         self._cond_mask = sum(1 << int(e) for e in self.conditioned)
         self._columns: dict[int, tuple[FloatArray, FloatArray]] = {}
         self._uses: dict[int, int] = {}
+        self._j_of_edge = {int(e): j for j, e in enumerate(self.conditioned)}
+        # (plain/tolled, stop, world, mask): each stop's column contiguous.
+        self._by_stop = np.ascontiguousarray(
+            np.stack([self.table, self.proof_table]).transpose(0, 3, 1, 2)
+        )
+        n_worlds, n_masks, _ = self.table.shape
+        # Small problems keep every position's column in one array, for one-gather lookups.
+        self._stacked = p.P * n_worlds * n_masks <= STACK_BUDGET
+        if self._stacked:
+            self._stack = np.empty((2, p.P, n_worlds, n_masks))
+            self._filled = np.zeros(p.P, dtype=bool)
         self._border_regions(open_in, conditioned)
         self._has_regions = bool(self.region_border.any())
+
+    def _impact(self) -> FloatArray:
+        """How much knowing each edge moves the clairvoyant tour: p (1 - p) |tour change|.
+
+        Each edge is flipped in two reference worlds, every edge open and every edge in its
+        likelier state (so that an edge whose alternatives are other stochastic edges still
+        shows); the edges that move the tour most are the ones worth conditioning on.
+        """
+        if hasattr(self, "_impacts"):
+            return self._impacts
+        p = self.problem
+        probs = np.array([e.p_block for e in p.stochastic])
+        likely = probs < 0.5
+        flip = np.eye(p.k, dtype=bool)
+        open_in = np.vstack([np.ones(p.k, bool), ~flip, likely, likely ^ flip])
+        costs = np.array([e.cost for e in p.stochastic], dtype=np.float64)
+        base = np.broadcast_to(p.det_pos_dist, (len(open_in), p.P, p.P))
+        metric = insert_edges(base, p.edge_pos, costs, open_in)
+        start_pos = p.pos_of[p.start]
+        reach = np.isfinite(metric[:, start_pos, p.target_pos])
+        masks = (reach * (1 << np.arange(p.T, dtype=np.int64))).sum(axis=1)
+        stops = np.array([start_pos, *p.target_pos], dtype=np.int64)
+        table = held_karp_table(metric[:, stops][:, :, stops], np.arange(1, p.T + 1), 0)
+        tours = table[np.arange(len(open_in)), masks, 0]
+        change = np.maximum(
+            np.abs(tours[1 : p.k + 1] - tours[0]), np.abs(tours[p.k + 2 :] - tours[p.k + 1])
+        )
+        entropy = probs * (1 - probs)
+        # Ties (edges that change nothing here) fall back to the least predictable first.
+        self._impacts: FloatArray = entropy * change + 1e-9 * entropy
+        return self._impacts
 
     def _border_regions(
         self, open_in: npt.NDArray[np.bool_], conditioned: npt.NDArray[np.bool_]
@@ -211,13 +254,23 @@ class ClairvoyantBound:
                 self._toll_sum[k, on] += cost
                 self._toll_max[k, on] = np.maximum(self._toll_max[k, on], cost)
 
-    def border_tolls(self, bundle: _Worlds, required: int, ambiguous: int) -> FloatArray:
-        """Blocked costs the robot must still pay beyond its most expensive one, per world."""
-        involved = (bundle.region_targets & required) != 0
-        border = np.bitwise_or.reduce(np.where(involved, bundle.region_border, 0), axis=1)
+    def border_tolls(
+        self,
+        region_targets: IntArray,
+        region_border: IntArray,
+        required: IntArray | int,
+        ambiguous: IntArray | int,
+    ) -> FloatArray:
+        """Blocked costs the robot must still pay beyond its most expensive one, per world.
+
+        `region_*` have a trailing region axis; `required` and `ambiguous` broadcast against
+        the rest.
+        """
+        involved = (region_targets & np.asarray(required)[..., None]) != 0
+        border = np.bitwise_or.reduce(np.where(involved, region_border, 0), axis=-1)
         border &= ambiguous
-        total = np.zeros(len(border))
-        biggest = np.zeros(len(border))
+        total = np.zeros(border.shape)
+        biggest = np.zeros(border.shape)
         for k in range(self._toll_sum.shape[0]):
             b = (border >> (8 * k)) & 0xFF
             total += self._toll_sum[k, b]
@@ -252,26 +305,27 @@ class ClairvoyantBound:
             return found
         stop = int(self.stop_of[pos])
         if stop >= 0:
-            found = (self.table[:, :, stop], self.proof_table[:, :, stop])
+            found = (self._by_stop[0, stop], self._by_stop[1, stop])
         else:
-            # First leg from a non-stop position to the first stop of the tour.
+            # First leg from a non-stop position to the first stop of the tour. Masks with
+            # bit i set pair with the mask minus bit i: in a (hi, 2, lo) view of the mask
+            # axis those are the [:, 1, :] and [:, 0, :] halves, so no gathers are needed.
             n_worlds, n_masks, _ = self.table.shape
-            masks = np.arange(n_masks)
             plain = np.full((n_worlds, n_masks), np.inf)
             tolled = np.full((n_worlds, n_masks), np.inf)
             plain[:, 0] = self.leg[:, pos, 0]
             tolled[:, 0] = self.via[:, pos, 0]
-            for i, bit in enumerate(self._target_bits):
-                has = masks[(masks & bit) != 0]
-                rest = has ^ bit
-                leg = self.leg[:, pos, i + 1, None]
-                via = self.via[:, pos, i + 1, None]
-                first = self.table[:, rest, i + 1]
-                plain[:, has] = np.minimum(plain[:, has], leg + first)
-                tolled[:, has] = np.minimum(
-                    tolled[:, has],
-                    np.minimum(leg + self.proof_table[:, rest, i + 1], via + first),
-                )
+            for i in range(len(self._target_bits)):
+                lo = 1 << i
+                shape = (n_worlds, n_masks // (2 * lo), 2, lo)
+                leg = self.leg[:, pos, i + 1, None, None]
+                via = self.via[:, pos, i + 1, None, None]
+                rest_plain = self._by_stop[0, i + 1].reshape(shape)[:, :, 0, :]
+                rest_tolled = self._by_stop[1, i + 1].reshape(shape)[:, :, 0, :]
+                p_view = plain.reshape(shape)[:, :, 1, :]
+                t_view = tolled.reshape(shape)[:, :, 1, :]
+                np.minimum(p_view, leg + rest_plain, out=p_view)
+                np.minimum(t_view, np.minimum(leg + rest_tolled, via + rest_plain), out=t_view)
             found = (plain, tolled)
         self._columns[pos] = found
         return found
@@ -286,7 +340,10 @@ class ClairvoyantBound:
         if column is None and self.stop_of[pos] < 0:
             uses = self._uses.get(pos, 0) + 1
             self._uses[pos] = uses
-            if uses * len(worlds) < self.table.shape[0] * self.table.shape[1] // 4:
+            # A column costs about one element operation per (world, mask, target); a
+            # first-leg lookup about as much as 40 000 of them in interpreter overhead.
+            n_worlds, n_masks, n_stops = self.table.shape
+            if n_worlds * n_masks * (n_stops - 1) > 40_000 * uses:
                 return self._first_leg(pos, worlds, masks)
         plain_col, tolled_col = self._column(pos)
         return plain_col[worlds, masks], tolled_col[worlds, masks]
@@ -310,6 +367,78 @@ class ClairvoyantBound:
         tolled = np.where(home, self.via[worlds, pos, 0], tolled)
         return plain, tolled
 
+    def family(
+        self,
+        open_mask: int,
+        blocked_mask: int,
+        pos: list[int],
+        visited: list[int],
+        child_open: list[int],
+        child_blocked: list[int],
+        required: list[int],
+    ) -> FloatArray:
+        """The bound for the children of one state, in one vectorised evaluation.
+
+        Each child knows at most one edge more than the parent (open, blocked), so its
+        distribution over partial worlds is the parent's restricted to the worlds that agree
+        and renormalised: exact for any blocking model.
+        """
+        bundle = self._bundle(open_mask, blocked_mask)
+        worlds, probs = bundle.worlds, bundle.probs
+        m = len(pos)
+        # Which parent worlds each child keeps: those agreeing on its newly known edge.
+        keep = np.ones((m, len(worlds)), dtype=bool)
+        for c in range(m):
+            extra = (child_open[c] | child_blocked[c]) & ~(open_mask | blocked_mask)
+            if extra:
+                j = self._j_of_edge.get(extra.bit_length() - 1)
+                if j is not None:
+                    is_open = ((worlds >> j) & 1).astype(bool)
+                    keep[c] = is_open if child_open[c] & extra else ~is_open
+        weights = np.where(keep, probs[None, :], 0.0)
+        weights /= weights.sum(axis=1, keepdims=True)
+        visited_a = np.array(visited, dtype=np.int64)
+        masks = bundle.sure[None, :] & ~visited_a[:, None]
+        plain, tolled = self._gather(pos, worlds, masks)
+        required_a = np.array(required, dtype=np.int64)
+        proof = (required_a[:, None] & ~bundle.hopeful[None, :]) != 0
+        uncertain = required_a[:, None] & bundle.hopeful[None, :] & ~bundle.sure[None, :]
+        choice = np.where(proof, tolled, plain)
+        if uncertain.any():
+            # Visit them all, or learn that one is cut off (a blocked attempt and its toll).
+            everything = self._gather(pos, worlds, masks | uncertain)[0]
+            choice = np.where(~proof & (uncertain != 0), np.minimum(everything, tolled), choice)
+        if self._has_regions and proof.any():
+            known = np.array(child_open, dtype=np.int64) | np.array(child_blocked, dtype=np.int64)
+            ambiguous = self.problem.all_edges & ~known
+            tolls = self.border_tolls(
+                bundle.region_targets[None],
+                bundle.region_border[None],
+                required_a[:, None],
+                ambiguous[:, None],
+            )
+            choice = np.where(proof, choice + tolls, choice)
+        values = np.where(keep, choice, 0.0)
+        result: FloatArray = (weights * values).sum(axis=1)
+        return result
+
+    def _gather(
+        self, pos: list[int], worlds: IntArray, masks: IntArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """Plain and tolled bounds (m, n) for child `c` at `pos[c]` and masks `masks[c]`."""
+        if self._stacked:
+            for q in set(pos):
+                if not self._filled[q]:
+                    self._stack[0, q], self._stack[1, q] = self._column(q)
+                    self._filled[q] = True
+            pos_a = np.array(pos, dtype=np.int64)[:, None]
+            return (
+                self._stack[0][pos_a, worlds[None, :], masks],
+                self._stack[1][pos_a, worlds[None, :], masks],
+            )
+        pairs = [self._lookup(pos[c], worlds, masks[c]) for c in range(len(pos))]
+        return np.stack([a for a, _ in pairs]), np.stack([b for _, b in pairs])
+
     def __call__(
         self, pos: int, visited: int, open_mask: int, blocked_mask: int, required: int
     ) -> float:
@@ -322,13 +451,18 @@ class ClairvoyantBound:
         masks = bundle.sure & ~visited
         plain, tolled = self._lookup(pos, bundle.worlds, masks)
         proof = (required & ~bundle.hopeful) != 0
-        if not proof.any():
-            return float(bundle.probs @ plain)
-        if self._has_regions:
+        uncertain = required & bundle.hopeful & ~bundle.sure
+        if self._has_regions and proof.any():
             ambiguous = self.problem.all_edges & ~(open_mask | blocked_mask)
-            tolled = tolled + self.border_tolls(bundle, required, ambiguous)
-        probs = bundle.probs
-        return float(probs @ np.where(proof, tolled, plain))
+            tolled = tolled + self.border_tolls(
+                bundle.region_targets, bundle.region_border, required, ambiguous
+            )
+        values = np.where(proof, tolled, plain)
+        if uncertain.any():
+            # Visit them all, or learn that one is cut off (a blocked attempt and its toll).
+            everything, _ = self._lookup(pos, bundle.worlds, masks | uncertain)
+            values = np.where(~proof & (uncertain != 0), np.minimum(everything, tolled), values)
+        return float(bundle.probs @ values)
 
 
 def _toll_table(table: FloatArray, leg: FloatArray, via: FloatArray) -> FloatArray:

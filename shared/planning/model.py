@@ -147,9 +147,18 @@ def legal_actions(problem: Problem, state: State) -> list[Action]:
     actions: list[Action] = []
     ambiguous = problem.all_edges & ~(state.open | state.blocked)
     for edge in bits(ambiguous):
-        for side in (0, 1):
-            if reach[problem.edge_pos[edge, side]] < float("inf"):
-                actions.append(Attempt(edge, side))
+        ends = problem.edge_pos[edge]
+        a_known, b_known = reach[ends[0]] < float("inf"), reach[ends[1]] < float("inf")
+        if (
+            a_known
+            and b_known
+            and (metric.pos_dist[ends[0], ends[1]] <= problem.stochastic[edge].cost)
+        ):
+            continue  # joins nothing new and is no shorter: trying it can only cost
+        if a_known:
+            actions.append(Attempt(edge, 0))
+        if b_known:
+            actions.append(Attempt(edge, 1))
     if actions:
         # With no attempt possible, the best tour (Finish) is all that is left to decide.
         for i in bits(required & metric.reach_targets):

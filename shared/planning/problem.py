@@ -16,7 +16,7 @@ from typing import Protocol
 
 import numpy as np
 import numpy.typing as npt
-from scipy.sparse.csgraph import csgraph_from_dense, dijkstra
+from scipy.sparse.csgraph import connected_components, csgraph_from_dense, dijkstra
 
 from shared.errors import LimitError
 from shared.planning.instance import Instance, NodeId
@@ -111,13 +111,22 @@ class IndependentBlocking:
 
 @dataclass
 class Metric:
-    """Shortest paths from every position, in a graph with a given set of stochastic edges."""
+    """All-pairs shortest paths in a graph with a given set of stochastic edges included.
+
+    `full[i, j]` is the distance between nodes and `hop[i, j]` the next node on the way from
+    `i` to `j` (-1 when unreachable).
+    """
 
     problem: Problem
     included: int
-    dist: FloatArray  # (P, n): from each position to each node
-    pred: npt.NDArray[np.int32]  # (P, n): predecessor on the shortest path from the position
+    full: FloatArray  # (n, n)
+    hop: npt.NDArray[np.int64]  # (n, n)
     _paths: dict[tuple[int, int], tuple[list[int], int]] = field(default_factory=dict)
+
+    @cached_property
+    def dist(self) -> FloatArray:
+        """(P, n): from each position to each node."""
+        return np.ascontiguousarray(self.full[self.problem.positions])
 
     @cached_property
     def pos_dist(self) -> FloatArray:
@@ -127,7 +136,7 @@ class Metric:
     @cached_property
     def reach_targets(self) -> int:
         """Mask of the targets reachable from the start."""
-        row = self.dist[self.problem.pos_of[self.problem.start]]
+        row = self.full[self.problem.start]
         mask = 0
         for i, node in enumerate(self.problem.targets):
             if np.isfinite(row[node]):
@@ -140,24 +149,37 @@ class Metric:
         p = self.problem
         return held_karp_table(self.pos_dist, p.target_pos, p.pos_of[p.start])
 
+    def with_edge(self, edge: int) -> Metric:
+        """This metric with one more stochastic edge, relaxing every pair through it."""
+        e = self.problem.stochastic[edge]
+        a, b, c = e.u, e.v, e.cost
+        d, hop = self.full, self.hop
+        via_ab = d[:, a, None] + c + d[None, b, :]  # i -> a -> b -> j
+        via_ba = d[:, b, None] + c + d[None, a, :]  # i -> b -> a -> j
+        toward_a = hop[:, a].copy()
+        toward_a[a] = b
+        toward_b = hop[:, b].copy()
+        toward_b[b] = a
+        use_ab = via_ab < d
+        use_ba = via_ba < np.where(use_ab, via_ab, d)
+        new_hop = np.where(use_ba, toward_b[:, None], np.where(use_ab, toward_a[:, None], hop))
+        new_d = np.minimum(d, np.minimum(via_ab, via_ba))
+        return Metric(self.problem, self.included | 1 << edge, new_d, new_hop)
+
     def path(self, from_pos: int, to_node: int) -> tuple[list[int], int]:
         """Node path from position `from_pos` to node `to_node` and the mask of targets on it."""
         key = (from_pos, to_node)
         cached = self._paths.get(key)
         if cached is not None:
             return cached
-        if not np.isfinite(self.dist[from_pos, to_node]):
+        here = self.problem.positions[from_pos]
+        if not np.isfinite(self.full[here, to_node]):
             raise ValueError(f"node {to_node} is unreachable from position {from_pos}")
-        source = self.problem.positions[from_pos]
-        path = [to_node]
-        while path[-1] != source:
-            path.append(int(self.pred[from_pos, path[-1]]))
-        path.reverse()
-        mask = 0
-        for node in path:
-            bit = int(self.problem.target_bit[node])
-            if bit >= 0:
-                mask |= 1 << bit
+        path = [here]
+        while here != to_node:
+            here = int(self.hop[here, to_node])
+            path.append(here)
+        mask = self.problem.visited_mask(path)
         self._paths[key] = (path, mask)
         return path, mask
 
@@ -239,6 +261,11 @@ class Problem:
         ).reshape(self.k, 2)
         self._metrics: dict[int, Metric] = {}
         self._hopeful: dict[int, int] = {}
+        _, labels = connected_components(csgraph_from_dense(det, null_value=np.inf), directed=False)
+        self._component = [int(c) for c in labels]
+        self._edge_components = [
+            (self._component[e.u], self._component[e.v]) for e in self.stochastic
+        ]
 
     # -- graphs -------------------------------------------------------------------------------
 
@@ -254,15 +281,24 @@ class Problem:
         result: FloatArray = dijkstra(graph, directed=False, indices=sources)
         return result
 
+    def _deterministic_metric(self) -> Metric:
+        graph = csgraph_from_dense(self.det_dense, null_value=np.inf)
+        full, pred = dijkstra(graph, directed=False, return_predecessors=True)
+        # In node j's shortest-path tree the parent of i is the next hop from i towards j.
+        hop = pred.T.astype(np.int64)
+        np.fill_diagonal(hop, np.arange(self.n))
+        hop[~np.isfinite(full)] = -1
+        return Metric(self, 0, full, hop)
+
     def metric(self, included: int) -> Metric:
         """Shortest paths using deterministic edges and the stochastic edges in `included`."""
         cached = self._metrics.get(included)
         if cached is None:
-            graph = csgraph_from_dense(self._dense(included), null_value=np.inf)
-            dist, pred = dijkstra(
-                graph, directed=False, indices=self.positions, return_predecessors=True
-            )
-            cached = Metric(self, included, dist, pred)
+            if included == 0:
+                cached = self._deterministic_metric()
+            else:
+                last = included.bit_length() - 1
+                cached = self.metric(included & ~(1 << last)).with_edge(last)
             self._metrics[included] = cached
         return cached
 
@@ -285,8 +321,27 @@ class Problem:
         """Targets still to visit: unvisited and reachable when ambiguous edges count as open."""
         hopeful = self._hopeful.get(blocked_mask)
         if hopeful is None:
-            hopeful = self._hopeful[blocked_mask] = self.optimistic(blocked_mask).reach_targets
+            hopeful = self._hopeful[blocked_mask] = self._reachable_targets(
+                self.all_edges & ~blocked_mask
+            )
         return hopeful & ~visited
+
+    def _reachable_targets(self, included: int) -> int:
+        """Targets reachable from the start over deterministic and `included` edges."""
+        reached = {self._component[self.start]}
+        grew = True
+        while grew:
+            grew = False
+            for i in bits(included):
+                a, b = self._edge_components[i]
+                if (a in reached) != (b in reached):
+                    reached |= {a, b}
+                    grew = True
+        mask = 0
+        for i, t in enumerate(self.targets):
+            if self._component[t] in reached:
+                mask |= 1 << i
+        return mask
 
     def edge_label(self, edge: int) -> tuple[NodeId, NodeId]:
         e = self.stochastic[edge]

@@ -42,8 +42,11 @@ class SolverParameters(BaseModel):
 
     time_limit_s: float | None = Field(default=None, gt=0, description="wall-clock budget")
     max_expansions: int | None = Field(default=None, gt=0, description="search budget")
-    table_budget: int = Field(
-        default=DEFAULT_TABLE_BUDGET, ge=1, description="heuristic table size, float64 entries"
+    table_budget: int | None = Field(
+        default=None,
+        ge=1,
+        description="work units for the heuristic's tables; by default the solver starts "
+        "small and rebuilds a stronger heuristic when the search runs long",
     )
 
 
@@ -99,6 +102,8 @@ class SolveResult:
             "dropped_targets": self.dropped_targets,
             "nodes": self.search.nodes,
             "expanded": self.search.expanded,
+            "conditioned_edges": self.search.conditioned_edges,
+            "restarts": self.search.restarts,
             "seconds": round(self.seconds, 6),
         }
 
@@ -130,6 +135,51 @@ def _root_state(problem: Problem, start: StartState | None) -> State:
     pos = problem.pos_of[problem.index[start.current]]
     visited |= problem.visited_mask([problem.positions[pos]])
     return State(pos, visited, open_mask, blocked_mask)
+
+
+BUDGET_SCHEDULE = (1 << 20, 1 << 23, DEFAULT_TABLE_BUDGET << 2)
+"""Heuristic table budgets tried in turn (work units, see `ClairvoyantBound`)."""
+SECONDS_PER_WORK_UNIT = 2e-8
+"""Rough cost of building tables, to decide when a stronger heuristic pays for itself."""
+
+
+def _search(
+    problem: Problem, root: State, params: SolverParameters, deadline: float | None
+) -> tuple[AOStar, bool]:
+    """Run PCCTP-AO*, strengthening the heuristic while the search runs long.
+
+    A weak bound is cheap to build but lets the search wander; a strong one costs seconds to
+    build. Each level searches for about as long as the next level's tables would take to
+    build; if it has not finished by then, the stronger bound is built and the search starts
+    again. The work thrown away is at most a constant factor of the final search.
+    """
+    budgets = BUDGET_SCHEDULE if params.table_budget is None else (params.table_budget,)
+    total = SearchStats()
+    conditioned = -1
+    for level, budget in enumerate(budgets):
+        bound = ClairvoyantBound(problem, table_budget=budget)
+        if len(bound.conditioned) == conditioned:
+            continue  # no stronger than the last level
+        conditioned = len(bound.conditioned)
+        search = AOStar(problem, root, bound)
+        final = level == len(budgets) - 1 or conditioned == problem.k
+        limit = deadline
+        if not final:
+            patience = time.perf_counter() + budgets[level + 1] * SECONDS_PER_WORK_UNIT
+            limit = patience if deadline is None else min(deadline, patience)
+        exact = search.run(deadline=limit, max_expansions=params.max_expansions)
+        total.nodes += search.stats.nodes
+        total.expanded += search.stats.expanded
+        total.seconds += search.stats.seconds
+        total.restarts = level
+        total.conditioned_edges = conditioned
+        out_of_budget = (deadline is not None and time.perf_counter() >= deadline) or (
+            params.max_expansions is not None and search.stats.expanded >= params.max_expansions
+        )
+        if exact or final or out_of_budget:
+            search.stats = total
+            return search, exact
+    raise AssertionError("the budget schedule always ends with a final level")
 
 
 def solve(
@@ -182,9 +232,7 @@ def solve(
         )
 
     deadline = None if params.time_limit_s is None else began + params.time_limit_s
-    bound = ClairvoyantBound(problem, table_budget=params.table_budget)
-    search = AOStar(problem, root, bound)
-    exact = search.run(deadline=deadline, max_expansions=params.max_expansions)
+    search, exact = _search(problem, root, params, deadline)
 
     fallback = tsp_rule(problem)
     tree, cost = TreeBuilder(problem, search.choose(fallback)).build(root)
