@@ -94,7 +94,8 @@ class ClairvoyantBound:
         n_stops = p.T + 1
         per_world = (1 << p.T) * n_stops * max(1, p.T)
         room = max(0, int(math.log2(max(1, table_budget // per_world))))
-        ranked = sorted(range(p.k), key=lambda e: -self._impact()[e])
+        impact = self._impact()
+        ranked = sorted(range(p.k), key=lambda e: -impact[e])
         self.conditioned = np.array(sorted(ranked[: min(p.k, room)]), dtype=np.int64)
         j = len(self.conditioned)
         worlds = np.arange(1 << j, dtype=np.int64)
@@ -165,8 +166,6 @@ class ClairvoyantBound:
         likelier state (so that an edge whose alternatives are other stochastic edges still
         shows); the edges that move the tour most are the ones worth conditioning on.
         """
-        if hasattr(self, "_impacts"):
-            return self._impacts
         p = self.problem
         probs = np.array([e.p_block for e in p.stochastic])
         likely = probs < 0.5
@@ -186,8 +185,8 @@ class ClairvoyantBound:
         )
         entropy = probs * (1 - probs)
         # Ties (edges that change nothing here) fall back to the least predictable first.
-        self._impacts: FloatArray = entropy * change + 1e-9 * entropy
-        return self._impacts
+        impact: FloatArray = entropy * change + 1e-9 * entropy
+        return impact
 
     def _border_regions(
         self, open_in: npt.NDArray[np.bool_], conditioned: npt.NDArray[np.bool_]
