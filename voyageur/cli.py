@@ -219,6 +219,71 @@ def plan_bench(
         raise typer.Exit(1)
 
 
+@plan_app.command("study")
+def plan_study(
+    per_cell: Annotated[int, typer.Option(min=1, help="Instances per (targets, edges) size.")] = 2,
+    max_edges: Annotated[int, typer.Option(min=1, max=16)] = 8,
+    max_targets: Annotated[int, typer.Option(min=2, max=12)] = 8,
+    seed: Annotated[int, typer.Option(help="Suite seed: the same seed, the same suite.")] = 7,
+    time_limit: TimeLimit = None,
+    out_dir: Annotated[Path, typer.Option(help="Where the table and plot go.")] = Path(
+        "artifacts/study"
+    ),
+) -> None:
+    """Expected regret of PCCTP and the baselines over a suite (the seed paper's Fig. 8)."""
+    import csv
+
+    from shared.planning.evaluate import METHODS, compare
+    from shared.planning.generator import SuiteSpec, generate_suite
+    from voyageur.plots import plot_comparison
+
+    spec = SuiteSpec(max_edges=max_edges, max_targets=max_targets, per_cell=per_cell, seed=seed)
+    suite = generate_suite(spec)
+    rows: list[dict[str, Any]] = []
+    with Progress(
+        TextColumn("[progress.description]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=err,
+    ) as bar:
+        task = bar.add_task("comparing", total=len(suite))
+        for instance in suite:
+            result = compare(instance, time_limit_s=time_limit)
+            row: dict[str, Any] = {
+                "name": getattr(instance, "name", ""),
+                "targets": len(instance.targets),
+                "stochastic_edges": len(instance.stochastic_edges),
+                "status": result.status.value,
+                "privileged": result.privileged_expected_cost,
+            }
+            for method in METHODS:
+                r = result.methods[method]
+                row[f"{method}_cost"] = r.expected_cost
+                row[f"{method}_regret"] = r.relative_regret
+                row[f"{method}_seconds"] = r.seconds
+            rows.append(row)
+            bar.update(task, advance=1, description=f"comparing {row['name']}")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    with (out_dir / "regret.csv").open("w", newline="", encoding="utf-8") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    plot = plot_comparison(
+        {m: [(r["targets"], r[f"{m}_regret"]) for r in rows] for m in METHODS},
+        out_dir / "regret_by_targets.png",
+    )
+    err.print(f"{out_dir / 'regret.csv'} and {plot} written")
+    _print_json(
+        {
+            "instances": len(rows),
+            **{
+                f"{m}_mean_regret": sum(r[f"{m}_regret"] for r in rows) / len(rows) for m in METHODS
+            },
+        }
+    )
+
+
 @app.command("demo")
 def demo(
     out_dir: Annotated[Path, typer.Option(help="Where the policy and its map go.")] = Path(

@@ -60,13 +60,14 @@ def plot_policy(instance: Instance, policy: Policy, out: Path, *, title: str = "
     for e in instance.edges:
         (x0, y0), (x1, y1) = xy[e.u], xy[e.v]
         if e.stochastic:
-            ax.plot([x0, x1], [y0, y1], ls="--", lw=2.2, color=cmap(e.p_block), zorder=2)
+            ax.plot([x0, x1], [y0, y1], ls=(0, (4, 2)), lw=2.6, color=cmap(e.p_block), zorder=6)
             ax.annotate(
-                f"{e.p_block:.2f}",
+                f"p={e.p_block:.2f}",
                 ((x0 + x1) / 2, (y0 + y1) / 2),
                 fontsize=7,
-                color=cmap(e.p_block),
+                zorder=7,
                 ha="center",
+                bbox={"boxstyle": "round,pad=0.15", "fc": "white", "alpha": 0.8},
             )
         else:
             ax.plot([x0, x1], [y0, y1], lw=0.6, color="0.82", zorder=1)
@@ -78,8 +79,8 @@ def plot_policy(instance: Instance, policy: Policy, out: Path, *, title: str = "
         ax.plot(
             pts[:, 0] + offset,
             pts[:, 1] + offset,
-            lw=1 + 5 * prob,
-            alpha=0.75,
+            lw=1 + 4 * prob,
+            alpha=0.55,
             color=colours(i % 10),
             zorder=3,
             label=f"branch {i + 1}: p = {prob:.3f}",
@@ -99,6 +100,8 @@ def plot_policy(instance: Instance, policy: Policy, out: Path, *, title: str = "
     ax.scatter([sx], [sy], marker="*", s=260, color="gold", edgecolor="k", zorder=5, label="start")
     for node_id, (x, y) in xy.items():
         ax.annotate(str(node_id), (x, y), fontsize=7, xytext=(3, 3), textcoords="offset points")
+    mappable = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(0, 1))
+    fig.colorbar(mappable, ax=ax, shrink=0.6, label="blocking probability (dashed edges)")
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_title(title or f"policy: expected cost {policy.expected_cost:,.1f}")
     ax.legend(fontsize=7, loc="best", framealpha=0.85)

@@ -34,6 +34,8 @@ from shared.planning.problem import Problem
 __all__ = ["AOStar", "SearchStats"]
 
 _INF = float("inf")
+TIPS_PER_ITERATION = 4
+"""Tips of the best partial policy expanded between two revisions."""
 
 
 class _Node:
@@ -137,31 +139,41 @@ class AOStar:
                     return False
                 if max_expansions is not None and self.stats.expanded >= max_expansions:
                     return False
-                tip = self._select_tip()
-                self._expand(tip)
-                self._revise(tip)
+                tips = self._select_tips(TIPS_PER_ITERATION)
+                for tip in tips:
+                    self._expand(tip)
+                self._revise(tips)
             return True
         finally:
             self.stats.seconds += time.perf_counter() - started
 
-    def _select_tip(self) -> _Node:
-        node = self.root
-        while node.expanded:
+    def _select_tips(self, limit: int) -> list[_Node]:
+        """Unexpanded states of the current best partial policy, most probable first."""
+        tips: list[_Node] = []
+        seen: set[int] = set()
+        stack: list[tuple[float, _Node]] = [(1.0, self.root)]
+        while stack and len(tips) < limit:
+            prob, node = stack.pop()
+            if node.solved or id(node) in seen:
+                continue
+            seen.add(id(node))
+            if not node.expanded:
+                tips.append(node)
+                continue
             edge = node.best
-            assert edge is not None and not node.solved
+            assert edge is not None
             if edge.kind == 0:
                 assert edge.open is not None
-                node = edge.open
-            else:
+                stack.append((prob, edge.open))
+            elif edge.kind == 1:
                 assert edge.open is not None and edge.closed is not None
-                # Refine the outcome that carries more probability among the unsolved ones.
-                if edge.open.solved:
-                    node = edge.closed
-                elif edge.closed.solved or edge.p <= 0.5:
-                    node = edge.open
-                else:
-                    node = edge.closed
-        return node
+                # Push the likelier outcome last so that it is refined first.
+                first, second = (
+                    (edge.open, edge.closed) if edge.p > 0.5 else (edge.closed, edge.open)
+                )
+                stack.append((prob, first))
+                stack.append((prob, second))
+        return tips
 
     def _expand(self, node: _Node) -> None:
         p = self.problem
@@ -244,14 +256,16 @@ class AOStar:
         node.f, node.solved = new_f, best_solved
         return changed
 
-    def _revise(self, start: _Node) -> None:
-        """Propagate a change from `start` to every ancestor, deepest first."""
-        queue: list[tuple[int, int, _Node]] = [(-start.state.level, id(start), start)]
-        queued = {id(start)}
+    def _revise(self, starts: list[_Node]) -> None:
+        """Propagate changes from freshly expanded nodes to every ancestor, deepest first."""
+        queue = [(-n.state.level, id(n), n) for n in starts]
+        heapq.heapify(queue)
+        queued = {id(n) for n in starts}
+        fresh = set(queued)
         while queue:
             _, _, node = heapq.heappop(queue)
             queued.discard(id(node))
-            if self._update(node) or node is start:
+            if self._update(node) or id(node) in fresh:
                 for parent in node.parents:
                     if id(parent) not in queued:
                         queued.add(id(parent))
