@@ -6,6 +6,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import matplotlib
+import matplotlib.colors
 
 matplotlib.use("Agg")
 
@@ -100,7 +101,7 @@ def plot_policy(instance: Instance, policy: Policy, out: Path, *, title: str = "
     ax.scatter([sx], [sy], marker="*", s=260, color="gold", edgecolor="k", zorder=5, label="start")
     for node_id, (x, y) in xy.items():
         ax.annotate(str(node_id), (x, y), fontsize=7, xytext=(3, 3), textcoords="offset points")
-    mappable = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(0, 1))
+    mappable = plt.cm.ScalarMappable(cmap=cmap, norm=matplotlib.colors.Normalize(0, 1))
     fig.colorbar(mappable, ax=ax, shrink=0.6, label="blocking probability (dashed edges)")
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_title(title or f"policy: expected cost {policy.expected_cost:,.1f}")
