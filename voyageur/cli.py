@@ -38,6 +38,17 @@ plan_app = typer.Typer(
 )
 app.add_typer(plan_app, name="plan")
 
+
+def _add_pipeline_commands() -> None:
+    from voyageur.lake_cli import graph_app, lake_app, water_app
+
+    app.add_typer(water_app, name="water")
+    app.add_typer(graph_app, name="graph")
+    app.add_typer(lake_app, name="lake")
+
+
+_add_pipeline_commands()
+
 err = Console(stderr=True)
 
 InstanceArg = Annotated[

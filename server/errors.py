@@ -1,0 +1,19 @@
+"""Errors of the server's pipeline; each names the input and the fix."""
+
+from __future__ import annotations
+
+from shared.errors import VoyageurError
+
+__all__ = ["GraphError", "ImageryError", "RasterError"]
+
+
+class ImageryError(VoyageurError, ValueError):
+    """A scene search or read failed in a way the user can fix (area, dates, catalogue)."""
+
+
+class RasterError(VoyageurError, ValueError):
+    """A raster is unusable as given: missing band, mismatched grid, no valid pixels."""
+
+
+class GraphError(VoyageurError, ValueError):
+    """A lake graph cannot be built as asked (a point on land, no water, ...)."""

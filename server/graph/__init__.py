@@ -1,0 +1,1 @@
+"""Stochastic lake graphs from water probability: pinch points, windy edges, smoothed paths."""

@@ -1,0 +1,519 @@
+"""From a water-probability raster to a stochastic lake graph (seed paper Section III-C).
+
+Arrays and a grid in, a PCCTP instance and geotagged paths out; no files here.
+
+1. Water above `deterministic_threshold` is always there; between `stochastic_threshold` and
+   it, water may or may not be there.
+2. *Pinch points* are the shortest paths through uncertain water between two stretches of
+   shore: they join separate water bodies, or they short-cut a long way round (metrically close,
+   topologically far). Their blocking probability is one minus the least water probability on
+   the path. Candidates are clustered with DBSCAN and the shortest of each cluster is kept.
+3. Water at least `windy_distance_m` from any shore is the windy area; an edge across it is a
+   windy edge that may be impassable in wind (a small blocking probability), with the sheltered
+   way round kept as a deterministic alternative.
+4. Nodes are the start, the targets (snapped onto sure water) and the ends of stochastic edges;
+   edges are shortest paths over sure water between every pair (8-connected, in metres),
+   smoothed by random shortcutting with line-of-sight checks. Stochastic edges that shorten no
+   distance between nodes are dropped.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+from pydantic import BaseModel, ConfigDict, Field
+from scipy import ndimage
+from skimage.draw import line as draw_line
+from skimage.graph import MCP_Geometric
+from sklearn.cluster import DBSCAN
+
+from server.errors import GraphError
+from server.imagery.grid import Grid
+
+__all__ = ["GraphParameters", "LakeGraph", "build_graph"]
+
+EIGHT = np.ones((3, 3), dtype=bool)
+WINDY_PENALTY = 20.0
+"""Relative cost of open water when looking for the sheltered way round a windy crossing."""
+Pixel = tuple[int, int]
+
+
+class GraphParameters(BaseModel):
+    """Declared, typed graph-building parameters (a stored job carries them as a dict)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    deterministic_threshold: float = Field(0.9, gt=0, lt=1)
+    stochastic_threshold: float = Field(0.5, gt=0, lt=1)
+    windy_distance_m: float = Field(200.0, gt=0, description="distance from shore")
+    windy_p_block: float = Field(0.1, ge=0, lt=1, description="0 disables windy edges")
+    max_windy_edges: int = Field(4, ge=0)
+    snap_radius_m: float = Field(150.0, gt=0, description="how far a point may be off water")
+    shortcut_ratio: float = Field(2.0, gt=1, description="way round / through, at least")
+    shortcut_saving_m: float = Field(200.0, ge=0)
+    pinch_cluster_m: float = Field(60.0, gt=0, description="DBSCAN eps for pinch points")
+    min_body_pixels: int = Field(9, ge=1, description="smaller water bodies are ignored")
+    smoothing_iterations: int = Field(60, ge=0)
+    seed: int = 0
+
+
+@dataclass
+class GraphEdge:
+    u: int
+    v: int
+    cost: float
+    kind: str  # "deterministic", "pinch" or "windy"
+    p_block: float
+    pixels: list[Pixel]
+
+
+@dataclass
+class LakeGraph:
+    """The stochastic lake graph: nodes (pixels and roles), edges with their paths."""
+
+    grid: Grid
+    nodes: list[dict[str, Any]]
+    edges: list[GraphEdge]
+    start: int
+    targets: list[int]
+    deterministic: npt.NDArray[np.bool_]
+    windy_area: npt.NDArray[np.bool_]
+    pinch_candidates: int = 0
+    notes: list[str] = field(default_factory=list)
+
+    def instance(self) -> dict[str, Any]:
+        """The PCCTP instance (FORMAT.md), with coordinates, kinds and paths as extra keys."""
+        return {
+            "nodes": [
+                {
+                    "id": n["id"],
+                    "x": n["x"],
+                    "y": n["y"],
+                    "lon": n["lon"],
+                    "lat": n["lat"],
+                    "role": n["role"],
+                }
+                for n in self.nodes
+            ],
+            "edges": [
+                {
+                    "u": e.u,
+                    "v": e.v,
+                    "cost": round(e.cost, 2),
+                    "kind": e.kind,
+                    **({"p_block": round(e.p_block, 4)} if e.p_block > 0 else {}),
+                }
+                for e in self.edges
+            ],
+            "start": self.start,
+            "targets": self.targets,
+            "crs": self.grid.crs.to_string(),
+        }
+
+    def geojson(self) -> dict[str, Any]:
+        """Nodes and geotagged edge paths in WGS84."""
+        features: list[dict[str, Any]] = []
+        for n in self.nodes:
+            features.append(
+                {
+                    "type": "Feature",
+                    "geometry": {"type": "Point", "coordinates": [n["lon"], n["lat"]]},
+                    "properties": {"id": n["id"], "role": n["role"]},
+                }
+            )
+        for e in self.edges:
+            rows = [p[0] for p in e.pixels]
+            cols = [p[1] for p in e.pixels]
+            lons, lats = self.grid.to_lonlat(rows, cols)
+            features.append(
+                {
+                    "type": "Feature",
+                    "geometry": {
+                        "type": "LineString",
+                        "coordinates": [
+                            [round(a, 7), round(b, 7)] for a, b in zip(lons, lats, strict=True)
+                        ],
+                    },
+                    "properties": {
+                        "u": e.u,
+                        "v": e.v,
+                        "cost_m": round(e.cost, 2),
+                        "kind": e.kind,
+                        "p_block": round(e.p_block, 4),
+                    },
+                }
+            )
+        return {"type": "FeatureCollection", "features": features}
+
+
+def _px(q: Any) -> Pixel:
+    return int(q[0]), int(q[1])
+
+
+def _line(a: Pixel, b: Pixel) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]:
+    """Pixels of the segment a-b (Bresenham)."""
+    rr, cc = draw_line(a[0], a[1], b[0], b[1])  # type: ignore[no-untyped-call]
+    return rr, cc
+
+
+def _length_m(pixels: list[Pixel], res: float) -> float:
+    a = np.asarray(pixels, dtype=float)
+    return float(np.hypot(*np.diff(a, axis=0).T).sum() * res) if len(a) > 1 else 0.0
+
+
+def _visible(passable: npt.NDArray[np.bool_], a: Pixel, b: Pixel) -> bool:
+    rr, cc = _line(a, b)
+    return bool(passable[rr, cc].all())
+
+
+def smooth_path(
+    pixels: list[Pixel],
+    passable: npt.NDArray[np.bool_],
+    rng: np.random.Generator,
+    iterations: int,
+) -> list[Pixel]:
+    """Randomised shortcutting: replace stretches by straight segments that stay in water."""
+    path = list(pixels)
+    if len(path) <= 2:
+        return path
+    # Greedy pass: from each kept vertex jump to the farthest visible one.
+    out = [path[0]]
+    i = 0
+    while i < len(path) - 1:
+        j = len(path) - 1
+        while j > i + 1 and not _visible(passable, path[i], path[j]):
+            j = max(i + 1, i + (j - i) // 2) if j - i > 8 else j - 1
+        out.append(path[j])
+        i = j
+    path = out
+    for _ in range(iterations):
+        if len(path) <= 2:
+            break
+        i, j = sorted(rng.choice(len(path), size=2, replace=False))
+        if j - i >= 2 and _visible(passable, path[i], path[j]):
+            path = path[: i + 1] + path[j:]
+    return path
+
+
+class _Paths:
+    """Shortest paths over a passable mask, one Dijkstra per source (skimage's MCP)."""
+
+    def __init__(
+        self, passable: npt.NDArray[np.bool_], res: float, cost: npt.NDArray[Any] | None = None
+    ) -> None:
+        self.passable = passable
+        self.res = res
+        self.cost = np.where(passable, 1.0, np.inf) if cost is None else cost
+
+    def from_source(
+        self, source: list[Pixel], ends: list[Pixel]
+    ) -> tuple[dict[Pixel, float], MCP_Geometric]:
+        mcp = MCP_Geometric(self.cost, fully_connected=True)
+        cum, _ = mcp.find_costs(starts=source, ends=ends or None, find_all_ends=True)
+        return {e: float(cum[e]) * self.res for e in ends}, mcp
+
+
+def _snap(
+    point: tuple[float, float],
+    name: str,
+    grid: Grid,
+    det: npt.NDArray[np.bool_],
+    nearest: npt.NDArray[np.int64],
+    params: GraphParameters,
+) -> Pixel:
+    row, col = grid.to_pixel(*point)
+    r, c = math.floor(row), math.floor(col)
+    if not (0 <= r < det.shape[0] and 0 <= c < det.shape[1]):
+        raise GraphError(
+            f"{name} ({point[0]:.6f}, {point[1]:.6f}) lies outside the water raster; choose a "
+            "point inside the area or fetch a larger area"
+        )
+    nr, nc = int(nearest[0, r, c]), int(nearest[1, r, c])
+    off_m = math.hypot(nr - r, nc - c) * grid.resolution_m
+    if off_m > params.snap_radius_m:
+        raise GraphError(
+            f"{name} ({point[0]:.6f}, {point[1]:.6f}) is {off_m:.0f} m from sure water, more "
+            f"than the snap radius of {params.snap_radius_m:.0f} m; move it onto the lake"
+        )
+    return nr, nc
+
+
+def _pinch_candidates(
+    prob: npt.NDArray[np.float32],
+    det: npt.NDArray[np.bool_],
+    stoch: npt.NDArray[np.bool_],
+    bodies: npt.NDArray[np.int32],
+    params: GraphParameters,
+    res: float,
+) -> list[tuple[list[Pixel], float, str]]:
+    """Shortest uncertain-water paths between separate stretches of shore: (path, p, kind)."""
+    found: list[tuple[list[Pixel], float, str]] = []
+    labels, n = ndimage.label(stoch, structure=EIGHT)
+    det_paths = _Paths(det, res)
+    for region in range(1, n + 1):
+        zone = labels == region
+        touching = ndimage.binary_dilation(zone, structure=EIGHT) & det
+        contacts = np.argwhere(touching)
+        if len(contacts) < 2:
+            continue
+        # Stretches of shore the region touches: contacts close together are one stretch.
+        groups = DBSCAN(eps=2.5, min_samples=1).fit_predict(contacts)
+        if groups.max() < 1:
+            continue
+        stretches = [contacts[groups == g] for g in range(groups.max() + 1)]
+        through = _Paths(zone | touching, res)
+        for a, b in itertools.combinations(range(len(stretches)), 2):
+            sa = [_px(q) for q in stretches[a]]
+            sb = [_px(q) for q in stretches[b]]
+            costs, mcp = through.from_source(sa, sb)
+            end = min(costs, key=costs.__getitem__)
+            length = costs[end]
+            if not np.isfinite(length):
+                continue
+            path = [_px(q) for q in mcp.traceback(end)]
+            inner = [p for p in path if stoch[p]]
+            if not inner:
+                continue
+            p_block = 1.0 - float(np.nanmin([prob[p] for p in inner]))
+            body_a, body_b = bodies[path[0]], bodies[path[-1]]
+            if body_a != body_b:
+                found.append((path, p_block, "join"))
+                continue
+            way_round, _ = det_paths.from_source([path[0]], [path[-1]])
+            round_m = way_round[path[-1]]
+            if round_m > params.shortcut_ratio * length and (
+                round_m - length >= params.shortcut_saving_m
+            ):
+                found.append((path, p_block, "shortcut"))
+    return found
+
+
+def build_graph(
+    prob: npt.NDArray[np.float32],
+    grid: Grid,
+    start: tuple[float, float],
+    targets: list[tuple[float, float]],
+    parameters: GraphParameters | dict[str, Any] | None = None,
+) -> LakeGraph:
+    """Build the stochastic lake graph for a start and targets given as (lon, lat)."""
+    params = GraphParameters.model_validate(parameters or {})
+    if params.stochastic_threshold >= params.deterministic_threshold:
+        raise GraphError(
+            "stochastic_threshold must be below deterministic_threshold (e.g. 0.5 and 0.9)"
+        )
+    if prob.shape != (grid.height, grid.width):
+        raise GraphError(f"water raster is {prob.shape}, grid is {(grid.height, grid.width)}")
+    res = grid.resolution_m
+    rng = np.random.default_rng(params.seed)
+    p = np.nan_to_num(prob, nan=0.0)
+    det = p > params.deterministic_threshold
+    bodies, n_bodies = ndimage.label(det, structure=EIGHT)
+    sizes = ndimage.sum_labels(det, bodies, index=np.arange(n_bodies + 1))
+    det &= sizes[bodies] >= params.min_body_pixels
+    if not det.any():
+        raise GraphError(
+            f"no water is sure (probability > {params.deterministic_threshold}) in this raster; "
+            "check the area or lower deterministic_threshold"
+        )
+    bodies, _ = ndimage.label(det, structure=EIGHT)
+    stoch = (p >= params.stochastic_threshold) & ~det
+    _, nearest = ndimage.distance_transform_edt(~det, return_indices=True)
+
+    start_px = _snap(start, "start", grid, det, nearest, params)
+    target_px = [
+        _snap(t, f"target {i + 1}", grid, det, nearest, params) for i, t in enumerate(targets)
+    ]
+
+    # Pinch points, clustered; the shortest of each cluster is kept.
+    candidates = _pinch_candidates(p, det, stoch, bodies, params, res)
+    pinches: list[tuple[list[Pixel], float, str]] = []
+    if candidates:
+        mids = np.array([c[0][len(c[0]) // 2] for c in candidates], dtype=float) * res
+        clusters = DBSCAN(eps=params.pinch_cluster_m, min_samples=1).fit_predict(mids)
+        for k in range(clusters.max() + 1):
+            members = [candidates[i] for i in np.flatnonzero(clusters == k)]
+            pinches.append(min(members, key=lambda c: _length_m(c[0], res)))
+
+    # Nodes: start, targets, pinch endpoints; one node per pixel.
+    node_px: list[Pixel] = []
+    roles: list[str] = []
+
+    def node_at(px: Pixel, role: str) -> int:
+        if px in node_px:
+            i = node_px.index(px)
+            if roles[i] == "waypoint":
+                roles[i] = role
+            return i
+        node_px.append(px)
+        roles.append(role)
+        return len(node_px) - 1
+
+    start_id = node_at(start_px, "start")
+    target_ids: list[int] = []
+    for i, px in enumerate(target_px):
+        tid = node_at(px, "target")
+        if tid == start_id:
+            raise GraphError(f"target {i + 1} snaps onto the start; move it further away")
+        if tid not in target_ids:
+            target_ids.append(tid)
+    pinch_ends = [(node_at(c[0][0], "pinch"), node_at(c[0][-1], "pinch")) for c in pinches]
+
+    # Deterministic edges: shortest paths over sure water between every pair of nodes.
+    det_paths = _Paths(det, res)
+    dist_to_shore = ndimage.distance_transform_edt(det) * res
+    windy_area = dist_to_shore >= params.windy_distance_m
+    sheltered = det & ~windy_area
+    edges: list[GraphEdge] = []
+    windy_pairs: list[tuple[float, GraphEdge, list[Pixel] | None]] = []
+    for i in range(len(node_px)):
+        ends = [
+            node_px[j]
+            for j in range(i + 1, len(node_px))
+            if bodies[node_px[j]] == bodies[node_px[i]]
+        ]
+        if not ends:
+            continue
+        _, mcp = det_paths.from_source([node_px[i]], ends)
+        for end in ends:
+            j = node_px.index(end)
+            raw = [_px(q) for q in mcp.traceback(end)]
+            path = smooth_path(raw, det, rng, params.smoothing_iterations)
+            edge = GraphEdge(i, j, _length_m(path, res), "deterministic", 0.0, path)
+            crosses = any(windy_area[q] for q in _densify(path))
+            if crosses and params.windy_p_block > 0 and params.max_windy_edges > 0:
+                windy_pairs.append((0.0, edge, None))
+            else:
+                edges.append(edge)
+
+    # Windy edges: keep the crossings that save most over the sheltered way round. The way
+    # round avoids open water as far as it can (open water costs WINDY_PENALTY times more),
+    # so that nodes out in the open still have one.
+    if windy_pairs:
+        shelter = _Paths(det, res, np.where(det, np.where(windy_area, WINDY_PENALTY, 1.0), np.inf))
+        scored: list[tuple[float, GraphEdge, list[Pixel] | None]] = []
+        for _, edge, _ in windy_pairs:
+            a, b = node_px[edge.u], node_px[edge.v]
+            _, mcp = shelter.from_source([a], [b])
+            raw = [_px(q) for q in mcp.traceback(b)]
+            around = smooth_path(
+                raw,
+                sheltered | _near(raw, det),
+                rng,
+                params.smoothing_iterations,
+            )
+            exposed_direct = _windy_length(edge.pixels, windy_area, res)
+            exposed_around = _windy_length(around, windy_area, res)
+            if exposed_direct - exposed_around < params.windy_distance_m:
+                scored.append((-math.inf, edge, None))  # no real shelter to be had
+                continue
+            scored.append((_length_m(around, res) - edge.cost, edge, around))
+        scored.sort(key=lambda s: -s[0])
+        for rank, (saving, edge, way_round) in enumerate(scored):
+            if way_round is None or rank >= params.max_windy_edges or saving <= 0:
+                # Not worth a stochastic edge (or no way round): use the crossing as it is.
+                edges.append(edge)
+                continue
+            edge.kind, edge.p_block = "windy", params.windy_p_block
+            edges.append(edge)
+            # The way round, split at a waypoint so that the pair keeps one edge.
+            mid = len(way_round) // 2
+            w = node_at(way_round[mid], "waypoint")
+            first, second = way_round[: mid + 1], way_round[mid:]
+            edges.append(GraphEdge(edge.u, w, _length_m(first, res), "deterministic", 0.0, first))
+            edges.append(GraphEdge(w, edge.v, _length_m(second, res), "deterministic", 0.0, second))
+    # Pinch edges, unless they shorten no distance between nodes.
+    det_dist = _node_distances(len(node_px), edges)
+    notes = []
+    for (u, v), (path, p_block, kind) in zip(pinch_ends, pinches, strict=True):
+        smooth = smooth_path(path, det | stoch, rng, params.smoothing_iterations)
+        cost = _length_m(smooth, res)
+        if u == v or det_dist[u, v] <= cost:
+            notes.append(f"dropped a {kind} pinch point ({cost:.0f} m) that shortens nothing")
+            continue
+        for k, other in enumerate(edges):
+            if {other.u, other.v} == {u, v}:
+                # The pair keeps one edge: the way round goes through a waypoint.
+                route = other.pixels if len(other.pixels) >= 3 else _densify(other.pixels)
+                mid = len(route) // 2
+                w = node_at(route[mid], "waypoint")
+                first, second = route[: mid + 1], route[mid:]
+                edges[k] = GraphEdge(
+                    other.u, w, _length_m(first, res), other.kind, other.p_block, first
+                )
+                edges.append(
+                    GraphEdge(w, other.v, _length_m(second, res), other.kind, other.p_block, second)
+                )
+                break
+        edges.append(GraphEdge(u, v, cost, "pinch", min(max(p_block, 1e-3), 0.999), smooth))
+
+    xs, ys = grid.to_xy([q[0] for q in node_px], [q[1] for q in node_px])
+    lons, lats = grid.to_lonlat([q[0] for q in node_px], [q[1] for q in node_px])
+    nodes = [
+        {
+            "id": i,
+            "row": node_px[i][0],
+            "col": node_px[i][1],
+            "x": round(xs[i], 2),
+            "y": round(ys[i], 2),
+            "lon": round(lons[i], 7),
+            "lat": round(lats[i], 7),
+            "role": roles[i],
+        }
+        for i in range(len(node_px))
+    ]
+    used = {e.u for e in edges} | {e.v for e in edges} | {start_id, *target_ids}
+    if len(used) < len(nodes):
+        notes.append(f"{len(nodes) - len(used)} pinch endpoints left unconnected")
+    return LakeGraph(
+        grid,
+        nodes,
+        edges,
+        start_id,
+        target_ids,
+        det,
+        windy_area,
+        pinch_candidates=len(candidates),
+        notes=notes,
+    )
+
+
+def _windy_length(path: list[Pixel], windy: npt.NDArray[np.bool_], res: float) -> float:
+    """Metres of a polyline that lie over the windy area."""
+    dense = _densify(path)
+    return (
+        sum(bool(windy[q]) for q in dense) * res * _length_m(path, res) / max(1.0, len(dense) * res)
+    )
+
+
+def _near(path: list[Pixel], det: npt.NDArray[np.bool_]) -> npt.NDArray[np.bool_]:
+    """The path's own pixels, so that smoothing may keep the stretches it could not avoid."""
+    mask = np.zeros_like(det)
+    rows, cols = zip(*path, strict=True)
+    mask[list(rows), list(cols)] = True
+    return mask & det
+
+
+def _densify(path: list[Pixel]) -> list[Pixel]:
+    out: list[Pixel] = []
+    for a, b in itertools.pairwise(path):
+        rr, cc = _line(a, b)
+        out.extend(zip(rr.tolist(), cc.tolist(), strict=True))
+    return out or list(path)
+
+
+def _node_distances(n: int, edges: list[GraphEdge]) -> npt.NDArray[np.float64]:
+    from scipy.sparse.csgraph import csgraph_from_dense, shortest_path
+
+    dense = np.full((n, n), np.inf)
+    for e in edges:
+        if e.p_block == 0:
+            dense[e.u, e.v] = dense[e.v, e.u] = min(dense[e.u, e.v], e.cost)
+    dist: npt.NDArray[np.float64] = shortest_path(
+        csgraph_from_dense(dense, null_value=np.inf), directed=False
+    )
+    return dist

@@ -1,0 +1,1 @@
+"""Sentinel-2 L2A scenes: STAC search, windowed reads onto a UTM grid, masking, cache."""

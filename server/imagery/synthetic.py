@@ -1,0 +1,219 @@
+"""Synthetic lakes as real Sentinel-2-like scenes: GeoTIFF assets in a static STAC catalogue.
+
+The lake has a wide open basin (windy water), an island, a second basin joined by a narrow
+strait whose water comes and goes between scenes, and a shallow bay that is water only some of
+the time. Some scenes carry clouds and their shadows (with SCL classes), one is mostly cloud.
+Half the scenes follow processing baseline 05.00 (reflectance offset -0.1), the others 03.00
+with the offset wrongly stated in their metadata. The ground truth is written beside the
+catalogue, so tests can check what the pipeline finds.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+import pystac
+import rasterio
+from affine import Affine
+from rasterio.crs import CRS
+from rasterio.warp import transform as warp_transform
+from rasterio.warp import transform_bounds
+
+__all__ = ["SyntheticLake", "write_synthetic_lake"]
+
+SCALE = 0.0001
+
+
+@dataclass(frozen=True)
+class SyntheticLake:
+    """Where the catalogue is, and the truth about the lake it shows."""
+
+    catalog: Path
+    truth: dict[str, Any]
+
+
+def _ellipse(rr: Any, cc: Any, r0: float, c0: float, a: float, b: float) -> Any:
+    return ((rr - r0) / a) ** 2 + ((cc - c0) / b) ** 2 <= 1.0
+
+
+def _layout(size: int) -> dict[str, npt.NDArray[np.bool_]]:
+    """Boolean maps of the lake's parts on a size x size grid (rows, cols)."""
+    rr, cc = np.mgrid[0:size, 0:size].astype(float)
+    s = size / 400.0
+    main = _ellipse(rr, cc, 200 * s, 140 * s, 150 * s, 110 * s)
+    island = _ellipse(rr, cc, 150 * s, 120 * s, 22 * s, 22 * s)
+    second = _ellipse(rr, cc, 200 * s, 335 * s, 70 * s, 40 * s)
+    # The strait: a thin channel between the basins at row ~200.
+    strait = (np.abs(rr - 200 * s) <= 1.5) & (cc >= 240 * s) & (cc <= 300 * s) & ~main & ~second
+    bay = _ellipse(rr, cc, 330 * s, 200 * s, 25 * s, 30 * s) & ~main
+    return {
+        "main": main & ~island,
+        "island": island,
+        "second": second,
+        "strait": strait,
+        "bay": bay,
+    }
+
+
+def write_synthetic_lake(
+    out_dir: str | Path,
+    *,
+    size: int = 400,
+    scenes: int = 12,
+    strait_water_fraction: float = 0.6,
+    bay_water_fraction: float = 0.7,
+    centre_lonlat: tuple[float, float] = (7.05, 46.2),
+    seed: int = 0,
+) -> SyntheticLake:
+    """Write the lake's scenes and catalogue under `out_dir`; 10 m pixels, UTM 32N."""
+    out = Path(out_dir)
+    (out / "assets").mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(seed)
+    crs = CRS.from_epsg(32632)
+    (cx,), (cy,) = warp_transform("EPSG:4326", crs, [centre_lonlat[0]], [centre_lonlat[1]])
+    res = 10.0
+    west, north = round(cx - size * res / 2, -1), round(cy + size * res / 2, -1)
+    transform = Affine(res, 0, west, 0, -res, north)
+    parts = _layout(size)
+    permanent = parts["main"] | parts["second"]
+    bounds = (west, north - size * res, west + size * res, north)
+    wgs_bounds = transform_bounds(crs, "EPSG:4326", *bounds)
+
+    catalog = pystac.Catalog(id="synthetic-lake", description="Synthetic lake scenes for tests")
+    n_strait = round(strait_water_fraction * scenes)
+    n_bay = round(bay_water_fraction * scenes)
+    strait_wet = rng.permutation([True] * n_strait + [False] * (scenes - n_strait))
+    bay_wet = rng.permutation([True] * n_bay + [False] * (scenes - n_bay))
+    dates = [
+        dt.datetime(2019 + i % 4, 6, 2 + 3 * (i // 4), 10, 30, tzinfo=dt.UTC) for i in range(scenes)
+    ]
+    rr, cc = np.mgrid[0:size, 0:size]
+    for i in range(scenes):
+        water = permanent.copy()
+        water |= parts["strait"] & strait_wet[i]
+        water |= parts["bay"] & bay_wet[i]
+        green = np.where(water, 0.07, 0.09) + rng.normal(0, 0.006, (size, size))
+        nir = np.where(water, 0.02, 0.28) + rng.normal(0, 0.012, (size, size))
+        scl = np.where(water, 6, 4).astype(np.uint8)
+        cloudy = i % 4 == 1 or i == scenes - 1
+        if cloudy:
+            # A cloud away from the strait, its shadow beside it.
+            r0, c0 = rng.uniform(60, 120) * size / 400, rng.uniform(60, 160) * size / 400
+            radius = size * 0.45 if i == scenes - 1 else size * 0.08
+            cloud = (rr - r0) ** 2 + (cc - c0) ** 2 <= radius**2
+            shadow = (
+                (rr - r0 - radius * 0.6) ** 2 + (cc - c0 - radius * 0.6) ** 2 <= (radius * 0.8) ** 2
+            ) & ~cloud
+            green = np.where(cloud, 0.45, np.where(shadow, green * 0.4, green))
+            nir = np.where(cloud, 0.48, np.where(shadow, nir * 0.4, nir))
+            scl = np.where(cloud, 9, np.where(shadow, 3, scl)).astype(np.uint8)
+        new_baseline = i % 2 == 0
+        offset = 0.1 if new_baseline else 0.0
+        item_id = f"S2X_SYN_{dates[i]:%Y%m%d}_{i}_L2A"
+        hrefs = {}
+        for key, values in (("green", green), ("nir", nir)):
+            dn = np.clip(np.round((values + offset) / SCALE), 1, 65535).astype(np.uint16)
+            path = out / "assets" / f"{item_id}_{key}.tif"
+            _write(path, dn, transform, crs)
+            hrefs[key] = path
+        # SCL at 20 m like the real product.
+        scl20 = scl[::2, ::2]
+        path = out / "assets" / f"{item_id}_scl.tif"
+        _write(path, scl20, transform @ Affine.scale(2), crs)
+        hrefs["scl"] = path
+        cloud_cover = float(np.isin(scl, [8, 9, 10]).mean() * 100)
+        item = pystac.Item(
+            id=item_id,
+            geometry={
+                "type": "Polygon",
+                "coordinates": [
+                    [
+                        [wgs_bounds[0], wgs_bounds[1]],
+                        [wgs_bounds[2], wgs_bounds[1]],
+                        [wgs_bounds[2], wgs_bounds[3]],
+                        [wgs_bounds[0], wgs_bounds[3]],
+                        [wgs_bounds[0], wgs_bounds[1]],
+                    ]
+                ],
+            },
+            bbox=list(wgs_bounds),
+            datetime=dates[i],
+            properties={
+                "eo:cloud_cover": round(cloud_cover, 2),
+                "s2:processing_baseline": "05.00" if new_baseline else "03.00",
+                "proj:epsg": 32632,
+            },
+            collection="sentinel-2-l2a",
+        )
+        for key, path in hrefs.items():
+            bands: list[dict[str, Any]] = [
+                {"nodata": 0, "data_type": "uint8" if key == "scl" else "uint16"}
+            ]
+            if key != "scl":
+                # Old-baseline items wrongly state the new offset, as real items sometimes do.
+                bands[0].update({"scale": SCALE, "offset": -0.1})
+            item.add_asset(
+                key,
+                pystac.Asset(
+                    href=str(path.resolve()),
+                    media_type=pystac.MediaType.COG,
+                    roles=["data"],
+                    extra_fields={"raster:bands": bands},
+                ),
+            )
+        catalog.add_item(item)
+    catalog.normalize_hrefs(str(out / "catalog"))
+    catalog.save(catalog_type=pystac.CatalogType.SELF_CONTAINED)
+
+    def lonlat(row: float, col: float) -> list[float]:
+        x, y = transform @ (col + 0.5, row + 0.5)
+        (lon,), (lat,) = warp_transform(crs, "EPSG:4326", [x], [y])
+        return [round(lon, 7), round(lat, 7)]
+
+    s = size / 400.0
+    strait_cols = np.flatnonzero(parts["strait"].any(axis=0))
+    truth = {
+        "bbox": list(wgs_bounds),
+        "size": size,
+        "scenes": scenes,
+        "cloudy_scene_dropped": f"S2X_SYN_{dates[-1]:%Y%m%d}_{scenes - 1}_L2A",
+        "strait": {
+            "from": lonlat(200 * s, float(strait_cols.min()) - 1),
+            "to": lonlat(200 * s, float(strait_cols.max()) + 1),
+            "water_fraction": n_strait / scenes,
+            # The mostly cloudy last scene is dropped; the strait is clear in all others.
+            "p_block": 1 - float(np.mean(strait_wet[:-1])) if scenes > 1 else 1 - n_strait,
+        },
+        "bay_water_fraction": n_bay / scenes,
+        "start": lonlat(300 * s, 140 * s),
+        "targets": [lonlat(80 * s, 140 * s), lonlat(200 * s, 345 * s), lonlat(200 * s, 60 * s)],
+        "windy": True,
+    }
+    (out / "truth.json").write_text(json.dumps(truth, indent=1), encoding="utf-8")
+    return SyntheticLake(out / "catalog" / "catalog.json", truth)
+
+
+def _write(path: Path, data: npt.NDArray[Any], transform: Affine, crs: CRS) -> None:
+    with rasterio.open(
+        path,
+        "w",
+        driver="GTiff",
+        width=data.shape[1],
+        height=data.shape[0],
+        count=1,
+        dtype=data.dtype,
+        crs=crs,
+        transform=transform,
+        nodata=0,
+        tiled=True,
+        blockxsize=256,
+        blockysize=256,
+        compress="deflate",
+    ) as dst:
+        dst.write(data, 1)
