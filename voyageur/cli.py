@@ -297,19 +297,23 @@ def plan_study(
 
 @app.command("demo")
 def demo(
-    out_dir: Annotated[Path, typer.Option(help="Where the policy and its map go.")] = Path(
+    out_dir: Annotated[Path, typer.Option(help="Where every step writes.")] = Path(
         "artifacts/demo"
     ),
+    example: Annotated[
+        bool, typer.Option("--example", help="Only plan the bundled example instance.")
+    ] = False,
 ) -> None:
-    """Plan the bundled example lake: print the policy tree, its statistics and a comparison."""
+    """Satellite scenes to a policy: a synthetic lake's scenes are fetched from a local STAC
+    catalogue, masked, turned into a stochastic lake graph and planned with PCCTP-AO*."""
     from shared.planning.evaluate import compare
     from voyageur.plots import plot_policy
 
-    instance = load_instance(example_instance_path())
+    out_dir.mkdir(parents=True, exist_ok=True)
+    instance = load_instance(example_instance_path()) if example else _demo_lake(out_dir)
     err.print(
-        f"[bold]Planning {getattr(instance, 'name', 'the example lake')}[/]: "
-        f"{len(instance.targets)} targets, {len(instance.stochastic_edges)} stochastic "
-        "edges"
+        f"[bold]Planning {getattr(instance, 'name', 'the lake')}[/]: "
+        f"{len(instance.targets)} targets, {len(instance.stochastic_edges)} stochastic edges"
     )
     comparison = compare(instance)
     best = comparison.methods["pcctp"]
@@ -322,7 +326,6 @@ def demo(
             or "no attempts"
         )
         err.print(f"  p = {branch.probability:.3f}  cost {branch.cost:10,.1f}  ({outcome})")
-    out_dir.mkdir(parents=True, exist_ok=True)
     _write_json(out_dir / "policy.json", {**best.policy, "statistics": stats.as_dict()})
     picture = plot_policy(
         instance,
@@ -341,8 +344,50 @@ def demo(
             "expected_cost": best.expected_cost,
             "contingencies": stats.contingencies,
             "depth": stats.depth,
-            **{"comparison": comparison.summary()},
+            "comparison": comparison.summary(),
         }
+    )
+
+
+def _demo_lake(out_dir: Path) -> Instance:
+    """Write the synthetic lake, fetch its scenes, mask water and build the lake graph."""
+    from server.imagery.stac import SceneQuery, seasonal_windows
+    from server.imagery.synthetic import write_synthetic_lake
+    from server.pipeline import build_lake_graph, fetch_water
+
+    lake = write_synthetic_lake(out_dir / "lake", size=400, scenes=12)
+    truth = lake.truth
+    err.print(f"synthetic lake: 12 Sentinel-2-like scenes in {lake.catalog}")
+    query = SceneQuery(
+        aoi=truth["bbox"], windows=seasonal_windows(range(2019, 2023)), max_cloud_cover=90
+    )
+    with Progress(
+        TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(), console=err
+    ) as bar:
+        task = bar.add_task("fetching", total=1.0)
+        fetched = fetch_water(
+            query,
+            out_dir,
+            catalog=lake.catalog,
+            progress=lambda f, m: bar.update(task, completed=f, description=m),
+        )
+    err.print(
+        f"water probability from {fetched['scenes_used']} scenes "
+        f"({len(fetched['dropped'])} dropped as cloudy): {out_dir / 'water_probability.png'}"
+    )
+    graph = build_lake_graph(
+        out_dir / "water_probability.tif",
+        tuple(truth["start"]),
+        [tuple(t) for t in truth["targets"]],
+        out_dir,
+    )
+    err.print(
+        f"lake graph: {graph['nodes']} nodes, {graph['pinch_edges']} pinch point(s), "
+        f"{graph['windy_edges']} windy edge(s): {out_dir / 'graph.png'}"
+    )
+    instance = load_instance(out_dir / "instance.json")
+    return Instance.model_validate(
+        {**instance.model_dump(exclude_none=True), "name": "synthetic lake"}
     )
 
 

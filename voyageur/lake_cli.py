@@ -241,3 +241,81 @@ def lake_build_command(
         {"windy_p_block": windy_p},
     )
     _print({"scenes_used": fetched["scenes_used"], "dropped": len(fetched["dropped"]), **graph})
+
+
+@lake_app.command("bench")
+def lake_bench_command(
+    size: Annotated[int, typer.Option(min=100, help="Pixels per side (10 m).")] = 1000,
+    scenes: Annotated[int, typer.Option(min=1)] = 40,
+    nodes: Annotated[int, typer.Option(min=2, help="Nodes for the all-pairs timing.")] = 30,
+    repeats: Annotated[int, typer.Option(min=1)] = 3,
+    work_dir: Annotated[Path | None, typer.Option(help="Keep the synthetic lake here.")] = None,
+) -> None:
+    """Time mask + graph on a synthetic area, and all-pairs paths between many nodes."""
+    import statistics
+    import tempfile
+    import time
+
+    import numpy as np
+
+    from server.graph.build import build_graph
+    from server.imagery.grid import Grid
+    from server.imagery.rasters import read_probability
+    from server.imagery.stac import SceneQuery, seasonal_windows
+    from server.imagery.synthetic import write_synthetic_lake
+    from server.pipeline import fetch_water
+    from voyageur.cli import err
+
+    root = Path(work_dir) if work_dir else Path(tempfile.mkdtemp(prefix="voyageur-bench-"))
+    err.print(f"writing a {size} x {size} px lake with {scenes} scenes under {root}")
+    lake = write_synthetic_lake(root / "lake", size=size, scenes=scenes)
+    truth = lake.truth
+    query = SceneQuery(
+        aoi=truth["bbox"], windows=seasonal_windows(range(2019, 2023), days=60), max_cloud_cover=90
+    )
+    mask_s, graph_s, pairs_s = [], [], []
+    for r in range(repeats):
+        out = root / f"run{r}"
+        began = time.perf_counter()
+        fetched = fetch_water(query, out, catalog=lake.catalog)
+        mask_s.append(time.perf_counter() - began)
+        prob, grid = read_probability(out / "water_probability.tif")
+        began = time.perf_counter()
+        build_graph(prob, grid, tuple(truth["start"]), [tuple(t) for t in truth["targets"]])
+        graph_s.append(time.perf_counter() - began)
+        # All-pairs: start plus nodes-1 targets spread over sure water.
+        sure = np.argwhere(np.nan_to_num(prob) > 0.95)
+        rng = np.random.default_rng(r)
+        picks = sure[rng.choice(len(sure), size=nodes, replace=False)]
+        lons, lats = Grid.to_lonlat(grid, picks[:, 0].tolist(), picks[:, 1].tolist())
+        points = list(zip(lons, lats, strict=True))
+        began = time.perf_counter()
+        graph = build_graph(
+            prob, grid, points[0], points[1:], {"windy_p_block": 0, "snap_radius_m": 50}
+        )
+        pairs_s.append(time.perf_counter() - began)
+        err.print(
+            f"run {r + 1}: fetch+mask {mask_s[-1]:.1f} s ({fetched['scenes_used']} scenes),"
+            f" graph {graph_s[-1]:.1f} s, {len(graph.nodes)}-node all-pairs "
+            f"{pairs_s[-1]:.1f} s"
+        )
+
+    def spread(values: list[float]) -> dict[str, float]:
+        return {
+            "median": round(statistics.median(values), 3),
+            "min": round(min(values), 3),
+            "max": round(max(values), 3),
+        }
+
+    _print(
+        {
+            "size_px": size,
+            "scenes": scenes,
+            "repeats": repeats,
+            "fetch_and_mask_s": spread(mask_s),
+            "graph_s": spread(graph_s),
+            "mask_plus_graph_s": spread([a + b for a, b in zip(mask_s, graph_s, strict=True)]),
+            "all_pairs_s": spread(pairs_s),
+            "nodes": nodes,
+        }
+    )

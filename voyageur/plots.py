@@ -106,6 +106,7 @@ def plot_policy(instance: Instance, policy: Policy, out: Path, *, title: str = "
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_title(title or f"policy: expected cost {policy.expected_cost:,.1f}")
     ax.legend(fontsize=7, loc="best", framealpha=0.85)
+    ax.ticklabel_format(useOffset=False, style="plain")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     fig.tight_layout()

@@ -90,8 +90,10 @@ def write_synthetic_lake(
     n_bay = round(bay_water_fraction * scenes)
     strait_wet = rng.permutation([True] * n_strait + [False] * (scenes - n_strait))
     bay_wet = rng.permutation([True] * n_bay + [False] * (scenes - n_bay))
+    # June of 2019-2022, a few days apart: inside a 30-day seasonal window from 1 June.
     dates = [
-        dt.datetime(2019 + i % 4, 6, 2 + 3 * (i // 4), 10, 30, tzinfo=dt.UTC) for i in range(scenes)
+        dt.datetime(2019 + i % 4, 6, 1, 10, 30, tzinfo=dt.UTC) + dt.timedelta(days=(i // 4) % 29)
+        for i in range(scenes)
     ]
     rr, cc = np.mgrid[0:size, 0:size]
     for i in range(scenes):

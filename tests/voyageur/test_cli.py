@@ -81,13 +81,25 @@ def test_bad_instance_is_one_clear_line_and_exit_2(tmp_path):
     assert missing.returncode == 2 and "no such instance file" in missing.stderr
 
 
-def test_demo_writes_policy_and_map(tmp_path):
+def test_demo_runs_satellite_scenes_to_policy(tmp_path):
     run = voyageur("demo", "--out-dir", str(tmp_path))
     assert run.returncode == 0, run.stderr
     result = json.loads(run.stdout)
-    assert result["expected_cost"] > 0 and result["contingencies"] >= 1
-    assert (tmp_path / "policy.json").exists()
-    assert (tmp_path / "policy.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert result["expected_cost"] > 0 and result["contingencies"] >= 2
+    assert result["comparison"]["status"] == "exact"
+    for name in ("water_probability.tif", "instance.json", "graph.geojson", "policy.json"):
+        assert (tmp_path / name).exists(), name
+    for name in ("water_probability.png", "graph.png", "policy.png"):
+        assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
+
+
+def test_demo_on_the_bundled_example(tmp_path):
+    run = voyageur("demo", "--example", "--out-dir", str(tmp_path))
+    assert run.returncode == 0, run.stderr
+    reference = json.loads((CASES_DIR / "lake_3.json").read_text())["reference"]
+    assert json.loads(run.stdout)["expected_cost"] == pytest.approx(
+        reference["optimal_expected_cost"], rel=1e-6
+    )
 
 
 def test_bench_runs_a_small_suite(tmp_path):

@@ -46,7 +46,7 @@ def test_water_mask_errors_name_the_problem(tmp_path):
     assert "has 10 bands; --nir-band 12 does not exist" in run.stderr
     other = tmp_path / "shifted.tif"
     with rasterio.open(ABERYSTWYTH) as src:
-        profile = src.profile | {"transform": src.transform * src.transform.translation(5, 0)}
+        profile = src.profile | {"transform": src.transform @ src.transform.translation(5, 0)}
         data = src.read()
     with rasterio.open(other, "w", **profile) as dst:
         dst.write(data)
