@@ -186,6 +186,9 @@ def plan_bench(
         int, typer.Option(help="Cross-check with DP up to this many stochastic edges.")
     ] = 5,
     time_limit: TimeLimit = None,
+    repeats: Annotated[
+        int, typer.Option(min=1, help="Solve each instance this often; keep the fastest.")
+    ] = 1,
     out_dir: Annotated[Path, typer.Option(help="Where records, summary and plot go.")] = Path(
         "artifacts/bench"
     ),
@@ -209,9 +212,11 @@ def plan_bench(
             suite,
             time_limit_s=time_limit,
             dp_max_edges=dp_max_edges,
+            repeats=repeats,
             progress=lambda r: bar.update(task, advance=1, description=f"solving {r.name}"),
         )
     summary = summarise(records)
+    summary["repeats"] = repeats
     summary["suite"] = {
         "seed": seed,
         "per_cell": per_cell,

@@ -23,7 +23,7 @@ import numpy as np
 from shared.planning.heuristic import insert_edges
 from shared.planning.model import Action, Attempt, Finish, Goto, State
 from shared.planning.problem import Problem, bits
-from shared.planning.tsp import held_karp_order, held_karp_table
+from shared.planning.tsp import held_karp_table
 
 __all__ = ["BASELINES", "cr_rule", "greedy_rule", "privileged_expected_cost", "tsp_rule"]
 
@@ -65,9 +65,7 @@ def tsp_rule(problem: Problem) -> Rule:
         if not required:
             return _head_for(problem, state, problem.start)
         metric = problem.optimistic(state.blocked)
-        order = held_karp_order(
-            metric.tour_table, metric.pos_dist, problem.target_pos, state.pos, required
-        )
+        order = metric.tour_route(state.pos, required)
         return _head_for(problem, state, problem.targets[order[0]])
 
     return rule

@@ -26,6 +26,7 @@ class BenchRecord:
     expected_cost: float
     lower_bound: float
     seconds: float
+    seconds_max: float
     expanded: int
     nodes: int
     dp_expected_cost: float | None
@@ -46,12 +47,19 @@ def run_bench(
     time_limit_s: float | None = None,
     dp_max_edges: int = 5,
     dp_max_targets: int = 6,
+    repeats: int = 1,
     progress: Callable[[BenchRecord], None] | None = None,
 ) -> list[BenchRecord]:
-    """Solve every instance (single thread); cross-check small ones with exhaustive DP."""
+    """Solve every instance (single thread); cross-check small ones with exhaustive DP.
+
+    With `repeats` > 1 each instance is solved that many times and its fastest run is
+    recorded (`seconds`), with the slowest (`seconds_max`) as the spread: on a shared machine
+    the minimum is the repeatable figure.
+    """
     records = []
     for instance in suite:
-        result = solve(instance, time_limit_s=time_limit_s)
+        runs = [solve(instance, time_limit_s=time_limit_s) for _ in range(repeats)]
+        result = min(runs, key=lambda r: r.seconds)
         assert result.expected_cost is not None and result.lower_bound is not None
         k, t = len(instance.stochastic_edges), len(instance.targets)
         dp_cost = dp_seconds = None
@@ -67,6 +75,7 @@ def run_bench(
             expected_cost=result.expected_cost,
             lower_bound=result.lower_bound,
             seconds=result.seconds,
+            seconds_max=max(r.seconds for r in runs),
             expanded=result.search.expanded,
             nodes=result.search.nodes,
             dp_expected_cost=dp_cost,

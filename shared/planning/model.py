@@ -18,10 +18,9 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 from shared.planning.problem import Problem, bits
-from shared.planning.tsp import held_karp_order
 
 __all__ = [
     "Action",
@@ -39,9 +38,11 @@ __all__ = [
 ]
 
 
-@dataclass(frozen=True, slots=True)
-class State:
-    """An information state: position index, visited-target mask, open and blocked edge masks."""
+class State(NamedTuple):
+    """An information state: position index, visited-target mask, open and blocked edge masks.
+
+    A tuple, so that hashing (the search merges states in a dict) runs at C speed.
+    """
 
     pos: int
     visited: int
@@ -119,16 +120,14 @@ def finish_cost(problem: Problem, state: State) -> float | None:
     required = problem.required(state.visited, state.blocked)
     if required & ~metric.reach_targets:
         return None
-    return float(metric.tour_table[required, state.pos])
+    return metric.tour(state.pos, required)
 
 
 def finish_route(problem: Problem, state: State) -> list[int]:
     """Node path of the `Finish` tour from the state's position back to the start."""
     metric = problem.known(state.open)
     required = problem.required(state.visited, state.blocked)
-    order = held_karp_order(
-        metric.tour_table, metric.pos_dist, problem.target_pos, state.pos, required
-    )
+    order = metric.tour_route(state.pos, required)
     route = [problem.positions[state.pos]]
     here = state.pos
     for i in order:

@@ -20,7 +20,7 @@ from scipy.sparse.csgraph import connected_components, csgraph_from_dense, dijks
 
 from shared.errors import LimitError
 from shared.planning.instance import Instance, NodeId
-from shared.planning.tsp import held_karp_table
+from shared.planning.tsp import held_karp_table, tour_cost, tour_order
 
 __all__ = [
     "MAX_STOCHASTIC_EDGES",
@@ -145,9 +145,22 @@ class Metric:
 
     @cached_property
     def tour_table(self) -> FloatArray:
-        """Held-Karp table: cheapest walk from a position through a target mask to the start."""
-        p = self.problem
-        return held_karp_table(self.pos_dist, p.target_pos, p.pos_of[p.start])
+        """Held-Karp over stops (0 = start, 1 + i = target i): walk through a mask home."""
+        stops = self.problem.stop_pos
+        return held_karp_table(
+            self.pos_dist[np.ix_(stops, stops)], np.arange(1, len(stops), dtype=np.int64), 0
+        )
+
+    def tour(self, pos: int, mask: int) -> float:
+        """Cheapest walk from position `pos` through the targets of `mask` to the start."""
+        return tour_cost(self.tour_table, self.pos_dist[pos, self.problem.stop_pos], mask)
+
+    def tour_route(self, pos: int, mask: int) -> list[int]:
+        """Target order (indices) of that walk."""
+        stops = self.problem.stop_pos
+        return tour_order(
+            self.tour_table, self.pos_dist[pos, stops], self.pos_dist[np.ix_(stops, stops)], mask
+        )
 
     def with_edge(self, edge: int) -> Metric:
         """This metric with one more stochastic edge, relaxing every pair through it."""
@@ -256,6 +269,7 @@ class Problem:
         self.pos_of: dict[int, int] = {node: i for i, node in enumerate(self.positions)}
         self.P = len(self.positions)
         self.target_pos = np.array([self.pos_of[t] for t in self.targets], dtype=np.int64)
+        self.stop_pos = np.array([self.pos_of[self.start], *self.target_pos], dtype=np.int64)
         self.edge_pos = np.array(
             [(self.pos_of[e.u], self.pos_of[e.v]) for e in self.stochastic], dtype=np.int64
         ).reshape(self.k, 2)

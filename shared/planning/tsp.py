@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["held_karp_order", "held_karp_table", "masks_by_popcount"]
+__all__ = ["held_karp_order", "held_karp_table", "masks_by_popcount", "tour_cost", "tour_order"]
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -82,4 +82,35 @@ def held_karp_order(
         order.append(best_i)
         mask ^= 1 << best_i
         here = int(target_pos[best_i])
+    return order
+
+
+def _bits_of(mask: int) -> IntArray:
+    return np.array([i for i in range(mask.bit_length()) if mask >> i & 1], dtype=np.int64)
+
+
+def tour_cost(table: FloatArray, first_leg: FloatArray, mask: int) -> float:
+    """Cheapest walk from anywhere through `mask` home, over a stops table.
+
+    `table` is a one-world (2**T, S) table over stops (0 = home, 1 + i = target i);
+    `first_leg[s]` is the distance from where the walk starts to stop `s`.
+    """
+    if not mask:
+        return float(first_leg[0])
+    idx = _bits_of(mask)
+    return float(np.min(first_leg[1 + idx] + table[mask ^ (1 << idx), 1 + idx]))
+
+
+def tour_order(
+    table: FloatArray, first_leg: FloatArray, stop_dist: FloatArray, mask: int
+) -> list[int]:
+    """The target order of the walk `tour_cost` prices (indices of targets)."""
+    order: list[int] = []
+    leg = first_leg
+    while mask:
+        idx = _bits_of(mask)
+        i = int(idx[np.argmin(leg[1 + idx] + table[mask ^ (1 << idx), 1 + idx])])
+        order.append(i)
+        mask ^= 1 << i
+        leg = stop_dist[1 + i]
     return order
