@@ -1,10 +1,7 @@
 FROM python:3.11-slim
 WORKDIR /app
-COPY pyproject.toml README.md ./
-COPY voyageur voyageur
-COPY shared shared
-COPY server server
-COPY onboard onboard
-RUN pip install --no-cache-dir .
+COPY . /app
+# Editable install: the server runs its Alembic migrations from /app/migrations.
+RUN pip install --no-cache-dir -e .
 ENTRYPOINT ["voyageur"]
-CMD ["demo"]
+CMD ["serve", "--host", "0.0.0.0"]

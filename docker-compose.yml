@@ -1,21 +1,30 @@
-# A deployment sketch: the planner image and the PostgreSQL the mission server will use.
-# `docker compose run --rm planner plan solve /data/lake.json` solves an instance in ./data.
+# A deployment of the mission server on PostgreSQL/PostGIS. Docker does not run on the
+# development machines; tests/test_compose.py checks that every VOYAGEUR_* setting named here
+# is one the server reads.
 services:
-  planner:
+  server:
     build: .
     image: voyageur:latest
+    command: ["serve", "--host", "0.0.0.0", "--port", "8000"]
+    environment:
+      VOYAGEUR_DATABASE_URL: postgresql+psycopg://voyageur:voyageur@postgres:5432/voyageur
+      VOYAGEUR_DATA_DIR: /data
+      VOYAGEUR_WORKERS: "2"
+      VOYAGEUR_PUBLIC_READ: "false"
+    ports:
+      - "127.0.0.1:8000:8000"
     volumes:
-      - ./data:/data
-    command: ["demo", "--out-dir", "/data/demo"]
+      - data:/data
+    depends_on:
+      - postgres
   postgres:
-    image: postgres:15
+    image: postgis/postgis:15-3.4
     environment:
       POSTGRES_USER: voyageur
       POSTGRES_PASSWORD: voyageur
       POSTGRES_DB: voyageur
-    ports:
-      - "127.0.0.1:5432:5432"
     volumes:
       - pgdata:/var/lib/postgresql/data
 volumes:
+  data:
   pgdata:

@@ -1,0 +1,212 @@
+"""The FastAPI application: `create_app(settings)` migrates the database and starts workers."""
+
+from collections.abc import AsyncIterator, Callable, Iterator
+from contextlib import asynccontextmanager
+from typing import Annotated, Any
+
+from fastapi import Depends, FastAPI, HTTPException, Request, status
+from fastapi.responses import JSONResponse
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+from sqlalchemy import select
+from sqlalchemy.orm import Session, sessionmaker
+
+from server.api.schemas import InstanceOut, JobOut, PlanJobIn, PolicyOut
+from server.api.security import find_token, role_allows
+from server.db.engine import make_engine, migrate
+from server.db.models import Instance, Job, Policy, Token
+from server.jobs.queue import JobQueue
+from server.jobs.runner import LocalRunner
+from server.settings import Settings
+from shared.planning.instance import Instance as PcctpInstance
+
+__all__ = ["create_app"]
+
+bearer = HTTPBearer(auto_error=False)
+
+
+def create_app(settings: Settings | None = None, *, run_jobs: bool = True) -> FastAPI:
+    settings = settings or Settings()
+    url = settings.resolved_database_url
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        migrate(url)
+        engine = make_engine(url)
+        app.state.sessions = sessionmaker(engine, expire_on_commit=False)
+        app.state.queue = JobQueue(app.state.sessions, settings.job_lease_s)
+        runner = None
+        if run_jobs and settings.workers > 0:
+            runner = LocalRunner(url, app.state.queue, settings.workers, settings.job_poll_s)
+            runner.start()
+        yield
+        if runner is not None:
+            runner.stop()
+        engine.dispose()
+
+    app = FastAPI(title="Voyageur mission planning", version="0.1.0", lifespan=lifespan)
+    app.state.settings = settings
+
+    @app.middleware("http")
+    async def limit_size(request: Request, call_next: Callable[[Request], Any]) -> Any:
+        length = request.headers.get("content-length")
+        if length is not None and length.isdigit() and int(length) > settings.max_request_bytes:
+            return JSONResponse(
+                status_code=413,
+                content={
+                    "detail": f"request body of {length} bytes is over the limit of "
+                    f"{settings.max_request_bytes} bytes"
+                },
+            )
+        return await call_next(request)
+
+    def get_session(request: Request) -> Iterator[Session]:
+        factory: sessionmaker[Session] = request.app.state.sessions
+        session = factory()
+        try:
+            yield session
+            session.commit()
+        except BaseException:
+            session.rollback()
+            raise
+        finally:
+            session.close()
+
+    SessionDep = Annotated[Session, Depends(get_session)]
+
+    def principal(needed: str) -> Callable[..., Token | None]:
+        def check(
+            session: SessionDep,
+            credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)],
+        ) -> Token | None:
+            if credentials is None:
+                if needed == "viewer" and settings.public_read:
+                    return None
+                raise HTTPException(
+                    status.HTTP_401_UNAUTHORIZED,
+                    "a bearer token is required (voyageur token create)",
+                    headers={"WWW-Authenticate": "Bearer"},
+                )
+            token = find_token(session, credentials.credentials)
+            if token is None:
+                raise HTTPException(
+                    status.HTTP_401_UNAUTHORIZED,
+                    "unknown or revoked token",
+                    headers={"WWW-Authenticate": "Bearer"},
+                )
+            if not role_allows(token.role, needed):
+                raise HTTPException(
+                    status.HTTP_403_FORBIDDEN,
+                    f"this needs the {needed} role; the token is {token.role}",
+                )
+            return token
+
+        return check
+
+    Viewer = Annotated[Token | None, Depends(principal("viewer"))]
+    Planner = Annotated[Token | None, Depends(principal("planner"))]
+
+    def queue(request: Request) -> JobQueue:
+        q: JobQueue = request.app.state.queue
+        return q
+
+    QueueDep = Annotated[JobQueue, Depends(queue)]
+
+    def unprocessable(field: str, message: str) -> HTTPException:
+        return HTTPException(
+            status.HTTP_422_UNPROCESSABLE_CONTENT,
+            [{"loc": ["body", *field.split(".")], "msg": message, "type": "value_error"}],
+        )
+
+    @app.get("/healthz")
+    def health(session: SessionDep) -> dict[str, str]:
+        return {"status": "ok", "database": session.get_bind().dialect.name}
+
+    @app.post("/v1/instances", status_code=201, response_model=InstanceOut)
+    def create_instance(body: PcctpInstance, session: SessionDep, _: Planner) -> InstanceOut:
+        targets, edges = len(body.targets), len(body.stochastic_edges)
+        if targets > settings.max_targets:
+            raise unprocessable(
+                "targets", f"{targets} targets; the limit is {settings.max_targets}"
+            )
+        if edges > settings.max_stochastic_edges:
+            raise unprocessable(
+                "edges", f"{edges} stochastic edges; the limit is {settings.max_stochastic_edges}"
+            )
+        row = Instance(
+            name=str(getattr(body, "name", "") or ""),
+            document=body.model_dump(mode="json", exclude_none=True),
+            targets=targets,
+            stochastic_edges=edges,
+        )
+        session.add(row)
+        session.flush()
+        return InstanceOut(
+            id=row.id,
+            name=row.name,
+            targets=targets,
+            stochastic_edges=edges,
+            created_at=row.created_at,
+        )
+
+    @app.get("/v1/instances/{instance_id}", response_model=InstanceOut)
+    def get_instance(instance_id: int, session: SessionDep, _: Viewer) -> InstanceOut:
+        row = session.get(Instance, instance_id)
+        if row is None:
+            raise HTTPException(404, f"instance {instance_id} does not exist")
+        return InstanceOut(
+            id=row.id,
+            name=row.name,
+            targets=row.targets,
+            stochastic_edges=row.stochastic_edges,
+            created_at=row.created_at,
+            document=row.document,
+        )
+
+    def job_out(job: Job) -> JobOut:
+        return JobOut.model_validate(job, from_attributes=True)
+
+    @app.post("/v1/plan-jobs", status_code=202, response_model=JobOut)
+    def create_plan_job(body: PlanJobIn, session: SessionDep, q: QueueDep, _: Planner) -> JobOut:
+        if session.get(Instance, body.instance_id) is None:
+            raise unprocessable("instance_id", f"instance {body.instance_id} does not exist")
+        if body.time_limit_s is not None and body.time_limit_s > settings.max_job_seconds:
+            raise unprocessable("time_limit_s", f"over the limit of {settings.max_job_seconds} s")
+        params = {
+            "instance_id": body.instance_id,
+            "parameters": body.parameters.model_dump(exclude_none=True),
+        }
+        job_id = q.enqueue("plan", params, time_limit_s=body.time_limit_s, session=session)
+        job = session.get(Job, job_id)
+        assert job is not None
+        return job_out(job)
+
+    @app.get("/v1/jobs", response_model=list[JobOut])
+    def list_jobs(session: SessionDep, _: Viewer, limit: int = 50) -> list[JobOut]:
+        limit = max(1, min(limit, 500))
+        jobs = session.scalars(select(Job).order_by(Job.id.desc()).limit(limit))
+        return [job_out(j) for j in jobs]
+
+    @app.get("/v1/jobs/{job_id}", response_model=JobOut)
+    def get_job(job_id: int, session: SessionDep, _: Viewer) -> JobOut:
+        job = session.get(Job, job_id)
+        if job is None:
+            raise HTTPException(404, f"job {job_id} does not exist")
+        return job_out(job)
+
+    @app.post("/v1/jobs/{job_id}/cancel", response_model=JobOut)
+    def cancel_job(job_id: int, session: SessionDep, q: QueueDep, _: Planner) -> JobOut:
+        if q.cancel(job_id) is None:
+            raise HTTPException(404, f"job {job_id} does not exist")
+        session.expire_all()
+        job = session.get(Job, job_id)
+        assert job is not None
+        return job_out(job)
+
+    @app.get("/v1/policies/{policy_id}", response_model=PolicyOut)
+    def get_policy(policy_id: int, session: SessionDep, _: Viewer) -> PolicyOut:
+        policy = session.get(Policy, policy_id)
+        if policy is None:
+            raise HTTPException(404, f"policy {policy_id} does not exist")
+        return PolicyOut.model_validate(policy, from_attributes=True)
+
+    return app

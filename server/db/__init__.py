@@ -1,0 +1,1 @@
+"""The server's database: SQLAlchemy 2 models, engines, and migrations to head."""

@@ -1,0 +1,1 @@
+"""Durable jobs: a queue in the database, run by local processes or a Dask cluster."""

@@ -1,0 +1,54 @@
+"""What each kind of job does. A handler computes (no database writes) and returns a
+function that stores its products, which the queue runs inside the completing transaction."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+from sqlalchemy.orm import Session
+
+from server.db.models import Instance, Policy
+from shared.planning.solve import SolveStatus, solve
+
+__all__ = ["HANDLERS", "Handler", "Progress"]
+
+Progress = Callable[[float, str], None]
+Store = Callable[[Session], dict[str, Any]]
+Handler = Callable[[Session, dict[str, Any], Progress, int], Store]
+
+
+def plan(session: Session, params: dict[str, Any], progress: Progress, job_id: int) -> Store:
+    """Solve a stored instance with PCCTP-AO*; store the policy."""
+    instance_id = int(params["instance_id"])
+    instance = session.get(Instance, instance_id)
+    if instance is None:
+        raise LookupError(f"instance {instance_id} does not exist")
+    document = dict(instance.document)
+    session.close()  # nothing to hold open while solving
+    progress(0.05, "solving")
+    result = solve(document, parameters=params.get("parameters") or {})
+    if result.status is SolveStatus.INVALID_INPUT or result.policy is None:
+        raise ValueError(f"{result.status.value}: {result.message}")
+    summary = result.summary()
+    assert result.statistics is not None and result.expected_cost is not None
+    statistics = {**summary, **result.statistics.as_dict()}
+
+    def store(s: Session) -> dict[str, Any]:
+        policy = Policy(
+            instance_id=instance_id,
+            job_id=job_id,
+            status=result.status.value,
+            expected_cost=float(result.expected_cost or 0.0),
+            lower_bound=float(result.lower_bound or 0.0),
+            document=result.policy or {},
+            statistics=statistics,
+        )
+        s.add(policy)
+        s.flush()
+        return {"policy_id": policy.id, **summary}
+
+    return store
+
+
+HANDLERS: dict[str, Handler] = {"plan": plan}

@@ -1,0 +1,48 @@
+"""The server's settings, read once from the environment (prefix `VOYAGEUR_`)."""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from shared.planning.problem import MAX_STOCHASTIC_EDGES, MAX_TARGETS
+
+__all__ = ["Settings", "get_settings"]
+
+
+class Settings(BaseSettings):
+    """Everything `voyageur serve` reads; each field is `VOYAGEUR_<NAME>` in the environment."""
+
+    model_config = SettingsConfigDict(env_prefix="VOYAGEUR_", extra="ignore")
+
+    data_dir: Path = Field(default=Path("~/.local/share/voyageur"))
+    database_url: str | None = Field(
+        default=None, description="SQLAlchemy URL; default SQLite in the data directory"
+    )
+    public_read: bool = Field(default=False, description="reads need no token")
+    workers: int = Field(default=2, ge=0, description="local job processes; 0 runs none")
+    dask_scheduler: str | None = Field(default=None, description="tcp://HOST:PORT")
+    job_lease_s: float = Field(default=20.0, gt=0, description="a running job's lease")
+    job_poll_s: float = Field(default=0.5, gt=0)
+    max_request_bytes: int = Field(default=5_000_000, gt=0)
+    max_targets: int = Field(default=MAX_TARGETS, ge=1, le=MAX_TARGETS)
+    max_stochastic_edges: int = Field(default=MAX_STOCHASTIC_EDGES, ge=0, le=MAX_STOCHASTIC_EDGES)
+    max_job_seconds: float = Field(default=3600.0, gt=0, description="ceiling on time limits")
+
+    @property
+    def resolved_data_dir(self) -> Path:
+        return self.data_dir.expanduser()
+
+    @property
+    def resolved_database_url(self) -> str:
+        if self.database_url:
+            return self.database_url
+        return f"sqlite:///{self.resolved_data_dir / 'voyageur.db'}"
+
+
+@lru_cache
+def get_settings() -> Settings:
+    return Settings()

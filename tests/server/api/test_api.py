@@ -1,0 +1,124 @@
+"""The REST API on SQLite and PostgreSQL: tokens and roles, validation, plan jobs, policies."""
+
+from __future__ import annotations
+
+import json
+import time
+
+import pytest
+from fastapi.testclient import TestClient
+from sqlalchemy.orm import sessionmaker
+
+from server.api.app import create_app
+from server.api.security import create_token
+from server.db.engine import make_engine, migrate, session_scope
+from server.settings import Settings
+from tests.fixtures.databases import database_url  # noqa: F401  (fixture)
+from tests.fixtures.instances import reference_cases
+
+CASES = dict(reference_cases())
+
+
+@pytest.fixture(scope="module")
+def tokens(database_url):  # noqa: F811
+    migrate(database_url)
+    engine = make_engine(database_url)
+    with session_scope(sessionmaker(engine)) as s:
+        made = {role: create_token(s, role, role) for role in ("viewer", "planner", "admin")}
+        made["boat"] = create_token(s, "boat", "boat", boat="ASV-1")
+    engine.dispose()
+    return made
+
+
+@pytest.fixture(scope="module")
+def client(database_url, tokens):  # noqa: F811
+    settings = Settings(
+        database_url=database_url, workers=1, job_poll_s=0.1, max_request_bytes=200_000
+    )
+    with TestClient(create_app(settings)) as c:
+        yield c
+
+
+def auth(tokens, role):
+    return {"Authorization": f"Bearer {tokens[role]}"}
+
+
+def test_health_names_the_database(client, database_url):  # noqa: F811
+    body = client.get("/healthz").json()
+    assert body["database"] == ("sqlite" if database_url.startswith("sqlite") else "postgresql")
+
+
+def test_plan_job_runs_to_an_optimal_stored_policy(client, tokens):
+    case = CASES["sparse_2"]
+    made = client.post("/v1/instances", json=case, headers=auth(tokens, "planner"))
+    assert made.status_code == 201, made.text
+    instance_id = made.json()["id"]
+    job = client.post(
+        "/v1/plan-jobs", json={"instance_id": instance_id}, headers=auth(tokens, "planner")
+    )
+    assert job.status_code == 202 and job.json()["status"] == "queued"
+    deadline = time.monotonic() + 90
+    while time.monotonic() < deadline:
+        state = client.get(f"/v1/jobs/{job.json()['id']}", headers=auth(tokens, "viewer")).json()
+        if state["status"] in {"succeeded", "failed"}:
+            break
+        time.sleep(0.2)
+    assert state["status"] == "succeeded", state
+    assert state["progress"] == 1.0 and state["attempts"] == 1
+    policy = client.get(
+        f"/v1/policies/{state['result']['policy_id']}", headers=auth(tokens, "viewer")
+    ).json()
+    optimum = case["reference"]["optimal_expected_cost"]
+    assert policy["expected_cost"] == pytest.approx(optimum, rel=1e-6)
+    assert policy["document"]["root"]["path"][0] == case["start"]
+    assert policy["statistics"]["contingencies"] >= 1
+
+
+def test_tokens_and_roles(client, tokens):
+    case = CASES["toy_one_shortcut"]
+    assert client.post("/v1/instances", json=case).status_code == 401
+    bad = client.post("/v1/instances", json=case, headers={"Authorization": "Bearer nope"})
+    assert bad.status_code == 401 and "unknown" in bad.json()["detail"]
+    viewer = client.post("/v1/instances", json=case, headers=auth(tokens, "viewer"))
+    assert viewer.status_code == 403 and "planner role" in viewer.json()["detail"]
+    boat = client.post("/v1/instances", json=case, headers=auth(tokens, "boat"))
+    assert boat.status_code == 403
+    assert client.post("/v1/instances", json=case, headers=auth(tokens, "admin")).status_code == 201
+    assert client.get("/v1/jobs").status_code == 401  # reads need a token by default
+
+
+def test_bad_input_is_422_naming_the_field(client, tokens):
+    bad = {"nodes": [{"id": 0}], "edges": [{"u": 0, "v": 5, "cost": 1}], "start": 0, "targets": []}
+    response = client.post("/v1/instances", json=bad, headers=auth(tokens, "planner"))
+    assert response.status_code == 422
+    assert "edges[0].v: node 5 is not in nodes" in json.dumps(response.json())
+    missing = client.post(
+        "/v1/plan-jobs", json={"instance_id": 99_999}, headers=auth(tokens, "planner")
+    )
+    assert missing.status_code == 422 and "does not exist" in missing.text
+    params = client.post(
+        "/v1/plan-jobs",
+        json={"instance_id": 1, "parameters": {"speed": 1}},
+        headers=auth(tokens, "planner"),
+    )
+    assert params.status_code == 422 and "speed" in params.text
+    assert client.get("/v1/policies/123456", headers=auth(tokens, "viewer")).status_code == 404
+
+
+def test_limits_are_stated(client, tokens):
+    k = 17
+    big = {
+        "nodes": [{"id": i} for i in range(k + 1)],
+        "edges": [{"u": i, "v": i + 1, "cost": 1, "p_block": 0.5} for i in range(k)],
+        "start": 0,
+        "targets": [k],
+    }
+    response = client.post("/v1/instances", json=big, headers=auth(tokens, "planner"))
+    assert response.status_code == 422 and "the limit is 16" in response.text
+    huge = "x" * 300_000
+    response = client.post(
+        "/v1/instances",
+        content=huge,
+        headers={**auth(tokens, "planner"), "content-type": "application/json"},
+    )
+    assert response.status_code == 413 and "over the limit" in response.text

@@ -1,0 +1,101 @@
+"""Kill -9 the server in the middle of a job: after a restart the job runs to the end, once."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+from sqlalchemy import func, select
+from sqlalchemy.orm import sessionmaker
+
+from server.api.security import create_token
+from server.db.engine import make_engine, migrate, session_scope
+from server.db.models import Policy
+from shared.planning.generator import generate_instance
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def start_server(data_dir: Path, port: int) -> subprocess.Popen[bytes]:
+    env = {
+        **os.environ,
+        "VOYAGEUR_DATA_DIR": str(data_dir),
+        "VOYAGEUR_WORKERS": "1",
+        "VOYAGEUR_JOB_LEASE_S": "2",
+        "VOYAGEUR_JOB_POLL_S": "0.2",
+    }
+    process = subprocess.Popen(
+        [sys.executable, "-m", "voyageur", "serve", "--port", str(port)],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        try:
+            if httpx.get(f"http://127.0.0.1:{port}/healthz", timeout=1).status_code == 200:
+                return process
+        except httpx.HTTPError:
+            time.sleep(0.2)
+    process.kill()
+    raise RuntimeError("server did not start")
+
+
+def test_job_survives_kill_minus_nine(tmp_path):
+    url = f"sqlite:///{tmp_path / 'voyageur.db'}"
+    migrate(url)
+    engine = make_engine(url)
+    with session_scope(sessionmaker(engine)) as s:
+        token = create_token(s, "test", "planner")
+    headers = {"Authorization": f"Bearer {token}"}
+    port = free_port()
+    base = f"http://127.0.0.1:{port}"
+    server = start_server(tmp_path, port)
+    try:
+        # A hard instance, searched for a fixed 4 s: long enough to be killed in the middle.
+        hard = json.loads(generate_instance(4, 8, 14).to_json())
+        instance = httpx.post(f"{base}/v1/instances", json=hard, headers=headers).json()
+        job = httpx.post(
+            f"{base}/v1/plan-jobs",
+            headers=headers,
+            json={"instance_id": instance["id"], "parameters": {"time_limit_s": 4}},
+        ).json()
+        for _ in range(100):
+            state = httpx.get(f"{base}/v1/jobs/{job['id']}", headers=headers).json()
+            if state["status"] == "running":
+                break
+            time.sleep(0.1)
+        assert state["status"] == "running"
+        time.sleep(1.0)
+        os.killpg(server.pid, signal.SIGKILL)  # the server and its job process, at once
+        server.wait()
+        server = start_server(tmp_path, port)
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            state = httpx.get(f"{base}/v1/jobs/{job['id']}", headers=headers).json()
+            if state["status"] in {"succeeded", "failed"}:
+                break
+            time.sleep(0.3)
+        assert state["status"] == "succeeded", state
+        assert state["attempts"] == 2
+        with sessionmaker(engine)() as s:
+            stored = s.scalar(
+                select(func.count()).select_from(Policy).where(Policy.job_id == job["id"])
+            )
+        assert stored == 1
+    finally:
+        os.killpg(server.pid, signal.SIGKILL)
+        server.wait()
+        engine.dispose()

@@ -1,0 +1,61 @@
+"""`voyageur serve` and `voyageur token`: run the mission server, manage API tokens."""
+
+from __future__ import annotations
+
+import json
+from typing import Annotated
+
+import typer
+
+from shared.errors import VoyageurError
+
+__all__ = ["serve", "token_app"]
+
+token_app = typer.Typer(help="API tokens (stored hashed; shown once).", no_args_is_help=True)
+
+
+@token_app.command("create")
+def token_create(
+    name: Annotated[str, typer.Option(help="Who or what the token is for.")],
+    role: Annotated[str, typer.Option(help="viewer, planner, operator, admin or boat.")],
+    boat: Annotated[str | None, typer.Option(help="The boat a boat token may post for.")] = None,
+) -> None:
+    """Create a token and print it once."""
+    from sqlalchemy.orm import sessionmaker
+
+    from server.api.security import create_token
+    from server.db.engine import make_engine, migrate, session_scope
+    from server.settings import Settings
+
+    url = Settings().resolved_database_url
+    migrate(url)
+    engine = make_engine(url)
+    try:
+        with session_scope(sessionmaker(engine)) as session:
+            token = create_token(session, name, role, boat)
+    except ValueError as exc:
+        raise VoyageurError(str(exc)) from None
+    finally:
+        engine.dispose()
+    typer.echo(json.dumps({"name": name, "role": role, "boat": boat, "token": token}))
+
+
+def serve(
+    host: Annotated[str, typer.Option(help="Interface to listen on.")] = "127.0.0.1",
+    port: Annotated[int, typer.Option(min=1, max=65535)] = 8000,
+    workers: Annotated[int | None, typer.Option(help="Local job processes.")] = None,
+    public_read: Annotated[bool, typer.Option(help="Allow reads without a token.")] = False,
+) -> None:
+    """Run the mission-planning server (API, job workers) on the embedded default database."""
+    import uvicorn
+
+    from server.api.app import create_app
+    from server.settings import Settings
+
+    overrides: dict[str, object] = {}
+    if workers is not None:
+        overrides["workers"] = workers
+    if public_read:
+        overrides["public_read"] = True
+    settings = Settings(**overrides)  # type: ignore[arg-type]
+    uvicorn.run(create_app(settings), host=host, port=port, log_level="info")
