@@ -64,6 +64,14 @@ TimeLimit = Annotated[
 ]
 
 
+def progress_bar(*, counted: bool = False) -> Progress:
+    """A progress bar on stderr (stdout carries only results)."""
+    columns = [TextColumn("{task.description}"), BarColumn()]
+    if counted:
+        columns.append(MofNCompleteColumn())
+    return Progress(*columns, TimeElapsedColumn(), console=err)
+
+
 def example_instance_path() -> Path:
     """The bundled example lake instance."""
     return Path(str(resources.files("shared.planning") / "examples" / "example_lake.json"))
@@ -204,13 +212,7 @@ def plan_bench(
 
     spec = SuiteSpec(max_edges=max_edges, max_targets=max_targets, per_cell=per_cell, seed=seed)
     suite = generate_suite(spec)
-    with Progress(
-        TextColumn("[progress.description]{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        console=err,
-    ) as bar:
+    with progress_bar(counted=True) as bar:
         task = bar.add_task("solving", total=len(suite))
         records = run_bench(
             suite,
@@ -260,13 +262,7 @@ def plan_study(
     spec = SuiteSpec(max_edges=max_edges, max_targets=max_targets, per_cell=per_cell, seed=seed)
     suite = generate_suite(spec)
     rows: list[dict[str, Any]] = []
-    with Progress(
-        TextColumn("[progress.description]{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        console=err,
-    ) as bar:
+    with progress_bar(counted=True) as bar:
         task = bar.add_task("comparing", total=len(suite))
         for instance in suite:
             result = compare(instance, time_limit_s=time_limit)
@@ -370,9 +366,7 @@ def _demo_lake(out_dir: Path) -> Instance:
     query = SceneQuery(
         aoi=truth["bbox"], windows=seasonal_windows(range(2019, 2023)), max_cloud_cover=90
     )
-    with Progress(
-        TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(), console=err
-    ) as bar:
+    with progress_bar() as bar:
         task = bar.add_task("fetching", total=1.0)
         fetched = fetch_water(
             query,

@@ -8,7 +8,6 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from shared.errors import VoyageurError
 
@@ -73,12 +72,6 @@ def _aoi(bbox: str | None, aoi: Path | None) -> Any:
     if data.get("type") == "FeatureCollection":
         data = data["features"][0]
     return data
-
-
-def _progress_bar() -> Progress:
-    from voyageur.cli import err
-
-    return Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(), console=err)
 
 
 @water_app.command("mask")
@@ -163,7 +156,9 @@ def _fetch(
         windows=seasonal_windows(_years(years), month, day, days),
         max_cloud_cover=max_cloud,
     )
-    with _progress_bar() as bar:
+    from voyageur.cli import progress_bar
+
+    with progress_bar() as bar:
         task = bar.add_task("fetching", total=1.0)
         return fetch_water(
             query,

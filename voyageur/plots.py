@@ -14,6 +14,7 @@ import matplotlib.pyplot as plt
 import networkx as nx
 import numpy as np
 
+from server.graph.figure import save_figure
 from shared.planning.bench import BenchRecord
 from shared.planning.instance import Instance, NodeId
 from shared.planning.policy import Decision, Policy
@@ -109,11 +110,7 @@ def plot_policy(instance: Instance, policy: Policy, out: Path, *, title: str = "
     ax.ticklabel_format(useOffset=False, style="plain")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    fig.tight_layout()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out)
 
 
 def plot_bench(records: Sequence[BenchRecord], out: Path) -> Path:
@@ -139,11 +136,7 @@ def plot_bench(records: Sequence[BenchRecord], out: Path) -> Path:
     axes[2].set_ylabel("fraction of instances")
     axes[2].grid(alpha=0.3)
     fig.suptitle(f"PCCTP-AO* on {len(records)} lake instances (single thread)")
-    fig.tight_layout()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out)
 
 
 def plot_comparison(regrets: dict[str, list[tuple[int, float]]], out: Path) -> Path:
@@ -159,8 +152,4 @@ def plot_comparison(regrets: dict[str, list[tuple[int, float]]], out: Path) -> P
     ax.set_ylabel("average expected regret (%)")
     ax.grid(alpha=0.3)
     ax.legend()
-    fig.tight_layout()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out)

@@ -12,7 +12,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from server.api.schemas import InstanceOut, JobOut, PlanJobIn, PolicyOut
 from server.api.security import find_token, role_allows
-from server.db.engine import make_engine, migrate
+from server.db.engine import make_engine, migrate, session_scope
 from server.db.models import Instance, Job, Policy, Token
 from server.jobs.queue import JobQueue
 from server.jobs.runner import LocalRunner
@@ -60,16 +60,9 @@ def create_app(settings: Settings | None = None, *, run_jobs: bool = True) -> Fa
         return await call_next(request)
 
     def get_session(request: Request) -> Iterator[Session]:
-        factory: sessionmaker[Session] = request.app.state.sessions
-        session = factory()
-        try:
+        """One session per request: committed on success, rolled back on error."""
+        with session_scope(request.app.state.sessions) as session:
             yield session
-            session.commit()
-        except BaseException:
-            session.rollback()
-            raise
-        finally:
-            session.close()
 
     SessionDep = Annotated[Session, Depends(get_session)]
 

@@ -11,12 +11,22 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 import numpy.typing as npt
+from matplotlib.figure import Figure
 
 from server.graph.build import LakeGraph
 
-__all__ = ["plot_graph", "plot_probability"]
+__all__ = ["plot_graph", "plot_probability", "save_figure"]
 
 COLOURS = {"deterministic": "white", "pinch": "orangered", "windy": "gold"}
+
+
+def save_figure(fig: Figure, out: Path) -> Path:
+    """Lay out, write (creating the folder) and release a figure."""
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out)
+    plt.close(fig)
+    return out
 
 
 def plot_probability(probability: npt.NDArray[np.float32], out: Path, title: str) -> Path:
@@ -25,11 +35,7 @@ def plot_probability(probability: npt.NDArray[np.float32], out: Path, title: str
     fig.colorbar(image, ax=ax, shrink=0.7, label="water probability")
     ax.set_title(title)
     ax.set_axis_off()
-    fig.tight_layout()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out)
 
 
 def plot_graph(graph: LakeGraph, probability: npt.NDArray[np.float32], out: Path) -> Path:
@@ -85,8 +91,4 @@ def plot_graph(graph: LakeGraph, probability: npt.NDArray[np.float32], out: Path
         f"{sum(e.p_block > 0 for e in graph.edges)} stochastic"
     )
     ax.set_axis_off()
-    fig.tight_layout()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out)

@@ -119,11 +119,7 @@ class Grid:
 
     def to_lonlat(self, rows: Any, cols: Any) -> tuple[list[float], list[float]]:
         """WGS84 lon, lat of pixel centres."""
-        xs, ys = [], []
-        for r, c in zip(rows, cols, strict=True):
-            x, y = self.transform @ (float(c) + 0.5, float(r) + 0.5)
-            xs.append(x)
-            ys.append(y)
+        xs, ys = self.to_xy(rows, cols)
         lons, lats = warp_transform(self.crs, "EPSG:4326", xs, ys)
         return list(lons), list(lats)
 

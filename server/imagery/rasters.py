@@ -14,7 +14,7 @@ from rasterio.errors import RasterioIOError
 from server.errors import RasterError
 from server.imagery.grid import Grid
 
-__all__ = ["read_bands", "read_probability", "write_probability"]
+__all__ = ["read_bands", "read_probability", "write_bands", "write_probability"]
 
 
 def _open(path: str | Path) -> Any:
@@ -57,41 +57,52 @@ def read_bands(
     return out, valid, grid
 
 
-def write_probability(
+def write_bands(
     path: str | Path,
-    probability: npt.NDArray[np.float32],
     grid: Grid,
-    count: npt.NDArray[np.uint16] | None = None,
+    bands: dict[str, npt.NDArray[Any]],
+    *,
+    nodata: float | None = None,
 ) -> Path:
-    """A float32 GeoTIFF of water probability (band 1) and observation count (band 2).
+    """A tiled, compressed float32 GeoTIFF of named bands on the grid.
 
     Written to a temporary name and renamed, so a crash leaves no half-written file.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp")
-    bands = 1 if count is None else 2
     with rasterio.open(
         tmp,
         "w",
         driver="GTiff",
         width=grid.width,
         height=grid.height,
-        count=bands,
+        count=len(bands),
         dtype="float32",
         crs=grid.crs,
         transform=grid.transform,
-        nodata=np.nan,
+        nodata=nodata,
         compress="deflate",
         tiled=True,
     ) as dst:
-        dst.write(probability.astype(np.float32), 1)
-        dst.set_band_description(1, "water_probability")
-        if count is not None:
-            dst.write(count.astype(np.float32), 2)
-            dst.set_band_description(2, "valid_observations")
+        for index, (name, data) in enumerate(bands.items(), start=1):
+            dst.write(data.astype(np.float32), index)
+            dst.set_band_description(index, name)
     os.replace(tmp, path)
     return path
+
+
+def write_probability(
+    path: str | Path,
+    probability: npt.NDArray[np.float32],
+    grid: Grid,
+    count: npt.NDArray[np.uint16] | None = None,
+) -> Path:
+    """Water probability (band 1) and the number of valid observations (band 2)."""
+    bands: dict[str, npt.NDArray[Any]] = {"water_probability": probability}
+    if count is not None:
+        bands["valid_observations"] = count
+    return write_bands(path, grid, bands, nodata=np.nan)
 
 
 def read_probability(path: str | Path) -> tuple[npt.NDArray[np.float32], Grid]:

@@ -28,6 +28,7 @@ from rasterio.vrt import WarpedVRT
 
 from server.errors import ImageryError
 from server.imagery.grid import Grid
+from server.imagery.rasters import write_bands
 
 __all__ = [
     "INVALID_SCL",
@@ -192,25 +193,7 @@ class SceneCache:
 
     def put(self, scene: Scene, grid: Grid) -> None:
         tif, meta = self._paths(scene.id, grid)
-        tmp = tif.with_suffix(".tmp.tif")
-        with rasterio.open(
-            tmp,
-            "w",
-            driver="GTiff",
-            width=grid.width,
-            height=grid.height,
-            count=3,
-            dtype="float32",
-            crs=grid.crs,
-            transform=grid.transform,
-            compress="deflate",
-            tiled=True,
-        ) as dst:
-            dst.write(scene.green, 1)
-            dst.write(scene.nir, 2)
-            dst.write(scene.valid.astype(np.float32), 3)
-            dst.descriptions = ("green", "nir", "valid")
-        os.replace(tmp, tif)
+        write_bands(tif, grid, {"green": scene.green, "nir": scene.nir, "valid": scene.valid})
         meta_tmp = meta.with_suffix(".tmp")
         meta_tmp.write_text(json.dumps(scene.provenance, indent=1), encoding="utf-8")
         os.replace(meta_tmp, meta)

@@ -25,6 +25,16 @@ __all__ = ["TERMINAL", "JobQueue"]
 TERMINAL = frozenset({"succeeded", "failed", "cancelled"})
 
 
+def _owned(job_id: int, worker: str, attempt: int) -> tuple[Any, ...]:
+    """The job is still running under this worker and this attempt."""
+    return (
+        Job.id == job_id,
+        Job.worker == worker,
+        Job.attempts == attempt,
+        Job.status == "running",
+    )
+
+
 class JobQueue:
     def __init__(self, sessions: sessionmaker[Session], lease_s: float = 20.0) -> None:
         self.sessions = sessions
@@ -103,12 +113,7 @@ class JobQueue:
         with session_scope(self.sessions) as s:
             owned = s.execute(
                 update(Job)
-                .where(
-                    Job.id == job_id,
-                    Job.worker == worker,
-                    Job.attempts == attempt,
-                    Job.status == "running",
-                )
+                .where(*_owned(job_id, worker, attempt))
                 .values(**values)
                 .returning(Job.cancel_requested)
             ).scalar()
@@ -131,12 +136,7 @@ class JobQueue:
         with session_scope(self.sessions) as s:
             done = s.execute(
                 update(Job)
-                .where(
-                    Job.id == job_id,
-                    Job.worker == worker,
-                    Job.attempts == attempt,
-                    Job.status == "running",
-                )
+                .where(*_owned(job_id, worker, attempt))
                 .values(
                     status=status,
                     result=result,
