@@ -45,6 +45,9 @@ def serve(
     port: Annotated[int, typer.Option(min=1, max=65535)] = 8000,
     workers: Annotated[int | None, typer.Option(help="Local job processes.")] = None,
     public_read: Annotated[bool, typer.Option(help="Allow reads without a token.")] = False,
+    dask_scheduler: Annotated[
+        str | None, typer.Option(help="Run jobs on a Dask cluster: tcp://HOST:PORT.")
+    ] = None,
 ) -> None:
     """Run the mission-planning server (API, job workers) on the embedded default database."""
     import uvicorn
@@ -57,5 +60,7 @@ def serve(
         overrides["workers"] = workers
     if public_read:
         overrides["public_read"] = True
+    if dask_scheduler:
+        overrides["dask_scheduler"] = dask_scheduler
     settings = Settings(**overrides)  # type: ignore[arg-type]
     uvicorn.run(create_app(settings), host=host, port=port, log_level="info")

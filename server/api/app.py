@@ -15,7 +15,7 @@ from server.api.security import find_token, role_allows
 from server.db.engine import make_engine, migrate, session_scope
 from server.db.models import Instance, Job, Policy, Token
 from server.jobs.queue import JobQueue
-from server.jobs.runner import LocalRunner
+from server.jobs.runner import DaskLauncher, LocalRunner, ProcessLauncher
 from server.settings import Settings
 from shared.planning.instance import Instance as PcctpInstance
 
@@ -36,7 +36,14 @@ def create_app(settings: Settings | None = None, *, run_jobs: bool = True) -> Fa
         app.state.queue = JobQueue(app.state.sessions, settings.job_lease_s)
         runner = None
         if run_jobs and settings.workers > 0:
-            runner = LocalRunner(url, app.state.queue, settings.workers, settings.job_poll_s)
+            launcher = (
+                DaskLauncher(settings.dask_scheduler)
+                if settings.dask_scheduler
+                else ProcessLauncher()
+            )
+            runner = LocalRunner(
+                url, app.state.queue, settings.workers, settings.job_poll_s, launcher
+            )
             runner.start()
         yield
         if runner is not None:

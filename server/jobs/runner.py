@@ -17,6 +17,7 @@ import time
 import traceback
 from dataclasses import dataclass, field
 from multiprocessing.process import BaseProcess
+from typing import Any, Protocol
 
 from sqlalchemy.orm import sessionmaker
 
@@ -25,7 +26,7 @@ from server.db.models import Job
 from server.jobs.handlers import HANDLERS
 from server.jobs.queue import JobQueue
 
-__all__ = ["LocalRunner", "execute"]
+__all__ = ["DaskLauncher", "LocalRunner", "ProcessLauncher", "execute"]
 
 log = logging.getLogger(__name__)
 
@@ -61,30 +62,135 @@ def execute(url: str, job_id: int, worker: str, attempt: int, lease_s: float) ->
         engine.dispose()
 
 
+class Execution(Protocol):
+    """One job being run somewhere: a local process or a Dask task."""
+
+    def running(self) -> bool: ...
+
+    def failure(self) -> str | None:
+        """Why it ended without recording its own outcome, or None."""
+        ...
+
+    def stop(self) -> None: ...
+
+
+class Launcher(Protocol):
+    def launch(
+        self, url: str, job_id: int, worker: str, attempt: int, lease_s: float
+    ) -> Execution: ...
+
+    def close(self) -> None: ...
+
+
+class _ProcessExecution:
+    def __init__(self, process: BaseProcess) -> None:
+        self.process = process
+
+    def running(self) -> bool:
+        return self.process.is_alive()
+
+    def failure(self) -> str | None:
+        self.process.join()
+        code = self.process.exitcode
+        return f"job process died (exit code {code})" if code else None
+
+    def stop(self) -> None:
+        self.process.terminate()
+        self.process.join(5)
+
+
+class ProcessLauncher:
+    """Each job in a fresh local process (spawned, so no state leaks between jobs)."""
+
+    def __init__(self) -> None:
+        self._context = mp.get_context("spawn")
+
+    def launch(self, url: str, job_id: int, worker: str, attempt: int, lease_s: float) -> Execution:
+        process = self._context.Process(
+            target=execute,
+            args=(url, job_id, worker, attempt, lease_s),
+            name=f"voyageur-job-{job_id}",
+            daemon=True,
+        )
+        process.start()
+        return _ProcessExecution(process)
+
+    def close(self) -> None:
+        return None
+
+
+class _DaskExecution:
+    def __init__(self, future: Any) -> None:
+        self.future = future
+
+    def running(self) -> bool:
+        return not self.future.done()
+
+    def failure(self) -> str | None:
+        if self.future.status == "error":
+            return f"Dask task failed: {self.future.exception()}"
+        if self.future.status == "cancelled":
+            return "Dask task was cancelled"
+        return None
+
+    def stop(self) -> None:
+        # A running Dask task cannot be interrupted; once the job is no longer ours its
+        # result is refused by the queue, so stopping it here is best effort.
+        self.future.cancel()
+
+
+class DaskLauncher:
+    """Jobs as tasks on a Dask distributed cluster (`--dask-scheduler tcp://HOST:PORT`)."""
+
+    def __init__(self, address: str) -> None:
+        from distributed import Client
+
+        try:
+            self.client = Client(address, timeout=10)
+        except OSError as exc:
+            raise RuntimeError(f"cannot reach the Dask scheduler at {address} ({exc})") from None
+
+    def launch(self, url: str, job_id: int, worker: str, attempt: int, lease_s: float) -> Execution:
+        future = self.client.submit(
+            execute,
+            url,
+            job_id,
+            worker,
+            attempt,
+            lease_s,
+            key=f"voyageur-job-{job_id}-{attempt}",
+            pure=False,
+        )
+        return _DaskExecution(future)
+
+    def close(self) -> None:
+        self.client.close()
+
+
 @dataclass
 class _Running:
     job_id: int
     attempt: int
-    process: BaseProcess
+    execution: Execution
     started: float
     time_limit_s: float | None
 
 
 @dataclass
 class LocalRunner:
-    """A pool of job processes fed from the queue."""
+    """Feeds queued jobs to a launcher (local processes by default) and watches them."""
 
     url: str
     queue: JobQueue
     max_workers: int = 2
     poll_s: float = 0.5
+    launcher: Launcher = field(default_factory=ProcessLauncher)
     name: str = field(default_factory=lambda: f"{socket.gethostname()}:{os.getpid()}")
 
     def __post_init__(self) -> None:
         self._running: dict[int, _Running] = {}
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self._context = mp.get_context("spawn")
 
     def start(self) -> None:
         self.queue.requeue_expired()
@@ -95,6 +201,7 @@ class LocalRunner:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout)
+        self.launcher.close()
 
     def _loop(self) -> None:
         last_sweep = 0.0
@@ -113,33 +220,21 @@ class LocalRunner:
                 log.exception("job loop")
             self._stop.wait(self.poll_s)
         for run in self._running.values():
-            run.process.terminate()
+            run.execution.stop()
 
     def _launch(self, job_id: int, attempt: int) -> None:
         with self.queue.sessions() as session:
             job = session.get(Job, job_id)
             limit = job.time_limit_s if job is not None else None
-        process = self._context.Process(
-            target=execute,
-            args=(self.url, job_id, self.name, attempt, self.queue.lease_s),
-            name=f"voyageur-job-{job_id}",
-            daemon=True,
-        )
-        process.start()
-        self._running[job_id] = _Running(job_id, attempt, process, time.monotonic(), limit)
+        execution = self.launcher.launch(self.url, job_id, self.name, attempt, self.queue.lease_s)
+        self._running[job_id] = _Running(job_id, attempt, execution, time.monotonic(), limit)
 
     def _watch(self) -> None:
         for job_id, run in list(self._running.items()):
-            if not run.process.is_alive():
-                run.process.join()
-                if run.process.exitcode:
-                    self.queue.finish(
-                        job_id,
-                        self.name,
-                        run.attempt,
-                        status="failed",
-                        error=f"job process died (exit code {run.process.exitcode})",
-                    )
+            if not run.execution.running():
+                reason = run.execution.failure()
+                if reason:
+                    self.queue.finish(job_id, self.name, run.attempt, status="failed", error=reason)
                 del self._running[job_id]
                 continue
             over = run.time_limit_s is not None and (
@@ -147,8 +242,7 @@ class LocalRunner:
             )
             still_ours = self.queue.heartbeat(job_id, self.name, run.attempt)
             if over or not still_ours:
-                run.process.terminate()
-                run.process.join(5)
+                run.execution.stop()
                 if over:
                     self.queue.finish(
                         job_id,
