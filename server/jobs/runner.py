@@ -146,7 +146,7 @@ class DaskLauncher:
         from distributed import Client
 
         try:
-            self.client = Client(address, timeout=10)
+            self.client = Client(address, timeout=10)  # type: ignore[no-untyped-call]
         except OSError as exc:
             raise RuntimeError(f"cannot reach the Dask scheduler at {address} ({exc})") from None
 
@@ -164,7 +164,7 @@ class DaskLauncher:
         return _DaskExecution(future)
 
     def close(self) -> None:
-        self.client.close()
+        self.client.close()  # type: ignore[no-untyped-call]
 
 
 @dataclass
