@@ -4,7 +4,8 @@ from collections.abc import AsyncIterator, Callable, Iterator
 from contextlib import asynccontextmanager
 from typing import Annotated, Any
 
-from fastapi import Depends, FastAPI, HTTPException, Request, status
+from fastapi import Depends, FastAPI, HTTPException, Query, Request, status
+from fastapi import Path as PathParam
 from fastapi.responses import JSONResponse
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy import select
@@ -22,6 +23,8 @@ from shared.planning.instance import Instance as PcctpInstance
 __all__ = ["create_app"]
 
 bearer = HTTPBearer(auto_error=False)
+MAX_ID = 2**63 - 1
+RowId = Annotated[int, PathParam(ge=1, le=MAX_ID, description="a row id")]
 
 
 def create_app(settings: Settings | None = None, *, run_jobs: bool = True) -> FastAPI:
@@ -149,7 +152,7 @@ def create_app(settings: Settings | None = None, *, run_jobs: bool = True) -> Fa
         )
 
     @app.get("/v1/instances/{instance_id}", response_model=InstanceOut)
-    def get_instance(instance_id: int, session: SessionDep, _: Viewer) -> InstanceOut:
+    def get_instance(instance_id: RowId, session: SessionDep, _: Viewer) -> InstanceOut:
         row = session.get(Instance, instance_id)
         if row is None:
             raise HTTPException(404, f"instance {instance_id} does not exist")
@@ -181,20 +184,21 @@ def create_app(settings: Settings | None = None, *, run_jobs: bool = True) -> Fa
         return job_out(job)
 
     @app.get("/v1/jobs", response_model=list[JobOut])
-    def list_jobs(session: SessionDep, _: Viewer, limit: int = 50) -> list[JobOut]:
-        limit = max(1, min(limit, 500))
+    def list_jobs(
+        session: SessionDep, _: Viewer, limit: Annotated[int, Query(ge=1, le=500)] = 50
+    ) -> list[JobOut]:
         jobs = session.scalars(select(Job).order_by(Job.id.desc()).limit(limit))
         return [job_out(j) for j in jobs]
 
     @app.get("/v1/jobs/{job_id}", response_model=JobOut)
-    def get_job(job_id: int, session: SessionDep, _: Viewer) -> JobOut:
+    def get_job(job_id: RowId, session: SessionDep, _: Viewer) -> JobOut:
         job = session.get(Job, job_id)
         if job is None:
             raise HTTPException(404, f"job {job_id} does not exist")
         return job_out(job)
 
     @app.post("/v1/jobs/{job_id}/cancel", response_model=JobOut)
-    def cancel_job(job_id: int, session: SessionDep, q: QueueDep, _: Planner) -> JobOut:
+    def cancel_job(job_id: RowId, session: SessionDep, q: QueueDep, _: Planner) -> JobOut:
         if q.cancel(job_id) is None:
             raise HTTPException(404, f"job {job_id} does not exist")
         session.expire_all()
@@ -203,7 +207,7 @@ def create_app(settings: Settings | None = None, *, run_jobs: bool = True) -> Fa
         return job_out(job)
 
     @app.get("/v1/policies/{policy_id}", response_model=PolicyOut)
-    def get_policy(policy_id: int, session: SessionDep, _: Viewer) -> PolicyOut:
+    def get_policy(policy_id: RowId, session: SessionDep, _: Viewer) -> PolicyOut:
         policy = session.get(Policy, policy_id)
         if policy is None:
             raise HTTPException(404, f"policy {policy_id} does not exist")

@@ -24,7 +24,7 @@ class InstanceOut(BaseModel):
 class PlanJobIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    instance_id: int = Field(ge=1)
+    instance_id: int = Field(ge=1, le=2**63 - 1)
     parameters: SolverParameters = Field(default_factory=SolverParameters)
     time_limit_s: float | None = Field(
         default=None, gt=0, description="the job is stopped (failed) after this long"
