@@ -30,6 +30,7 @@ class Settings(BaseSettings):
     max_request_bytes: int = Field(default=5_000_000, gt=0)
     max_targets: int = Field(default=MAX_TARGETS, ge=1, le=MAX_TARGETS)
     max_stochastic_edges: int = Field(default=MAX_STOCHASTIC_EDGES, ge=0, le=MAX_STOCHASTIC_EDGES)
+    max_study_instances: int = Field(default=5000, ge=1)
     max_job_seconds: float = Field(default=3600.0, gt=0, description="ceiling on time limits")
 
     @property

@@ -206,9 +206,9 @@ def plan_bench(
     ),
 ) -> None:
     """Benchmark PCCTP-AO* on a seeded suite of lake instances (single thread)."""
+    from server.figures import plot_bench
     from shared.planning.bench import run_bench, summarise
     from shared.planning.generator import SuiteSpec, generate_suite
-    from voyageur.plots import plot_bench
 
     spec = SuiteSpec(max_edges=max_edges, max_targets=max_targets, per_cell=per_cell, seed=seed)
     suite = generate_suite(spec)
@@ -248,56 +248,32 @@ def plan_study(
     max_targets: Annotated[int, typer.Option(min=2, max=12)] = 8,
     seed: Annotated[int, typer.Option(help="Suite seed: the same seed, the same suite.")] = 7,
     time_limit: TimeLimit = None,
+    processes: Annotated[int, typer.Option(min=1, help="Local processes to use.")] = 2,
     out_dir: Annotated[Path, typer.Option(help="Where the table and plot go.")] = Path(
         "artifacts/study"
     ),
 ) -> None:
     """Expected regret of PCCTP and the baselines over a suite (the seed paper's Fig. 8)."""
-    import csv
+    from server.studies import StudySpec, regret_csv, regret_plot, run_study, suite_documents
+    from shared.planning.evaluate import study_summary
 
-    from shared.planning.evaluate import METHODS, compare
-    from shared.planning.generator import SuiteSpec, generate_suite
-    from voyageur.plots import plot_comparison
-
-    spec = SuiteSpec(max_edges=max_edges, max_targets=max_targets, per_cell=per_cell, seed=seed)
-    suite = generate_suite(spec)
-    rows: list[dict[str, Any]] = []
+    documents = suite_documents(
+        StudySpec(max_edges=max_edges, max_targets=max_targets, per_cell=per_cell, seed=seed)
+    )
     with progress_bar(counted=True) as bar:
-        task = bar.add_task("comparing", total=len(suite))
-        for instance in suite:
-            result = compare(instance, time_limit_s=time_limit)
-            row: dict[str, Any] = {
-                "name": getattr(instance, "name", ""),
-                "targets": len(instance.targets),
-                "stochastic_edges": len(instance.stochastic_edges),
-                "status": result.status.value,
-                "privileged": result.privileged_expected_cost,
-            }
-            for method in METHODS:
-                r = result.methods[method]
-                row[f"{method}_cost"] = r.expected_cost
-                row[f"{method}_regret"] = r.relative_regret
-                row[f"{method}_seconds"] = r.seconds
-            rows.append(row)
-            bar.update(task, advance=1, description=f"comparing {row['name']}")
+        task = bar.add_task("comparing", total=len(documents))
+        rows = run_study(
+            documents,
+            processes=processes,
+            time_limit_s=time_limit,
+            progress=lambda done, total: bar.update(task, completed=done),
+        )
     out_dir.mkdir(parents=True, exist_ok=True)
-    with (out_dir / "regret.csv").open("w", newline="", encoding="utf-8") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
-    plot = plot_comparison(
-        {m: [(r["targets"], r[f"{m}_regret"]) for r in rows] for m in METHODS},
-        out_dir / "regret_by_targets.png",
-    )
+    (out_dir / "regret.csv").write_text(regret_csv(rows), encoding="utf-8")
+    plot = regret_plot(rows, out_dir / "regret_by_targets.png")
     err.print(f"{out_dir / 'regret.csv'} and {plot} written")
-    _print_json(
-        {
-            "instances": len(rows),
-            **{
-                f"{m}_mean_regret": sum(r[f"{m}_regret"] for r in rows) / len(rows) for m in METHODS
-            },
-        }
-    )
+    summary = study_summary(rows)
+    _print_json({k: v for k, v in summary.items() if k != "mean_regret_by_targets"})
 
 
 @app.command("demo")
@@ -311,8 +287,8 @@ def demo(
 ) -> None:
     """Satellite scenes to a policy: a synthetic lake's scenes are fetched from a local STAC
     catalogue, masked, turned into a stochastic lake graph and planned with PCCTP-AO*."""
+    from server.figures import plot_policy
     from shared.planning.evaluate import compare
-    from voyageur.plots import plot_policy
 
     out_dir.mkdir(parents=True, exist_ok=True)
     instance = load_instance(example_instance_path()) if example else _demo_lake(out_dir)

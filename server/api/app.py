@@ -1,23 +1,26 @@
 """The FastAPI application: `create_app(settings)` migrates the database and starts workers."""
 
+import tempfile
 from collections.abc import AsyncIterator, Callable, Iterator
 from contextlib import asynccontextmanager
+from pathlib import Path
 from typing import Annotated, Any
 
 from fastapi import Depends, FastAPI, HTTPException, Query, Request, status
 from fastapi import Path as PathParam
-from fastapi.responses import JSONResponse
+from fastapi.responses import JSONResponse, PlainTextResponse, Response
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker
 
-from server.api.schemas import InstanceOut, JobOut, PlanJobIn, PolicyOut
+from server.api.schemas import InstanceOut, JobOut, PlanJobIn, PolicyOut, StudyIn, StudyOut
 from server.api.security import find_token, role_allows
 from server.db.engine import make_engine, migrate, session_scope
-from server.db.models import Instance, Job, Policy, Token
+from server.db.models import Instance, Job, Policy, Study, Token
 from server.jobs.queue import JobQueue
 from server.jobs.runner import DaskLauncher, LocalRunner, ProcessLauncher
 from server.settings import Settings
+from server.studies import regret_csv, regret_plot
 from shared.planning.instance import Instance as PcctpInstance
 
 __all__ = ["create_app"]
@@ -212,5 +215,47 @@ def create_app(settings: Settings | None = None, *, run_jobs: bool = True) -> Fa
         if policy is None:
             raise HTTPException(404, f"policy {policy_id} does not exist")
         return PolicyOut.model_validate(policy, from_attributes=True)
+
+    @app.post("/v1/studies", status_code=202, response_model=JobOut)
+    def create_study(body: StudyIn, session: SessionDep, q: QueueDep, _: Planner) -> JobOut:
+        size = (
+            body.suite.per_cell
+            * (body.suite.max_edges - body.suite.min_edges + 1)
+            * (body.suite.max_targets - body.suite.min_targets + 1)
+        )
+        if size > settings.max_study_instances:
+            raise unprocessable(
+                "suite", f"{size} instances; the limit is {settings.max_study_instances}"
+            )
+        if size <= 0:
+            raise unprocessable("suite", "the suite is empty: check the min/max ranges")
+        params = body.model_dump(exclude_none=True)
+        job_id = q.enqueue("study", params, session=session)
+        job = session.get(Job, job_id)
+        assert job is not None
+        return job_out(job)
+
+    def study_row(session: Session, study_id: int) -> Study:
+        study = session.get(Study, study_id)
+        if study is None:
+            raise HTTPException(404, f"study {study_id} does not exist")
+        return study
+
+    @app.get("/v1/studies/{study_id}", response_model=StudyOut)
+    def get_study(study_id: RowId, session: SessionDep, _: Viewer) -> StudyOut:
+        study = study_row(session, study_id)
+        return StudyOut(id=study.id, job_id=study.job_id, spec=study.spec, summary=study.summary)
+
+    @app.get("/v1/studies/{study_id}/regret.csv", response_class=PlainTextResponse)
+    def get_study_csv(study_id: RowId, session: SessionDep, _: Viewer) -> PlainTextResponse:
+        study = study_row(session, study_id)
+        return PlainTextResponse(regret_csv(study.rows), media_type="text/csv")
+
+    @app.get("/v1/studies/{study_id}/regret.png", response_class=Response)
+    def get_study_png(study_id: RowId, session: SessionDep, _: Viewer) -> Response:
+        study = study_row(session, study_id)
+        with tempfile.TemporaryDirectory() as tmp:
+            picture = regret_plot(study.rows, Path(tmp) / "regret.png").read_bytes()
+        return Response(picture, media_type="image/png")
 
     return app

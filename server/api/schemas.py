@@ -7,9 +7,10 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from server.studies import StudySpec
 from shared.planning.solve import SolverParameters
 
-__all__ = ["InstanceOut", "JobOut", "PlanJobIn", "PolicyOut"]
+__all__ = ["InstanceOut", "JobOut", "PlanJobIn", "PolicyOut", "StudyIn", "StudyOut"]
 
 
 class InstanceOut(BaseModel):
@@ -56,3 +57,18 @@ class PolicyOut(BaseModel):
     lower_bound: float
     document: dict[str, Any]
     statistics: dict[str, Any]
+
+
+class StudyIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    suite: StudySpec = Field(default_factory=StudySpec)
+    processes: int = Field(default=2, ge=1, le=64, description="local processes for the study")
+    time_limit_s: float | None = Field(default=None, gt=0, description="per instance")
+
+
+class StudyOut(BaseModel):
+    id: int
+    job_id: int | None
+    spec: dict[str, Any]
+    summary: dict[str, Any]

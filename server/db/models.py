@@ -8,7 +8,7 @@ from typing import Any, ClassVar
 from sqlalchemy import JSON, DateTime, Float, ForeignKey, Integer, String, Text, func
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
-__all__ = ["Base", "Instance", "Job", "JobLog", "Policy", "Token", "utcnow"]
+__all__ = ["Base", "Instance", "Job", "JobLog", "Policy", "Study", "Token", "utcnow"]
 
 
 def utcnow() -> dt.datetime:
@@ -99,4 +99,17 @@ class Policy(Base):
     lower_bound: Mapped[float] = mapped_column(Float)
     document: Mapped[dict[str, Any]]
     statistics: Mapped[dict[str, Any]]
+    created_at: Mapped[dt.datetime] = mapped_column(default=utcnow, server_default=func.now())
+
+
+class Study(Base):
+    """A batch study: every method on many instances; one row per instance."""
+
+    __tablename__ = "studies"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    job_id: Mapped[int | None] = mapped_column(ForeignKey("jobs.id"), unique=True, default=None)
+    spec: Mapped[dict[str, Any]]
+    rows: Mapped[list[dict[str, Any]]] = mapped_column(JSON)
+    summary: Mapped[dict[str, Any]]
     created_at: Mapped[dt.datetime] = mapped_column(default=utcnow, server_default=func.now())

@@ -8,7 +8,9 @@ from typing import Any
 
 from sqlalchemy.orm import Session
 
-from server.db.models import Instance, Policy
+from server.db.models import Instance, Policy, Study
+from server.studies import StudySpec, run_study, suite_documents
+from shared.planning.evaluate import study_summary
 from shared.planning.solve import SolveStatus, solve
 
 __all__ = ["HANDLERS", "Handler", "Progress"]
@@ -51,4 +53,30 @@ def plan(session: Session, params: dict[str, Any], progress: Progress, job_id: i
     return store
 
 
-HANDLERS: dict[str, Handler] = {"plan": plan}
+def study(session: Session, params: dict[str, Any], progress: Progress, job_id: int) -> Store:
+    """Every method on a generated suite, in parallel local processes; store the table."""
+    spec = StudySpec.model_validate(params["suite"])
+    session.close()
+    documents = suite_documents(spec)
+    progress(0.01, f"comparing {len(documents)} instances")
+    rows = run_study(
+        documents,
+        processes=int(params.get("processes", 2)),
+        time_limit_s=params.get("time_limit_s"),
+        progress=lambda done, total: progress(done / total, f"{done} of {total} instances"),
+    )
+    summary = study_summary(rows)
+
+    def store(s: Session) -> dict[str, Any]:
+        row = Study(job_id=job_id, spec=spec.model_dump(), rows=rows, summary=summary)
+        s.add(row)
+        s.flush()
+        return {
+            "study_id": row.id,
+            **{k: v for k, v in summary.items() if k != "mean_regret_by_targets"},
+        }
+
+    return store
+
+
+HANDLERS: dict[str, Handler] = {"plan": plan, "study": study}

@@ -110,7 +110,7 @@ class ProcessLauncher:
             target=execute,
             args=(url, job_id, worker, attempt, lease_s),
             name=f"voyageur-job-{job_id}",
-            daemon=True,
+            daemon=False,  # a job may run a process pool of its own
         )
         process.start()
         return _ProcessExecution(process)

@@ -82,3 +82,45 @@ def compare(instance: Instance, *, time_limit_s: float | None = None) -> Compari
             {"expected_cost": cost, "root": tree},
         )
     return Comparison(privileged, results, solved.status)
+
+
+def study_row(document: dict[str, Any], time_limit_s: float | None = None) -> dict[str, Any]:
+    """One instance of a batch study, every method evaluated exactly: a flat table row."""
+    instance = Instance.parse(document)
+    result = compare(instance, time_limit_s=time_limit_s)
+    row: dict[str, Any] = {
+        "name": str(getattr(instance, "name", "") or ""),
+        "targets": len(instance.targets),
+        "stochastic_edges": len(instance.stochastic_edges),
+        "status": result.status.value,
+        "privileged": result.privileged_expected_cost,
+    }
+    for method in METHODS:
+        r = result.methods[method]
+        row[f"{method}_cost"] = r.expected_cost
+        row[f"{method}_regret"] = r.relative_regret
+        row[f"{method}_seconds"] = r.seconds
+    return row
+
+
+def study_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """Mean relative regret per method, overall and by number of targets."""
+    by_targets: dict[int, list[dict[str, Any]]] = {}
+    for row in rows:
+        by_targets.setdefault(int(row["targets"]), []).append(row)
+    return {
+        "instances": len(rows),
+        "exact": sum(r["status"] == "exact" for r in rows),
+        **{
+            f"{m}_mean_regret": sum(r[f"{m}_regret"] for r in rows) / max(1, len(rows))
+            for m in METHODS
+        },
+        "mean_regret_by_targets": {
+            str(t): {m: sum(r[f"{m}_regret"] for r in group) / len(group) for m in METHODS}
+            for t, group in sorted(by_targets.items())
+        },
+        "pcctp_seconds_mean": sum(r["pcctp_seconds"] for r in rows) / max(1, len(rows)),
+    }
+
+
+__all__ += ["study_row", "study_summary"]

@@ -122,3 +122,31 @@ def test_limits_are_stated(client, tokens):
         headers={**auth(tokens, "planner"), "content-type": "application/json"},
     )
     assert response.status_code == 413 and "over the limit" in response.text
+
+
+def test_batch_study_gives_a_regret_table_and_plot(client, tokens):
+    body = {"suite": {"max_edges": 2, "max_targets": 3, "per_cell": 1}, "processes": 2}
+    job = client.post("/v1/studies", json=body, headers=auth(tokens, "planner")).json()
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        state = client.get(f"/v1/jobs/{job['id']}", headers=auth(tokens, "viewer")).json()
+        if state["status"] in {"succeeded", "failed"}:
+            break
+        time.sleep(0.3)
+    assert state["status"] == "succeeded", state
+    study_id = state["result"]["study_id"]
+    study = client.get(f"/v1/studies/{study_id}", headers=auth(tokens, "viewer")).json()
+    assert study["summary"]["instances"] == 4 and study["summary"]["exact"] == 4
+    assert study["summary"]["pcctp_mean_regret"] <= study["summary"]["greedy_mean_regret"]
+    table = client.get(f"/v1/studies/{study_id}/regret.csv", headers=auth(tokens, "viewer"))
+    assert table.headers["content-type"].startswith("text/csv")
+    lines = table.text.strip().splitlines()
+    assert len(lines) == 5 and lines[0].startswith("name,targets,stochastic_edges")
+    picture = client.get(f"/v1/studies/{study_id}/regret.png", headers=auth(tokens, "viewer"))
+    assert picture.content[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_study_size_is_limited(client, tokens):
+    body = {"suite": {"max_edges": 16, "max_targets": 12, "per_cell": 1000}}
+    response = client.post("/v1/studies", json=body, headers=auth(tokens, "planner"))
+    assert response.status_code == 422 and "the limit is 5000" in response.text

@@ -1,0 +1,77 @@
+"""Batch studies: many instances, every method, in parallel local processes; tables and plots."""
+
+from __future__ import annotations
+
+import csv
+import io
+import multiprocessing as mp
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from server.figures import plot_comparison
+from shared.planning.evaluate import METHODS, study_row
+from shared.planning.generator import SuiteSpec, generate_suite
+
+__all__ = ["StudySpec", "regret_csv", "regret_plot", "run_study", "suite_documents"]
+
+
+class StudySpec(BaseModel):
+    """A generated suite: every (targets, edges) size in range, `per_cell` seeds each."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    min_edges: int = Field(1, ge=0, le=16)
+    max_edges: int = Field(8, ge=1, le=16)
+    min_targets: int = Field(2, ge=1, le=12)
+    max_targets: int = Field(8, ge=1, le=12)
+    per_cell: int = Field(2, ge=1, le=1000)
+    seed: int = 7
+
+
+def suite_documents(spec: StudySpec) -> list[dict[str, Any]]:
+    suite = generate_suite(SuiteSpec(**spec.model_dump()))
+    return [instance.model_dump(mode="json", exclude_none=True) for instance in suite]
+
+
+def run_study(
+    documents: list[dict[str, Any]],
+    *,
+    processes: int = 2,
+    time_limit_s: float | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> list[dict[str, Any]]:
+    """Compare every method on every instance; rows come back in the instances' order."""
+    rows: list[dict[str, Any]] = []
+    if processes <= 1:
+        for i, doc in enumerate(documents):
+            rows.append(study_row(doc, time_limit_s))
+            if progress is not None:
+                progress(i + 1, len(documents))
+        return rows
+    with ProcessPoolExecutor(processes, mp_context=mp.get_context("spawn")) as pool:
+        limits = [time_limit_s] * len(documents)
+        for i, row in enumerate(pool.map(study_row, documents, limits, chunksize=8)):
+            rows.append(row)
+            if progress is not None and (i % 20 == 0 or i + 1 == len(documents)):
+                progress(i + 1, len(documents))
+    return rows
+
+
+def regret_csv(rows: list[dict[str, Any]]) -> str:
+    out = io.StringIO()
+    if rows:
+        writer = csv.DictWriter(out, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    return out.getvalue()
+
+
+def regret_plot(rows: list[dict[str, Any]], out: Path) -> Path:
+    """The seed paper's Fig. 8 view: average expected regret by number of targets."""
+    return plot_comparison(
+        {m: [(int(r["targets"]), float(r[f"{m}_regret"])) for r in rows] for m in METHODS}, out
+    )
