@@ -45,9 +45,10 @@ def _add_pipeline_commands() -> None:
     app.add_typer(water_app, name="water")
     app.add_typer(graph_app, name="graph")
     app.add_typer(lake_app, name="lake")
-    from voyageur.server_cli import serve, token_app
+    from voyageur.server_cli import api_app, serve, token_app
 
     app.add_typer(token_app, name="token")
+    app.add_typer(api_app, name="api")
     app.command("serve")(serve)
 
 

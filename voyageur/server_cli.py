@@ -64,3 +64,27 @@ def serve(
         overrides["dask_scheduler"] = dask_scheduler
     settings = Settings(**overrides)  # type: ignore[arg-type]
     uvicorn.run(create_app(settings), host=host, port=port, log_level="info")
+
+
+api_app = typer.Typer(help="The server's API: load benchmark.", no_args_is_help=True)
+
+
+@api_app.command("bench")
+def api_bench(
+    clients: Annotated[int, typer.Option(min=1, max=500)] = 50,
+    requests_per_client: Annotated[int, typer.Option(min=1, max=10_000)] = 40,
+    server_workers: Annotated[int, typer.Option(min=1, max=8)] = 2,
+    duration: Annotated[float, typer.Option(min=1, max=120, help="Seconds of load (wrk).")] = 10,
+) -> None:
+    """GET a stored policy from many concurrent clients on loopback; latency percentiles."""
+    from server.loadtest import bench_policy_reads
+    from shared.planning.instance import load_instance
+    from voyageur.cli import example_instance_path
+
+    result = bench_policy_reads(
+        load_instance(example_instance_path()),
+        clients=clients,
+        requests_per_client=requests_per_client,
+        server_workers=server_workers,
+    )
+    typer.echo(json.dumps(result))

@@ -1,17 +1,21 @@
 """The FastAPI application: `create_app(settings)` migrates the database and starts workers."""
 
 import tempfile
+import threading
+import time
 from collections.abc import AsyncIterator, Callable, Iterator
 from contextlib import asynccontextmanager
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated
 
 from fastapi import Depends, FastAPI, HTTPException, Query, Request, status
 from fastapi import Path as PathParam
+from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse, PlainTextResponse, Response
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker
+from starlette.types import ASGIApp, Receive, Scope, Send
 
 from server.api.schemas import InstanceOut, JobOut, PlanJobIn, PolicyOut, StudyIn, StudyOut
 from server.api.security import find_token, role_allows
@@ -28,6 +32,54 @@ __all__ = ["create_app"]
 bearer = HTTPBearer(auto_error=False)
 MAX_ID = 2**63 - 1
 RowId = Annotated[int, PathParam(ge=1, le=MAX_ID, description="a row id")]
+
+
+class BodyLimit:
+    """Refuse bodies over the limit (413) before reading them: a plain ASGI middleware."""
+
+    def __init__(self, app: ASGIApp, max_bytes: int) -> None:
+        self.app = app
+        self.max_bytes = max_bytes
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] == "http":
+            for name, value in scope["headers"]:
+                if name == b"content-length" and value.isdigit() and int(value) > self.max_bytes:
+                    response = JSONResponse(
+                        status_code=413,
+                        content={
+                            "detail": f"request body of {value.decode()} bytes is over "
+                            f"the limit of {self.max_bytes} bytes"
+                        },
+                    )
+                    await response(scope, receive, send)
+                    return
+        await self.app(scope, receive, send)
+
+
+class TokenCache:
+    """Verified tokens for a few seconds, so hot reads need no database round trip.
+
+    A revoked token stops working within `ttl_s`.
+    """
+
+    def __init__(self, ttl_s: float = 5.0) -> None:
+        self.ttl_s = ttl_s
+        self._entries: dict[str, tuple[float, str]] = {}
+        self._lock = threading.Lock()
+
+    def get(self, token: str) -> str | None:
+        with self._lock:
+            found = self._entries.get(token)
+        if found is None or found[0] < time.monotonic():
+            return None
+        return found[1]
+
+    def put(self, token: str, role: str) -> None:
+        with self._lock:
+            if len(self._entries) > 10_000:
+                self._entries.clear()
+            self._entries[token] = (time.monotonic() + self.ttl_s, role)
 
 
 def create_app(settings: Settings | None = None, *, run_jobs: bool = True) -> FastAPI:
@@ -59,18 +111,7 @@ def create_app(settings: Settings | None = None, *, run_jobs: bool = True) -> Fa
     app = FastAPI(title="Voyageur mission planning", version="0.1.0", lifespan=lifespan)
     app.state.settings = settings
 
-    @app.middleware("http")
-    async def limit_size(request: Request, call_next: Callable[[Request], Any]) -> Any:
-        length = request.headers.get("content-length")
-        if length is not None and length.isdigit() and int(length) > settings.max_request_bytes:
-            return JSONResponse(
-                status_code=413,
-                content={
-                    "detail": f"request body of {length} bytes is over the limit of "
-                    f"{settings.max_request_bytes} bytes"
-                },
-            )
-        return await call_next(request)
+    app.add_middleware(BodyLimit, max_bytes=settings.max_request_bytes)
 
     def get_session(request: Request) -> Iterator[Session]:
         """One session per request: committed on success, rolled back on error."""
@@ -78,6 +119,37 @@ def create_app(settings: Settings | None = None, *, run_jobs: bool = True) -> Fa
             yield session
 
     SessionDep = Annotated[Session, Depends(get_session)]
+    tokens = TokenCache()
+
+    def _role_of(token: str) -> str | None:
+        with session_scope(app.state.sessions) as session:
+            found = find_token(session, token)
+            return None if found is None else found.role
+
+    async def authorize(credentials: HTTPAuthorizationCredentials | None, needed: str) -> None:
+        """The `principal` check for async routes: cached, no thread hop when warm."""
+        if credentials is None:
+            if needed == "viewer" and settings.public_read:
+                return
+            raise HTTPException(
+                status.HTTP_401_UNAUTHORIZED,
+                "a bearer token is required (voyageur token create)",
+                headers={"WWW-Authenticate": "Bearer"},
+            )
+        role = tokens.get(credentials.credentials)
+        if role is None:
+            role = await run_in_threadpool(_role_of, credentials.credentials)
+            if role is None:
+                raise HTTPException(
+                    status.HTTP_401_UNAUTHORIZED,
+                    "unknown or revoked token",
+                    headers={"WWW-Authenticate": "Bearer"},
+                )
+            tokens.put(credentials.credentials, role)
+        if not role_allows(role, needed):
+            raise HTTPException(
+                status.HTTP_403_FORBIDDEN, f"this needs the {needed} role; the token is {role}"
+            )
 
     def principal(needed: str) -> Callable[..., Token | None]:
         def check(
@@ -209,12 +281,32 @@ def create_app(settings: Settings | None = None, *, run_jobs: bool = True) -> Fa
         assert job is not None
         return job_out(job)
 
+    policy_cache: dict[int, bytes] = {}
+
+    def load_policy(policy_id: int) -> bytes | None:
+        with session_scope(app.state.sessions) as session:
+            policy = session.get(Policy, policy_id)
+            if policy is None:
+                return None
+            out = PolicyOut.model_validate(policy, from_attributes=True)
+            return out.model_dump_json().encode()
+
     @app.get("/v1/policies/{policy_id}", response_model=PolicyOut)
-    def get_policy(policy_id: RowId, session: SessionDep, _: Viewer) -> PolicyOut:
-        policy = session.get(Policy, policy_id)
-        if policy is None:
-            raise HTTPException(404, f"policy {policy_id} does not exist")
-        return PolicyOut.model_validate(policy, from_attributes=True)
+    async def get_policy(
+        policy_id: RowId,
+        credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)],
+    ) -> Response:
+        """A stored policy. Policies never change once written, so their JSON is cached."""
+        await authorize(credentials, "viewer")
+        body = policy_cache.get(policy_id)
+        if body is None:
+            body = await run_in_threadpool(load_policy, policy_id)
+            if body is None:
+                raise HTTPException(404, f"policy {policy_id} does not exist")
+            if len(policy_cache) >= 512:
+                policy_cache.pop(next(iter(policy_cache)))
+            policy_cache[policy_id] = body
+        return Response(body, media_type="application/json")
 
     @app.post("/v1/studies", status_code=202, response_model=JobOut)
     def create_study(body: StudyIn, session: SessionDep, q: QueueDep, _: Planner) -> JobOut:

@@ -1,0 +1,18 @@
+"""The API load benchmark runs against a real server process and reports its percentiles."""
+
+from __future__ import annotations
+
+from server.loadtest import bench_policy_reads
+from shared.planning.instance import Instance
+from tests.fixtures.instances import reference_cases
+
+
+def test_policy_read_benchmark_reports_latencies():
+    instance = Instance.parse(dict(reference_cases())["toy_one_shortcut"])
+    result = bench_policy_reads(
+        instance, clients=4, requests_per_client=5, use_wrk=False, server_workers=1
+    )
+    assert result["requests"] == 20
+    latency = result["latency_ms"]
+    assert 0 < latency["median"] <= latency["p90"] <= latency["p99"] <= latency["max"]
+    assert result["requests_per_s"] > 0
