@@ -30,12 +30,24 @@ class Settings(BaseSettings):
     max_request_bytes: int = Field(default=5_000_000, gt=0)
     max_targets: int = Field(default=MAX_TARGETS, ge=1, le=MAX_TARGETS)
     max_stochastic_edges: int = Field(default=MAX_STOCHASTIC_EDGES, ge=0, le=MAX_STOCHASTIC_EDGES)
+    catalog_roots: list[Path] = Field(
+        default_factory=list,
+        description="folders whose static STAC catalogues lake jobs may read (JSON list); "
+        "the data directory's catalogs/ folder is always allowed",
+    )
     max_study_instances: int = Field(default=5000, ge=1)
     max_job_seconds: float = Field(default=3600.0, gt=0, description="ceiling on time limits")
 
     @property
     def resolved_data_dir(self) -> Path:
         return self.data_dir.expanduser()
+
+    @property
+    def allowed_catalog_roots(self) -> list[Path]:
+        return [
+            self.resolved_data_dir / "catalogs",
+            *(p.expanduser().resolve() for p in self.catalog_roots),
+        ]
 
     @property
     def resolved_database_url(self) -> str:

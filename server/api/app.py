@@ -17,14 +17,25 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker
 from starlette.types import ASGIApp, Receive, Scope, Send
 
-from server.api.schemas import InstanceOut, JobOut, PlanJobIn, PolicyOut, StudyIn, StudyOut
+from server.api.schemas import (
+    GraphOut,
+    InstanceOut,
+    JobOut,
+    LakeJobIn,
+    PlanJobIn,
+    PolicyOut,
+    StudyIn,
+    StudyOut,
+)
 from server.api.security import find_token, role_allows
 from server.db.engine import make_engine, migrate, session_scope
-from server.db.models import Instance, Job, Policy, Study, Token
+from server.db.models import Instance, Job, LakeGraphRecord, Policy, Study, Token
+from server.imagery.grid import Grid
 from server.jobs.queue import JobQueue
 from server.jobs.runner import DaskLauncher, LocalRunner, ProcessLauncher
 from server.settings import Settings
 from server.studies import regret_csv, regret_plot
+from shared.errors import VoyageurError
 from shared.planning.instance import Instance as PcctpInstance
 
 __all__ = ["create_app"]
@@ -349,5 +360,48 @@ def create_app(settings: Settings | None = None, *, run_jobs: bool = True) -> Fa
         with tempfile.TemporaryDirectory() as tmp:
             picture = regret_plot(study.rows, Path(tmp) / "regret.png").read_bytes()
         return Response(picture, media_type="image/png")
+
+    @app.post("/v1/lake-jobs", status_code=202, response_model=JobOut)
+    def create_lake_job(body: LakeJobIn, session: SessionDep, q: QueueDep, _: Planner) -> JobOut:
+        if (body.bbox is None) == (body.area is None):
+            raise unprocessable("bbox", "give the area as bbox or as area (a GeoJSON polygon)")
+        try:
+            Grid.for_area(list(body.bbox) if body.bbox else body.area)
+        except VoyageurError as exc:
+            raise unprocessable("area" if body.area else "bbox", str(exc)) from None
+        if body.catalog is not None:
+            where = Path(body.catalog).expanduser().resolve()
+            roots = settings.allowed_catalog_roots
+            if not any(where.is_relative_to(r.resolve()) for r in roots):
+                raise unprocessable(
+                    "catalog", "catalogues must lie under " + ", ".join(str(r) for r in roots)
+                )
+        params = body.model_dump(mode="json", exclude={"bbox"})
+        params["area"] = list(body.bbox) if body.bbox else body.area
+        job_id = q.enqueue("lake", params, session=session)
+        params["folder"] = str(settings.resolved_data_dir / "areas" / f"job-{job_id}")
+        job = session.get(Job, job_id)
+        assert job is not None
+        job.params = params
+        session.flush()
+        return job_out(job)
+
+    def graph_row(session: Session, graph_id: int) -> LakeGraphRecord:
+        record = session.get(LakeGraphRecord, graph_id)
+        if record is None:
+            raise HTTPException(404, f"graph {graph_id} does not exist")
+        return record
+
+    @app.get("/v1/graphs/{graph_id}", response_model=GraphOut)
+    def get_graph(graph_id: RowId, session: SessionDep, _: Viewer) -> GraphOut:
+        return GraphOut.model_validate(graph_row(session, graph_id), from_attributes=True)
+
+    @app.get("/v1/graphs/{graph_id}/water.png", response_class=Response)
+    def get_graph_water(graph_id: RowId, session: SessionDep, _: Viewer) -> Response:
+        """The water-probability overlay; its WGS84 bounds are the graph's `bounds`."""
+        path = Path(graph_row(session, graph_id).folder) / "water_overlay.png"
+        if not path.exists():
+            raise HTTPException(404, f"graph {graph_id} has no water overlay on this server")
+        return Response(path.read_bytes(), media_type="image/png")
 
     return app

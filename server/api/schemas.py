@@ -7,10 +7,20 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from server.graph.build import GraphParameters
 from server.studies import StudySpec
 from shared.planning.solve import SolverParameters
 
-__all__ = ["InstanceOut", "JobOut", "PlanJobIn", "PolicyOut", "StudyIn", "StudyOut"]
+__all__ = [
+    "GraphOut",
+    "InstanceOut",
+    "JobOut",
+    "LakeJobIn",
+    "PlanJobIn",
+    "PolicyOut",
+    "StudyIn",
+    "StudyOut",
+]
 
 
 class InstanceOut(BaseModel):
@@ -72,3 +82,39 @@ class StudyOut(BaseModel):
     job_id: int | None
     spec: dict[str, Any]
     summary: dict[str, Any]
+
+
+class LakeJobIn(BaseModel):
+    """Fetch -> mask -> graph for an area, as a job."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    name: str = Field(default="", max_length=200)
+    bbox: tuple[float, float, float, float] | None = Field(
+        default=None, description="west, south, east, north in degrees"
+    )
+    area: dict[str, Any] | None = Field(default=None, description="a GeoJSON polygon")
+    years: list[int] = Field(
+        default_factory=lambda: [2018, 2019, 2020, 2021, 2022], min_length=1, max_length=30
+    )
+    month: int = Field(default=6, ge=1, le=12)
+    day: int = Field(default=1, ge=1, le=28)
+    days: int = Field(default=30, ge=1, le=366)
+    max_cloud_cover: float = Field(default=30.0, ge=0, le=100)
+    min_valid_fraction: float = Field(default=0.5, ge=0, le=1)
+    catalog: str | None = Field(
+        default=None, description="a static STAC catalogue on the server, under an allowed root"
+    )
+    stac_url: str | None = Field(default=None, max_length=500)
+    start: tuple[float, float]
+    targets: list[tuple[float, float]] = Field(min_length=1, max_length=12)
+    graph: GraphParameters = Field(default_factory=GraphParameters)
+
+
+class GraphOut(BaseModel):
+    id: int
+    job_id: int | None
+    instance_id: int
+    bounds: list[float]
+    summary: dict[str, Any]
+    geojson: dict[str, Any]

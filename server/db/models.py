@@ -8,7 +8,17 @@ from typing import Any, ClassVar
 from sqlalchemy import JSON, DateTime, Float, ForeignKey, Integer, String, Text, func
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
-__all__ = ["Base", "Instance", "Job", "JobLog", "Policy", "Study", "Token", "utcnow"]
+__all__ = [
+    "Base",
+    "Instance",
+    "Job",
+    "JobLog",
+    "LakeGraphRecord",
+    "Policy",
+    "Study",
+    "Token",
+    "utcnow",
+]
 
 
 def utcnow() -> dt.datetime:
@@ -111,5 +121,20 @@ class Study(Base):
     job_id: Mapped[int | None] = mapped_column(ForeignKey("jobs.id"), unique=True, default=None)
     spec: Mapped[dict[str, Any]]
     rows: Mapped[list[dict[str, Any]]] = mapped_column(JSON)
+    summary: Mapped[dict[str, Any]]
+    created_at: Mapped[dt.datetime] = mapped_column(default=utcnow, server_default=func.now())
+
+
+class LakeGraphRecord(Base):
+    """A lake graph built from imagery: its instance, GeoJSON, and the water raster's files."""
+
+    __tablename__ = "lake_graphs"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    job_id: Mapped[int | None] = mapped_column(ForeignKey("jobs.id"), unique=True, default=None)
+    instance_id: Mapped[int] = mapped_column(ForeignKey("instances.id"))
+    geojson: Mapped[dict[str, Any]]
+    bounds: Mapped[list[float]] = mapped_column(JSON)  # WGS84 west, south, east, north
+    folder: Mapped[str] = mapped_column(Text)
     summary: Mapped[dict[str, Any]]
     created_at: Mapped[dt.datetime] = mapped_column(default=utcnow, server_default=func.now())

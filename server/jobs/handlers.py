@@ -3,12 +3,18 @@ function that stores its products, which the queue runs inside the completing tr
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 from sqlalchemy.orm import Session
 
-from server.db.models import Instance, Policy, Study
+from server.db.models import Instance, LakeGraphRecord, Policy, Study
+from server.graph.figure import water_overlay
+from server.imagery.rasters import read_probability
+from server.imagery.stac import SceneQuery, seasonal_windows
+from server.pipeline import build_lake_graph, fetch_water
 from server.studies import StudySpec, run_study, suite_documents
 from shared.planning.evaluate import study_summary
 from shared.planning.solve import SolveStatus, solve
@@ -79,4 +85,63 @@ def study(session: Session, params: dict[str, Any], progress: Progress, job_id: 
     return store
 
 
-HANDLERS: dict[str, Handler] = {"plan": plan, "study": study}
+def lake(session: Session, params: dict[str, Any], progress: Progress, job_id: int) -> Store:
+    """Fetch scenes for an area, mask water, build the lake graph; store instance and graph."""
+    session.close()
+    folder = Path(params["folder"])
+    query = SceneQuery(
+        aoi=params["area"],
+        windows=seasonal_windows(params["years"], params["month"], params["day"], params["days"]),
+        max_cloud_cover=params["max_cloud_cover"],
+    )
+    fetched = fetch_water(
+        query,
+        folder,
+        catalog=params.get("catalog"),
+        stac_url=params.get("stac_url"),
+        min_valid_fraction=params["min_valid_fraction"],
+        progress=lambda f, m: progress(0.8 * f, m),
+    )
+    progress(0.85, "building the lake graph")
+    built = build_lake_graph(
+        folder / "water_probability.tif",
+        tuple(params["start"]),
+        [tuple(t) for t in params["targets"]],
+        folder,
+        params.get("graph"),
+    )
+    probability, grid = read_probability(folder / "water_probability.tif")
+    water_overlay(probability, folder / "water_overlay.png")
+    document = json.loads((folder / "instance.json").read_text(encoding="utf-8"))
+    geojson = json.loads((folder / "graph.geojson").read_text(encoding="utf-8"))
+    summary = {
+        "scenes_used": fetched["scenes_used"],
+        "dropped": len(fetched["dropped"]),
+        **{k: v for k, v in built.items() if k != "files"},
+    }
+
+    def store(s: Session) -> dict[str, Any]:
+        instance = Instance(
+            name=str(params.get("name") or f"lake job {job_id}"),
+            document=document,
+            targets=len(document["targets"]),
+            stochastic_edges=sum(1 for e in document["edges"] if e.get("p_block", 0) > 0),
+        )
+        s.add(instance)
+        s.flush()
+        record = LakeGraphRecord(
+            job_id=job_id,
+            instance_id=instance.id,
+            geojson=geojson,
+            bounds=list(grid.wgs84_bounds()),
+            folder=str(folder),
+            summary=summary,
+        )
+        s.add(record)
+        s.flush()
+        return {"graph_id": record.id, "instance_id": instance.id, **summary}
+
+    return store
+
+
+HANDLERS: dict[str, Handler] = {"plan": plan, "study": study, "lake": lake}
