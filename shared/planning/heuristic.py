@@ -276,11 +276,6 @@ class ClairvoyantBound:
             biggest = np.maximum(biggest, self._toll_max[k, b])
         return total - biggest
 
-    def worlds(self, open_mask: int, blocked_mask: int) -> tuple[IntArray, FloatArray]:
-        """Partial worlds consistent with the information vector and their probabilities."""
-        bundle = self._bundle(open_mask, blocked_mask)
-        return bundle.worlds, bundle.probs
-
     def _bundle(self, open_mask: int, blocked_mask: int) -> _Worlds:
         key = (open_mask & self._cond_mask, blocked_mask & self._cond_mask)
         found = self._worlds.get(key)

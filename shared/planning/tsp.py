@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["held_karp_order", "held_karp_table", "masks_by_popcount", "tour_cost", "tour_order"]
+__all__ = ["held_karp_table", "masks_by_popcount", "tour_cost", "tour_order"]
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -60,29 +60,6 @@ def held_karp_table(dist: FloatArray, target_pos: IntArray, home_pos: int) -> Fl
             best[:, rows, :] = candidate
         table[:, masks, :] = best
     return table[0] if single else table
-
-
-def held_karp_order(
-    table: FloatArray, dist: FloatArray, target_pos: IntArray, start: int, mask: int
-) -> list[int]:
-    """The target order (indices into `target_pos`) of the best walk from `start` for `mask`.
-
-    `table` and `dist` are one world's (2**T, P) table and (P, P) metric.
-    """
-    order: list[int] = []
-    here = start
-    while mask:
-        best_i, best_cost = -1, np.inf
-        for i in range(len(target_pos)):
-            bit = 1 << i
-            if mask & bit:
-                cost = dist[here, target_pos[i]] + table[mask ^ bit, target_pos[i]]
-                if cost < best_cost - 1e-12 * max(1.0, abs(best_cost)) or best_i < 0:
-                    best_i, best_cost = i, cost
-        order.append(best_i)
-        mask ^= 1 << best_i
-        here = int(target_pos[best_i])
-    return order
 
 
 def _bits_of(mask: int) -> IntArray:
