@@ -96,6 +96,8 @@ class ClairvoyantBound:
         room = max(0, int(math.log2(max(1, table_budget // per_world))))
         impact = self._impact()
         ranked = sorted(range(p.k), key=lambda e: -impact[e])
+        self.max_conditioned = p.k
+        """No budget conditions on more edges than this."""
         self.conditioned = np.array(sorted(ranked[: min(p.k, room)]), dtype=np.int64)
         j = len(self.conditioned)
         worlds = np.arange(1 << j, dtype=np.int64)

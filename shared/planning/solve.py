@@ -162,7 +162,7 @@ def _search(
             continue  # no stronger than the last level
         conditioned = len(bound.conditioned)
         search = AOStar(problem, root, bound)
-        final = level == len(budgets) - 1 or conditioned == problem.k
+        final = level == len(budgets) - 1 or conditioned >= bound.max_conditioned
         limit = deadline
         if not final:
             patience = time.perf_counter() + budgets[level + 1] * SECONDS_PER_WORK_UNIT
