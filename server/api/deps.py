@@ -1,0 +1,166 @@
+"""Dependencies every route shares: the request's session, the job queue, who is calling."""
+
+import threading
+import time
+from collections.abc import Callable, Iterator
+from typing import Annotated
+
+from fastapi import Depends, HTTPException, Request, status
+from fastapi import Path as PathParam
+from fastapi.concurrency import run_in_threadpool
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+from sqlalchemy.orm import Session, sessionmaker
+
+from server.api.security import find_token, role_allows
+from server.db.engine import session_scope
+from server.db.models import Token
+from server.jobs.queue import JobQueue
+from server.settings import Settings
+
+__all__ = [
+    "Admin",
+    "Credentials",
+    "Operator",
+    "Planner",
+    "QueueDep",
+    "RowId",
+    "SessionDep",
+    "SettingsDep",
+    "TokenCache",
+    "Viewer",
+    "authorize",
+    "unprocessable",
+]
+
+bearer = HTTPBearer(auto_error=False)
+MAX_ID = 2**63 - 1
+RowId = Annotated[int, PathParam(ge=1, le=MAX_ID, description="a row id")]
+Credentials = Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)]
+
+
+class TokenCache:
+    """Verified tokens for a few seconds, so hot reads need no database round trip.
+
+    A revoked token stops working within `ttl_s`.
+    """
+
+    def __init__(self, ttl_s: float = 5.0) -> None:
+        self.ttl_s = ttl_s
+        self._entries: dict[str, tuple[float, str, str | None]] = {}
+        self._lock = threading.Lock()
+
+    def get(self, token: str) -> tuple[str, str | None] | None:
+        with self._lock:
+            found = self._entries.get(token)
+        if found is None or found[0] < time.monotonic():
+            return None
+        return found[1], found[2]
+
+    def put(self, token: str, role: str, boat: str | None) -> None:
+        with self._lock:
+            if len(self._entries) > 10_000:
+                self._entries.clear()
+            self._entries[token] = (time.monotonic() + self.ttl_s, role, boat)
+
+
+def get_settings(request: Request) -> Settings:
+    settings: Settings = request.app.state.settings
+    return settings
+
+
+def get_session(request: Request) -> Iterator[Session]:
+    """One session per request: committed on success, rolled back on error."""
+    with session_scope(request.app.state.sessions) as session:
+        yield session
+
+
+def get_queue(request: Request) -> JobQueue:
+    queue: JobQueue = request.app.state.queue
+    return queue
+
+
+SettingsDep = Annotated[Settings, Depends(get_settings)]
+SessionDep = Annotated[Session, Depends(get_session)]
+QueueDep = Annotated[JobQueue, Depends(get_queue)]
+
+
+def _unauthorized(detail: str) -> HTTPException:
+    return HTTPException(
+        status.HTTP_401_UNAUTHORIZED, detail, headers={"WWW-Authenticate": "Bearer"}
+    )
+
+
+def _check_role(role: str, needed: str) -> None:
+    if not role_allows(role, needed):
+        raise HTTPException(
+            status.HTTP_403_FORBIDDEN, f"this needs the {needed} role; the token is {role}"
+        )
+
+
+def principal(needed: str) -> Callable[..., Token | None]:
+    """A dependency: the caller's token, which must have the role `needed`."""
+
+    def check(request: Request, session: SessionDep, credentials: Credentials) -> Token | None:
+        settings: Settings = request.app.state.settings
+        if credentials is None:
+            if needed == "viewer" and settings.public_read:
+                return None
+            raise _unauthorized("a bearer token is required (voyageur token create)")
+        token = find_token(session, credentials.credentials)
+        if token is None:
+            raise _unauthorized("unknown or revoked token")
+        _check_role(token.role, needed)
+        request.app.state.tokens.put(credentials.credentials, token.role, token.boat)
+        return token
+
+    return check
+
+
+Viewer = Annotated[Token | None, Depends(principal("viewer"))]
+Planner = Annotated[Token | None, Depends(principal("planner"))]
+Operator = Annotated[Token | None, Depends(principal("operator"))]
+Admin = Annotated[Token | None, Depends(principal("admin"))]
+
+
+async def authorize(
+    request: Request,
+    credentials: HTTPAuthorizationCredentials | None,
+    needed: str,
+    token_text: str | None = None,
+    allow_roles: tuple[str, ...] = (),
+) -> tuple[str, str | None] | None:
+    """The principal check for async routes (and WebSockets): cached, no thread hop when warm.
+
+    Returns (role, boat) of the caller, or None for an anonymous public read.
+    """
+    settings: Settings = request.app.state.settings
+    text = token_text or (credentials.credentials if credentials is not None else None)
+    if text is None:
+        if needed == "viewer" and settings.public_read:
+            return None
+        raise _unauthorized("a bearer token is required (voyageur token create)")
+    cache: TokenCache = request.app.state.tokens
+    found = cache.get(text)
+    if found is None:
+        sessions: sessionmaker[Session] = request.app.state.sessions
+
+        def lookup() -> tuple[str, str | None] | None:
+            with session_scope(sessions) as session:
+                token = find_token(session, text)
+                return None if token is None else (token.role, token.boat)
+
+        found = await run_in_threadpool(lookup)
+        if found is None:
+            raise _unauthorized("unknown or revoked token")
+        cache.put(text, *found)
+    if found[0] not in allow_roles:
+        _check_role(found[0], needed)
+    return found
+
+
+def unprocessable(field: str, message: str) -> HTTPException:
+    """A 422 in FastAPI's own shape, naming the field."""
+    return HTTPException(
+        status.HTTP_422_UNPROCESSABLE_CONTENT,
+        [{"loc": ["body", *field.split(".")], "msg": message, "type": "value_error"}],
+    )

@@ -1,0 +1,66 @@
+"""Lake jobs (area -> scenes -> water -> graph) and the graphs they store."""
+
+from pathlib import Path
+
+from fastapi import APIRouter, HTTPException
+from fastapi.responses import Response
+from sqlalchemy.orm import Session
+
+from server.api.deps import Planner, QueueDep, RowId, SessionDep, SettingsDep, Viewer, unprocessable
+from server.api.routes.planning import job_out
+from server.api.schemas import GraphOut, JobOut, LakeJobIn
+from server.db.models import Job, LakeGraphRecord
+from server.imagery.grid import Grid
+from shared.errors import VoyageurError
+
+__all__ = ["router"]
+
+router = APIRouter(prefix="/v1")
+
+
+@router.post("/lake-jobs", status_code=202, response_model=JobOut)
+def create_lake_job(
+    body: LakeJobIn, session: SessionDep, q: QueueDep, settings: SettingsDep, _: Planner
+) -> JobOut:
+    if (body.bbox is None) == (body.area is None):
+        raise unprocessable("bbox", "give the area as bbox or as area (a GeoJSON polygon)")
+    try:
+        Grid.for_area(list(body.bbox) if body.bbox else body.area)
+    except VoyageurError as exc:
+        raise unprocessable("area" if body.area else "bbox", str(exc)) from None
+    if body.catalog is not None:
+        where = Path(body.catalog).expanduser().resolve()
+        roots = settings.allowed_catalog_roots
+        if not any(where.is_relative_to(r.resolve()) for r in roots):
+            raise unprocessable(
+                "catalog", "catalogues must lie under " + ", ".join(str(r) for r in roots)
+            )
+    params = body.model_dump(mode="json", exclude={"bbox"})
+    params["area"] = list(body.bbox) if body.bbox else body.area
+    job_id = q.enqueue("lake", params, session=session)
+    job = session.get(Job, job_id)
+    assert job is not None
+    job.params = {**params, "folder": str(settings.resolved_data_dir / "areas" / f"job-{job_id}")}
+    session.flush()
+    return job_out(job)
+
+
+def _graph(session: Session, graph_id: int) -> LakeGraphRecord:
+    record = session.get(LakeGraphRecord, graph_id)
+    if record is None:
+        raise HTTPException(404, f"graph {graph_id} does not exist")
+    return record
+
+
+@router.get("/graphs/{graph_id}", response_model=GraphOut)
+def get_graph(graph_id: RowId, session: SessionDep, _: Viewer) -> GraphOut:
+    return GraphOut.model_validate(_graph(session, graph_id), from_attributes=True)
+
+
+@router.get("/graphs/{graph_id}/water.png", response_class=Response)
+def get_graph_water(graph_id: RowId, session: SessionDep, _: Viewer) -> Response:
+    """The water-probability overlay; its WGS84 bounds are the graph's `bounds`."""
+    path = Path(_graph(session, graph_id).folder) / "water_overlay.png"
+    if not path.exists():
+        raise HTTPException(404, f"graph {graph_id} has no water overlay on this server")
+    return Response(path.read_bytes(), media_type="image/png")

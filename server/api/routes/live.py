@@ -1,0 +1,232 @@
+"""Boats, executions and their live state: REST in from the boat, WebSocket out to maps.
+
+A boat posts states with increasing `seq`; a state already stored (a resend after a Wi-Fi
+drop) is ignored, so posting is idempotent. A map client connects to the WebSocket with the
+last `seq` it has; it is sent the history after it, then every new state. The stream is woken
+by posts in this process and polls the database as well, so it also carries states that
+reached another server process.
+"""
+
+import asyncio
+import contextlib
+from typing import Annotated, Any
+
+from fastapi import APIRouter, HTTPException, Query, Request, WebSocket, WebSocketDisconnect
+from fastapi.concurrency import run_in_threadpool
+from pydantic import BaseModel, ConfigDict, Field
+from sqlalchemy import select
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session
+
+from server.api.deps import Admin, Credentials, Operator, RowId, SessionDep, Viewer, authorize
+from server.db.engine import session_scope
+from server.db.models import Boat, Execution, ExecutionStateRecord, Policy, utcnow
+from shared.messages import ExecutionState
+
+__all__ = ["LiveHub", "router"]
+
+router = APIRouter(prefix="/v1")
+POLL_S = 1.0
+
+
+class LiveHub:
+    """Wakes the streams of an execution when a state for it arrives in this process."""
+
+    def __init__(self) -> None:
+        self._events: dict[int, set[asyncio.Event]] = {}
+
+    def subscribe(self, execution_id: int) -> asyncio.Event:
+        event = asyncio.Event()
+        self._events.setdefault(execution_id, set()).add(event)
+        return event
+
+    def unsubscribe(self, execution_id: int, event: asyncio.Event) -> None:
+        self._events.get(execution_id, set()).discard(event)
+
+    def publish(self, execution_id: int) -> None:
+        for event in self._events.get(execution_id, set()):
+            event.set()
+
+
+class BoatIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    name: str = Field(min_length=1, max_length=200, pattern=r"^[A-Za-z0-9_.\-]+$")
+
+
+class BoatOut(BaseModel):
+    id: int
+    name: str
+
+
+class ExecutionIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    boat: str = Field(min_length=1, max_length=200)
+    policy_id: int = Field(ge=1, le=2**63 - 1)
+
+
+class ExecutionOut(BaseModel):
+    id: int
+    boat: str
+    policy_id: int
+    status: str
+    last_seq: int | None = None
+
+
+class StatesIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    states: list[ExecutionState] = Field(min_length=1, max_length=1000)
+
+
+@router.post("/boats", status_code=201, response_model=BoatOut)
+def create_boat(body: BoatIn, session: SessionDep, _: Admin) -> BoatOut:
+    if session.scalar(select(Boat).where(Boat.name == body.name)) is not None:
+        raise HTTPException(409, f"boat {body.name!r} exists already")
+    boat = Boat(name=body.name)
+    session.add(boat)
+    session.flush()
+    return BoatOut(id=boat.id, name=boat.name)
+
+
+def _execution_out(session: Session, execution: Execution) -> ExecutionOut:
+    boat = session.get(Boat, execution.boat_id)
+    last = session.scalar(
+        select(ExecutionStateRecord.seq)
+        .where(ExecutionStateRecord.execution_id == execution.id)
+        .order_by(ExecutionStateRecord.seq.desc())
+        .limit(1)
+    )
+    return ExecutionOut(
+        id=execution.id,
+        boat=boat.name if boat else "",
+        policy_id=execution.policy_id,
+        status=execution.status,
+        last_seq=last,
+    )
+
+
+@router.post("/executions", status_code=201, response_model=ExecutionOut)
+def create_execution(body: ExecutionIn, session: SessionDep, _: Operator) -> ExecutionOut:
+    boat = session.scalar(select(Boat).where(Boat.name == body.boat))
+    if boat is None:
+        raise HTTPException(422, f"boat {body.boat!r} does not exist; register it first")
+    if session.get(Policy, body.policy_id) is None:
+        raise HTTPException(422, f"policy {body.policy_id} does not exist")
+    execution = Execution(
+        boat_id=boat.id, policy_id=body.policy_id, status="active", started_at=utcnow()
+    )
+    session.add(execution)
+    session.flush()
+    return _execution_out(session, execution)
+
+
+@router.get("/executions/{execution_id}", response_model=ExecutionOut)
+def get_execution(execution_id: RowId, session: SessionDep, _: Viewer) -> ExecutionOut:
+    execution = session.get(Execution, execution_id)
+    if execution is None:
+        raise HTTPException(404, f"execution {execution_id} does not exist")
+    return _execution_out(session, execution)
+
+
+def _store_states(
+    request: Request, execution_id: int, boat_of_token: str | None, states: list[ExecutionState]
+) -> dict[str, int]:
+    with session_scope(request.app.state.sessions) as session:
+        execution = session.get(Execution, execution_id)
+        if execution is None:
+            raise HTTPException(404, f"execution {execution_id} does not exist")
+        boat = session.get(Boat, execution.boat_id)
+        if boat_of_token is not None and (boat is None or boat.name != boat_of_token):
+            raise HTTPException(403, f"this boat token may only post for {boat_of_token!r}")
+        known = set(
+            session.scalars(
+                select(ExecutionStateRecord.seq).where(
+                    ExecutionStateRecord.execution_id == execution_id,
+                    ExecutionStateRecord.seq.in_([s.seq for s in states]),
+                )
+            )
+        )
+        fresh = {s.seq: s for s in states if s.seq not in known}
+        for state in fresh.values():
+            session.add(
+                ExecutionStateRecord(
+                    execution_id=execution_id, seq=state.seq, state=state.model_dump(mode="json")
+                )
+            )
+        try:
+            session.flush()
+        except IntegrityError:  # a concurrent resend of the same seq: already stored
+            session.rollback()
+            return {"stored": 0, "duplicates": len(states)}
+    return {"stored": len(fresh), "duplicates": len(states) - len(fresh)}
+
+
+@router.post("/executions/{execution_id}/states")
+async def post_states(
+    execution_id: RowId, body: StatesIn, request: Request, credentials: Credentials
+) -> dict[str, int]:
+    """States from the boat (its boat token) or an operator; resends are ignored."""
+    found = await authorize(request, credentials, "boat", allow_roles=("operator", "admin"))
+    boat = found[1] if found is not None and found[0] == "boat" else None
+    result = await run_in_threadpool(_store_states, request, execution_id, boat, body.states)
+    if result["stored"]:
+        request.app.state.live.publish(execution_id)
+    return result
+
+
+def _states_after(
+    request: Any, execution_id: int, after_seq: int, limit: int = 1000
+) -> list[dict[str, Any]]:
+    with session_scope(request.app.state.sessions) as session:
+        rows = session.scalars(
+            select(ExecutionStateRecord)
+            .where(
+                ExecutionStateRecord.execution_id == execution_id,
+                ExecutionStateRecord.seq > after_seq,
+            )
+            .order_by(ExecutionStateRecord.seq)
+            .limit(limit)
+        )
+        return [r.state for r in rows]
+
+
+@router.get("/executions/{execution_id}/states")
+def get_states(
+    execution_id: RowId,
+    request: Request,
+    session: SessionDep,
+    _: Viewer,
+    after_seq: Annotated[int, Query(ge=-1, le=2**62)] = -1,
+    limit: Annotated[int, Query(ge=1, le=1000)] = 1000,
+) -> list[dict[str, Any]]:
+    """The history after `after_seq`, oldest first: what a client missed while away."""
+    if session.get(Execution, execution_id) is None:
+        raise HTTPException(404, f"execution {execution_id} does not exist")
+    return _states_after(request, execution_id, after_seq, limit)
+
+
+@router.websocket("/executions/{execution_id}/live")
+async def live_states(
+    websocket: WebSocket, execution_id: int, token: str | None = None, after_seq: int = -1
+) -> None:
+    """History after `after_seq`, then every new state, as JSON messages."""
+    try:
+        await authorize(websocket, None, "viewer", token_text=token)  # type: ignore[arg-type]
+    except HTTPException as exc:
+        await websocket.close(code=4401 if exc.status_code == 401 else 4403, reason=exc.detail)
+        return
+    await websocket.accept()
+    hub: LiveHub = websocket.app.state.live
+    event = hub.subscribe(execution_id)
+    last = after_seq
+    try:
+        while True:
+            for state in await run_in_threadpool(_states_after, websocket, execution_id, last):
+                await websocket.send_json(state)
+                last = max(last, int(state["seq"]))
+            event.clear()
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(event.wait(), timeout=POLL_S)
+    except WebSocketDisconnect:
+        pass
+    finally:
+        hub.unsubscribe(execution_id, event)

@@ -1,0 +1,141 @@
+"""Instances, plan jobs, jobs and policies."""
+
+from typing import Annotated
+
+from fastapi import APIRouter, HTTPException, Query, Request
+from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import Response
+from sqlalchemy import select
+
+from server.api.deps import (
+    Credentials,
+    Planner,
+    QueueDep,
+    RowId,
+    SessionDep,
+    SettingsDep,
+    Viewer,
+    authorize,
+    unprocessable,
+)
+from server.api.schemas import InstanceOut, JobOut, PlanJobIn, PolicyOut
+from server.db.engine import session_scope
+from server.db.models import Instance, Job, Policy
+from shared.planning.instance import Instance as PcctpInstance
+
+__all__ = ["job_out", "router"]
+
+router = APIRouter(prefix="/v1")
+
+
+def job_out(job: Job) -> JobOut:
+    return JobOut.model_validate(job, from_attributes=True)
+
+
+@router.post("/instances", status_code=201, response_model=InstanceOut)
+def create_instance(
+    body: PcctpInstance, session: SessionDep, settings: SettingsDep, _: Planner
+) -> InstanceOut:
+    targets, edges = len(body.targets), len(body.stochastic_edges)
+    if targets > settings.max_targets:
+        raise unprocessable("targets", f"{targets} targets; the limit is {settings.max_targets}")
+    if edges > settings.max_stochastic_edges:
+        raise unprocessable(
+            "edges", f"{edges} stochastic edges; the limit is {settings.max_stochastic_edges}"
+        )
+    row = Instance(
+        name=str(getattr(body, "name", "") or ""),
+        document=body.model_dump(mode="json", exclude_none=True),
+        targets=targets,
+        stochastic_edges=edges,
+    )
+    session.add(row)
+    session.flush()
+    return InstanceOut(
+        id=row.id, name=row.name, targets=targets, stochastic_edges=edges, created_at=row.created_at
+    )
+
+
+@router.get("/instances/{instance_id}", response_model=InstanceOut)
+def get_instance(instance_id: RowId, session: SessionDep, _: Viewer) -> InstanceOut:
+    row = session.get(Instance, instance_id)
+    if row is None:
+        raise HTTPException(404, f"instance {instance_id} does not exist")
+    return InstanceOut(
+        id=row.id,
+        name=row.name,
+        targets=row.targets,
+        stochastic_edges=row.stochastic_edges,
+        created_at=row.created_at,
+        document=row.document,
+    )
+
+
+@router.post("/plan-jobs", status_code=202, response_model=JobOut)
+def create_plan_job(
+    body: PlanJobIn, session: SessionDep, q: QueueDep, settings: SettingsDep, _: Planner
+) -> JobOut:
+    if session.get(Instance, body.instance_id) is None:
+        raise unprocessable("instance_id", f"instance {body.instance_id} does not exist")
+    if body.time_limit_s is not None and body.time_limit_s > settings.max_job_seconds:
+        raise unprocessable("time_limit_s", f"over the limit of {settings.max_job_seconds} s")
+    params = {
+        "instance_id": body.instance_id,
+        "parameters": body.parameters.model_dump(exclude_none=True),
+    }
+    job_id = q.enqueue("plan", params, time_limit_s=body.time_limit_s, session=session)
+    job = session.get(Job, job_id)
+    assert job is not None
+    return job_out(job)
+
+
+@router.get("/jobs", response_model=list[JobOut])
+def list_jobs(
+    session: SessionDep, _: Viewer, limit: Annotated[int, Query(ge=1, le=500)] = 50
+) -> list[JobOut]:
+    jobs = session.scalars(select(Job).order_by(Job.id.desc()).limit(limit))
+    return [job_out(j) for j in jobs]
+
+
+@router.get("/jobs/{job_id}", response_model=JobOut)
+def get_job(job_id: RowId, session: SessionDep, _: Viewer) -> JobOut:
+    job = session.get(Job, job_id)
+    if job is None:
+        raise HTTPException(404, f"job {job_id} does not exist")
+    return job_out(job)
+
+
+@router.post("/jobs/{job_id}/cancel", response_model=JobOut)
+def cancel_job(job_id: RowId, session: SessionDep, q: QueueDep, _: Planner) -> JobOut:
+    if q.cancel(job_id) is None:
+        raise HTTPException(404, f"job {job_id} does not exist")
+    session.expire_all()
+    job = session.get(Job, job_id)
+    assert job is not None
+    return job_out(job)
+
+
+@router.get("/policies/{policy_id}", response_model=PolicyOut)
+async def get_policy(policy_id: RowId, request: Request, credentials: Credentials) -> Response:
+    """A stored policy. Policies never change once written, so their JSON is cached."""
+    await authorize(request, credentials, "viewer")
+    cache: dict[int, bytes] = request.app.state.policy_cache
+    body = cache.get(policy_id)
+    if body is None:
+        sessions = request.app.state.sessions
+
+        def load() -> bytes | None:
+            with session_scope(sessions) as session:
+                policy = session.get(Policy, policy_id)
+                if policy is None:
+                    return None
+                out = PolicyOut.model_validate(policy, from_attributes=True)
+                return out.model_dump_json().encode()
+
+        body = await run_in_threadpool(load)
+        if body is None:
+            raise HTTPException(404, f"policy {policy_id} does not exist")
+        if len(cache) >= 512:
+            cache.pop(next(iter(cache)))
+        cache[policy_id] = body
+    return Response(body, media_type="application/json")

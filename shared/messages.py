@@ -1,0 +1,45 @@
+"""Messages the boat, the server and the field laptop exchange: versioned, units in names.
+
+Fields are only ever added (append-only), with defaults, so an older reader still parses a
+newer message; `schema_version` says which fields a writer knew.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+__all__ = ["EXECUTION_STATE_VERSION", "EdgeStateName", "ExecutionState"]
+
+EXECUTION_STATE_VERSION = 1
+EdgeStateName = Literal["ambiguous", "traversable", "blocked"]
+
+
+class ExecutionState(BaseModel):
+    """Where a boat is in its policy and how its world looks, at one moment."""
+
+    model_config = ConfigDict(extra="ignore")
+
+    schema_version: int = Field(default=EXECUTION_STATE_VERSION, ge=1)
+    seq: int = Field(ge=0, le=2**62, description="increases with every state an execution sends")
+    time_utc: dt.datetime
+    lon: float = Field(ge=-180, le=180)
+    lat: float = Field(ge=-90, le=90)
+    heading_rad: float = Field(default=0.0, ge=-7, le=7)
+    speed_mps: float = Field(default=0.0, ge=0, le=50)
+    decision_path: list[str] = Field(
+        default_factory=list,
+        max_length=64,
+        description="outcomes taken so far, e.g. ['9-10:blocked', '5-6:traversable']",
+    )
+    node: str | None = Field(default=None, description="the graph node last reached")
+    edge_states: dict[str, EdgeStateName] = Field(
+        default_factory=dict, max_length=64, description="'u-v' -> state"
+    )
+    timer_edge: str | None = Field(default=None, description="'u-v' being attempted")
+    timer_remaining_s: float | None = Field(default=None, ge=0)
+    visited_targets: list[str] = Field(default_factory=list, max_length=64)
+    mode: str = Field(default="running", max_length=40)
+    health: dict[str, str] = Field(default_factory=dict, max_length=32)

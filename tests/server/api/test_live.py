@@ -1,0 +1,137 @@
+"""Boats post execution state; maps replay the history and follow it live over WebSocket."""
+
+from __future__ import annotations
+
+import datetime as dt
+
+import pytest
+from fastapi.testclient import TestClient
+from sqlalchemy.orm import sessionmaker
+
+from server.api.app import create_app
+from server.api.security import create_token
+from server.db.engine import make_engine, migrate, session_scope
+from server.settings import Settings
+from shared.planning.solve import solve
+from tests.fixtures.databases import database_url  # noqa: F401  (fixture)
+from tests.fixtures.instances import reference_cases
+
+
+@pytest.fixture(scope="module")
+def setup(database_url):  # noqa: F811
+    migrate(database_url)
+    engine = make_engine(database_url)
+    with session_scope(sessionmaker(engine)) as s:
+        tokens = {r: create_token(s, r, r) for r in ("viewer", "planner", "operator", "admin")}
+        tokens["boat"] = create_token(s, "asv-1", "boat", boat="ASV-1")
+        tokens["other_boat"] = create_token(s, "asv-2", "boat", boat="ASV-2")
+    engine.dispose()
+    settings = Settings(database_url=database_url, workers=0)
+    with TestClient(create_app(settings)) as client:
+        yield client, tokens
+
+
+def h(tokens, role):
+    return {"Authorization": f"Bearer {tokens[role]}"}
+
+
+def state(seq, **extra):
+    return {
+        "seq": seq,
+        "time_utc": dt.datetime(2026, 6, 1, 10, 0, seq % 60, tzinfo=dt.UTC).isoformat(),
+        "lon": 7.05,
+        "lat": 46.2 + seq * 1e-5,
+        "heading_rad": 0.5,
+        "speed_mps": 1.2,
+        "edge_states": {"9-10": "ambiguous"},
+        "timer_edge": "9-10",
+        "timer_remaining_s": 100.0 - seq,
+        **extra,
+    }
+
+
+@pytest.fixture(scope="module")
+def execution(setup):
+    client, tokens = setup
+    case = dict(reference_cases())["lake_3"]
+    instance = client.post("/v1/instances", json=case, headers=h(tokens, "planner")).json()
+    # Store a policy through the same path a plan job uses.
+    from server.db.models import Policy
+
+    result = solve(case)
+    with session_scope(client.app.state.sessions) as s:
+        policy = Policy(
+            instance_id=instance["id"],
+            status="exact",
+            expected_cost=result.expected_cost,
+            lower_bound=result.lower_bound,
+            document=result.policy,
+            statistics={},
+        )
+        s.add(policy)
+        s.flush()
+        policy_id = policy.id
+    for name in ("ASV-1", "ASV-2"):
+        assert (
+            client.post("/v1/boats", json={"name": name}, headers=h(tokens, "admin")).status_code
+            == 201
+        )
+    made = client.post(
+        "/v1/executions",
+        json={"boat": "ASV-1", "policy_id": policy_id},
+        headers=h(tokens, "operator"),
+    )
+    assert made.status_code == 201, made.text
+    return made.json()["id"]
+
+
+def test_boat_posts_are_idempotent_and_limited_to_its_boat(setup, execution):
+    client, tokens = setup
+    url = f"/v1/executions/{execution}/states"
+    first = client.post(url, json={"states": [state(0), state(1)]}, headers=h(tokens, "boat"))
+    assert first.json() == {"stored": 2, "duplicates": 0}
+    again = client.post(url, json={"states": [state(1), state(2)]}, headers=h(tokens, "boat"))
+    assert again.json() == {"stored": 1, "duplicates": 1}  # a resend after a link drop
+    assert (
+        client.post(url, json={"states": [state(3)]}, headers=h(tokens, "other_boat")).status_code
+        == 403
+    )
+    assert (
+        client.post(url, json={"states": [state(3)]}, headers=h(tokens, "viewer")).status_code
+        == 403
+    )
+    bad = client.post(url, json={"states": [state(3, lat=123)]}, headers=h(tokens, "boat"))
+    assert bad.status_code == 422 and "lat" in bad.text
+    history = client.get(f"{url}?after_seq=0", headers=h(tokens, "viewer")).json()
+    assert [s["seq"] for s in history] == [1, 2]
+    assert (
+        client.get(f"/v1/executions/{execution}", headers=h(tokens, "viewer")).json()["last_seq"]
+        == 2
+    )
+
+
+def test_websocket_replays_history_then_streams_live(setup, execution):
+    client, tokens = setup
+    url = f"/v1/executions/{execution}"
+    client.post(f"{url}/states", json={"states": [state(10)]}, headers=h(tokens, "boat"))
+    with client.websocket_connect(f"{url}/live?token={tokens['viewer']}&after_seq=2") as ws:
+        assert ws.receive_json()["seq"] == 10  # what it missed
+        client.post(f"{url}/states", json={"states": [state(11)]}, headers=h(tokens, "boat"))
+        live = ws.receive_json()
+        assert live["seq"] == 11 and live["timer_edge"] == "9-10"
+    # Reconnecting after a Wi-Fi drop: catch up from the last seq seen.
+    client.post(f"{url}/states", json={"states": [state(12)]}, headers=h(tokens, "boat"))
+    with client.websocket_connect(f"{url}/live?token={tokens['viewer']}&after_seq=11") as ws:
+        assert ws.receive_json()["seq"] == 12
+
+
+def test_websocket_needs_a_token(setup, execution):
+    client, _ = setup
+    from starlette.websockets import WebSocketDisconnect
+
+    with (
+        pytest.raises(WebSocketDisconnect) as info,
+        client.websocket_connect(f"/v1/executions/{execution}/live?token=nope") as ws,
+    ):
+        ws.receive_json()
+    assert info.value.code == 4401
