@@ -12,6 +12,7 @@ from server.studies import StudySpec
 from shared.planning.solve import SolverParameters
 
 __all__ = [
+    "ComparisonJobIn",
     "GraphOut",
     "InstanceOut",
     "JobOut",
@@ -118,3 +119,12 @@ class GraphOut(BaseModel):
     bounds: list[float]
     summary: dict[str, Any]
     geojson: dict[str, Any]
+
+
+class ComparisonJobIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    instance_id: int = Field(ge=1, le=2**63 - 1)
+    time_limit_s: float | None = Field(
+        default=None, gt=0, le=3600, description="PCCTP's search budget"
+    )

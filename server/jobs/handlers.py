@@ -16,7 +16,8 @@ from server.imagery.rasters import read_probability
 from server.imagery.stac import SceneQuery, seasonal_windows
 from server.pipeline import build_lake_graph, fetch_water
 from server.studies import StudySpec, run_study, suite_documents
-from shared.planning.evaluate import study_summary
+from shared.planning.evaluate import compare, study_summary
+from shared.planning.instance import Instance as PcctpInstance
 from shared.planning.solve import SolveStatus, solve
 
 __all__ = ["HANDLERS", "Handler", "Progress"]
@@ -144,4 +145,25 @@ def lake(session: Session, params: dict[str, Any], progress: Progress, job_id: i
     return store
 
 
-HANDLERS: dict[str, Handler] = {"plan": plan, "study": study, "lake": lake}
+def compare_methods(
+    session: Session, params: dict[str, Any], progress: Progress, job_id: int
+) -> Store:
+    """Every method on one stored instance; the comparison is the job's result."""
+    instance = session.get(Instance, int(params["instance_id"]))
+    if instance is None:
+        raise LookupError(f"instance {params['instance_id']} does not exist")
+    document = dict(instance.document)
+    session.close()
+    progress(0.05, "comparing")
+    summary = compare(
+        PcctpInstance.parse(document), time_limit_s=params.get("time_limit_s")
+    ).summary()
+    return lambda s: summary
+
+
+HANDLERS: dict[str, Handler] = {
+    "plan": plan,
+    "study": study,
+    "lake": lake,
+    "compare": compare_methods,
+}

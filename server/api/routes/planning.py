@@ -18,9 +18,9 @@ from server.api.deps import (
     authorize,
     unprocessable,
 )
-from server.api.schemas import InstanceOut, JobOut, PlanJobIn, PolicyOut
+from server.api.schemas import ComparisonJobIn, InstanceOut, JobOut, PlanJobIn, PolicyOut
 from server.db.engine import session_scope
-from server.db.models import Instance, Job, Policy
+from server.db.models import Instance, Job, JobLog, Policy
 from shared.planning.instance import Instance as PcctpInstance
 
 __all__ = ["job_out", "router"]
@@ -102,6 +102,28 @@ def get_job(job_id: RowId, session: SessionDep, _: Viewer) -> JobOut:
     job = session.get(Job, job_id)
     if job is None:
         raise HTTPException(404, f"job {job_id} does not exist")
+    return job_out(job)
+
+
+@router.get("/jobs/{job_id}/logs")
+def get_job_logs(job_id: RowId, session: SessionDep, _: Viewer) -> list[dict[str, str]]:
+    """What happened to a job: claims, attempts, requeues, its end."""
+    if session.get(Job, job_id) is None:
+        raise HTTPException(404, f"job {job_id} does not exist")
+    logs = session.scalars(select(JobLog).where(JobLog.job_id == job_id).order_by(JobLog.id))
+    return [{"at": log.at.isoformat(), "message": log.message} for log in logs]
+
+
+@router.post("/comparison-jobs", status_code=202, response_model=JobOut)
+def create_comparison_job(
+    body: ComparisonJobIn, session: SessionDep, q: QueueDep, _: Planner
+) -> JobOut:
+    """PCCTP against greedy, TSP and cyclic routing on one instance, evaluated exactly."""
+    if session.get(Instance, body.instance_id) is None:
+        raise unprocessable("instance_id", f"instance {body.instance_id} does not exist")
+    job_id = q.enqueue("compare", body.model_dump(exclude_none=True), session=session)
+    job = session.get(Job, job_id)
+    assert job is not None
     return job_out(job)
 
 

@@ -150,3 +150,29 @@ def test_study_size_is_limited(client, tokens):
     body = {"suite": {"max_edges": 16, "max_targets": 12, "per_cell": 1000}}
     response = client.post("/v1/studies", json=body, headers=auth(tokens, "planner"))
     assert response.status_code == 422 and "the limit is 5000" in response.text
+
+
+def wait_job(client, tokens, job_id, timeout=90):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        state = client.get(f"/v1/jobs/{job_id}", headers=auth(tokens, "viewer")).json()
+        if state["status"] in {"succeeded", "failed", "cancelled"}:
+            return state
+        time.sleep(0.2)
+    raise AssertionError(state)
+
+
+def test_comparison_job_and_job_logs(client, tokens):
+    case = CASES["lake_1"]
+    instance = client.post("/v1/instances", json=case, headers=auth(tokens, "planner")).json()
+    job = client.post("/v1/comparison-jobs", json={"instance_id": instance["id"]},
+                      headers=auth(tokens, "planner")).json()
+    done = wait_job(client, tokens, job["id"])
+    assert done["status"] == "succeeded", done
+    result = done["result"]
+    assert result["privileged"]["expected_cost"] == pytest.approx(
+        case["reference"]["privileged_expected_cost"], rel=1e-6)
+    for method in ("greedy", "tsp", "cr"):
+        assert result[method]["expected_cost"] >= result["pcctp"]["expected_cost"] - 1e-6
+    logs = client.get(f"/v1/jobs/{job['id']}/logs", headers=auth(tokens, "viewer")).json()
+    assert [entry["message"].split()[0] for entry in logs] == ["attempt", "succeeded"]
