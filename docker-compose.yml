@@ -1,6 +1,7 @@
-# A deployment of the mission server on PostgreSQL/PostGIS. Docker does not run on the
-# development machines; tests/test_compose.py checks that every VOYAGEUR_* setting named here
-# is one the server reads.
+# A deployment of the mission server: API and local job workers, jobs also on a Dask cluster,
+# PostgreSQL/PostGIS. Docker does not run on the development machines; tests/test_compose.py
+# checks that every VOYAGEUR_* setting named here is one the server reads, and that the
+# addresses point at services defined here.
 services:
   server:
     build: .
@@ -9,14 +10,26 @@ services:
     environment:
       VOYAGEUR_DATABASE_URL: postgresql+psycopg://voyageur:voyageur@postgres:5432/voyageur
       VOYAGEUR_DATA_DIR: /data
-      VOYAGEUR_WORKERS: "2"
+      VOYAGEUR_WORKERS: "4"
       VOYAGEUR_PUBLIC_READ: "false"
+      VOYAGEUR_DASK_SCHEDULER: tcp://dask-scheduler:8786
     ports:
       - "127.0.0.1:8000:8000"
     volumes:
       - data:/data
     depends_on:
       - postgres
+      - dask-scheduler
+  dask-scheduler:
+    image: voyageur:latest
+    entrypoint: ["dask", "scheduler", "--port", "8786"]
+  dask-worker:
+    image: voyageur:latest
+    entrypoint: ["dask", "worker", "tcp://dask-scheduler:8786", "--nthreads", "1"]
+    volumes:
+      - data:/data
+    depends_on:
+      - dask-scheduler
   postgres:
     image: postgis/postgis:15-3.4
     environment:
