@@ -35,6 +35,13 @@ class Settings(BaseSettings):
         description="folders whose static STAC catalogues lake jobs may read (JSON list); "
         "the data directory's catalogs/ folder is always allowed",
     )
+    zenoh_listen: list[str] = Field(
+        default_factory=list, description='Zenoh endpoints to listen on, e.g. ["tcp/0.0.0.0:7447"]'
+    )
+    zenoh_connect: list[str] = Field(
+        default_factory=list, description="Zenoh endpoints to connect to (a boat's hub)"
+    )
+    zenoh_mode: str = Field(default="peer", pattern="^(peer|client|router)$")
     max_study_instances: int = Field(default=5000, ge=1)
     max_job_seconds: float = Field(default=3600.0, gt=0, description="ceiling on time limits")
 

@@ -11,9 +11,23 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-__all__ = ["EXECUTION_STATE_VERSION", "EdgeStateName", "ExecutionState"]
+__all__ = [
+    "EXECUTION_STATE_KEY",
+    "EXECUTION_STATE_VERSION",
+    "EdgeStateName",
+    "ExecutionState",
+    "execution_state_key",
+]
 
 EXECUTION_STATE_VERSION = 1
+EXECUTION_STATE_KEY = "voyageur/boat/*/execution/*/state"
+"""Zenoh key expression of every boat's execution state (JSON `ExecutionState`)."""
+
+
+def execution_state_key(boat: str, execution_id: int) -> str:
+    return f"voyageur/boat/{boat}/execution/{execution_id}/state"
+
+
 EdgeStateName = Literal["ambiguous", "traversable", "blocked"]
 
 

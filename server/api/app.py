@@ -1,5 +1,6 @@
 """The FastAPI application: `create_app(settings)` migrates the database and starts workers."""
 
+import asyncio
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
@@ -63,7 +64,17 @@ def create_app(settings: Settings | None = None, *, run_jobs: bool = True) -> Fa
                 url, app.state.queue, settings.workers, settings.job_poll_s, launcher
             )
             runner.start()
+        bridge = None
+        if settings.zenoh_listen or settings.zenoh_connect:
+            from server.zenoh_bridge import ZenohBridge
+
+            bridge = ZenohBridge(
+                settings, app.state.sessions, app.state.live, asyncio.get_running_loop()
+            )
+        app.state.zenoh = bridge
         yield
+        if bridge is not None:
+            bridge.close()
         if runner is not None:
             runner.stop()
         engine.dispose()

@@ -16,14 +16,14 @@ from fastapi.concurrency import run_in_threadpool
 from pydantic import BaseModel, ConfigDict, Field
 from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, sessionmaker
 
 from server.api.deps import Admin, Credentials, Operator, RowId, SessionDep, Viewer, authorize
 from server.db.engine import session_scope
 from server.db.models import Boat, Execution, ExecutionStateRecord, Policy, utcnow
 from shared.messages import ExecutionState
 
-__all__ = ["LiveHub", "router"]
+__all__ = ["LiveHub", "router", "store_states"]
 
 router = APIRouter(prefix="/v1")
 POLL_S = 1.0
@@ -127,10 +127,14 @@ def get_execution(execution_id: RowId, session: SessionDep, _: Viewer) -> Execut
     return _execution_out(session, execution)
 
 
-def _store_states(
-    request: Request, execution_id: int, boat_of_token: str | None, states: list[ExecutionState]
+def store_states(
+    sessions: sessionmaker[Session],
+    execution_id: int,
+    boat_of_token: str | None,
+    states: list[ExecutionState],
 ) -> dict[str, int]:
-    with session_scope(request.app.state.sessions) as session:
+    """Store new states of an execution; those already stored (same seq) are ignored."""
+    with session_scope(sessions) as session:
         execution = session.get(Execution, execution_id)
         if execution is None:
             raise HTTPException(404, f"execution {execution_id} does not exist")
@@ -167,7 +171,9 @@ async def post_states(
     """States from the boat (its boat token) or an operator; resends are ignored."""
     found = await authorize(request, credentials, "boat", allow_roles=("operator", "admin"))
     boat = found[1] if found is not None and found[0] == "boat" else None
-    result = await run_in_threadpool(_store_states, request, execution_id, boat, body.states)
+    result = await run_in_threadpool(
+        store_states, request.app.state.sessions, execution_id, boat, body.states
+    )
     if result["stored"]:
         request.app.state.live.publish(execution_id)
     return result

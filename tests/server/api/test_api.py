@@ -165,13 +165,15 @@ def wait_job(client, tokens, job_id, timeout=90):
 def test_comparison_job_and_job_logs(client, tokens):
     case = CASES["lake_1"]
     instance = client.post("/v1/instances", json=case, headers=auth(tokens, "planner")).json()
-    job = client.post("/v1/comparison-jobs", json={"instance_id": instance["id"]},
-                      headers=auth(tokens, "planner")).json()
+    job = client.post(
+        "/v1/comparison-jobs", json={"instance_id": instance["id"]}, headers=auth(tokens, "planner")
+    ).json()
     done = wait_job(client, tokens, job["id"])
     assert done["status"] == "succeeded", done
     result = done["result"]
     assert result["privileged"]["expected_cost"] == pytest.approx(
-        case["reference"]["privileged_expected_cost"], rel=1e-6)
+        case["reference"]["privileged_expected_cost"], rel=1e-6
+    )
     for method in ("greedy", "tsp", "cr"):
         assert result[method]["expected_cost"] >= result["pcctp"]["expected_cost"] - 1e-6
     logs = client.get(f"/v1/jobs/{job['id']}/logs", headers=auth(tokens, "viewer")).json()

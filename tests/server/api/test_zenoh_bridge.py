@@ -1,0 +1,103 @@
+"""A boat publishing its state over a real Zenoh session on loopback reaches the server."""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+import socket
+import time
+
+import pytest
+import zenoh
+from fastapi.testclient import TestClient
+from sqlalchemy.orm import sessionmaker
+
+from server.api.app import create_app
+from server.api.security import create_token
+from server.db.engine import make_engine, migrate, session_scope
+from server.db.models import Boat, Execution, Instance, Policy
+from server.settings import Settings
+from server.zenoh_bridge import zenoh_config
+from shared.messages import execution_state_key
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@pytest.fixture
+def server_and_boat(tmp_path):
+    url = f"sqlite:///{tmp_path / 'voyageur.db'}"
+    migrate(url)
+    engine = make_engine(url)
+    with session_scope(sessionmaker(engine)) as s:
+        token = create_token(s, "viewer", "viewer")
+        instance = Instance(name="x", document={}, targets=0, stochastic_edges=0)
+        s.add(instance)
+        s.flush()
+        policy = Policy(
+            instance_id=instance.id,
+            status="exact",
+            expected_cost=0,
+            lower_bound=0,
+            document={},
+            statistics={},
+        )
+        boat = Boat(name="ASV-1")
+        s.add_all([policy, boat])
+        s.flush()
+        execution = Execution(boat_id=boat.id, policy_id=policy.id, status="active")
+        s.add(execution)
+        s.flush()
+        execution_id = execution.id
+    engine.dispose()
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    settings = Settings(database_url=url, workers=0, zenoh_listen=[endpoint])
+    with TestClient(create_app(settings)) as client:
+        boat_session = zenoh.open(zenoh_config([], [endpoint]))
+        try:
+            yield client, token, boat_session, execution_id
+        finally:
+            boat_session.close()
+
+
+def publish(session, boat, execution_id, seq):
+    state = {
+        "seq": seq,
+        "time_utc": dt.datetime.now(dt.UTC).isoformat(),
+        "lon": 7.0,
+        "lat": 46.0,
+        "heading_rad": 1.0,
+        "speed_mps": 1.5,
+    }
+    session.put(execution_state_key(boat, execution_id), json.dumps(state).encode())
+
+
+def test_states_published_over_zenoh_are_stored_and_streamed(server_and_boat):
+    client, token, boat, execution_id = server_and_boat
+    headers = {"Authorization": f"Bearer {token}"}
+    time.sleep(0.5)  # let the boat's session join the server's
+    for seq in range(3):
+        publish(boat, "ASV-1", execution_id, seq)
+    publish(boat, "ASV-2", execution_id, 9)  # not this execution's boat: refused
+    deadline = time.monotonic() + 10
+    seen: list[int] = []
+    while time.monotonic() < deadline and len(seen) < 3:
+        seen = [
+            s["seq"]
+            for s in client.get(f"/v1/executions/{execution_id}/states", headers=headers).json()
+        ]
+        time.sleep(0.1)
+    assert seen == [0, 1, 2]
+    bridge = client.app.state.zenoh
+    deadline = time.monotonic() + 5
+    while bridge.rejected < 1 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert bridge.rejected == 1 and bridge.received == 3
+    with client.websocket_connect(
+        f"/v1/executions/{execution_id}/live?token={token}&after_seq=2"
+    ) as ws:
+        publish(boat, "ASV-1", execution_id, 3)
+        assert ws.receive_json()["seq"] == 3
