@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import yaml
@@ -11,14 +12,16 @@ from server.settings import Settings
 COMPOSE = Path(__file__).parents[1] / "docker-compose.yml"
 
 
-def test_compose_names_real_settings_services_and_ports():
+def test_compose_names_real_settings_services_and_ports(monkeypatch):
     compose = yaml.safe_load(COMPOSE.read_text())
     services = compose["services"]
     server = services["server"]
     fields = {f"VOYAGEUR_{name.upper()}" for name in Settings.model_fields}
     for key, value in server["environment"].items():
         assert key in fields, f"{key} is not a server setting"
-        Settings.model_validate({key.removeprefix("VOYAGEUR_").lower(): value})
+        monkeypatch.setenv(key, value)
+    read = Settings()  # as the server reads them: from the environment
+    assert read.zenoh_connect == ["tcp/zenoh:7447"] and read.workers == 4
     assert server["command"][0] == "serve"
     assert server["ports"] == ["127.0.0.1:8000:8000"]
     env = server["environment"]
@@ -29,5 +32,9 @@ def test_compose_names_real_settings_services_and_ports():
     assert env["VOYAGEUR_DASK_SCHEDULER"] == "tcp://dask-scheduler:8786"
     assert services["dask-scheduler"]["entrypoint"][-1] == "8786"
     assert "tcp://dask-scheduler:8786" in services["dask-worker"]["entrypoint"]
+    # The server joins the Zenoh router the compose file starts, on the port it listens on.
+    assert json.loads(env["VOYAGEUR_ZENOH_CONNECT"]) == ["tcp/zenoh:7447"]
+    assert services["zenoh"]["image"].startswith("eclipse/zenoh:")
+    assert "tcp/0.0.0.0:7447" in services["zenoh"]["command"]
     for name in ("dask-scheduler", "dask-worker"):
         assert services[name]["image"] == server["image"]  # workers run the project's code

@@ -1,6 +1,6 @@
 """Instances, plan jobs, jobs and policies."""
 
-from typing import Annotated
+from typing import Annotated, Any
 
 from fastapi import APIRouter, HTTPException, Query, Request
 from fastapi.concurrency import run_in_threadpool
@@ -19,9 +19,11 @@ from server.api.deps import (
     unprocessable,
 )
 from server.api.schemas import ComparisonJobIn, InstanceOut, JobOut, PlanJobIn, PolicyOut
+from server.branches import branches_geojson
 from server.db.engine import session_scope
-from server.db.models import Instance, Job, JobLog, Policy
+from server.db.models import Instance, Job, JobLog, LakeGraphRecord, Policy
 from shared.planning.instance import Instance as PcctpInstance
+from shared.planning.policy import Policy as Policy_
 
 __all__ = ["job_out", "router"]
 
@@ -135,6 +137,27 @@ def cancel_job(job_id: RowId, session: SessionDep, q: QueueDep, _: Planner) -> J
     job = session.get(Job, job_id)
     assert job is not None
     return job_out(job)
+
+
+@router.get("/policies/{policy_id}/branches.geojson")
+def get_policy_branches(policy_id: RowId, session: SessionDep, _: Viewer) -> dict[str, Any]:
+    """Every branch of the policy as a geotagged route, with its probability and cost."""
+    policy = session.get(Policy, policy_id)
+    if policy is None:
+        raise HTTPException(404, f"policy {policy_id} does not exist")
+    instance = session.get(Instance, policy.instance_id)
+    assert instance is not None
+    graph = session.scalar(
+        select(LakeGraphRecord).where(LakeGraphRecord.instance_id == policy.instance_id)
+    )
+    try:
+        return branches_geojson(
+            PcctpInstance.parse(instance.document),
+            Policy_.model_validate(policy.document),
+            graph.geojson if graph is not None else None,
+        )
+    except ValueError as exc:
+        raise HTTPException(409, str(exc)) from None
 
 
 @router.get("/policies/{policy_id}", response_model=PolicyOut)

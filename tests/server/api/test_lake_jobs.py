@@ -71,3 +71,32 @@ def test_catalogues_outside_the_allowed_roots_are_refused(lake_client, synthetic
 def test_settings_always_allow_the_data_directory(tmp_path):
     settings = Settings(data_dir=tmp_path)
     assert settings.allowed_catalog_roots[0] == tmp_path / "catalogs"
+
+
+def test_policy_branches_follow_the_waterways(lake_client, synthetic_lake):
+    client, headers = lake_client
+    with client:
+        done = wait(
+            client,
+            headers,
+            client.post("/v1/lake-jobs", json=lake_body(synthetic_lake), headers=headers).json()[
+                "id"
+            ],
+            timeout=120,
+        )
+        instance_id = done["result"]["instance_id"]
+        plan = client.post("/v1/plan-jobs", json={"instance_id": instance_id}, headers=headers)
+        planned = wait(client, headers, plan.json()["id"])
+        policy_id = planned["result"]["policy_id"]
+        geojson = client.get(f"/v1/policies/{policy_id}/branches.geojson", headers=headers).json()
+    features = geojson["features"]
+    assert len(features) == planned["result"]["contingencies"]
+    assert sum(f["properties"]["probability"] for f in features) == pytest.approx(1.0)
+    start = synthetic_lake.truth["start"]
+    for f in features:
+        line = f["geometry"]["coordinates"]
+        assert line[0] == pytest.approx(start, abs=2e-4) and line[-1] == pytest.approx(
+            start, abs=2e-4
+        )
+        # Following the smoothed waterway paths gives more points than nodes on the route.
+        assert len(line) >= 3
