@@ -26,10 +26,11 @@ from server.db.models import Instance, Policy
 from shared.planning.instance import Instance as PcctpInstance
 from shared.planning.solve import solve
 
-__all__ = ["bench_policy_reads"]
+__all__ = ["bench_policy_reads", "free_port"]
 
 
-def _free_port() -> int:
+def free_port() -> int:
+    """A TCP port free on loopback right now."""
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
@@ -145,7 +146,7 @@ def bench_policy_reads(
     data_dir = Path(tempfile.mkdtemp(prefix="voyageur-load-"))
     url = f"sqlite:///{data_dir / 'voyageur.db'}"
     token, policy_id = _seed(url, instance)
-    port = _free_port()
+    port = free_port()
     env = {**os.environ, "VOYAGEUR_DATA_DIR": str(data_dir), "VOYAGEUR_WORKERS": "0"}
     server = subprocess.Popen(
         [

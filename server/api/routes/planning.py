@@ -6,6 +6,7 @@ from fastapi import APIRouter, HTTPException, Query, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import Response
 from sqlalchemy import select
+from sqlalchemy.orm import Session
 
 from server.api.deps import (
     Credentials,
@@ -25,13 +26,20 @@ from server.db.models import Instance, Job, JobLog, LakeGraphRecord, Policy
 from shared.planning.instance import Instance as PcctpInstance
 from shared.planning.policy import Policy as Policy_
 
-__all__ = ["job_out", "router"]
+__all__ = ["enqueued", "job_out", "router"]
 
 router = APIRouter(prefix="/v1")
 
 
 def job_out(job: Job) -> JobOut:
     return JobOut.model_validate(job, from_attributes=True)
+
+
+def enqueued(session: Session, job_id: int) -> JobOut:
+    """The job just queued in this request's session."""
+    job = session.get(Job, job_id)
+    assert job is not None
+    return job_out(job)
 
 
 @router.post("/instances", status_code=201, response_model=InstanceOut)
@@ -86,9 +94,7 @@ def create_plan_job(
         "parameters": body.parameters.model_dump(exclude_none=True),
     }
     job_id = q.enqueue("plan", params, time_limit_s=body.time_limit_s, session=session)
-    job = session.get(Job, job_id)
-    assert job is not None
-    return job_out(job)
+    return enqueued(session, job_id)
 
 
 @router.get("/jobs", response_model=list[JobOut])
@@ -124,9 +130,7 @@ def create_comparison_job(
     if session.get(Instance, body.instance_id) is None:
         raise unprocessable("instance_id", f"instance {body.instance_id} does not exist")
     job_id = q.enqueue("compare", body.model_dump(exclude_none=True), session=session)
-    job = session.get(Job, job_id)
-    assert job is not None
-    return job_out(job)
+    return enqueued(session, job_id)
 
 
 @router.post("/jobs/{job_id}/cancel", response_model=JobOut)

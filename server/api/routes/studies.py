@@ -8,9 +8,9 @@ from fastapi.responses import PlainTextResponse, Response
 from sqlalchemy.orm import Session
 
 from server.api.deps import Planner, QueueDep, RowId, SessionDep, SettingsDep, Viewer, unprocessable
-from server.api.routes.planning import job_out
+from server.api.routes.planning import enqueued
 from server.api.schemas import JobOut, StudyIn, StudyOut
-from server.db.models import Job, Study
+from server.db.models import Study
 from server.studies import regret_csv, regret_plot
 
 __all__ = ["router"]
@@ -35,9 +35,7 @@ def create_study(
     if size <= 0:
         raise unprocessable("suite", "the suite is empty: check the min/max ranges")
     job_id = q.enqueue("study", body.model_dump(exclude_none=True), session=session)
-    job = session.get(Job, job_id)
-    assert job is not None
-    return job_out(job)
+    return enqueued(session, job_id)
 
 
 def _study(session: Session, study_id: int) -> Study:

@@ -43,6 +43,16 @@ def auth(tokens, role):
     return {"Authorization": f"Bearer {tokens[role]}"}
 
 
+def wait_job(client, tokens, job_id, timeout=90):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        state = client.get(f"/v1/jobs/{job_id}", headers=auth(tokens, "viewer")).json()
+        if state["status"] in {"succeeded", "failed", "cancelled"}:
+            return state
+        time.sleep(0.2)
+    raise AssertionError(state)
+
+
 def test_health_names_the_database(client, database_url):  # noqa: F811
     body = client.get("/healthz").json()
     assert body["database"] == ("sqlite" if database_url.startswith("sqlite") else "postgresql")
@@ -57,12 +67,7 @@ def test_plan_job_runs_to_an_optimal_stored_policy(client, tokens):
         "/v1/plan-jobs", json={"instance_id": instance_id}, headers=auth(tokens, "planner")
     )
     assert job.status_code == 202 and job.json()["status"] == "queued"
-    deadline = time.monotonic() + 90
-    while time.monotonic() < deadline:
-        state = client.get(f"/v1/jobs/{job.json()['id']}", headers=auth(tokens, "viewer")).json()
-        if state["status"] in {"succeeded", "failed"}:
-            break
-        time.sleep(0.2)
+    state = wait_job(client, tokens, job.json()["id"])
     assert state["status"] == "succeeded", state
     assert state["progress"] == 1.0 and state["attempts"] == 1
     policy = client.get(
@@ -127,12 +132,7 @@ def test_limits_are_stated(client, tokens):
 def test_batch_study_gives_a_regret_table_and_plot(client, tokens):
     body = {"suite": {"max_edges": 2, "max_targets": 3, "per_cell": 1}, "processes": 2}
     job = client.post("/v1/studies", json=body, headers=auth(tokens, "planner")).json()
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline:
-        state = client.get(f"/v1/jobs/{job['id']}", headers=auth(tokens, "viewer")).json()
-        if state["status"] in {"succeeded", "failed"}:
-            break
-        time.sleep(0.3)
+    state = wait_job(client, tokens, job["id"], timeout=120)
     assert state["status"] == "succeeded", state
     study_id = state["result"]["study_id"]
     study = client.get(f"/v1/studies/{study_id}", headers=auth(tokens, "viewer")).json()
@@ -150,16 +150,6 @@ def test_study_size_is_limited(client, tokens):
     body = {"suite": {"max_edges": 16, "max_targets": 12, "per_cell": 1000}}
     response = client.post("/v1/studies", json=body, headers=auth(tokens, "planner"))
     assert response.status_code == 422 and "the limit is 5000" in response.text
-
-
-def wait_job(client, tokens, job_id, timeout=90):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        state = client.get(f"/v1/jobs/{job_id}", headers=auth(tokens, "viewer")).json()
-        if state["status"] in {"succeeded", "failed", "cancelled"}:
-            return state
-        time.sleep(0.2)
-    raise AssertionError(state)
 
 
 def test_comparison_job_and_job_logs(client, tokens):

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import datetime as dt
 import json
-import socket
 import time
 
 import pytest
@@ -16,15 +15,10 @@ from server.api.app import create_app
 from server.api.security import create_token
 from server.db.engine import make_engine, migrate, session_scope
 from server.db.models import Boat, Execution, Instance, Policy
+from server.loadtest import free_port
 from server.settings import Settings
 from server.zenoh_bridge import zenoh_config
 from shared.messages import execution_state_key
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 @pytest.fixture

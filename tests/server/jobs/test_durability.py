@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -18,13 +17,8 @@ from sqlalchemy.orm import sessionmaker
 from server.api.security import create_token
 from server.db.engine import make_engine, migrate, session_scope
 from server.db.models import Policy
+from server.loadtest import free_port
 from shared.planning.generator import generate_instance
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def start_server(data_dir: Path, port: int) -> subprocess.Popen[bytes]:
