@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import json
+import os
 from typing import Annotated
 
 import typer
+from sqlalchemy import Engine
+from sqlalchemy.orm import Session, sessionmaker
 
 from shared.errors import VoyageurError
 
@@ -21,23 +24,83 @@ def token_create(
     boat: Annotated[str | None, typer.Option(help="The boat a boat token may post for.")] = None,
 ) -> None:
     """Create a token and print it once."""
-    from sqlalchemy.orm import sessionmaker
-
     from server.api.security import create_token
-    from server.db.engine import make_engine, migrate, session_scope
-    from server.settings import Settings
+    from server.db.engine import session_scope
 
-    url = Settings().resolved_database_url
-    migrate(url)
-    engine = make_engine(url)
+    engine, sessions = _sessions()
     try:
-        with session_scope(sessionmaker(engine)) as session:
+        with session_scope(sessions) as session:
             token = create_token(session, name, role, boat)
     except ValueError as exc:
         raise VoyageurError(str(exc)) from None
     finally:
         engine.dispose()
     typer.echo(json.dumps({"name": name, "role": role, "boat": boat, "token": token}))
+
+
+def _sessions() -> tuple[Engine, sessionmaker[Session]]:
+    """The configured database, migrated to head."""
+    from sqlalchemy.orm import sessionmaker
+
+    from server.db.engine import make_engine, migrate
+    from server.settings import Settings
+
+    url = Settings().resolved_database_url
+    migrate(url)
+    engine = make_engine(url)
+    return engine, sessionmaker(engine)
+
+
+@token_app.command("list")
+def token_list() -> None:
+    """Tokens by name, role and state (never the token itself: only its hash is stored)."""
+    from sqlalchemy import select
+
+    from server.db.engine import session_scope
+    from server.db.models import Token
+
+    engine, sessions = _sessions()
+    try:
+        with session_scope(sessions) as session:
+            rows = [
+                {
+                    "id": t.id,
+                    "name": t.name,
+                    "role": t.role,
+                    "boat": t.boat,
+                    "created_at": t.created_at.isoformat(),
+                    "revoked_at": t.revoked_at.isoformat() if t.revoked_at else None,
+                }
+                for t in session.scalars(select(Token).order_by(Token.id))
+            ]
+    finally:
+        engine.dispose()
+    typer.echo(json.dumps(rows))
+
+
+@token_app.command("revoke")
+def token_revoke(
+    name: Annotated[str, typer.Option(help="Revoke every live token of this name.")],
+) -> None:
+    """Revoke tokens; a server that cached one stops taking it within 5 seconds."""
+    from sqlalchemy import select
+
+    from server.db.engine import session_scope
+    from server.db.models import Token, utcnow
+
+    engine, sessions = _sessions()
+    try:
+        with session_scope(sessions) as session:
+            live = list(
+                session.scalars(select(Token).where(Token.name == name, Token.revoked_at.is_(None)))
+            )
+            if not live:
+                raise VoyageurError(f"no live token named {name!r} (voyageur token list)")
+            for token in live:
+                token.revoked_at = utcnow()
+    finally:
+        engine.dispose()
+    typer.echo(json.dumps({"revoked": len(live), "name": name}))
 
 
 def serve(
@@ -48,6 +111,9 @@ def serve(
     dask_scheduler: Annotated[
         str | None, typer.Option(help="Run jobs on a Dask cluster: tcp://HOST:PORT.")
     ] = None,
+    processes: Annotated[
+        int, typer.Option(min=1, max=32, help="Server processes (each also runs job workers).")
+    ] = 1,
 ) -> None:
     """Run the mission-planning server (API, job workers) on the embedded default database."""
     import uvicorn
@@ -63,7 +129,20 @@ def serve(
     if dask_scheduler:
         overrides["dask_scheduler"] = dask_scheduler
     settings = Settings(**overrides)  # type: ignore[arg-type]
-    uvicorn.run(create_app(settings), host=host, port=port, log_level="info")
+    if processes == 1:
+        uvicorn.run(create_app(settings), host=host, port=port, log_level="info")
+        return
+    # Several processes import the app anew: the options travel as environment variables.
+    for key, value in overrides.items():
+        os.environ[f"VOYAGEUR_{key.upper()}"] = str(value)
+    uvicorn.run(
+        "server.api.app:create_app",
+        factory=True,
+        host=host,
+        port=port,
+        workers=processes,
+        log_level="info",
+    )
 
 
 api_app = typer.Typer(help="The server's API: load benchmark.", no_args_is_help=True)

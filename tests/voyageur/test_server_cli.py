@@ -1,0 +1,86 @@
+"""`voyageur token` and `voyageur serve` as an operator uses them."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import httpx
+from fastapi.testclient import TestClient
+
+from server.api.app import create_app
+from server.loadtest import free_port
+from server.settings import Settings
+
+
+def run(tmp_path, *args):
+    env = {**os.environ, "VOYAGEUR_DATA_DIR": str(tmp_path)}
+    return subprocess.run(
+        [sys.executable, "-m", "voyageur", *args],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+        check=False,
+    )
+
+
+def test_tokens_are_created_listed_and_revoked(tmp_path):
+    made = run(tmp_path, "token", "create", "--name", "field-laptop", "--role", "viewer")
+    assert made.returncode == 0, made.stderr
+    token = json.loads(made.stdout)["token"]
+    listed = json.loads(run(tmp_path, "token", "list").stdout)
+    assert [t["name"] for t in listed] == ["field-laptop"] and "token" not in listed[0]
+    settings = Settings(data_dir=tmp_path, workers=0)
+    with TestClient(create_app(settings)) as client:
+        ok = client.get("/v1/jobs", headers={"Authorization": f"Bearer {token}"})
+        assert ok.status_code == 200
+    revoked = run(tmp_path, "token", "revoke", "--name", "field-laptop")
+    assert json.loads(revoked.stdout) == {"revoked": 1, "name": "field-laptop"}
+    with TestClient(create_app(settings)) as client:
+        refused = client.get("/v1/jobs", headers={"Authorization": f"Bearer {token}"})
+        assert refused.status_code == 401
+    again = run(tmp_path, "token", "revoke", "--name", "field-laptop")
+    assert again.returncode == 2 and "no live token named" in again.stderr
+    bad = run(tmp_path, "token", "create", "--name", "x", "--role", "boat")
+    assert bad.returncode == 2 and "needs --boat" in bad.stderr
+
+
+def test_serve_with_several_processes(tmp_path):
+    port = free_port()
+    env = {**os.environ, "VOYAGEUR_DATA_DIR": str(tmp_path)}
+    server = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "voyageur",
+            "serve",
+            "--port",
+            str(port),
+            "--processes",
+            "2",
+            "--workers",
+            "0",
+        ],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            try:
+                health = httpx.get(f"http://127.0.0.1:{port}/healthz", timeout=1)
+                if health.status_code == 200:
+                    break
+            except httpx.HTTPError:
+                time.sleep(0.3)
+        assert health.json() == {"status": "ok", "database": "sqlite"}
+    finally:
+        os.killpg(server.pid, signal.SIGTERM)
+        server.wait(30)
