@@ -113,18 +113,9 @@ class AOStar:
         self.root = self._node(root)
 
     def _node(self, state: State) -> _Node:
-        node = self.nodes.get(state)
-        if node is None:
-            required = self.problem.required(state.visited, state.blocked)
-            if not required and state.pos == self._home:  # the mission is over
-                node = _Node(state, 0.0)
-                node.solved = node.expanded = True
-            else:
-                h = self.bound(state.pos, state.visited, state.open, state.blocked, required)
-                node = _Node(state, h)
-            self.nodes[state] = node
-            self.stats.nodes += 1
-        return node
+        """The node of a state, created (with its heuristic value) when new."""
+        self._create_children(state, [state])
+        return self.nodes[state]
 
     @property
     def lower_bound(self) -> float:

@@ -89,16 +89,20 @@ class ClairvoyantBound:
     other position adds its first leg at lookup time.
     """
 
+    @staticmethod
+    def conditioned_count(problem: Problem, table_budget: int) -> int:
+        """How many edges a bound with this budget conditions on (without building it)."""
+        per_world = (1 << problem.T) * (problem.T + 1) * max(1, problem.T)
+        room = max(0, int(math.log2(max(1, table_budget // per_world))))
+        return min(problem.k, room)
+
     def __init__(self, problem: Problem, *, table_budget: int = DEFAULT_TABLE_BUDGET) -> None:
         self.problem = p = problem
         n_stops = p.T + 1
-        per_world = (1 << p.T) * n_stops * max(1, p.T)
-        room = max(0, int(math.log2(max(1, table_budget // per_world))))
         impact = self._impact()
         ranked = sorted(range(p.k), key=lambda e: -impact[e])
-        self.max_conditioned = p.k
-        """No budget conditions on more edges than this."""
-        self.conditioned = np.array(sorted(ranked[: min(p.k, room)]), dtype=np.int64)
+        count = self.conditioned_count(p, table_budget)
+        self.conditioned = np.array(sorted(ranked[:count]), dtype=np.int64)
         j = len(self.conditioned)
         worlds = np.arange(1 << j, dtype=np.int64)
         # open_in[w, e]: edge e is open in the metric of partial world w (unconditioned: open).
@@ -443,22 +447,10 @@ class ClairvoyantBound:
         `required` is the mask of targets still to visit (unvisited, and reachable when every
         ambiguous edge counts as open).
         """
-        bundle = self._bundle(open_mask, blocked_mask)
-        masks = bundle.sure & ~visited
-        plain, tolled = self._lookup(pos, bundle.worlds, masks)
-        proof = (required & ~bundle.hopeful) != 0
-        uncertain = required & bundle.hopeful & ~bundle.sure
-        if self._has_regions and proof.any():
-            ambiguous = self.problem.all_edges & ~(open_mask | blocked_mask)
-            tolled = tolled + self.border_tolls(
-                bundle.region_targets, bundle.region_border, required, ambiguous
-            )
-        values = np.where(proof, tolled, plain)
-        if uncertain.any():
-            # Visit them all, or learn that one is cut off (a blocked attempt and its toll).
-            everything, _ = self._lookup(pos, bundle.worlds, masks | uncertain)
-            values = np.where(~proof & (uncertain != 0), np.minimum(everything, tolled), values)
-        return float(bundle.probs @ values)
+        value = self.family(
+            open_mask, blocked_mask, [pos], [visited], [open_mask], [blocked_mask], [required]
+        )
+        return float(value[0])
 
 
 def _toll_table(table: FloatArray, leg: FloatArray, via: FloatArray) -> FloatArray:

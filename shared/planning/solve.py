@@ -154,18 +154,19 @@ def _search(
     again. The work thrown away is at most a constant factor of the final search.
     """
     budgets = BUDGET_SCHEDULE if params.table_budget is None else (params.table_budget,)
+    # Only levels that condition on more edges than the one before are worth building.
+    counts = [ClairvoyantBound.conditioned_count(problem, b) for b in budgets]
+    levels = [i for i, c in enumerate(counts) if i == 0 or c > counts[i - 1]]
     total = SearchStats()
-    conditioned = -1
-    for level, budget in enumerate(budgets):
-        bound = ClairvoyantBound(problem, table_budget=budget)
-        if len(bound.conditioned) == conditioned:
-            continue  # no stronger than the last level
+    for n, level in enumerate(levels):
+        bound = ClairvoyantBound(problem, table_budget=budgets[level])
         conditioned = len(bound.conditioned)
         search = AOStar(problem, root, bound)
-        final = level == len(budgets) - 1 or conditioned >= bound.max_conditioned
+        final = n == len(levels) - 1
         limit = deadline
         if not final:
-            patience = time.perf_counter() + budgets[level + 1] * SECONDS_PER_WORK_UNIT
+            stronger = budgets[levels[n + 1]]
+            patience = time.perf_counter() + stronger * SECONDS_PER_WORK_UNIT
             limit = patience if deadline is None else min(deadline, patience)
         exact = search.run(deadline=limit, max_expansions=params.max_expansions)
         total.nodes += search.stats.nodes
@@ -179,7 +180,7 @@ def _search(
         if exact or final or out_of_budget:
             search.stats = total
             return search, exact
-    raise AssertionError("the budget schedule always ends with a final level")
+    raise AssertionError("the last level is always final")
 
 
 def solve(

@@ -179,26 +179,28 @@ async def post_states(
     return result
 
 
-def _states_after(
-    request: Any, execution_id: int, after_seq: int, limit: int = 1000
+def _read_states(
+    session: Session, execution_id: int, after_seq: int, limit: int = 1000
 ) -> list[dict[str, Any]]:
-    with session_scope(request.app.state.sessions) as session:
-        rows = session.scalars(
-            select(ExecutionStateRecord)
-            .where(
-                ExecutionStateRecord.execution_id == execution_id,
-                ExecutionStateRecord.seq > after_seq,
-            )
-            .order_by(ExecutionStateRecord.seq)
-            .limit(limit)
+    rows = session.scalars(
+        select(ExecutionStateRecord)
+        .where(
+            ExecutionStateRecord.execution_id == execution_id, ExecutionStateRecord.seq > after_seq
         )
-        return [r.state for r in rows]
+        .order_by(ExecutionStateRecord.seq)
+        .limit(limit)
+    )
+    return [r.state for r in rows]
+
+
+def _states_after(request: Any, execution_id: int, after_seq: int) -> list[dict[str, Any]]:
+    with session_scope(request.app.state.sessions) as session:
+        return _read_states(session, execution_id, after_seq)
 
 
 @router.get("/executions/{execution_id}/states")
 def get_states(
     execution_id: RowId,
-    request: Request,
     session: SessionDep,
     _: Viewer,
     after_seq: Annotated[int, Query(ge=-1, le=2**62)] = -1,
@@ -207,7 +209,7 @@ def get_states(
     """The history after `after_seq`, oldest first: what a client missed while away."""
     if session.get(Execution, execution_id) is None:
         raise HTTPException(404, f"execution {execution_id} does not exist")
-    return _states_after(request, execution_id, after_seq, limit)
+    return _read_states(session, execution_id, after_seq, limit)
 
 
 @router.websocket("/executions/{execution_id}/live")
