@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import itertools
+from dataclasses import dataclass
 from typing import Any
 
 from shared.planning.instance import Instance
-from shared.planning.policy import Decision, Policy, branches
+from shared.planning.policy import Branch, Decision, Policy, branches
 
-__all__ = ["branches_geojson"]
+__all__ = ["BranchRoute", "branch_routes", "branches_geojson"]
 
 
 def _edge_paths(graph_geojson: dict[str, Any] | None) -> dict[frozenset[Any], list[list[float]]]:
@@ -38,10 +39,26 @@ def _route(policy: Policy) -> list[list[Any]]:
     return routes
 
 
-def branches_geojson(
+@dataclass
+class BranchRoute:
+    """One branch: its outcomes and cost, the nodes it visits, and each leg's waterway."""
+
+    branch: Branch
+    route: list[Any]
+    legs: list[list[list[float]]]  # one polyline (lon, lat) per consecutive pair of nodes
+
+    @property
+    def coordinates(self) -> list[list[float]]:
+        out = [self.legs[0][0]] if self.legs else []
+        for leg in self.legs:
+            out.extend(leg[1:])
+        return out
+
+
+def branch_routes(
     instance: Instance, policy: Policy, graph_geojson: dict[str, Any] | None = None
-) -> dict[str, Any]:
-    """A FeatureCollection with one LineString per branch (probability, cost, outcomes).
+) -> list[BranchRoute]:
+    """Every branch with its legs, in the order `branches` lists them.
 
     Legs follow the graph's geotagged waterway paths when the lake graph is known, straight
     lines between node coordinates otherwise. A blocked attempt is drawn to the far end of
@@ -55,24 +72,34 @@ def branches_geojson(
     if len(where) < len(instance.nodes):
         raise ValueError("the instance's nodes have no lon/lat; branches cannot be mapped")
     paths = _edge_paths(graph_geojson)
-    features = []
+    out = []
     for branch, route in zip(branches(instance, policy), _route(policy), strict=True):
-        coordinates: list[list[float]] = [where[route[0]]]
+        legs = []
         for a, b in itertools.pairwise(route):
             leg = paths.get(frozenset((a, b)))
             if leg is None:
-                coordinates.append(where[b])
+                legs.append([where[a], where[b]])
                 continue
             if (leg[0] != where[a] and leg[-1] == where[a]) or _closer(leg[-1], where[a], leg[0]):
                 leg = leg[::-1]
-            coordinates.extend(leg[1:])
-        features.append(
-            {
-                "type": "Feature",
-                "geometry": {"type": "LineString", "coordinates": coordinates},
-                "properties": branch.as_dict(),
-            }
-        )
+            legs.append([where[a], *leg[1:-1], where[b]])
+        if not legs:
+            legs = [[where[route[0]], where[route[0]]]]
+        out.append(BranchRoute(branch, route, legs))
+    return out
+
+
+def branches_geojson(routes: list[BranchRoute]) -> dict[str, Any]:
+    """A FeatureCollection with one LineString per branch (index, probability, cost, outcomes,
+    the node route)."""
+    features = [
+        {
+            "type": "Feature",
+            "geometry": {"type": "LineString", "coordinates": b.coordinates},
+            "properties": {"index": i, **b.branch.as_dict(), "route": b.route},
+        }
+        for i, b in enumerate(routes)
+    ]
     return {"type": "FeatureCollection", "features": features}
 
 

@@ -19,6 +19,7 @@ from server.errors import ImageryError, RasterError
 from server.graph.build import GraphParameters, build_graph
 from server.graph.figure import plot_graph, plot_probability
 from server.imagery.grid import Grid
+from server.imagery.overlay import write_overlays
 from server.imagery.rasters import read_bands, read_probability, write_probability
 from server.imagery.scenes import SceneCache, read_scenes
 from server.imagery.stac import SceneQuery, search_api, search_catalog
@@ -48,7 +49,8 @@ def fetch_water(
     min_valid_fraction: float = 0.5,
     progress: Progress = _quiet,
 ) -> dict[str, Any]:
-    """Search, read (cached), mask and average: writes water_probability.tif and scenes.json."""
+    """Search, read (cached), mask and average: writes water_probability.tif, scenes.json and
+    the map overlays (water.png, truecolour.png, overlays.json)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     began = time.perf_counter()
@@ -84,6 +86,8 @@ def fetch_water(
     plot_probability(
         probability, out / "water_probability.png", f"water probability from {len(scenes)} scenes"
     )
+    progress(0.95, "drawing the map overlays")
+    overlays = write_overlays(out, probability, grid, scenes)
     summary = {
         "scenes_found": len(items),
         "scenes_used": len(scenes),
@@ -98,6 +102,8 @@ def fetch_water(
             for s, m in zip(scenes, masks, strict=True)
         ],
         "grid": {"crs": grid.crs.to_string(), "width": grid.width, "height": grid.height},
+        "bounds": list(grid.wgs84_bounds()),
+        "overlays": overlays,
         "seconds": round(time.perf_counter() - began, 3),
     }
     _write_json(out / "scenes.json", summary)

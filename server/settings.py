@@ -44,6 +44,16 @@ class Settings(BaseSettings):
     zenoh_mode: str = Field(default="peer", pattern="^(peer|client|router)$")
     max_study_instances: int = Field(default=5000, ge=1)
     max_job_seconds: float = Field(default=3600.0, gt=0, description="ceiling on time limits")
+    web_dir: Path = Field(
+        default=Path(__file__).resolve().parent.parent / "web",
+        description="the web map's folder (index.html, src/, node_modules/)",
+    )
+    tile_url: str | None = Field(
+        default=None,
+        description="an online base map, e.g. https://tile.openstreetmap.org/{z}/{x}/{y}.png; "
+        "none by default, so the map works offline",
+    )
+    tile_attribution: str = Field(default="", max_length=500)
 
     @property
     def resolved_data_dir(self) -> Path:

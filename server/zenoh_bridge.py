@@ -20,7 +20,12 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from server.api.routes.live import LiveHub, store_states
 from server.settings import Settings
-from shared.messages import EXECUTION_STATE_KEY, ExecutionState
+from shared.messages import (
+    EXECUTION_STATE_KEY,
+    ExecutionState,
+    OperatorCommand,
+    command_key,
+)
 
 __all__ = ["ZenohBridge", "zenoh_config"]
 
@@ -39,7 +44,7 @@ def zenoh_config(listen: list[str], connect: list[str], mode: str = "peer") -> z
 
 
 class ZenohBridge:
-    """Subscribes to every boat's execution state and stores what arrives."""
+    """Subscribes to every boat's execution state and stores what arrives; sends commands."""
 
     def __init__(
         self,
@@ -76,6 +81,12 @@ class ZenohBridge:
         self.received += 1
         if result["stored"]:
             self.loop.call_soon_threadsafe(self.hub.publish, execution_id)
+
+    def send_command(self, boat: str, command: OperatorCommand) -> None:
+        """Publish an operator command on the boat's command key."""
+        self.session.put(
+            command_key(boat, command.execution_id), command.model_dump_json().encode()
+        )
 
     def close(self) -> None:
         self.subscriber.undeclare()  # type: ignore[no-untyped-call]

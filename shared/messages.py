@@ -12,10 +12,15 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field
 
 __all__ = [
+    "COMMAND_KEY",
+    "COMMAND_VERSION",
     "EXECUTION_STATE_KEY",
     "EXECUTION_STATE_VERSION",
+    "CommandName",
     "EdgeStateName",
     "ExecutionState",
+    "OperatorCommand",
+    "command_key",
     "execution_state_key",
 ]
 
@@ -57,3 +62,31 @@ class ExecutionState(BaseModel):
     visited_targets: list[str] = Field(default_factory=list, max_length=64)
     mode: str = Field(default="running", max_length=40)
     health: dict[str, str] = Field(default_factory=dict, max_length=32)
+
+
+COMMAND_VERSION = 1
+COMMAND_KEY = "voyageur/boat/*/execution/*/command"
+"""Zenoh key expression of operator commands to boats (JSON `OperatorCommand`)."""
+
+
+def command_key(boat: str, execution_id: int) -> str:
+    return f"voyageur/boat/{boat}/execution/{execution_id}/command"
+
+
+CommandName = Literal["pause", "resume", "return_home", "mark_blocked"]
+
+
+class OperatorCommand(BaseModel):
+    """An operator's command to a boat; `id` increases per server, so a boat applies each once."""
+
+    model_config = ConfigDict(extra="ignore")
+
+    schema_version: int = Field(default=COMMAND_VERSION, ge=1)
+    id: int = Field(ge=1)
+    execution_id: int = Field(ge=1)
+    command: CommandName
+    edge: str | None = Field(
+        default=None, max_length=100, description="'u-v' for mark_blocked; the current edge if none"
+    )
+    issued_at: dt.datetime
+    issued_by: str = Field(default="", max_length=200)

@@ -10,7 +10,7 @@ from sqlalchemy.orm import sessionmaker
 from starlette.types import ASGIApp, Receive, Scope, Send
 
 from server.api.deps import SessionDep, TokenCache
-from server.api.routes import lakes, live, planning, studies
+from server.api.routes import areas, lakes, live, planning, studies, web
 from server.db.engine import make_engine, migrate
 from server.jobs.queue import JobQueue
 from server.jobs.runner import DaskLauncher, LocalRunner, ProcessLauncher
@@ -89,6 +89,7 @@ def create_app(settings: Settings | None = None, *, run_jobs: bool = True) -> Fa
     def health(session: SessionDep) -> dict[str, str]:
         return {"status": "ok", "database": session.get_bind().dialect.name}
 
-    for module in (planning, studies, lakes, live):
+    for module in (planning, areas, studies, lakes, live, web):
         app.include_router(module.router)
+    web.mount_web(app, settings.web_dir)
     return app

@@ -11,6 +11,7 @@ from sqlalchemy import (
     DateTime,
     Float,
     ForeignKey,
+    Index,
     Integer,
     String,
     Text,
@@ -20,11 +21,18 @@ from sqlalchemy import (
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
 __all__ = [
+    "Area",
     "Base",
+    "Boat",
+    "Execution",
+    "ExecutionCommand",
+    "ExecutionStateRecord",
+    "ImageryRun",
     "Instance",
     "Job",
     "JobLog",
     "LakeGraphRecord",
+    "Mission",
     "Policy",
     "Study",
     "Token",
@@ -136,6 +144,54 @@ class Study(Base):
     created_at: Mapped[dt.datetime] = mapped_column(default=utcnow, server_default=func.now())
 
 
+class Area(Base):
+    """A named lake or part of one: a WGS84 polygon and its bounding box (indexed, for search)."""
+
+    __tablename__ = "areas"
+    __table_args__ = (Index("ix_areas_bbox", "west", "south", "east", "north"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    name: Mapped[str] = mapped_column(String(200), unique=True)
+    description: Mapped[str] = mapped_column(Text, default="")
+    geometry: Mapped[dict[str, Any]]  # GeoJSON Polygon, WGS84
+    west: Mapped[float] = mapped_column(Float)
+    south: Mapped[float] = mapped_column(Float)
+    east: Mapped[float] = mapped_column(Float)
+    north: Mapped[float] = mapped_column(Float)
+    created_at: Mapped[dt.datetime] = mapped_column(default=utcnow, server_default=func.now())
+
+
+class ImageryRun(Base):
+    """Scenes fetched for an area and what came of them: water probability, overlays."""
+
+    __tablename__ = "imagery_runs"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    area_id: Mapped[int] = mapped_column(ForeignKey("areas.id"), index=True)
+    job_id: Mapped[int | None] = mapped_column(ForeignKey("jobs.id"), unique=True, default=None)
+    query: Mapped[dict[str, Any]]
+    folder: Mapped[str] = mapped_column(Text)
+    overlays: Mapped[dict[str, Any]]  # layer -> {file, bounds, title}
+    summary: Mapped[dict[str, Any]]
+    created_at: Mapped[dt.datetime] = mapped_column(default=utcnow, server_default=func.now())
+
+
+class Mission(Base):
+    """What a scientist asks for in an area: a start, targets and the options to plan with."""
+
+    __tablename__ = "missions"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    area_id: Mapped[int] = mapped_column(ForeignKey("areas.id"), index=True)
+    name: Mapped[str] = mapped_column(String(200), default="")
+    start: Mapped[list[float]] = mapped_column(JSON)  # lon, lat
+    targets: Mapped[list[list[float]]] = mapped_column(JSON)
+    graph_options: Mapped[dict[str, Any]]
+    solver_options: Mapped[dict[str, Any]]
+    created_at: Mapped[dt.datetime] = mapped_column(default=utcnow, server_default=func.now())
+    updated_at: Mapped[dt.datetime] = mapped_column(default=utcnow, onupdate=utcnow)
+
+
 class LakeGraphRecord(Base):
     """A lake graph built from imagery: its instance, GeoJSON, and the water raster's files."""
 
@@ -144,6 +200,12 @@ class LakeGraphRecord(Base):
     id: Mapped[int] = mapped_column(primary_key=True)
     job_id: Mapped[int | None] = mapped_column(ForeignKey("jobs.id"), unique=True, default=None)
     instance_id: Mapped[int] = mapped_column(ForeignKey("instances.id"))
+    imagery_run_id: Mapped[int | None] = mapped_column(
+        ForeignKey("imagery_runs.id"), index=True, default=None
+    )
+    mission_id: Mapped[int | None] = mapped_column(
+        ForeignKey("missions.id"), index=True, default=None
+    )
     geojson: Mapped[dict[str, Any]]
     bounds: Mapped[list[float]] = mapped_column(JSON)  # WGS84 west, south, east, north
     folder: Mapped[str] = mapped_column(Text)
@@ -183,3 +245,16 @@ class ExecutionStateRecord(Base):
     seq: Mapped[int] = mapped_column(BigInteger)
     received_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
     state: Mapped[dict[str, Any]]
+
+
+class ExecutionCommand(Base):
+    """An operator's command to the boat running an execution, kept for the boat to fetch."""
+
+    __tablename__ = "execution_commands"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    execution_id: Mapped[int] = mapped_column(ForeignKey("executions.id"), index=True)
+    command: Mapped[str] = mapped_column(String(40))
+    edge: Mapped[str | None] = mapped_column(String(100), default=None)
+    issued_by: Mapped[str] = mapped_column(String(200), default="")
+    issued_at: Mapped[dt.datetime] = mapped_column(default=utcnow)

@@ -35,7 +35,7 @@ from sklearn.cluster import DBSCAN
 from server.errors import GraphError
 from server.imagery.grid import Grid
 
-__all__ = ["GraphParameters", "LakeGraph", "build_graph"]
+__all__ = ["GraphParameters", "LakeGraph", "build_graph", "snap_points"]
 
 EIGHT = np.ones((3, 3), dtype=bool)
 WINDY_PENALTY = 20.0
@@ -243,6 +243,78 @@ def _snap(
     return nr, nc
 
 
+def _sure_water(p: npt.NDArray[np.float32], params: GraphParameters) -> npt.NDArray[np.bool_]:
+    """Water above the deterministic threshold, without specks smaller than min_body_pixels."""
+    det = p > params.deterministic_threshold
+    bodies, n_bodies = ndimage.label(det, structure=EIGHT)
+    sizes = ndimage.sum_labels(det, bodies, index=np.arange(n_bodies + 1))
+    det &= sizes[bodies] >= params.min_body_pixels
+    if not det.any():
+        raise GraphError(
+            f"no water is sure (probability > {params.deterministic_threshold}) in this raster; "
+            "check the area or lower deterministic_threshold"
+        )
+    return det
+
+
+def snap_points(
+    prob: npt.NDArray[np.float32],
+    grid: Grid,
+    points: list[tuple[float, float]],
+    parameters: GraphParameters | dict[str, Any] | None = None,
+) -> list[dict[str, Any]]:
+    """Where each (lon, lat) lands on sure water, as the graph build would put it.
+
+    For each point: `snapped` (lon, lat of the nearest sure-water pixel centre, or None when
+    the point is off the raster), `off_m` (how far it moved), `probability` (water probability
+    under the point), `ok` (within the snap radius) and `message` (what to do when not).
+    """
+    params = GraphParameters.model_validate(parameters or {})
+    p = np.nan_to_num(prob, nan=0.0)
+    det = _sure_water(p, params)
+    _, nearest = ndimage.distance_transform_edt(~det, return_indices=True)
+    out: list[dict[str, Any]] = []
+    for lon, lat in points:
+        row, col = grid.to_pixel(lon, lat)
+        r, c = math.floor(row), math.floor(col)
+        if not (0 <= r < det.shape[0] and 0 <= c < det.shape[1]):
+            out.append(
+                {
+                    "point": [lon, lat],
+                    "snapped": None,
+                    "off_m": None,
+                    "probability": None,
+                    "ok": False,
+                    "message": "outside the water raster; choose a point inside the area",
+                }
+            )
+            continue
+        nr, nc = int(nearest[0, r, c]), int(nearest[1, r, c])
+        off_m = math.hypot(nr - r, nc - c) * grid.resolution_m
+        lons, lats = grid.to_lonlat([nr], [nc])
+        ok = off_m <= params.snap_radius_m
+        if off_m == 0:
+            message = "on sure water"
+        elif ok:
+            message = f"on land or uncertain water: moved {off_m:.0f} m onto sure water"
+        else:
+            message = (
+                f"{off_m:.0f} m from sure water, more than the snap radius of "
+                f"{params.snap_radius_m:.0f} m; move it onto the lake"
+            )
+        out.append(
+            {
+                "point": [lon, lat],
+                "snapped": [lons[0], lats[0]],
+                "off_m": round(off_m, 1),
+                "probability": round(float(p[r, c]), 3),
+                "ok": ok,
+                "message": message,
+            }
+        )
+    return out
+
+
 def _pinch_candidates(
     prob: npt.NDArray[np.float32],
     det: npt.NDArray[np.bool_],
@@ -311,15 +383,7 @@ def build_graph(
     res = grid.resolution_m
     rng = np.random.default_rng(params.seed)
     p = np.nan_to_num(prob, nan=0.0)
-    det = p > params.deterministic_threshold
-    bodies, n_bodies = ndimage.label(det, structure=EIGHT)
-    sizes = ndimage.sum_labels(det, bodies, index=np.arange(n_bodies + 1))
-    det &= sizes[bodies] >= params.min_body_pixels
-    if not det.any():
-        raise GraphError(
-            f"no water is sure (probability > {params.deterministic_threshold}) in this raster; "
-            "check the area or lower deterministic_threshold"
-        )
+    det = _sure_water(p, params)
     bodies, _ = ndimage.label(det, structure=EIGHT)
     stoch = (p >= params.stochastic_threshold) & ~det
     _, nearest = ndimage.distance_transform_edt(~det, return_indices=True)

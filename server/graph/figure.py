@@ -15,7 +15,7 @@ from matplotlib.figure import Figure
 
 from server.graph.build import LakeGraph
 
-__all__ = ["plot_graph", "plot_probability", "save_figure", "water_overlay"]
+__all__ = ["plot_graph", "plot_probability", "save_figure"]
 
 COLOURS = {"deterministic": "white", "pinch": "orangered", "windy": "gold"}
 
@@ -92,12 +92,3 @@ def plot_graph(graph: LakeGraph, probability: npt.NDArray[np.float32], out: Path
     )
     ax.set_axis_off()
     return save_figure(fig, out)
-
-
-def water_overlay(probability: npt.NDArray[np.float32], out: Path) -> Path:
-    """An RGBA PNG of water probability for a map overlay: blue by probability, land clear."""
-    rgba = plt.get_cmap("Blues")(np.nan_to_num(probability, nan=0.0))
-    rgba[..., 3] = np.where(np.nan_to_num(probability) > 0.05, 0.75, 0.0)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    plt.imsave(out, rgba)
-    return out

@@ -14,7 +14,7 @@ import logging
 import os
 import time
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +31,7 @@ from server.imagery.grid import Grid
 from server.imagery.rasters import write_bands
 
 __all__ = [
+    "COLOUR_BANDS",
     "INVALID_SCL",
     "Scene",
     "SceneCache",
@@ -39,6 +40,9 @@ __all__ = [
 ]
 
 log = logging.getLogger(__name__)
+
+COLOUR_BANDS = ("red", "blue")
+"""Read when an item has them, for the true-colour composite of the map (green is read anyway)."""
 
 INVALID_SCL = frozenset({0, 1, 2, 3, 8, 9, 10, 11})
 """SCL classes that hide the surface: no data, saturated, dark/shadow, cloud shadow, clouds
@@ -57,6 +61,8 @@ class Scene:
     nir: FloatArray
     valid: npt.NDArray[np.bool_]
     provenance: dict[str, Any]
+    colour: dict[str, FloatArray] = field(default_factory=dict)
+    """Red and blue reflectances, when the item has them."""
 
     @property
     def valid_fraction(self) -> float:
@@ -128,11 +134,12 @@ def _read(href: str, grid: Grid, resampling: Resampling) -> npt.NDArray[Any]:
 
 
 def read_scene(item: pystac.Item, grid: Grid) -> Scene:
-    """Read green, NIR and SCL for one item onto the grid, masked and scaled."""
+    """Read green, NIR, SCL (and red and blue when present) onto the grid, masked and scaled."""
     began = time.perf_counter()
     bands: dict[str, FloatArray] = {}
     offsets: dict[str, float] = {}
-    for key in ("green", "nir"):
+    keys = ["green", "nir", *(k for k in COLOUR_BANDS if k in item.assets)]
+    for key in keys:
         dn = _read(_href(item, key), grid, Resampling.bilinear).astype(np.float32)
         scale = float(_band_info(item, key).get("scale", 1.0))
         offsets[key] = reflectance_offset(item, key, dn, scale)
@@ -149,12 +156,13 @@ def read_scene(item: pystac.Item, grid: Grid) -> Scene:
         green=bands["green"],
         nir=bands["nir"],
         valid=valid,
+        colour={k: bands[k] for k in COLOUR_BANDS if k in bands},
         provenance={
             "item": item.id,
             "collection": item.collection_id,
             "datetime": item.datetime.isoformat() if item.datetime else None,
             "cloud_cover": item.properties.get("eo:cloud_cover"),
-            "assets": {k: item.assets[k].href for k in ("green", "nir", "scl")},
+            "assets": {k: item.assets[k].href for k in (*keys, "scl")},
             "offsets": offsets,
             "grid": {
                 "crs": grid.crs.to_string(),
@@ -168,7 +176,7 @@ def read_scene(item: pystac.Item, grid: Grid) -> Scene:
 
 
 class SceneCache:
-    """Scenes already read, one GeoTIFF (green, NIR, valid) and JSON sidecar per scene and grid.
+    """Scenes already read, one GeoTIFF of named bands and a JSON sidecar per scene and grid.
 
     Writes go to a temporary name and are renamed into place, so a crash never leaves a
     half-written scene that a later run would trust.
@@ -188,12 +196,21 @@ class SceneCache:
             return None
         provenance = json.loads(meta.read_text(encoding="utf-8"))
         with rasterio.open(tif) as src:
-            green, nir, valid = src.read(1), src.read(2), src.read(3).astype(bool)
-        return Scene(item_id, provenance.get("datetime") or "", green, nir, valid, provenance)
+            bands = {name: src.read(i) for i, name in enumerate(src.descriptions, start=1)}
+        return Scene(
+            item_id,
+            provenance.get("datetime") or "",
+            bands["green"],
+            bands["nir"],
+            bands["valid"].astype(bool),
+            provenance,
+            colour={k: bands[k] for k in COLOUR_BANDS if k in bands},
+        )
 
     def put(self, scene: Scene, grid: Grid) -> None:
         tif, meta = self._paths(scene.id, grid)
-        write_bands(tif, grid, {"green": scene.green, "nir": scene.nir, "valid": scene.valid})
+        named = {"green": scene.green, "nir": scene.nir, "valid": scene.valid, **scene.colour}
+        write_bands(tif, grid, named)
         meta_tmp = meta.with_suffix(".tmp")
         meta_tmp.write_text(json.dumps(scene.provenance, indent=1), encoding="utf-8")
         os.replace(meta_tmp, meta)

@@ -37,6 +37,13 @@ class SyntheticLake:
     catalog: Path
     truth: dict[str, Any]
 
+    def lonlat(self, row: float, col: float) -> list[float]:
+        """WGS84 lon, lat of the centre of the lake's pixel (row, col)."""
+        grid = self.truth["grid"]
+        x, y = Affine(*grid["transform"]) @ (col + 0.5, row + 0.5)
+        (lon,), (lat,) = warp_transform(grid["crs"], "EPSG:4326", [x], [y])
+        return [round(lon, 7), round(lat, 7)]
+
 
 def _ellipse(rr: Any, cc: Any, r0: float, c0: float, a: float, b: float) -> Any:
     return ((rr - r0) / a) ** 2 + ((cc - c0) / b) ** 2 <= 1.0
@@ -75,6 +82,7 @@ def write_synthetic_lake(
     out = Path(out_dir)
     (out / "assets").mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
+    tint = np.random.default_rng([seed, 1])  # colour noise apart, so the water stays as it was
     crs = CRS.from_epsg(32632)
     (cx,), (cy,) = warp_transform("EPSG:4326", crs, [centre_lonlat[0]], [centre_lonlat[1]])
     res = 10.0
@@ -102,6 +110,9 @@ def write_synthetic_lake(
         water |= parts["bay"] & bay_wet[i]
         green = np.where(water, 0.07, 0.09) + rng.normal(0, 0.006, (size, size))
         nir = np.where(water, 0.02, 0.28) + rng.normal(0, 0.012, (size, size))
+        # Dark blue-green water, vegetated shores: only for the true-colour picture.
+        red = np.where(water, 0.03, 0.06) + tint.normal(0, 0.004, (size, size))
+        blue = np.where(water, 0.06, 0.04) + tint.normal(0, 0.004, (size, size))
         scl = np.where(water, 6, 4).astype(np.uint8)
         cloudy = i % 4 == 1 or i == scenes - 1
         if cloudy:
@@ -114,12 +125,14 @@ def write_synthetic_lake(
             ) & ~cloud
             green = np.where(cloud, 0.45, np.where(shadow, green * 0.4, green))
             nir = np.where(cloud, 0.48, np.where(shadow, nir * 0.4, nir))
+            red = np.where(cloud, 0.44, np.where(shadow, red * 0.4, red))
+            blue = np.where(cloud, 0.47, np.where(shadow, blue * 0.4, blue))
             scl = np.where(cloud, 9, np.where(shadow, 3, scl)).astype(np.uint8)
         new_baseline = i % 2 == 0
         offset = 0.1 if new_baseline else 0.0
         item_id = f"S2X_SYN_{dates[i]:%Y%m%d}_{i}_L2A"
         hrefs = {}
-        for key, values in (("green", green), ("nir", nir)):
+        for key, values in (("green", green), ("nir", nir), ("red", red), ("blue", blue)):
             dn = np.clip(np.round((values + offset) / SCALE), 1, 65535).astype(np.uint16)
             path = out / "assets" / f"{item_id}_{key}.tif"
             _write(path, dn, transform, crs)
@@ -183,6 +196,7 @@ def write_synthetic_lake(
     truth = {
         "bbox": list(wgs_bounds),
         "size": size,
+        "grid": {"crs": crs.to_string(), "transform": list(transform)[:6]},
         "scenes": scenes,
         "cloudy_scene_dropped": f"S2X_SYN_{dates[-1]:%Y%m%d}_{scenes - 1}_L2A",
         "strait": {

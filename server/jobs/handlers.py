@@ -5,14 +5,13 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from sqlalchemy.orm import Session
 
-from server.db.models import Instance, LakeGraphRecord, Policy, Study
-from server.graph.figure import water_overlay
-from server.imagery.rasters import read_probability
+from server.db.models import ImageryRun, Instance, LakeGraphRecord, Mission, Policy, Study
 from server.imagery.stac import SceneQuery, seasonal_windows
 from server.pipeline import build_lake_graph, fetch_water
 from server.studies import StudySpec, run_study, suite_documents
@@ -86,61 +85,184 @@ def study(session: Session, params: dict[str, Any], progress: Progress, job_id: 
     return store
 
 
-def lake(session: Session, params: dict[str, Any], progress: Progress, job_id: int) -> Store:
-    """Fetch scenes for an area, mask water, build the lake graph; store instance and graph."""
-    session.close()
-    folder = Path(params["folder"])
-    query = SceneQuery(
+def _query(params: dict[str, Any]) -> SceneQuery:
+    return SceneQuery(
         aoi=params["area"],
         windows=seasonal_windows(params["years"], params["month"], params["day"], params["days"]),
         max_cloud_cover=params["max_cloud_cover"],
     )
-    fetched = fetch_water(
-        query,
+
+
+def _fetch(params: dict[str, Any], folder: Path, progress: Progress) -> dict[str, Any]:
+    return fetch_water(
+        _query(params),
         folder,
         catalog=params.get("catalog"),
         stac_url=params.get("stac_url"),
         min_valid_fraction=params["min_valid_fraction"],
-        progress=lambda f, m: progress(0.8 * f, m),
+        progress=progress,
     )
-    progress(0.85, "building the lake graph")
-    built = build_lake_graph(
-        folder / "water_probability.tif",
-        tuple(params["start"]),
-        [tuple(t) for t in params["targets"]],
-        folder,
-        params.get("graph"),
-    )
-    probability, grid = read_probability(folder / "water_probability.tif")
-    water_overlay(probability, folder / "water_overlay.png")
-    document = json.loads((folder / "instance.json").read_text(encoding="utf-8"))
-    geojson = json.loads((folder / "graph.geojson").read_text(encoding="utf-8"))
-    summary = {
-        "scenes_used": fetched["scenes_used"],
-        "dropped": len(fetched["dropped"]),
-        **{k: v for k, v in built.items() if k != "files"},
-    }
 
-    def store(s: Session) -> dict[str, Any]:
-        instance = Instance(
-            name=str(params.get("name") or f"lake job {job_id}"),
-            document=document,
-            targets=len(document["targets"]),
-            stochastic_edges=sum(1 for e in document["edges"] if e.get("p_block", 0) > 0),
+
+def _instance_row(document: dict[str, Any], name: str) -> Instance:
+    return Instance(
+        name=name,
+        document=document,
+        targets=len(document["targets"]),
+        stochastic_edges=sum(1 for e in document["edges"] if e.get("p_block", 0) > 0),
+    )
+
+
+@dataclass
+class _BuiltGraph:
+    document: dict[str, Any]
+    geojson: dict[str, Any]
+    summary: dict[str, Any]
+    folder: Path
+
+    @classmethod
+    def build(
+        cls,
+        water_folder: Path,
+        out: Path,
+        start: list[float],
+        targets: list[list[float]],
+        options: dict[str, Any] | None,
+    ) -> _BuiltGraph:
+        built = build_lake_graph(
+            water_folder / "water_probability.tif",
+            (start[0], start[1]),
+            [(t[0], t[1]) for t in targets],
+            out,
+            options,
         )
+        return cls(
+            document=json.loads((out / "instance.json").read_text(encoding="utf-8")),
+            geojson=json.loads((out / "graph.geojson").read_text(encoding="utf-8")),
+            summary={k: v for k, v in built.items() if k != "files"},
+            folder=out,
+        )
+
+    def store(
+        self,
+        s: Session,
+        job_id: int,
+        name: str,
+        bounds: list[float],
+        **links: int,
+    ) -> LakeGraphRecord:
+        instance = _instance_row(self.document, name)
         s.add(instance)
         s.flush()
         record = LakeGraphRecord(
             job_id=job_id,
             instance_id=instance.id,
-            geojson=geojson,
-            bounds=list(grid.wgs84_bounds()),
-            folder=str(folder),
-            summary=summary,
+            geojson=self.geojson,
+            bounds=bounds,
+            folder=str(self.folder),
+            summary=self.summary,
+            **links,
         )
         s.add(record)
         s.flush()
-        return {"graph_id": record.id, "instance_id": instance.id, **summary}
+        return record
+
+
+def imagery(session: Session, params: dict[str, Any], progress: Progress, job_id: int) -> Store:
+    """Fetch an area's scenes; store its water probability and map overlays as a run."""
+    session.close()
+    folder = Path(params["folder"])
+    fetched = _fetch(params, folder, progress)
+    summary = {k: fetched[k] for k in ("scenes_found", "scenes_used", "dropped", "seconds")}
+
+    def store(s: Session) -> dict[str, Any]:
+        run = ImageryRun(
+            area_id=int(params["area_id"]),
+            job_id=job_id,
+            query={k: v for k, v in params.items() if k not in {"folder", "area", "area_id"}},
+            folder=str(folder),
+            overlays=fetched["overlays"],
+            summary={**summary, "scenes": fetched["scenes"], "grid": fetched["grid"]},
+        )
+        s.add(run)
+        s.flush()
+        return {"imagery_run_id": run.id, **summary, "dropped": len(fetched["dropped"])}
+
+    return store
+
+
+def lake(session: Session, params: dict[str, Any], progress: Progress, job_id: int) -> Store:
+    """Fetch scenes for an area, mask water, build the lake graph; store instance and graph."""
+    session.close()
+    folder = Path(params["folder"])
+    fetched = _fetch(params, folder, lambda f, m: progress(0.8 * f, m))
+    progress(0.85, "building the lake graph")
+    graph = _BuiltGraph.build(
+        folder, folder, params["start"], params["targets"], params.get("graph")
+    )
+    summary = {
+        "scenes_used": fetched["scenes_used"],
+        "dropped": len(fetched["dropped"]),
+        **graph.summary,
+    }
+
+    def store(s: Session) -> dict[str, Any]:
+        name = str(params.get("name") or f"lake job {job_id}")
+        record = graph.store(s, job_id, name, fetched["overlays"]["water"]["bounds"])
+        return {"graph_id": record.id, "instance_id": record.instance_id, **summary}
+
+    return store
+
+
+def mission(session: Session, params: dict[str, Any], progress: Progress, job_id: int) -> Store:
+    """A mission on an imagery run: build its lake graph, solve it; store graph and policy."""
+    row = session.get(Mission, int(params["mission_id"]))
+    run = session.get(ImageryRun, int(params["imagery_run_id"]))
+    if row is None or run is None:
+        raise LookupError("the mission or its imagery run no longer exists")
+    name = row.name or f"mission {row.id}"
+    start, targets = list(row.start), [list(t) for t in row.targets]
+    graph_options, solver_options = dict(row.graph_options), dict(row.solver_options)
+    run_folder, bounds = Path(run.folder), run.overlays["water"]["bounds"]
+    session.close()
+    progress(0.02, "building the lake graph")
+    out = run_folder / "graphs" / f"job-{job_id}"
+    graph = _BuiltGraph.build(run_folder, out, start, targets, graph_options)
+    progress(0.3, f"solving ({graph.summary['edges']} edges, {graph.summary['nodes']} nodes)")
+    result = solve(graph.document, parameters=solver_options)
+    if result.status is SolveStatus.INVALID_INPUT or result.policy is None:
+        raise ValueError(f"{result.status.value}: {result.message}")
+    assert result.statistics is not None
+    solved = result.summary()
+    statistics = {**solved, **result.statistics.as_dict()}
+
+    def store(s: Session) -> dict[str, Any]:
+        record = graph.store(
+            s,
+            job_id,
+            name,
+            bounds,
+            imagery_run_id=int(params["imagery_run_id"]),
+            mission_id=int(params["mission_id"]),
+        )
+        policy = Policy(
+            instance_id=record.instance_id,
+            job_id=job_id,
+            status=result.status.value,
+            expected_cost=float(result.expected_cost or 0.0),
+            lower_bound=float(result.lower_bound or 0.0),
+            document=result.policy or {},
+            statistics=statistics,
+        )
+        s.add(policy)
+        s.flush()
+        return {
+            "graph_id": record.id,
+            "instance_id": record.instance_id,
+            "policy_id": policy.id,
+            "graph": graph.summary,
+            **solved,
+        }
 
     return store
 
@@ -165,5 +287,7 @@ HANDLERS: dict[str, Handler] = {
     "plan": plan,
     "study": study,
     "lake": lake,
+    "imagery": imagery,
+    "mission": mission,
     "compare": compare_methods,
 }

@@ -7,9 +7,10 @@ from fastapi.responses import Response
 from sqlalchemy.orm import Session
 
 from server.api.deps import Planner, QueueDep, RowId, SessionDep, SettingsDep, Viewer, unprocessable
+from server.api.routes.areas import check_catalog, overlay_png
 from server.api.routes.planning import job_out
 from server.api.schemas import GraphOut, JobOut, LakeJobIn
-from server.db.models import Job, LakeGraphRecord
+from server.db.models import ImageryRun, Job, LakeGraphRecord
 from server.imagery.grid import Grid
 from shared.errors import VoyageurError
 
@@ -28,13 +29,7 @@ def create_lake_job(
         Grid.for_area(list(body.bbox) if body.bbox else body.area)
     except VoyageurError as exc:
         raise unprocessable("area" if body.area else "bbox", str(exc)) from None
-    if body.catalog is not None:
-        where = Path(body.catalog).expanduser().resolve()
-        roots = settings.allowed_catalog_roots
-        if not any(where.is_relative_to(r.resolve()) for r in roots):
-            raise unprocessable(
-                "catalog", "catalogues must lie under " + ", ".join(str(r) for r in roots)
-            )
+    check_catalog(body.catalog, settings)
     params = body.model_dump(mode="json", exclude={"bbox"})
     params["area"] = list(body.bbox) if body.bbox else body.area
     job_id = q.enqueue("lake", params, session=session)
@@ -59,8 +54,7 @@ def get_graph(graph_id: RowId, session: SessionDep, _: Viewer) -> GraphOut:
 
 @router.get("/graphs/{graph_id}/water.png", response_class=Response)
 def get_graph_water(graph_id: RowId, session: SessionDep, _: Viewer) -> Response:
-    """The water-probability overlay; its WGS84 bounds are the graph's `bounds`."""
-    path = Path(_graph(session, graph_id).folder) / "water_overlay.png"
-    if not path.exists():
-        raise HTTPException(404, f"graph {graph_id} has no water overlay on this server")
-    return Response(path.read_bytes(), media_type="image/png")
+    """The water-probability overlay (Web Mercator); its WGS84 bounds are the graph's `bounds`."""
+    record = _graph(session, graph_id)
+    run = session.get(ImageryRun, record.imagery_run_id) if record.imagery_run_id else None
+    return overlay_png(Path(run.folder if run else record.folder), "water", f"graph {graph_id}")

@@ -20,8 +20,16 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from server.api.deps import Admin, Credentials, Operator, RowId, SessionDep, Viewer, authorize
 from server.db.engine import session_scope
-from server.db.models import Boat, Execution, ExecutionStateRecord, Policy, utcnow
-from shared.messages import ExecutionState
+from server.db.models import (
+    Boat,
+    Execution,
+    ExecutionCommand,
+    ExecutionStateRecord,
+    Policy,
+    Token,
+    utcnow,
+)
+from shared.messages import CommandName, ExecutionState, OperatorCommand
 
 __all__ = ["LiveHub", "router", "store_states"]
 
@@ -238,3 +246,84 @@ async def live_states(
         pass
     finally:
         hub.unsubscribe(execution_id, event)
+
+
+class CommandIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    command: CommandName
+    edge: str | None = Field(
+        default=None,
+        max_length=100,
+        pattern=r"^[^-]+-[^-]+$",
+        description="'u-v' for mark_blocked; the edge being tried when none",
+    )
+
+
+def _command_out(row: ExecutionCommand) -> OperatorCommand:
+    return OperatorCommand(
+        id=row.id,
+        execution_id=row.execution_id,
+        command=row.command,
+        edge=row.edge,
+        issued_at=row.issued_at,
+        issued_by=row.issued_by,
+    )
+
+
+@router.post("/executions/{execution_id}/commands", status_code=201, response_model=OperatorCommand)
+def send_command(
+    execution_id: RowId, body: CommandIn, request: Request, session: SessionDep, who: Operator
+) -> OperatorCommand:
+    """Pause, resume, return home or mark an edge blocked: stored, and sent over Zenoh when the
+    server has a Zenoh link; a boat without one fetches it with GET."""
+    execution = session.get(Execution, execution_id)
+    if execution is None:
+        raise HTTPException(404, f"execution {execution_id} does not exist")
+    if execution.status != "active":
+        raise HTTPException(409, f"execution {execution_id} is {execution.status}")
+    row = ExecutionCommand(
+        execution_id=execution_id,
+        command=body.command,
+        edge=body.edge,
+        issued_by=who.name if isinstance(who, Token) else "",
+    )
+    session.add(row)
+    session.flush()
+    command = _command_out(row)
+    bridge = request.app.state.zenoh
+    boat = session.get(Boat, execution.boat_id)
+    if bridge is not None and boat is not None:
+        bridge.send_command(boat.name, command)
+    return command
+
+
+@router.get("/executions/{execution_id}/commands", response_model=list[OperatorCommand])
+async def get_commands(
+    execution_id: RowId,
+    request: Request,
+    credentials: Credentials,
+    after_id: Annotated[int, Query(ge=0, le=2**62)] = 0,
+) -> list[OperatorCommand]:
+    """Commands after `after_id`, oldest first: the boat's own (boat token) or anyone's who may
+    read."""
+    found = await authorize(request, credentials, "viewer", allow_roles=("boat",))
+
+    def load() -> list[OperatorCommand]:
+        with session_scope(request.app.state.sessions) as session:
+            execution = session.get(Execution, execution_id)
+            if execution is None:
+                raise HTTPException(404, f"execution {execution_id} does not exist")
+            if found is not None and found[0] == "boat":
+                boat = session.get(Boat, execution.boat_id)
+                if boat is None or boat.name != found[1]:
+                    raise HTTPException(403, f"this boat token is for {found[1]!r}")
+            rows = session.scalars(
+                select(ExecutionCommand)
+                .where(
+                    ExecutionCommand.execution_id == execution_id, ExecutionCommand.id > after_id
+                )
+                .order_by(ExecutionCommand.id)
+            )
+            return [_command_out(r) for r in rows]
+
+    return await run_in_threadpool(load)

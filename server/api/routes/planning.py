@@ -1,8 +1,10 @@
 """Instances, plan jobs, jobs and policies."""
 
+import json
 from typing import Annotated, Any
 
 from fastapi import APIRouter, HTTPException, Query, Request
+from fastapi import Path as PathParam
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import Response
 from sqlalchemy import select
@@ -20,9 +22,10 @@ from server.api.deps import (
     unprocessable,
 )
 from server.api.schemas import ComparisonJobIn, InstanceOut, JobOut, PlanJobIn, PolicyOut
-from server.branches import branches_geojson
+from server.branches import BranchRoute, branch_routes, branches_geojson
 from server.db.engine import session_scope
 from server.db.models import Instance, Job, JobLog, LakeGraphRecord, Policy
+from server.exports import qgc_plan
 from shared.planning.instance import Instance as PcctpInstance
 from shared.planning.policy import Policy as Policy_
 
@@ -143,9 +146,7 @@ def cancel_job(job_id: RowId, session: SessionDep, q: QueueDep, _: Planner) -> J
     return job_out(job)
 
 
-@router.get("/policies/{policy_id}/branches.geojson")
-def get_policy_branches(policy_id: RowId, session: SessionDep, _: Viewer) -> dict[str, Any]:
-    """Every branch of the policy as a geotagged route, with its probability and cost."""
+def _routes(session: Session, policy_id: int) -> tuple[PcctpInstance, list[BranchRoute]]:
     policy = session.get(Policy, policy_id)
     if policy is None:
         raise HTTPException(404, f"policy {policy_id} does not exist")
@@ -154,14 +155,48 @@ def get_policy_branches(policy_id: RowId, session: SessionDep, _: Viewer) -> dic
     graph = session.scalar(
         select(LakeGraphRecord).where(LakeGraphRecord.instance_id == policy.instance_id)
     )
+    parsed = PcctpInstance.parse(instance.document)
     try:
-        return branches_geojson(
-            PcctpInstance.parse(instance.document),
+        routes = branch_routes(
+            parsed,
             Policy_.model_validate(policy.document),
             graph.geojson if graph is not None else None,
         )
     except ValueError as exc:
         raise HTTPException(409, str(exc)) from None
+    return parsed, routes
+
+
+@router.get("/policies/{policy_id}/branches.geojson")
+def get_policy_branches(policy_id: RowId, session: SessionDep, _: Viewer) -> dict[str, Any]:
+    """Every branch of the policy as a geotagged route: index, probability, cost, outcomes."""
+    routes = _routes(session, policy_id)[1]
+    return branches_geojson(routes)
+
+
+@router.get("/policies/{policy_id}/branches/{index}/qgc.plan")
+def get_branch_qgc_plan(
+    policy_id: RowId,
+    index: Annotated[int, PathParam(ge=0, le=1_000_000, description="the branch's index")],
+    session: SessionDep,
+    _: Viewer,
+    hold_s: Annotated[float, Query(ge=0, le=86_400, description="sampling hold")] = 60.0,
+    tolerance_m: Annotated[float, Query(gt=0, le=100)] = 2.0,
+) -> Response:
+    """One branch as a QGroundControl mission file, for boats that run ArduPilot."""
+    parsed, routes = _routes(session, policy_id)
+    if index >= len(routes):
+        raise HTTPException(
+            404, f"policy {policy_id} has {len(routes)} branches, numbered 0 to {len(routes) - 1}"
+        )
+    plan = qgc_plan(parsed, routes[index], hold_s=hold_s, tolerance_m=tolerance_m)
+    return Response(
+        json.dumps(plan, indent=2),
+        media_type="application/json",
+        headers={
+            "Content-Disposition": f'attachment; filename="policy-{policy_id}-branch-{index}.plan"'
+        },
+    )
 
 
 @router.get("/policies/{policy_id}", response_model=PolicyOut)

@@ -135,3 +135,35 @@ def test_websocket_needs_a_token(setup, execution):
     ):
         ws.receive_json()
     assert info.value.code == 4401
+
+
+def test_operators_command_boats_and_boats_fetch_only_their_own(setup, execution):
+    client, tokens = setup
+    url = f"/v1/executions/{execution}/commands"
+    refused = client.post(url, json={"command": "pause"}, headers=h(tokens, "planner"))
+    assert refused.status_code == 403
+    bad = client.post(url, json={"command": "sink"}, headers=h(tokens, "operator"))
+    assert bad.status_code == 422 and "command" in bad.text
+    sent = [
+        client.post(url, json=body, headers=h(tokens, "operator"))
+        for body in ({"command": "pause"}, {"command": "mark_blocked", "edge": "9-10"})
+    ]
+    assert [r.status_code for r in sent] == [201, 201]
+    assert sent[0].json()["issued_by"] == "operator"
+    mine = client.get(url, headers=h(tokens, "boat")).json()
+    assert [(c["command"], c["edge"]) for c in mine] == [("pause", None), ("mark_blocked", "9-10")]
+    later = client.get(url, params={"after_id": mine[0]["id"]}, headers=h(tokens, "boat")).json()
+    assert [c["command"] for c in later] == ["mark_blocked"]
+    assert client.get(url, headers=h(tokens, "other_boat")).status_code == 403
+
+
+def test_me_names_the_role_and_config_needs_no_token(setup):
+    client, tokens = setup
+    assert client.get("/v1/me", headers=h(tokens, "operator")).json() == {
+        "role": "operator",
+        "boat": None,
+    }
+    assert client.get("/v1/me", headers=h(tokens, "boat")).json()["boat"] == "ASV-1"
+    assert client.get("/v1/me").status_code == 401
+    config = client.get("/v1/config").json()
+    assert config == {"public_read": False, "tile_url": None, "tile_attribution": ""}

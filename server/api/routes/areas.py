@@ -1,0 +1,446 @@
+"""Areas (named lakes), their imagery runs and map overlays, and missions planned on them."""
+
+import uuid
+from pathlib import Path
+from typing import Annotated, Any
+
+from fastapi import APIRouter, HTTPException, Query, Request
+from fastapi.responses import FileResponse, Response
+from shapely.geometry import Point, mapping
+from sqlalchemy import func, select
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session
+
+from server.api.deps import (
+    Planner,
+    QueueDep,
+    RowId,
+    SessionDep,
+    SettingsDep,
+    Viewer,
+    unprocessable,
+)
+from server.api.routes.planning import enqueued
+from server.api.schemas import (
+    AreaIn,
+    AreaOut,
+    ImageryQueryIn,
+    ImageryRunOut,
+    JobOut,
+    MissionIn,
+    MissionOut,
+    MissionPlanIn,
+    MissionPlanOut,
+    SnapIn,
+)
+from server.db.models import Area, ImageryRun, LakeGraphRecord, Mission, Policy
+from server.graph.build import snap_points
+from server.imagery.grid import Grid, aoi_geometry
+from server.imagery.overlay import read_overlays
+from server.imagery.rasters import read_probability
+from server.settings import Settings
+from shared.errors import VoyageurError
+
+__all__ = ["check_catalog", "overlay_png", "router"]
+
+router = APIRouter(prefix="/v1")
+
+LAYERS = ("water", "truecolour")
+
+
+def check_catalog(catalog: str | None, settings: Settings) -> None:
+    """A static catalogue named by a request must lie under one of the allowed roots."""
+    if catalog is None:
+        return
+    where = Path(catalog).expanduser().resolve()
+    roots = settings.allowed_catalog_roots
+    if not any(where.is_relative_to(r.resolve()) for r in roots):
+        raise unprocessable(
+            "catalog", "catalogues must lie under " + ", ".join(str(r) for r in roots)
+        )
+
+
+def overlay_png(folder: Path, layer: str, what: str) -> Response:
+    """A layer's PNG from a run's folder, or 404 naming what has none."""
+    entry = read_overlays(folder).get(layer)
+    if entry is None or not (folder / entry["file"]).exists():
+        raise HTTPException(404, f"{what} has no {layer} overlay on this server")
+    # Immutable once written: let browsers and the field laptop keep it.
+    return FileResponse(
+        folder / entry["file"],
+        media_type="image/png",
+        headers={"Cache-Control": "private, max-age=86400, immutable"},
+    )
+
+
+# Areas
+
+
+def _area_out(area: Area) -> AreaOut:
+    return AreaOut(
+        id=area.id,
+        name=area.name,
+        description=area.description,
+        geometry=area.geometry,
+        bbox=[area.west, area.south, area.east, area.north],
+        created_at=area.created_at,
+    )
+
+
+def _area(session: Session, area_id: int) -> Area:
+    area = session.get(Area, area_id)
+    if area is None:
+        raise HTTPException(404, f"area {area_id} does not exist")
+    return area
+
+
+@router.post("/areas", status_code=201, response_model=AreaOut)
+def create_area(body: AreaIn, session: SessionDep, _: Planner) -> AreaOut:
+    if (body.bbox is None) == (body.geometry is None):
+        raise unprocessable("bbox", "give the area as bbox or as geometry (a GeoJSON polygon)")
+    field = "bbox" if body.bbox is not None else "geometry"
+    outline = list(body.bbox) if body.bbox is not None else body.geometry
+    try:
+        geom = aoi_geometry(outline)
+        if geom.geom_type not in {"Polygon", "MultiPolygon"}:
+            raise unprocessable(field, f"a {geom.geom_type} is not an area; give a polygon")
+        if not geom.is_valid:
+            raise unprocessable(field, "the polygon crosses itself; draw it again")
+        Grid.for_area(geom)  # the size limit
+    except VoyageurError as exc:
+        raise unprocessable(field, str(exc)) from None
+    taken = HTTPException(409, f"an area named {body.name!r} exists; choose another name")
+    if session.scalar(select(Area.id).where(Area.name == body.name)) is not None:
+        raise taken
+    west, south, east, north = geom.bounds
+    area = Area(
+        name=body.name,
+        description=body.description,
+        geometry=dict(mapping(geom)),
+        west=west,
+        south=south,
+        east=east,
+        north=north,
+    )
+    session.add(area)
+    try:
+        session.flush()
+    except IntegrityError:  # a concurrent request took the name
+        raise taken from None
+    return _area_out(area)
+
+
+def _bbox_query(text: str | None) -> tuple[float, float, float, float] | None:
+    if text is None:
+        return None
+    try:
+        west, south, east, north = (float(v) for v in text.split(","))
+    except ValueError:
+        raise unprocessable("bbox", "give bbox as west,south,east,north in degrees") from None
+    if not (west < east and south < north):
+        raise unprocessable("bbox", "bbox needs west < east and south < north")
+    return west, south, east, north
+
+
+@router.get("/areas", response_model=list[AreaOut])
+def list_areas(
+    session: SessionDep,
+    _: Viewer,
+    q: Annotated[str | None, Query(max_length=200, description="part of the name")] = None,
+    bbox: Annotated[
+        str | None, Query(description="west,south,east,north: areas that overlap it")
+    ] = None,
+    limit: Annotated[int, Query(ge=1, le=500)] = 100,
+) -> list[AreaOut]:
+    query = select(Area).order_by(Area.name).limit(limit)
+    if q:
+        query = query.where(func.lower(Area.name).contains(q.lower(), autoescape=True))
+    box = _bbox_query(bbox)
+    if box is not None:
+        west, south, east, north = box
+        query = query.where(
+            Area.west <= east, Area.east >= west, Area.south <= north, Area.north >= south
+        )
+    return [_area_out(a) for a in session.scalars(query)]
+
+
+@router.get("/areas/{area_id}", response_model=AreaOut)
+def get_area(area_id: RowId, session: SessionDep, _: Viewer) -> AreaOut:
+    return _area_out(_area(session, area_id))
+
+
+@router.delete("/areas/{area_id}", status_code=204)
+def delete_area(area_id: RowId, session: SessionDep, _: Planner) -> Response:
+    area = _area(session, area_id)
+    used = session.scalar(select(func.count()).where(ImageryRun.area_id == area_id)) or 0
+    used += session.scalar(select(func.count()).where(Mission.area_id == area_id)) or 0
+    if used:
+        raise HTTPException(
+            409, f"area {area_id} has imagery runs or missions; it is kept for their sake"
+        )
+    session.delete(area)
+    return Response(status_code=204)
+
+
+# Imagery runs
+
+
+def _run_out(run: ImageryRun, request: Request) -> ImageryRunOut:
+    overlays = {
+        layer: {
+            "url": str(request.url_for("get_imagery_overlay", run_id=run.id, layer=layer)),
+            "bounds": entry["bounds"],
+            "title": entry.get("title", layer),
+        }
+        for layer, entry in run.overlays.items()
+    }
+    return ImageryRunOut(
+        id=run.id,
+        area_id=run.area_id,
+        job_id=run.job_id,
+        query=run.query,
+        overlays=overlays,
+        summary=run.summary,
+        created_at=run.created_at,
+    )
+
+
+def _run(session: Session, run_id: int) -> ImageryRun:
+    run = session.get(ImageryRun, run_id)
+    if run is None:
+        raise HTTPException(404, f"imagery run {run_id} does not exist")
+    return run
+
+
+@router.post("/areas/{area_id}/imagery-jobs", status_code=202, response_model=JobOut)
+def create_imagery_job(
+    area_id: RowId,
+    body: ImageryQueryIn,
+    session: SessionDep,
+    q: QueueDep,
+    settings: SettingsDep,
+    _: Planner,
+) -> JobOut:
+    """Fetch the area's scenes and make its water probability and overlays (a job)."""
+    area = _area(session, area_id)
+    check_catalog(body.catalog, settings)
+    folder = settings.resolved_data_dir / "areas" / f"area-{area.id}" / uuid.uuid4().hex
+    params = {
+        **body.model_dump(mode="json"),
+        "area_id": area.id,
+        "area": area.geometry,
+        "folder": str(folder),
+    }
+    return enqueued(session, q.enqueue("imagery", params, session=session))
+
+
+@router.get("/areas/{area_id}/imagery-runs", response_model=list[ImageryRunOut])
+def list_imagery_runs(
+    area_id: RowId, request: Request, session: SessionDep, _: Viewer
+) -> list[ImageryRunOut]:
+    _area(session, area_id)
+    runs = session.scalars(
+        select(ImageryRun).where(ImageryRun.area_id == area_id).order_by(ImageryRun.id.desc())
+    )
+    return [_run_out(r, request) for r in runs]
+
+
+@router.get("/imagery-runs/{run_id}", response_model=ImageryRunOut)
+def get_imagery_run(
+    run_id: RowId, request: Request, session: SessionDep, _: Viewer
+) -> ImageryRunOut:
+    return _run_out(_run(session, run_id), request)
+
+
+@router.get("/imagery-runs/{run_id}/{layer}.png", response_class=Response)
+def get_imagery_overlay(run_id: RowId, layer: str, session: SessionDep, _: Viewer) -> Response:
+    """A map overlay in Web Mercator: `water` (probability) or `truecolour`."""
+    if layer not in LAYERS:
+        raise HTTPException(404, f"no layer {layer!r}; layers are {', '.join(LAYERS)}")
+    return overlay_png(Path(_run(session, run_id).folder), layer, f"imagery run {run_id}")
+
+
+@router.get("/imagery-runs/{run_id}/water_probability.tif", response_class=Response)
+def get_imagery_raster(run_id: RowId, session: SessionDep, _: Viewer) -> Response:
+    """The water-probability GeoTIFF (band 1 probability, band 2 valid observations)."""
+    path = Path(_run(session, run_id).folder) / "water_probability.tif"
+    if not path.exists():
+        raise HTTPException(404, f"imagery run {run_id} has no raster on this server")
+    return FileResponse(
+        path, media_type="image/tiff", filename=f"water_probability_run_{run_id}.tif"
+    )
+
+
+@router.post("/imagery-runs/{run_id}/snap")
+def snap(run_id: RowId, body: SnapIn, session: SessionDep, _: Viewer) -> list[dict[str, Any]]:
+    """Where points land on sure water (what the graph build will do), with a warning each."""
+    folder = Path(_run(session, run_id).folder)
+    try:
+        probability, grid = read_probability(folder / "water_probability.tif")
+        return snap_points(probability, grid, list(body.points), body.graph)
+    except VoyageurError as exc:
+        raise unprocessable("graph", str(exc)) from None
+
+
+# Missions
+
+
+def _mission_out(m: Mission) -> MissionOut:
+    return MissionOut(
+        id=m.id,
+        area_id=m.area_id,
+        name=m.name,
+        start=m.start,
+        targets=m.targets,
+        graph=m.graph_options,
+        solver=m.solver_options,
+        created_at=m.created_at,
+        updated_at=m.updated_at,
+    )
+
+
+def _mission(session: Session, mission_id: int) -> Mission:
+    mission = session.get(Mission, mission_id)
+    if mission is None:
+        raise HTTPException(404, f"mission {mission_id} does not exist")
+    return mission
+
+
+def _check_mission(body: MissionIn, session: Session, settings: Settings) -> Area:
+    area = session.get(Area, body.area_id)
+    if area is None:
+        raise unprocessable("area_id", f"area {body.area_id} does not exist")
+    if len(body.targets) > settings.max_targets:
+        raise unprocessable(
+            "targets", f"{len(body.targets)} targets; the limit is {settings.max_targets}"
+        )
+    outline = aoi_geometry(area.geometry)
+    named = [("start", body.start)] + [(f"target {i + 1}", t) for i, t in enumerate(body.targets)]
+    for name, (lon, lat) in named:
+        if not outline.covers(Point(lon, lat)):
+            raise unprocessable(
+                "start" if name == "start" else "targets",
+                f"{name} ({lon:.6f}, {lat:.6f}) lies outside area {area.name!r}; move it "
+                "inside or grow the area",
+            )
+    seen: dict[tuple[float, float], str] = {}
+    for name, point in named:
+        key = (round(point[0], 7), round(point[1], 7))
+        if key in seen:
+            raise unprocessable("targets", f"{name} is at the same place as {seen[key]}")
+        seen[key] = name
+    return area
+
+
+def _apply(mission: Mission, body: MissionIn) -> None:
+    mission.area_id = body.area_id
+    mission.name = body.name
+    mission.start = list(body.start)
+    mission.targets = [list(t) for t in body.targets]
+    mission.graph_options = body.graph.model_dump(exclude_defaults=True)
+    mission.solver_options = body.solver.model_dump(exclude_none=True)
+
+
+@router.post("/missions", status_code=201, response_model=MissionOut)
+def create_mission(
+    body: MissionIn, session: SessionDep, settings: SettingsDep, _: Planner
+) -> MissionOut:
+    _check_mission(body, session, settings)
+    mission = Mission()
+    _apply(mission, body)
+    session.add(mission)
+    session.flush()
+    return _mission_out(mission)
+
+
+@router.put("/missions/{mission_id}", response_model=MissionOut)
+def replace_mission(
+    mission_id: RowId, body: MissionIn, session: SessionDep, settings: SettingsDep, _: Planner
+) -> MissionOut:
+    """Move the start or targets, change options; plans made before keep what they used."""
+    mission = _mission(session, mission_id)
+    _check_mission(body, session, settings)
+    _apply(mission, body)
+    session.flush()
+    return _mission_out(mission)
+
+
+@router.get("/missions", response_model=list[MissionOut])
+def list_missions(
+    session: SessionDep,
+    _: Viewer,
+    area_id: Annotated[int | None, Query(ge=1, le=2**63 - 1)] = None,
+    limit: Annotated[int, Query(ge=1, le=500)] = 100,
+) -> list[MissionOut]:
+    query = select(Mission).order_by(Mission.id.desc()).limit(limit)
+    if area_id is not None:
+        query = query.where(Mission.area_id == area_id)
+    return [_mission_out(m) for m in session.scalars(query)]
+
+
+@router.get("/missions/{mission_id}", response_model=MissionOut)
+def get_mission(mission_id: RowId, session: SessionDep, _: Viewer) -> MissionOut:
+    return _mission_out(_mission(session, mission_id))
+
+
+@router.post("/missions/{mission_id}/plan-jobs", status_code=202, response_model=JobOut)
+def create_mission_plan_job(
+    mission_id: RowId,
+    body: MissionPlanIn,
+    session: SessionDep,
+    q: QueueDep,
+    settings: SettingsDep,
+    _: Planner,
+) -> JobOut:
+    """Build the mission's lake graph on an imagery run and solve it (one job)."""
+    mission = _mission(session, mission_id)
+    if body.imagery_run_id is not None:
+        run = session.get(ImageryRun, body.imagery_run_id)
+        if run is None or run.area_id != mission.area_id:
+            raise unprocessable(
+                "imagery_run_id",
+                f"imagery run {body.imagery_run_id} is not a run of area {mission.area_id}",
+            )
+    else:
+        run = session.scalars(
+            select(ImageryRun)
+            .where(ImageryRun.area_id == mission.area_id)
+            .order_by(ImageryRun.id.desc())
+            .limit(1)
+        ).first()
+        if run is None:
+            raise unprocessable(
+                "imagery_run_id",
+                f"area {mission.area_id} has no imagery yet; start an imagery job for it first",
+            )
+    if body.time_limit_s is not None and body.time_limit_s > settings.max_job_seconds:
+        raise unprocessable("time_limit_s", f"over the limit of {settings.max_job_seconds} s")
+    params = {"mission_id": mission.id, "imagery_run_id": run.id}
+    job_id = q.enqueue("mission", params, time_limit_s=body.time_limit_s, session=session)
+    return enqueued(session, job_id)
+
+
+@router.get("/missions/{mission_id}/plans", response_model=list[MissionPlanOut])
+def list_mission_plans(mission_id: RowId, session: SessionDep, _: Viewer) -> list[MissionPlanOut]:
+    """Every graph built for the mission, newest first, with the policy solved on it."""
+    _mission(session, mission_id)
+    rows = session.execute(
+        select(LakeGraphRecord, Policy)
+        .outerjoin(Policy, Policy.instance_id == LakeGraphRecord.instance_id)
+        .where(LakeGraphRecord.mission_id == mission_id)
+        .order_by(LakeGraphRecord.id.desc())
+    )
+    return [
+        MissionPlanOut(
+            graph_id=graph.id,
+            instance_id=graph.instance_id,
+            imagery_run_id=graph.imagery_run_id,
+            job_id=graph.job_id,
+            policy_id=policy.id if policy else None,
+            status=policy.status if policy else None,
+            expected_cost=policy.expected_cost if policy else None,
+            lower_bound=policy.lower_bound if policy else None,
+            created_at=graph.created_at,
+        )
+        for graph, policy in rows
+    ]

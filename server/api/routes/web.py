@@ -1,0 +1,78 @@
+"""The web map's files, what it needs to know of the server, and who the caller is."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from fastapi import APIRouter, FastAPI, Request
+from fastapi.responses import HTMLResponse, PlainTextResponse, RedirectResponse, Response
+from fastapi.staticfiles import StaticFiles
+from pydantic import BaseModel
+
+from server.api.deps import Credentials, authorize
+from server.settings import Settings
+
+__all__ = ["mount_web", "router"]
+
+router = APIRouter()
+
+VENDOR = {"leaflet": "leaflet/dist", "chart.js": "chart.js/dist"}
+
+
+class ConfigOut(BaseModel):
+    public_read: bool
+    tile_url: str | None
+    tile_attribution: str
+
+
+class MeOut(BaseModel):
+    role: str
+    boat: str | None = None
+
+
+@router.get("/v1/config", response_model=ConfigOut)
+def get_config(request: Request) -> ConfigOut:
+    """What the web map needs before it has a token."""
+    settings: Settings = request.app.state.settings
+    return ConfigOut(
+        public_read=settings.public_read,
+        tile_url=settings.tile_url,
+        tile_attribution=settings.tile_attribution,
+    )
+
+
+@router.get("/v1/me", response_model=MeOut)
+async def get_me(request: Request, credentials: Credentials) -> MeOut:
+    """The caller's role ("anonymous" on a public-read server without a token)."""
+    found = await authorize(request, credentials, "viewer", allow_roles=("boat",))
+    return MeOut(role="anonymous") if found is None else MeOut(role=found[0], boat=found[1])
+
+
+def mount_web(app: FastAPI, web_dir: Path) -> None:
+    """Serve the map at /map/ from `web_dir`, its npm packages at /map/vendor/."""
+    modules = web_dir / "node_modules"
+    missing = [name for name, sub in VENDOR.items() if not (modules / sub).is_dir()]
+
+    @app.get("/", include_in_schema=False)
+    def root() -> Response:
+        return RedirectResponse("/map/")
+
+    if missing or not (web_dir / "index.html").exists():
+        why = (
+            f"the web map is not installed in {web_dir} (missing: "
+            f"{', '.join(missing) or 'index.html'}); run `make install` (npm ci in web/)"
+        )
+
+        @app.get("/map/{rest:path}", include_in_schema=False)
+        def not_installed(rest: str) -> Response:
+            return PlainTextResponse(why, status_code=503)
+
+        return
+    for name, sub in VENDOR.items():
+        app.mount(f"/map/vendor/{name}", StaticFiles(directory=modules / sub), name=name)
+    app.mount("/map/src", StaticFiles(directory=web_dir / "src"), name="web-src")
+    index = (web_dir / "index.html").read_text(encoding="utf-8")
+
+    @app.get("/map/", include_in_schema=False, response_class=HTMLResponse)
+    def page() -> HTMLResponse:
+        return HTMLResponse(index, headers={"Cache-Control": "no-cache"})
