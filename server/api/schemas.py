@@ -77,6 +77,7 @@ class PolicyOut(BaseModel):
     lower_bound: float
     document: dict[str, Any]
     statistics: dict[str, Any]
+    graph_id: int | None = Field(default=None, description="the lake graph it was solved on")
 
 
 class StudyIn(BaseModel):
@@ -219,6 +220,8 @@ class GraphOut(BaseModel):
     id: int
     job_id: int | None
     instance_id: int
+    imagery_run_id: int | None = None
+    mission_id: int | None = None
     bounds: list[float]
     summary: dict[str, Any]
     geojson: dict[str, Any]

@@ -26,8 +26,12 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+import rasterio.features
 from pydantic import BaseModel, ConfigDict, Field
+from rasterio.warp import transform_geom
 from scipy import ndimage
+from shapely.geometry import mapping, shape
+from shapely.ops import unary_union
 from skimage.draw import line as draw_line
 from skimage.graph import MCP_Geometric
 from sklearn.cluster import DBSCAN
@@ -148,7 +152,30 @@ class LakeGraph:
                     },
                 }
             )
+        windy = self.windy_geometry()
+        if windy is not None:
+            features.append(
+                {"type": "Feature", "geometry": windy, "properties": {"kind": "windy_area"}}
+            )
         return {"type": "FeatureCollection", "features": features}
+
+    def windy_geometry(self) -> dict[str, Any] | None:
+        """Open water far from shore (where wind may close a crossing), as WGS84 GeoJSON."""
+        if not self.windy_area.any():
+            return None
+        mask = self.windy_area.astype(np.uint8)
+        parts = [
+            shape(g)
+            for g, value in rasterio.features.shapes(
+                mask, mask=mask > 0, transform=self.grid.transform
+            )
+            if value == 1
+        ]
+        outline = unary_union(parts).simplify(self.grid.resolution_m)
+        geometry: dict[str, Any] = transform_geom(
+            self.grid.crs, "EPSG:4326", mapping(outline), precision=7
+        )
+        return geometry
 
 
 def _px(q: Any) -> Pixel:

@@ -214,6 +214,11 @@ async def get_policy(policy_id: RowId, request: Request, credentials: Credential
                 if policy is None:
                     return None
                 out = PolicyOut.model_validate(policy, from_attributes=True)
+                out.graph_id = session.scalar(
+                    select(LakeGraphRecord.id).where(
+                        LakeGraphRecord.instance_id == policy.instance_id
+                    )
+                )
                 return out.model_dump_json().encode()
 
         body = await run_in_threadpool(load)

@@ -43,7 +43,7 @@ def test_lake_job_builds_a_graph_with_overlay_and_instance(lake_client, syntheti
         assert west < synthetic_lake.truth["start"][0] < east
         assert south < synthetic_lake.truth["start"][1] < north
         kinds = {f["properties"].get("kind") for f in graph["geojson"]["features"]}
-        assert {"pinch", "windy", "deterministic"} <= kinds
+        assert {"pinch", "windy", "deterministic", "windy_area"} <= kinds
         png = client.get(f"/v1/graphs/{graph['id']}/water.png", headers=headers)
         assert png.content[:8] == b"\x89PNG\r\n\x1a\n"
         instance = client.get(f"/v1/instances/{graph['instance_id']}", headers=headers).json()

@@ -1,0 +1,178 @@
+// The mission editor: click to place the start and targets, drag to move, delete; every
+// point is checked against the water map (snapped with a warning when on land); save, plan.
+
+import { api } from "../api.js";
+import { h, metres, progressBar, show, toast } from "../dom.js";
+import { L, lakeMap } from "../map.js";
+import { canPlan, crumbs } from "../state.js";
+
+const panel = () => document.getElementById("panel");
+
+function icon(kind, label, check) {
+  const extra = !check || check.off_m === 0 ? "" : check.ok ? " moved" : " refused";
+  return L.divIcon({
+    className: "",
+    html: `<div class="marker ${kind}${extra}" data-kind="${kind}">${label}</div>`,
+    iconSize: [22, 22],
+    iconAnchor: [11, 11],
+  });
+}
+
+export async function newMissionView(areaId) {
+  const area = await api.get(`/v1/areas/${areaId}`);
+  return editor(area, { id: null, area_id: areaId, name: "", start: null, targets: [], graph: {}, solver: {} });
+}
+
+export async function missionView(missionId) {
+  const mission = await api.get(`/v1/missions/${missionId}`);
+  const area = await api.get(`/v1/areas/${mission.area_id}`);
+  return editor(area, mission);
+}
+
+async function editor(area, mission) {
+  crumbs(["Areas", "#/"], [area.name, `#/areas/${area.id}`],
+    [mission.id ? mission.name || `Mission ${mission.id}` : "New mission", location.hash]);
+  const runs = await api.get(`/v1/areas/${area.id}/imagery-runs`);
+  if (!runs.length) {
+    show(panel(), h("h2", {}, "No imagery"), h("p", {}, "Fetch imagery for this area first."));
+    return;
+  }
+  const run = runs[0];
+  await lakeMap.showRun(run);
+
+  const points = { start: mission.start, targets: mission.targets.map((t) => [...t]) };
+  let checks = [];
+  const markers = lakeMap.group("markers");
+  const snaps = lakeMap.group("snaps");
+  const name = h("input", { name: "name", value: mission.name, placeholder: "June survey" });
+  const warnings = h("div", { id: "warnings" });
+  const status = h("div", { id: "status" });
+  const plans = h("ul", { class: "list", id: "plans" });
+  const editable = canPlan();
+
+  function all() {
+    return points.start ? [points.start, ...points.targets] : [...points.targets];
+  }
+
+  function label(i) {
+    return points.start && i === 0 ? "start" : `target ${points.start ? i : i + 1}`;
+  }
+
+  function draw() {
+    markers.clearLayers();
+    snaps.clearLayers();
+    all().forEach((point, i) => {
+      const isStart = points.start && i === 0;
+      const t = points.start ? i : i + 1;
+      const check = checks[i];
+      const marker = L.marker([point[1], point[0]], {
+        draggable: editable,
+        icon: icon(isStart ? "start" : "target", isStart ? "S" : String(t), check),
+        title: label(i),
+      }).addTo(markers);
+      marker.on("dragend", () => {
+        const { lat, lng } = marker.getLatLng();
+        if (isStart) points.start = [lng, lat];
+        else points.targets[t - 1] = [lng, lat];
+        update();
+      });
+      if (editable) {
+        marker.bindPopup(() => h("div", {}, h("div", {}, label(i)),
+          h("button", { class: "danger", onclick: () => { remove(isStart, t - 1); } }, "Delete")));
+      }
+      if (check && check.snapped && check.off_m > 0) {
+        L.polyline([[point[1], point[0]], [check.snapped[1], check.snapped[0]]],
+          { color: check.ok ? "#e6a700" : "#d33a2c", dashArray: "4 4", weight: 2 }).addTo(snaps);
+      }
+    });
+  }
+
+  function remove(isStart, index) {
+    if (isStart) points.start = null;
+    else points.targets.splice(index, 1);
+    lakeMap.map.closePopup();
+    update();
+  }
+
+  // Clicks come faster than answers: only the answer to the newest question is shown.
+  let asked = 0;
+  async function update() {
+    const question = ++asked;
+    checks = [];
+    draw();
+    const list = all();
+    let answer = [];
+    if (list.length) {
+      try {
+        answer = await api.post(`/v1/imagery-runs/${run.id}/snap`, { points: list, graph: mission.graph });
+      } catch (error) {
+        toast(error.message);
+      }
+    }
+    if (question !== asked) return;
+    checks = answer;
+    draw();
+    const notes = checks.map((c, i) => (c.off_m === 0 ? null : h("div", { class: c.ok ? "warn" : "error" }, `${label(i)}: ${c.message}`)));
+    show(warnings, notes.filter(Boolean));
+    show(counts, `${points.start ? "start placed" : "click the map to place the start"} · ${points.targets.length} targets`);
+  }
+
+  const counts = h("p", { class: "muted", id: "counts" });
+  if (editable) {
+    lakeMap.map.on("click", (event) => {
+      const point = [event.latlng.lng, event.latlng.lat];
+      if (!points.start) points.start = point;
+      else points.targets.push(point);
+      update();
+    });
+  }
+
+  async function save() {
+    if (!points.start || !points.targets.length) throw new Error("place the start and at least one target");
+    const body = { area_id: area.id, name: name.value.trim(), start: points.start, targets: points.targets, graph: mission.graph, solver: mission.solver };
+    const saved = mission.id ? await api.put(`/v1/missions/${mission.id}`, body) : await api.post("/v1/missions", body);
+    if (!mission.id) {
+      mission.id = saved.id;
+      history.replaceState(null, "", `#/missions/${saved.id}`);
+    }
+    return saved;
+  }
+
+  async function plan() {
+    try {
+      await save();
+      const job = await api.post(`/v1/missions/${mission.id}/plan-jobs`, { imagery_run_id: run.id });
+      const bar = progressBar();
+      show(status, bar.element);
+      const done = await api.waitJob(job.id, (j) => bar.update(j));
+      if (done.status !== "succeeded") {
+        show(status, h("div", { class: "error" }, `plan job ${done.status}: ${done.error || ""}`));
+        return;
+      }
+      location.hash = `#/missions/${mission.id}/policies/${done.result.policy_id}`;
+    } catch (error) {
+      show(status, h("div", { class: "error" }, error.message));
+    }
+  }
+
+  async function listPlans() {
+    if (!mission.id) return;
+    const found = await api.get(`/v1/missions/${mission.id}/plans`);
+    show(plans, found.map((p) => h("li", {},
+      p.policy_id ? h("a", { href: `#/missions/${mission.id}/policies/${p.policy_id}` }, `Policy ${p.policy_id}`) : `Graph ${p.graph_id}`,
+      " ", h("span", { class: "muted" }, `${p.status || "no policy"} · expected ${metres(p.expected_cost)} · ${new Date(p.created_at).toLocaleString()}`))));
+  }
+
+  show(panel(),
+    h("h2", {}, mission.id ? mission.name || `Mission ${mission.id}` : "New mission"),
+    editable ? h("p", { class: "muted" }, "Click the map to place the start, then each target. Drag to move; click a marker to delete it.") : null,
+    h("label", {}, "Name", name),
+    counts, warnings,
+    editable ? h("div", { class: "row" },
+      h("button", { class: "quiet", id: "save", onclick: () => save().then(() => toast("mission saved")).catch((e) => show(status, h("div", { class: "error" }, e.message))) }, "Save"),
+      h("button", { id: "plan", onclick: plan }, "Plan")) : null,
+    status,
+    h("h3", {}, "Plans"), plans);
+  await update();
+  await listPlans();
+}
