@@ -17,13 +17,44 @@ from server.pipeline import build_lake_graph, fetch_water
 from server.studies import StudySpec, run_study, suite_documents
 from shared.planning.evaluate import compare, study_summary
 from shared.planning.instance import Instance as PcctpInstance
-from shared.planning.solve import SolveStatus, solve
+from shared.planning.solve import SolveResult, SolveStatus, solve
 
 __all__ = ["HANDLERS", "Handler", "Progress"]
 
 Progress = Callable[[float, str], None]
 Store = Callable[[Session], dict[str, Any]]
 Handler = Callable[[Session, dict[str, Any], Progress, int], Store]
+
+
+@dataclass
+class _Solved:
+    """A policy solved for a document: its one-line summary and the row that stores it."""
+
+    result: SolveResult
+    summary: dict[str, Any]
+
+    @classmethod
+    def solve(cls, document: dict[str, Any], parameters: dict[str, Any] | None) -> _Solved:
+        result = solve(document, parameters=parameters or {})
+        if result.status is SolveStatus.INVALID_INPUT or result.policy is None:
+            raise ValueError(f"{result.status.value}: {result.message}")
+        return cls(result, result.summary())
+
+    def store(self, s: Session, instance_id: int, job_id: int) -> Policy:
+        r = self.result
+        assert r.statistics is not None
+        policy = Policy(
+            instance_id=instance_id,
+            job_id=job_id,
+            status=r.status.value,
+            expected_cost=float(r.expected_cost or 0.0),
+            lower_bound=float(r.lower_bound or 0.0),
+            document=r.policy or {},
+            statistics={**self.summary, **r.statistics.as_dict()},
+        )
+        s.add(policy)
+        s.flush()
+        return policy
 
 
 def plan(session: Session, params: dict[str, Any], progress: Progress, job_id: int) -> Store:
@@ -35,26 +66,10 @@ def plan(session: Session, params: dict[str, Any], progress: Progress, job_id: i
     document = dict(instance.document)
     session.close()  # nothing to hold open while solving
     progress(0.05, "solving")
-    result = solve(document, parameters=params.get("parameters") or {})
-    if result.status is SolveStatus.INVALID_INPUT or result.policy is None:
-        raise ValueError(f"{result.status.value}: {result.message}")
-    summary = result.summary()
-    assert result.statistics is not None and result.expected_cost is not None
-    statistics = {**summary, **result.statistics.as_dict()}
+    solved = _Solved.solve(document, params.get("parameters"))
 
     def store(s: Session) -> dict[str, Any]:
-        policy = Policy(
-            instance_id=instance_id,
-            job_id=job_id,
-            status=result.status.value,
-            expected_cost=float(result.expected_cost or 0.0),
-            lower_bound=float(result.lower_bound or 0.0),
-            document=result.policy or {},
-            statistics=statistics,
-        )
-        s.add(policy)
-        s.flush()
-        return {"policy_id": policy.id, **summary}
+        return {"policy_id": solved.store(s, instance_id, job_id).id, **solved.summary}
 
     return store
 
@@ -229,12 +244,7 @@ def mission(session: Session, params: dict[str, Any], progress: Progress, job_id
     out = run_folder / "graphs" / f"job-{job_id}"
     graph = _BuiltGraph.build(run_folder, out, start, targets, graph_options)
     progress(0.3, f"solving ({graph.summary['edges']} edges, {graph.summary['nodes']} nodes)")
-    result = solve(graph.document, parameters=solver_options)
-    if result.status is SolveStatus.INVALID_INPUT or result.policy is None:
-        raise ValueError(f"{result.status.value}: {result.message}")
-    assert result.statistics is not None
-    solved = result.summary()
-    statistics = {**solved, **result.statistics.as_dict()}
+    solved = _Solved.solve(graph.document, solver_options)
 
     def store(s: Session) -> dict[str, Any]:
         record = graph.store(
@@ -245,23 +255,13 @@ def mission(session: Session, params: dict[str, Any], progress: Progress, job_id
             imagery_run_id=int(params["imagery_run_id"]),
             mission_id=int(params["mission_id"]),
         )
-        policy = Policy(
-            instance_id=record.instance_id,
-            job_id=job_id,
-            status=result.status.value,
-            expected_cost=float(result.expected_cost or 0.0),
-            lower_bound=float(result.lower_bound or 0.0),
-            document=result.policy or {},
-            statistics=statistics,
-        )
-        s.add(policy)
-        s.flush()
+        policy = solved.store(s, record.instance_id, job_id)
         return {
             "graph_id": record.id,
             "instance_id": record.instance_id,
             "policy_id": policy.id,
             "graph": graph.summary,
-            **solved,
+            **solved.summary,
         }
 
     return store

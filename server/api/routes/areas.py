@@ -2,7 +2,7 @@
 
 import uuid
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, TypeVar
 
 from fastapi import APIRouter, HTTPException, Query, Request
 from fastapi.responses import FileResponse, Response
@@ -33,7 +33,7 @@ from server.api.schemas import (
     MissionPlanOut,
     SnapIn,
 )
-from server.db.models import Area, ImageryRun, LakeGraphRecord, Mission, Policy
+from server.db.models import Area, Base, ImageryRun, LakeGraphRecord, Mission, Policy
 from server.graph.build import snap_points
 from server.imagery.grid import Grid, aoi_geometry
 from server.imagery.overlay import read_overlays
@@ -73,6 +73,16 @@ def overlay_png(folder: Path, layer: str, what: str) -> Response:
     )
 
 
+M = TypeVar("M", bound=Base)
+
+
+def _found(session: Session, model: type[M], row_id: int, what: str) -> M:
+    row = session.get(model, row_id)
+    if row is None:
+        raise HTTPException(404, f"{what} {row_id} does not exist")
+    return row
+
+
 # Areas
 
 
@@ -88,10 +98,7 @@ def _area_out(area: Area) -> AreaOut:
 
 
 def _area(session: Session, area_id: int) -> Area:
-    area = session.get(Area, area_id)
-    if area is None:
-        raise HTTPException(404, f"area {area_id} does not exist")
-    return area
+    return _found(session, Area, area_id, "area")
 
 
 @router.post("/areas", status_code=201, response_model=AreaOut)
@@ -206,10 +213,7 @@ def _run_out(run: ImageryRun, request: Request) -> ImageryRunOut:
 
 
 def _run(session: Session, run_id: int) -> ImageryRun:
-    run = session.get(ImageryRun, run_id)
-    if run is None:
-        raise HTTPException(404, f"imagery run {run_id} does not exist")
-    return run
+    return _found(session, ImageryRun, run_id, "imagery run")
 
 
 @router.post("/areas/{area_id}/imagery-jobs", status_code=202, response_model=JobOut)
@@ -300,10 +304,7 @@ def _mission_out(m: Mission) -> MissionOut:
 
 
 def _mission(session: Session, mission_id: int) -> Mission:
-    mission = session.get(Mission, mission_id)
-    if mission is None:
-        raise HTTPException(404, f"mission {mission_id} does not exist")
-    return mission
+    return _found(session, Mission, mission_id, "mission")
 
 
 def _check_mission(body: MissionIn, session: Session, settings: Settings) -> Area:
