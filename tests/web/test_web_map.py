@@ -158,6 +158,17 @@ def _states(branch, first, count, known):
     return out
 
 
+def _edge_colours(page, branch):
+    """The colours the map draws the branch's first uncertain passage in."""
+    u, v = branch["properties"]["outcomes"][0]["edge"]
+    return page.evaluate(
+        "([u, v]) => window.voyageur.lakeMap.groups.graph.getLayers()[0].getLayers()"
+        ".filter(l => [l.feature.properties.u, l.feature.properties.v].sort().join() =="
+        " [u, v].sort().join()).map(l => l.options.color)",
+        [u, v],
+    )
+
+
 def test_the_live_page_follows_a_boat_and_catches_up_after_the_link_drops(
     page, web_server, synthetic_lake
 ):
@@ -186,6 +197,7 @@ def test_the_live_page_follows_a_boat_and_catches_up_after_the_link_drops(
     assert page.get_attribute("#panel", "data-trail-points") == "20"
     assert "left" in page.inner_text("#timer")
     assert page.locator("#edges .tag.ambiguous").count() == 1
+    assert _edge_colours(page, branch) == ["#e6a700"]  # not yet known: yellow
     screenshot(page, "live")
 
     # The server dies; while the laptop is cut off the boat's states reach the history.
@@ -199,6 +211,7 @@ def test_the_live_page_follows_a_boat_and_catches_up_after_the_link_drops(
     assert page.get_attribute("#panel", "data-trail-points") == "40"
     assert page.locator("#edges .tag.traversable").count() == 1
     assert page.inner_text("#timer") == "no timer running"
+    assert _edge_colours(page, branch) == ["#1a9c4a"]  # the passage found open: green
     screenshot(page, "live-after-reconnect")
 
     page.click("#operator button:text('Pause')")

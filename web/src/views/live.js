@@ -6,7 +6,7 @@ import { api } from "../api.js";
 import { h, metres, show } from "../dom.js";
 import { L, lakeMap } from "../map.js";
 import { canOperate, crumbs } from "../state.js";
-import { drawGraph, drawNodes, loadPolicy, pairKey } from "./policy.js";
+import { drawGraph, drawNodes, loadPolicy, pairKey, showGraphImagery } from "./policy.js";
 
 const panel = () => document.getElementById("panel");
 
@@ -24,7 +24,10 @@ export async function liveView(executionId) {
   const execution = await api.get(`/v1/executions/${executionId}`);
   const { policy, instance, graph, branches } = await loadPolicy(execution.policy_id);
   crumbs(["Areas", "#/"], [`Policy ${policy.id}`, `#/policies/${policy.id}`], [`Execution ${executionId}`, location.hash]);
-  if (graph) lakeMap.fitBbox(graph.bounds);
+  if (graph) {
+    await showGraphImagery(graph);
+    lakeMap.fitBbox(graph.bounds);
+  }
 
   const link = document.getElementById("link");
   const fields = {
@@ -69,7 +72,8 @@ export async function liveView(executionId) {
         return taken.every((t, i) => keys[i] === t);
       });
       for (const f of matches) {
-        L.geoJSON(f, { style: { color: "#6b2fb3", weight: matches.length === 1 ? 5 : 3, opacity: 0.6 }, interactive: false }).addTo(lakeMap.group("branches"));
+        // A wide, faint halo: the passages' colours stay readable through it.
+        L.geoJSON(f, { style: { color: "#6b2fb3", weight: 10, opacity: 0.2 }, interactive: false }).addTo(lakeMap.group("branches"));
       }
     }
     const boat = lakeMap.group("boat");

@@ -61,6 +61,11 @@ function pathCost(path, costs) {
   return total;
 }
 
+// The overlays of the imagery run a graph was built on, when it was built on one.
+export async function showGraphImagery(graph) {
+  if (graph.imagery_run_id) await lakeMap.showRun(await api.get(`/v1/imagery-runs/${graph.imagery_run_id}`));
+}
+
 export async function loadPolicy(policyId) {
   const policy = await api.get(`/v1/policies/${policyId}`);
   const instance = (await api.get(`/v1/instances/${policy.instance_id}`)).document;
@@ -80,9 +85,7 @@ export async function policyView(policyId, missionId) {
   const area = mission ? await api.get(`/v1/areas/${mission.area_id}`) : null;
   crumbs(["Areas", "#/"], ...(area ? [[area.name, `#/areas/${area.id}`], [mission.name || `Mission ${mission.id}`, `#/missions/${mission.id}`]] : []), [`Policy ${policyId}`, location.hash]);
   if (graph) {
-    const runs = area ? await api.get(`/v1/areas/${area.id}/imagery-runs`) : [];
-    const run = runs.find((r) => r.id === graph.imagery_run_id) || runs[0];
-    if (run) await lakeMap.showRun(run);
+    await showGraphImagery(graph);
     drawGraph(graph.geojson, lakeMap.group("graph", { inControl: true }));
     lakeMap.showLegend(true);
   }
