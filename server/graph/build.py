@@ -245,29 +245,50 @@ class _Paths:
         return {e: float(cum[e]) * self.res for e in ends}, mcp
 
 
+@dataclass(frozen=True)
+class _Landing:
+    """Where a point falls on the raster and the nearest sure-water pixel to it."""
+
+    pixel: Pixel | None  # None: off the raster
+    snapped: Pixel | None
+    off_m: float
+
+    @classmethod
+    def of(cls, point: tuple[float, float], grid: Grid, nearest: npt.NDArray[np.int64]) -> _Landing:
+        row, col = grid.to_pixel(*point)
+        r, c = math.floor(row), math.floor(col)
+        if not (0 <= r < nearest.shape[1] and 0 <= c < nearest.shape[2]):
+            return cls(None, None, math.inf)
+        nr, nc = int(nearest[0, r, c]), int(nearest[1, r, c])
+        return cls((r, c), (nr, nc), math.hypot(nr - r, nc - c) * grid.resolution_m)
+
+    def too_far(self, params: GraphParameters) -> str | None:
+        """Why the point cannot be snapped, or None."""
+        if self.pixel is None:
+            return (
+                "lies outside the water raster; choose a point inside the area or fetch a "
+                "larger area"
+            )
+        if self.off_m > params.snap_radius_m:
+            return (
+                f"is {self.off_m:.0f} m from sure water, more than the snap radius of "
+                f"{params.snap_radius_m:.0f} m; move it onto the lake"
+            )
+        return None
+
+
 def _snap(
     point: tuple[float, float],
     name: str,
     grid: Grid,
-    det: npt.NDArray[np.bool_],
     nearest: npt.NDArray[np.int64],
     params: GraphParameters,
 ) -> Pixel:
-    row, col = grid.to_pixel(*point)
-    r, c = math.floor(row), math.floor(col)
-    if not (0 <= r < det.shape[0] and 0 <= c < det.shape[1]):
-        raise GraphError(
-            f"{name} ({point[0]:.6f}, {point[1]:.6f}) lies outside the water raster; choose a "
-            "point inside the area or fetch a larger area"
-        )
-    nr, nc = int(nearest[0, r, c]), int(nearest[1, r, c])
-    off_m = math.hypot(nr - r, nc - c) * grid.resolution_m
-    if off_m > params.snap_radius_m:
-        raise GraphError(
-            f"{name} ({point[0]:.6f}, {point[1]:.6f}) is {off_m:.0f} m from sure water, more "
-            f"than the snap radius of {params.snap_radius_m:.0f} m; move it onto the lake"
-        )
-    return nr, nc
+    landing = _Landing.of(point, grid, nearest)
+    why = landing.too_far(params)
+    if why is not None or landing.snapped is None:
+        raise GraphError(f"{name} ({point[0]:.6f}, {point[1]:.6f}) {why}")
+    return landing.snapped
 
 
 def _sure_water(p: npt.NDArray[np.float32], params: GraphParameters) -> npt.NDArray[np.bool_]:
@@ -302,9 +323,9 @@ def snap_points(
     _, nearest = ndimage.distance_transform_edt(~det, return_indices=True)
     out: list[dict[str, Any]] = []
     for lon, lat in points:
-        row, col = grid.to_pixel(lon, lat)
-        r, c = math.floor(row), math.floor(col)
-        if not (0 <= r < det.shape[0] and 0 <= c < det.shape[1]):
+        landing = _Landing.of((lon, lat), grid, nearest)
+        why = landing.too_far(params)
+        if landing.pixel is None or landing.snapped is None:
             out.append(
                 {
                     "point": [lon, lat],
@@ -312,30 +333,24 @@ def snap_points(
                     "off_m": None,
                     "probability": None,
                     "ok": False,
-                    "message": "outside the water raster; choose a point inside the area",
+                    "message": why,
                 }
             )
             continue
-        nr, nc = int(nearest[0, r, c]), int(nearest[1, r, c])
-        off_m = math.hypot(nr - r, nc - c) * grid.resolution_m
-        lons, lats = grid.to_lonlat([nr], [nc])
-        ok = off_m <= params.snap_radius_m
-        if off_m == 0:
+        lons, lats = grid.to_lonlat([landing.snapped[0]], [landing.snapped[1]])
+        if why is not None:
+            message = why.removeprefix("is ")
+        elif landing.off_m == 0:
             message = "on sure water"
-        elif ok:
-            message = f"on land or uncertain water: moved {off_m:.0f} m onto sure water"
         else:
-            message = (
-                f"{off_m:.0f} m from sure water, more than the snap radius of "
-                f"{params.snap_radius_m:.0f} m; move it onto the lake"
-            )
+            message = f"on land or uncertain water: moved {landing.off_m:.0f} m onto sure water"
         out.append(
             {
                 "point": [lon, lat],
                 "snapped": [lons[0], lats[0]],
-                "off_m": round(off_m, 1),
-                "probability": round(float(p[r, c]), 3),
-                "ok": ok,
+                "off_m": round(landing.off_m, 1),
+                "probability": round(float(p[landing.pixel]), 3),
+                "ok": why is None,
                 "message": message,
             }
         )
@@ -415,10 +430,8 @@ def build_graph(
     stoch = (p >= params.stochastic_threshold) & ~det
     _, nearest = ndimage.distance_transform_edt(~det, return_indices=True)
 
-    start_px = _snap(start, "start", grid, det, nearest, params)
-    target_px = [
-        _snap(t, f"target {i + 1}", grid, det, nearest, params) for i, t in enumerate(targets)
-    ]
+    start_px = _snap(start, "start", grid, nearest, params)
+    target_px = [_snap(t, f"target {i + 1}", grid, nearest, params) for i, t in enumerate(targets)]
 
     # Pinch points, clustered; the shortest of each cluster is kept.
     candidates = _pinch_candidates(p, det, stoch, bodies, params, res)

@@ -1,5 +1,6 @@
 """Lake jobs (area -> scenes -> water -> graph) and the graphs they store."""
 
+import uuid
 from pathlib import Path
 
 from fastapi import APIRouter, HTTPException
@@ -8,9 +9,9 @@ from sqlalchemy.orm import Session
 
 from server.api.deps import Planner, QueueDep, RowId, SessionDep, SettingsDep, Viewer, unprocessable
 from server.api.routes.areas import check_catalog, overlay_png
-from server.api.routes.planning import job_out
+from server.api.routes.planning import enqueued
 from server.api.schemas import GraphOut, JobOut, LakeJobIn
-from server.db.models import ImageryRun, Job, LakeGraphRecord
+from server.db.models import ImageryRun, LakeGraphRecord
 from server.imagery.grid import Grid
 from shared.errors import VoyageurError
 
@@ -32,12 +33,8 @@ def create_lake_job(
     check_catalog(body.catalog, settings)
     params = body.model_dump(mode="json", exclude={"bbox"})
     params["area"] = list(body.bbox) if body.bbox else body.area
-    job_id = q.enqueue("lake", params, session=session)
-    job = session.get(Job, job_id)
-    assert job is not None
-    job.params = {**params, "folder": str(settings.resolved_data_dir / "areas" / f"job-{job_id}")}
-    session.flush()
-    return job_out(job)
+    params["folder"] = str(settings.resolved_data_dir / "areas" / "lake-jobs" / uuid.uuid4().hex)
+    return enqueued(session, q.enqueue("lake", params, session=session))
 
 
 def _graph(session: Session, graph_id: int) -> LakeGraphRecord:
