@@ -7,6 +7,7 @@ Averaging it over all 2**k worlds is how tests check a solver's reported expecte
 
 from __future__ import annotations
 
+import hashlib
 import itertools
 import json
 from collections.abc import Iterator, Mapping
@@ -26,11 +27,19 @@ __all__ = [
     "PolicyStatistics",
     "WorldOutcome",
     "branches",
+    "document_sha256",
     "load_policy",
     "policy_statistics",
     "walk",
     "world_outcomes",
 ]
+
+
+def document_sha256(document: Mapping[str, Any]) -> str:
+    """SHA-256 of a JSON document in canonical form (sorted keys, no spaces, UTF-8): what the
+    server announces for a policy and the boat checks before it runs one."""
+    text = json.dumps(document, sort_keys=True, separators=(",", ":"), ensure_ascii=False)
+    return hashlib.sha256(text.encode()).hexdigest()
 
 
 class Decision(BaseModel):

@@ -1,0 +1,344 @@
+"""The policy executor: walks a PCCTP policy on the water (seed paper Sections V-A and VI-B).
+
+Each decision is a path of nodes, then an attempt of an ambiguous edge or the end. The
+executor hands the local planner the waterway to the next node (the global path), detects
+arrival from GPS, holds at each target to sample, and on an attempt starts a timer whose
+limit comes from the edge's length, the nominal speed and a factor: arrival in time means
+traversable; a timeout means blocked, and the boat returns to the edge's start. The outcome
+picks the next decision. The timer counts only while the GPS fix is good, so a degraded fix
+at an edge's end never turns into a false "blocked".
+
+The executor is a pure state machine driven by `update(fix, now)`; it owns no thread and no
+link, so the simulator, the Zenoh node and the tests drive the same code.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Literal
+
+from onboard.executor.arrival import Arrival, Fix
+from onboard.executor.mission import MissionMap, Point, pair, polyline_length
+from onboard.executor.state import ExecutionMemory, StateStore
+from shared.errors import PolicyError
+from shared.messages import ExecutionState, OperatorCommand
+from shared.planning.policy import Decision, Policy, document_sha256
+
+__all__ = ["Executor", "ExecutorConfig", "Guidance"]
+
+
+@dataclass(frozen=True)
+class ExecutorConfig:
+    arrival_radius_m: float = 4.0
+    leave_radius_m: float = 8.0
+    confirm_fixes: int = 2
+    min_fix_quality: int = 1
+    max_hdop: float = 5.0
+    nominal_speed_mps: float = 1.0
+    timer_factor: float = 2.0
+    timer_margin_s: float = 30.0
+    sample_hold_s: float = 60.0
+    save_every_s: float = 1.0
+
+
+@dataclass(frozen=True)
+class Guidance:
+    """What the local planner and controller should do now."""
+
+    mode: Literal["follow", "hold", "stop"]
+    path: list[Point]  # the global path to follow (metres, local frame); [here] when holding
+    speed_mps: float = 0.0
+
+
+class Executor:
+    def __init__(
+        self,
+        policy: dict[str, Any],
+        mission: MissionMap,
+        store: StateStore | None = None,
+        config: ExecutorConfig | None = None,
+    ) -> None:
+        self.document = policy
+        self.policy = Policy.model_validate(policy)
+        self.mission = mission
+        self.store = store
+        self.config = config or ExecutorConfig()
+        self.sha256 = document_sha256(policy)
+        loaded = store.load(self.sha256) if store is not None else None
+        self.resumed = loaded is not None
+        self.memory = loaded or ExecutionMemory(policy_sha256=self.sha256, node=mission.start)
+        if not self.resumed:
+            self.memory.edge_states = {k: "ambiguous" for k, p in mission.p_block.items() if p > 0}
+            self._visit(mission.start)
+        self._last_now: float | None = None
+        self._since_save = 0.0
+        self._arrival: Arrival | None = None
+        self._enter_phase()
+        self._save()
+
+    # The tree
+
+    def decision(self) -> Decision:
+        node = self.policy.root
+        for outcome in self.memory.outcomes:
+            ok = outcome.endswith(":traversable")
+            child = node.if_traversable if ok else node.if_blocked
+            if child is None:
+                raise PolicyError(f"outcome {outcome} has no branch in the policy")
+            node = child
+        return node
+
+    @property
+    def done(self) -> bool:
+        return self.memory.phase == "done"
+
+    def _path(self) -> list[str]:
+        return [str(n) for n in self.decision().path]
+
+    # Phases: where the boat is heading, and how to tell it got there
+
+    def _goal(self) -> tuple[str, list[Point]] | None:
+        """The node ahead and the waterway to it, or None when holding or done."""
+        mem = self.memory
+        if mem.phase == "travel":
+            path = self._path()
+            return path[mem.leg], self.mission.leg(path[mem.leg - 1], path[mem.leg])
+        if mem.phase == "attempt":
+            a, b = self._attempt()
+            return b, self.mission.leg(a, b)
+        if mem.phase == "return":
+            a, b = self._attempt()
+            return a, self.mission.leg(b, a)
+        if mem.phase == "homing":
+            route = mem.homing_route
+            return route[1], self.mission.leg(route[0], route[1])
+        return None
+
+    def _attempt(self) -> tuple[str, str]:
+        attempt = self.decision().attempt
+        assert attempt is not None
+        return str(attempt[0]), str(attempt[1])
+
+    def _enter_phase(self) -> None:
+        """Settle the phase (skip empty legs, known outcomes) and arm arrival detection."""
+        mem = self.memory
+        while True:
+            if mem.phase == "travel" and mem.leg >= len(self._path()):
+                decision = self.decision()
+                if decision.attempt is None:
+                    mem.phase = "done"
+                    continue
+                a, b = self._attempt()
+                known = mem.edge_states.get(pair(a, b), "ambiguous")
+                if known == "blocked":  # marked by an operator: the boat stays at a
+                    mem.outcomes.append(f"{a}-{b}:blocked")
+                    mem.leg = 1
+                    continue
+                mem.phase = "attempt"
+                length = self.mission.leg_length(a, b)
+                c = self.config
+                mem.timer_limit_s = (
+                    None
+                    if known == "traversable"
+                    else length / c.nominal_speed_mps * c.timer_factor + c.timer_margin_s
+                )
+                mem.timer_used_s = 0.0
+            if mem.phase == "homing" and len(mem.homing_route) < 2:
+                mem.phase = "done"
+            break
+        goal = self._goal()
+        if goal is None:
+            self._arrival = None
+            return
+        _, leg = goal
+        c = self.config
+        self._arrival = Arrival(
+            goal=leg[-1],
+            before=leg[-2] if len(leg) > 1 else leg[-1],
+            radius_m=c.arrival_radius_m,
+            leave_radius_m=c.leave_radius_m,
+            confirm=c.confirm_fixes,
+            min_quality=c.min_fix_quality,
+            max_hdop=c.max_hdop,
+        )
+
+    def _visit(self, node: str) -> bool:
+        """Mark a node reached; True when it is a target seen for the first time."""
+        self.memory.node = node
+        self.memory.route.append(node)
+        if node in self.mission.targets and node not in self.memory.visited:
+            self.memory.visited.append(node)
+            return True
+        return False
+
+    def _arrived(self, node: str) -> None:
+        mem = self.memory
+        first_target = self._visit(node)
+        if mem.phase == "travel":
+            mem.leg += 1
+        elif mem.phase == "attempt":
+            a, b = self._attempt()
+            mem.edge_states[pair(a, b)] = "traversable"
+            mem.outcomes.append(f"{a}-{b}:traversable")
+            mem.phase, mem.leg, mem.timer_limit_s = "travel", 1, None
+        elif mem.phase == "return":
+            a, b = self._attempt()
+            mem.outcomes.append(f"{a}-{b}:blocked")
+            mem.phase, mem.leg = "travel", 1
+        elif mem.phase == "homing":
+            mem.homing_route = mem.homing_route[1:]
+        if first_target and self.config.sample_hold_s > 0 and mem.phase != "homing":
+            mem.hold_left_s = self.config.sample_hold_s
+            mem.phase = "hold"
+            return
+        self._enter_phase()
+
+    def _timed_out(self) -> None:
+        mem = self.memory
+        a, b = self._attempt()
+        mem.edge_states[pair(a, b)] = "blocked"
+        mem.phase, mem.timer_limit_s = "return", None
+        self._enter_phase()
+
+    # Driving it
+
+    def update(self, fix: Fix, now: float) -> Guidance:
+        """Feed a GPS fix at monotonic time `now` (seconds); get what to do next."""
+        dt = 0.0 if self._last_now is None else max(0.0, now - self._last_now)
+        self._last_now = now
+        mem = self.memory
+        good = fix.quality >= self.config.min_fix_quality and fix.hdop <= self.config.max_hdop
+        mem.distance_m += abs(fix.speed_mps) * dt  # odometry: GPS noise would add metres
+        mem.elapsed_s += dt
+        before = (mem.phase, len(mem.outcomes), mem.leg, len(mem.visited), mem.paused)
+        if not mem.paused:
+            if mem.phase == "hold":
+                mem.hold_left_s = max(0.0, mem.hold_left_s - dt)
+                if mem.hold_left_s == 0:
+                    mem.phase = "travel"
+                    self._enter_phase()
+            elif mem.phase == "attempt" and mem.timer_limit_s is not None and good:
+                mem.timer_used_s += dt
+            if self._arrival is not None:
+                goal = self._goal()
+                if goal is not None and self._arrival.update(fix):
+                    self._arrived(goal[0])
+            if (
+                mem.phase == "attempt"
+                and mem.timer_limit_s is not None
+                and mem.timer_used_s >= mem.timer_limit_s
+            ):
+                self._timed_out()
+        self._since_save += dt
+        changed = before != (mem.phase, len(mem.outcomes), mem.leg, len(mem.visited), mem.paused)
+        if changed or self._since_save >= self.config.save_every_s:
+            self._save()
+        return self.guidance(fix)
+
+    def guidance(self, fix: Fix) -> Guidance:
+        mem = self.memory
+        if mem.phase == "done":
+            return Guidance("stop", [fix.xy])
+        if mem.paused or mem.phase == "hold":
+            return Guidance("hold", [fix.xy])
+        goal = self._goal()
+        assert goal is not None
+        _, leg = goal
+        return Guidance("follow", _from_nearest(leg, fix.xy), self.config.nominal_speed_mps)
+
+    def apply(self, command: OperatorCommand) -> bool:
+        """An operator command (already authenticated); False when it was applied before."""
+        mem = self.memory
+        if command.id <= mem.last_command_id:
+            return False
+        mem.last_command_id = command.id
+        if command.command == "pause":
+            mem.paused = True
+        elif command.command == "resume":
+            mem.paused = False
+        elif command.command == "return_home":
+            self._go_home()
+        elif command.command == "mark_blocked":
+            edge = command.edge
+            if edge is None and mem.phase == "attempt":
+                edge = pair(*self._attempt())
+            if edge is not None:
+                u, v = edge.split("-", 1)
+                key = pair(u, v)
+                if key in mem.edge_states:
+                    mem.edge_states[key] = "blocked"
+                    if mem.phase == "attempt" and pair(*self._attempt()) == key:
+                        self._timed_out()
+        self._save()
+        return True
+
+    def _go_home(self) -> None:
+        """Home over edges known open: first finish (or back off) the leg being sailed."""
+        mem = self.memory
+        head: list[str]
+        if mem.phase in ("attempt", "return"):
+            a, b = self._attempt()
+            head = [b, a]  # back along the unknown edge to where it starts
+        elif mem.phase == "travel":
+            path = self._path()
+            head = [path[mem.leg - 1], path[mem.leg]]
+        elif mem.phase == "homing":
+            head = mem.homing_route[:2]
+        else:
+            head = [mem.node or self.mission.start]
+        route = self.mission.open_route(head[-1], self.mission.start, dict(mem.edge_states))
+        mem.homing_route = head[:-1] + route
+        mem.phase, mem.paused, mem.timer_limit_s = "homing", False, None
+        self._enter_phase()
+
+    def _save(self) -> None:
+        self._since_save = 0.0
+        if self.store is not None:
+            self.store.save(self.memory)
+
+    def state(
+        self, fix: Fix, time_utc: Any, health: dict[str, str] | None = None
+    ) -> ExecutionState:
+        """The execution state to stream (the next seq), with the position in WGS84."""
+        mem = self.memory
+        mem.seq += 1
+        frame = self.mission.frame
+        lon, lat = frame.to_lonlat(*fix.xy) if frame is not None else (0.0, 0.0)
+        timer_edge = pair(*self._attempt()) if mem.phase == "attempt" else None
+        remaining = (
+            max(0.0, mem.timer_limit_s - mem.timer_used_s)
+            if mem.phase == "attempt" and mem.timer_limit_s is not None
+            else None
+        )
+        state = ExecutionState(
+            seq=mem.seq,
+            time_utc=time_utc,
+            lon=lon,
+            lat=lat,
+            heading_rad=math.remainder(fix.heading_rad, math.tau),
+            speed_mps=max(0.0, fix.speed_mps),
+            decision_path=list(mem.outcomes),
+            node=mem.node,
+            edge_states=dict(mem.edge_states),
+            timer_edge=timer_edge,
+            timer_remaining_s=remaining,
+            visited_targets=list(mem.visited),
+            mode="paused" if mem.paused else mem.phase,
+            health=health or {},
+        )
+        self._save()  # a resumed executor never reuses a seq it has sent
+        return state
+
+
+def _from_nearest(leg: list[Point], here: Point) -> list[Point]:
+    """The leg from the point nearest the boat onwards (the part still to sail)."""
+    if len(leg) < 2:
+        return leg
+    best, best_d = 0, math.inf
+    for i, p in enumerate(leg[:-1]):
+        d = math.dist(p, here)
+        if d < best_d:
+            best, best_d = i, d
+    rest = leg[best:]
+    return rest if polyline_length(rest) > 0 else leg[-1:]

@@ -1,0 +1,183 @@
+"""Whole missions in the simulator, on a simulated clock, deterministic for a seed.
+
+The executor, a local planner and a controller run exactly as on the boat; the world stands
+in for the water, the motors and the GPS. A step is 0.1 s of boat time; GPS comes at 5 Hz;
+the simulated clock runs as fast as the computer allows.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from onboard.executor.core import Executor, ExecutorConfig
+from onboard.executor.mission import MissionMap, Point
+from onboard.executor.state import StateStore
+from onboard.sim.follower import PassThroughPlanner, Pose, PurePursuit
+from onboard.sim.world import Boat, World
+from shared.messages import ExecutionState
+
+__all__ = ["SimOutcome", "Simulation", "simulate"]
+
+STEP_S = 0.1
+GPS_EVERY = 2  # steps: 5 Hz
+
+
+@dataclass
+class SimOutcome:
+    status: str  # "done" or "timeout"
+    targets_visited: int
+    targets_reachable: int
+    edges: dict[str, dict[str, Any]]  # pair -> {truth, found}
+    distance_m: float
+    sim_time_s: float
+    wall_time_s: float
+    obstacle_contacts: int
+    interventions: int
+    route: list[str] = field(default_factory=list)
+    trajectory: list[Point] = field(default_factory=list, repr=False)
+
+    @property
+    def speed_factor(self) -> float:
+        return self.sim_time_s / self.wall_time_s if self.wall_time_s > 0 else math.inf
+
+    @property
+    def findings_correct(self) -> bool:
+        return all(e["found"] in (None, e["truth"]) for e in self.edges.values())
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "status": self.status,
+            "targets_visited": self.targets_visited,
+            "targets_reachable": self.targets_reachable,
+            "edges": self.edges,
+            "findings_correct": self.findings_correct,
+            "distance_m": round(self.distance_m, 1),
+            "sim_time_s": round(self.sim_time_s, 1),
+            "wall_time_s": round(self.wall_time_s, 3),
+            "speed_factor": round(self.speed_factor, 1),
+            "obstacle_contacts": self.obstacle_contacts,
+            "interventions": self.interventions,
+            "route": self.route,
+        }
+
+
+def _reachable_targets(mission: MissionMap, world: World) -> int:
+    import networkx as nx
+
+    g = nx.Graph()
+    g.add_node(mission.start)
+    for key in mission.legs:
+        if world.open_edges.get(key, True):
+            u, v = key.split("-", 1)
+            g.add_edge(u, v)
+    return sum(1 for t in mission.targets if t in g and nx.has_path(g, mission.start, t))
+
+
+class Simulation:
+    """A boat in a world with an executor; step it, or run it to the end."""
+
+    def __init__(
+        self,
+        policy: dict[str, Any],
+        mission: MissionMap,
+        world: World,
+        *,
+        seed: int = 0,
+        config: ExecutorConfig | None = None,
+        store: StateStore | None = None,
+        boat: Boat | None = None,
+    ) -> None:
+        self.mission, self.world = mission, world
+        self.rng = np.random.default_rng([seed, 7])
+        sx, sy = mission.nodes[mission.start]
+        self.boat = boat or Boat(sx, sy)
+        self.executor = Executor(policy, mission, store, config)
+        self.planner = PassThroughPlanner()
+        self.controller = PurePursuit()
+        self.t = 0.0
+        self.steps = 0
+        self.contacts = 0
+        self.trajectory: list[Point] = [(self.boat.x, self.boat.y)]
+        self.guidance = self.executor.guidance(world.gps((sx, sy), 0.0, 0.0, self.rng))
+        self.last_fix = world.gps((sx, sy), 0.0, 0.0, self.rng)
+
+    def step(self) -> None:
+        b = self.boat
+        if self.steps % GPS_EVERY == 0:
+            self.last_fix = self.world.gps((b.x, b.y), b.heading, b.speed, self.rng)
+            self.guidance = self.executor.update(self.last_fix, self.t)
+        pose = Pose(b.x, b.y, b.heading, b.speed)
+        path = self.planner.plan(self.guidance, pose)
+        speed, turn = self.controller.command(path, pose, self.guidance.speed_mps)
+        if not b.step(speed, turn, STEP_S, self.world):
+            self.contacts += 1
+        self.t += STEP_S
+        self.steps += 1
+        if self.steps % 10 == 0:
+            self.trajectory.append((b.x, b.y))
+
+    def state(self) -> ExecutionState:
+        when = dt.datetime(2026, 6, 1, 9, 0, tzinfo=dt.UTC) + dt.timedelta(seconds=self.t)
+        return self.executor.state(self.last_fix, when, {"executor": "ok", "gps": "sim"})
+
+    def run(
+        self,
+        max_sim_s: float = 72 * 3600,
+        on_step: Callable[[Simulation], None] | None = None,
+    ) -> SimOutcome:
+        began = time.perf_counter()
+        while not self.executor.done and self.t < max_sim_s:
+            self.step()
+            if on_step is not None:
+                on_step(self)
+        return self.outcome(time.perf_counter() - began)
+
+    def outcome(self, wall_s: float) -> SimOutcome:
+        mem = self.executor.memory
+        edges = {
+            key: {
+                "truth": "traversable" if is_open else "blocked",
+                "found": None
+                if mem.edge_states.get(key, "ambiguous") == "ambiguous"
+                else mem.edge_states[key],
+            }
+            for key, is_open in self.world.open_edges.items()
+        }
+        return SimOutcome(
+            status="done" if self.executor.done else "timeout",
+            targets_visited=len(mem.visited),
+            targets_reachable=_reachable_targets(self.mission, self.world),
+            edges=edges,
+            distance_m=mem.distance_m,
+            sim_time_s=self.t,
+            wall_time_s=wall_s,
+            obstacle_contacts=self.contacts,
+            interventions=0,
+            route=list(mem.route),
+            trajectory=list(self.trajectory),
+        )
+
+
+def simulate(
+    policy: dict[str, Any],
+    instance: dict[str, Any],
+    graph_geojson: dict[str, Any] | None = None,
+    *,
+    seed: int = 0,
+    states: dict[str, bool] | None = None,
+    config: ExecutorConfig | None = None,
+    store_path: str | Path | None = None,
+) -> SimOutcome:
+    """One mission: the world sampled from `seed` (or with `states` forced), run to the end."""
+    mission = MissionMap.build(instance, graph_geojson)
+    world = World.sample(mission, seed, states=states)
+    store = StateStore(store_path) if store_path is not None else None
+    return Simulation(policy, mission, world, seed=seed, config=config, store=store).run()

@@ -1,0 +1,129 @@
+"""The simulated lake: a sampled true world, obstacles, degraded GPS, wind drift, and the boat.
+
+The true world draws each stochastic edge open or blocked from its blocking probability (or
+takes the states given). A blocked edge is closed by an obstacle across its waterway at
+mid-length (rocks or weeds in a pinch point, waves on a windy crossing): the boat cannot pass
+it, makes no progress, and its timer runs out. Zones of degraded GPS (trees on a shore)
+give poor fixes, as real receivers do.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from onboard.executor.arrival import Fix
+from onboard.executor.mission import MissionMap, Point, polyline_length
+
+__all__ = ["Boat", "Obstacle", "World", "point_along"]
+
+
+def point_along(points: list[Point], fraction: float) -> Point:
+    """The point at `fraction` of a polyline's length."""
+    target = polyline_length(points) * fraction
+    for p, q in itertools.pairwise(points):
+        d = math.dist(p, q)
+        if d >= target and d > 0:
+            t = target / d
+            return p[0] + t * (q[0] - p[0]), p[1] + t * (q[1] - p[1])
+        target -= d
+    return points[-1]
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    x: float
+    y: float
+    radius_m: float
+    kind: str = "rock"
+
+    def contains(self, p: Point) -> bool:
+        return math.dist(p, (self.x, self.y)) < self.radius_m
+
+
+@dataclass(frozen=True)
+class DegradedZone:
+    """A circle where fixes are poor: `quality` 0 means no fix at all."""
+
+    x: float
+    y: float
+    radius_m: float
+    sigma_m: float = 8.0
+    quality: int = 1
+    hdop: float = 9.0
+
+
+@dataclass
+class World:
+    mission: MissionMap
+    open_edges: dict[str, bool]  # the truth for every stochastic edge
+    obstacles: list[Obstacle] = field(default_factory=list)
+    degraded: list[DegradedZone] = field(default_factory=list)
+    drift_mps: Point = (0.0, 0.0)
+    gps_sigma_m: float = 1.0
+
+    @classmethod
+    def sample(
+        cls,
+        mission: MissionMap,
+        seed: int,
+        *,
+        states: dict[str, bool] | None = None,
+        drift_mps: Point = (0.0, 0.0),
+        degraded: list[DegradedZone] | None = None,
+    ) -> World:
+        rng = np.random.default_rng(seed)
+        truth = {
+            key: bool(rng.random() >= p) for key, p in sorted(mission.p_block.items()) if p > 0
+        }
+        truth.update(states or {})
+        obstacles = [
+            Obstacle(*point_along(mission.legs[key], 0.5), radius_m=8.0, kind="blockage")
+            for key, is_open in truth.items()
+            if not is_open
+        ]
+        return cls(mission, truth, obstacles, list(degraded or []), drift_mps)
+
+    def blocked(self, p: Point) -> bool:
+        return any(o.contains(p) for o in self.obstacles)
+
+    def gps(self, p: Point, heading: float, speed: float, rng: np.random.Generator) -> Fix:
+        sigma, quality, hdop = self.gps_sigma_m, 1, 1.0
+        for zone in self.degraded:
+            if math.dist(p, (zone.x, zone.y)) < zone.radius_m:
+                sigma, quality, hdop = zone.sigma_m, zone.quality, zone.hdop
+        nx, ny = rng.normal(0.0, sigma, 2)
+        return Fix(p[0] + nx, p[1] + ny, quality, hdop, heading, speed)
+
+
+@dataclass
+class Boat:
+    """Unicycle with first-order surge (thrust against quadratic drag) and a turn-rate limit."""
+
+    x: float
+    y: float
+    heading: float = 0.0
+    speed: float = 0.0
+    top_speed_mps: float = 1.2
+    max_turn_rate: float = 0.6  # rad/s
+    thrust_gain: float = 0.8  # 1/s: how fast surge follows the command
+
+    def step(self, speed_cmd: float, turn_cmd: float, dt: float, world: World) -> bool:
+        """Advance `dt` seconds; False when an obstacle stopped the boat."""
+        speed_cmd = min(max(speed_cmd, -0.5), self.top_speed_mps)
+        # Thrust towards the commanded speed against drag that grows with the speed squared.
+        drag = 0.3 * self.speed * abs(self.speed) / self.top_speed_mps
+        self.speed += (self.thrust_gain * (speed_cmd - self.speed) - drag * 0.1) * dt
+        self.speed = min(max(self.speed, -0.5), self.top_speed_mps)
+        self.heading += min(max(turn_cmd, -self.max_turn_rate), self.max_turn_rate) * dt
+        vx = self.speed * math.cos(self.heading) + world.drift_mps[0]
+        vy = self.speed * math.sin(self.heading) + world.drift_mps[1]
+        nxt = (self.x + vx * dt, self.y + vy * dt)
+        if world.blocked(nxt):
+            self.speed = 0.0
+            return False
+        self.x, self.y = nxt
+        return True
