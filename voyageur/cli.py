@@ -50,6 +50,9 @@ def _add_pipeline_commands() -> None:
     app.add_typer(token_app, name="token")
     app.add_typer(api_app, name="api")
     app.command("serve")(serve)
+    from voyageur.sim_cli import sim_app
+
+    app.add_typer(sim_app, name="sim")
 
 
 _add_pipeline_commands()

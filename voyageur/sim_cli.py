@@ -1,0 +1,200 @@
+"""`voyageur sim`: run policies in the lake simulator and tabulate seeded missions."""
+
+from __future__ import annotations
+
+import csv
+import json
+import statistics
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from onboard.executor.core import ExecutorConfig
+from onboard.executor.mission import MissionMap, pair
+from onboard.sim.run import Simulation
+from onboard.sim.world import World
+from shared.errors import VoyageurError
+from shared.planning.instance import load_instance
+from shared.planning.policy import load_policy
+from shared.planning.solve import SolveStatus, solve
+
+__all__ = ["sim_app"]
+
+sim_app = typer.Typer(
+    help="Run policies in the lake simulator: whole missions, faster than real time.",
+    no_args_is_help=True,
+)
+
+InstanceOpt = Annotated[Path, typer.Option(help="The PCCTP instance the policy was solved on.")]
+PolicyOpt = Annotated[
+    Path | None, typer.Option(help="Policy JSON (exchange format); solved here when omitted.")
+]
+GraphOpt = Annotated[
+    Path | None, typer.Option(help="graph.geojson with the waterways (from `graph build`).")
+]
+HoldOpt = Annotated[float, typer.Option(help="Sampling hold at each target, seconds.")]
+
+
+def _load(instance: Path, policy: Path | None, graph: Path | None) -> tuple[Any, Any, Any]:
+    document = json.loads(instance.read_text(encoding="utf-8"))
+    load_instance(instance)  # a malformed instance: one clear line
+    if policy is not None:
+        load_policy(policy)  # a malformed file: one clear line
+        chosen = json.loads(policy.read_text(encoding="utf-8"))
+    else:
+        result = solve(document)
+        if result.status is SolveStatus.INVALID_INPUT or result.policy is None:
+            raise VoyageurError(f"cannot plan {instance}: {result.message}")
+        chosen = result.policy
+    geojson = json.loads(graph.read_text(encoding="utf-8")) if graph is not None else None
+    return document, chosen, geojson
+
+
+def _forced(mission: MissionMap, open_: list[str], blocked: list[str]) -> dict[str, bool]:
+    states: dict[str, bool] = {}
+    for text, is_open in [(e, True) for e in open_] + [(e, False) for e in blocked]:
+        u, _, v = text.partition("-")
+        key = pair(u, v)
+        if mission.p_block.get(key, 0) <= 0:
+            raise VoyageurError(f"edge {text}: not a stochastic edge of the instance")
+        states[key] = is_open
+    return states
+
+
+@sim_app.command("run")
+def sim_run(
+    instance: InstanceOpt,
+    policy: PolicyOpt = None,
+    graph: GraphOpt = None,
+    seed: Annotated[int, typer.Option(help="Draws the true world and the sensor noise.")] = 0,
+    open_edge: Annotated[list[str], typer.Option("--open", help="U-V forced open.")] = [],  # noqa: B006
+    blocked: Annotated[list[str], typer.Option("--blocked", help="U-V forced blocked.")] = [],  # noqa: B006
+    hold: HoldOpt = 60.0,
+    out: Annotated[Path, typer.Option(help="Where the picture goes.")] = Path("artifacts/sim"),
+) -> None:
+    """One mission in a sampled world: the outcome as JSON, the track as a picture."""
+    from onboard.sim.figure import plot_mission
+    from voyageur.cli import _print_json
+
+    document, chosen, geojson = _load(instance, policy, graph)
+    mission = MissionMap.build(document, geojson)
+    world = World.sample(mission, seed, states=_forced(mission, open_edge, blocked))
+    sim = Simulation(chosen, mission, world, seed=seed, config=ExecutorConfig(sample_hold_s=hold))
+    outcome = sim.run()
+    picture = plot_mission(world, outcome, out / f"mission_seed{seed}.png")
+    _print_json({**outcome.as_dict(), "picture": str(picture)})
+
+
+@sim_app.command("table")
+def sim_table(
+    instance: InstanceOpt,
+    policy: PolicyOpt = None,
+    graph: GraphOpt = None,
+    runs: Annotated[int, typer.Option(min=1, max=1000, help="Seeds 0..runs-1.")] = 10,
+    hold: HoldOpt = 60.0,
+    out: Annotated[Path, typer.Option(help="Where missions.csv goes.")] = Path("artifacts/sim"),
+) -> None:
+    """Seeded missions, one row each, like the seed paper's Table 1; a summary on stdout."""
+    from voyageur.cli import _print_json, progress_bar
+
+    document, chosen, geojson = _load(instance, policy, graph)
+    mission = MissionMap.build(document, geojson)
+    rows: list[dict[str, Any]] = []
+    with progress_bar(counted=True) as bar:
+        task = bar.add_task("missions", total=runs)
+        for seed in range(runs):
+            world = World.sample(mission, seed)
+            config = ExecutorConfig(sample_hold_s=hold)
+            o = Simulation(chosen, mission, world, seed=seed, config=config).run()
+            rows.append(
+                {
+                    "seed": seed,
+                    "world": " ".join(
+                        f"{k}:{'open' if v else 'blocked'}" for k, v in world.open_edges.items()
+                    ),
+                    "status": o.status,
+                    "targets": f"{o.targets_visited}/{o.targets_reachable}",
+                    "findings_correct": o.findings_correct,
+                    "distance_km": round(o.distance_m / 1000, 3),
+                    "time_h": round(o.sim_time_s / 3600, 3),
+                    "interventions": o.interventions,
+                    "speed_factor": round(o.speed_factor),
+                }
+            )
+            bar.advance(task)
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / "missions.csv", "w", newline="", encoding="utf-8") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    ok = [r for r in rows if r["status"] == "done" and r["findings_correct"]]
+    complete = [r for r in ok if r["targets"].split("/")[0] == r["targets"].split("/")[1]]
+    _print_json(
+        {
+            "runs": runs,
+            "success_rate": len(complete) / runs,
+            "mean_distance_km": round(statistics.mean(r["distance_km"] for r in rows), 3),
+            "mean_time_h": round(statistics.mean(r["time_h"] for r in rows), 3),
+            "interventions": sum(r["interventions"] for r in rows),
+            "median_speed_factor": statistics.median(r["speed_factor"] for r in rows),
+            "table": str(out / "missions.csv"),
+        }
+    )
+
+
+def _scaled(document: dict[str, Any], factor: float) -> dict[str, Any]:
+    scaled: dict[str, Any] = json.loads(json.dumps(document))
+    for node in scaled["nodes"]:
+        for axis in ("x", "y"):
+            if node.get(axis) is not None:
+                node[axis] *= factor
+    for edge in scaled["edges"]:
+        edge["cost"] *= factor
+    return scaled
+
+
+@sim_app.command("bench")
+def sim_bench(
+    length_m: Annotated[float, typer.Option(help="Expected mission length to scale to.")] = 3000.0,
+    runs: Annotated[int, typer.Option(min=1, max=100)] = 7,
+) -> None:
+    """How much faster than real time a whole mission simulates (bundled lake, scaled)."""
+    import time
+
+    from voyageur.cli import _print_json, example_instance_path, progress_bar
+
+    base = json.loads(example_instance_path().read_text(encoding="utf-8"))
+    first = solve(base)
+    assert first.expected_cost is not None
+    document = _scaled(base, length_m / first.expected_cost)
+    result = solve(document)
+    assert result.policy is not None
+    mission = MissionMap.build(document)
+    factors, distances, sim_s, wall_s = [], [], [], []
+    with progress_bar(counted=True) as bar:
+        task = bar.add_task("missions", total=runs)
+        for seed in range(runs):
+            world = World.sample(mission, seed)
+            began = time.perf_counter()
+            o = Simulation(result.policy, mission, world, seed=seed).run()
+            wall = time.perf_counter() - began
+            factors.append(o.sim_time_s / wall)
+            distances.append(o.distance_m)
+            sim_s.append(o.sim_time_s)
+            wall_s.append(wall)
+            bar.advance(task)
+    _print_json(
+        {
+            "runs": runs,
+            "expected_length_m": round(result.expected_cost or 0.0, 1),
+            "median_distance_m": round(statistics.median(distances), 1),
+            "median_sim_time_s": round(statistics.median(sim_s), 1),
+            "median_wall_s": round(statistics.median(wall_s), 3),
+            "speed_factor": {
+                "median": round(statistics.median(factors)),
+                "min": round(min(factors)),
+                "max": round(max(factors)),
+            },
+        }
+    )
