@@ -10,7 +10,6 @@ onboard runtime configures.
 from __future__ import annotations
 
 import asyncio
-import json
 import logging
 from typing import Any
 
@@ -26,21 +25,11 @@ from shared.messages import (
     OperatorCommand,
     command_key,
 )
+from shared.zenoh_link import zenoh_config
 
-__all__ = ["ZenohBridge", "zenoh_config"]
+__all__ = ["ZenohBridge"]
 
 log = logging.getLogger(__name__)
-
-
-def zenoh_config(listen: list[str], connect: list[str], mode: str = "peer") -> zenoh.Config:
-    config = zenoh.Config()
-    config.insert_json5("mode", json.dumps(mode))
-    config.insert_json5("scouting/multicast/enabled", "false")
-    if listen:
-        config.insert_json5("listen/endpoints", json.dumps(listen))
-    if connect:
-        config.insert_json5("connect/endpoints", json.dumps(connect))
-    return config
 
 
 class ZenohBridge:

@@ -90,3 +90,6 @@ class OperatorCommand(BaseModel):
     )
     issued_at: dt.datetime
     issued_by: str = Field(default="", max_length=200)
+    signature: str | None = Field(
+        default=None, max_length=200, description="base64 Ed25519 signature by the server"
+    )

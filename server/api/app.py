@@ -15,6 +15,7 @@ from server.db.engine import make_engine, migrate
 from server.jobs.queue import JobQueue
 from server.jobs.runner import DaskLauncher, LocalRunner, ProcessLauncher
 from server.settings import Settings
+from shared.signing import CommandSigner
 
 __all__ = ["BodyLimit", "create_app"]
 
@@ -53,6 +54,9 @@ def create_app(settings: Settings | None = None, *, run_jobs: bool = True) -> Fa
         app.state.sessions = sessionmaker(engine, expire_on_commit=False)
         app.state.queue = JobQueue(app.state.sessions, settings.job_lease_s)
         app.state.live = live.LiveHub()
+        app.state.signer = CommandSigner.load_or_create(
+            settings.resolved_data_dir / "keys" / "command_signing.pem"
+        )
         runner = None
         if run_jobs and settings.workers > 0:
             launcher = (

@@ -25,11 +25,15 @@ from server.db.models import (
     Execution,
     ExecutionCommand,
     ExecutionStateRecord,
+    Instance,
+    LakeGraphRecord,
     Policy,
     Token,
     utcnow,
 )
 from shared.messages import CommandName, ExecutionState, OperatorCommand
+from shared.planning.policy import document_sha256
+from shared.signing import CommandSigner
 
 __all__ = ["LiveHub", "router", "store_states"]
 
@@ -76,8 +80,18 @@ class ExecutionOut(BaseModel):
     id: int
     boat: str
     policy_id: int
+    policy_sha256: str = Field(description="what the boat checks the policy against")
     status: str
     last_seq: int | None = None
+
+
+class PackageOut(BaseModel):
+    """Everything a boat needs to run an execution with no link: verified, then cached."""
+
+    execution: ExecutionOut
+    policy: dict[str, Any]
+    instance: dict[str, Any]
+    graph: dict[str, Any] | None = Field(description="the lake graph's GeoJSON, when built")
 
 
 class StatesIn(BaseModel):
@@ -103,10 +117,13 @@ def _execution_out(session: Session, execution: Execution) -> ExecutionOut:
         .order_by(ExecutionStateRecord.seq.desc())
         .limit(1)
     )
+    policy = session.get(Policy, execution.policy_id)
+    assert policy is not None
     return ExecutionOut(
         id=execution.id,
         boat=boat.name if boat else "",
         policy_id=execution.policy_id,
+        policy_sha256=document_sha256(policy.document),
         status=execution.status,
         last_seq=last,
     )
@@ -127,12 +144,58 @@ def create_execution(body: ExecutionIn, session: SessionDep, _: Operator) -> Exe
     return _execution_out(session, execution)
 
 
-@router.get("/executions/{execution_id}", response_model=ExecutionOut)
-def get_execution(execution_id: RowId, session: SessionDep, _: Viewer) -> ExecutionOut:
+def _readable_execution(
+    session: Session, execution_id: int, found: tuple[str, str | None] | None
+) -> Execution:
+    """The execution, if the caller may read it: anyone with read access, or its own boat."""
     execution = session.get(Execution, execution_id)
     if execution is None:
         raise HTTPException(404, f"execution {execution_id} does not exist")
-    return _execution_out(session, execution)
+    if found is not None and found[0] == "boat":
+        boat = session.get(Boat, execution.boat_id)
+        if boat is None or boat.name != found[1]:
+            raise HTTPException(403, f"this boat token is for {found[1]!r}")
+    return execution
+
+
+@router.get("/executions/{execution_id}", response_model=ExecutionOut)
+async def get_execution(
+    execution_id: RowId, request: Request, credentials: Credentials
+) -> ExecutionOut:
+    found = await authorize(request, credentials, "viewer", allow_roles=("boat",))
+
+    def load() -> ExecutionOut:
+        with session_scope(request.app.state.sessions) as session:
+            return _execution_out(session, _readable_execution(session, execution_id, found))
+
+    return await run_in_threadpool(load)
+
+
+@router.get("/executions/{execution_id}/package", response_model=PackageOut)
+async def get_package(
+    execution_id: RowId, request: Request, credentials: Credentials
+) -> PackageOut:
+    """The policy, its instance and lake graph for the boat to download before it sails."""
+    found = await authorize(request, credentials, "viewer", allow_roles=("boat",))
+
+    def load() -> PackageOut:
+        with session_scope(request.app.state.sessions) as session:
+            execution = _readable_execution(session, execution_id, found)
+            policy = session.get(Policy, execution.policy_id)
+            assert policy is not None
+            instance = session.get(Instance, policy.instance_id)
+            assert instance is not None
+            graph = session.scalar(
+                select(LakeGraphRecord).where(LakeGraphRecord.instance_id == policy.instance_id)
+            )
+            return PackageOut(
+                execution=_execution_out(session, execution),
+                policy=policy.document,
+                instance=instance.document,
+                graph=graph.geojson if graph is not None else None,
+            )
+
+    return await run_in_threadpool(load)
 
 
 def store_states(
@@ -289,7 +352,8 @@ def send_command(
     )
     session.add(row)
     session.flush()
-    command = _command_out(row)
+    signer: CommandSigner = request.app.state.signer
+    command = signer.sign(_command_out(row))
     bridge = request.app.state.zenoh
     boat = session.get(Boat, execution.boat_id)
     if bridge is not None and boat is not None:
@@ -310,13 +374,7 @@ async def get_commands(
 
     def load() -> list[OperatorCommand]:
         with session_scope(request.app.state.sessions) as session:
-            execution = session.get(Execution, execution_id)
-            if execution is None:
-                raise HTTPException(404, f"execution {execution_id} does not exist")
-            if found is not None and found[0] == "boat":
-                boat = session.get(Boat, execution.boat_id)
-                if boat is None or boat.name != found[1]:
-                    raise HTTPException(403, f"this boat token is for {found[1]!r}")
+            _readable_execution(session, execution_id, found)
             rows = session.scalars(
                 select(ExecutionCommand)
                 .where(
@@ -324,6 +382,13 @@ async def get_commands(
                 )
                 .order_by(ExecutionCommand.id)
             )
-            return [_command_out(r) for r in rows]
+            return [signer.sign(_command_out(r)) for r in rows]
 
+    signer = request.app.state.signer
     return await run_in_threadpool(load)
+
+
+@router.get("/command-key")
+def get_command_key(request: Request) -> dict[str, str]:
+    """The server's public key (base64 Ed25519) that boats pin to verify operator commands."""
+    return {"public_key": request.app.state.signer.public_key, "algorithm": "Ed25519"}

@@ -167,3 +167,39 @@ def test_me_names_the_role_and_config_needs_no_token(setup):
     assert client.get("/v1/me").status_code == 401
     config = client.get("/v1/config").json()
     assert config == {"public_read": False, "tile_url": None, "tile_attribution": ""}
+
+
+def test_commands_are_signed_with_the_key_boats_pin(setup, execution):
+    from shared.messages import OperatorCommand
+    from shared.signing import CommandVerifier
+
+    client, tokens = setup
+    key = client.get("/v1/command-key").json()
+    assert key["algorithm"] == "Ed25519"
+    verifier = CommandVerifier(key["public_key"])
+    url = f"/v1/executions/{execution}/commands"
+    sent = OperatorCommand.model_validate(
+        client.post(url, json={"command": "resume"}, headers=h(tokens, "operator")).json()
+    )
+    assert verifier.verify(sent)
+    fetched = [
+        OperatorCommand.model_validate(c) for c in client.get(url, headers=h(tokens, "boat")).json()
+    ]
+    assert all(verifier.verify(c) for c in fetched)
+    forged = sent.model_copy(update={"command": "return_home"})
+    assert not verifier.verify(forged)
+    assert not verifier.verify(sent.model_copy(update={"signature": None}))
+
+
+def test_a_boat_downloads_its_execution_package_and_checks_the_policy_hash(setup, execution):
+    from shared.planning.policy import document_sha256
+
+    client, tokens = setup
+    package = client.get(f"/v1/executions/{execution}/package", headers=h(tokens, "boat"))
+    assert package.status_code == 200, package.text
+    body = package.json()
+    assert document_sha256(body["policy"]) == body["execution"]["policy_sha256"]
+    mine = client.get(f"/v1/executions/{execution}", headers=h(tokens, "boat")).json()
+    assert mine["policy_sha256"] == body["execution"]["policy_sha256"]
+    other = client.get(f"/v1/executions/{execution}/package", headers=h(tokens, "other_boat"))
+    assert other.status_code == 403

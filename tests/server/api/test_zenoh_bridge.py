@@ -17,8 +17,8 @@ from server.db.engine import make_engine, migrate, session_scope
 from server.db.models import Boat, Execution, Instance, Policy
 from server.loadtest import free_port
 from server.settings import Settings
-from server.zenoh_bridge import zenoh_config
 from shared.messages import execution_state_key
+from shared.zenoh_link import zenoh_config
 
 
 @pytest.fixture
