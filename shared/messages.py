@@ -16,9 +16,11 @@ __all__ = [
     "COMMAND_VERSION",
     "EXECUTION_STATE_KEY",
     "EXECUTION_STATE_VERSION",
+    "GLOBAL_PATH_VERSION",
     "CommandName",
     "EdgeStateName",
     "ExecutionState",
+    "GlobalPath",
     "OperatorCommand",
     "command_key",
     "execution_state_key",
@@ -93,3 +95,17 @@ class OperatorCommand(BaseModel):
     signature: str | None = Field(
         default=None, max_length=200, description="base64 Ed25519 signature by the server"
     )
+
+
+GLOBAL_PATH_VERSION = 1
+
+
+class GlobalPath(BaseModel):
+    """The executor's order to the local planner: follow this waterway (or hold, or stop)."""
+
+    model_config = ConfigDict(extra="ignore")
+
+    schema_version: int = Field(default=GLOBAL_PATH_VERSION, ge=1)
+    mode: Literal["follow", "hold", "stop"]
+    points_lonlat: list[tuple[float, float]] = Field(default_factory=list, max_length=10_000)
+    speed_mps: float = Field(default=0.0, ge=0, le=10)

@@ -53,6 +53,9 @@ def _add_pipeline_commands() -> None:
     from voyageur.sim_cli import sim_app
 
     app.add_typer(sim_app, name="sim")
+    from voyageur.onboard_cli import onboard_app
+
+    app.add_typer(onboard_app, name="onboard")
 
 
 _add_pipeline_commands()

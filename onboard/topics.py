@@ -1,0 +1,62 @@
+"""Every topic the boat's processes exchange: key expression, rate, schema.
+
+Keys name the boat (and the execution where it matters); payloads are the JSON of versioned
+pydantic schemas from `shared.messages`, whose field names carry their units.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from pydantic import BaseModel
+
+from shared.messages import ExecutionState, GlobalPath, OperatorCommand
+
+__all__ = ["TOPICS", "Topic"]
+
+
+@dataclass(frozen=True)
+class Topic:
+    name: str
+    key: str  # a template: {boat}, {execution}
+    rate_hz: float | None  # None: on event
+    schema: type[BaseModel]
+    doc: str
+
+    def expr(self, boat: str, execution: int | str = "*") -> str:
+        return self.key.format(boat=boat, execution=execution)
+
+
+TOPICS: dict[str, Topic] = {
+    t.name: t
+    for t in (
+        Topic(
+            "state",
+            "voyageur/boat/{boat}/execution/{execution}/state",
+            2.0,
+            ExecutionState,
+            "where the boat is in its policy; to the laptop and the server",
+        ),
+        Topic(
+            "history",
+            "voyageur/boat/{boat}/execution/{execution}/history",
+            None,
+            ExecutionState,
+            "queryable: every state after ?after_seq=N, for catching up after a link drop",
+        ),
+        Topic(
+            "command",
+            "voyageur/boat/{boat}/execution/{execution}/command",
+            None,
+            OperatorCommand,
+            "operator commands, signed by the server; unsigned or forged ones are dropped",
+        ),
+        Topic(
+            "global_path",
+            "voyageur/boat/{boat}/global_path",
+            1.0,
+            GlobalPath,
+            "the executor's waterway for the local planner",
+        ),
+    )
+}

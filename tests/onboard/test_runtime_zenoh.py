@@ -1,0 +1,168 @@
+"""The boat's executor node and a laptop monitor as separate processes over Zenoh on loopback:
+a whole mission, a forged command, a kill -9 mid-edge and a resume, a Wi-Fi drop and the
+history catching up."""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from onboard.executor.mission import MissionMap
+from onboard.monitor import Monitor
+from onboard.sim.world import World
+from server.loadtest import free_port
+from shared.messages import ExecutionState, OperatorCommand, command_key
+from shared.planning.policy import document_sha256
+from shared.planning.solve import solve
+from shared.signing import CommandSigner
+from shared.zenoh_link import zenoh_config
+
+LAKE = Path(__file__).resolve().parents[1] / "fixtures" / "pcctp" / "lake_3.json"
+SEED = 4
+
+
+def _small_lake() -> dict:
+    """lake_3 shrunk to about 1.5 km of expected travel, so a mission takes seconds."""
+    document = json.loads(LAKE.read_text())
+    for node in document["nodes"]:
+        node["x"] *= 0.0625
+        node["y"] *= 0.0625
+    for edge in document["edges"]:
+        edge["cost"] *= 0.0625
+    return document
+
+
+@pytest.fixture
+def package(tmp_path):
+    instance = _small_lake()
+    policy = solve(instance).policy
+    assert policy is not None
+    package = {
+        "execution": {
+            "id": 1,
+            "boat": "ASV-1",
+            "policy_id": 1,
+            "policy_sha256": document_sha256(policy),
+            "status": "active",
+        },
+        "policy": policy,
+        "instance": instance,
+        "graph": None,
+    }
+    path = tmp_path / "package.json"
+    path.write_text(json.dumps(package))
+    return path, instance
+
+
+def _now(monitor: Monitor) -> ExecutionState:
+    state = _now(monitor)
+    assert state is not None
+    return state
+
+
+def _wait(predicate, timeout_s, what):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        found = predicate()
+        if found:
+            return found
+        time.sleep(0.05)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def _command(signer, number, name):
+    command = OperatorCommand(
+        id=number, execution_id=1, command=name, issued_at=dt.datetime.now(dt.UTC)
+    )
+    return signer.sign(command).model_dump_json().encode()
+
+
+def test_a_mission_over_zenoh_survives_a_kill_a_forgery_and_a_wifi_drop(tmp_path, package):
+    path, instance = package
+    server_key = CommandSigner.load_or_create(tmp_path / "server.pem")
+    impostor = CommandSigner.load_or_create(tmp_path / "impostor.pem")
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    command = [
+        str(Path(sys.executable).parent / "voyageur"),
+        *("onboard", "run", "--role", "all", "--package", str(path)),
+        *("--state-dir", str(tmp_path / "boat"), "--listen", endpoint),
+        *("--command-key", server_key.public_key, "--seed", str(SEED)),
+        *("--speedup", "150", "--hold", "10"),
+    ]
+    log = open(tmp_path / "boat.log", "ab")  # noqa: SIM115
+    boat = subprocess.Popen(command, stdout=log, stderr=log)
+    monitor = Monitor("ASV-1", 1, [endpoint])
+    operator = None
+    try:
+        monitor.open()
+        _wait(monitor.latest, 30, "the first state")
+        operator = zenoh.open(zenoh_config([], [endpoint]))
+        key = command_key("ASV-1", 1)
+        time.sleep(0.5)  # the operator's session joins the boat's hub
+        operator.put(key, _command(impostor, 1, "pause"))
+        _wait(lambda: "1 rejected" in _now(monitor).health["commands"], 10, "the refusal")
+        assert all(s.mode != "paused" for s in monitor.states.values())
+        operator.put(key, _command(server_key, 1, "pause"))
+        _wait(lambda: _now(monitor).mode == "paused", 10, "the pause")
+        operator.put(key, _command(server_key, 2, "resume"))
+        _wait(lambda: _now(monitor).mode != "paused", 10, "the resume")
+
+        # kill -9 halfway along an uncertain passage.
+        attempt = _wait(
+            lambda: (s := _now(monitor)).mode == "attempt" and s.timer_remaining_s and s,
+            60,
+            "an attempt",
+        )
+        time.sleep(0.3)
+        os.kill(boat.pid, signal.SIGKILL)
+        boat.wait()
+        before = _now(monitor)
+        assert before.mode == "attempt" and before.decision_path == attempt.decision_path
+
+        boat = subprocess.Popen(command, stdout=log, stderr=log)
+        resumed = _wait(
+            lambda: [s for s in monitor.states.values() if s.seq > before.seq], 30, "the resume"
+        )[0]
+        assert resumed.decision_path[: len(before.decision_path)] == before.decision_path
+        if resumed.mode == "attempt":
+            assert resumed.timer_edge == before.timer_edge
+            assert resumed.timer_remaining_s is not None and before.timer_remaining_s is not None
+            assert resumed.timer_remaining_s <= before.timer_remaining_s + 1e-6
+
+        # The laptop loses Wi-Fi for a while; on its return the history fills the gap.
+        monitor.close()
+        time.sleep(1.5)
+        monitor.open()
+        final = _wait(lambda: (s := _now(monitor)).mode == "done" and s, 120, "the end")
+        assert boat.wait(timeout=30) == 0
+    finally:
+        if operator is not None:
+            operator.close()
+        monitor.close()
+        if boat.poll() is None:
+            boat.kill()
+    seqs = sorted(monitor.states)
+    assert seqs == list(range(seqs[0], seqs[-1] + 1)), "a gap in the states the laptop holds"
+    times = [monitor.states[s].time_utc for s in seqs]
+    assert times == sorted(times)
+    mission = MissionMap.build(instance)
+    world = World.sample(mission, SEED)
+    for edge, state in final.edge_states.items():
+        if state != "ambiguous":
+            assert state == ("traversable" if world.open_edges[edge] else "blocked"), edge
+    outcome = json.loads((tmp_path / "boat.log").read_text().strip().splitlines()[-1])
+    assert outcome["status"] == "done" and outcome["findings_correct"]
+    assert outcome["targets_visited"] == outcome["targets_reachable"]
+    assert sorted(final.visited_targets) == sorted(
+        t for t in mission.targets if t in final.visited_targets
+    )
+    assert len(final.visited_targets) == outcome["targets_reachable"]

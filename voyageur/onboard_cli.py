@@ -1,0 +1,126 @@
+"""`voyageur onboard`: the boat's processes: fetch the package, run a role, list the topics."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from shared.errors import VoyageurError
+
+__all__ = ["onboard_app"]
+
+onboard_app = typer.Typer(
+    help="The boat's runtime over Eclipse Zenoh: executor, simulator, laptop monitor.",
+    no_args_is_help=True,
+)
+
+Endpoints = Annotated[list[str], typer.Option(help="Zenoh endpoint, e.g. tcp/127.0.0.1:7447.")]
+
+
+@onboard_app.command("fetch")
+def fetch(
+    server: Annotated[str, typer.Option(help="The mission server, e.g. http://10.0.0.2:8000.")],
+    token: Annotated[str, typer.Option(help="The boat's token.", envvar="VOYAGEUR_BOAT_TOKEN")],
+    execution: Annotated[int, typer.Option(help="The execution to run.")],
+    out: Annotated[Path, typer.Option(help="Where the verified package is cached.")],
+) -> None:
+    """Download an execution's policy, instance and graph; check the policy's sha256."""
+    from onboard.package import fetch_package
+    from voyageur.cli import _print_json
+
+    package = fetch_package(server, token, execution, out)
+    _print_json({"package": str(out), "policy_sha256": package["execution"]["policy_sha256"]})
+
+
+@onboard_app.command("run")
+def run(
+    role: Annotated[str, typer.Option(help="all (executor + simulator), laptop.")] = "all",
+    package: Annotated[Path | None, typer.Option(help="A package from `onboard fetch`.")] = None,
+    state_dir: Annotated[Path, typer.Option(help="Execution state (kept across restarts).")] = Path(
+        "artifacts/onboard"
+    ),
+    listen: Endpoints = [],  # noqa: B006
+    connect: Endpoints = [],  # noqa: B006
+    mode: Annotated[
+        str, typer.Option(help="Zenoh mode: router (the boat's hub), peer.")
+    ] = "router",
+    command_key: Annotated[
+        str | None,
+        typer.Option(
+            help="The server's command key (GET /v1/command-key).", envvar="VOYAGEUR_COMMAND_KEY"
+        ),
+    ] = None,
+    seed: Annotated[int, typer.Option(help="The simulated world and its noise.")] = 0,
+    speedup: Annotated[float, typer.Option(min=0.1, help="Simulated seconds per second.")] = 1.0,
+    hold: Annotated[float, typer.Option(help="Sampling hold at each target, seconds.")] = 60.0,
+    boat: Annotated[str | None, typer.Option(help="laptop: the boat to watch.")] = None,
+    execution: Annotated[int | None, typer.Option(help="laptop: the execution to watch.")] = None,
+) -> None:
+    """Run one role of the boat's processes (`all` runs the executor on the simulator)."""
+    from voyageur.cli import _print_json
+
+    if role == "laptop":
+        if boat is None or execution is None or not connect:
+            raise VoyageurError("--role laptop needs --boat, --execution and --connect")
+        from onboard.monitor import Monitor
+
+        monitor = Monitor(boat, execution, connect)
+        monitor.open()
+        printed = -1
+        try:
+            while True:
+                for seq in sorted(s for s in monitor.states if s > printed):
+                    print(monitor.states[seq].model_dump_json(), flush=True)
+                    printed = seq
+                latest = monitor.latest()
+                if latest is not None and latest.mode == "done":
+                    return
+                time.sleep(0.2)
+        finally:
+            monitor.close()
+    if role in {"atom", "jetson"}:
+        raise VoyageurError(
+            f"--role {role} drives the boat's own hardware, whose adapters come with the local "
+            "autonomy issue; use --role all to run with the simulator"
+        )
+    if role != "all":
+        raise VoyageurError(f"--role {role}: choose all or laptop")
+    if package is None:
+        raise VoyageurError("--role all needs --package (make one with `voyageur onboard fetch`)")
+    from onboard.package import load_package
+    from onboard.runtime import BoatRuntime, RuntimeOptions
+
+    options = RuntimeOptions(
+        state_dir=state_dir,
+        listen=tuple(listen),
+        connect=tuple(connect),
+        mode=mode,
+        command_key=command_key,
+        seed=seed,
+        speedup=speedup,
+        sample_hold_s=hold,
+    )
+    _print_json(BoatRuntime(load_package(package), options).run())
+
+
+@onboard_app.command("topics")
+def topics() -> None:
+    """Every topic: key expression, rate and schema."""
+    from onboard.topics import TOPICS
+    from voyageur.cli import _print_json
+
+    _print_json(
+        [
+            {
+                "name": t.name,
+                "key": t.key,
+                "rate_hz": t.rate_hz,
+                "schema": t.schema.__name__,
+                "doc": t.doc,
+            }
+            for t in TOPICS.values()
+        ]
+    )
