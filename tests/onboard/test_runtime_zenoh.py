@@ -64,7 +64,7 @@ def package(tmp_path):
 
 
 def _now(monitor: Monitor) -> ExecutionState:
-    state = _now(monitor)
+    state = monitor.latest()
     assert state is not None
     return state
 
