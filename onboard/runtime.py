@@ -34,6 +34,7 @@ from onboard.rate import RateLoop
 from onboard.sim.run import Simulation
 from onboard.sim.world import Boat, World
 from onboard.topics import TOPICS
+from onboard.uplink import RestUplink
 from shared.messages import GlobalPath, OperatorCommand
 from shared.signing import CommandVerifier
 from shared.zenoh_link import zenoh_config
@@ -56,6 +57,8 @@ class RuntimeOptions:
     sample_hold_s: float = 60.0
     publish_hz: float = 2.0
     linger_s: float = 2.0
+    server_url: str | None = None  # states also go here over REST (a boat token)
+    token: str | None = None
 
 
 class BoatRuntime:
@@ -90,6 +93,11 @@ class BoatRuntime:
         self.path_pub = self.session.declare_publisher(keys["global_path"])
         self.command_sub = self.session.declare_subscriber(keys["command"], self._on_command)
         self.history_q = self.session.declare_queryable(keys["history"], self._on_history)
+        self.uplink = (
+            RestUplink(options.server_url, options.token or "", self.execution_id)
+            if options.server_url
+            else None
+        )
 
     def _load_pose(self) -> tuple[Boat | None, float]:
         if not self.pose_file.exists():
@@ -142,6 +150,8 @@ class BoatRuntime:
         while len(self.history) > HISTORY:
             self.history.popitem(last=False)
         self.state_pub.put(payload)
+        if self.uplink is not None:
+            self.uplink.send(state)
         frame = self.sim.mission.frame
         g = self.sim.guidance
         points = [frame.to_lonlat(*p) for p in g.path] if frame is not None else []
@@ -177,6 +187,8 @@ class BoatRuntime:
         return {**outcome, "max_lag_s": round(loop.max_lag_s, 4), "overruns": loop.overruns}
 
     def close(self) -> None:
+        if self.uplink is not None:
+            self.uplink.close()
         for entity in (self.history_q, self.command_sub, self.path_pub, self.state_pub):
             entity.undeclare()  # type: ignore[no-untyped-call]
         self.session.close()  # type: ignore[no-untyped-call]

@@ -56,6 +56,13 @@ def run(
     seed: Annotated[int, typer.Option(help="The simulated world and its noise.")] = 0,
     speedup: Annotated[float, typer.Option(min=0.1, help="Simulated seconds per second.")] = 1.0,
     hold: Annotated[float, typer.Option(help="Sampling hold at each target, seconds.")] = 60.0,
+    server: Annotated[
+        str | None, typer.Option(help="Also post states to this server over REST.")
+    ] = None,
+    token: Annotated[
+        str | None,
+        typer.Option(help="The boat's token, for --server.", envvar="VOYAGEUR_BOAT_TOKEN"),
+    ] = None,
     boat: Annotated[str | None, typer.Option(help="laptop: the boat to watch.")] = None,
     execution: Annotated[int | None, typer.Option(help="laptop: the execution to watch.")] = None,
 ) -> None:
@@ -102,6 +109,8 @@ def run(
         seed=seed,
         speedup=speedup,
         sample_hold_s=hold,
+        server_url=server,
+        token=token,
     )
     _print_json(BoatRuntime(load_package(package), options).run())
 

@@ -5,21 +5,15 @@ Screenshots of every page go to artifacts/screenshots/ (kept by CI, looked at by
 
 from __future__ import annotations
 
-import os
 import shutil
-import signal
-import subprocess
-import sys
-import time
 from pathlib import Path
 
-import httpx
 import pytest
 from sqlalchemy.orm import sessionmaker
 
 from server.api.security import create_token
 from server.db.engine import make_engine, migrate, session_scope
-from server.loadtest import free_port
+from tests.fixtures.servers import Server
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 FLAGS = [
@@ -31,45 +25,6 @@ FLAGS = [
     "--disable-sync",
 ]
 SCREENSHOTS = Path(__file__).resolve().parents[2] / "artifacts" / "screenshots"
-
-
-class Server:
-    """`voyageur serve` in a child process; can be killed (-9) and started again."""
-
-    def __init__(self, data_dir: Path, catalog_root: Path) -> None:
-        self.data_dir = data_dir
-        self.port = free_port()
-        self.url = f"http://127.0.0.1:{self.port}"
-        self.database_url = f"sqlite:///{data_dir / 'voyageur.db'}"
-        self.env = {
-            **os.environ,
-            "VOYAGEUR_DATA_DIR": str(data_dir),
-            "VOYAGEUR_CATALOG_ROOTS": f'["{catalog_root}"]',
-            "VOYAGEUR_WORKERS": "1",
-            "VOYAGEUR_JOB_POLL_S": "0.2",
-        }
-        self.process: subprocess.Popen[bytes] | None = None
-        self.tokens: dict[str, str] = {}
-
-    def start(self) -> None:
-        command = [str(Path(sys.executable).parent / "voyageur"), "serve", "--port", str(self.port)]
-        log = open(self.data_dir / "server.log", "ab")  # noqa: SIM115 (the child keeps it)
-        self.process = subprocess.Popen(command, env=self.env, stdout=log, stderr=log)
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
-            if self.process.poll() is not None:
-                raise RuntimeError((self.data_dir / "server.log").read_text())
-            try:
-                if httpx.get(f"{self.url}/healthz", timeout=1).status_code == 200:
-                    return
-            except httpx.HTTPError:
-                time.sleep(0.2)
-        raise RuntimeError("voyageur serve did not answer within 60 s")
-
-    def kill(self) -> None:
-        if self.process is not None and self.process.poll() is None:
-            os.kill(self.process.pid, signal.SIGKILL)
-            self.process.wait()
 
 
 @pytest.fixture(scope="session")
