@@ -10,7 +10,14 @@ from dataclasses import dataclass
 
 from pydantic import BaseModel
 
-from shared.messages import ExecutionState, GlobalPath, OperatorCommand
+from shared.messages import (
+    COMMAND_TEMPLATE,
+    EXECUTION_HISTORY_KEY,
+    EXECUTION_STATE_TEMPLATE,
+    ExecutionState,
+    GlobalPath,
+    OperatorCommand,
+)
 
 __all__ = ["TOPICS", "Topic"]
 
@@ -32,21 +39,21 @@ TOPICS: dict[str, Topic] = {
     for t in (
         Topic(
             "state",
-            "voyageur/boat/{boat}/execution/{execution}/state",
+            EXECUTION_STATE_TEMPLATE,
             2.0,
             ExecutionState,
             "where the boat is in its policy; to the laptop and the server",
         ),
         Topic(
             "history",
-            "voyageur/boat/{boat}/execution/{execution}/history",
+            EXECUTION_HISTORY_KEY,
             None,
             ExecutionState,
             "queryable: every state after ?after_seq=N, for catching up after a link drop",
         ),
         Topic(
             "command",
-            "voyageur/boat/{boat}/execution/{execution}/command",
+            COMMAND_TEMPLATE,
             None,
             OperatorCommand,
             "operator commands, signed by the server; unsigned or forged ones are dropped",

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import threading
 from typing import Any
 
 import zenoh
@@ -20,6 +21,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from server.api.routes.live import LiveHub, store_states
 from server.settings import Settings
 from shared.messages import (
+    EXECUTION_HISTORY_KEY,
     EXECUTION_STATE_KEY,
     ExecutionState,
     OperatorCommand,
@@ -47,6 +49,7 @@ class ZenohBridge:
         self.loop = loop
         self.received = 0
         self.rejected = 0
+        self.last_seq: dict[int, int] = {}  # per execution, the newest seq seen here
         self.session = zenoh.open(
             zenoh_config(settings.zenoh_listen, settings.zenoh_connect, settings.zenoh_mode)
         )
@@ -70,6 +73,30 @@ class ZenohBridge:
         self.received += 1
         if result["stored"]:
             self.loop.call_soon_threadsafe(self.hub.publish, execution_id)
+        previous = self.last_seq.get(execution_id)
+        self.last_seq[execution_id] = max(state.seq, previous if previous is not None else -1)
+        if previous is None or state.seq > previous + 1:
+            # First word from this boat, or a gap: ask its history for what we missed.
+            after = -1 if previous is None else previous
+            threading.Thread(
+                target=self._catch_up, args=(boat, execution_id, after), daemon=True
+            ).start()
+
+    def _catch_up(self, boat: str, execution_id: int, after_seq: int) -> None:
+        key = EXECUTION_HISTORY_KEY.format(boat=boat, execution=execution_id)
+        states = []
+        try:
+            for reply in self.session.get(
+                f"{key}?after_seq={after_seq}",
+                timeout=10.0,
+                consolidation=zenoh.ConsolidationMode.NONE,
+            ):
+                if reply.ok is not None:
+                    states.append(ExecutionState.model_validate_json(reply.ok.payload.to_bytes()))
+            if states and store_states(self.sessions, execution_id, boat, states)["stored"]:
+                self.loop.call_soon_threadsafe(self.hub.publish, execution_id)
+        except Exception as exc:  # the boat went away again: the next gap asks again
+            log.warning("history of %s/%s: %s", boat, execution_id, getattr(exc, "detail", exc))
 
     def send_command(self, boat: str, command: OperatorCommand) -> None:
         """Publish an operator command on the boat's command key."""

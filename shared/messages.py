@@ -13,8 +13,11 @@ from pydantic import BaseModel, ConfigDict, Field
 
 __all__ = [
     "COMMAND_KEY",
+    "COMMAND_TEMPLATE",
     "COMMAND_VERSION",
+    "EXECUTION_HISTORY_KEY",
     "EXECUTION_STATE_KEY",
+    "EXECUTION_STATE_TEMPLATE",
     "EXECUTION_STATE_VERSION",
     "GLOBAL_PATH_VERSION",
     "CommandName",
@@ -29,10 +32,15 @@ __all__ = [
 EXECUTION_STATE_VERSION = 1
 EXECUTION_STATE_KEY = "voyageur/boat/*/execution/*/state"
 """Zenoh key expression of every boat's execution state (JSON `ExecutionState`)."""
+EXECUTION_HISTORY_KEY = "voyageur/boat/{boat}/execution/{execution}/history"
+"""A boat's queryable of the states it has sent: `?after_seq=N` returns those after N."""
+
+
+EXECUTION_STATE_TEMPLATE = "voyageur/boat/{boat}/execution/{execution}/state"
 
 
 def execution_state_key(boat: str, execution_id: int) -> str:
-    return f"voyageur/boat/{boat}/execution/{execution_id}/state"
+    return EXECUTION_STATE_TEMPLATE.format(boat=boat, execution=execution_id)
 
 
 EdgeStateName = Literal["ambiguous", "traversable", "blocked"]
@@ -71,8 +79,11 @@ COMMAND_KEY = "voyageur/boat/*/execution/*/command"
 """Zenoh key expression of operator commands to boats (JSON `OperatorCommand`)."""
 
 
+COMMAND_TEMPLATE = "voyageur/boat/{boat}/execution/{execution}/command"
+
+
 def command_key(boat: str, execution_id: int) -> str:
-    return f"voyageur/boat/{boat}/execution/{execution_id}/command"
+    return COMMAND_TEMPLATE.format(boat=boat, execution=execution_id)
 
 
 CommandName = Literal["pause", "resume", "return_home", "mark_blocked"]

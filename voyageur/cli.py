@@ -291,9 +291,28 @@ def demo(
     example: Annotated[
         bool, typer.Option("--example", help="Only plan the bundled example instance.")
     ] = False,
+    serve: Annotated[
+        bool,
+        typer.Option(
+            "--serve",
+            help="The whole product live: server, web map, a planned mission and a simulated "
+            "boat sailing it.",
+        ),
+    ] = False,
+    port: Annotated[int, typer.Option(help="--serve: the server's port.")] = 8000,
+    speedup: Annotated[float, typer.Option(help="--serve: simulated seconds per second.")] = 20.0,
+    exit_when_done: Annotated[
+        bool, typer.Option(help="--serve: stop when the boat is home.")
+    ] = False,
 ) -> None:
     """Satellite scenes to a policy: a synthetic lake's scenes are fetched from a local STAC
-    catalogue, masked, turned into a stochastic lake graph and planned with PCCTP-AO*."""
+    catalogue, masked, turned into a stochastic lake graph and planned with PCCTP-AO*.
+    With --serve, the same on the server, then a simulated boat sails it live."""
+    if serve:
+        from voyageur.live_demo import live_demo
+
+        _print_json(live_demo(out_dir, port, speedup, exit_when_done))
+        return
     from server.figures import plot_policy
     from shared.planning.evaluate import compare
 

@@ -65,6 +65,12 @@ async function route() {
 }
 
 async function start() {
+  // A link may carry a token (`voyageur demo --serve` prints one): keep it, drop it from view.
+  const linked = new URLSearchParams(location.search).get("token");
+  if (linked) {
+    api.setToken(linked);
+    history.replaceState(null, "", location.pathname + location.hash);
+  }
   session.config = await api.get("/v1/config");
   lakeMap.init(document.getElementById("map"), session.config);
   const form = document.getElementById("login");

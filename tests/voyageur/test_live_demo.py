@@ -1,0 +1,32 @@
+"""`voyageur demo --serve`: server, web map, a planned mission and a simulated boat over Zenoh;
+the server ends up holding every state the boat sent, gaps filled from the boat's history."""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+
+from server.loadtest import free_port
+from tests.voyageur.test_cli import voyageur
+
+
+def test_the_live_demo_sails_a_planned_mission_into_the_server(tmp_path):
+    result = voyageur(
+        *("demo", "--serve", "--out-dir", str(tmp_path), "--port", str(free_port())),
+        *("--speedup", "400", "--exit-when-done"),
+    )
+    assert result.returncode == 0, result.stderr
+    outcome = json.loads(result.stdout)
+    assert outcome["status"] == "done" and outcome["findings_correct"]
+    assert outcome["targets_visited"] == outcome["targets_reachable"] >= 2
+    assert "/map/?token=" in outcome["live_page"] and "#/executions/" in outcome["live_page"]
+    with sqlite3.connect(tmp_path / "server" / "voyageur.db") as db:
+        seqs = [row[0] for row in db.execute("select seq from execution_states order by seq")]
+    # The server connected to the boat after the boat had begun: its history filled the gap.
+    assert seqs == list(range(1, seqs[-1] + 1)) and len(seqs) > 10
+    final = json.loads(
+        sqlite3.connect(tmp_path / "server" / "voyageur.db")
+        .execute("select state from execution_states order by seq desc limit 1")
+        .fetchone()[0]
+    )
+    assert final["mode"] == "done"

@@ -1,0 +1,152 @@
+"""`voyageur demo --serve`: the whole product on the embedded default, live.
+
+The server (SQLite, local job workers, the web map) on loopback; a synthetic lake's scenes in
+a local STAC catalogue; an area, an imagery run, a mission and its plan made through the
+REST API as a scientist's clicks would; a boat registered and its execution package
+downloaded with a boat token; then the simulated boat sails the policy, publishing over
+Zenoh to the server, which stores the states and streams them to the live page. Operator
+commands from the page reach the boat signed.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import httpx
+import uvicorn
+from rich.console import Console
+from sqlalchemy.orm import sessionmaker
+
+__all__ = ["live_demo"]
+
+err = Console(stderr=True)
+
+
+def _wait_job(client: httpx.Client, job_id: int, what: str) -> dict[str, Any]:
+    from voyageur.cli import progress_bar
+
+    with progress_bar() as bar:
+        task = bar.add_task(what, total=1.0)
+        while True:
+            job = client.get(f"/v1/jobs/{job_id}").json()
+            bar.update(task, completed=job["progress"], description=f"{what}: {job['message']}")
+            if job["status"] in {"succeeded", "failed", "cancelled"}:
+                break
+            time.sleep(0.3)
+    if job["status"] != "succeeded":
+        raise RuntimeError(f"{what} {job['status']}: {job['error']}")
+    return dict(job["result"])
+
+
+def live_demo(
+    out_dir: Path, port: int = 8000, speedup: float = 20.0, exit_when_done: bool = False
+) -> dict[str, Any]:
+    from onboard.package import fetch_package
+    from onboard.runtime import BoatRuntime, RuntimeOptions
+    from server.api.app import create_app
+    from server.api.security import create_token
+    from server.db.engine import make_engine, migrate, session_scope
+    from server.imagery.synthetic import write_synthetic_lake
+    from server.loadtest import free_port
+    from server.settings import Settings
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    lake = write_synthetic_lake(out_dir / "lake", size=300, scenes=12, seed=3)
+    boat_endpoint = f"tcp/127.0.0.1:{free_port()}"
+    settings = Settings(
+        data_dir=out_dir / "server",
+        catalog_roots=[lake.catalog.parent.parent],
+        zenoh_connect=[boat_endpoint],
+        workers=1,
+        job_poll_s=0.2,
+    )
+    migrate(settings.resolved_database_url)
+    engine = make_engine(settings.resolved_database_url)
+    with session_scope(sessionmaker(engine)) as s:
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        operator = create_token(s, f"demo operator {stamp}", "operator")
+        admin = create_token(s, f"demo admin {stamp}", "admin")
+        boat_token = create_token(s, f"demo boat {stamp}", "boat", boat="demo-boat")
+    engine.dispose()
+
+    server = uvicorn.Server(
+        uvicorn.Config(create_app(settings), host="127.0.0.1", port=port, log_level="warning")
+    )
+    thread = threading.Thread(target=server.run, name="voyageur-serve", daemon=True)
+    thread.start()
+    url = f"http://127.0.0.1:{port}"
+    while not server.started:
+        if not thread.is_alive():
+            raise RuntimeError(f"the server could not start on port {port}; try --port")
+        time.sleep(0.1)
+
+    truth = lake.truth
+    with httpx.Client(
+        base_url=url, headers={"Authorization": f"Bearer {operator}"}, timeout=30
+    ) as c:
+        name = f"Synthetic lake {stamp}"
+        area = c.post("/v1/areas", json={"name": name, "bbox": truth["bbox"]}).json()
+        imagery = c.post(
+            f"/v1/areas/{area['id']}/imagery-jobs",
+            json={
+                "years": [2019, 2020, 2021, 2022],
+                "max_cloud_cover": 90,
+                "catalog": str(lake.catalog),
+            },
+        ).json()
+        _wait_job(c, imagery["id"], "imagery")
+        mission = c.post(
+            "/v1/missions",
+            json={
+                "area_id": area["id"],
+                "name": "Demo survey",
+                "start": truth["start"],
+                "targets": truth["targets"],
+            },
+        ).json()
+        plan = c.post(f"/v1/missions/{mission['id']}/plan-jobs", json={}).json()
+        planned = _wait_job(c, plan["id"], "planning")
+        c.post(
+            "/v1/boats", json={"name": "demo-boat"}, headers={"Authorization": f"Bearer {admin}"}
+        )
+        execution = c.post(
+            "/v1/executions", json={"boat": "demo-boat", "policy_id": planned["policy_id"]}
+        ).json()
+        command_key = c.get("/v1/command-key").json()["public_key"]
+    package_file = out_dir / "boat" / "package.json"
+    package = fetch_package(url, boat_token, execution["id"], package_file)
+
+    live = f"{url}/map/?token={operator}#/executions/{execution['id']}"
+    err.print(
+        "\n[bold]The boat is sailing.[/] Open the live page (the link signs you in as an "
+        f"operator):\n  {live}\n"
+        f"The policy: {url}/map/#/missions/{mission['id']}/policies/{planned['policy_id']}\n"
+        f"Simulated time runs {speedup:g}x faster than yours. Ctrl-C stops the demo.\n"
+    )
+    options = RuntimeOptions(
+        state_dir=out_dir / "boat" / f"execution-{execution['id']}",
+        listen=(boat_endpoint,),
+        mode="router",
+        command_key=command_key,
+        seed=int(execution["id"]),
+        speedup=speedup,
+        sample_hold_s=60.0,
+    )
+    outcome = BoatRuntime(package, options).run()
+    err.print(
+        f"[bold]Mission over[/]: {outcome['targets_visited']} of {outcome['targets_reachable']} "
+        f"reachable targets, {outcome['distance_m'] / 1000:.2f} km."
+    )
+    if not exit_when_done:
+        err.print(f"The server keeps running at {url}/map/ — Ctrl-C to stop.")
+        try:
+            while thread.is_alive():
+                time.sleep(0.5)
+        except KeyboardInterrupt:
+            pass
+    server.should_exit = True
+    thread.join(timeout=10)
+    return {"execution_id": execution["id"], "live_page": live, **outcome}
