@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml web/package-lock.json
 install: $(STAMP)
 
 demo: install
-	$(BIN)/voyageur demo
+	$(BIN)/voyageur demo --serve --out-dir artifacts/demo-live
 
 lint: install
 	$(BIN)/ruff check .
