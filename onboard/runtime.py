@@ -27,15 +27,17 @@ from typing import Any
 import zenoh
 from pydantic import ValidationError
 
+from onboard.executor.arrival import Fix
 from onboard.executor.core import ExecutorConfig
 from onboard.executor.mission import MissionMap
 from onboard.executor.state import StateStore
 from onboard.rate import RateLoop
+from onboard.recorder import Recorder
 from onboard.sim.run import Simulation
 from onboard.sim.world import Boat, World
 from onboard.topics import TOPICS
 from onboard.uplink import RestUplink
-from shared.messages import GlobalPath, OperatorCommand
+from shared.messages import GlobalPath, GpsFix, OperatorCommand
 from shared.signing import CommandVerifier
 from shared.zenoh_link import zenoh_config
 
@@ -59,6 +61,7 @@ class RuntimeOptions:
     linger_s: float = 2.0
     server_url: str | None = None  # states also go here over REST (a boat token)
     token: str | None = None
+    log_dir: Path | None = None  # MCAP logs of every topic
 
 
 class BoatRuntime:
@@ -93,6 +96,9 @@ class BoatRuntime:
         self.path_pub = self.session.declare_publisher(keys["global_path"])
         self.command_sub = self.session.declare_subscriber(keys["command"], self._on_command)
         self.history_q = self.session.declare_queryable(keys["history"], self._on_history)
+        self.recorder = Recorder(options.log_dir) if options.log_dir is not None else None
+        if self.recorder is not None:
+            self.sim.on_fix = self._record_fix
         self.uplink = (
             RestUplink(options.server_url, options.token or "", self.execution_id)
             if options.server_url
@@ -111,6 +117,19 @@ class BoatRuntime:
         pose = {"x": b.x, "y": b.y, "heading": b.heading, "speed": b.speed, "t": self.sim.t}
         tmp.write_text(json.dumps(pose), encoding="utf-8")
         os.replace(tmp, self.pose_file)
+
+    def _record_fix(self, fix: Fix, t: float) -> None:
+        assert self.recorder is not None
+        message = GpsFix(
+            time_s=t,
+            x_m=fix.x,
+            y_m=fix.y,
+            quality=fix.quality,
+            hdop=fix.hdop,
+            heading_rad=fix.heading_rad,
+            speed_mps=fix.speed_mps,
+        )
+        self.recorder.write("gps", message, t)
 
     # Zenoh callbacks (other threads): parse, check, hand over.
 
@@ -150,6 +169,8 @@ class BoatRuntime:
         while len(self.history) > HISTORY:
             self.history.popitem(last=False)
         self.state_pub.put(payload)
+        if self.recorder is not None:
+            self.recorder.write("state", state, self.sim.t)
         if self.uplink is not None:
             self.uplink.send(state)
         frame = self.sim.mission.frame
@@ -172,7 +193,10 @@ class BoatRuntime:
                 if max_wall_s is not None and wall > max_wall_s:
                     break
                 while not self.commands.empty():
-                    self.sim.executor.apply(self.commands.get())
+                    command = self.commands.get()
+                    if self.recorder is not None:
+                        self.recorder.write("command", command, self.sim.t)
+                    self.sim.executor.apply(command)
                 target = sim_start + wall * self.options.speedup
                 while self.sim.t < target and not self.sim.executor.done:
                     self.sim.step()
@@ -189,6 +213,8 @@ class BoatRuntime:
     def close(self) -> None:
         if self.uplink is not None:
             self.uplink.close()
+        if self.recorder is not None:
+            self.recorder.close()
         for entity in (self.history_q, self.command_sub, self.path_pub, self.state_pub):
             entity.undeclare()  # type: ignore[no-untyped-call]
         self.session.close()  # type: ignore[no-untyped-call]

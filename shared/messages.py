@@ -24,6 +24,7 @@ __all__ = [
     "EdgeStateName",
     "ExecutionState",
     "GlobalPath",
+    "GpsFix",
     "OperatorCommand",
     "command_key",
     "execution_state_key",
@@ -120,3 +121,18 @@ class GlobalPath(BaseModel):
     mode: Literal["follow", "hold", "stop"]
     points_lonlat: list[tuple[float, float]] = Field(default_factory=list, max_length=10_000)
     speed_mps: float = Field(default=0.0, ge=0, le=10)
+
+
+class GpsFix(BaseModel):
+    """A position fix as the executor saw it, in the mission's local frame (for logs)."""
+
+    model_config = ConfigDict(extra="ignore")
+
+    schema_version: int = Field(default=1, ge=1)
+    time_s: float = Field(description="the boat's monotonic clock")
+    x_m: float
+    y_m: float
+    quality: int = Field(ge=0, le=9, description="NMEA GGA fix quality")
+    hdop: float = Field(ge=0)
+    heading_rad: float
+    speed_mps: float

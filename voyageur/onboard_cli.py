@@ -63,6 +63,9 @@ def run(
         str | None,
         typer.Option(help="The boat's token, for --server.", envvar="VOYAGEUR_BOAT_TOKEN"),
     ] = None,
+    log_dir: Annotated[
+        Path | None, typer.Option(help="Record every topic to MCAP files here.")
+    ] = None,
     boat: Annotated[str | None, typer.Option(help="laptop: the boat to watch.")] = None,
     execution: Annotated[int | None, typer.Option(help="laptop: the execution to watch.")] = None,
 ) -> None:
@@ -111,8 +114,30 @@ def run(
         sample_hold_s=hold,
         server_url=server,
         token=token,
+        log_dir=log_dir,
     )
     _print_json(BoatRuntime(load_package(package), options).run())
+
+
+@onboard_app.command("replay")
+def replay_command(
+    logs: Annotated[list[Path], typer.Argument(help="MCAP files of one mission, in order.")],
+    package: Annotated[Path, typer.Option(help="The package the mission ran.")],
+    hold: Annotated[float, typer.Option(help="The sampling hold the mission used.")] = 60.0,
+) -> None:
+    """Feed a log's GPS fixes and commands into a fresh executor; do its decisions match?"""
+    from onboard.executor.core import ExecutorConfig
+    from onboard.package import load_package
+    from onboard.recorder import replay
+    from voyageur.cli import _print_json
+
+    missing = [str(p) for p in logs if not p.exists()]
+    if missing:
+        raise VoyageurError(f"no such log: {', '.join(missing)}")
+    result = replay(logs, load_package(package), ExecutorConfig(sample_hold_s=hold))
+    _print_json(result)
+    if not result["matches_log"]:
+        raise typer.Exit(1)
 
 
 @onboard_app.command("topics")

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from onboard.executor.arrival import Fix
 from onboard.executor.core import Executor, ExecutorConfig
 from onboard.executor.mission import MissionMap, Point
 from onboard.executor.state import StateStore
@@ -106,6 +107,7 @@ class Simulation:
         self.steps = 0
         self.contacts = 0
         self.trajectory: list[Point] = [(self.boat.x, self.boat.y)]
+        self.on_fix: Callable[[Fix, float], None] | None = None  # e.g. a recorder
         self.guidance = self.executor.guidance(world.gps((sx, sy), 0.0, 0.0, self.rng))
         self.last_fix = world.gps((sx, sy), 0.0, 0.0, self.rng)
 
@@ -113,6 +115,8 @@ class Simulation:
         b = self.boat
         if self.steps % GPS_EVERY == 0:
             self.last_fix = self.world.gps((b.x, b.y), b.heading, b.speed, self.rng)
+            if self.on_fix is not None:
+                self.on_fix(self.last_fix, self.t)
             self.guidance = self.executor.update(self.last_fix, self.t)
         pose = Pose(b.x, b.y, b.heading, b.speed)
         path = self.planner.plan(self.guidance, pose)

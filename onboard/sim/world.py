@@ -33,6 +33,35 @@ def point_along(points: list[Point], fraction: float) -> Point:
     return points[-1]
 
 
+def _segment_distance(p: Point, a: Point, b: Point) -> float:
+    dx, dy = b[0] - a[0], b[1] - a[1]
+    length2 = dx * dx + dy * dy
+    t = 0.0 if length2 == 0 else ((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / length2
+    t = min(1.0, max(0.0, t))
+    return math.dist(p, (a[0] + t * dx, a[1] + t * dy))
+
+
+def _blockage(mission: MissionMap, key: str) -> Obstacle:
+    """An obstacle across a blocked edge, where it stays clear of every other waterway.
+
+    Straight-line graphs may cross, and a rock at a crossing would block the other edge too;
+    the spot along the middle half of the edge farthest from other legs is chosen, and the
+    obstacle is never wider than 45 % of that clearance.
+    """
+    leg = mission.legs[key]
+    others = [pts for k, pts in mission.legs.items() if k != key]
+    best, clearance = point_along(leg, 0.5), -1.0
+    for fraction in np.linspace(0.25, 0.75, 21):
+        p = point_along(leg, float(fraction))
+        d = min(
+            (_segment_distance(p, a, b) for pts in others for a, b in itertools.pairwise(pts)),
+            default=math.inf,
+        )
+        if d > clearance:
+            best, clearance = p, d
+    return Obstacle(*best, radius_m=max(1.0, min(8.0, 0.45 * clearance)), kind="blockage")
+
+
 @dataclass(frozen=True)
 class Obstacle:
     x: float
@@ -80,11 +109,7 @@ class World:
             key: bool(rng.random() >= p) for key, p in sorted(mission.p_block.items()) if p > 0
         }
         truth.update(states or {})
-        obstacles = [
-            Obstacle(*point_along(mission.legs[key], 0.5), radius_m=8.0, kind="blockage")
-            for key, is_open in truth.items()
-            if not is_open
-        ]
+        obstacles = [_blockage(mission, key) for key, is_open in truth.items() if not is_open]
         return cls(mission, truth, obstacles, list(degraded or []), drift_mps)
 
     def blocked(self, p: Point) -> bool:

@@ -4,6 +4,7 @@ poor GPS at an edge's end, operator commands."""
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import pytest
@@ -30,9 +31,9 @@ def lake():
     return document, solve(document).policy
 
 
-def _planned(policy, open_edges, mission):
+def _planned(policy, open_edges, mission, world=None):
     """The nodes the policy visits in a world, and the metres between them (a blocked attempt
-    costs the way to the blockage at mid-edge and back)."""
+    costs the way to the blockage and back)."""
     decision, route, metres = policy["root"], [str(policy["root"]["path"][0])], 0.0
     while True:
         for a, b in zip(decision["path"], decision["path"][1:], strict=False):
@@ -41,13 +42,23 @@ def _planned(policy, open_edges, mission):
         if "attempt" not in decision:
             return route, metres
         a, b = decision["attempt"]
-        metres += mission.leg_length(a, b)
         if frozenset((a, b)) in open_edges:
+            metres += mission.leg_length(a, b)
             route.append(str(b))
             decision = decision["if_traversable"]
         else:
+            if world is not None:  # straight legs: to the obstacle's edge and back
+                o = min(world.obstacles, key=lambda o: _off_leg(o, mission.leg(a, b)))
+                metres += 2 * (math.dist(mission.nodes[str(a)], (o.x, o.y)) - o.radius_m)
             route.append(str(a))  # back where the attempt began
             decision = decision["if_blocked"]
+
+
+def _off_leg(obstacle, leg):
+    (ax, ay), (bx, by) = leg[0], leg[-1]
+    return abs((bx - ax) * (ay - obstacle.y) - (ax - obstacle.x) * (by - ay)) / math.dist(
+        leg[0], leg[-1]
+    )
 
 
 def _states(open_edges, instance):
@@ -66,14 +77,16 @@ def test_every_branch_ends_home_with_every_reachable_target_and_true_findings(la
             likeliest[route] = world
     assert len(likeliest) == 4
     for route, world in likeliest.items():
-        out = simulate(policy, document, states=_states(world.open_edges, instance), config=QUICK)
+        states = _states(world.open_edges, instance)
+        out = simulate(policy, document, states=states, config=QUICK)
         assert out.status == "done", out.as_dict()
         assert out.targets_visited == out.targets_reachable
         assert out.findings_correct, out.edges
         # The boat sails the branch the policy planned for this world, give or take the
         # corners it cuts and the wobble of following a noisy GPS.
         assert tuple(out.route) == route
-        metres = _planned(policy, world.open_edges, mission)[1]
+        sailed = World.sample(mission, 0, states=states)
+        metres = _planned(policy, world.open_edges, mission, sailed)[1]
         assert out.distance_m == pytest.approx(metres, rel=0.1)
 
 
