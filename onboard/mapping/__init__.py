@@ -1,0 +1,1 @@
+"""Mapping: the boat-centred occupancy grid fused from camera and sonar."""

@@ -1,0 +1,152 @@
+"""A boat-centred occupancy grid fused from the camera and the sonar (seed paper Section V-C).
+
+The grid (40 x 40 m of 0.5 m cells by default) stays centred on the boat and scrolls by whole
+cells as it moves, so obstacles keep their place in the world. Each sensor has its own
+log-odds layer; the layers are summed. A ray lowers the log-odds of the cells it crosses and
+raises those of its hit cell and the hit's neighbours; rays are cut at the maximum range;
+old evidence decays towards unknown. The obstacle map is the fused grid, median-filtered
+against speckle, then dilated by a margin that grows in shallow water (the echosounder's
+depth under the boat).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+from scipy import ndimage
+from skimage.draw import line
+
+__all__ = ["GridParameters", "OccupancyGrid"]
+
+Array = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class GridParameters:
+    size_m: float = 40.0
+    cell_m: float = 0.5
+    max_range_m: float = 20.0
+    hit: float = 0.85
+    miss: float = 0.4
+    clamp: float = 4.0
+    decay_per_s: float = 0.05
+    inflate_m: float = 1.0
+    shallow_depth_m: float = 1.5
+    shallow_extra_m: float = 1.0
+    median_cells: int = 3
+
+
+@dataclass
+class OccupancyGrid:
+    params: GridParameters = field(default_factory=GridParameters)
+    sensors: tuple[str, ...] = ("camera", "sonar")
+    centre: tuple[int, int] = (0, 0)  # world cell at the grid's centre
+
+    def __post_init__(self) -> None:
+        self.n = round(self.params.size_m / self.params.cell_m)
+        self.layers: dict[str, Array] = {s: np.zeros((self.n, self.n)) for s in self.sensors}
+
+    # Coordinates: world metres (x east, y north) <-> grid indices (row, col).
+
+    def _cell(self, x: float, y: float) -> tuple[int, int]:
+        c = self.params.cell_m
+        return math.floor(x / c), math.floor(y / c)
+
+    def index(self, x: float, y: float) -> tuple[int, int]:
+        """(row, col) of a world point; may lie outside the grid."""
+        cx, cy = self._cell(x, y)
+        half = self.n // 2
+        return cy - self.centre[1] + half, cx - self.centre[0] + half
+
+    def _inside(self, r: int, c: int) -> bool:
+        return 0 <= r < self.n and 0 <= c < self.n
+
+    def follow(self, x: float, y: float) -> None:
+        """Keep the grid centred on the boat: scroll by whole cells, forget what falls off."""
+        new = self._cell(x, y)
+        dx, dy = new[0] - self.centre[0], new[1] - self.centre[1]
+        if dx == 0 and dy == 0:
+            return
+        for name, layer in self.layers.items():
+            shifted = np.zeros_like(layer)
+            src_r = slice(max(0, dy), self.n + min(0, dy))
+            dst_r = slice(max(0, -dy), self.n + min(0, -dy))
+            src_c = slice(max(0, dx), self.n + min(0, dx))
+            dst_c = slice(max(0, -dx), self.n + min(0, -dx))
+            if abs(dx) < self.n and abs(dy) < self.n:
+                shifted[dst_r, dst_c] = layer[src_r, src_c]
+            self.layers[name] = shifted
+        self.centre = new
+
+    def integrate(
+        self,
+        sensor: str,
+        origin: tuple[float, float],
+        hits: npt.ArrayLike = (),
+        misses: npt.ArrayLike = (),
+    ) -> None:
+        """Rays from `origin` (world metres) to obstacle `hits` and to `misses` (free ends)."""
+        layer = self.layers[sensor]
+        p = self.params
+        r0, c0 = self.index(*origin)
+        hit_cells = np.zeros((self.n, self.n), dtype=bool)
+        free_cells = np.zeros((self.n, self.n), dtype=bool)
+        for points, is_hit in ((hits, True), (misses, False)):
+            for x, y in np.asarray(points, dtype=float).reshape(-1, 2):
+                dx, dy = x - origin[0], y - origin[1]
+                d = math.hypot(dx, dy)
+                if d == 0:
+                    continue
+                reach = min(d, p.max_range_m)
+                end = (origin[0] + dx / d * reach, origin[1] + dy / d * reach)
+                r1, c1 = self.index(*end)
+                rr, cc = line(r0, c0, r1, c1)  # type: ignore[no-untyped-call]
+                keep = (rr >= 0) & (rr < self.n) & (cc >= 0) & (cc < self.n)
+                hit_here = is_hit and d <= p.max_range_m
+                path = keep.copy()
+                if hit_here:
+                    path[-1] = False  # the hit cell is not free
+                free_cells[rr[path], cc[path]] = True
+                if hit_here and self._inside(r1, c1):
+                    hit_cells[max(0, r1 - 1) : r1 + 2, max(0, c1 - 1) : c1 + 2] = True
+        free_cells &= ~hit_cells
+        layer[free_cells] -= p.miss
+        layer[hit_cells] += p.hit
+        np.clip(layer, -p.clamp, p.clamp, out=layer)
+
+    def decay(self, dt_s: float) -> None:
+        factor = math.exp(-self.params.decay_per_s * dt_s)
+        for layer in self.layers.values():
+            layer *= factor
+
+    def log_odds(self) -> Array:
+        total: Array = sum(self.layers.values(), np.zeros((self.n, self.n)))
+        return total
+
+    def probability(self) -> Array:
+        out: Array = 1.0 / (1.0 + np.exp(-self.log_odds()))
+        return out
+
+    def obstacles(self, depth_m: float | None = None) -> npt.NDArray[np.bool_]:
+        """Cells to keep clear of: occupied, de-speckled, inflated (more in shallow water)."""
+        p = self.params
+        occupied: npt.NDArray[np.bool_] = ndimage.median_filter(
+            self.log_odds() > 0, size=p.median_cells
+        )
+        margin = p.inflate_m + (
+            p.shallow_extra_m if depth_m is not None and depth_m < p.shallow_depth_m else 0.0
+        )
+        cells = math.ceil(margin / p.cell_m)
+        if cells == 0 or not occupied.any():
+            return occupied
+        yy, xx = np.mgrid[-cells : cells + 1, -cells : cells + 1]
+        disk = xx**2 + yy**2 <= cells**2
+        dilated: npt.NDArray[np.bool_] = ndimage.binary_dilation(occupied, structure=disk)
+        return dilated
+
+    def blocked(self, x: float, y: float, depth_m: float | None = None) -> bool:
+        r, c = self.index(x, y)
+        return bool(self._inside(r, c) and self.obstacles(depth_m)[r, c])
