@@ -1,0 +1,1 @@
+"""Control: the model-predictive path tracker."""

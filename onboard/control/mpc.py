@@ -1,0 +1,174 @@
+"""Model-predictive path tracking for a unicycle boat, as a QP solved by OSQP (Section V-E).
+
+Every 0.1 s the controller samples a reference along the local path at the nominal speed
+(positions, path headings, speeds and turn rates), linearises the unicycle about it, and
+solves for 40 steps of speed and turn-rate corrections that keep the boat on the reference,
+within speed, turn-rate and acceleration limits. The first command is applied; the next
+solve starts from the previous solution, shifted by a step (warm start).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+import osqp
+from scipy import sparse
+
+__all__ = ["MPC", "MPCParameters"]
+
+Point = tuple[float, float]
+
+
+@dataclass(frozen=True)
+class MPCParameters:
+    dt_s: float = 0.1
+    horizon: int = 40
+    v_max_mps: float = 1.2
+    v_min_mps: float = 0.0
+    w_max_rps: float = 0.6
+    a_max_mps2: float = 0.5
+    q_position: float = 10.0
+    q_heading: float = 2.0
+    r_speed: float = 1.0
+    r_turn: float = 0.5
+    r_rate: float = 5.0  # on the change of commands from step to step
+
+
+def _reference(
+    path: list[Point], start: Point, speed: float, n: int, dt: float
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """n + 1 reference states (x, y, heading) along the path from the point nearest `start`,
+    and n reference inputs (speed, turn rate)."""
+    pts = np.asarray(path, dtype=float)
+    seg = np.diff(pts, axis=0)
+    lengths = np.hypot(seg[:, 0], seg[:, 1])
+    keep = lengths > 1e-9
+    pts = np.vstack([pts[:1], pts[1:][keep]])
+    seg, lengths = seg[keep], lengths[keep]
+    if len(pts) < 2:
+        states = np.tile([pts[0, 0], pts[0, 1], 0.0], (n + 1, 1))
+        return states, np.zeros((n, 2))
+    s_nodes = np.concatenate([[0.0], np.cumsum(lengths)])
+    # Arc length of the point nearest the boat.
+    d = pts[:-1] - np.asarray(start)
+    t = np.clip(-(d * seg).sum(axis=1) / lengths**2, 0, 1)
+    nearest = pts[:-1] + seg * t[:, None]
+    k = int(np.argmin(np.hypot(*(nearest - np.asarray(start)).T)))
+    s0 = s_nodes[k] + t[k] * lengths[k]
+    s = np.minimum(s0 + speed * dt * np.arange(n + 1), s_nodes[-1])
+    x = np.interp(s, s_nodes, pts[:, 0])
+    y = np.interp(s, s_nodes, pts[:, 1])
+    headings = np.arctan2(seg[:, 1], seg[:, 0])
+    idx = np.clip(np.searchsorted(s_nodes, s, side="right") - 1, 0, len(seg) - 1)
+    psi = np.unwrap(headings[idx])
+    v = np.diff(s) / dt
+    w = np.diff(psi) / dt
+    return np.column_stack([x, y, psi]), np.column_stack([v, w])
+
+
+class MPC:
+    def __init__(self, params: MPCParameters | None = None) -> None:
+        self.p = params or MPCParameters()
+        self.last_u = np.zeros(2)
+        self._previous: npt.NDArray[np.float64] | None = None
+        self.iterations = 0
+
+    def command(
+        self, path: list[Point], pose: tuple[float, float, float], speed_mps: float
+    ) -> tuple[float, float]:
+        """Speed and turn rate for now, given the path, the pose (x, y, heading)."""
+        p, n = self.p, self.p.horizon
+        if len(path) < 2 or speed_mps <= 0:
+            self.last_u = np.zeros(2)
+            self._previous = None
+            return 0.0, 0.0
+        zr, ur = _reference(path, pose[:2], min(speed_mps, p.v_max_mps), n, p.dt_s)
+        # Heading of the reference, unwrapped to be near the boat's.
+        zr[:, 2] += 2 * math.pi * round((pose[2] - zr[0, 2]) / (2 * math.pi))
+        nz, nu = 3 * (n + 1), 2 * n
+        dt = p.dt_s
+
+        # Cost: 1/2 x' P x + q' x over x = [dz_0..dz_n, du_0..du_{n-1}].
+        qz = np.tile([p.q_position, p.q_position, p.q_heading], n + 1)
+        ru = np.tile([p.r_speed, p.r_turn], n)
+        rate = sparse.diags([1.0], [0], shape=(nu, nu)) - sparse.diags([1.0], [-2], shape=(nu, nu))
+        rate_cost = p.r_rate * (rate.T @ rate)
+        big_p = sparse.block_diag([sparse.diags(qz), sparse.diags(ru) + rate_cost], format="csc")
+        q = np.zeros(nz + nu)
+        # The first change is measured against the last command applied.
+        q[nz : nz + 2] = -p.r_rate * (self.last_u - ur[0])
+
+        # Dynamics: dz_{k+1} = A_k dz_k + B_k du_k; dz_0 = z - zr_0.
+        rows, cols, vals = [], [], []
+
+        def put(r: int, c: int, v: float) -> None:
+            rows.append(r)
+            cols.append(c)
+            vals.append(v)
+
+        for i in range(3):
+            put(i, i, 1.0)
+        for k in range(n):
+            psi, v = zr[k, 2], ur[k, 0]
+            base, nxt, u = 3 * k, 3 * (k + 1), nz + 2 * k
+            for i in range(3):
+                put(nxt + i, nxt + i, -1.0)
+                put(nxt + i, base + i, 1.0)
+            put(nxt, base + 2, -dt * v * math.sin(psi))
+            put(nxt + 1, base + 2, dt * v * math.cos(psi))
+            put(nxt, u, dt * math.cos(psi))
+            put(nxt + 1, u, dt * math.sin(psi))
+            put(nxt + 2, u + 1, dt)
+        dynamics = sparse.csc_matrix((vals, (rows, cols)), shape=(nz, nz + nu))
+        z0 = np.array(pose) - zr[0]
+        eq = np.zeros(nz)
+        eq[:3] = z0
+
+        # Limits on the commands (v = ur + du) and on acceleration between steps.
+        bounds = sparse.hstack([sparse.csc_matrix((nu, nz)), sparse.identity(nu)])
+        lo_u = np.column_stack([p.v_min_mps - ur[:, 0], -p.w_max_rps - ur[:, 1]]).ravel()
+        hi_u = np.column_stack([p.v_max_mps - ur[:, 0], p.w_max_rps - ur[:, 1]]).ravel()
+        accel = sparse.hstack(
+            [sparse.csc_matrix((n, nz)), (rate.tocsr()[::2, :])]
+        )  # dv_k - dv_{k-1}
+        dv_ref = np.concatenate([[ur[0, 0] - self.last_u[0]], np.diff(ur[:, 0])])
+        limit = p.a_max_mps2 * dt
+        lo_a, hi_a = -limit - dv_ref, limit - dv_ref
+        big_a = sparse.vstack([dynamics, bounds, accel], format="csc")
+        lower = np.concatenate([eq, lo_u, lo_a])
+        upper = np.concatenate([eq, hi_u, hi_a])
+
+        solver = osqp.OSQP()
+        solver.setup(
+            sparse.triu(big_p, format="csc"),
+            q,
+            big_a,
+            lower,
+            upper,
+            verbose=False,
+            warm_starting=True,
+            polishing=False,
+            eps_abs=1e-4,
+            eps_rel=1e-4,
+            max_iter=4000,
+        )
+        if self._previous is not None and self._previous.shape == (nz + nu,):
+            shifted = self._previous.copy()
+            shifted[: nz - 3] = self._previous[3:nz]
+            shifted[nz : nz + nu - 2] = self._previous[nz + 2 :]
+            solver.warm_start(x=shifted)
+        result = solver.solve(raise_error=False)
+        self.iterations = int(result.info.iter)
+        if result.x is None or not np.all(np.isfinite(result.x)):
+            self._previous = None
+            return 0.0, 0.0  # no solution: stop rather than guess
+        self._previous = result.x
+        du = result.x[nz : nz + 2]
+        u = ur[0] + du
+        u[0] = float(np.clip(u[0], p.v_min_mps, p.v_max_mps))
+        u[1] = float(np.clip(u[1], -p.w_max_rps, p.w_max_rps))
+        self.last_u = u
+        return float(u[0]), float(u[1])

@@ -1,0 +1,62 @@
+"""The MPC tracker: it converges onto a path from an offset and keeps every limit."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from onboard.control.mpc import MPC, MPCParameters
+
+
+def _sail(path, pose, steps, params=None):
+    """A unicycle driven exactly by the commands, as the MPC models it."""
+    mpc = MPC(params)
+    x, y, psi = pose
+    log = []
+    for _ in range(steps):
+        v, w = mpc.command(path, (x, y, psi), 1.0)
+        log.append((x, y, psi, v, w))
+        x += mpc.p.dt_s * v * math.cos(psi)
+        y += mpc.p.dt_s * v * math.sin(psi)
+        psi += mpc.p.dt_s * w
+    return np.array(log), mpc
+
+
+def test_it_converges_onto_a_straight_path_from_two_metres_off():
+    path = [(0.0, 0.0), (200.0, 0.0)]
+    log, _ = _sail(path, (0.0, 2.0, 0.0), 300)
+    assert abs(log[-1, 1]) < 0.2  # lateral error after 30 s
+    assert log[-1, 0] > 20.0  # and it made headway
+    assert np.all(np.abs(log[-100:, 2]) < 0.1)  # heading settled along the path
+
+
+def test_it_follows_a_bend_and_respects_the_limits():
+    params = MPCParameters(v_max_mps=1.2, w_max_rps=0.4, a_max_mps2=0.3)
+    arc = [(20 * math.sin(t), 20 * (1 - math.cos(t))) for t in np.linspace(0, math.pi, 60)]
+    path = [(-10.0, 0.0), *arc]
+    log, _ = _sail(path, (-10.0, -1.0, 0.3), 500, params)
+    v, w = log[:, 3], log[:, 4]
+    assert np.all(v <= 1.2 + 1e-6) and np.all(v >= -1e-6)
+    assert np.all(np.abs(w) <= 0.4 + 1e-6)
+    assert np.all(np.abs(np.diff(v)) <= 0.3 * 0.1 + 1e-3)
+    # On the arc, it stays within half a metre of the 20 m circle.
+    on_arc = log[200:, :2]
+    radius = np.hypot(on_arc[:, 0], on_arc[:, 1] - 20.0)
+    assert np.max(np.abs(radius - 20.0)) < 0.5
+
+
+def test_no_path_or_no_speed_means_stop():
+    mpc = MPC()
+    assert mpc.command([(0.0, 0.0)], (0.0, 0.0, 0.0), 1.0) == (0.0, 0.0)
+    assert mpc.command([(0.0, 0.0), (10.0, 0.0)], (0.0, 0.0, 0.0), 0.0) == (0.0, 0.0)
+
+
+@pytest.mark.parametrize("heading", [math.pi - 0.1, -math.pi + 0.1])
+def test_headings_near_the_wrap_do_not_spin_the_boat(heading):
+    path = [(0.0, 0.0), (-100.0, 0.0)]  # westward: heading +-pi
+    log, _ = _sail(path, (0.0, 0.5, heading), 100)
+    turned = np.sum(np.abs(np.diff(log[:, 2])))
+    assert turned < 1.0  # a small correction, never a turn the long way round
+    assert log[-1, 0] < -5.0 and abs(log[-1, 1]) < 0.3
