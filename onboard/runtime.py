@@ -9,7 +9,11 @@ state file.
 
 The simulated lake outlives the boat's computer: the boat's pose and the simulated time are
 kept in a file beside the execution state, so a kill -9 of this process finds the boat where
-it was, as a real reboot would.
+it was, as a real reboot would. The states sent are appended to `history.jsonl` there too, so
+a restarted boat still answers for the states it sent before the restart.
+
+With `start_paused` the boat holds at the start until an operator's signed "resume": the
+go-ahead once the crew is clear.
 """
 
 from __future__ import annotations
@@ -62,6 +66,7 @@ class RuntimeOptions:
     server_url: str | None = None  # states also go here over REST (a boat token)
     token: str | None = None
     log_dir: Path | None = None  # MCAP logs of every topic
+    start_paused: bool = False  # hold at the start until a signed "resume" (the operator's go)
 
 
 class BoatRuntime:
@@ -84,10 +89,16 @@ class BoatRuntime:
             boat=boat,
         )
         self.sim.t = sim_t
+        if options.start_paused and not self.sim.executor.resumed:
+            self.sim.executor.memory.paused = True
         self.verifier = CommandVerifier(options.command_key) if options.command_key else None
         self.commands: queue.Queue[OperatorCommand] = queue.Queue()
         self.rejected = 0
-        self.history: OrderedDict[int, bytes] = OrderedDict()
+        self.history_file = options.state_dir / "history.jsonl"
+        self.history = self._load_history() if self.sim.executor.resumed else OrderedDict()
+        self._history_out = open(self.history_file, "ab" if self.history else "wb")  # noqa: SIM115
+        if self.history:
+            self._history_out.write(b"\n")  # ends a line a kill -9 may have torn
         self.session = zenoh.open(
             zenoh_config(list(options.listen), list(options.connect), options.mode)
         )
@@ -110,6 +121,22 @@ class BoatRuntime:
             return None, 0.0
         pose = json.loads(self.pose_file.read_text(encoding="utf-8"))
         return Boat(pose["x"], pose["y"], pose["heading"], pose["speed"]), float(pose["t"])
+
+    def _load_history(self) -> OrderedDict[int, bytes]:
+        """The states sent before a restart (a torn last line from a kill -9 is skipped)."""
+        history: OrderedDict[int, bytes] = OrderedDict()
+        if not self.history_file.exists():
+            return history
+        with open(self.history_file, "rb") as f:
+            for line in f:
+                try:
+                    seq = int(json.loads(line)["seq"])
+                except (ValueError, KeyError, TypeError):
+                    continue
+                history[seq] = line.rstrip(b"\n")
+                while len(history) > HISTORY:
+                    history.popitem(last=False)
+        return history
 
     def _save_pose(self) -> None:
         b = self.sim.boat
@@ -168,6 +195,8 @@ class BoatRuntime:
         self.history[state.seq] = payload
         while len(self.history) > HISTORY:
             self.history.popitem(last=False)
+        self._history_out.write(payload + b"\n")
+        self._history_out.flush()
         self.state_pub.put(payload)
         if self.recorder is not None:
             self.recorder.write("state", state, self.sim.t)
@@ -218,6 +247,7 @@ class BoatRuntime:
         for entity in (self.history_q, self.command_sub, self.path_pub, self.state_pub):
             entity.undeclare()  # type: ignore[no-untyped-call]
         self.session.close()  # type: ignore[no-untyped-call]
+        self._history_out.close()
 
 
 def _utc(sim_t: float) -> Any:

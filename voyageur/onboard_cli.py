@@ -66,6 +66,9 @@ def run(
     log_dir: Annotated[
         Path | None, typer.Option(help="Record every topic to MCAP files here.")
     ] = None,
+    start_paused: Annotated[
+        bool, typer.Option(help="Hold at the start until a signed resume (the operator's go).")
+    ] = False,
     boat: Annotated[str | None, typer.Option(help="laptop: the boat to watch.")] = None,
     execution: Annotated[int | None, typer.Option(help="laptop: the execution to watch.")] = None,
 ) -> None:
@@ -115,6 +118,7 @@ def run(
         server_url=server,
         token=token,
         log_dir=log_dir,
+        start_paused=start_paused,
     )
     _print_json(BoatRuntime(load_package(package), options).run())
 

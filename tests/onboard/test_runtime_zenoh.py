@@ -96,7 +96,7 @@ def test_a_mission_over_zenoh_survives_a_kill_a_forgery_and_a_wifi_drop(tmp_path
         *("onboard", "run", "--role", "all", "--package", str(path)),
         *("--state-dir", str(tmp_path / "boat"), "--listen", endpoint),
         *("--command-key", server_key.public_key, "--seed", str(SEED)),
-        *("--speedup", "150", "--hold", "10"),
+        *("--speedup", "100", "--hold", "10", "--start-paused"),
     ]
     log = open(tmp_path / "boat.log", "ab")  # noqa: SIM115
     boat = subprocess.Popen(command, stdout=log, stderr=log)
@@ -104,17 +104,17 @@ def test_a_mission_over_zenoh_survives_a_kill_a_forgery_and_a_wifi_drop(tmp_path
     operator = None
     try:
         monitor.open()
-        _wait(monitor.latest, 30, "the first state")
+        first = _wait(monitor.latest, 30, "the first state")
+        assert first.mode == "paused", "the boat must wait for the operator's go"
         operator = zenoh.open(zenoh_config([], [endpoint]))
         key = command_key("ASV-1", 1)
         time.sleep(0.5)  # the operator's session joins the boat's hub
-        operator.put(key, _command(impostor, 1, "pause"))
+        operator.put(key, _command(impostor, 1, "resume"))
         _wait(lambda: "1 rejected" in _now(monitor).health["commands"], 10, "the refusal")
-        assert all(s.mode != "paused" for s in monitor.states.values())
-        operator.put(key, _command(server_key, 1, "pause"))
-        _wait(lambda: _now(monitor).mode == "paused", 10, "the pause")
-        operator.put(key, _command(server_key, 2, "resume"))
-        _wait(lambda: _now(monitor).mode != "paused", 10, "the resume")
+        time.sleep(1.0)
+        assert _now(monitor).mode == "paused", "a forged resume moved the boat"
+        operator.put(key, _command(server_key, 1, "resume"))
+        _wait(lambda: _now(monitor).mode != "paused", 10, "the go")
 
         # kill -9 halfway along an uncertain passage.
         attempt = _wait(
@@ -138,6 +138,22 @@ def test_a_mission_over_zenoh_survives_a_kill_a_forgery_and_a_wifi_drop(tmp_path
             assert resumed.timer_remaining_s is not None and before.timer_remaining_s is not None
             assert resumed.timer_remaining_s <= before.timer_remaining_s + 1e-6
 
+        # A second laptop joining now gets the states sent before the restart too.
+        late = Monitor("ASV-1", 1, [endpoint])
+        late.open()
+        try:
+            _wait(lambda: late.states.keys() >= set(range(1, before.seq + 1)), 10, "the history")
+        finally:
+            late.close()
+
+        operator.put(key, _command(server_key, 2, "pause"))
+        _wait(lambda: _now(monitor).mode == "paused", 10, "the pause")
+        operator.put(key, _command(server_key, 1, "resume"))  # a replay: ignored
+        time.sleep(1.0)
+        assert _now(monitor).mode == "paused", "a replayed command was applied twice"
+        operator.put(key, _command(server_key, 3, "resume"))
+        _wait(lambda: _now(monitor).mode != "paused", 10, "the resume")
+
         # The laptop loses Wi-Fi for a while; on its return the history fills the gap.
         monitor.close()
         time.sleep(1.5)
@@ -151,7 +167,7 @@ def test_a_mission_over_zenoh_survives_a_kill_a_forgery_and_a_wifi_drop(tmp_path
         if boat.poll() is None:
             boat.kill()
     seqs = sorted(monitor.states)
-    assert seqs == list(range(seqs[0], seqs[-1] + 1)), "a gap in the states the laptop holds"
+    assert seqs == list(range(1, seqs[-1] + 1)), "a gap in the states the laptop holds"
     times = [monitor.states[s].time_utc for s in seqs]
     assert times == sorted(times)
     mission = MissionMap.build(instance)
