@@ -198,3 +198,44 @@ def sim_bench(
             },
         }
     )
+
+
+@sim_app.command("scenarios")
+def sim_scenarios(
+    names: Annotated[
+        list[str] | None, typer.Argument(help="Scenarios to run (default: all of them).")
+    ] = None,
+    seeds: Annotated[int, typer.Option(min=1, max=1000, help="Seeds per scenario.")] = 20,
+    first_seed: Annotated[int, typer.Option(min=0)] = 0,
+    jobs: Annotated[int, typer.Option(min=1, max=64, help="Worker processes.")] = 1,
+    out_dir: Annotated[Path, typer.Option(help="scenarios.json, runs.csv and a figure.")] = Path(
+        "artifacts/scenarios"
+    ),
+) -> None:
+    """The local stack in closed loop: seeded scenario suites and their success rates."""
+    from onboard.sim.scenarios import SCENARIOS, plot_suite, run_suite, summarise
+    from voyageur.cli import _print_json, _write_json, progress_bar
+
+    chosen = names or list(SCENARIOS)
+    unknown = [n for n in chosen if n not in SCENARIOS]
+    if unknown:
+        raise VoyageurError(
+            f"unknown scenario {', '.join(unknown)}; choose from {', '.join(SCENARIOS)}"
+        )
+    with progress_bar(counted=True) as bar:
+        task = bar.add_task("scenario runs", total=len(chosen) * seeds)
+        outcomes = run_suite(
+            chosen,
+            range(first_seed, first_seed + seeds),
+            jobs=jobs,
+            progress=lambda: bar.advance(task),
+        )
+    table = summarise(outcomes)
+    _write_json(out_dir / "scenarios.json", table)
+    rows = [o.as_dict() for o in outcomes]
+    with open(out_dir / "runs.csv", "w", newline="", encoding="utf-8") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    figure = plot_suite(outcomes, table, out_dir / "scenarios.png")
+    _print_json({"scenarios": table, "figure": str(figure), "runs_csv": str(out_dir / "runs.csv")})

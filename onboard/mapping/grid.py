@@ -2,7 +2,9 @@
 
 The grid (40 x 40 m of 0.5 m cells by default) stays centred on the boat and scrolls by whole
 cells as it moves, so obstacles keep their place in the world. Each sensor has its own
-log-odds layer; the layers are summed. A ray lowers the log-odds of the cells it crosses and
+log-odds layer; the layers are summed. A layer's free evidence is clamped lower than its
+occupied evidence, so that a camera seeing clear water over a shallow rock cannot outvote the
+sonar's confirmed echo of it. A ray lowers the log-odds of the cells it crosses and
 raises those of its hit cell and the hit's neighbours; rays are cut at the maximum range;
 old evidence decays towards unknown. The obstacle map is the fused grid, median-filtered
 against speckle, then dilated by a margin that grows in shallow water (the echosounder's
@@ -32,6 +34,7 @@ class GridParameters:
     hit: float = 0.85
     miss: float = 0.4
     clamp: float = 4.0
+    free_clamp: float = 1.0  # one sensor's "free" never outvotes another's confirmed hit
     decay_per_s: float = 0.05
     inflate_m: float = 1.0
     shallow_depth_m: float = 1.5
@@ -115,7 +118,7 @@ class OccupancyGrid:
         free_cells &= ~hit_cells
         layer[free_cells] -= p.miss
         layer[hit_cells] += p.hit
-        np.clip(layer, -p.clamp, p.clamp, out=layer)
+        np.clip(layer, -p.free_clamp, p.clamp, out=layer)
 
     def decay(self, dt_s: float) -> None:
         factor = math.exp(-self.params.decay_per_s * dt_s)

@@ -88,6 +88,7 @@ class SonarTracker:
     """Confirms detections that persist over consecutive, alike scans."""
 
     params: SonarParameters = field(default_factory=SonarParameters)
+    last_raw: Detection | None = None  # the last scan's detection, confirmed or not
     _run: list[tuple[Detection, npt.NDArray[np.float64]]] = field(default_factory=list)
 
     def update(
@@ -95,6 +96,7 @@ class SonarTracker:
     ) -> Detection | None:
         """Feed a scan; the detection once it has persisted, else None."""
         found, smoothed = detect(profile, max_range_m, angle_rad, self.params)
+        self.last_raw = found
         if found is None:
             self._run.clear()
             return None

@@ -63,7 +63,7 @@ def ping360_scan(
             band = (r >= near) & (r <= far)
             profile[band] += rng.normal(60.0, 15.0, int(band.sum())).clip(0)
             continue
-        profile += 130.0 * np.exp(-0.5 * ((r - near) / 0.15) ** 2)
+        profile += 130.0 * np.exp(-0.5 * ((r - near) / 0.4) ** 2)  # pulse length and beam width
         shadow_from = near + 0.4
     profile[r > shadow_from] *= 0.15
     out: npt.NDArray[np.float64] = np.clip(profile, 0, 255)

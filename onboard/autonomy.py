@@ -1,0 +1,299 @@
+"""The local stack: perception into the occupancy grid, Lateral BIT*, the MPC, evasion.
+
+`LocalAutonomy` runs on the boat between the executor (which says which global path to
+follow, and at what speed) and the thrusters. Every control step (0.1 s) it
+
+1. scrolls and decays the grid and folds in the camera's waterline points and the sonar's
+   confirmed detections (`observe_camera`, `observe_sonar`);
+2. keeps a Lateral BIT* tree rooted at a goal on the global path some 30 m ahead, moving
+   the goal on as the boat nears it; replans when the current local path is cut by an
+   obstacle, and once a second to improve it; with no solution for a second it holds
+   station, and when the way ahead stays shut it slides the planning window (and the goal)
+   sideways, 10 m at a time up to 30 m, first to the side with fewer obstacles, then to the
+   other (a wall of rocks with an opening off the path, seed paper Fig. 20), coming back to
+   the global path a horizon's length past the place it was shut;
+3. tracks the local path with the MPC;
+4. watches progress: commanded forward but not moving (a log under the hull, weeds in the
+   propeller) means back off, mark the spot ahead as an obstacle and try again; after
+   `max_evasions` it gives up and says so (`mode == "stuck"`), leaving the decision to the
+   executor's timer.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+from onboard.control.mpc import MPC, MPCParameters
+from onboard.mapping.grid import GridParameters, OccupancyGrid
+from onboard.perception.sonar import SonarTracker
+from onboard.planning.lateral_bit import LateralBIT, LateralBITParameters, PlanResult, Window
+
+__all__ = ["AutonomyParameters", "Command", "LocalAutonomy"]
+
+Array = npt.NDArray[np.float64]
+Point = tuple[float, float]
+
+
+@dataclass(frozen=True)
+class AutonomyParameters:
+    horizon_m: float = 30.0  # the local goal lies this far along the global path
+    advance_within_m: float = 15.0  # ... and moves on when the boat is this close to it
+    behind_m: float = 5.0
+    half_width_m: float = 15.0  # the window is at most 40 m along by 30 m across
+    replan_s: float = 1.0  # reconnect the boat to the tree this often
+    improve_s: float = 3.0  # ... and grow the tree for a better path this often
+    hold_after_s: float = 1.0  # no valid local path for this long: hold station
+    lateral_step_m: float = 10.0
+    max_lateral_m: float = 30.0
+    stuck_after_s: float = 5.0
+    stuck_progress_m: float = 0.4
+    backup_s: float = 6.0
+    backup_mps: float = -0.4
+    max_evasions: int = 3
+    arrive_m: float = 2.0
+
+
+@dataclass(frozen=True)
+class Command:
+    speed_mps: float
+    turn_rps: float
+    mode: str  # track, hold, evade, stuck, arrived
+
+
+@dataclass
+class LocalAutonomy:
+    global_path: list[Point]
+    params: AutonomyParameters = field(default_factory=AutonomyParameters)
+    grid_params: GridParameters = field(default_factory=GridParameters)
+    planner_params: LateralBITParameters = field(default_factory=LateralBITParameters)
+    mpc_params: MPCParameters = field(default_factory=MPCParameters)
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        self.grid = OccupancyGrid(self.grid_params, sensors=("camera", "sonar", "contact"))
+        self.planner = LateralBIT(self.global_path, self.planner_params, self.seed)
+        self.frame = self.planner.frame
+        self.mpc = MPC(self.mpc_params)
+        self.sonar = SonarTracker()
+        self.depth_m: float | None = None
+        self.path: list[Point] = []
+        self.plan_result: PlanResult | None = None
+        self.q_centre = 0.0
+        self.side = 0.0
+        self._goal_p = -math.inf
+        self._slid_at_p = -math.inf
+        self._last_plan_t = -math.inf
+        self._last_improve_t = -math.inf
+        self._last_valid_t = -math.inf
+        self._last_t: float | None = None
+        self._progress: deque[tuple[float, float, float]] = deque()  # (t, x, y)
+        self._backup_until = -math.inf
+        self.evasions = 0
+        self.replans = 0
+        self.holds = 0
+        self._obstacles: npt.NDArray[np.bool_] | None = None
+
+    # Perception in
+
+    def observe_camera(self, origin: Point, hits: npt.ArrayLike, misses: npt.ArrayLike) -> None:
+        self.grid.integrate("camera", origin, hits, misses)
+        self._obstacles = None
+
+    def observe_sonar(
+        self,
+        origin: Point,
+        heading: float,
+        angle_rad: float,
+        profile: npt.ArrayLike,
+        max_range_m: float,
+    ) -> None:
+        """One Ping360 beam (`angle_rad` from the bow): a confirmed detection marks its
+        point; a beam with nothing in it clears up to where anything unconfirmed began."""
+        found = self.sonar.update(profile, max_range_m, angle_rad)
+        bearing = heading + angle_rad
+        if found is not None:
+            hit = (
+                origin[0] + found.range_m * math.cos(bearing),
+                origin[1] + found.range_m * math.sin(bearing),
+            )
+            self.grid.integrate("sonar", origin, hits=[hit])
+        else:
+            raw = self.sonar.last_raw
+            reach = max_range_m if raw is None else max(0.0, raw.range_m - 1.0)
+            if reach > 0:
+                end = (origin[0] + reach * math.cos(bearing), origin[1] + reach * math.sin(bearing))
+                self.grid.integrate("sonar", origin, misses=[end])
+        self._obstacles = None
+
+    def observe_depth(self, depth_m: float) -> None:
+        self.depth_m = depth_m
+        self._obstacles = None
+
+    # The obstacle map the planner checks against
+
+    def blocked(self, xy: Array) -> npt.NDArray[np.bool_]:
+        if self._obstacles is None:
+            self._obstacles = self.grid.obstacles(self.depth_m)
+        g, c = self.grid, self.grid.params.cell_m
+        half = g.n // 2
+        cols = np.floor(xy[:, 0] / c).astype(np.intp) - g.centre[0] + half
+        rows = np.floor(xy[:, 1] / c).astype(np.intp) - g.centre[1] + half
+        inside = (rows >= 0) & (rows < g.n) & (cols >= 0) & (cols < g.n)
+        out = np.zeros(len(xy), dtype=bool)
+        out[inside] = self._obstacles[rows[inside], cols[inside]]
+        return out
+
+    # Planning
+
+    def _window(self, p_boat: float) -> Window:
+        a = self.params
+        return Window(
+            p_min=p_boat - a.behind_m,
+            p_max=min(p_boat - a.behind_m + 40.0, self._goal_p + 5.0),
+            q_min=self.q_centre - a.half_width_m,
+            q_max=self.q_centre + a.half_width_m,
+        )
+
+    def _free_goal(self, p: float, q: float) -> tuple[float, float]:
+        """The goal, moved sideways off any obstacle it landed on."""
+        for dq in (0.0, *[s * k for k in np.arange(1.0, 16.0, 1.0) for s in (1.0, -1.0)]):
+            xy = self.frame.to_xy([p], [q + dq])
+            if not self.blocked(xy)[0]:
+                return p, q + dq
+        return p, q
+
+    def _reset_tree(self, p_boat: float) -> None:
+        a = self.params
+        self._last_improve_t = -math.inf  # a new tree: search it in full
+        self._goal_p = min(p_boat + a.horizon_m, self.frame.length)
+        goal = self._free_goal(self._goal_p, self.q_centre)
+        self.planner.reset(goal, self._window(p_boat))
+
+    def _side_with_room(self, p_boat: float) -> float:
+        """+1 (left) or -1 (right): the side of the path with fewer obstacles ahead."""
+        p = np.linspace(p_boat, p_boat + 20.0, 21)
+        counts = []
+        for sign in (1.0, -1.0):
+            q = sign * np.linspace(2.0, 18.0, 9)
+            pp, qq = np.meshgrid(p, q)
+            counts.append(int(self.blocked(self.frame.to_xy(pp.ravel(), qq.ravel())).sum()))
+        return 1.0 if counts[0] <= counts[1] else -1.0
+
+    def _slide_window(self, p_boat: float) -> None:
+        a = self.params
+        self._slid_at_p = p_boat
+        if self.side == 0.0:
+            self.side = self._side_with_room(p_boat)
+            self.q_centre = self.side * a.lateral_step_m
+        elif abs(self.q_centre) + a.lateral_step_m <= a.max_lateral_m + 1e-9:
+            self.q_centre += self.side * a.lateral_step_m
+        else:
+            self.side = -self.side
+            self.q_centre = self.side * a.lateral_step_m
+        self._reset_tree(p_boat)
+
+    def _path_blocked(self) -> bool:
+        if len(self.path) < 2:
+            return True
+        pts = np.asarray(self.path)
+        seg = np.diff(pts, axis=0)
+        n = max(2, math.ceil(float(np.hypot(*seg.T).max()) / 0.25) + 1)
+        t = np.linspace(0.0, 1.0, n)[None, :, None]
+        samples = (pts[:-1, None, :] + seg[:, None, :] * t).reshape(-1, 2)
+        far = np.hypot(*(samples - pts[0]).T) > self.planner_params.start_clearance_m
+        return bool(self.blocked(samples[far]).any())
+
+    def _plan(self, here: Point, t: float) -> None:
+        improve = t - self._last_improve_t >= self.params.improve_s
+        result = self.planner.plan(here, self.blocked, improve=improve)
+        self.replans += 1
+        self._last_plan_t = t
+        if improve:
+            self._last_improve_t = t
+        if result is None:
+            self.path, self.plan_result = [], None
+            return
+        self.plan_result = result
+        self.path = result.path_xy
+        self._last_valid_t = t
+
+    # The control step
+
+    def step(self, pose: tuple[float, float, float], t: float, speed_mps: float) -> Command:
+        """The command for now, from the pose (x, y, heading) at time t (seconds)."""
+        a = self.params
+        x, y, heading = pose
+        if self._last_t is None:
+            self._last_valid_t = t  # the one-second grace starts now
+        dt = 0.0 if self._last_t is None else max(0.0, t - self._last_t)
+        self._last_t = t
+        self.grid.follow(x, y)
+        if dt > 0:
+            self.grid.decay(dt)
+        self._obstacles = None
+        p_boat, _ = self.frame.to_pq(x, y)
+        end = self.global_path[-1]
+        if math.dist((x, y), end) < a.arrive_m:
+            return Command(0.0, 0.0, "arrived")
+
+        if t < self._backup_until:
+            return Command(a.backup_mps, 0.0, "evade")
+        if self.evasions > a.max_evasions:
+            return Command(0.0, 0.0, "stuck")
+
+        if self.q_centre != 0.0 and p_boat > self._slid_at_p + a.horizon_m:
+            # Past whatever shut the way: back to the global path.
+            self.q_centre, self.side = 0.0, 0.0
+            self._reset_tree(p_boat)
+            self._plan((x, y), t)
+        elif p_boat + a.advance_within_m > self._goal_p and self._goal_p < self.frame.length:
+            self._reset_tree(p_boat)
+            self._plan((x, y), t)
+        elif self._path_blocked() or t - self._last_plan_t >= a.replan_s:
+            self._plan((x, y), t)
+        if not self.path:
+            if t - self._last_valid_t >= a.hold_after_s:
+                self._slide_window(p_boat)
+                self._plan((x, y), t)
+            if not self.path:
+                self.holds += 1
+                self.mpc.last_u = np.zeros(2)
+                return Command(0.0, 0.0, "hold")
+
+        speed, turn = self.mpc.command(self.path, pose, speed_mps)
+        if self._no_progress(t, x, y, speed):
+            self.evasions += 1
+            self._mark_ahead(x, y, heading)
+            self._backup_until = t + a.backup_s
+            self._progress.clear()
+            self.path = []
+            self._last_plan_t = -math.inf
+            return Command(a.backup_mps, 0.0, "evade")
+        return Command(speed, turn, "track")
+
+    def _no_progress(self, t: float, x: float, y: float, speed_cmd: float) -> bool:
+        a = self.params
+        if speed_cmd < 0.2:
+            self._progress.clear()
+            return False
+        self._progress.append((t, x, y))
+        while self._progress and t - self._progress[0][0] > a.stuck_after_s:
+            self._progress.popleft()
+        t0, x0, y0 = self._progress[0]
+        return t - t0 >= a.stuck_after_s - 0.2 and math.dist((x, y), (x0, y0)) < a.stuck_progress_m
+
+    def _mark_ahead(self, x: float, y: float, heading: float) -> None:
+        """What stopped the boat is just ahead of it: remember it as an obstacle."""
+        ahead = [
+            (x + r * math.cos(heading + da), y + r * math.sin(heading + da))
+            for r in (0.8, 1.6, 2.4)
+            for da in np.linspace(-0.6, 0.6, 7)
+        ]
+        for _ in range(4):
+            self.grid.integrate("contact", (x, y), hits=ahead)
+        self._obstacles = None

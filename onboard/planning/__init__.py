@@ -1,0 +1,1 @@
+"""Local planning: the Lateral BIT* planner in curvilinear coordinates along the global path."""

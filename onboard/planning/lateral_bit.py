@@ -1,0 +1,450 @@
+"""Lateral BIT*: an anytime sampling planner around the global path (Sehn, Collier, Barfoot 2023).
+
+Batch Informed Trees (BIT*) searched in curvilinear coordinates (p along the global path, q
+to its left), as VT&R3 and the seed paper's boat use it:
+
+- an edge costs its length in (p, q) weighted by the mean of (1 + alpha q^2) along it, so
+  the cheapest path is the global path itself and detours pay for leaving it;
+- the tree grows backwards from the goal, so when the boat moves only its connection to the
+  tree changes, and when a new obstacle cuts the best path only the part of the tree between
+  the obstacle and the boat is pruned and repaired;
+- samples are pre-seeded along the global path, then drawn in batches (400 first, 150
+  after) in a window of the path ahead (at most 40 m along by 30 m across), within the
+  informed set once a solution is known;
+- edges are checked lazily, in the plane, against the occupancy grid's obstacle map.
+
+A search stops at its first solution plus `improve_batches` batches, or when `max_batches`
+batches or `deadline_s` seconds are spent without one (the caller then holds station).
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+from scipy.spatial import cKDTree
+
+from onboard.planning.curvilinear import Curvilinear
+
+__all__ = ["LateralBIT", "LateralBITParameters", "PlanResult", "Window"]
+
+Array = npt.NDArray[np.float64]
+Blocked = Callable[[Array], npt.NDArray[np.bool_]]  # plane points (n, 2) -> in collision
+
+
+@dataclass(frozen=True)
+class LateralBITParameters:
+    alpha: float = 0.05  # 1 + alpha q^2: a 5 m offset costs 2.25 times the length
+    first_batch: int = 400
+    batch: int = 150
+    seed_spacing_m: float = 1.0
+    eta: float = 1.1  # neighbour radius, as a multiple of BIT*'s r(n)
+    min_radius_m: float = 2.5
+    check_step_m: float = 0.25
+    start_clearance_m: float = 1.2  # the boat's own surroundings are not checked
+    improve_batches: int = 1
+    max_batches: int = 8
+    max_samples: int = 1500  # a tree this big stops growing until pruning makes room
+    deadline_s: float = 1.0
+
+
+@dataclass(frozen=True)
+class Window:
+    """Where samples are drawn, in curvilinear coordinates."""
+
+    p_min: float
+    p_max: float
+    q_min: float
+    q_max: float
+
+    @property
+    def area(self) -> float:
+        return (self.p_max - self.p_min) * (self.q_max - self.q_min)
+
+
+@dataclass
+class PlanResult:
+    path_pq: list[tuple[float, float]]
+    path_xy: list[tuple[float, float]]
+    cost: float
+    batches: int
+    samples: int
+    checks: int
+    seconds: float
+    first_solution_s: float
+    repaired: bool = False
+
+
+@dataclass
+class _Tree:
+    """Samples and tree vertices together, indexed alike; vertex 0 is the goal (the root)."""
+
+    pq: Array
+    xy: Array  # the same points in the plane
+    g: Array  # cost to the goal through the tree (inf for a sample)
+    parent: npt.NDArray[np.intp]
+    children: list[set[int]] = field(default_factory=list)
+
+    @property
+    def n(self) -> int:
+        return len(self.pq)
+
+    def add(self, points: Array, xy: Array) -> None:
+        k = len(points)
+        self.pq = np.vstack([self.pq, points])
+        self.xy = np.vstack([self.xy, xy])
+        self.g = np.concatenate([self.g, np.full(k, math.inf)])
+        self.parent = np.concatenate([self.parent, np.full(k, -1, dtype=np.intp)])
+        self.children.extend(set() for _ in range(k))
+
+    def in_tree(self, i: int) -> bool:
+        return i == 0 or self.parent[i] >= 0
+
+    def subtree(self, root: int) -> list[int]:
+        out, stack = [], [root]
+        while stack:
+            i = stack.pop()
+            out.append(i)
+            stack.extend(self.children[i])
+        return out
+
+
+class LateralBIT:
+    def __init__(
+        self,
+        path: list[tuple[float, float]],
+        params: LateralBITParameters | None = None,
+        seed: int = 0,
+    ) -> None:
+        self.frame = Curvilinear(path)
+        self.p = params or LateralBITParameters()
+        self.rng = np.random.default_rng(seed)
+        self.tree: _Tree | None = None
+        self.goal: tuple[float, float] | None = None
+        self.window: Window | None = None
+        self._kd: cKDTree | None = None
+        self._radius = self.p.min_radius_m
+
+    # Costs
+
+    def _cost(self, a: Array, b: Array) -> Array:
+        """Length in (p, q) weighted by the mean of 1 + alpha q^2 along the straight edge
+        (exact: the mean of q^2 over a line from qa to qb is (qa^2 + qa qb + qb^2) / 3)."""
+        d = np.hypot(b[..., 0] - a[..., 0], b[..., 1] - a[..., 1])
+        qa, qb = a[..., 1], b[..., 1]
+        out: Array = d * (1.0 + self.p.alpha * (qa * qa + qa * qb + qb * qb) / 3.0)
+        return out
+
+    def _free_many(
+        self, a: Array, b: Array, blocked: Blocked, start_xy: Array
+    ) -> npt.NDArray[np.bool_]:
+        """Which plane segments a[i] -> b[i] miss every obstacle: all checked in one call.
+
+        Edges are short (a few metres), so a straight segment between the mapped ends stands
+        for the (p, q) line; the boat's own surroundings are not checked, so that a boat
+        drifting into an obstacle's margin can still plan its way out."""
+        a, b = np.atleast_2d(a), np.atleast_2d(b)
+        longest = float(np.hypot(*(b - a).T).max()) if len(a) else 0.0
+        n = max(2, math.ceil(longest / self.p.check_step_m) + 1)
+        t = np.linspace(0.0, 1.0, n)[None, :, None]
+        pts = (a[:, None, :] + (b - a)[:, None, :] * t).reshape(-1, 2)
+        hit = blocked(pts)
+        hit &= np.hypot(*(pts - start_xy).T) > self.p.start_clearance_m
+        free: npt.NDArray[np.bool_] = np.logical_not(hit.reshape(len(a), n).any(axis=1))
+        return free
+
+    # The tree
+
+    def reset(self, goal: tuple[float, float], window: Window) -> None:
+        """A new tree rooted at `goal` (p, q), seeded along the global path in the window."""
+        self.goal, self.window = goal, window
+        tree = _Tree(
+            pq=np.array([goal], dtype=float),
+            xy=self.frame.to_xy([goal[0]], [goal[1]]),
+            g=np.array([0.0]),
+            parent=np.array([-1], dtype=np.intp),
+            children=[set()],
+        )
+        lo, hi = max(window.p_min, 0.0), min(window.p_max, self.frame.length)
+        seeds = np.arange(lo, hi, self.p.seed_spacing_m)
+        seeds = seeds[np.abs(seeds - goal[0]) > 1e-6]
+        tree.add(np.column_stack([seeds, np.zeros_like(seeds)]), self.frame.to_xy(seeds, 0 * seeds))
+        self.tree = tree
+        self._sample(self.p.first_batch, math.inf, None)
+
+    def _sample(self, count: int, c_best: float, start: Array | None) -> None:
+        assert self.tree is not None and self.window is not None and self.goal is not None
+        w, goal = self.window, np.asarray(self.goal)
+        out: list[Array] = []
+        tries = 0
+        while sum(len(o) for o in out) < count and tries < 20:
+            tries += 1
+            pts = np.column_stack(
+                [
+                    self.rng.uniform(w.p_min, w.p_max, count),
+                    self.rng.uniform(w.q_min, w.q_max, count),
+                ]
+            )
+            if math.isfinite(c_best) and start is not None:
+                # The informed set: (p, q) distance is a lower bound on an edge's cost.
+                f = np.hypot(*(pts - goal).T) + np.hypot(*(pts - start).T)
+                pts = pts[f < c_best]
+            out.append(pts)
+        pts = np.vstack(out)[:count] if out else np.empty((0, 2))
+        self.tree.add(pts, self.frame.to_xy(pts[:, 0], pts[:, 1]))
+        self._kd = cKDTree(self.tree.pq)
+        n = self.tree.n
+        r = 2.0 * math.sqrt(1.5 * (w.area / math.pi) * math.log(n) / n) if n > 1 else 1.0
+        self._radius = max(self.p.min_radius_m, self.p.eta * r)
+
+    def _prune_samples(self, c_best: float, start: Array) -> npt.NDArray[np.intp] | None:
+        """Forget samples that cannot improve the solution (BIT*'s pruning, samples only)
+        or that the boat has left behind; the new index of each old one (-1: gone), or None
+        when nothing went."""
+        tree = self.tree
+        assert tree is not None and self.goal is not None
+        goal = np.asarray(self.goal)
+        f = np.hypot(*(tree.pq - goal).T) + np.hypot(*(tree.pq - start).T)
+        behind = tree.pq[:, 0] < start[0] - 2.0  # the boat has left these behind
+        keep = (tree.parent >= 0) | ((f < c_best) & ~behind)
+        keep[0] = True
+        if keep.all():
+            return None
+        index: npt.NDArray[np.intp] = np.where(keep, np.cumsum(keep) - 1, -1)
+        children = [{int(index[c]) for c in tree.children[i]} for i in np.flatnonzero(keep)]
+        parent = tree.parent[keep].copy()
+        parent[parent >= 0] = index[parent[parent >= 0]]
+        self.tree = _Tree(tree.pq[keep], tree.xy[keep], tree.g[keep], parent, children)
+        self._kd = cKDTree(self.tree.pq)
+        return index
+
+    def _detach(self, child: int) -> None:
+        """Cut `child` (and everything hanging from it) off the tree: samples again."""
+        tree = self.tree
+        assert tree is not None
+        parent = int(tree.parent[child])
+        if parent >= 0:
+            tree.children[parent].discard(child)
+        for i in tree.subtree(child):
+            tree.g[i], tree.parent[i] = math.inf, -1
+            tree.children[i] = set()
+
+    def _set_parent(self, x: int, v: int, g: float) -> None:
+        tree = self.tree
+        assert tree is not None
+        old = int(tree.parent[x])
+        if old >= 0:
+            tree.children[old].discard(x)
+        tree.parent[x] = v
+        tree.children[v].add(x)
+        delta = g - tree.g[x] if math.isfinite(tree.g[x]) else None
+        tree.g[x] = g
+        if delta is not None:
+            for d in tree.subtree(x)[1:]:
+                tree.g[d] += delta
+
+    # Planning
+
+    def plan(
+        self, start_xy: tuple[float, float], blocked: Blocked, improve: bool = True
+    ) -> PlanResult | None:
+        """The cheapest collision-free path from the boat to the goal found within the
+        budget, or None. The tree (and what it learnt) is kept for the next call.
+
+        With `improve=False` an intact tree is only reconnected to the boat (the cheapest
+        collision-free edge from a vertex near it), which is all a boat that moved a little
+        needs; the full search runs when that fails or the tree was cut."""
+        began = time.perf_counter()
+        if self.tree is None or self.goal is None:
+            raise RuntimeError("LateralBIT.plan before reset(goal, window)")
+        start = np.asarray(self.frame.to_pq(*start_xy))
+        sxy = np.asarray(start_xy, dtype=float)
+        repaired = self._repair(sxy, blocked)
+        self._checks = 0
+        batches = 0
+        c_best, best_parent = math.inf, -1
+        first_s: float | None = None
+        self._cache: dict[tuple[int, int], bool] = {}
+        if not improve and not repaired:
+            best_parent, c_best = self._reconnect(start, sxy, blocked)
+            if best_parent >= 0:
+                first_s = time.perf_counter() - began
+                return self._result(best_parent, c_best, start, start_xy, 0, began, first_s, False)
+        while True:
+            tree = self.tree
+            assert tree is not None and self._kd is not None
+            pq = tree.pq
+            h = np.hypot(*(pq - start).T)  # cost-to-boat heuristic
+            # The boat connects to vertices; it is never itself a vertex.
+            qv: list[tuple[float, int]] = [
+                (float(tree.g[i] + h[i]), int(i)) for i in np.flatnonzero(tree.parent >= 0)
+            ]
+            qv.append((float(h[0]), 0))
+            heapq.heapify(qv)
+            qe: list[tuple[float, int, int]] = []  # (value, from vertex, to: index or -1 = boat)
+            expanded: set[int] = set()
+            while qv or qe:
+                if time.perf_counter() - began > self.p.deadline_s:
+                    break
+                while qv and (not qe or qv[0][0] <= qe[0][0]):
+                    key, v = heapq.heappop(qv)
+                    if v in expanded or key > tree.g[v] + h[v] + 1e-9 or key >= c_best:
+                        continue
+                    expanded.add(v)
+                    self._expand(v, start, sxy, h, c_best, qe, blocked)
+                if not qe:
+                    break
+                value, v, x = heapq.heappop(qe)
+                if value >= c_best:
+                    break
+                if x < 0:  # v to the boat (checked when queued)
+                    c_best, best_parent = value, v
+                    if first_s is None:
+                        first_s = time.perf_counter() - began
+                    continue
+                g_new = float(tree.g[v] + self._cost(pq[v], pq[x]))
+                if g_new + h[x] >= c_best or g_new >= tree.g[x] - 1e-9:
+                    continue
+                self._set_parent(x, v, g_new)
+                expanded.discard(x)
+                heapq.heappush(qv, (g_new + float(h[x]), x))
+            batches += 1
+            found = math.isfinite(c_best)
+            out_of_time = time.perf_counter() - began > self.p.deadline_s
+            if out_of_time or batches >= self.p.max_batches:
+                break
+            if found and (batches > self.p.improve_batches or tree.n >= self.p.max_samples):
+                break
+            if tree.n >= 2 * self.p.max_samples:
+                break  # dense enough: no path in this window
+            index = self._prune_samples(c_best, start)
+            if index is not None:
+                if best_parent >= 0:
+                    best_parent = int(index[best_parent])
+                self._cache = {
+                    (int(index[i]), int(index[j])): ok
+                    for (i, j), ok in self._cache.items()
+                    if index[i] >= 0 and index[j] >= 0
+                }
+            self._sample(self.p.batch, c_best, start)
+        if best_parent < 0:
+            return None
+        return self._result(best_parent, c_best, start, start_xy, batches, began, first_s, repaired)
+
+    def _reconnect(self, start: Array, start_xy: Array, blocked: Blocked) -> tuple[int, float]:
+        """The tree vertex near the boat with the cheapest collision-free way to the goal."""
+        tree = self.tree
+        assert tree is not None and self._kd is not None
+        near = np.asarray(self._kd.query_ball_point(start, self._radius), dtype=np.intp)
+        near = near[(tree.parent[near] >= 0) | (near == 0)]
+        if near.size == 0:
+            return -1, math.inf
+        values = tree.g[near] + self._cost(tree.pq[near], start)
+        order = np.argsort(values)
+        near, values = near[order], values[order]
+        free = self._free_many(
+            tree.xy[near], np.broadcast_to(start_xy, (len(near), 2)), blocked, start_xy
+        )
+        if not free.any():
+            return -1, math.inf
+        k = int(np.argmax(free))
+        return int(near[k]), float(values[k])
+
+    def _result(
+        self,
+        best_parent: int,
+        c_best: float,
+        start: Array,
+        start_xy: tuple[float, float],
+        batches: int,
+        began: float,
+        first_s: float | None,
+        repaired: bool,
+    ) -> PlanResult:
+        tree = self.tree
+        assert tree is not None
+        chain = [best_parent]
+        while chain[-1] != 0:
+            chain.append(int(tree.parent[chain[-1]]))
+        path_pq = [(float(start[0]), float(start[1]))] + [
+            (float(tree.pq[i, 0]), float(tree.pq[i, 1])) for i in chain
+        ]
+        path_xy = [(float(start_xy[0]), float(start_xy[1]))] + [
+            (float(tree.xy[i, 0]), float(tree.xy[i, 1])) for i in chain
+        ]
+        return PlanResult(
+            path_pq=path_pq,
+            path_xy=path_xy,
+            cost=c_best,
+            batches=batches,
+            samples=tree.n,
+            checks=self._checks,
+            seconds=time.perf_counter() - began,
+            first_solution_s=first_s if first_s is not None else math.nan,
+            repaired=repaired,
+        )
+
+    def _expand(
+        self,
+        v: int,
+        start: Array,
+        start_xy: Array,
+        h: Array,
+        c_best: float,
+        qe: list[tuple[float, int, int]],
+        blocked: Blocked,
+    ) -> None:
+        """Queue v's edges that could improve the solution, collision-checked together:
+        one vectorised check of a vertex's few dozen edges costs less than checking them
+        one at a time as they come off the queue."""
+        tree = self.tree
+        assert tree is not None and self._kd is not None
+        pq, xy = tree.pq, tree.xy
+        gv = float(tree.g[v])
+        if h[v] <= self._radius:
+            value = gv + float(self._cost(pq[v], start))
+            if value < c_best and self._free_many(xy[v], start_xy, blocked, start_xy)[0]:
+                heapq.heappush(qe, (value, v, -1))
+        near = np.asarray(self._kd.query_ball_point(pq[v], self._radius), dtype=np.intp)
+        near = near[(near != v) & (near != tree.parent[v])]
+        if near.size == 0:
+            return
+        costs = self._cost(pq[v], pq[near])
+        values = gv + costs + h[near]
+        better = (values < c_best) & (gv + costs < tree.g[near] - 1e-9)
+        near, values = near[better], values[better]
+        if near.size == 0:
+            return
+        cache = self._cache
+        known = np.array([cache.get((v, int(x)) if v < x else (int(x), v), -1) for x in near])
+        todo = known < 0
+        if todo.any():
+            free = self._free_many(
+                np.broadcast_to(xy[v], (int(todo.sum()), 2)), xy[near[todo]], blocked, start_xy
+            )
+            self._checks += int(todo.sum())
+            known[todo] = free
+            for x, ok in zip(near[todo], free, strict=True):
+                cache[(v, int(x)) if v < x else (int(x), v)] = bool(ok)
+        for x, value in zip(near[known == 1], values[known == 1], strict=True):
+            heapq.heappush(qe, (float(value), v, int(x)))
+
+    def _repair(self, start_xy: Array, blocked: Blocked) -> bool:
+        """Prune what a new obstacle cut: every tree edge now in collision loses the part of
+        the tree on the boat's side of it (its child's subtree), which is then re-grown."""
+        tree = self.tree
+        assert tree is not None
+        children = np.flatnonzero(tree.parent >= 0)
+        if children.size == 0:
+            return False
+        parents = tree.parent[children]
+        free = self._free_many(tree.xy[parents], tree.xy[children], blocked, start_xy)
+        for child in children[~free]:
+            if tree.parent[child] >= 0:  # not already cut with an ancestor
+                self._detach(int(child))
+        return not bool(free.all())

@@ -1,0 +1,393 @@
+"""Closed-loop scenario suites for the local stack (seed paper Sections VII-C and VII-D).
+
+Each scenario is a global path and what the satellite never saw, drawn from a seed; the boat
+runs the whole local stack on simulated sensors (`onboard.sim.sensors`) at 10 Hz until it
+reaches the end of the path, gives up, or runs out of time. A run succeeds when the boat
+arrives with no collision.
+
+- `rock_on_path`: an unmapped rock on the global path (Fig. 17).
+- `rock_field`: a wall of rocks across the path with a narrow opening 25-35 m off it (Fig. 20).
+- `floating_log`: a log across the path, seen only by the camera.
+- `shallow_rock`: a rock just under the surface, seen only by the sonar (Fig. 16), the
+  water shoaling towards it.
+- `weeds_near_shore`: weeds from the shore out over the path.
+- `snag`: something no sensor sees stops the boat (weeds in the propeller): the evasive
+  manoeuvre backs off, marks it and goes around.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from onboard.autonomy import AutonomyParameters, LocalAutonomy
+from onboard.sim.sensors import SONAR_KINDS, CameraModel, SonarSweep, depth_under
+from onboard.sim.sonar import ping360_scan
+from onboard.sim.world import Boat, Obstacle
+
+__all__ = [
+    "SCENARIOS",
+    "Scenario",
+    "ScenarioOutcome",
+    "plot_suite",
+    "run_scenario",
+    "run_suite",
+    "summarise",
+]
+
+Point = tuple[float, float]
+STEP_S = 0.1
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    seed: int
+    path: list[Point]
+    obstacles: list[Obstacle]  # touching one is a collision
+    snags: list[Obstacle] = field(default_factory=list)  # stop the boat; no sensor sees them
+
+    @property
+    def length_m(self) -> float:
+        return sum(math.dist(a, b) for a, b in zip(self.path, self.path[1:], strict=False))
+
+    @property
+    def time_limit_s(self) -> float:
+        return self.length_m / 0.3 + 120.0
+
+
+def _rng(name: str, seed: int) -> np.random.Generator:
+    return np.random.default_rng([seed, sum(map(ord, name))])
+
+
+def _rock_on_path(seed: int) -> Scenario:
+    r = _rng("rock_on_path", seed)
+    rock = Obstacle(r.uniform(35, 65), r.uniform(-1, 1), r.uniform(2, 4), "rock")
+    return Scenario("rock_on_path", seed, [(0.0, 0.0), (100.0, 0.0)], [rock])
+
+
+def _rock_field(seed: int) -> Scenario:
+    r = _rng("rock_field", seed)
+    wall_x = r.uniform(55, 70)
+    centre = float(r.choice([-1.0, 1.0])) * r.uniform(25, 35)
+    half_gap = 3.5 + 1.2  # a 7 m opening between the rocks' edges
+    rocks = [
+        Obstacle(wall_x + r.uniform(-0.3, 0.3), float(y), 1.2, "rock")
+        for y in np.arange(-45.0, 45.01, 2.0)
+        if abs(y - centre) > half_gap
+    ]
+    return Scenario("rock_field", seed, [(0.0, 0.0), (150.0, 0.0)], rocks)
+
+
+def _floating_log(seed: int) -> Scenario:
+    r = _rng("floating_log", seed)
+    cx, cy = r.uniform(35, 65), r.uniform(-2, 2)
+    length, angle = r.uniform(6, 10), math.pi / 2 + r.uniform(-0.5, 0.5)
+    n = math.ceil(length / 0.6)
+    parts = [
+        Obstacle(cx + s * math.cos(angle), cy + s * math.sin(angle), 0.4, "log")
+        for s in np.linspace(-length / 2, length / 2, n)
+    ]
+    return Scenario("floating_log", seed, [(0.0, 0.0), (100.0, 0.0)], parts)
+
+
+def _shallow_rock(seed: int) -> Scenario:
+    r = _rng("shallow_rock", seed)
+    rock = Obstacle(r.uniform(35, 65), r.uniform(-1, 1), r.uniform(1.5, 2.5), "shallow")
+    return Scenario("shallow_rock", seed, [(0.0, 0.0), (100.0, 0.0)], [rock])
+
+
+def _weeds_near_shore(seed: int) -> Scenario:
+    r = _rng("weeds_near_shore", seed)
+    shore_edge = r.uniform(7, 9)
+    shore = [Obstacle(float(x), shore_edge + 2.0, 2.0, "shore") for x in np.arange(-10, 111, 2.0)]
+    start, span = r.uniform(35, 60), r.uniform(10, 20)
+    reach = r.uniform(-1.0, 1.5)  # how far out the weeds come (y of their outer edge)
+    weeds = [
+        Obstacle(float(x), float(y), 1.0, "weeds")
+        for x in np.arange(start, start + span, 1.5)
+        for y in np.arange(reach + 1.0, shore_edge + 0.5, 1.5)
+    ]
+    return Scenario("weeds_near_shore", seed, [(0.0, 0.0), (100.0, 0.0)], shore + weeds)
+
+
+def _snag(seed: int) -> Scenario:
+    r = _rng("snag", seed)
+    snag = Obstacle(r.uniform(35, 65), r.uniform(-0.5, 0.5), 1.5, "snag")
+    return Scenario("snag", seed, [(0.0, 0.0), (100.0, 0.0)], [], [snag])
+
+
+SCENARIOS: dict[str, Callable[[int], Scenario]] = {
+    "rock_on_path": _rock_on_path,
+    "rock_field": _rock_field,
+    "floating_log": _floating_log,
+    "shallow_rock": _shallow_rock,
+    "weeds_near_shore": _weeds_near_shore,
+    "snag": _snag,
+}
+
+
+@dataclass
+class ScenarioOutcome:
+    name: str
+    seed: int
+    arrived: bool
+    collisions: int
+    snag_stops: int
+    time_s: float
+    distance_m: float
+    regress_m: float  # backwards along the path outside evasive manoeuvres
+    evasions: int
+    holds: int
+    replans: int
+    max_plan_ms: float
+    wall_s: float
+    trajectory: list[Point] = field(repr=False, default_factory=list)
+
+    @property
+    def success(self) -> bool:
+        return self.arrived and self.collisions == 0
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "seed": self.seed,
+            "success": self.success,
+            "arrived": self.arrived,
+            "collisions": self.collisions,
+            "snag_stops": self.snag_stops,
+            "time_s": round(self.time_s, 1),
+            "distance_m": round(self.distance_m, 1),
+            "regress_m": round(self.regress_m, 2),
+            "evasions": self.evasions,
+            "holds": self.holds,
+            "replans": self.replans,
+            "max_plan_ms": round(self.max_plan_ms, 1),
+            "wall_s": round(self.wall_s, 2),
+        }
+
+
+class _Water:
+    """The world as the boat's hull meets it (what `Boat.step` asks)."""
+
+    drift_mps: Point = (0.0, 0.0)
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.solid = scenario.obstacles + scenario.snags
+
+    def blocked(self, p: Point) -> bool:
+        return any(o.contains(p) for o in self.solid)
+
+
+def run_scenario(
+    name: str,
+    seed: int,
+    params: AutonomyParameters | None = None,
+    on_step: Callable[[LocalAutonomy, Boat, float], None] | None = None,
+) -> ScenarioOutcome:
+    if name not in SCENARIOS:
+        raise ValueError(f"unknown scenario {name!r}; choose one of {', '.join(SCENARIOS)}")
+    began = time.perf_counter()
+    scenario = SCENARIOS[name](seed)
+    rng = np.random.default_rng([seed, 99])
+    (x0, y0), (x1, y1) = scenario.path[0], scenario.path[1]
+    boat = Boat(x0, y0, heading=math.atan2(y1 - y0, x1 - x0))
+    stack = LocalAutonomy(scenario.path, params or AutonomyParameters(), seed=seed)
+    camera, sweep = CameraModel(), SonarSweep()
+    sonar_seen = [o for o in scenario.obstacles if o.kind in SONAR_KINDS]
+    water = _Water(scenario)
+    t, steps, distance, regress = 0.0, 0, 0.0, 0.0
+    collisions = snag_stops = 0
+    touching = False
+    max_plan_ms = 0.0
+    p_last = stack.frame.to_pq(boat.x, boat.y)[0]
+    trajectory = [(boat.x, boat.y)]
+    arrived = False
+    while t < scenario.time_limit_s:
+        here = (boat.x, boat.y)
+        if steps % 2 == 0:  # the camera's waterline at 5 Hz
+            hits, misses = camera.scan(boat.x, boat.y, boat.heading, scenario.obstacles, rng)
+            stack.observe_camera(here, hits, misses)
+        for _ in range(2):  # the Ping360 at 20 Hz
+            angle = sweep.next_angle()
+            profile = ping360_scan(boat.x, boat.y, boat.heading + angle, sonar_seen, rng)
+            stack.observe_sonar(here, boat.heading, angle, profile, sweep.max_range_m)
+        stack.observe_depth(depth_under(boat.x, boat.y, scenario.obstacles))
+        replans = stack.replans
+        tic = time.perf_counter()
+        command = stack.step((boat.x, boat.y, boat.heading), t, 1.0)
+        if stack.replans != replans:
+            max_plan_ms = max(max_plan_ms, (time.perf_counter() - tic) * 1e3)
+        if command.mode in {"arrived", "stuck"}:
+            arrived = command.mode == "arrived"
+            break
+        moved = boat.step(command.speed_mps, command.turn_rps, STEP_S, water)  # type: ignore[arg-type]
+        if not moved:
+            ahead = (
+                boat.x + 0.2 * math.cos(boat.heading),
+                boat.y + 0.2 * math.sin(boat.heading),
+            )
+            hit_obstacle = any(o.contains(ahead) for o in scenario.obstacles) or not any(
+                s.contains(ahead) for s in scenario.snags
+            )
+            if not touching:
+                if hit_obstacle:
+                    collisions += 1
+                else:
+                    snag_stops += 1
+            touching = True
+        else:
+            touching = False
+        distance += math.dist(here, (boat.x, boat.y))
+        p_now = stack.frame.to_pq(boat.x, boat.y)[0]
+        if command.mode != "evade":
+            regress += max(0.0, p_last - p_now)
+        p_last = p_now
+        if on_step is not None:
+            on_step(stack, boat, t)
+        t += STEP_S
+        steps += 1
+        if steps % 10 == 0:
+            trajectory.append((boat.x, boat.y))
+    trajectory.append((boat.x, boat.y))
+    return ScenarioOutcome(
+        name=name,
+        seed=seed,
+        arrived=arrived,
+        collisions=collisions,
+        snag_stops=snag_stops,
+        time_s=t,
+        distance_m=distance,
+        regress_m=regress,
+        evasions=stack.evasions,
+        holds=stack.holds,
+        replans=stack.replans,
+        max_plan_ms=max_plan_ms,
+        wall_s=time.perf_counter() - began,
+        trajectory=trajectory,
+    )
+
+
+def summarise(outcomes: list[ScenarioOutcome]) -> dict[str, Any]:
+    """Success rate and the figures behind it, per scenario."""
+    table: dict[str, Any] = {}
+    for name in dict.fromkeys(o.name for o in outcomes):
+        runs = [o for o in outcomes if o.name == name]
+        table[name] = {
+            "runs": len(runs),
+            "success_rate": round(sum(r.success for r in runs) / len(runs), 3),
+            "collisions": sum(r.collisions for r in runs),
+            "median_time_s": round(statistics.median(r.time_s for r in runs), 1),
+            "median_extra_distance": round(
+                statistics.median(
+                    r.distance_m / SCENARIOS[name](r.seed).length_m - 1 for r in runs
+                ),
+                3,
+            ),
+            "max_regress_m": round(max(r.regress_m for r in runs), 2),
+            "evasions": sum(r.evasions for r in runs),
+            "max_plan_ms": round(max(r.max_plan_ms for r in runs), 1),
+            "failed_seeds": sorted(r.seed for r in runs if not r.success),
+        }
+    return table
+
+
+def _run(args: tuple[str, int]) -> ScenarioOutcome:
+    return run_scenario(*args)
+
+
+def run_suite(
+    names: list[str],
+    seeds: range,
+    jobs: int = 1,
+    progress: Callable[[], None] | None = None,
+) -> list[ScenarioOutcome]:
+    """Every scenario over every seed, on `jobs` processes."""
+    for name in names:
+        if name not in SCENARIOS:
+            raise ValueError(f"unknown scenario {name!r}; choose from {', '.join(SCENARIOS)}")
+    work = [(name, seed) for name in names for seed in seeds]
+    outcomes: list[ScenarioOutcome] = []
+    if jobs <= 1:
+        for item in work:
+            outcomes.append(_run(item))
+            if progress is not None:
+                progress()
+        return outcomes
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(jobs) as pool:
+        for outcome in pool.map(_run, work):
+            outcomes.append(outcome)
+            if progress is not None:
+                progress()
+    return outcomes
+
+
+KIND_COLOURS = {
+    "rock": "#5a3825",
+    "shallow": "#8e6f4e",
+    "log": "#a0522d",
+    "weeds": "#5f9e3a",
+    "shore": "#b8a27a",
+    "snag": "#7f7f7f",
+}
+
+
+def plot_suite(outcomes: list[ScenarioOutcome], table: dict[str, Any], out: str | Path) -> Path:
+    """One panel per scenario: its first seed's obstacles and track, every seed's track
+    faint behind, the success rate in the title."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Circle
+
+    names = list(table)
+    cols = min(3, len(names))
+    rows = math.ceil(len(names) / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(5.2 * cols, 3.6 * rows), squeeze=False)
+    for ax, name in zip(axes.ravel(), names, strict=False):
+        runs = sorted((o for o in outcomes if o.name == name), key=lambda o: o.seed)
+        first = runs[0]
+        scenario = SCENARIOS[name](first.seed)
+        xs, ys = zip(*scenario.path, strict=True)
+        ax.plot(xs, ys, color="#3b6ea8", lw=1, ls="--", label="global path")
+        for o in scenario.obstacles + scenario.snags:
+            colour = KIND_COLOURS.get(o.kind, "#444444")
+            ax.add_patch(Circle((o.x, o.y), o.radius_m, color=colour, alpha=0.85, lw=0))
+        for run in runs[1:]:
+            tx, ty = zip(*run.trajectory, strict=True)
+            ax.plot(tx, ty, color="#d35400", lw=0.5, alpha=0.25)
+        tx, ty = zip(*first.trajectory, strict=True)
+        ax.plot(tx, ty, color="#d35400", lw=1.6, label=f"track, seed {first.seed}")
+        row = table[name]
+        ax.set_title(
+            f"{name}: {row['success_rate']:.0%} of {row['runs']}, {row['collisions']} collisions",
+            fontsize=10,
+        )
+        ax.set_aspect("equal")
+        extent = [y for run in runs for _, y in run.trajectory] + [
+            o.y for o in scenario.obstacles + scenario.snags
+        ]
+        ax.set_ylim(min(-12.0, min(extent) - 3), max(12.0, max(extent) + 3))
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        ax.grid(alpha=0.3)
+    for ax in axes.ravel()[len(names) :]:
+        ax.axis("off")
+    axes[0, 0].legend(loc="lower left", fontsize=7)
+    fig.suptitle("Local autonomy in closed loop: grid, Lateral BIT*, MPC, evasion")
+    fig.tight_layout()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out

@@ -1,0 +1,113 @@
+"""What the boat's sensors make of the simulated lake, in the form the local stack consumes.
+
+- The camera, after segmentation and waterline tracking, gives one range per image column:
+  where the water ends along that column's bearing (seed paper Section V-B1). Here the
+  columns' rays are cast against the obstacles a camera can see (rocks, logs, weeds, shore),
+  with a little range noise; a ray that meets nothing ends at the maximum range (open water).
+- The Ping360 sweeps a sector beam by beam; each beam is simulated as intensities
+  (`onboard.sim.sonar.ping360_scan`) against the obstacles a sonar sees (rocks, shallow rocks,
+  shore), so the real detector runs on it.
+- The echosounder gives the depth under the boat, shallowing towards shallow rocks.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from onboard.sim.world import Obstacle
+
+__all__ = ["CAMERA_KINDS", "SONAR_KINDS", "CameraModel", "SonarSweep", "depth_under"]
+
+Array = npt.NDArray[np.float64]
+
+CAMERA_KINDS = frozenset({"rock", "log", "weeds", "shore", "blockage"})
+SONAR_KINDS = frozenset({"rock", "shallow", "shore", "blockage"})
+
+
+def _ray_hits(
+    x: float, y: float, bearings: Array, obstacles: Sequence[Obstacle], max_range_m: float
+) -> Array:
+    """Range to the first circle along each bearing (max_range_m when none)."""
+    ranges = np.full(len(bearings), max_range_m)
+    if not obstacles:
+        return ranges
+    centres = np.array([(o.x - x, o.y - y) for o in obstacles])
+    radii = np.array([o.radius_m for o in obstacles])
+    d = np.column_stack([np.cos(bearings), np.sin(bearings)])  # (n, 2)
+    b = d @ centres.T  # (n, m): projection of each centre on each ray
+    c = (centres**2).sum(axis=1) - radii**2  # (m,)
+    disc = b * b - c
+    root = np.sqrt(np.clip(disc, 0.0, None))
+    near = b - root
+    inside = c < 0
+    near = np.where(inside, 0.0, near)
+    valid = (disc >= 0) & (near >= 0) & (b + root > 0)
+    near = np.where(valid, near, np.inf)
+    found = near.min(axis=1)
+    out: Array = np.minimum(ranges, found)
+    return out
+
+
+@dataclass(frozen=True)
+class CameraModel:
+    fov_rad: float = math.radians(80.0)
+    columns: int = 48
+    max_range_m: float = 20.0
+    range_sigma_m: float = 0.15
+
+    def scan(
+        self,
+        x: float,
+        y: float,
+        heading: float,
+        obstacles: Sequence[Obstacle],
+        rng: np.random.Generator,
+    ) -> tuple[Array, Array]:
+        """(hits, misses): the waterline's 3-D points in the plane, and the free ends of the
+        columns that saw open water."""
+        seen = [o for o in obstacles if o.kind in CAMERA_KINDS]
+        bearings = heading + np.linspace(-self.fov_rad / 2, self.fov_rad / 2, self.columns)
+        ranges = _ray_hits(x, y, bearings, seen, self.max_range_m)
+        hit = ranges < self.max_range_m
+        ranges = np.where(
+            hit, ranges + rng.normal(0.0, self.range_sigma_m, len(ranges)), ranges
+        ).clip(0.0)
+        pts = np.column_stack([x + ranges * np.cos(bearings), y + ranges * np.sin(bearings)])
+        return pts[hit], pts[~hit]
+
+
+@dataclass
+class SonarSweep:
+    """A Ping360 sweeping a sector ahead, one beam per call."""
+
+    sector_rad: float = math.radians(120.0)
+    step_rad: float = math.radians(1.8)  # 2 of the Ping360's 400 gradian steps
+    max_range_m: float = 20.0
+    _angle: float = 0.0
+    _direction: float = 1.0
+
+    def next_angle(self) -> float:
+        """The next beam's bearing relative to the bow (back and forth across the sector)."""
+        half = self.sector_rad / 2
+        angle = self._angle
+        nxt = angle + self._direction * self.step_rad
+        if abs(nxt) > half:
+            self._direction = -self._direction
+            nxt = angle + self._direction * self.step_rad
+        self._angle = nxt
+        return angle
+
+
+def depth_under(x: float, y: float, obstacles: Sequence[Obstacle], deep_m: float = 5.0) -> float:
+    """The echosounder: deep water, shoaling towards shallow rocks (to 0.5 m at their edge)."""
+    depth = deep_m
+    for o in obstacles:
+        if o.kind == "shallow":
+            edge = max(0.0, math.dist((x, y), (o.x, o.y)) - o.radius_m)
+            depth = min(depth, 0.5 + 0.35 * edge)
+    return depth

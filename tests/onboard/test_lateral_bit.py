@@ -1,0 +1,108 @@
+"""Lateral BIT*: curvilinear coordinates, paths around obstacles, repair, no-solution."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from onboard.planning.curvilinear import Curvilinear
+from onboard.planning.lateral_bit import LateralBIT, LateralBITParameters, Window
+
+STRAIGHT = [(0.0, 0.0), (100.0, 0.0)]
+
+
+def _circles(*circles):
+    def blocked(xy):
+        out = np.zeros(len(xy), dtype=bool)
+        for x, y, r in circles:
+            out |= np.hypot(xy[:, 0] - x, xy[:, 1] - y) < r
+        return out
+
+    return blocked
+
+
+def _clear_of(path, blocked, step=0.1):
+    pts = np.asarray(path)
+    for a, b in itertools.pairwise(pts):
+        n = max(2, math.ceil(math.dist(a, b) / step))
+        seg = a + (b - a) * np.linspace(0, 1, n)[:, None]
+        if blocked(seg).any():
+            return False
+    return True
+
+
+def test_curvilinear_coordinates_round_trip_on_a_bent_path():
+    frame = Curvilinear([(0, 0), (50, 0), (50, 40)])
+    assert frame.length == pytest.approx(90.0)
+    for p, q in [(10, 3), (30, -4), (70, 2.5), (85, -1)]:
+        x, y = frame.to_xy([p], [q])[0]
+        assert frame.to_pq(x, y) == pytest.approx((p, q), abs=1e-9)
+    # Left of the path is +q: north of the first leg, west of the second.
+    assert frame.to_xy([10], [3])[0] == pytest.approx((10, 3))
+    assert frame.to_xy([70], [3])[0] == pytest.approx((47, 20))
+    with pytest.raises(ValueError, match="at least two distinct points"):
+        Curvilinear([(1, 1), (1, 1)])
+
+
+def test_in_open_water_the_local_path_is_the_global_path():
+    planner = LateralBIT(STRAIGHT, seed=1)
+    planner.reset((30.0, 0.0), Window(-5, 35, -15, 15))
+    result = planner.plan((0.0, 0.0), _circles())
+    assert result is not None
+    assert result.cost == pytest.approx(30.0, rel=1e-6)  # the seeds along the path
+    assert max(abs(q) for _, q in result.path_pq) < 1e-9
+    assert result.path_xy[0] == (0.0, 0.0) and result.path_xy[-1] == pytest.approx((30.0, 0.0))
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_a_rock_on_the_path_is_passed_with_a_short_detour(seed):
+    rock = _circles((15.0, 0.3, 4.0))
+    planner = LateralBIT(STRAIGHT, seed=seed)
+    planner.reset((30.0, 0.0), Window(-5, 35, -15, 15))
+    result = planner.plan((0.0, 0.0), rock)
+    assert result is not None
+    assert _clear_of(result.path_xy, rock)
+    assert 30.0 < result.cost < 30.0 * 1.8
+    assert max(abs(q) for _, q in result.path_pq) < 9.0  # hugs the rock, not the window edge
+    assert result.first_solution_s <= result.seconds
+
+
+def test_a_new_obstacle_prunes_the_tree_and_the_repair_goes_around_it():
+    planner = LateralBIT(STRAIGHT, seed=3)
+    planner.reset((30.0, 0.0), Window(-5, 35, -15, 15))
+    first = planner.plan((0.0, 0.0), _circles())
+    assert first is not None and not first.repaired
+    log = _circles((20.0, 0.0, 2.5))
+    second = planner.plan((2.0, 0.0), log)
+    assert second is not None and second.repaired
+    assert _clear_of(second.path_xy, log)
+    # The goal side of the tree survived the cut: far fewer vertices than a fresh start.
+    assert planner.tree is not None and (planner.tree.parent >= 0).sum() > 5
+
+
+def test_a_boat_that_moved_reconnects_to_the_tree_without_a_new_search():
+    planner = LateralBIT(STRAIGHT, seed=4)
+    planner.reset((30.0, 0.0), Window(-5, 35, -15, 15))
+    rock = _circles((15.0, 0.0, 3.0))
+    assert planner.plan((0.0, 0.0), rock) is not None
+    moved = planner.plan((1.5, 0.4), rock, improve=False)
+    assert moved is not None and moved.batches == 0
+    assert moved.path_xy[0] == (1.5, 0.4) and _clear_of(moved.path_xy, rock)
+
+
+def test_a_wall_across_the_window_gives_no_path_within_the_deadline():
+    wall = _circles(*[(15.0, y, 1.5) for y in np.arange(-20, 21, 1.0)])
+    params = LateralBITParameters(max_batches=3, deadline_s=1.0)
+    planner = LateralBIT(STRAIGHT, params, seed=0)
+    planner.reset((30.0, 0.0), Window(-5, 35, -15, 15))
+    assert planner.plan((0.0, 0.0), wall) is None
+
+
+def test_a_boat_inside_an_obstacle_margin_can_still_leave():
+    margin = _circles((1.0, 0.0, 1.0))  # the boat sits in an inflated margin
+    planner = LateralBIT(STRAIGHT, seed=2)
+    planner.reset((30.0, 0.0), Window(-5, 35, -15, 15))
+    assert planner.plan((0.5, 0.0), margin) is not None

@@ -1,0 +1,105 @@
+"""The local stack in closed loop on the simulator: each scenario's hazard is passed with no
+collision, and the stack holds station rather than guess when the way is shut."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from onboard.autonomy import LocalAutonomy
+from onboard.sim.scenarios import SCENARIOS, run_scenario, summarise
+from onboard.sim.sensors import CameraModel, SonarSweep, depth_under
+from onboard.sim.world import Obstacle
+
+
+@pytest.mark.parametrize(
+    ("name", "seed"),
+    [
+        ("rock_on_path", 3),
+        ("rock_field", 1),
+        ("floating_log", 2),
+        ("shallow_rock", 5),
+        ("weeds_near_shore", 4),
+        ("snag", 6),
+    ],
+)
+def test_each_hazard_is_passed_without_a_collision(name, seed):
+    outcome = run_scenario(name, seed)
+    assert outcome.arrived, outcome.as_dict()
+    assert outcome.collisions == 0, outcome.as_dict()
+    # No drunken sailor: barely any going backwards along the path outside evasions.
+    assert outcome.regress_m < 2.0, outcome.as_dict()
+    scenario = SCENARIOS[name](seed)
+    hazard = scenario.obstacles + scenario.snags
+    closest = min(math.dist(p, (o.x, o.y)) - o.radius_m for p in outcome.trajectory for o in hazard)
+    assert closest > 0.0
+    if name == "snag":
+        assert outcome.evasions >= 1 and outcome.snag_stops >= 1
+
+
+def test_a_shallow_rock_is_avoided_only_because_the_sonar_saw_it():
+    scenario = SCENARIOS["shallow_rock"](5)
+    rock = scenario.obstacles[0]
+    seen: list[float] = []
+
+    def watch(stack, boat, t):
+        if math.dist((boat.x, boat.y), (rock.x, rock.y)) < 10 and not seen:
+            g = stack.grid
+            cells = [
+                g.index(rock.x + dx, rock.y + dy)
+                for dx in np.arange(-rock.radius_m - 1, rock.radius_m + 1, 0.25)
+                for dy in np.arange(-rock.radius_m - 1, rock.radius_m + 1, 0.25)
+            ]
+            seen.append(max(g.layers["sonar"][r, c] for r, c in cells))
+            seen.append(max(g.layers["camera"][r, c] for r, c in cells))
+
+    outcome = run_scenario("shallow_rock", 5, on_step=watch)
+    assert outcome.success
+    sonar, camera = seen
+    assert sonar > 0, "the sonar layer held no evidence at the rock"
+    assert camera <= 0, "the camera cannot see a rock under the surface"
+
+
+def test_the_stack_holds_station_when_the_way_ahead_is_walled_off():
+    path = [(0.0, 0.0), (100.0, 0.0)]
+    stack = LocalAutonomy(path)
+    wall = [Obstacle(12.0, float(y), 1.2) for y in np.arange(-20, 20.5, 1.0)]
+    camera = CameraModel(fov_rad=math.radians(170), columns=120)
+    rng = np.random.default_rng(0)
+    commands = []
+    for k in range(15):
+        hits, misses = camera.scan(0.0, 0.0, 0.0, wall, rng)
+        stack.observe_camera((0.0, 0.0), hits, misses)
+        commands.append(stack.step((0.0, 0.0, 0.0), k * 0.1, 1.0))
+    # No way through for the first second: hold station, thrusters at zero.
+    assert [c.mode for c in commands[:10]] == ["hold"] * 10
+    assert all(c.speed_mps == 0.0 and c.turn_rps == 0.0 for c in commands[:10])
+    # Then it looks sideways for a way round the end of what it has seen.
+    assert stack.q_centre != 0.0
+
+
+def test_the_suite_summary_reports_rates_and_failures():
+    outcomes = [run_scenario("rock_on_path", 3), run_scenario("snag", 6)]
+    table = summarise(outcomes)
+    assert table["rock_on_path"]["success_rate"] == 1.0
+    assert table["snag"]["evasions"] >= 1
+    assert table["rock_on_path"]["failed_seeds"] == []
+
+
+def test_simulated_sensors_see_what_they_should():
+    rng = np.random.default_rng(0)
+    log = Obstacle(10.0, 0.0, 0.5, "log")
+    shallow = Obstacle(10.0, 0.0, 1.0, "shallow")
+    hits, _misses = CameraModel().scan(0, 0, 0, [log], rng)
+    assert len(hits) >= 1 and np.allclose(hits[:, 0], 9.5, atol=0.6)
+    hits, _ = CameraModel().scan(0, 0, 0, [shallow], rng)
+    assert len(hits) == 0  # under the surface: the camera sees water
+    assert depth_under(8.5, 0.0, [shallow]) < 1.5 < depth_under(30.0, 0.0, [shallow])
+    sweep = SonarSweep()
+    angles = [sweep.next_angle() for _ in range(200)]
+    assert max(angles) <= sweep.sector_rad / 2 + 1e-9
+    assert min(angles) >= -sweep.sector_rad / 2 - 1e-9
+    with pytest.raises(ValueError, match="unknown scenario"):
+        run_scenario("whirlpool", 0)
