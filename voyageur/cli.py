@@ -56,6 +56,9 @@ def _add_pipeline_commands() -> None:
     from voyageur.onboard_cli import onboard_app
 
     app.add_typer(onboard_app, name="onboard")
+    from voyageur.perception_cli import perception_app
+
+    app.add_typer(perception_app, name="perception")
 
 
 _add_pipeline_commands()

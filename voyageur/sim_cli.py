@@ -239,3 +239,82 @@ def sim_scenarios(
         writer.writerows(rows)
     figure = plot_suite(outcomes, table, out_dir / "scenarios.png")
     _print_json({"scenarios": table, "figure": str(figure), "runs_csv": str(out_dir / "runs.csv")})
+
+
+@sim_app.command("local-bench")
+def sim_local_bench(
+    runs: Annotated[int, typer.Option(min=3, max=1000, help="Timed repetitions of each.")] = 30,
+) -> None:
+    """The local stack's speed on one core: grid update, sonar detection, MPC solve, and
+    Lateral BIT*'s first solution around a rock (targets 5, 2, 10 and 200 ms)."""
+    import math
+    import time
+
+    import numpy as np
+
+    from onboard.control.mpc import MPC
+    from onboard.mapping.grid import OccupancyGrid
+    from onboard.perception.sonar import detect
+    from onboard.planning.lateral_bit import LateralBIT, Window
+    from onboard.sim.sensors import CameraModel
+    from onboard.sim.sonar import ping360_scan
+    from onboard.sim.world import Obstacle
+    from voyageur.cli import _print_json, progress_bar
+
+    rng = np.random.default_rng(0)
+    rock = Obstacle(15.0, 0.5, 3.0)
+
+    def timed(fn: Any) -> dict[str, float]:
+        fn()
+        samples = []
+        for _ in range(runs):
+            began = time.perf_counter()
+            fn()
+            samples.append((time.perf_counter() - began) * 1e3)
+        return {
+            "median_ms": round(statistics.median(samples), 3),
+            "min_ms": round(min(samples), 3),
+            "max_ms": round(max(samples), 3),
+        }
+
+    grid = OccupancyGrid(sensors=("camera", "sonar", "contact"))
+    hits, misses = CameraModel().scan(0.0, 0.0, 0.0, [rock], rng)
+
+    def grid_update() -> None:
+        grid.follow(0.1, 0.0)
+        grid.decay(0.1)
+        grid.integrate("camera", (0.0, 0.0), hits, misses)
+        grid.obstacles(2.0)
+
+    scan = ping360_scan(0.0, 0.0, 0.0, [rock], rng)
+    mpc = MPC()
+    path = [(float(x), 0.5 * math.sin(x / 5)) for x in np.arange(0, 40, 1.0)]
+
+    def blocked(xy: Any) -> Any:
+        return np.hypot(xy[:, 0] - rock.x, xy[:, 1] - rock.y) < rock.radius_m + 1.0
+
+    firsts: list[float] = []
+
+    def first_solution() -> None:
+        planner = LateralBIT([(0.0, 0.0), (100.0, 0.0)], seed=len(firsts))
+        planner.reset((30.0, 0.0), Window(-5.0, 35.0, -15.0, 15.0))
+        result = planner.plan((0.0, 0.0), blocked)
+        assert result is not None
+        firsts.append(result.first_solution_s * 1e3)
+
+    with progress_bar() as bar:
+        task = bar.add_task("benchmarks", total=4)
+        out = {"grid_update_camera_48_rays": timed(grid_update)}
+        bar.advance(task)
+        out["sonar_detection_per_scan"] = timed(lambda: detect(scan, 20.0))
+        bar.advance(task)
+        out["mpc_solve"] = timed(lambda: mpc.command(path, (0.0, 0.2, 0.05), 1.0))
+        bar.advance(task)
+        timed(first_solution)
+        out["lateral_bit_first_solution"] = {
+            "median_ms": round(statistics.median(firsts), 2),
+            "min_ms": round(min(firsts), 2),
+            "max_ms": round(max(firsts), 2),
+        }
+        bar.advance(task)
+    _print_json({"runs": runs, **out})

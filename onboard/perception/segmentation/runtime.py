@@ -1,0 +1,106 @@
+"""The segmentation network on the boat: ONNX export, and inference with onnxruntime.
+
+`WaterSegmenter` takes camera frames of any size (RGB, uint8), runs the model at its input
+size (320 x 240 by default) on one CPU thread and returns the water mask at the frame's size,
+for the waterline tracker. Without a path it loads the model shipped in the package,
+trained by `voyageur perception train` (its figures are in `default_model.json`).
+
+On the Jetson the same ONNX file goes through TensorRT:
+`trtexec --onnx=default_model.onnx --fp16 --saveEngine=water.engine` and onnxruntime's
+`TensorrtExecutionProvider` (or the engine directly); nothing else changes.
+"""
+
+from __future__ import annotations
+
+import json
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+import torch
+
+from onboard.perception.segmentation.model import WaterSegNet
+
+__all__ = ["DEFAULT_MODEL", "WaterSegmenter", "export_onnx", "model_info"]
+
+DEFAULT_MODEL = Path(str(resources.files("onboard.perception.segmentation") / "default_model.onnx"))
+
+
+def export_onnx(
+    model: WaterSegNet,
+    path: Path,
+    size: tuple[int, int] = (320, 240),
+    info: dict[str, Any] | None = None,
+) -> Path:
+    """Write the model as ONNX (input "image": N x 3 x H x W RGB in [0, 1]; output "logits"),
+    with `info` beside it as JSON."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    width, height = size
+    dummy = torch.rand(1, 3, height, width)
+    tmp = path.with_name(f".{path.name}.tmp")
+    torch.onnx.export(
+        model.eval(),
+        (dummy,),
+        str(tmp),
+        input_names=["image"],
+        output_names=["logits"],
+        dynamic_axes={"image": {0: "batch"}, "logits": {0: "batch"}},
+        opset_version=17,
+        dynamo=False,
+    )
+    tmp.replace(path)
+    meta = {"input_size": [width, height], "classes": ["non-water", "water"], **(info or {})}
+    path.with_suffix(".json").write_text(json.dumps(meta, indent=1) + "\n", encoding="utf-8")
+    return path
+
+
+def model_info(path: Path = DEFAULT_MODEL) -> dict[str, Any]:
+    meta = path.with_suffix(".json")
+    info: dict[str, Any] = json.loads(meta.read_text(encoding="utf-8")) if meta.exists() else {}
+    return info
+
+
+class WaterSegmenter:
+    def __init__(self, path: Path | None = None, threads: int = 1) -> None:
+        import onnxruntime as ort
+
+        self.path = Path(path) if path is not None else DEFAULT_MODEL
+        if not self.path.exists():
+            raise FileNotFoundError(
+                f"{self.path}: no segmentation model there; train one with "
+                "`voyageur perception train` or leave the path out for the shipped model"
+            )
+        options = ort.SessionOptions()
+        options.intra_op_num_threads = threads
+        options.inter_op_num_threads = 1
+        self.session = ort.InferenceSession(
+            str(self.path), options, providers=["CPUExecutionProvider"]
+        )
+        info = model_info(self.path)
+        self.size = tuple(info.get("input_size", (320, 240)))
+
+    def logits(self, batch: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
+        out: npt.NDArray[np.float32] = self.session.run(["logits"], {"image": batch})[0]
+        return out
+
+    def predict(self, frame: npt.NDArray[np.uint8]) -> npt.NDArray[np.bool_]:
+        """The water mask of an RGB frame (H, W, 3), at the frame's size."""
+        if frame.ndim != 3 or frame.shape[2] != 3 or frame.dtype != np.uint8:
+            raise ValueError(
+                f"a frame is an RGB uint8 array (H, W, 3); got {frame.dtype} {frame.shape}"
+            )
+        h, w = frame.shape[:2]
+        resized = (
+            frame
+            if (w, h) == self.size
+            else cv2.resize(frame, self.size, interpolation=cv2.INTER_AREA)
+        )
+        batch = (resized.astype(np.float32) / 255.0).transpose(2, 0, 1)[None]
+        water = (self.logits(np.ascontiguousarray(batch))[0].argmax(axis=0) == 1).astype(np.uint8)
+        if (w, h) != self.size:
+            water = cv2.resize(water, (w, h), interpolation=cv2.INTER_NEAREST)
+        mask: npt.NDArray[np.bool_] = water.astype(bool)
+        return mask

@@ -1,0 +1,334 @@
+"""Training and evaluation data, augmentation, CutMix, the training loop, IoU.
+
+Examples are real images with a water mask: WaSR's predictions for the WaSR examples, and
+auto-labels (`autolabel.auto_label`) for unlabelled frames, cached beside the output. The
+hardest images (the most water boundary per image width: shores, obstacles, glare) are held
+out for validation. Each epoch draws `cutmix_per_image` samples per training image: the image
+colour-jittered and flipped, with a box from another image pasted in under a random exposure
+multiplier (seed paper Section V-B1). The metric is the water class's IoU,
+n_tp / (n_g + n_p - n_tp).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+import torch
+import torch.nn.functional as F
+
+from onboard.perception.segmentation.autolabel import auto_label
+from onboard.perception.segmentation.model import ModelConfig, WaterSegNet
+
+__all__ = [
+    "Example",
+    "TrainConfig",
+    "cutmix",
+    "evaluate",
+    "iou",
+    "load_examples",
+    "plot_history",
+    "read_rgb",
+    "split_hardest",
+    "train",
+]
+
+WASR_WATER = (51, 168, 222)
+IMAGE_SUFFIXES = {".jpg", ".jpeg", ".png"}
+
+
+@dataclass
+class Example:
+    name: str
+    image: npt.NDArray[np.uint8]  # RGB (H, W, 3) at the training size
+    water: npt.NDArray[np.bool_]  # (H, W)
+    source: str  # "wasr" or "auto"
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    epochs: int = 8
+    batch: int = 8
+    lr: float = 3e-3
+    width: int = 320
+    height: int = 240
+    cutmix_per_image: int = 10
+    holdout_fraction: float = 0.15
+    seed: int = 0
+    model: ModelConfig = field(default_factory=ModelConfig)
+    max_steps: int | None = None  # stop early (CI proves the pipeline in a few steps)
+
+
+def read_rgb(path: Path) -> npt.NDArray[np.uint8]:
+    image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if image is None:
+        raise ValueError(f"{path}: not an image OpenCV can read")
+    return np.asarray(cv2.cvtColor(image, cv2.COLOR_BGR2RGB), dtype=np.uint8)
+
+
+def load_examples(
+    folders: Iterable[Path],
+    size: tuple[int, int] = (320, 240),
+    cache: Path | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> list[Example]:
+    """Every image under the folders, with its label: a WaSR mask beside it
+    (`image_K.jpg` + `wasr_mask_K.png`) or else an auto-label (cached as PNG in `cache`)."""
+    out: list[Example] = []
+    for folder in folders:
+        folder = Path(folder)
+        if not folder.is_dir():
+            raise ValueError(f"{folder}: not a folder of images")
+        images = sorted(
+            p
+            for p in folder.iterdir()
+            if p.suffix.lower() in IMAGE_SUFFIXES and not p.name.startswith("wasr_mask")
+        )
+        if not images:
+            raise ValueError(f"{folder}: no .jpg or .png images in it")
+        for path in images:
+            rgb = read_rgb(path)
+            mask_path = path.with_name(path.name.replace("image_", "wasr_mask_")).with_suffix(
+                ".png"
+            )
+            if path.name.startswith("image_") and mask_path.exists():
+                water = np.all(read_rgb(mask_path) == WASR_WATER, axis=-1)
+                source = "wasr"
+            else:
+                water = _cached_label(rgb, path, cache)
+                source = "auto"
+            name = f"{folder.name}/{path.stem}"
+            image = np.asarray(cv2.resize(rgb, size, interpolation=cv2.INTER_AREA), np.uint8)
+            small = cv2.resize(water.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST)
+            out.append(Example(name, image, small.astype(bool), source))
+            if progress is not None:
+                progress(name)
+    return out
+
+
+def _cached_label(
+    rgb: npt.NDArray[np.uint8], path: Path, cache: Path | None
+) -> npt.NDArray[np.bool_]:
+    if cache is None:
+        return auto_label(rgb)
+    target = cache / path.parent.name / f"{path.stem}.png"
+    if target.exists():
+        return np.asarray(read_rgb(target)[..., 0] > 127)
+    water = auto_label(rgb)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = target.with_name(f".{target.name}.tmp.png")
+    cv2.imwrite(str(tmp), water.astype(np.uint8) * 255)
+    os.replace(tmp, target)
+    return water
+
+
+def hardness(water: npt.NDArray[np.bool_]) -> float:
+    """Water boundary length per image width: more shore, obstacles and glare, harder."""
+    edges = np.count_nonzero(water[1:] != water[:-1]) + np.count_nonzero(
+        water[:, 1:] != water[:, :-1]
+    )
+    return float(edges / water.shape[1])
+
+
+def split_hardest(
+    examples: list[Example], fraction: float, keep: set[str] | None = None
+) -> tuple[list[Example], list[Example]]:
+    """(train, validation): the hardest `fraction` held out (and any named in `keep`)."""
+    ranked = sorted(examples, key=lambda e: hardness(e.water), reverse=True)
+    n = max(1, math.ceil(fraction * len(examples))) if fraction > 0 else 0
+    held = {e.name for e in ranked[:n]} | (keep or set())
+    return [e for e in examples if e.name not in held], [e for e in examples if e.name in held]
+
+
+def _jitter(image: npt.NDArray[np.float32], rng: np.random.Generator) -> npt.NDArray[np.float32]:
+    """Brightness, contrast and saturation, each by up to +-30 %."""
+    image = image * rng.uniform(0.7, 1.3)
+    mean = image.mean()
+    image = (image - mean) * rng.uniform(0.7, 1.3) + mean
+    grey = image.mean(axis=-1, keepdims=True)
+    image = (image - grey) * rng.uniform(0.7, 1.3) + grey
+    out: npt.NDArray[np.float32] = np.clip(image, 0.0, 1.0).astype(np.float32)
+    return out
+
+
+def cutmix(
+    a: tuple[npt.NDArray[np.float32], npt.NDArray[np.bool_]],
+    b: tuple[npt.NDArray[np.float32], npt.NDArray[np.bool_]],
+    rng: np.random.Generator,
+) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.bool_]]:
+    """A box of b (a quarter to a half of the image's side lengths) pasted into a, its
+    exposure scaled by a random multiplier, labels pasted with it."""
+    image, water = a[0].copy(), a[1].copy()
+    h, w = water.shape
+    bh, bw = round(h * rng.uniform(0.25, 0.5)), round(w * rng.uniform(0.25, 0.5))
+    y, x = int(rng.integers(0, h - bh + 1)), int(rng.integers(0, w - bw + 1))
+    exposure = rng.uniform(0.5, 1.5)
+    image[y : y + bh, x : x + bw] = np.clip(b[0][y : y + bh, x : x + bw] * exposure, 0, 1)
+    water[y : y + bh, x : x + bw] = b[1][y : y + bh, x : x + bw]
+    return image, water
+
+
+def _sample(
+    examples: list[Example], i: int, rng: np.random.Generator
+) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.bool_]]:
+    def prepared(e: Example) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.bool_]]:
+        image = _jitter(e.image.astype(np.float32) / 255.0, rng)
+        water = e.water
+        if rng.random() < 0.5:
+            image, water = image[:, ::-1], water[:, ::-1]
+        return image, water
+
+    other = int(rng.integers(0, len(examples)))
+    return cutmix(prepared(examples[i]), prepared(examples[other]), rng)
+
+
+def _to_tensor(images: list[npt.NDArray[np.float32]]) -> torch.Tensor:
+    return torch.from_numpy(np.ascontiguousarray(np.stack(images).transpose(0, 3, 1, 2)))
+
+
+def iou(predicted: npt.NDArray[np.bool_], truth: npt.NDArray[np.bool_]) -> float:
+    """Water IoU: n_tp / (n_g + n_p - n_tp); 1.0 when neither has water."""
+    tp = int(np.count_nonzero(predicted & truth))
+    union = int(np.count_nonzero(truth)) + int(np.count_nonzero(predicted)) - tp
+    return 1.0 if union == 0 else tp / union
+
+
+@torch.no_grad()
+def predict(model: WaterSegNet, images: list[npt.NDArray[np.uint8]]) -> list[npt.NDArray[np.bool_]]:
+    model.eval()
+    out = []
+    for image in images:
+        logits = model(_to_tensor([image.astype(np.float32) / 255.0]))
+        out.append(logits.argmax(dim=1)[0].numpy() == 1)
+    return out
+
+
+def evaluate(model: WaterSegNet, examples: list[Example]) -> dict[str, float]:
+    """Water IoU of each example."""
+    masks = predict(model, [e.image for e in examples])
+    return {e.name: iou(m, e.water) for e, m in zip(examples, masks, strict=True)}
+
+
+def _save(path: Path, payload: dict[str, Any]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    torch.save(payload, tmp)
+    os.replace(tmp, path)
+
+
+def train(
+    examples: list[Example],
+    validation: list[Example],
+    config: TrainConfig,
+    out_dir: Path,
+    progress: Callable[[int, int, float], None] | None = None,
+    resume: bool = False,
+) -> tuple[WaterSegNet, list[dict[str, float]]]:
+    """Train; a checkpoint after every epoch (`checkpoint.pt`, resumable) and the model with
+    the best validation IoU (`model.pt`). The history: loss and IoU per epoch."""
+    if not examples:
+        raise ValueError("no training images: give at least one folder with images")
+    torch.manual_seed(config.seed)
+    rng = np.random.default_rng(config.seed)
+    model = WaterSegNet(config.model)
+    steps_per_epoch = math.ceil(len(examples) * config.cutmix_per_image / config.batch)
+    total = steps_per_epoch * config.epochs
+    if config.max_steps is not None:
+        total = min(total, config.max_steps)
+    optimiser = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=1e-4)
+    schedule = torch.optim.lr_scheduler.OneCycleLR(optimiser, config.lr, total_steps=total)
+    history: list[dict[str, float]] = []
+    start_epoch, step, best = 0, 0, -1.0
+    checkpoint = out_dir / "checkpoint.pt"
+    if resume and checkpoint.exists():
+        state = torch.load(checkpoint, weights_only=False)
+        model.load_state_dict(state["model"])
+        optimiser.load_state_dict(state["optimiser"])
+        schedule.load_state_dict(state["schedule"])
+        start_epoch, step, history = state["epoch"], state["step"], state["history"]
+        best = max((h["val_iou"] for h in history), default=-1.0)
+        rng = np.random.default_rng([config.seed, start_epoch])
+    for epoch in range(start_epoch, config.epochs):
+        model.train()
+        order = np.repeat(np.arange(len(examples)), config.cutmix_per_image)
+        rng.shuffle(order)
+        losses = []
+        began = time.perf_counter()
+        for k in range(0, len(order), config.batch):
+            if step >= total:
+                break
+            batch = [_sample(examples, int(i), rng) for i in order[k : k + config.batch]]
+            images = _to_tensor([b[0] for b in batch])
+            target = torch.from_numpy(np.stack([b[1] for b in batch]).astype(np.int64))
+            loss = F.cross_entropy(model(images), target)
+            optimiser.zero_grad()
+            loss.backward()  # type: ignore[no-untyped-call]
+            optimiser.step()
+            schedule.step()
+            step += 1
+            value = loss.item()
+            losses.append(value)
+            if progress is not None:
+                progress(step, total, value)
+        scores = evaluate(model, validation) if validation else {}
+        record = {
+            "epoch": epoch + 1,
+            "loss": float(np.mean(losses)) if losses else math.nan,
+            "val_iou": float(np.mean(list(scores.values()))) if scores else math.nan,
+            "seconds": time.perf_counter() - began,
+        }
+        history.append(record)
+        _save(
+            checkpoint,
+            {
+                "model": model.state_dict(),
+                "optimiser": optimiser.state_dict(),
+                "schedule": schedule.state_dict(),
+                "epoch": epoch + 1,
+                "step": step,
+                "history": history,
+                "config": asdict(config),
+            },
+        )
+        score = record["val_iou"] if scores else -record["loss"]
+        if score > best:
+            best = score
+            _save(out_dir / "model.pt", {"model": model.state_dict(), "config": asdict(config)})
+        if step >= total:
+            break
+    (out_dir / "history.json").write_text(json.dumps(history, indent=1), encoding="utf-8")
+    best_state = torch.load(out_dir / "model.pt", weights_only=False)
+    model.load_state_dict(best_state["model"])
+    return model, history
+
+
+def plot_history(history: list[dict[str, float]], out: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    epochs = [h["epoch"] for h in history]
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    ax.plot(epochs, [h["loss"] for h in history], "o-", color="#d35400", label="training loss")
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("cross-entropy")
+    ax2 = ax.twinx()
+    ax2.plot(epochs, [h["val_iou"] for h in history], "s-", color="#1f77b4", label="water IoU")
+    ax2.set_ylabel("validation water IoU")
+    ax2.set_ylim(0, 1)
+    fig.legend(loc="center right")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out

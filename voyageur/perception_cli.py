@@ -1,0 +1,351 @@
+"""`voyageur perception`: label, train, evaluate, export and benchmark the water segmentation."""
+
+from __future__ import annotations
+
+import statistics
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from shared.errors import VoyageurError
+
+__all__ = ["perception_app"]
+
+perception_app = typer.Typer(
+    help="The camera's water segmentation: auto-labels, CutMix training, ONNX, IoU, speed.",
+    no_args_is_help=True,
+)
+
+FIXTURES = Path(__file__).resolve().parents[1] / "tests" / "fixtures" / "maritime"
+DEFAULT_FOLDERS = [FIXTURES / "wasr_examples", FIXTURES / "sequence"]
+Folders = Annotated[
+    list[Path] | None,
+    typer.Argument(help="Folders of images (default: the bundled real on-water images)."),
+]
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError as exc:
+        raise VoyageurError(f"size {text!r}: write it as WIDTHxHEIGHT, e.g. 320x240") from exc
+    if not (32 <= w <= 4096 and 32 <= h <= 4096):
+        raise VoyageurError(f"size {text}: each side must lie between 32 and 4096 pixels")
+    return w, h
+
+
+def _examples(folders: list[Path] | None, size: tuple[int, int], cache: Path):  # type: ignore[no-untyped-def]
+    from onboard.perception.segmentation.train import load_examples
+    from voyageur.cli import progress_bar
+
+    chosen = folders or DEFAULT_FOLDERS
+    try:
+        with progress_bar() as bar:
+            task = bar.add_task("loading and labelling images", total=None)
+            return load_examples(chosen, size, cache, lambda _: bar.advance(task))
+    except ValueError as exc:
+        raise VoyageurError(str(exc)) from exc
+
+
+@perception_app.command("label")
+def label(
+    folders: Folders = None,
+    out_dir: Annotated[Path, typer.Option(help="Masks (PNG) and a contact sheet.")] = Path(
+        "artifacts/segmentation/labels"
+    ),
+) -> None:
+    """Auto-label images (water = the proposal maximising area / (height + 1), filtered)."""
+    from onboard.perception.segmentation.train import iou
+    from voyageur.cli import _print_json
+
+    examples = _examples(folders, (512, 384), out_dir)
+    wasr = [e for e in examples if e.source == "wasr"]
+    agreement = {}
+    if wasr:
+        from onboard.perception.segmentation.autolabel import auto_label
+
+        agreement = {e.name: round(iou(auto_label(e.image), e.water), 4) for e in wasr}
+    sheet = _contact_sheet(examples, out_dir / "labels.jpg")
+    _print_json(
+        {
+            "images": len(examples),
+            "auto_labelled": sum(e.source == "auto" for e in examples),
+            "auto_label_iou_vs_wasr": agreement,
+            "contact_sheet": str(sheet),
+        }
+    )
+
+
+def _contact_sheet(examples, out: Path, masks=None) -> Path:  # type: ignore[no-untyped-def]
+    import cv2
+    import numpy as np
+
+    tiles = []
+    for k, e in enumerate(examples[:24]):
+        water = e.water if masks is None else masks[k]
+        tile = e.image.copy()
+        tile[water] = (0.55 * tile[water] + 0.45 * np.array([40, 120, 255])).astype(np.uint8)
+        tiles.append(cv2.resize(tile, (256, 192)))
+    while len(tiles) % 6:
+        tiles.append(np.zeros_like(tiles[0]))
+    rows = [np.hstack(tiles[i : i + 6]) for i in range(0, len(tiles), 6)]
+    out.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(out), cv2.cvtColor(np.vstack(rows), cv2.COLOR_RGB2BGR))
+    return out
+
+
+@perception_app.command("train")
+def train_command(
+    folders: Folders = None,
+    out_dir: Annotated[Path, typer.Option(help="Checkpoints, model, ONNX, plots.")] = Path(
+        "artifacts/segmentation"
+    ),
+    epochs: Annotated[int, typer.Option(min=1, max=1000)] = 8,
+    batch: Annotated[int, typer.Option(min=1, max=256)] = 8,
+    lr: Annotated[float, typer.Option(min=1e-6, max=1.0)] = 3e-3,
+    size: Annotated[str, typer.Option(help="Training size, WIDTHxHEIGHT.")] = "320x240",
+    width: Annotated[float, typer.Option(min=0.125, max=2.0, help="ResNet-18 width.")] = 0.25,
+    holdout: Annotated[
+        float, typer.Option(min=0.0, max=0.9, help="Fraction held out: the hardest images.")
+    ] = 0.15,
+    hold_out: Annotated[
+        list[str] | None, typer.Option(help="Also hold out this image (folder/stem).")
+    ] = None,
+    max_steps: Annotated[int | None, typer.Option(min=1, help="Stop after this many.")] = None,
+    seed: int = 0,
+    resume: Annotated[bool, typer.Option(help="Go on from checkpoint.pt.")] = False,
+    threads: Annotated[int | None, typer.Option(min=1, help="Torch CPU threads.")] = None,
+) -> None:
+    """Train the water segmentation network with colour jitter and CutMix; export ONNX."""
+    import torch
+
+    from onboard.perception.segmentation.model import ModelConfig
+    from onboard.perception.segmentation.runtime import export_onnx
+    from onboard.perception.segmentation.train import (
+        TrainConfig,
+        evaluate,
+        plot_history,
+        split_hardest,
+        train,
+    )
+    from voyageur.cli import _print_json, _write_json, progress_bar
+
+    if threads is not None:
+        torch.set_num_threads(threads)
+    w, h = _size(size)
+    examples = _examples(folders, (w, h), out_dir / "labels")
+    known = {e.name for e in examples}
+    missing = sorted(set(hold_out or []) - known)
+    if missing:
+        raise VoyageurError(
+            f"--hold-out {', '.join(missing)}: no such image; names look like "
+            f"{next(iter(sorted(known)))}"
+        )
+    training, validation = split_hardest(examples, holdout, set(hold_out or []))
+    if not training:
+        raise VoyageurError("every image is held out; lower --holdout")
+    config = TrainConfig(
+        epochs=epochs,
+        batch=batch,
+        lr=lr,
+        width=w,
+        height=h,
+        seed=seed,
+        model=ModelConfig(width=width),
+        max_steps=max_steps,
+    )
+    with progress_bar(counted=True) as bar:
+        task = bar.add_task("training", total=None)
+
+        def report(step: int, total: int, loss: float) -> None:
+            bar.update(task, completed=step, total=total, description=f"training, loss {loss:.3f}")
+
+        model, history = train(training, validation, config, out_dir, report, resume=resume)
+    scores = evaluate(model, validation) if validation else {}
+    figure = plot_history(history, out_dir / "training.png")
+    info = {
+        "trained_on": len(training),
+        "validation": {k: round(v, 4) for k, v in scores.items()},
+        "validation_mean_iou": round(statistics.fmean(scores.values()), 4) if scores else None,
+        "epochs": len(history),
+        "config": {"epochs": epochs, "lr": lr, "size": [w, h], "width": width, "seed": seed},
+    }
+    onnx = export_onnx(model, out_dir / "model.onnx", (w, h), info)
+    _write_json(out_dir / "report.json", info)
+    _print_json({**info, "onnx": str(onnx), "plot": str(figure)})
+
+
+@perception_app.command("eval")
+def eval_command(
+    folders: Folders = None,
+    model: Annotated[
+        Path | None, typer.Option(help="ONNX model (default: the shipped one).")
+    ] = None,
+    out_dir: Annotated[Path, typer.Option(help="Predictions sheet.")] = Path(
+        "artifacts/segmentation/eval"
+    ),
+) -> None:
+    """Water IoU of a model against the labels (WaSR masks, or auto-labels)."""
+    from onboard.perception.segmentation.runtime import WaterSegmenter
+    from onboard.perception.segmentation.train import iou
+    from voyageur.cli import _print_json
+
+    try:
+        segmenter = WaterSegmenter(model)
+    except FileNotFoundError as exc:
+        raise VoyageurError(str(exc)) from exc
+    examples = _examples(folders, segmenter.size, out_dir / "labels")
+    masks = [segmenter.predict(e.image) for e in examples]
+    scores = {e.name: iou(m, e.water) for e, m in zip(examples, masks, strict=True)}
+    by_source = {
+        source: round(
+            statistics.fmean(
+                v for e, v in zip(examples, scores.values(), strict=True) if e.source == source
+            ),
+            4,
+        )
+        for source in {e.source for e in examples}
+    }
+    sheet = _contact_sheet(examples, out_dir / "predictions.jpg", masks)
+    _print_json(
+        {
+            "model": str(segmenter.path),
+            "mean_iou": by_source,
+            "min_iou": round(min(scores.values()), 4),
+            "iou": {k: round(v, 4) for k, v in scores.items()},
+            "sheet": str(sheet),
+        }
+    )
+
+
+@perception_app.command("bench")
+def bench_command(
+    model: Annotated[
+        Path | None, typer.Option(help="ONNX model (default: the shipped one).")
+    ] = None,
+    sizes: Annotated[list[str] | None, typer.Option("--size", help="Frame sizes.")] = None,
+    runs: Annotated[int, typer.Option(min=3, max=1000)] = 30,
+) -> None:
+    """Inference time per frame with onnxruntime on one CPU thread."""
+    import numpy as np
+
+    from onboard.perception.segmentation.runtime import WaterSegmenter, model_info
+    from voyageur.cli import _print_json
+
+    out = {}
+    for text in sizes or ["320x240", "640x480"]:
+        w, h = _size(text)
+        segmenter = WaterSegmenter(model)
+        # Run the network at the frame's own size, as a camera at that resolution would.
+        if (w, h) != segmenter.size:
+            segmenter.size = (w, h)
+        frame = np.random.default_rng(0).integers(0, 255, (h, w, 3), dtype=np.uint8)
+        segmenter.predict(frame)
+        times = []
+        for _ in range(runs):
+            began = time.perf_counter()
+            segmenter.predict(frame)
+            times.append((time.perf_counter() - began) * 1e3)
+        out[text] = {
+            "median_ms": round(statistics.median(times), 2),
+            "min_ms": round(min(times), 2),
+            "max_ms": round(max(times), 2),
+        }
+    _print_json({"model": model_info(WaterSegmenter(model).path), "onnxruntime_1_thread": out})
+
+
+@perception_app.command("waterline")
+def waterline_command(
+    folder: Annotated[Path, typer.Argument(help="Consecutive frames, in name order.")] = FIXTURES
+    / "sequence",
+    model: Annotated[
+        Path | None, typer.Option(help="ONNX model for the masks (default: the shipped one).")
+    ] = None,
+    colour_model: Annotated[
+        bool, typer.Option(help="Masks from the auto-labeller instead of the network.")
+    ] = False,
+    out_dir: Annotated[Path, typer.Option(help="stability.json and figures.")] = Path(
+        "artifacts/waterline"
+    ),
+) -> None:
+    """Track the waterline over a sequence; report its temporal stability, with figures."""
+    import numpy as np
+
+    from onboard.perception.segmentation.autolabel import auto_label
+    from onboard.perception.segmentation.train import read_rgb
+    from onboard.perception.waterline import WaterlineTracker, waterline_rows
+    from voyageur.cli import _print_json, _write_json, progress_bar
+
+    frames = sorted(p for p in folder.iterdir() if p.suffix.lower() in {".jpg", ".jpeg", ".png"})
+    if len(frames) < 2:
+        raise VoyageurError(f"{folder}: a sequence needs at least two frames")
+    segment = None
+    if not colour_model:
+        from onboard.perception.segmentation.runtime import WaterSegmenter
+
+        try:
+            segment = WaterSegmenter(model).predict
+        except FileNotFoundError as exc:
+            raise VoyageurError(f"{exc}; or pass --colour-model") from exc
+    tracker = WaterlineTracker()
+    raw, filtered, seconds = [], [], []
+    last_image = None
+    with progress_bar(counted=True) as bar:
+        task = bar.add_task("frames", total=len(frames))
+        for path in frames:
+            image = read_rgb(path)
+            water = segment(image) if segment is not None else auto_label(image)
+            began = time.perf_counter()
+            raw.append(waterline_rows(water))
+            filtered.append(tracker.update(water))
+            seconds.append(time.perf_counter() - began)
+            last_image = image
+            bar.advance(task)
+    r, f = np.asarray(raw, dtype=float), np.asarray(filtered)
+    report = {
+        "frames": len(frames),
+        "masks": "auto-labeller (colour model)" if colour_model else "segmentation network",
+        "raw_jitter_px": round(float(np.abs(np.diff(r, axis=0)).mean()), 3),
+        "filtered_jitter_px": round(float(np.abs(np.diff(f, axis=0)).mean()), 3),
+        "raw_jitter_p95_px": round(float(np.percentile(np.abs(np.diff(r, axis=0)), 95)), 2),
+        "filtered_jitter_p95_px": round(float(np.percentile(np.abs(np.diff(f, axis=0)), 95)), 2),
+        "gated_measurements": tracker.rejected,
+        "tracker_ms_per_frame": {
+            "median": round(statistics.median(seconds) * 1e3, 2),
+            "max": round(max(seconds) * 1e3, 2),
+        },
+    }
+    out_dir.mkdir(parents=True, exist_ok=True)
+    _write_json(out_dir / "stability.json", report)
+    figure = _plot_waterline(r, f, last_image, out_dir / "waterline.png")
+    _print_json({**report, "figure": str(figure)})
+
+
+def _plot_waterline(raw, filtered, image, out: Path) -> Path:  # type: ignore[no-untyped-def]
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 3.8))
+    a.imshow(image)
+    cols = np.arange(raw.shape[1])
+    a.plot(cols, raw[-1], color="#ffcc00", lw=1, label="raw")
+    a.plot(cols, filtered[-1], color="#e74c3c", lw=1.8, label="tracked")
+    a.set_title("last frame: waterline")
+    a.legend(loc="lower left", fontsize=8)
+    a.axis("off")
+    b.plot(np.abs(np.diff(raw, axis=0)).mean(axis=1), color="#ffb000", label="raw")
+    b.plot(np.abs(np.diff(filtered, axis=0)).mean(axis=1), color="#e74c3c", label="tracked")
+    b.set_xlabel("frame")
+    b.set_ylabel("mean |row change| (px)")
+    b.set_title("temporal stability")
+    b.grid(alpha=0.3)
+    b.legend()
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
