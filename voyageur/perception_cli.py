@@ -349,3 +349,49 @@ def _plot_waterline(raw, filtered, image, out: Path) -> Path:  # type: ignore[no
     fig.savefig(out, dpi=110)
     plt.close(fig)
     return out
+
+
+@perception_app.command("loo")
+def leave_one_out(
+    folders: Folders = None,
+    out_dir: Annotated[Path, typer.Option(help="One training folder per fold.")] = Path(
+        "artifacts/segmentation/loo"
+    ),
+    epochs: Annotated[int, typer.Option(min=1, max=1000)] = 6,
+    width: Annotated[float, typer.Option(min=0.125, max=2.0)] = 0.25,
+    threads: Annotated[int | None, typer.Option(min=1)] = None,
+    max_steps: Annotated[int | None, typer.Option(min=1)] = None,
+) -> None:
+    """Leave-one-out water IoU over the WaSR-labelled real images: each is held out in turn,
+    a model trained on everything else, and scored on the image it never saw."""
+    import torch
+
+    from onboard.perception.segmentation.model import ModelConfig
+    from onboard.perception.segmentation.train import TrainConfig, evaluate, train
+    from voyageur.cli import _print_json, _write_json, progress_bar
+
+    if threads is not None:
+        torch.set_num_threads(threads)
+    examples = _examples(folders, (320, 240), out_dir / "labels")
+    labelled = [e for e in examples if e.source == "wasr"]
+    if not labelled:
+        raise VoyageurError("leave-one-out needs images with WaSR masks (image_K + wasr_mask_K)")
+    config = TrainConfig(epochs=epochs, model=ModelConfig(width=width), max_steps=max_steps)
+    scores: dict[str, float] = {}
+    with progress_bar(counted=True) as bar:
+        task = bar.add_task("folds", total=len(labelled))
+        for held in labelled:
+            rest = [e for e in examples if e.name != held.name]
+            fold = out_dir / held.name.replace("/", "_")
+            model, _ = train(rest, [], config, fold)  # no peeking: the held image is unseen
+            scores[held.name] = round(evaluate(model, [held])[held.name], 4)
+            bar.advance(task)
+    report = {
+        "folds": scores,
+        "mean_iou": round(statistics.fmean(scores.values()), 4),
+        "min_iou": min(scores.values()),
+        "epochs": epochs,
+        "width": width,
+    }
+    _write_json(out_dir / "loo.json", report)
+    _print_json(report)

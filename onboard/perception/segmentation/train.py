@@ -62,6 +62,7 @@ class TrainConfig:
     width: int = 320
     height: int = 240
     cutmix_per_image: int = 10
+    labelled_weight: int = 5  # WaSR-labelled images get this many times more samples
     holdout_fraction: float = 0.15
     seed: int = 0
     model: ModelConfig = field(default_factory=ModelConfig)
@@ -240,7 +241,13 @@ def train(
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
     model = WaterSegNet(config.model)
-    steps_per_epoch = math.ceil(len(examples) * config.cutmix_per_image / config.batch)
+    per_image = np.array(
+        [
+            config.cutmix_per_image * (config.labelled_weight if e.source == "wasr" else 1)
+            for e in examples
+        ]
+    )
+    steps_per_epoch = math.ceil(int(per_image.sum()) / config.batch)
     total = steps_per_epoch * config.epochs
     if config.max_steps is not None:
         total = min(total, config.max_steps)
@@ -259,7 +266,7 @@ def train(
         rng = np.random.default_rng([config.seed, start_epoch])
     for epoch in range(start_epoch, config.epochs):
         model.train()
-        order = np.repeat(np.arange(len(examples)), config.cutmix_per_image)
+        order = np.repeat(np.arange(len(examples)), per_image)
         rng.shuffle(order)
         losses = []
         began = time.perf_counter()

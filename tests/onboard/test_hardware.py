@@ -1,0 +1,100 @@
+"""Device adapters against devices that speak the real protocols: a simulated Ping360 and
+Ping1D over UDP on loopback (the Ping protocol, through bluerobotics-ping), NMEA sentences."""
+
+from __future__ import annotations
+
+import math
+
+import pynmea2
+import pytest
+
+from onboard.hardware.nmea import NmeaGps
+from onboard.hardware.ping import DeviceError, EchoSounder, Ping360Scanner, gradians
+from onboard.perception.sonar import SonarTracker
+from onboard.sim.ping_device import FakePingDevice
+from onboard.sim.world import Obstacle
+from server.loadtest import free_port
+from shared.geo import LocalFrame
+
+
+def test_gradians_run_clockwise_from_the_bow():
+    assert gradians(0.0) == 0
+    assert gradians(-math.pi / 2) == 100  # starboard
+    assert gradians(math.pi / 2) == 300  # port
+
+
+def test_a_ping360_sweep_over_udp_finds_the_rock_where_it_is():
+    rock = Obstacle(12.0, 3.0, 1.5)  # ahead and to port of a boat heading east
+    with FakePingDevice("ping360", lambda: (0.0, 0.0, 0.0), [rock], seed=1) as device:
+        scanner = Ping360Scanner(device.address)
+        tracker = SonarTracker()
+        confirmed = []
+        for step in range(-30, 31):
+            beam = scanner.scan(math.radians(step * 0.9))
+            assert beam.profile.shape == (400,)
+            assert beam.max_range_m == pytest.approx(20.0, rel=1e-3)
+            found = tracker.update(beam.profile, beam.max_range_m, beam.angle_rad)
+            if found is not None:
+                confirmed.append(found)
+        assert device.requests >= 61
+    assert confirmed
+    for found in confirmed:
+        x, y = found.xy()
+        assert math.dist((x, y), (rock.x, rock.y)) < rock.radius_m + 0.6
+
+
+def test_a_ping1d_reports_the_depth_under_the_boat():
+    with FakePingDevice("ping1d", lambda: (4.0, 0.0, 0.0), depth=lambda x, y: 1.0 + x) as dev:
+        assert EchoSounder(dev.address).depth() == pytest.approx(5.0)
+
+
+def test_a_sonar_that_does_not_answer_is_named():
+    with pytest.raises(DeviceError, match="no Ping device answered"):
+        Ping360Scanner(f"udp:127.0.0.1:{free_port()}")
+    with pytest.raises(DeviceError, match="udp:HOST:PORT"):
+        EchoSounder("udp:nowhere")
+
+
+def test_nmea_fixes_land_in_the_mission_frame_with_quality_and_motion():
+    frame = LocalFrame(lon0=-4.0, lat0=52.0)
+    gps = NmeaGps(frame)
+    rmc = pynmea2.RMC(
+        "GP",
+        "RMC",
+        ("120000", "A", "5200.000", "N", "00400.000", "W", "2.0", "90.0", "140626", "", ""),
+    )
+    assert gps.feed(str(rmc)) is None
+    gga = pynmea2.GGA(
+        "GP",
+        "GGA",
+        (
+            "120000",
+            "5200.0540",
+            "N",
+            "00359.9120",
+            "W",
+            "4",
+            "12",
+            "0.8",
+            "10.0",
+            "M",
+            "0",
+            "M",
+            "",
+            "",
+        ),
+    )
+    fix = gps.feed(str(gga))
+    assert fix is not None and fix.quality == 4 and fix.hdop == pytest.approx(0.8)
+    assert fix.y == pytest.approx(0.054 / 60 * math.pi / 180 * 6_371_000, rel=1e-3)
+    assert fix.x > 0  # east of the origin
+    assert fix.speed_mps == pytest.approx(2.0 * 1852 / 3600)
+    assert fix.heading_rad == pytest.approx(0.0, abs=1e-9)  # course 090: due east
+    no_fix = pynmea2.GGA(
+        "GP", "GGA", ("120001", "", "", "", "", "0", "00", "", "", "M", "", "M", "", "")
+    )
+    lost = gps.feed(str(no_fix))
+    assert lost is not None and lost.quality == 0
+    broken = str(gga)[:-2] + "00"  # a corrupted checksum
+    assert gps.feed(broken) is None and gps.bad == 1
+    assert len(list(gps.fixes([str(rmc), str(gga), "garbage"]))) == 1
