@@ -4,6 +4,7 @@ Ping1D over UDP on loopback (the Ping protocol, through bluerobotics-ping), NMEA
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import pynmea2
 import pytest
@@ -98,3 +99,26 @@ def test_nmea_fixes_land_in_the_mission_frame_with_quality_and_motion():
     broken = str(gga)[:-2] + "00"  # a corrupted checksum
     assert gps.feed(broken) is None and gps.bad == 1
     assert len(list(gps.fixes([str(rmc), str(gga), "garbage"]))) == 1
+
+
+def test_a_camera_image_sequence_with_depth_frames(tmp_path):
+    import cv2
+    import numpy as np
+
+    from onboard.hardware.camera import CameraSource
+
+    sequence = Path(__file__).resolve().parents[1] / "fixtures" / "maritime" / "sequence"
+    for k in range(3):
+        depth = np.full((384, 512), 4000, np.uint16)
+        depth[:10] = 0  # no depth in the sky
+        cv2.imwrite(str(tmp_path / f"{k:05d}.png"), depth)
+    camera = CameraSource(str(sequence / "%05d.jpg"), depth=str(tmp_path / "%05d.png"))
+    frames = [camera.read() for _ in range(3)]
+    camera.close()
+    assert [f.index for f in frames if f is not None] == [0, 1, 2]
+    first = frames[0]
+    assert first is not None and first.rgb.shape == (384, 512, 3)
+    assert first.depth_m is not None and first.depth_m[100, 100] == pytest.approx(4.0)
+    assert np.isnan(first.depth_m[0, 0])
+    with pytest.raises(OSError, match="OpenCV cannot open it"):
+        CameraSource(str(tmp_path / "missing.mp4"))
