@@ -87,6 +87,7 @@ class LocalAutonomy:
         self.side = 0.0
         self._goal_p = -math.inf
         self._slid_at_p = -math.inf
+        self._last_slide_t = -math.inf
         self._last_plan_t = -math.inf
         self._last_improve_t = -math.inf
         self._last_valid_t = -math.inf
@@ -254,10 +255,11 @@ class LocalAutonomy:
         elif p_boat + a.advance_within_m > self._goal_p and self._goal_p < self.frame.length:
             self._reset_tree(p_boat)
             self._plan((x, y), t)
-        elif self._path_blocked() or t - self._last_plan_t >= a.replan_s:
-            self._plan((x, y), t)
+        elif (self.path and self._path_blocked()) or t - self._last_plan_t >= a.replan_s:
+            self._plan((x, y), t)  # cut, or due; a failed search is retried when due
         if not self.path:
-            if t - self._last_valid_t >= a.hold_after_s:
+            if t - max(self._last_valid_t, self._last_slide_t) >= a.hold_after_s:
+                self._last_slide_t = t
                 self._slide_window(p_boat)
                 self._plan((x, y), t)
             if not self.path:

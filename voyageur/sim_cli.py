@@ -222,13 +222,20 @@ def sim_scenarios(
         raise VoyageurError(
             f"unknown scenario {', '.join(unknown)}; choose from {', '.join(SCENARIOS)}"
         )
-    with progress_bar(counted=True) as bar:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    with (
+        progress_bar(counted=True) as bar,
+        open(out_dir / "runs.jsonl", "w", encoding="utf-8") as log,
+    ):
         task = bar.add_task("scenario runs", total=len(chosen) * seeds)
+
+        def done(outcome: Any) -> None:
+            log.write(json.dumps(outcome.as_dict()) + "\n")  # each run as it ends
+            log.flush()
+            bar.advance(task)
+
         outcomes = run_suite(
-            chosen,
-            range(first_seed, first_seed + seeds),
-            jobs=jobs,
-            progress=lambda: bar.advance(task),
+            chosen, range(first_seed, first_seed + seeds), jobs=jobs, progress=done
         )
     table = summarise(outcomes)
     _write_json(out_dir / "scenarios.json", table)

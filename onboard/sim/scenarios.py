@@ -307,9 +307,10 @@ def run_suite(
     names: list[str],
     seeds: range,
     jobs: int = 1,
-    progress: Callable[[], None] | None = None,
+    progress: Callable[[ScenarioOutcome], None] | None = None,
 ) -> list[ScenarioOutcome]:
-    """Every scenario over every seed, on `jobs` processes."""
+    """Every scenario over every seed, on `jobs` processes; `progress` sees each run as it
+    ends (in any order)."""
     for name in names:
         if name not in SCENARIOS:
             raise ValueError(f"unknown scenario {name!r}; choose from {', '.join(SCENARIOS)}")
@@ -319,15 +320,17 @@ def run_suite(
         for item in work:
             outcomes.append(_run(item))
             if progress is not None:
-                progress()
+                progress(outcomes[-1])
         return outcomes
-    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures import ProcessPoolExecutor, as_completed
 
     with ProcessPoolExecutor(jobs) as pool:
-        for outcome in pool.map(_run, work):
-            outcomes.append(outcome)
+        for future in as_completed([pool.submit(_run, item) for item in work]):
+            outcomes.append(future.result())
             if progress is not None:
-                progress()
+                progress(outcomes[-1])
+    order = {item: k for k, item in enumerate(work)}
+    outcomes.sort(key=lambda o: order[(o.name, o.seed)])
     return outcomes
 
 
