@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from onboard.autonomy import AutonomyParameters, LocalAutonomy
+from onboard.planning.lateral_bit import LateralBITParameters
 from onboard.sim.sensors import SONAR_KINDS, CameraModel, SonarSweep, depth_under
 from onboard.sim.sonar import ping360_scan
 from onboard.sim.world import Boat, Obstacle
@@ -199,7 +200,12 @@ def run_scenario(
     rng = np.random.default_rng([seed, 99])
     (x0, y0), (x1, y1) = scenario.path[0], scenario.path[1]
     boat = Boat(x0, y0, heading=math.atan2(y1 - y0, x1 - x0))
-    stack = LocalAutonomy(scenario.path, params or AutonomyParameters(), seed=seed)
+    # No wall-clock deadline in simulation: the search stops on its batch and sample limits
+    # alone, so that a seed gives the same run on a busy machine as on an idle one.
+    planner = LateralBITParameters(deadline_s=math.inf)
+    stack = LocalAutonomy(
+        scenario.path, params or AutonomyParameters(), planner_params=planner, seed=seed
+    )
     camera, sweep = CameraModel(), SonarSweep()
     sonar_seen = [o for o in scenario.obstacles if o.kind in SONAR_KINDS]
     water = _Water(scenario)
