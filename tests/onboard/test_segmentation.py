@@ -107,6 +107,8 @@ def test_a_few_training_steps_end_to_end(tmp_path, wasr_examples):
         expected = model.eval()(torch.from_numpy(batch)).numpy()
     assert np.allclose(segmenter.logits(np.ascontiguousarray(batch)), expected, atol=1e-4)
     assert segmenter.predict(wasr_examples[0].image).shape == (384, 512)
+    segmenter.size = (256, 192)  # the export takes any frame size, not only its own
+    assert segmenter.predict(wasr_examples[0].image).shape == (384, 512)
     assert set(evaluate(model, validation)) == {validation[0].name}
 
 
