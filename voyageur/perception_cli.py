@@ -234,13 +234,15 @@ def bench_command(
     from onboard.perception.segmentation.runtime import WaterSegmenter, model_info
     from voyageur.cli import _print_json
 
+    try:
+        segmenter = WaterSegmenter(model)  # one session, timed at every size
+    except FileNotFoundError as exc:
+        raise VoyageurError(str(exc)) from exc
     out = {}
     for text in sizes or ["320x240", "640x480"]:
         w, h = _size(text)
-        segmenter = WaterSegmenter(model)
         # Run the network at the frame's own size, as a camera at that resolution would.
-        if (w, h) != segmenter.size:
-            segmenter.size = (w, h)
+        segmenter.size = (w, h)
         frame = np.random.default_rng(0).integers(0, 255, (h, w, 3), dtype=np.uint8)
         segmenter.predict(frame)
         times = []
@@ -253,7 +255,7 @@ def bench_command(
             "min_ms": round(min(times), 2),
             "max_ms": round(max(times), 2),
         }
-    _print_json({"model": model_info(WaterSegmenter(model).path), "onnxruntime_1_thread": out})
+    _print_json({"model": model_info(segmenter.path), "onnxruntime_1_thread": out})
 
 
 @perception_app.command("waterline")

@@ -102,9 +102,6 @@ class _Tree:
         self.parent = np.concatenate([self.parent, np.full(k, -1, dtype=np.intp)])
         self.children.extend(set() for _ in range(k))
 
-    def in_tree(self, i: int) -> bool:
-        return i == 0 or self.parent[i] >= 0
-
     def subtree(self, root: int) -> list[int]:
         out, stack = [], [root]
         while stack:
