@@ -5,6 +5,10 @@ Every 0.1 s the controller samples a reference along the local path at the nomin
 solves for 40 steps of speed and turn-rate corrections that keep the boat on the reference,
 within speed, turn-rate and acceleration limits. The first command is applied; the next
 solve starts from the previous solution, shifted by a step (warm start).
+
+The QP's sparsity never changes (only the linearisation's values and the bounds do), so
+OSQP is set up once and each step updates its vectors and the values of A in place: no
+factorisation pattern, no allocation of the solver per step.
 """
 
 from __future__ import annotations
@@ -75,6 +79,67 @@ class MPC:
         self.last_u = np.zeros(2)
         self._previous: npt.NDArray[np.float64] | None = None
         self.iterations = 0
+        self._build()
+
+    def _build(self) -> None:
+        """The QP's fixed parts: the cost, the sparsity of the constraints, the solver."""
+        p, n = self.p, self.p.horizon
+        nz, nu = 3 * (n + 1), 2 * n
+        self._nz, self._nu = nz, nu
+        # Cost: 1/2 x' P x + q' x over x = [dz_0..dz_n, du_0..du_{n-1}].
+        qz = np.tile([p.q_position, p.q_position, p.q_heading], n + 1)
+        ru = np.tile([p.r_speed, p.r_turn], n)
+        rate = sparse.diags([1.0], [0], shape=(nu, nu)) - sparse.diags([1.0], [-2], shape=(nu, nu))
+        big_p = sparse.block_diag([sparse.diags(qz), sparse.diags(ru) + p.r_rate * (rate.T @ rate)])
+
+        # Constraint rows: dynamics dz_{k+1} = A_k dz_k + B_k du_k with dz_0 given, the
+        # command bounds (v = ur + du), and the acceleration between steps.
+        k = np.arange(n)
+        base, nxt, u = 3 * k, 3 * (k + 1), nz + 2 * k
+        rows = [np.arange(3), *(nxt + i for i in range(3)), *(nxt + i for i in range(3))]
+        cols = [np.arange(3), *(nxt + i for i in range(3)), *(base + i for i in range(3))]
+        # The four entries that follow the reference: filled in by `_values` each step.
+        rows += [nxt, nxt + 1, nxt, nxt + 1, nxt + 2]
+        cols += [base + 2, base + 2, u, u, u + 1]
+        rows += [nz + np.arange(nu)]
+        cols += [nz + np.arange(nu)]
+        rows += [nz + nu + k, nz + nu + k[1:]]
+        cols += [nz + 2 * k, nz + 2 * k[1:] - 2]
+        r, c = np.concatenate(rows), np.concatenate(cols)
+        ids = np.arange(1, len(r) + 1, dtype=float)
+        big_a = sparse.csc_matrix((ids, (r, c)), shape=(nz + nu + n, nz + nu))
+        self._order = big_a.data.astype(np.intp) - 1  # CSC slot -> entry above
+        self._fixed = np.concatenate(
+            [np.ones(3), -np.ones(3 * n), np.ones(3 * n)]
+        )  # identity at dz_0, then -I and +I of each step
+        self._tail = np.concatenate([np.ones(nu), np.ones(n), -np.ones(n - 1)])
+        self._solver = osqp.OSQP()
+        self._solver.setup(
+            sparse.triu(big_p, format="csc"),
+            np.zeros(nz + nu),
+            big_a,
+            -np.ones(nz + nu + n),
+            np.ones(nz + nu + n),
+            verbose=False,
+            warm_starting=True,
+            polishing=False,
+            eps_abs=1e-4,
+            eps_rel=1e-4,
+            max_iter=4000,
+        )
+
+    def _values(
+        self, zr: npt.NDArray[np.float64], ur: npt.NDArray[np.float64]
+    ) -> npt.NDArray[np.float64]:
+        """A's values (CSC order) linearised about the reference."""
+        dt, n = self.p.dt_s, self.p.horizon
+        psi, v = zr[:n, 2], ur[:, 0]
+        s, c = np.sin(psi), np.cos(psi)
+        entries = np.concatenate(
+            [self._fixed, -dt * v * s, dt * v * c, dt * c, dt * s, np.full(n, dt), self._tail]
+        )
+        out: npt.NDArray[np.float64] = entries[self._order]
+        return out
 
     def command(
         self, path: list[Point], pose: tuple[float, float, float], speed_mps: float
@@ -88,74 +153,23 @@ class MPC:
         zr, ur = _reference(path, pose[:2], min(speed_mps, p.v_max_mps), n, p.dt_s)
         # Heading of the reference, unwrapped to be near the boat's.
         zr[:, 2] += 2 * math.pi * round((pose[2] - zr[0, 2]) / (2 * math.pi))
-        nz, nu = 3 * (n + 1), 2 * n
-        dt = p.dt_s
+        nz, nu = self._nz, self._nu
 
-        # Cost: 1/2 x' P x + q' x over x = [dz_0..dz_n, du_0..du_{n-1}].
-        qz = np.tile([p.q_position, p.q_position, p.q_heading], n + 1)
-        ru = np.tile([p.r_speed, p.r_turn], n)
-        rate = sparse.diags([1.0], [0], shape=(nu, nu)) - sparse.diags([1.0], [-2], shape=(nu, nu))
-        rate_cost = p.r_rate * (rate.T @ rate)
-        big_p = sparse.block_diag([sparse.diags(qz), sparse.diags(ru) + rate_cost], format="csc")
         q = np.zeros(nz + nu)
         # The first change is measured against the last command applied.
         q[nz : nz + 2] = -p.r_rate * (self.last_u - ur[0])
-
-        # Dynamics: dz_{k+1} = A_k dz_k + B_k du_k; dz_0 = z - zr_0.
-        rows, cols, vals = [], [], []
-
-        def put(r: int, c: int, v: float) -> None:
-            rows.append(r)
-            cols.append(c)
-            vals.append(v)
-
-        for i in range(3):
-            put(i, i, 1.0)
-        for k in range(n):
-            psi, v = zr[k, 2], ur[k, 0]
-            base, nxt, u = 3 * k, 3 * (k + 1), nz + 2 * k
-            for i in range(3):
-                put(nxt + i, nxt + i, -1.0)
-                put(nxt + i, base + i, 1.0)
-            put(nxt, base + 2, -dt * v * math.sin(psi))
-            put(nxt + 1, base + 2, dt * v * math.cos(psi))
-            put(nxt, u, dt * math.cos(psi))
-            put(nxt + 1, u, dt * math.sin(psi))
-            put(nxt + 2, u + 1, dt)
-        dynamics = sparse.csc_matrix((vals, (rows, cols)), shape=(nz, nz + nu))
-        z0 = np.array(pose) - zr[0]
         eq = np.zeros(nz)
-        eq[:3] = z0
-
-        # Limits on the commands (v = ur + du) and on acceleration between steps.
-        bounds = sparse.hstack([sparse.csc_matrix((nu, nz)), sparse.identity(nu)])
+        eq[:3] = np.array(pose) - zr[0]
         lo_u = np.column_stack([p.v_min_mps - ur[:, 0], -p.w_max_rps - ur[:, 1]]).ravel()
         hi_u = np.column_stack([p.v_max_mps - ur[:, 0], p.w_max_rps - ur[:, 1]]).ravel()
-        accel = sparse.hstack(
-            [sparse.csc_matrix((n, nz)), (rate.tocsr()[::2, :])]
-        )  # dv_k - dv_{k-1}
         dv_ref = np.concatenate([[ur[0, 0] - self.last_u[0]], np.diff(ur[:, 0])])
-        limit = p.a_max_mps2 * dt
-        lo_a, hi_a = -limit - dv_ref, limit - dv_ref
-        big_a = sparse.vstack([dynamics, bounds, accel], format="csc")
-        lower = np.concatenate([eq, lo_u, lo_a])
-        upper = np.concatenate([eq, hi_u, hi_a])
+        limit = p.a_max_mps2 * p.dt_s
+        lower = np.concatenate([eq, lo_u, -limit - dv_ref])
+        upper = np.concatenate([eq, hi_u, limit - dv_ref])
 
-        solver = osqp.OSQP()
-        solver.setup(
-            sparse.triu(big_p, format="csc"),
-            q,
-            big_a,
-            lower,
-            upper,
-            verbose=False,
-            warm_starting=True,
-            polishing=False,
-            eps_abs=1e-4,
-            eps_rel=1e-4,
-            max_iter=4000,
-        )
-        if self._previous is not None and self._previous.shape == (nz + nu,):
+        solver = self._solver
+        solver.update(q=q, l=lower, u=upper, Ax=self._values(zr, ur))
+        if self._previous is not None:
             shifted = self._previous.copy()
             shifted[: nz - 3] = self._previous[3:nz]
             shifted[nz : nz + nu - 2] = self._previous[nz + 2 :]
