@@ -8,10 +8,11 @@ follow, and at what speed) and the thrusters. Every control step (0.1 s) it
 2. keeps a Lateral BIT* tree rooted at a goal on the global path some 30 m ahead, moving
    the goal on as the boat nears it; replans when the current local path is cut by an
    obstacle, and once a second to improve it; with no solution for a second it holds
-   station, and when the way ahead stays shut it slides the planning window (and the goal)
-   sideways, 10 m at a time up to 30 m, first to the side with fewer obstacles, then to the
-   other (a wall of rocks with an opening off the path, seed paper Fig. 20), coming back to
-   the global path a horizon's length past the place it was shut;
+   station, and when the way ahead stays shut it explores sideways (a wall of rocks with an
+   opening off the path, seed paper Fig. 20): it moves the boat itself 10 m along the
+   obstacle, first towards the side with fewer obstacles, tries the way forward again from
+   there, and so on up to 40 m off the path, then sweeps the other side; past the place it
+   was shut by a horizon's length it comes back to the global path;
 3. tracks the local path with the MPC;
 4. watches progress: commanded forward but not moving (a log under the hull, weeds in the
    propeller) means back off, mark the spot ahead as an obstacle and try again; after
@@ -48,8 +49,12 @@ class AutonomyParameters:
     replan_s: float = 1.0  # reconnect the boat to the tree this often
     improve_s: float = 3.0  # ... and grow the tree for a better path this often
     hold_after_s: float = 1.0  # no valid local path for this long: hold station
-    lateral_step_m: float = 10.0
-    max_lateral_m: float = 30.0
+    lateral_step_m: float = 10.0  # how far the boat moves along an obstacle per try
+    max_lateral_m: float = 40.0  # ... up to this far off the global path
+    lateral_reached_m: float = 3.0
+    approach_m: float = 7.0  # sideways moves run this far short of what shut the way
+    brake_lookahead_s: float = 1.5  # brake when the bow would reach an obstacle this soon
+    max_sweeps: int = 3  # both sides tried this often in vain: stuck
     stuck_after_s: float = 5.0
     stuck_progress_m: float = 0.4
     backup_s: float = 6.0
@@ -83,8 +88,10 @@ class LocalAutonomy:
         self.depth_m: float | None = None
         self.path: list[Point] = []
         self.plan_result: PlanResult | None = None
-        self.q_centre = 0.0
-        self.side = 0.0
+        self.q_centre = 0.0  # the window's centre across the path
+        self.side = 0.0  # exploring: +1 to the left, -1 to the right; 0 on the path
+        self.lateral_goal: tuple[float, float] | None = None  # (p, q) of a sideways move
+        self.sweeps = 0
         self._goal_p = -math.inf
         self._slid_at_p = -math.inf
         self._last_slide_t = -math.inf
@@ -95,6 +102,9 @@ class LocalAutonomy:
         self._progress: deque[tuple[float, float, float]] = deque()  # (t, x, y)
         self._backup_until = -math.inf
         self.evasions = 0
+        self.brakes = 0
+        self._speed_estimate = 0.0
+        self._last_xy: Point | None = None
         self.replans = 0
         self.holds = 0
         self._obstacles: npt.NDArray[np.bool_] | None = None
@@ -140,14 +150,7 @@ class LocalAutonomy:
     def blocked(self, xy: Array) -> npt.NDArray[np.bool_]:
         if self._obstacles is None:
             self._obstacles = self.grid.obstacles(self.depth_m)
-        g, c = self.grid, self.grid.params.cell_m
-        half = g.n // 2
-        cols = np.floor(xy[:, 0] / c).astype(np.intp) - g.centre[0] + half
-        rows = np.floor(xy[:, 1] / c).astype(np.intp) - g.centre[1] + half
-        inside = (rows >= 0) & (rows < g.n) & (cols >= 0) & (cols < g.n)
-        out = np.zeros(len(xy), dtype=bool)
-        out[inside] = self._obstacles[rows[inside], cols[inside]]
-        return out
+        return self.grid.lookup(self._obstacles, xy)
 
     # Planning
 
@@ -161,41 +164,78 @@ class LocalAutonomy:
         )
 
     def _free_goal(self, p: float, q: float) -> tuple[float, float]:
-        """The goal, moved sideways off any obstacle it landed on."""
-        for dq in (0.0, *[s * k for k in np.arange(1.0, 16.0, 1.0) for s in (1.0, -1.0)]):
-            xy = self.frame.to_xy([p], [q + dq])
+        """The goal, moved off any obstacle it landed on: sideways for a goal on the way
+        forward, backwards for a sideways move (which must stay in front of the obstacle)."""
+        if self.lateral_goal is None:
+            moves = [(0.0, s * k) for k in np.arange(1.0, 16.0, 1.0) for s in (1.0, -1.0)]
+        else:
+            moves = [(-k, 0.0) for k in np.arange(1.0, 6.0, 1.0)]
+        for dp, dq in ((0.0, 0.0), *moves):
+            xy = self.frame.to_xy([p + dp], [q + dq])
             if not self.blocked(xy)[0]:
-                return p, q + dq
+                return p + dp, q + dq
         return p, q
 
     def _reset_tree(self, p_boat: float) -> None:
         a = self.params
         self._last_improve_t = -math.inf  # a new tree: search it in full
-        self._goal_p = min(p_boat + a.horizon_m, self.frame.length)
-        goal = self._free_goal(self._goal_p, self.q_centre)
+        if self.lateral_goal is not None:
+            self._goal_p = self.lateral_goal[0]
+            goal = self._free_goal(*self.lateral_goal)
+            self.lateral_goal = goal
+        else:
+            self._goal_p = min(p_boat + a.horizon_m, self.frame.length)
+            goal = self._free_goal(self._goal_p, self.q_centre)
         self.planner.reset(goal, self._window(p_boat))
 
-    def _side_with_room(self, p_boat: float) -> float:
-        """+1 (left) or -1 (right): the side of the path with fewer obstacles ahead."""
+    def _side_with_room(self, p_boat: float, q_boat: float) -> float:
+        """+1 (left) or -1 (right): the side with fewer obstacles ahead of the boat."""
         p = np.linspace(p_boat, p_boat + 20.0, 21)
         counts = []
         for sign in (1.0, -1.0):
-            q = sign * np.linspace(2.0, 18.0, 9)
+            q = q_boat + sign * np.linspace(2.0, 18.0, 9)
             pp, qq = np.meshgrid(p, q)
             counts.append(int(self.blocked(self.frame.to_xy(pp.ravel(), qq.ravel())).sum()))
         return 1.0 if counts[0] <= counts[1] else -1.0
 
-    def _slide_window(self, p_boat: float) -> None:
+    def _explore(self, p_boat: float, q_boat: float) -> None:
+        """The way ahead stays shut: move the boat a step along whatever shuts it.
+
+        A sideways move that itself fails (the obstacle bends towards the boat), or one that
+        would take the boat past `max_lateral_m`, turns the search to the other side."""
         a = self.params
         self._slid_at_p = p_boat
         if self.side == 0.0:
-            self.side = self._side_with_room(p_boat)
-            self.q_centre = self.side * a.lateral_step_m
-        elif abs(self.q_centre) + a.lateral_step_m <= a.max_lateral_m + 1e-9:
-            self.q_centre += self.side * a.lateral_step_m
-        else:
+            self.side = self._side_with_room(p_boat, q_boat)
+        elif self.lateral_goal is not None or abs(q_boat + self.side * a.lateral_step_m) > (
+            a.max_lateral_m + 1e-9
+        ):
             self.side = -self.side
-            self.q_centre = self.side * a.lateral_step_m
+            self.sweeps += 1
+        q_goal = float(
+            np.clip(q_boat + self.side * a.lateral_step_m, -a.max_lateral_m, a.max_lateral_m)
+        )
+        self.lateral_goal = (self._near_obstacle_ahead(p_boat, q_boat), q_goal)
+        self.q_centre = 0.5 * (q_boat + q_goal)
+        self._reset_tree(p_boat)
+
+    def _near_obstacle_ahead(self, p_boat: float, q_boat: float) -> float:
+        """Where a sideways move should run: `approach_m` short of the first obstacle ahead,
+        close enough for the camera to see along it, or where the boat is if that is nearer."""
+        a = self.params
+        p = np.arange(p_boat, p_boat + a.horizon_m, self.grid.params.cell_m)
+        q = q_boat + np.array([-2.0, 0.0, 2.0])
+        pp, qq = np.meshgrid(p, q)
+        hit = self.blocked(self.frame.to_xy(pp.ravel(), qq.ravel())).reshape(pp.shape).any(axis=0)
+        if not hit.any():
+            return p_boat
+        return max(p_boat, float(p[int(np.argmax(hit))]) - a.approach_m)
+
+    def _forward_from_here(self, p_boat: float, q_boat: float) -> None:
+        """After a sideways move: try the way forward again, parallel to the path."""
+        a = self.params
+        self.lateral_goal = None
+        self.q_centre = float(np.clip(q_boat, -a.max_lateral_m, a.max_lateral_m))
         self._reset_tree(p_boat)
 
     def _path_blocked(self) -> bool:
@@ -233,11 +273,14 @@ class LocalAutonomy:
             self._last_valid_t = t  # the one-second grace starts now
         dt = 0.0 if self._last_t is None else max(0.0, t - self._last_t)
         self._last_t = t
+        if self._last_xy is not None and dt > 0:
+            self._speed_estimate = math.dist(self._last_xy, (x, y)) / dt
+        self._last_xy = (x, y)
         self.grid.follow(x, y)
         if dt > 0:
             self.grid.decay(dt)
         self._obstacles = None
-        p_boat, _ = self.frame.to_pq(x, y)
+        p_boat, q_boat = self.frame.to_pq(x, y)
         end = self.global_path[-1]
         if math.dist((x, y), end) < a.arrive_m:
             return Command(0.0, 0.0, "arrived")
@@ -247,12 +290,32 @@ class LocalAutonomy:
         if self.evasions > a.max_evasions:
             return Command(0.0, 0.0, "stuck")
 
-        if self.q_centre != 0.0 and p_boat > self._slid_at_p + a.horizon_m:
+        if self.sweeps >= a.max_sweeps:
+            return Command(0.0, 0.0, "stuck")
+
+        if (
+            self.side != 0.0
+            and self.lateral_goal is None
+            and p_boat > self._slid_at_p + a.horizon_m
+        ):
             # Past whatever shut the way: back to the global path.
-            self.q_centre, self.side = 0.0, 0.0
+            self.q_centre, self.side, self.sweeps = 0.0, 0.0, 0
             self._reset_tree(p_boat)
             self._plan((x, y), t)
-        elif p_boat + a.advance_within_m > self._goal_p and self._goal_p < self.frame.length:
+        elif (
+            self.lateral_goal is not None
+            and math.dist(
+                (x, y), tuple(self.frame.to_xy([self.lateral_goal[0]], [self.lateral_goal[1]])[0])
+            )
+            < a.lateral_reached_m
+        ):
+            self._forward_from_here(p_boat, q_boat)
+            self._plan((x, y), t)
+        elif (
+            self.lateral_goal is None
+            and p_boat + a.advance_within_m > self._goal_p
+            and self._goal_p < self.frame.length
+        ):
             self._reset_tree(p_boat)
             self._plan((x, y), t)
         elif (self.path and self._path_blocked()) or t - self._last_plan_t >= a.replan_s:
@@ -260,7 +323,7 @@ class LocalAutonomy:
         if not self.path:
             if t - max(self._last_valid_t, self._last_slide_t) >= a.hold_after_s:
                 self._last_slide_t = t
-                self._slide_window(p_boat)
+                self._explore(p_boat, q_boat)
                 self._plan((x, y), t)
             if not self.path:
                 self.holds += 1
@@ -268,6 +331,9 @@ class LocalAutonomy:
                 return Command(0.0, 0.0, "hold")
 
         speed, turn = self.mpc.command(self.path, pose, speed_mps)
+        if speed > 0.0 and not self._bow_clear(x, y, heading, max(speed, self._speed_estimate)):
+            speed = 0.0  # turn where it is rather than run into what is ahead
+            self.brakes += 1
         if self._no_progress(t, x, y, speed):
             self.evasions += 1
             self._mark_ahead(x, y, heading)
@@ -277,6 +343,20 @@ class LocalAutonomy:
             self._last_plan_t = -math.inf
             return Command(a.backup_mps, 0.0, "evade")
         return Command(speed, turn, "track")
+
+    def _bow_clear(self, x: float, y: float, heading: float, speed: float) -> bool:
+        """No sensed obstacle (before inflation) in the strip the bow sweeps in the next
+        `brake_lookahead_s` at this speed: the MPC knows the path, not the grid, and a path
+        that turns back near an obstacle would otherwise carry the boat into it."""
+        reach = 1.0 + speed * self.params.brake_lookahead_s
+        along = np.arange(0.5, reach + 1e-9, self.grid.params.cell_m)
+        across = np.array([-0.6, 0.0, 0.6])
+        aa, cc = np.meshgrid(along, across)
+        c, s = math.cos(heading), math.sin(heading)
+        pts = np.column_stack(
+            [x + aa.ravel() * c - cc.ravel() * s, y + aa.ravel() * s + cc.ravel() * c]
+        )
+        return not self.grid.occupied_at(pts).any()
 
     def _no_progress(self, t: float, x: float, y: float, speed_cmd: float) -> bool:
         a = self.params

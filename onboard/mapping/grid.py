@@ -150,6 +150,21 @@ class OccupancyGrid:
         dilated: npt.NDArray[np.bool_] = ndimage.binary_dilation(occupied, structure=disk)
         return dilated
 
+    def lookup(self, mask: npt.NDArray[np.bool_], xy: npt.ArrayLike) -> npt.NDArray[np.bool_]:
+        """`mask` (a grid-shaped layer) at world points (N x 2); False off the grid."""
+        pts = np.asarray(xy, dtype=float).reshape(-1, 2)
+        c, half = self.params.cell_m, self.n // 2
+        cols = np.floor(pts[:, 0] / c).astype(np.intp) - self.centre[0] + half
+        rows = np.floor(pts[:, 1] / c).astype(np.intp) - self.centre[1] + half
+        inside = (rows >= 0) & (rows < self.n) & (cols >= 0) & (cols < self.n)
+        out = np.zeros(len(pts), dtype=bool)
+        out[inside] = mask[rows[inside], cols[inside]]
+        return out
+
+    def occupied_at(self, xy: npt.ArrayLike) -> npt.NDArray[np.bool_]:
+        """Whether the evidence says occupied at world points (no filter, no inflation)."""
+        return self.lookup(self.log_odds() > 0, xy)
+
     def blocked(self, x: float, y: float, depth_m: float | None = None) -> bool:
         r, c = self.index(x, y)
         return bool(self._inside(r, c) and self.obstacles(depth_m)[r, c])
