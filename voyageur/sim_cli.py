@@ -248,6 +248,38 @@ def sim_scenarios(
     _print_json({"scenarios": table, "figure": str(figure), "runs_csv": str(out_dir / "runs.csv")})
 
 
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise VoyageurError(f"--size {text!r}: give WIDTHxHEIGHT, e.g. 640x480") from None
+    if not (32 <= w <= 4096 and 32 <= h <= 4096):
+        raise VoyageurError(f"--size {text!r}: each side must be 32 to 4096 pixels")
+    return w, h
+
+
+@sim_app.command("render")
+def sim_render(
+    frames: Annotated[int, typer.Option(min=1, max=100_000, help="How many frames.")] = 200,
+    seed: Annotated[int, typer.Option(min=0, help="Draws scenes, poses and looks.")] = 0,
+    size: Annotated[str, typer.Option(help="WIDTHxHEIGHT of each frame.")] = "640x480",
+    out_dir: Annotated[Path, typer.Option(help="image_K, mask_K, depth_K PNGs.")] = Path(
+        "artifacts/renders"
+    ),
+) -> None:
+    """Rendered camera frames with exact water masks and depth, for training and tests."""
+    from onboard.sim.camera import render_dataset
+    from voyageur.cli import _print_json, progress_bar
+
+    width_height = _size(size)
+    with progress_bar(counted=True) as bar:
+        task = bar.add_task("frames", total=frames)
+        summary = render_dataset(
+            out_dir, frames, seed, width_height, progress=lambda k: bar.update(task, completed=k)
+        )
+    _print_json(summary)
+
+
 @sim_app.command("local-bench")
 def sim_local_bench(
     runs: Annotated[int, typer.Option(min=3, max=1000, help="Timed repetitions of each.")] = 30,

@@ -51,7 +51,7 @@ class Example:
     name: str
     image: npt.NDArray[np.uint8]  # RGB (H, W, 3) at the training size
     water: npt.NDArray[np.bool_]  # (H, W)
-    source: str  # "wasr" or "auto"
+    source: str  # "wasr", "render" (the simulator's exact mask) or "auto"
 
 
 @dataclass(frozen=True)
@@ -83,7 +83,9 @@ def load_examples(
     progress: Callable[[str], None] | None = None,
 ) -> list[Example]:
     """Every image under the folders, with its label: a WaSR mask beside it
-    (`image_K.jpg` + `wasr_mask_K.png`) or else an auto-label (cached as PNG in `cache`)."""
+    (`image_K.jpg` + `wasr_mask_K.png`), an exact mask from the simulator's camera
+    (`image_K.png` + `mask_K.png`, `voyageur sim render`), or else an auto-label (cached as
+    PNG in `cache`)."""
     out: list[Example] = []
     for folder in folders:
         folder = Path(folder)
@@ -92,7 +94,8 @@ def load_examples(
         images = sorted(
             p
             for p in folder.iterdir()
-            if p.suffix.lower() in IMAGE_SUFFIXES and not p.name.startswith("wasr_mask")
+            if p.suffix.lower() in IMAGE_SUFFIXES
+            and not p.name.startswith(("wasr_mask", "mask_", "depth_"))
         )
         if not images:
             raise ValueError(f"{folder}: no .jpg or .png images in it")
@@ -101,9 +104,13 @@ def load_examples(
             mask_path = path.with_name(path.name.replace("image_", "wasr_mask_")).with_suffix(
                 ".png"
             )
+            exact_path = path.with_name(path.name.replace("image_", "mask_")).with_suffix(".png")
             if path.name.startswith("image_") and mask_path.exists():
                 water = np.all(read_rgb(mask_path) == WASR_WATER, axis=-1)
                 source = "wasr"
+            elif path.name.startswith("image_") and exact_path.exists():
+                water = np.all(read_rgb(exact_path) == WASR_WATER, axis=-1)
+                source = "render"
             else:
                 water = _cached_label(rgb, path, cache)
                 source = "auto"

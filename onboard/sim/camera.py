@@ -1,0 +1,313 @@
+"""A rendered camera for the simulated lake: RGB frames with their exact water mask and depth.
+
+The boat's camera looks out over flat water from `height_m` above it. Each image column is a
+ray in the water plane; it meets the nearest visible obstacle (rocks, a log, weeds, the shore)
+and, behind everything, a tree-lined far shore. A thing at range z along the optical axis
+and `h` metres tall stands between rows `horizon + f (H_cam - h) / z` and
+`horizon + f H_cam / z`, its waterline; rows below a column's nearest waterline are water,
+at depth `f H_cam / (v - horizon)`. So the mask and the depth image are exact, and the
+waterline tracker's projection (`onboard.perception.waterline.project_with_depth`) must
+give back the obstacle's position.
+
+The looks vary the way the seed paper's field days did: sky and water colours, the sun's
+glare on the water, reflections of the shore (mirrored about each column's waterline and
+broken up by ripples), haze, the camera's exposure and sensor noise, and the boat's pitch
+moving the horizon. Everything is numpy over whole columns and rows, no per-pixel Python.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from onboard.perception.waterline import CameraIntrinsics
+from onboard.sim.world import Obstacle
+
+__all__ = ["HEIGHTS_M", "Frame", "Look", "RenderedCamera", "render_dataset"]
+
+Array = npt.NDArray[np.float64]
+Land = Callable[[Array, Array], npt.NDArray[np.bool_]]  # (x, y) arrays -> land?
+
+# How far each kind of obstacle stands out of the water; "shallow" rocks stay under it.
+HEIGHTS_M = {"rock": 0.8, "log": 0.2, "weeds": 0.35, "shore": 7.0, "blockage": 0.5}
+_COLOURS = {
+    "rock": (0.42, 0.40, 0.37),
+    "log": (0.33, 0.24, 0.16),
+    "weeds": (0.20, 0.32, 0.12),
+    "shore": (0.16, 0.26, 0.12),
+    "blockage": (0.38, 0.36, 0.30),
+}
+SKY, WATER, LAND, OBSTACLE = 0, 1, 2, 3
+
+
+@dataclass(frozen=True)
+class Frame:
+    rgb: npt.NDArray[np.uint8]  # H x W x 3
+    water: npt.NDArray[np.bool_]  # H x W, exact
+    depth_m: npt.NDArray[np.float32]  # H x W along the optical axis; 0 where unknown (sky, far)
+    horizon_row: float
+
+
+@dataclass(frozen=True)
+class Look:
+    """One day's light and water."""
+
+    sky_top: tuple[float, float, float] = (0.35, 0.55, 0.85)
+    sky_horizon: tuple[float, float, float] = (0.80, 0.86, 0.92)
+    water: tuple[float, float, float] = (0.10, 0.20, 0.24)
+    trees: tuple[float, float, float] = (0.13, 0.23, 0.10)
+    sun_bearing_rad: float = 0.4  # world bearing of the sun (counter-clockwise from x)
+    sun_elevation_rad: float = 0.5
+    glare: float = 0.5
+    reflection: float = 0.55
+    ripple_px: float = 2.0
+    haze: float = 0.25
+    exposure: float = 1.0
+    noise: float = 0.015
+    pitch_rad: float = 0.0  # bow down moves the horizon up
+    far_shore_m: float = 150.0
+
+    @classmethod
+    def random(cls, rng: np.random.Generator) -> Look:
+        def jitter(c: tuple[float, float, float], s: float) -> tuple[float, float, float]:
+            out = np.clip(np.asarray(c) * rng.uniform(1 - s, 1 + s, 3), 0.0, 1.0)
+            return (float(out[0]), float(out[1]), float(out[2]))
+
+        overcast = rng.random() < 0.35
+        top = (0.62, 0.64, 0.68) if overcast else (0.30, 0.50, 0.85)
+        return cls(
+            sky_top=jitter(top, 0.15),
+            sky_horizon=jitter((0.82, 0.84, 0.86) if overcast else (0.78, 0.85, 0.93), 0.08),
+            water=jitter((0.09, 0.18, 0.22), 0.35),
+            trees=jitter((0.13, 0.22, 0.10), 0.35),
+            sun_bearing_rad=float(rng.uniform(-math.pi, math.pi)),
+            sun_elevation_rad=float(rng.uniform(0.1, 1.0)),
+            glare=0.1 if overcast else float(rng.uniform(0.2, 1.0)),
+            reflection=float(rng.uniform(0.3, 0.8)),
+            ripple_px=float(rng.uniform(0.5, 4.0)),
+            haze=float(rng.uniform(0.05, 0.5)),
+            exposure=float(np.exp(rng.normal(0.0, 0.3))),
+            noise=float(rng.uniform(0.005, 0.03)),
+            pitch_rad=float(rng.normal(0.0, 0.02)),
+            far_shore_m=float(rng.uniform(60.0, 400.0)),
+        )
+
+
+def _first_circle(
+    x: float, y: float, bearings: Array, obstacles: Sequence[Obstacle]
+) -> tuple[Array, npt.NDArray[np.intp], Array]:
+    """Range to, and index of, the first circle along each bearing (inf, -1 when none), and
+    how central the ray meets it (1 through the centre, 0 grazing its edge)."""
+    n = len(bearings)
+    if not obstacles:
+        return np.full(n, np.inf), np.full(n, -1, dtype=np.intp), np.zeros(n)
+    centres = np.array([(o.x - x, o.y - y) for o in obstacles])
+    radii = np.array([o.radius_m for o in obstacles])
+    d = np.column_stack([np.cos(bearings), np.sin(bearings)])
+    b = d @ centres.T
+    c = (centres**2).sum(axis=1) - radii**2
+    disc = b * b - c
+    near = np.where(c < 0, 0.0, b - np.sqrt(np.clip(disc, 0.0, None)))
+    near = np.where((disc >= 0) & (near >= 0), near, np.inf)
+    index = np.argmin(near, axis=1)
+    rows = np.arange(n)
+    found = near[rows, index]
+    central = np.sqrt(np.clip(disc[rows, index], 0.0, None)) / radii[index]
+    return found, np.where(np.isfinite(found), index, -1).astype(np.intp), central
+
+
+@dataclass(frozen=True)
+class RenderedCamera:
+    width: int = 640
+    height: int = 480
+    hfov_rad: float = math.radians(80.0)
+    height_m: float = 0.8  # the lens above the water
+    max_depth_m: float = 40.0  # a stereo camera's useful range; farther depth reads 0
+
+    @property
+    def intrinsics(self) -> CameraIntrinsics:
+        return CameraIntrinsics.from_fov(self.width, self.height, self.hfov_rad)
+
+    def render(
+        self,
+        pose: tuple[float, float, float],
+        obstacles: Sequence[Obstacle],
+        look: Look,
+        rng: np.random.Generator,
+        land: Land | None = None,
+    ) -> Frame:
+        """The frame the camera sees from the boat's pose (x, y, heading)."""
+        x, y, heading = pose
+        k = self.intrinsics
+        w, h = self.width, self.height
+        u = np.arange(w, dtype=float)
+        tan_u = (u - k.cx) / k.fx
+        bearings = heading - np.arctan(tan_u)  # image right is clockwise
+        secant = np.sqrt(1.0 + tan_u**2)
+        horizon = k.cy - k.fy * math.tan(look.pitch_rad)
+
+        # The far shore: from the land map when there is one, else a wavy tree line.
+        if land is not None:
+            far = self._march(x, y, bearings, land, look.far_shore_m)
+        else:
+            phase = (x + 3 * y) * 0.01
+            far = look.far_shore_m * (1.0 + 0.25 * np.sin(2.0 * bearings + phase))
+        far_height = np.full(w, HEIGHTS_M["shore"] + 5.0)
+        visible = [o for o in obstacles if o.kind in HEIGHTS_M]
+        near, index, central = _first_circle(x, y, bearings, visible)
+
+        rows = np.arange(h, dtype=float)[:, None]
+        kind = np.broadcast_to(np.where(rows > horizon, WATER, SKY), (h, w)).astype(np.int8)
+        depth = np.zeros((h, w), dtype=np.float32)
+
+        def face(z: Array, tall: Array, cols: npt.NDArray[np.bool_], code: int) -> Array:
+            top = horizon + k.fy * (self.height_m - tall) / z
+            bottom = horizon + k.fy * self.height_m / z
+            inside = cols[None, :] & (rows >= np.floor(top)[None, :]) & (rows <= bottom[None, :])
+            kind[inside] = code
+            depth[inside] = np.broadcast_to(z[None, :], (h, w))[inside]
+            return bottom
+
+        z_far = far / secant
+        waterline = face(z_far, far_height, np.ones(w, dtype=bool), LAND)
+        hit = index >= 0
+        if hit.any():
+            tall = np.array([HEIGHTS_M[o.kind] for o in visible])[np.maximum(index, 0)]
+            tall = tall * (0.35 + 0.65 * central)  # domed, not cylinders
+            z_near = np.where(hit, near, 1.0) / secant
+            closer = hit & (z_near < z_far)
+            bottom = face(np.maximum(z_near, 0.05), tall, closer, OBSTACLE)
+            waterline = np.where(closer, bottom, waterline)
+        else:
+            closer = hit
+
+        # Colours above the water: sky, the tree line, obstacles (float32 throughout).
+        f32 = np.float32
+        sun_off = np.angle(np.exp(1j * (bearings - look.sun_bearing_rad))).astype(f32)
+        elevation = np.arctan((horizon - rows) / k.fy).astype(f32)  # of each row, up
+        t = np.clip(elevation / 0.6, 0.0, 1.0)
+        sky_h, sky_t = np.asarray(look.sky_horizon, f32), np.asarray(look.sky_top, f32)
+        glow = np.exp(-(sun_off[None, :] ** 2 + (elevation - look.sun_elevation_rad) ** 2) / 0.05)
+        colour = (sky_h + t[..., None] * (sky_t - sky_h)) + (0.4 * look.glare) * glow[..., None]
+        texture = self._texture(rng, h, w)
+        is_land, is_obstacle, water = kind == LAND, kind == OBSTACLE, kind == WATER
+        trees = np.asarray(look.trees, f32) * (0.55 + 0.6 * texture)[..., None]
+        haze = 1.0 - np.exp(-depth / f32(400.0 * (1.0 - look.haze)))
+        trees += haze[..., None] * (sky_h - trees)
+        colour = np.where(is_land[..., None], trees, colour)
+        if closer.any():
+            by_kind = np.array([_COLOURS[o.kind] for o in visible], f32)[np.maximum(index, 0)]
+            obstacle = by_kind[None, :, :] * (0.6 + 0.5 * texture)[..., None]
+            colour = np.where(is_obstacle[..., None], obstacle, colour)
+
+        # The water: its own colour, reflections of what stands above it, the sun's glare.
+        ripple = look.ripple_px * np.sin(rows * 0.9 + 7.0 * texture[:, :1] + u[None, :] * 0.05)
+        mirror_r = (2 * waterline[None, :] - rows).clip(0, h - 1).astype(f32)
+        mirror_c = (u[None, :] + ripple).clip(0, w - 1).astype(f32)
+        reflected = cv2.remap(colour, mirror_c, mirror_r, cv2.INTER_NEAREST)
+        below = np.clip((rows - horizon) / (h - horizon), 0.0, 1.0).astype(f32)
+        fresnel = (look.reflection * (1.0 - 0.7 * below))[..., None]
+        base = np.asarray(look.water, f32) * (0.85 + 0.3 * texture)[..., None]
+        sea = base + fresnel * (0.8 * reflected - base)
+        streak = np.exp(-(sun_off[None, :] ** 2) / (0.02 + 0.2 * below)) * (1.0 - below)
+        sparkle = streak * look.glare * (0.3 + 1.5 * (texture > 0.75))
+        sea += sparkle[..., None]
+        colour = np.where(water[..., None], sea, colour)
+
+        colour *= f32(look.exposure * 255.0)
+        colour += rng.standard_normal(colour.shape, dtype=f32) * f32(look.noise * 255.0)
+        rgb = np.clip(colour, 0, 255).astype(np.uint8)
+        z_water = self.height_m * k.fy / np.maximum(rows - horizon, 1e-6)
+        depth = np.where(water, np.broadcast_to(z_water, (h, w)), depth).astype(np.float32)
+        depth[(depth > self.max_depth_m) | (kind == SKY)] = 0.0
+        return Frame(rgb, water, depth, float(horizon))
+
+    @staticmethod
+    def _march(x: float, y: float, bearings: Array, land: Land, max_m: float) -> Array:
+        """Range along each bearing to the first land (max_m when none), to 0.5 m."""
+        steps = np.concatenate([np.arange(0.5, 20.0, 0.5), np.geomspace(20.0, max_m, 120)])
+        xs = x + np.cos(bearings)[:, None] * steps[None, :]
+        ys = y + np.sin(bearings)[:, None] * steps[None, :]
+        dry = land(xs.ravel(), ys.ravel()).reshape(xs.shape)
+        first = np.where(dry.any(axis=1), np.argmax(dry, axis=1), len(steps) - 1)
+        out: Array = steps[first]
+        return out
+
+    @staticmethod
+    def _texture(rng: np.random.Generator, h: int, w: int) -> npt.NDArray[np.float32]:
+        """Blotchy noise in [0, 1] at a few scales (foliage, rock, water)."""
+        out = np.zeros((h, w), np.float32)
+        for cells, weight in ((8, 0.5), (32, 0.3), (128, 0.2)):
+            small = rng.random((max(2, h * cells // w), cells)).astype(np.float32)
+            out += weight * cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
+        return out
+
+
+def _scene(rng: np.random.Generator) -> tuple[tuple[float, float, float], list[Obstacle]]:
+    """A boat's pose before one of the scenario suites' obstacles (rocks, logs, weeds,
+    shore, a rock wall), looking roughly along its path."""
+    from onboard.sim.scenarios import SCENARIOS
+
+    names = sorted(n for n in SCENARIOS if n != "snag")
+    name = names[int(rng.integers(len(names)))]
+    scenario = SCENARIOS[name](int(rng.integers(1_000_000)))
+    x = float(rng.uniform(5.0, 55.0))
+    pose = (x, float(rng.normal(0.0, 3.0)), float(rng.normal(0.0, 0.5)))
+    return pose, scenario.obstacles
+
+
+def render_dataset(
+    out_dir: Path,
+    frames: int,
+    seed: int = 0,
+    size: tuple[int, int] = (640, 480),
+    progress: Callable[[int], None] | None = None,
+) -> dict[str, object]:
+    """`frames` rendered frames with exact labels, in the layout the segmentation trainer
+    reads: image_K.png (RGB), mask_K.png (water in WaSR's colour), depth_K.png (uint16,
+    millimetres along the optical axis, 0 unknown); and a contact sheet of the first few."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(seed)
+    camera = RenderedCamera(width=size[0], height=size[1])
+    water_colour = np.array([222, 168, 51], np.uint8)  # WaSR's water, as BGR
+    sheet: list[npt.NDArray[np.uint8]] = []
+    water_share = []
+    for k in range(1, frames + 1):
+        pose, obstacles = _scene(rng)
+        frame = camera.render(pose, obstacles, Look.random(rng), rng)
+        mask = np.zeros((*frame.water.shape, 3), np.uint8)
+        mask[frame.water] = water_colour
+        depth_mm = np.clip(frame.depth_m * 1000.0, 0, 65535).astype(np.uint16)
+        bgr = cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2BGR)
+        for name, image in (("image", bgr), ("mask", mask), ("depth", depth_mm)):
+            path = out_dir / f"{name}_{k}.png"
+            tmp = out_dir / f".{name}_{k}.tmp.png"  # a crash leaves no half-written frame
+            if not cv2.imwrite(str(tmp), image):
+                raise OSError(f"could not write {path}")
+            tmp.replace(path)
+        water_share.append(float(frame.water.mean()))
+        if len(sheet) < 12:
+            small = cv2.resize(bgr, (320, 240), interpolation=cv2.INTER_AREA)
+            overlay = small.copy()
+            overlay[cv2.resize(frame.water.astype(np.uint8), (320, 240)) > 0] = water_colour
+            sheet.append(np.vstack([small, cv2.addWeighted(small, 0.5, overlay, 0.5, 0)]))
+        if progress is not None:
+            progress(k)
+    rows = [np.hstack(sheet[i : i + 4]) for i in range(0, len(sheet) - len(sheet) % 4, 4)]
+    contact = out_dir / "renders.jpg"
+    if rows:
+        cv2.imwrite(str(contact), np.vstack(rows))
+    return {
+        "frames": frames,
+        "size": list(size),
+        "seed": seed,
+        "out_dir": str(out_dir),
+        "water_fraction_mean": round(float(np.mean(water_share)), 3),
+        "contact_sheet": str(contact) if rows else None,
+    }

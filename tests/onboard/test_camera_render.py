@@ -1,0 +1,129 @@
+"""The rendered camera: its mask and depth are exact, so perception can be checked against it."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from onboard.perception.segmentation.train import load_examples
+from onboard.perception.waterline import project_with_depth, waterline_rows
+from onboard.sim.camera import Frame, Look, RenderedCamera
+from onboard.sim.world import Obstacle
+
+CAMERA = RenderedCamera(width=320, height=240)
+
+
+def _render(obstacles: list[Obstacle], look: Look | None = None, seed: int = 0) -> Frame:
+    return CAMERA.render((0.0, 0.0, 0.0), obstacles, look or Look(), np.random.default_rng(seed))
+
+
+def test_a_rock_ahead_comes_back_where_it_is_through_waterline_and_depth() -> None:
+    rock = Obstacle(15.0, 2.0, 1.0, "rock")
+    frame = _render([rock])
+    rows = waterline_rows(frame.water)
+    pts, obstacle = project_with_depth(rows, frame.depth_m, CAMERA.intrinsics)
+    assert obstacle.sum() >= 5, "the rock's columns see an obstacle within range"
+    # Camera frame (x right, z ahead) -> world (x ahead, y left).
+    world = np.column_stack([pts[obstacle, 2], -pts[obstacle, 0]])
+    gaps = np.hypot(*(world - [rock.x, rock.y]).T) - rock.radius_m
+    # The waterline pixel is the last water row, in front of the rock by under one row's
+    # footprint on the water (z^2 / (f h) along the axis).
+    k, z = CAMERA.intrinsics, pts[obstacle, 2]
+    footprint = z**2 / (k.fy * CAMERA.height_m) * np.hypot(1.0, pts[obstacle, 0] / z)
+    assert (gaps >= -0.02).all(), "no waterline point lies inside the rock"
+    assert (gaps <= footprint + 0.02).all(), "every waterline point is at the rock's edge"
+    # The rock spans its angular width, 2 asin(r / d), but for its low grazing edges (fewer
+    # than the tracker's s = 5 dry pixels tall).
+    width_rad = 2 * math.asin(rock.radius_m / math.hypot(rock.x, rock.y))
+    expected = width_rad / CAMERA.hfov_rad * CAMERA.width
+    assert 0.8 * expected <= obstacle.sum() <= expected + 2
+
+
+def test_open_water_depth_follows_the_water_plane_and_the_sky_has_none() -> None:
+    frame = _render([])
+    k = CAMERA.intrinsics
+    v = np.arange(CAMERA.height)
+    column = frame.depth_m[:, CAMERA.width // 2]
+    water = frame.water[:, CAMERA.width // 2]
+    plane = CAMERA.height_m * k.fy / np.maximum(v - frame.horizon_row, 1e-9)
+    near = water & (plane < CAMERA.max_depth_m)
+    assert near.sum() > 50
+    np.testing.assert_allclose(column[near], plane[near], rtol=1e-5)
+    assert not frame.water[: int(frame.horizon_row)].any(), "no water above the horizon"
+    assert (frame.depth_m[: int(frame.horizon_row) - 20] == 0).all(), "the sky has no depth"
+    assert frame.water[-1].all(), "the bottom row is water on an open lake"
+
+
+def test_looks_change_the_pixels_not_the_labels() -> None:
+    log = [Obstacle(12.0, x, 0.4, "log") for x in np.linspace(-2.0, 2.0, 7)]
+    rng = np.random.default_rng(4)
+    looks = [Look.random(rng) for _ in range(4)]
+    looks = [Look(**{**vars(look), "pitch_rad": 0.0, "far_shore_m": 150.0}) for look in looks]
+    frames = [_render(log, look, seed=i) for i, look in enumerate(looks)]
+    for f in frames[1:]:
+        assert (f.water == frames[0].water).all()
+    means = [float(f.rgb.mean()) for f in frames]
+    assert max(means) - min(means) > 10, "exposure, sky and water colours vary"
+    again = _render(log, looks[0], seed=0)
+    assert (again.rgb == frames[0].rgb).all(), "a seed renders the same frame"
+
+
+def test_bow_down_pitch_raises_the_horizon() -> None:
+    level, bow_down = _render([]), _render([], Look(pitch_rad=0.05))
+    assert bow_down.horizon_row < level.horizon_row - 5
+    assert bow_down.water.sum() > level.water.sum()
+
+
+def test_render_command_writes_frames_the_trainer_reads(tmp_path: Path) -> None:
+    out = tmp_path / "renders"
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "voyageur",
+            "sim",
+            "render",
+            "--frames",
+            "3",
+            "--size",
+            "160x120",
+            "--out-dir",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    assert '"frames": 3' in done.stdout
+    depth = cv2.imread(str(out / "depth_1.png"), cv2.IMREAD_UNCHANGED)
+    assert depth is not None
+    assert depth.dtype == np.uint16 and depth.shape == (120, 160)
+    examples = load_examples([out], size=(160, 120))
+    assert [e.source for e in examples] == ["render"] * 3
+    for e in examples:
+        assert 0.2 < e.water.mean() < 0.9
+        assert e.water[-1].mean() > 0.5, "the boat floats: the bottom of a frame is mostly water"
+
+
+def test_render_command_names_a_bad_size() -> None:
+    done = subprocess.run(
+        [sys.executable, "-m", "voyageur", "sim", "render", "--size", "wide"],
+        capture_output=True,
+        text=True,
+    )
+    assert done.returncode != 0
+    assert "WIDTHxHEIGHT" in done.stderr
+
+
+@pytest.mark.parametrize("kind", ["rock", "log", "weeds"])
+def test_every_visible_kind_cuts_the_water(kind: str) -> None:
+    frame = _render([Obstacle(10.0, 0.0, 1.0, kind)])
+    centre = frame.water[:, CAMERA.width // 2]
+    rows = np.flatnonzero(~centre[int(frame.horizon_row) + 1 :])
+    assert len(rows) > 0, f"a {kind} 10 m ahead shows above the water"
