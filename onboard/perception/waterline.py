@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -158,7 +159,10 @@ class CameraIntrinsics:
 
 
 def project_with_depth(
-    rows: npt.ArrayLike, depth: Array, k: CameraIntrinsics, max_range_m: float = 20.0
+    rows: npt.ArrayLike,
+    depth: npt.NDArray[np.floating[Any]],
+    k: CameraIntrinsics,
+    max_range_m: float = 20.0,
 ) -> tuple[Array, npt.NDArray[np.bool_]]:
     """Camera-frame points (x right, y down, z ahead) of the waterline pixels, from a depth
     image (metres along z); the mask of columns with an obstacle within range."""
