@@ -126,19 +126,29 @@ class LocalAutonomy:
         """One Ping360 beam (`angle_rad` from the bow): a confirmed detection marks its
         point; a beam with nothing in it clears up to where anything unconfirmed began."""
         found = self.sonar.update(profile, max_range_m, angle_rad)
+        raw = self.sonar.last_raw
+        clear = max_range_m if raw is None else max(0.0, raw.range_m - 1.0)
+        self.observe_sonar_return(
+            origin, heading, angle_rad, None if found is None else found.range_m, clear
+        )
+
+    def observe_sonar_return(
+        self,
+        origin: Point,
+        heading: float,
+        angle_rad: float,
+        obstacle_range_m: float | None,
+        clear_to_m: float,
+    ) -> None:
+        """A beam already through the detector (the Jetson's `SonarReturn`)."""
         bearing = heading + angle_rad
-        if found is not None:
-            hit = (
-                origin[0] + found.range_m * math.cos(bearing),
-                origin[1] + found.range_m * math.sin(bearing),
-            )
+        c, s = math.cos(bearing), math.sin(bearing)
+        if obstacle_range_m is not None:
+            hit = (origin[0] + obstacle_range_m * c, origin[1] + obstacle_range_m * s)
             self.grid.integrate("sonar", origin, hits=[hit])
-        else:
-            raw = self.sonar.last_raw
-            reach = max_range_m if raw is None else max(0.0, raw.range_m - 1.0)
-            if reach > 0:
-                end = (origin[0] + reach * math.cos(bearing), origin[1] + reach * math.sin(bearing))
-                self.grid.integrate("sonar", origin, misses=[end])
+        elif clear_to_m > 0:
+            end = (origin[0] + clear_to_m * c, origin[1] + clear_to_m * s)
+            self.grid.integrate("sonar", origin, misses=[end])
         self._obstacles = None
 
     def observe_depth(self, depth_m: float) -> None:

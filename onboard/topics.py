@@ -14,9 +14,12 @@ from shared.messages import (
     COMMAND_TEMPLATE,
     EXECUTION_HISTORY_KEY,
     EXECUTION_STATE_TEMPLATE,
+    DepthSounding,
     ExecutionState,
     GlobalPath,
     OperatorCommand,
+    SonarReturn,
+    WaterlineScan,
 )
 
 __all__ = ["TOPICS", "Topic"]
@@ -64,6 +67,27 @@ TOPICS: dict[str, Topic] = {
             1.0,
             GlobalPath,
             "the executor's waterway for the local planner",
+        ),
+        Topic(
+            "waterline",
+            "voyageur/boat/{boat}/perception/waterline",
+            5.0,
+            WaterlineScan,
+            "jetson -> atom: the camera's waterline in the boat's frame, for the grid",
+        ),
+        Topic(
+            "sonar",
+            "voyageur/boat/{boat}/perception/sonar",
+            20.0,
+            SonarReturn,
+            "jetson -> atom: each Ping360 beam after detection and persistence",
+        ),
+        Topic(
+            "depth",
+            "voyageur/boat/{boat}/perception/depth",
+            2.0,
+            DepthSounding,
+            "jetson -> atom: the echosounder's depth, for the shallow-water margin",
         ),
     )
 }

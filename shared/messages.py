@@ -21,11 +21,14 @@ __all__ = [
     "EXECUTION_STATE_VERSION",
     "GLOBAL_PATH_VERSION",
     "CommandName",
+    "DepthSounding",
     "EdgeStateName",
     "ExecutionState",
     "GlobalPath",
     "GpsFix",
     "OperatorCommand",
+    "SonarReturn",
+    "WaterlineScan",
     "command_key",
     "execution_state_key",
 ]
@@ -136,3 +139,44 @@ class GpsFix(BaseModel):
     hdop: float = Field(ge=0)
     heading_rad: float
     speed_mps: float
+
+
+class WaterlineScan(BaseModel):
+    """The camera's waterline as the Jetson's perception node saw it, in the boat's frame
+    (x ahead, y to port, metres from the camera): where obstacles meet the water, and the
+    far ends of the columns that saw open water up to the range limit."""
+
+    model_config = ConfigDict(extra="ignore")
+
+    schema_version: int = Field(default=1, ge=1)
+    time_s: float = Field(description="the Jetson's monotonic clock")
+    frame_index: int = Field(ge=0)
+    obstacle_points_m: list[tuple[float, float]] = Field(default_factory=list, max_length=4096)
+    free_points_m: list[tuple[float, float]] = Field(default_factory=list, max_length=4096)
+    water_fraction: float = Field(ge=0, le=1)
+    segment_ms: float = Field(ge=0)
+    track_ms: float = Field(ge=0)
+
+
+class SonarReturn(BaseModel):
+    """One Ping360 beam after detection: a confirmed obstacle's range, or how far it is
+    clear (up to where an unconfirmed return began)."""
+
+    model_config = ConfigDict(extra="ignore")
+
+    schema_version: int = Field(default=1, ge=1)
+    time_s: float
+    angle_rad: float = Field(description="from the bow, counter-clockwise")
+    max_range_m: float = Field(gt=0)
+    obstacle_range_m: float | None = Field(default=None, ge=0)
+    clear_to_m: float = Field(ge=0)
+
+
+class DepthSounding(BaseModel):
+    """The Ping1D's depth under the boat; None when its confidence was too low."""
+
+    model_config = ConfigDict(extra="ignore")
+
+    schema_version: int = Field(default=1, ge=1)
+    time_s: float
+    depth_m: float | None = Field(default=None, ge=0)

@@ -37,7 +37,9 @@ def fetch(
 
 @onboard_app.command("run")
 def run(
-    role: Annotated[str, typer.Option(help="all (executor + simulator), laptop.")] = "all",
+    role: Annotated[
+        str, typer.Option(help="all (executor + simulator), jetson (perception), laptop.")
+    ] = "all",
     package: Annotated[Path | None, typer.Option(help="A package from `onboard fetch`.")] = None,
     state_dir: Annotated[Path, typer.Option(help="Execution state (kept across restarts).")] = Path(
         "artifacts/onboard"
@@ -71,6 +73,27 @@ def run(
     ] = False,
     boat: Annotated[str | None, typer.Option(help="laptop: the boat to watch.")] = None,
     execution: Annotated[int | None, typer.Option(help="laptop: the execution to watch.")] = None,
+    camera: Annotated[
+        str | None,
+        typer.Option(help="jetson: an OpenCV source (device number, file, frames/%05d.jpg, URL)."),
+    ] = None,
+    depth: Annotated[
+        str | None, typer.Option(help="jetson: depth images beside the camera (16-bit PNG, mm).")
+    ] = None,
+    ping360: Annotated[
+        str | None, typer.Option(help="jetson: the Ping360 (udp:HOST:PORT or a serial device).")
+    ] = None,
+    ping1d: Annotated[
+        str | None, typer.Option(help="jetson: the Ping1D echosounder (udp:HOST:PORT or serial).")
+    ] = None,
+    model: Annotated[
+        Path | None,
+        typer.Option(help="jetson: a segmentation model (ONNX); default the shipped one."),
+    ] = None,
+    max_wall_s: Annotated[
+        float | None,
+        typer.Option(help="Stop after this many seconds (default: run until stopped)."),
+    ] = None,
 ) -> None:
     """Run one role of the boat's processes (`all` runs the executor on the simulator)."""
     from voyageur.cli import _print_json
@@ -94,13 +117,36 @@ def run(
                 time.sleep(0.2)
         finally:
             monitor.close()
-    if role in {"atom", "jetson"}:
+    if role == "jetson":
+        if boat is None:
+            raise VoyageurError("--role jetson needs --boat (the boat whose keys it publishes on)")
+        from onboard.perception.node import PerceptionNode, PerceptionOptions
+
+        try:
+            node = PerceptionNode(
+                PerceptionOptions(
+                    boat=boat,
+                    camera=camera,
+                    depth=depth,
+                    ping360=ping360,
+                    ping1d=ping1d,
+                    model=model,
+                    listen=tuple(listen),
+                    connect=tuple(connect),
+                    mode="peer" if mode == "router" and connect else mode,
+                )
+            )
+        except ValueError as exc:
+            raise VoyageurError(str(exc)) from None
+        _print_json(node.run(max_wall_s))
+        return
+    if role == "atom":
         raise VoyageurError(
-            f"--role {role} drives the boat's own hardware, whose adapters come with the local "
-            "autonomy issue; use --role all to run with the simulator"
+            "--role atom (executor, mapping, planning and control on the boat's own GPS and "
+            "thrusters) is not built yet; use --role all to run with the simulator"
         )
     if role != "all":
-        raise VoyageurError(f"--role {role}: choose all or laptop")
+        raise VoyageurError(f"--role {role}: choose all, jetson or laptop")
     if package is None:
         raise VoyageurError("--role all needs --package (make one with `voyageur onboard fetch`)")
     from onboard.package import load_package
@@ -120,7 +166,7 @@ def run(
         log_dir=log_dir,
         start_paused=start_paused,
     )
-    _print_json(BoatRuntime(load_package(package), options).run())
+    _print_json(BoatRuntime(load_package(package), options).run(max_wall_s))
 
 
 @onboard_app.command("replay")
