@@ -72,6 +72,15 @@ def sim_run(
     blocked: Annotated[list[str], typer.Option("--blocked", help="U-V forced blocked.")] = [],  # noqa: B006
     hold: HoldOpt = 60.0,
     out: Annotated[Path, typer.Option(help="Where the picture goes.")] = Path("artifacts/sim"),
+    local_stack: Annotated[
+        bool,
+        typer.Option(
+            help="Drive with the local stack (grid, Lateral BIT*, MPC) instead of the follower."
+        ),
+    ] = False,
+    hidden_rocks: Annotated[
+        int, typer.Option(min=0, max=1000, help="Rocks the satellite never saw, on sure legs.")
+    ] = 0,
 ) -> None:
     """One mission in a sampled world: the outcome as JSON, the track as a picture."""
     from onboard.sim.figure import plot_mission
@@ -79,8 +88,21 @@ def sim_run(
 
     document, chosen, geojson = _load(instance, policy, graph)
     mission = MissionMap.build(document, geojson)
-    world = World.sample(mission, seed, states=_forced(mission, open_edge, blocked))
-    sim = Simulation(chosen, mission, world, seed=seed, config=ExecutorConfig(sample_hold_s=hold))
+    world = World.sample(
+        mission,
+        seed,
+        states=_forced(mission, open_edge, blocked),
+        hidden_rocks=hidden_rocks,
+        walls=local_stack,
+    )
+    sim = Simulation(
+        chosen,
+        mission,
+        world,
+        seed=seed,
+        config=ExecutorConfig(sample_hold_s=hold),
+        local_stack=local_stack,
+    )
     outcome = sim.run()
     picture = plot_mission(world, outcome, out / f"mission_seed{seed}.png")
     _print_json({**outcome.as_dict(), "picture": str(picture)})

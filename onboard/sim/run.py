@@ -22,6 +22,7 @@ from onboard.executor.core import Executor, ExecutorConfig
 from onboard.executor.mission import MissionMap, Point
 from onboard.executor.state import StateStore
 from onboard.sim.follower import PassThroughPlanner, Pose, PurePursuit
+from onboard.sim.local import LocalDriver
 from onboard.sim.world import Boat, World
 from shared.messages import ExecutionState
 
@@ -40,9 +41,10 @@ class SimOutcome:
     distance_m: float
     sim_time_s: float
     wall_time_s: float
-    obstacle_contacts: int
+    obstacle_contacts: int  # steps spent pressed against an obstacle
     interventions: int
     route: list[str] = field(default_factory=list)
+    collisions: int = 0  # separate times the hull met an obstacle
     trajectory: list[Point] = field(default_factory=list, repr=False)
 
     @property
@@ -65,6 +67,7 @@ class SimOutcome:
             "wall_time_s": round(self.wall_time_s, 3),
             "speed_factor": round(self.speed_factor, 1),
             "obstacle_contacts": self.obstacle_contacts,
+            "collisions": self.collisions,
             "interventions": self.interventions,
             "route": self.route,
         }
@@ -95,6 +98,7 @@ class Simulation:
         config: ExecutorConfig | None = None,
         store: StateStore | None = None,
         boat: Boat | None = None,
+        local_stack: bool = False,
     ) -> None:
         self.mission, self.world = mission, world
         self.rng = np.random.default_rng([seed, 7])
@@ -103,9 +107,13 @@ class Simulation:
         self.executor = Executor(policy, mission, store, config)
         self.planner = PassThroughPlanner()
         self.controller = PurePursuit()
+        # The real local stack (grid, Lateral BIT*, MPC) in place of the path follower.
+        self.local = LocalDriver(seed) if local_stack else None
         self.t = 0.0
         self.steps = 0
         self.contacts = 0
+        self.collisions = 0
+        self._touching = False
         self.trajectory: list[Point] = [(self.boat.x, self.boat.y)]
         self.on_fix: Callable[[Fix, float], None] | None = None  # e.g. a recorder
         self.guidance = self.executor.guidance(world.gps((sx, sy), 0.0, 0.0, self.rng))
@@ -118,11 +126,18 @@ class Simulation:
             if self.on_fix is not None:
                 self.on_fix(self.last_fix, self.t)
             self.guidance = self.executor.update(self.last_fix, self.t)
-        pose = Pose(b.x, b.y, b.heading, b.speed)
-        path = self.planner.plan(self.guidance, pose)
-        speed, turn = self.controller.command(path, pose, self.guidance.speed_mps)
-        if not b.step(speed, turn, STEP_S, self.world):
+        if self.local is not None:
+            phase = self.executor.memory.phase
+            speed, turn = self.local.drive(self.guidance, phase, b, self.t, self.world, self.rng)
+        else:
+            pose = Pose(b.x, b.y, b.heading, b.speed)
+            path = self.planner.plan(self.guidance, pose)
+            speed, turn = self.controller.command(path, pose, self.guidance.speed_mps)
+        touching = not b.step(speed, turn, STEP_S, self.world)
+        if touching:
             self.contacts += 1
+            self.collisions += not self._touching
+        self._touching = touching
         self.t += STEP_S
         self.steps += 1
         if self.steps % 10 == 0:
@@ -164,6 +179,7 @@ class Simulation:
             sim_time_s=self.t,
             wall_time_s=wall_s,
             obstacle_contacts=self.contacts,
+            collisions=self.collisions,
             interventions=0,
             route=list(mem.route),
             trajectory=list(self.trajectory),

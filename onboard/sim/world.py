@@ -62,6 +62,37 @@ def _blockage(mission: MissionMap, key: str) -> Obstacle:
     return Obstacle(*best, radius_m=max(1.0, min(8.0, 0.45 * clearance)), kind="blockage")
 
 
+def _wall(mission: MissionMap, key: str, block: Obstacle, half_m: float = 9.0) -> list[Obstacle]:
+    """Rocks every 1.6 m across the leg at the blockage, `half_m` to each side."""
+    leg = mission.legs[key]
+    nearest = min(
+        itertools.pairwise(leg), key=lambda ab: _segment_distance((block.x, block.y), *ab)
+    )
+    (ax, ay), (bx, by) = nearest
+    length = math.hypot(bx - ax, by - ay) or 1.0
+    nx, ny = -(by - ay) / length, (bx - ax) / length
+    return [
+        Obstacle(block.x + s * nx, block.y + s * ny, 1.2, "blockage")
+        for s in np.arange(-half_m, half_m + 1e-9, 1.6)
+    ]
+
+
+def _hidden_rocks(mission: MissionMap, count: int, rng: np.random.Generator) -> list[Obstacle]:
+    """Rocks near the middle of legs that are sure (never blocked), away from the nodes."""
+    sure = [k for k in mission.legs if mission.p_block.get(k, 0.0) == 0.0]
+    long = [
+        k for k in sure if sum(math.dist(a, b) for a, b in itertools.pairwise(mission.legs[k])) > 60
+    ]
+    rocks: list[Obstacle] = []
+    for _ in range(count if long else 0):
+        leg = mission.legs[long[int(rng.integers(len(long)))]]
+        x, y = point_along(leg, float(rng.uniform(0.3, 0.7)))
+        x, y = x + rng.normal(0.0, 0.8), y + rng.normal(0.0, 0.8)
+        if min(math.dist((x, y), n) for n in mission.nodes.values()) > 25.0:
+            rocks.append(Obstacle(x, y, float(rng.uniform(1.5, 3.0)), "rock"))
+    return rocks
+
+
 @dataclass(frozen=True)
 class Obstacle:
     x: float
@@ -103,14 +134,24 @@ class World:
         states: dict[str, bool] | None = None,
         drift_mps: Point = (0.0, 0.0),
         degraded: list[DegradedZone] | None = None,
+        hidden_rocks: int = 0,
+        walls: bool = False,
     ) -> World:
+        """The truth for a seed. `hidden_rocks` puts rocks the satellite never saw near the
+        middle of sure legs; `walls` closes a blocked passage with a line of rocks across it
+        (a local planner cannot slip round it, as it could round a single obstacle)."""
         rng = np.random.default_rng(seed)
         truth = {
             key: bool(rng.random() >= p) for key, p in sorted(mission.p_block.items()) if p > 0
         }
         truth.update(states or {})
-        obstacles = [_blockage(mission, key) for key, is_open in truth.items() if not is_open]
-        return cls(mission, truth, obstacles, list(degraded or []), drift_mps)
+        obstacles: list[Obstacle] = []
+        for key, is_open in truth.items():
+            if not is_open:
+                block = _blockage(mission, key)
+                obstacles += _wall(mission, key, block) if walls else [block]
+        hidden = _hidden_rocks(mission, hidden_rocks, np.random.default_rng([seed, 11]))
+        return cls(mission, truth, obstacles + hidden, list(degraded or []), drift_mps)
 
     def blocked(self, p: Point) -> bool:
         return any(o.contains(p) for o in self.obstacles)
