@@ -54,6 +54,7 @@ class AutonomyParameters:
     lateral_reached_m: float = 3.0
     approach_m: float = 7.0  # sideways moves run this far short of what shut the way
     brake_lookahead_s: float = 1.5  # brake when the bow would reach an obstacle this soon
+    stall_s: float = 20.0  # a path but no metre gained towards its goal for this long
     max_sweeps: int = 3  # both sides tried this often in vain: stuck
     stuck_after_s: float = 5.0
     stuck_progress_m: float = 0.4
@@ -103,6 +104,8 @@ class LocalAutonomy:
         self._backup_until = -math.inf
         self.evasions = 0
         self.brakes = 0
+        self.stalls = 0
+        self._best_to_goal, self._best_t = math.inf, 0.0
         self._speed_estimate = 0.0
         self._last_xy: Point | None = None
         self.replans = 0
@@ -197,6 +200,7 @@ class LocalAutonomy:
             self._goal_p = min(p_boat + a.horizon_m, self.frame.length)
             goal = self._free_goal(self._goal_p, self.q_centre)
         self.planner.reset(goal, self._window(p_boat))
+        self._best_to_goal, self._best_t = math.inf, self._last_t or 0.0
 
     def _side_with_room(self, p_boat: float, q_boat: float) -> float:
         """+1 (left) or -1 (right): the side with fewer obstacles ahead of the boat."""
@@ -340,6 +344,15 @@ class LocalAutonomy:
                 self.mpc.last_u = np.zeros(2)
                 return Command(0.0, 0.0, "hold")
 
+        if self._stalled(x, y, t):
+            # Circling in front of something the path keeps finding a way through: take
+            # it as shut and explore on.
+            self.stalls += 1
+            self._explore(p_boat, q_boat)
+            self._plan((x, y), t)
+            if not self.path:
+                self.mpc.last_u = np.zeros(2)
+                return Command(0.0, 0.0, "hold")
         speed, turn = self.mpc.command(self.path, pose, speed_mps)
         if speed > 0.0 and not self._bow_clear(x, y, heading, max(speed, self._speed_estimate)):
             speed = 0.0  # turn where it is rather than run into what is ahead
@@ -353,6 +366,19 @@ class LocalAutonomy:
             self._last_plan_t = -math.inf
             return Command(a.backup_mps, 0.0, "evade")
         return Command(speed, turn, "track")
+
+    def _stalled(self, x: float, y: float, t: float) -> bool:
+        """No metre gained towards the planner's goal for `stall_s` while tracking a path:
+        the "drunken sailor" the seed paper saw, caught rather than sailed forever."""
+        goal = self.planner.goal
+        if goal is None:
+            return False
+        gx, gy = self.frame.to_xy([goal[0]], [goal[1]])[0]
+        d = math.hypot(gx - x, gy - y)
+        if d < self._best_to_goal - 1.0:
+            self._best_to_goal, self._best_t = d, t
+            return False
+        return t - self._best_t > self.params.stall_s
 
     def _bow_clear(self, x: float, y: float, heading: float, speed: float) -> bool:
         """No sensed obstacle (before inflation) in the strip the bow sweeps in the next

@@ -29,8 +29,9 @@ def test_each_hazard_is_passed_without_a_collision(name, seed):
     outcome = run_scenario(name, seed)
     assert outcome.arrived, outcome.as_dict()
     assert outcome.collisions == 0, outcome.as_dict()
-    # No drunken sailor: barely any going backwards along the path outside evasions.
-    assert outcome.regress_m < 2.0, outcome.as_dict()
+    # No drunken sailor: barely any going backwards along the path outside evasions; at a
+    # rock wall the boat explores along it and turns back from a dead end, but not for long.
+    assert outcome.regress_m < (15.0 if name == "rock_field" else 2.0), outcome.as_dict()
     scenario = SCENARIOS[name](seed)
     hazard = scenario.obstacles + scenario.snags
     closest = min(math.dist(p, (o.x, o.y)) - o.radius_m for p in outcome.trajectory for o in hazard)
