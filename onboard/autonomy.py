@@ -218,6 +218,9 @@ class LocalAutonomy:
         A sideways move that itself fails (the obstacle bends towards the boat), or one that
         would take the boat past `max_lateral_m`, turns the search to the other side."""
         a = self.params
+        if a.max_lateral_m <= 0.0:  # a strait: nowhere to go but ahead; search it again
+            self._reset_tree(p_boat)
+            return
         self._slid_at_p = p_boat
         if self.side == 0.0:
             self.side = self._side_with_room(p_boat, q_boat)
@@ -332,8 +335,9 @@ class LocalAutonomy:
         ):
             self._reset_tree(p_boat)
             self._plan((x, y), t)
-        elif (self.path and self._path_blocked()) or t - self._last_plan_t >= a.replan_s:
-            self._plan((x, y), t)  # cut, or due; a failed search is retried when due
+        elif self.path and (self._path_blocked() or t - self._last_plan_t >= a.replan_s):
+            self._plan((x, y), t)  # cut, or due
+        # Without a path, the search is retried by the exploration below, every hold_after_s.
         if not self.path:
             if t - max(self._last_valid_t, self._last_slide_t) >= a.hold_after_s:
                 self._last_slide_t = t

@@ -25,7 +25,8 @@ from onboard.sim.world import Boat, World
 
 __all__ = ["LocalDriver"]
 
-STRAIT = AutonomyParameters(half_width_m=4.0, max_lateral_m=0.0, max_sweeps=1)
+# A strait: a narrow window, no exploring sideways, and a shut way searched again every 5 s.
+STRAIT = AutonomyParameters(half_width_m=4.0, max_lateral_m=0.0, hold_after_s=5.0)
 
 
 @dataclass
@@ -70,7 +71,11 @@ class LocalDriver:
             list(path),
             STRAIT if narrow else AutonomyParameters(),
             # Simulated time: no wall-clock deadline, so a seed sails the same on any machine.
-            planner_params=LateralBITParameters(deadline_s=math.inf),
+            planner_params=(
+                LateralBITParameters(deadline_s=math.inf, first_batch=150, batch=100, max_batches=3)
+                if narrow  # a window 8 m wide needs far fewer samples to be searched
+                else LateralBITParameters(deadline_s=math.inf)
+            ),
             seed=self.seed + self.legs,
         )
         if old is not None:
