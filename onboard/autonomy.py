@@ -335,9 +335,8 @@ class LocalAutonomy:
         ):
             self._reset_tree(p_boat)
             self._plan((x, y), t)
-        elif self.path and (self._path_blocked() or t - self._last_plan_t >= a.replan_s):
-            self._plan((x, y), t)  # cut, or due
-        # Without a path, the search is retried by the exploration below, every hold_after_s.
+        elif (self.path and self._path_blocked()) or t - self._last_plan_t >= a.replan_s:
+            self._plan((x, y), t)  # cut, or due; a failed search is retried when due
         if not self.path:
             if t - max(self._last_valid_t, self._last_slide_t) >= a.hold_after_s:
                 self._last_slide_t = t

@@ -26,7 +26,7 @@ from onboard.sim.world import Boat, World
 __all__ = ["LocalDriver"]
 
 # A strait: a narrow window, no exploring sideways, and a shut way searched again every 5 s.
-STRAIT = AutonomyParameters(half_width_m=4.0, max_lateral_m=0.0, hold_after_s=5.0)
+STRAIT = AutonomyParameters(half_width_m=4.0, max_lateral_m=0.0, hold_after_s=5.0, replan_s=5.0)
 
 
 @dataclass
