@@ -27,6 +27,7 @@ import numpy as np
 import numpy.typing as npt
 
 from onboard.perception.waterline import CameraIntrinsics
+from onboard.sim.sensors import first_circle
 from onboard.sim.world import Obstacle
 
 __all__ = ["HEIGHTS_M", "Frame", "Look", "RenderedCamera", "render_dataset"]
@@ -99,29 +100,6 @@ class Look:
         )
 
 
-def _first_circle(
-    x: float, y: float, bearings: Array, obstacles: Sequence[Obstacle]
-) -> tuple[Array, npt.NDArray[np.intp], Array]:
-    """Range to, and index of, the first circle along each bearing (inf, -1 when none), and
-    how central the ray meets it (1 through the centre, 0 grazing its edge)."""
-    n = len(bearings)
-    if not obstacles:
-        return np.full(n, np.inf), np.full(n, -1, dtype=np.intp), np.zeros(n)
-    centres = np.array([(o.x - x, o.y - y) for o in obstacles])
-    radii = np.array([o.radius_m for o in obstacles])
-    d = np.column_stack([np.cos(bearings), np.sin(bearings)])
-    b = d @ centres.T
-    c = (centres**2).sum(axis=1) - radii**2
-    disc = b * b - c
-    near = np.where(c < 0, 0.0, b - np.sqrt(np.clip(disc, 0.0, None)))
-    near = np.where((disc >= 0) & (near >= 0), near, np.inf)
-    index = np.argmin(near, axis=1)
-    rows = np.arange(n)
-    found = near[rows, index]
-    central = np.sqrt(np.clip(disc[rows, index], 0.0, None)) / radii[index]
-    return found, np.where(np.isfinite(found), index, -1).astype(np.intp), central
-
-
 @dataclass(frozen=True)
 class RenderedCamera:
     width: int = 640
@@ -160,7 +138,7 @@ class RenderedCamera:
             far = look.far_shore_m * (1.0 + 0.25 * np.sin(2.0 * bearings + phase))
         far_height = np.full(w, HEIGHTS_M["shore"] + 5.0)
         visible = [o for o in obstacles if o.kind in HEIGHTS_M]
-        near, index, central = _first_circle(x, y, bearings, visible)
+        near, index, central = first_circle(x, y, bearings, visible)
 
         rows = np.arange(h, dtype=float)[:, None]
         kind = np.broadcast_to(np.where(rows > horizon, WATER, SKY), (h, w)).astype(np.int8)

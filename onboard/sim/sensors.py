@@ -21,7 +21,14 @@ import numpy.typing as npt
 
 from onboard.sim.world import Obstacle
 
-__all__ = ["CAMERA_KINDS", "SONAR_KINDS", "CameraModel", "SonarSweep", "depth_under"]
+__all__ = [
+    "CAMERA_KINDS",
+    "SONAR_KINDS",
+    "CameraModel",
+    "SonarSweep",
+    "depth_under",
+    "first_circle",
+]
 
 Array = npt.NDArray[np.float64]
 
@@ -29,27 +36,34 @@ CAMERA_KINDS = frozenset({"rock", "log", "weeds", "shore", "blockage"})
 SONAR_KINDS = frozenset({"rock", "shallow", "shore", "blockage"})
 
 
-def _ray_hits(
-    x: float, y: float, bearings: Array, obstacles: Sequence[Obstacle], max_range_m: float
-) -> Array:
-    """Range to the first circle along each bearing (max_range_m when none)."""
-    ranges = np.full(len(bearings), max_range_m)
+def first_circle(
+    x: float, y: float, bearings: Array, obstacles: Sequence[Obstacle]
+) -> tuple[Array, npt.NDArray[np.intp], Array]:
+    """Range to, and index of, the first circle along each bearing (inf, -1 when none), and
+    how central the ray meets it (1 through the centre, 0 grazing its edge)."""
+    n = len(bearings)
     if not obstacles:
-        return ranges
+        return np.full(n, np.inf), np.full(n, -1, dtype=np.intp), np.zeros(n)
     centres = np.array([(o.x - x, o.y - y) for o in obstacles])
     radii = np.array([o.radius_m for o in obstacles])
     d = np.column_stack([np.cos(bearings), np.sin(bearings)])  # (n, 2)
     b = d @ centres.T  # (n, m): projection of each centre on each ray
-    c = (centres**2).sum(axis=1) - radii**2  # (m,)
+    c = (centres**2).sum(axis=1) - radii**2  # (m,): negative when inside the circle
     disc = b * b - c
-    root = np.sqrt(np.clip(disc, 0.0, None))
-    near = b - root
-    inside = c < 0
-    near = np.where(inside, 0.0, near)
-    valid = (disc >= 0) & (near >= 0) & (b + root > 0)
-    near = np.where(valid, near, np.inf)
-    found = near.min(axis=1)
-    out: Array = np.minimum(ranges, found)
+    near = np.where(c < 0, 0.0, b - np.sqrt(np.clip(disc, 0.0, None)))
+    near = np.where((disc >= 0) & (near >= 0), near, np.inf)
+    index = np.argmin(near, axis=1)
+    rows = np.arange(n)
+    found = near[rows, index]
+    central = np.sqrt(np.clip(disc[rows, index], 0.0, None)) / radii[index]
+    return found, np.where(np.isfinite(found), index, -1).astype(np.intp), central
+
+
+def _ray_hits(
+    x: float, y: float, bearings: Array, obstacles: Sequence[Obstacle], max_range_m: float
+) -> Array:
+    """Range to the first circle along each bearing (max_range_m when none)."""
+    out: Array = np.minimum(first_circle(x, y, bearings, obstacles)[0], max_range_m)
     return out
 
 
