@@ -167,16 +167,17 @@ class PerceptionNode:
     def _sonar_loop(self) -> None:
         from onboard.hardware.ping import DeviceError, Ping360Scanner
         from onboard.perception.sonar import SonarTracker
+        from onboard.sim.sensors import SonarSweep  # the back-and-forth sweep, not simulated
 
         o = self.options
         assert o.ping360 is not None
         tracker = SonarTracker()
         loop = RateLoop(o.sonar_hz)
-        half, step = math.radians(o.sector_deg) / 2, math.radians(o.step_deg)
-        angle, direction = 0.0, 1.0
+        sweep = SonarSweep(math.radians(o.sector_deg), math.radians(o.step_deg))
         scanner: Ping360Scanner | None = None
         while not self._stop.is_set():
             loop.wait()
+            angle = sweep.next_angle()
             try:
                 if scanner is None:
                     scanner = Ping360Scanner(o.ping360)
@@ -198,9 +199,6 @@ class PerceptionNode:
             self.publishers["sonar"].put(message.model_dump_json().encode())
             self.counters.beams += 1
             self.counters.detections += found is not None
-            if abs(angle + direction * step) > half:
-                direction = -direction
-            angle += direction * step
 
     def _depth_loop(self) -> None:
         from onboard.hardware.ping import DeviceError, EchoSounder

@@ -21,9 +21,9 @@ from onboard.executor.core import Guidance
 from onboard.planning.lateral_bit import LateralBITParameters
 from onboard.sim.sensors import SONAR_KINDS, CameraModel, SonarSweep, depth_under
 from onboard.sim.sonar import ping360_scan
-from onboard.sim.world import Boat, World
+from onboard.sim.world import Boat, Obstacle, World
 
-__all__ = ["LocalDriver"]
+__all__ = ["LocalDriver", "sense"]
 
 # A strait: a narrow window, no exploring sideways, and a shut way searched again every 5 s.
 STRAIT = AutonomyParameters(half_width_m=4.0, max_lateral_m=0.0, hold_after_s=5.0, replan_s=5.0)
@@ -87,12 +87,28 @@ class LocalDriver:
     ) -> None:
         here = (boat.x, boat.y)
         near = [o for o in world.obstacles if math.dist(here, (o.x, o.y)) < 30.0 + o.radius_m]
-        if self.steps % 2 == 0:  # the camera's waterline at 5 Hz
-            hits, misses = self.camera.scan(boat.x, boat.y, boat.heading, near, rng)
-            stack.observe_camera(here, hits, misses)
         sonar_seen = [o for o in near if o.kind in SONAR_KINDS]
-        for _ in range(2):  # the Ping360 at 20 Hz
-            angle = self.sweep.next_angle()
-            profile = ping360_scan(boat.x, boat.y, boat.heading + angle, sonar_seen, rng)
-            stack.observe_sonar(here, boat.heading, angle, profile, self.sweep.max_range_m)
-        stack.observe_depth(depth_under(boat.x, boat.y, near))
+        sense(stack, boat, near, sonar_seen, self.camera, self.sweep, rng, self.steps % 2 == 0)
+
+
+def sense(
+    stack: LocalAutonomy,
+    boat: Boat,
+    obstacles: list[Obstacle],
+    sonar_seen: list[Obstacle],
+    camera: CameraModel,
+    sweep: SonarSweep,
+    rng: np.random.Generator,
+    camera_due: bool,
+) -> None:
+    """One 0.1 s step of the simulated sensors into the stack: the camera's waterline (when
+    due, at 5 Hz), two Ping360 beams (20 Hz), the echosounder."""
+    here = (boat.x, boat.y)
+    if camera_due:
+        hits, misses = camera.scan(boat.x, boat.y, boat.heading, obstacles, rng)
+        stack.observe_camera(here, hits, misses)
+    for _ in range(2):
+        angle = sweep.next_angle()
+        profile = ping360_scan(boat.x, boat.y, boat.heading + angle, sonar_seen, rng)
+        stack.observe_sonar(here, boat.heading, angle, profile, sweep.max_range_m)
+    stack.observe_depth(depth_under(boat.x, boat.y, obstacles))

@@ -29,8 +29,8 @@ import numpy as np
 
 from onboard.autonomy import AutonomyParameters, LocalAutonomy
 from onboard.planning.lateral_bit import LateralBITParameters
-from onboard.sim.sensors import SONAR_KINDS, CameraModel, SonarSweep, depth_under
-from onboard.sim.sonar import ping360_scan
+from onboard.sim.local import sense
+from onboard.sim.sensors import SONAR_KINDS, CameraModel, SonarSweep
 from onboard.sim.world import Boat, Obstacle
 
 __all__ = [
@@ -218,14 +218,7 @@ def run_scenario(
     arrived = False
     while t < scenario.time_limit_s:
         here = (boat.x, boat.y)
-        if steps % 2 == 0:  # the camera's waterline at 5 Hz
-            hits, misses = camera.scan(boat.x, boat.y, boat.heading, scenario.obstacles, rng)
-            stack.observe_camera(here, hits, misses)
-        for _ in range(2):  # the Ping360 at 20 Hz
-            angle = sweep.next_angle()
-            profile = ping360_scan(boat.x, boat.y, boat.heading + angle, sonar_seen, rng)
-            stack.observe_sonar(here, boat.heading, angle, profile, sweep.max_range_m)
-        stack.observe_depth(depth_under(boat.x, boat.y, scenario.obstacles))
+        sense(stack, boat, scenario.obstacles, sonar_seen, camera, sweep, rng, steps % 2 == 0)
         replans = stack.replans
         tic = time.perf_counter()
         command = stack.step((boat.x, boat.y, boat.heading), t, 1.0)

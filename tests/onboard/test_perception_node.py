@@ -83,7 +83,8 @@ def test_jetson_publishes_waterline_sonar_and_depth_to_the_atom() -> None:
     assert confirmed, "the rock ahead is confirmed by consecutive beams"
     for r in confirmed:
         assert abs(r.angle_rad) < 0.3 and r.obstacle_range_m == pytest.approx(7.0, abs=0.8)
-    assert {round(r.angle_rad, 2) for r in returns} > {0.0}, "the sonar sweeps its sector"
+    # Many bearings, not one (the subscriber may join after the first beam, at 0).
+    assert len({round(r.angle_rad, 2) for r in returns}) > 10, "the sonar sweeps its sector"
     assert any(r.obstacle_range_m is None and r.clear_to_m > 15 for r in returns)
 
     depths = [DepthSounding.model_validate_json(p) for p in got["depth"]]
