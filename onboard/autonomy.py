@@ -11,7 +11,8 @@ follow, and at what speed) and the thrusters. Every control step (0.1 s) it
    station, and when the way ahead stays shut it explores sideways (a wall of rocks with an
    opening off the path, seed paper Fig. 20): it moves the boat itself 10 m along the
    obstacle, first towards the side with fewer obstacles, tries the way forward again from
-   there, and so on up to 40 m off the path, then sweeps the other side; past the place it
+   there, and so on up to 40 m off the path (a move that fails is tried once more, half as
+   far), then sweeps the other side; past the place it
    was shut by a horizon's length it comes back to the global path;
 3. tracks the local path with the MPC;
 4. watches progress: commanded forward but not moving (a log under the hull, weeds in the
@@ -53,6 +54,8 @@ class AutonomyParameters:
     max_lateral_m: float = 40.0  # ... up to this far off the global path
     lateral_reached_m: float = 3.0
     approach_m: float = 7.0  # sideways moves run this far short of what shut the way
+    sweep_overlap_m: float = 3.0  # forward tries keep this much of the side swept from
+    rejoin_step_m: float = 10.0  # back to the path at most this far across per new goal
     brake_lookahead_s: float = 1.5  # brake when the bow would reach an obstacle this soon
     stall_s: float = 20.0  # a path but no metre gained towards its goal for this long
     max_sweeps: int = 3  # both sides tried this often in vain: stuck
@@ -93,6 +96,7 @@ class LocalAutonomy:
         self.side = 0.0  # exploring: +1 to the left, -1 to the right; 0 on the path
         self.lateral_goal: tuple[float, float] | None = None  # (p, q) of a sideways move
         self.sweeps = 0
+        self._lateral_retried = False  # a failed sideways move was tried again
         self._goal_p = -math.inf
         self._slid_at_p = -math.inf
         self._last_slide_t = -math.inf
@@ -215,23 +219,28 @@ class LocalAutonomy:
     def _explore(self, p_boat: float, q_boat: float) -> None:
         """The way ahead stays shut: move the boat a step along whatever shuts it.
 
-        A sideways move that itself fails (the obstacle bends towards the boat), or one that
-        would take the boat past `max_lateral_m`, turns the search to the other side."""
+        A sideways move that itself fails is tried once more, half as far (one empty search
+        is no proof: the tree may just have missed the gap); failing again (the obstacle bends
+        towards the boat), or one that would take the boat past `max_lateral_m`, turns the
+        search to the other side."""
         a = self.params
         if a.max_lateral_m <= 0.0:  # a strait: nowhere to go but ahead; search it again
             self._reset_tree(p_boat)
             return
         self._slid_at_p = p_boat
+        step = a.lateral_step_m
         if self.side == 0.0:
             self.side = self._side_with_room(p_boat, q_boat)
-        elif self.lateral_goal is not None or abs(q_boat + self.side * a.lateral_step_m) > (
+        elif self.lateral_goal is not None and not self._lateral_retried:
+            self._lateral_retried = True
+            step = 0.5 * a.lateral_step_m
+        elif self.lateral_goal is not None or abs(q_boat + self.side * step) > (
             a.max_lateral_m + 1e-9
         ):
             self.side = -self.side
             self.sweeps += 1
-        q_goal = float(
-            np.clip(q_boat + self.side * a.lateral_step_m, -a.max_lateral_m, a.max_lateral_m)
-        )
+            self._lateral_retried = False
+        q_goal = float(np.clip(q_boat + self.side * step, -a.max_lateral_m, a.max_lateral_m))
         self.lateral_goal = (self._near_obstacle_ahead(p_boat, q_boat), q_goal)
         self.q_centre = 0.5 * (q_boat + q_goal)
         self._reset_tree(p_boat)
@@ -249,11 +258,22 @@ class LocalAutonomy:
         return max(p_boat, float(p[int(np.argmax(hit))]) - a.approach_m)
 
     def _forward_from_here(self, p_boat: float, q_boat: float) -> None:
-        """After a sideways move: try the way forward again, parallel to the path."""
+        """After a sideways move: try the way forward again, ahead and on towards the side
+        being swept. The window keeps only `sweep_overlap_m` of the side the boat came from,
+        which was tried and found shut: else the search finds the same way again (round the
+        end of a wall past `max_lateral_m`, say), the boat stalls in it, and the sweep never
+        gets further than one step."""
         a = self.params
         self.lateral_goal = None
-        self.q_centre = float(np.clip(q_boat, -a.max_lateral_m, a.max_lateral_m))
+        self._lateral_retried = False
+        q = q_boat + self.side * (a.half_width_m - a.sweep_overlap_m)
+        self.q_centre = float(np.clip(q, -a.max_lateral_m, a.max_lateral_m))
         self._reset_tree(p_boat)
+
+    def _toward_path(self, q_boat: float) -> float:
+        """Where the window's centre goes on the way back to the global path: at most
+        `rejoin_step_m` nearer the path than the boat, so the window still holds the boat."""
+        return math.copysign(max(0.0, abs(q_boat) - self.params.rejoin_step_m), q_boat)
 
     def _path_blocked(self) -> bool:
         if len(self.path) < 2:
@@ -315,8 +335,8 @@ class LocalAutonomy:
             and self.lateral_goal is None
             and p_boat > self._slid_at_p + a.horizon_m
         ):
-            # Past whatever shut the way: back to the global path.
-            self.q_centre, self.side, self.sweeps = 0.0, 0.0, 0
+            # Past whatever shut the way: back to the global path, a step at a time.
+            self.q_centre, self.side, self.sweeps = self._toward_path(q_boat), 0.0, 0
             self._reset_tree(p_boat)
             self._plan((x, y), t)
         elif (
@@ -333,6 +353,8 @@ class LocalAutonomy:
             and p_boat + a.advance_within_m > self._goal_p
             and self._goal_p < self.frame.length
         ):
+            if self.side == 0.0:
+                self.q_centre = self._toward_path(q_boat)
             self._reset_tree(p_boat)
             self._plan((x, y), t)
         elif (self.path and self._path_blocked()) or t - self._last_plan_t >= a.replan_s:

@@ -26,7 +26,7 @@ from onboard.sim.local import LocalDriver
 from onboard.sim.world import Boat, World
 from shared.messages import ExecutionState
 
-__all__ = ["SimOutcome", "Simulation", "simulate"]
+__all__ = ["SimOutcome", "Simulation", "sim_clock_utc", "simulate"]
 
 STEP_S = 0.1
 GPS_EVERY = 2  # steps: 5 Hz
@@ -71,6 +71,11 @@ class SimOutcome:
             "interventions": self.interventions,
             "route": self.route,
         }
+
+
+def sim_clock_utc(sim_t: float) -> dt.datetime:
+    """The simulated clock as a date: seconds from 09:00 UTC on a summer morning."""
+    return dt.datetime(2026, 6, 1, 9, 0, tzinfo=dt.UTC) + dt.timedelta(seconds=sim_t)
 
 
 def _reachable_targets(mission: MissionMap, world: World) -> int:
@@ -144,8 +149,8 @@ class Simulation:
             self.trajectory.append((b.x, b.y))
 
     def state(self) -> ExecutionState:
-        when = dt.datetime(2026, 6, 1, 9, 0, tzinfo=dt.UTC) + dt.timedelta(seconds=self.t)
-        return self.executor.state(self.last_fix, when, {"executor": "ok", "gps": "sim"})
+        health = {"executor": "ok", "gps": "sim"}
+        return self.executor.state(self.last_fix, sim_clock_utc(self.t), health)
 
     def run(
         self,
