@@ -52,6 +52,8 @@ class RuntimeOptions:
     token: str | None = None
     log_dir: Path | None = None  # MCAP logs of every topic
     start_paused: bool = False  # hold at the start until a signed "resume" (the operator's go)
+    local_stack: bool = False  # the grid, Lateral BIT* and the MPC, not the path follower
+    hidden_rocks: int = 0  # rocks the satellite never saw, for the local stack to meet
 
     @property
     def link(self) -> LinkOptions:
@@ -73,7 +75,9 @@ class BoatRuntime:
         execution = package["execution"]
         self.boat, self.execution_id = str(execution["boat"]), int(execution["id"])
         mission = MissionMap.build(package["instance"], package.get("graph"))
-        world = World.sample(mission, options.seed)
+        world = World.sample(
+            mission, options.seed, hidden_rocks=options.hidden_rocks, walls=options.local_stack
+        )
         options.state_dir.mkdir(parents=True, exist_ok=True)
         self.pose_file = options.state_dir / "sim_pose.json"
         boat, sim_t = self._load_pose()
@@ -85,6 +89,7 @@ class BoatRuntime:
             config=ExecutorConfig(sample_hold_s=options.sample_hold_s),
             store=StateStore(options.state_dir / "execution.json"),
             boat=boat,
+            local_stack=options.local_stack,
         )
         self.sim.t = sim_t
         if options.start_paused and not self.sim.executor.resumed:
@@ -139,7 +144,10 @@ class BoatRuntime:
                 for command in self.link.pending_commands(self.sim.t):
                     self.sim.executor.apply(command)
                 target = sim_start + wall * self.options.speedup
-                while self.sim.t < target and not self.sim.executor.done:
+                budget = time.monotonic() + 0.25  # a simulation slower than asked still talks
+                while (
+                    self.sim.t < target and not self.sim.executor.done and time.monotonic() < budget
+                ):
                     self.sim.step()
                 if wall >= next_publish:
                     self._publish()

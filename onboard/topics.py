@@ -19,6 +19,7 @@ from shared.messages import (
     GlobalPath,
     OperatorCommand,
     SonarReturn,
+    ThrustCommand,
     WaterlineScan,
 )
 
@@ -88,6 +89,13 @@ TOPICS: dict[str, Topic] = {
             2.0,
             DepthSounding,
             "jetson -> atom: the echosounder's depth, for the shallow-water margin",
+        ),
+        Topic(
+            "thrust",
+            "voyageur/boat/{boat}/thrust",
+            10.0,
+            ThrustCommand,
+            "atom -> motor driver: surge speed and turn rate; none for 0.5 s stops the motors",
         ),
     )
 }

@@ -28,6 +28,7 @@ __all__ = [
     "GpsFix",
     "OperatorCommand",
     "SonarReturn",
+    "ThrustCommand",
     "WaterlineScan",
     "command_key",
     "execution_state_key",
@@ -180,3 +181,17 @@ class DepthSounding(BaseModel):
     schema_version: int = Field(default=1, ge=1)
     time_s: float
     depth_m: float | None = Field(default=None, ge=0)
+
+
+class ThrustCommand(BaseModel):
+    """The local stack's order to the motor driver, 10 times a second: surge speed and turn
+    rate. A driver that hears none for half a second stops the motors (a dead Atom PC, a cut
+    cable: the boat drifts, it does not run on)."""
+
+    model_config = ConfigDict(extra="ignore")
+
+    schema_version: int = Field(default=1, ge=1)
+    time_s: float = Field(description="the Atom's monotonic clock")
+    speed_mps: float = Field(ge=-2, le=5)
+    turn_rps: float = Field(ge=-3, le=3)
+    mode: str = Field(description="track, hold, evade, stuck, arrived; stop when done")

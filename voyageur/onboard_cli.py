@@ -10,12 +10,24 @@ import typer
 
 from shared.errors import VoyageurError
 
-__all__ = ["onboard_app"]
+__all__ = ["lonlat", "onboard_app"]
 
 onboard_app = typer.Typer(
     help="The boat's runtime over Eclipse Zenoh: executor, simulator, laptop monitor.",
     no_args_is_help=True,
 )
+
+
+def lonlat(text: str, option: str) -> tuple[float, float]:
+    """LON,LAT from the command line, checked."""
+    try:
+        lon, lat = (float(v) for v in text.split(","))
+    except ValueError:
+        raise VoyageurError(f"{option} {text!r}: give LON,LAT in degrees, e.g. 7.05,46.2") from None
+    if not (-180 <= lon <= 180 and -90 <= lat <= 90):
+        raise VoyageurError(f"{option} {text!r}: longitude within ±180, latitude within ±90")
+    return lon, lat
+
 
 Endpoints = Annotated[list[str], typer.Option(help="Zenoh endpoint, e.g. tcp/127.0.0.1:7447.")]
 
@@ -38,7 +50,11 @@ def fetch(
 @onboard_app.command("run")
 def run(
     role: Annotated[
-        str, typer.Option(help="all (executor + simulator), jetson (perception), laptop.")
+        str,
+        typer.Option(
+            help="all (executor + simulator), atom (executor + local stack on real GPS), "
+            "jetson (perception), laptop (monitor)."
+        ),
     ] = "all",
     package: Annotated[Path | None, typer.Option(help="A package from `onboard fetch`.")] = None,
     state_dir: Annotated[Path, typer.Option(help="Execution state (kept across restarts).")] = Path(
@@ -94,6 +110,21 @@ def run(
         float | None,
         typer.Option(help="Stop after this many seconds (default: run until stopped)."),
     ] = None,
+    local_stack: Annotated[
+        bool,
+        typer.Option(help="all: sail with the grid, Lateral BIT* and the MPC (slower)."),
+    ] = False,
+    hidden_rocks: Annotated[
+        int, typer.Option(min=0, max=200, help="all: rocks the satellite never saw.")
+    ] = 0,
+    gps: Annotated[
+        str | None,
+        typer.Option(help="atom: the GPS's NMEA: udp:HOST:PORT to listen on, /dev/ttyUSB0[:BAUD]."),
+    ] = None,
+    origin: Annotated[
+        str | None,
+        typer.Option(help="atom: LON,LAT of x = y = 0, for a package whose nodes are in metres."),
+    ] = None,
 ) -> None:
     """Run one role of the boat's processes (`all` runs the executor on the simulator)."""
     from voyageur.cli import _print_json
@@ -140,16 +171,45 @@ def run(
             raise VoyageurError(str(exc)) from None
         _print_json(node.run(max_wall_s))
         return
-    if role == "atom":
-        raise VoyageurError(
-            "--role atom (executor, mapping, planning and control on the boat's own GPS and "
-            "thrusters) is not built yet; use --role all to run with the simulator"
-        )
-    if role != "all":
-        raise VoyageurError(f"--role {role}: choose all, jetson or laptop")
+    if role not in ("all", "atom"):
+        raise VoyageurError(f"--role {role}: choose all, atom, jetson or laptop")
     if package is None:
-        raise VoyageurError("--role all needs --package (make one with `voyageur onboard fetch`)")
+        raise VoyageurError(
+            f"--role {role} needs --package (make one with `voyageur onboard fetch`)"
+        )
+    from onboard.link import LinkOptions
     from onboard.package import load_package
+
+    if role == "atom":
+        if gps is None:
+            raise VoyageurError(
+                "--role atom needs --gps: udp:HOST:PORT to listen on, or a serial device"
+            )
+        from onboard.atom import AtomNode, AtomOptions
+
+        link = LinkOptions(
+            state_dir=state_dir,
+            listen=tuple(listen),
+            connect=tuple(connect),
+            mode=mode,
+            command_key=command_key,
+            server_url=server,
+            token=token,
+            log_dir=log_dir,
+        )
+        atom_options = AtomOptions(
+            gps=gps,
+            link=link,
+            sample_hold_s=hold,
+            origin_lonlat=lonlat(origin, "--origin") if origin else None,
+            start_paused=start_paused,
+        )
+        try:
+            atom = AtomNode(load_package(package), atom_options)
+        except ValueError as exc:
+            raise VoyageurError(str(exc)) from None
+        _print_json(atom.run(max_wall_s))
+        return
     from onboard.runtime import BoatRuntime, RuntimeOptions
 
     options = RuntimeOptions(
@@ -165,6 +225,8 @@ def run(
         token=token,
         log_dir=log_dir,
         start_paused=start_paused,
+        local_stack=local_stack,
+        hidden_rocks=hidden_rocks,
     )
     _print_json(BoatRuntime(load_package(package), options).run(max_wall_s))
 

@@ -379,3 +379,68 @@ def sim_local_bench(
         }
         bar.advance(task)
     _print_json({"runs": runs, **out})
+
+
+def _rock(text: str) -> Any:
+    from onboard.sim.world import Obstacle
+
+    try:
+        x, y, r = (float(v) for v in text.split(","))
+    except ValueError:
+        raise VoyageurError(f"--rock {text!r}: give X,Y,RADIUS in the mission's metres") from None
+    if r <= 0:
+        raise VoyageurError(f"--rock {text!r}: the radius must be positive")
+    return Obstacle(x, y, r, "rock")
+
+
+@sim_app.command("hardware")
+def sim_hardware(
+    package: Annotated[Path, typer.Option(help="The package the Atom runs.")],
+    gps_to: Annotated[
+        str, typer.Option(help="Where the Atom listens for NMEA: udp:HOST:PORT.")
+    ] = "udp:127.0.0.1:10110",
+    listen: Annotated[list[str], typer.Option(help="Zenoh endpoint to listen on.")] = [],  # noqa: B006
+    connect: Annotated[list[str], typer.Option(help="Zenoh endpoint, e.g. the Atom's.")] = [],  # noqa: B006
+    seed: Annotated[int, typer.Option(help="The world's truth and its noise.")] = 0,
+    hidden_rocks: Annotated[
+        int, typer.Option(min=0, max=200, help="Rocks the satellite never saw, on sure legs.")
+    ] = 0,
+    rock: Annotated[
+        list[str], typer.Option(help="A rock at X,Y,RADIUS (metres); repeat for more.")
+    ] = [],  # noqa: B006
+    origin: Annotated[
+        str | None, typer.Option(help="LON,LAT of x = y = 0, as given to the Atom.")
+    ] = None,
+    jetson: Annotated[
+        bool, typer.Option(help="Also publish the Jetson's perception (off: a real Jetson does).")
+    ] = True,
+    max_wall_s: Annotated[float | None, typer.Option(help="Stop after this many seconds.")] = None,
+) -> None:
+    """The boat's hardware, simulated in real time, for `onboard run --role atom`: the lake
+    and hull, a GPS sending NMEA over UDP, the motor driver and the Jetson over Zenoh."""
+    import signal
+
+    from onboard.package import load_package
+    from onboard.sim.hardware import HardwareOptions, SimulatedHardware
+    from voyageur.cli import _print_json
+    from voyageur.onboard_cli import lonlat
+
+    document = load_package(package)
+    options = HardwareOptions(
+        boat=str(document["execution"]["boat"]),
+        gps_to=gps_to,
+        listen=tuple(listen),
+        connect=tuple(connect),
+        mode="peer",
+        seed=seed,
+        hidden_rocks=hidden_rocks,
+        obstacles=tuple(_rock(r) for r in rock),
+        origin_lonlat=lonlat(origin, "--origin") if origin else None,
+        jetson=jetson,
+    )
+    try:
+        node = SimulatedHardware(document, options)
+    except ValueError as exc:
+        raise VoyageurError(str(exc)) from None
+    signal.signal(signal.SIGTERM, lambda *_: node.stop())
+    _print_json(node.run(max_wall_s))

@@ -1,9 +1,11 @@
-"""NMEA 0183 GPS through `pynmea2`: GGA (position, fix quality, HDOP) and RMC or VTG (speed
-and course) sentences into the executor's `Fix`, in the mission's local frame.
+"""NMEA 0183 GPS through `pynmea2`: GGA (position, fix quality, HDOP), RMC or VTG (speed
+and course) and HDT (true heading, from a compass or IMU) sentences into the executor's
+`Fix`, in the mission's local frame.
 
 A receiver sends GGA and RMC once per epoch; `NmeaGps.feed(line)` keeps the latest course
-and speed and returns a `Fix` on every GGA. Sentences with a bad checksum are counted and
-dropped, never guessed at.
+and speed and returns a `Fix` on every GGA. Once an HDT has been heard, the heading is the
+compass's (the bow's), not the course over ground, which wanders at low speed and with
+drift. Sentences with a bad checksum are counted and dropped, never guessed at.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ class NmeaGps:
         self.heading_rad = 0.0
         self.speed_mps = 0.0
         self.bad = 0
+        self.compass = False  # an HDT was heard: the heading is the bow's
 
     def feed(self, line: str) -> Fix | None:
         """One sentence; a Fix when it was a GGA with a position."""
@@ -41,6 +44,11 @@ class NmeaGps:
         if isinstance(sentence, pynmea2.VTG):
             self._motion(sentence.spd_over_grnd_kts, sentence.true_track)
             return None
+        if isinstance(sentence, pynmea2.HDT):
+            if sentence.heading not in (None, ""):
+                self.compass = True
+                self.heading_rad = _heading(float(sentence.heading))
+            return None
         if isinstance(sentence, pynmea2.GGA):
             quality = int(sentence.gps_qual or 0)
             if quality == 0 or not sentence.lat or not sentence.lon:
@@ -53,13 +61,16 @@ class NmeaGps:
     def _motion(self, knots: float | None, course_deg: float | None) -> None:
         if knots is not None:
             self.speed_mps = float(knots) * KNOT_MPS
-        if course_deg is not None:
-            # NMEA course: degrees clockwise from north; ours: radians counter-clockwise
-            # from east.
-            self.heading_rad = math.remainder(math.radians(90.0 - float(course_deg)), math.tau)
+        if course_deg is not None and not self.compass:
+            self.heading_rad = _heading(float(course_deg))
 
     def fixes(self, lines: Iterable[str]) -> Iterator[Fix]:
         for line in lines:
             fix = self.feed(line)
             if fix is not None:
                 yield fix
+
+
+def _heading(degrees_from_north: float) -> float:
+    """NMEA's degrees clockwise from north as ours: radians counter-clockwise from east."""
+    return math.remainder(math.radians(90.0 - degrees_from_north), math.tau)

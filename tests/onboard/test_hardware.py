@@ -122,3 +122,69 @@ def test_a_camera_image_sequence_with_depth_frames(tmp_path):
     assert np.isnan(first.depth_m[0, 0])
     with pytest.raises(OSError, match="OpenCV cannot open it"):
         CameraSource(str(tmp_path / "missing.mp4"))
+
+
+def test_simulated_nmea_epochs_read_back_as_the_fix_with_the_compass_heading():
+    import datetime as dt
+    import socket
+
+    from onboard.executor.arrival import Fix
+    from onboard.hardware.gps import GpsPort
+    from onboard.sim.hardware import nmea_epoch
+
+    frame = LocalFrame(lon0=7.0, lat0=46.0)
+    when = dt.datetime(2026, 6, 1, 9, 30, 15, 250_000, tzinfo=dt.UTC)
+    # Backing up (negative speed) and pointing north-west: the bow's heading, not the course.
+    sent = Fix(123.4, -56.7, 1, 1.3, math.radians(135.0), -0.4)
+    port = free_udp_port()
+    gps_port = GpsPort(f"udp:127.0.0.1:{port}")
+    out = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        epoch = "\r\n".join(nmea_epoch(sent, frame, when)) + "\r\n"
+        out.sendto(epoch.encode(), ("127.0.0.1", port))
+        lines = _lines_within(gps_port, 2.0)
+    finally:
+        out.close()
+        gps_port.close()
+    assert [line[3:6] for line in lines] == ["GGA", "RMC", "HDT"]
+    gga, rmc, hdt = lines
+    gps = NmeaGps(frame)
+    assert gps.feed(rmc) is None and gps.feed(hdt) is None  # the motion, then the position
+    fix = gps.feed(gga)
+    assert gps.bad == 0 and gps.compass and fix is not None
+    assert fix.x == pytest.approx(sent.x, abs=0.2) and fix.y == pytest.approx(sent.y, abs=0.2)
+    assert fix.quality == 1 and fix.hdop == pytest.approx(1.3)
+    assert fix.heading_rad == pytest.approx(math.radians(135.0), abs=1e-3)
+    assert fix.speed_mps == pytest.approx(0.4, abs=0.01)  # speed over ground has no sign
+    lost = nmea_epoch(Fix(math.nan, math.nan, 0, 99.0, 0.0, 0.0), frame, when)
+    no_fix = NmeaGps(frame).feed(lost[0])
+    assert no_fix is not None and no_fix.quality == 0 and math.isnan(no_fix.x)
+
+
+def test_a_gps_address_that_cannot_work_says_how_to_write_one():
+    from onboard.hardware.gps import GpsPort
+
+    with pytest.raises(ValueError, match="udp:HOST:PORT"):
+        GpsPort("udp:10110")
+    with pytest.raises(ValueError, match="cannot open the serial port"):
+        GpsPort("/dev/no-such-gps")
+    with pytest.raises(ValueError, match="/dev/ttyUSB0"):
+        GpsPort("/dev/ttyUSB0:fast")
+
+
+def free_udp_port() -> int:
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _lines_within(port, timeout_s: float) -> list[str]:
+    import time
+
+    deadline, lines = time.monotonic() + timeout_s, []
+    while time.monotonic() < deadline and len(lines) < 3:
+        lines += port.lines()
+        time.sleep(0.01)
+    return lines

@@ -47,8 +47,9 @@ def test_a_recorded_mission_replays_to_the_same_decisions_and_logs_little(tmp_pa
     outcome = runtime.run()
     assert outcome["status"] == "done"
     logs = sorted((tmp_path / "logs").glob("*.mcap"))
-    assert runtime.recorder is not None
-    megabytes_per_minute = runtime.recorder.bytes_written / 1e6 / (outcome["sim_time_s"] / 60)
+    recorder = runtime.link.recorder
+    assert recorder is not None
+    megabytes_per_minute = recorder.bytes_written / 1e6 / (outcome["sim_time_s"] / 60)
     assert megabytes_per_minute <= 20  # the seed system logged about 1 GB a minute
     replayed = voyageur(
         "onboard", "replay", *map(str, logs), "--package", str(path), "--hold", "10"

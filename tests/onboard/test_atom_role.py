@@ -1,0 +1,160 @@
+"""The Atom PC's node as its own process, on simulated hardware in another: its GPS as NMEA
+over UDP, the Jetson's perception and the motor driver over Zenoh on loopback, a laptop
+watching. A rock the satellite never saw lies on the leg; the Atom is killed with -9 on the
+way out, the motors stop by themselves, and the restarted Atom finishes the mission."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from onboard.monitor import Monitor
+from server.loadtest import free_port
+from shared.geo import LocalFrame
+from shared.planning.policy import document_sha256
+from shared.planning.solve import solve
+
+ORIGIN = (7.0, 46.0)
+LEG_M = 40.0
+
+
+@pytest.fixture
+def package(tmp_path: Path) -> Path:
+    frame = LocalFrame(*ORIGIN)
+    lon, lat = frame.to_lonlat(LEG_M, 0.0)
+    instance = {
+        "nodes": [{"id": 0, "lon": ORIGIN[0], "lat": ORIGIN[1]}, {"id": 1, "lon": lon, "lat": lat}],
+        "edges": [{"u": 0, "v": 1, "cost": LEG_M}],
+        "start": 0,
+        "targets": [1],
+    }
+    policy = solve(instance).policy
+    assert policy is not None
+    document = {
+        "execution": {
+            "id": 1,
+            "boat": "ASV-1",
+            "policy_id": 1,
+            "policy_sha256": document_sha256(policy),
+            "status": "active",
+        },
+        "policy": policy,
+        "instance": instance,
+        "graph": None,
+    }
+    path = tmp_path / "package.json"
+    path.write_text(json.dumps(document))
+    return path
+
+
+def _voyageur(*args: str) -> list[str]:
+    return [sys.executable, "-m", "voyageur", *args]
+
+
+def _wait(predicate, timeout_s, what):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        found = predicate()
+        if found:
+            return found
+        time.sleep(0.1)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def test_the_atom_sails_on_nmea_and_zenoh_perception_and_survives_a_kill(tmp_path, package):
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    gps = f"udp:127.0.0.1:{free_port()}"
+    atom_command = _voyageur(
+        "onboard", "run", "--role", "atom", "--package", str(package), "--gps", gps,
+        "--listen", endpoint, "--hold", "2", "--state-dir", str(tmp_path / "atom"),
+    )  # fmt: skip
+    log = open(tmp_path / "atom.log", "ab")  # noqa: SIM115
+    atom = subprocess.Popen(atom_command, stdout=log, stderr=log)
+    hardware = subprocess.Popen(
+        _voyageur(
+            "sim", "hardware", "--package", str(package), "--gps-to", gps,
+            "--connect", endpoint, "--rock", f"{LEG_M / 2},0.3,1.5", "--seed", "3",
+            "--max-wall-s", "240",
+        ),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )  # fmt: skip
+    monitor = Monitor("ASV-1", 1, [endpoint])
+    frame = LocalFrame(*ORIGIN)
+    try:
+        monitor.open()
+
+        def east_m() -> float:
+            state = monitor.latest()
+            return frame.to_xy(state.lon, state.lat)[0] if state is not None else -1.0
+
+        _wait(lambda: east_m() > 8.0, 90, "the boat under way")
+        moving = monitor.latest()
+        assert moving is not None and moving.mode == "travel"
+        health = moving.health
+        assert health["gps"] == "quality 1", health
+        assert all(health[t] == "ok" for t in ("waterline", "sonar", "depth")), health
+
+        os.kill(atom.pid, signal.SIGKILL)  # on the way out, the rock still ahead
+        atom.wait()
+        time.sleep(2.0)
+        atom = subprocess.Popen(atom_command, stdout=log, stderr=log)
+        resumed = _wait(
+            lambda: [s for s in monitor.states.values() if s.seq > moving.seq], 30, "a resume"
+        )[0]
+        assert resumed.visited_targets == [], "the restarted Atom goes on to the target"
+
+        out = _wait(
+            lambda: (s := monitor.latest()) is not None and s.mode == "done" and s, 200, "done"
+        )
+        assert out.visited_targets == ["1"]
+        assert atom.wait(timeout=30) == 0
+    finally:
+        monitor.close()
+        if atom.poll() is None:
+            atom.kill()
+        hardware.send_signal(signal.SIGTERM)
+        stdout, stderr = hardware.communicate(timeout=30)
+        log.close()
+    assert stdout.strip(), stderr[-2000:]
+    world = json.loads(stdout)
+    assert world["collisions"] == 0, world
+    assert world["distance_m"] > 2 * LEG_M - 5, "the boat went out and back"
+    # Home: within the 4 m arrival radius, give or take GPS noise and the coast to a stop.
+    assert world["from_start_m"] < 10.0, world
+    assert world["watchdog_stops"] >= 2, "the motors stopped when the killed Atom fell silent"
+    assert world["thrust_commands_heard"] > 300
+    atom_log = (tmp_path / "atom.log").read_text()
+    summary = json.loads(atom_log[atom_log.rindex('{"status"') :])
+    assert summary["status"] == "done" and summary["route"] == ["0", "1", "0"]
+    assert summary["bad_sentences"] == 0 and summary["malformed_perception"] == 0
+
+
+def test_the_atom_says_what_it_lacks(tmp_path, package):
+    from tests.voyageur.test_cli import voyageur
+
+    no_gps = voyageur("onboard", "run", "--role", "atom", "--package", str(package))
+    assert no_gps.returncode != 0 and "--role atom needs --gps" in no_gps.stderr
+    metres = json.loads(package.read_text())
+    metres["instance"]["nodes"] = [{"id": 0, "x": 0, "y": 0}, {"id": 1, "x": LEG_M, "y": 0}]
+    flat = tmp_path / "metres.json"
+    flat.write_text(json.dumps(metres))
+    gps = f"udp:127.0.0.1:{free_port()}"
+    unplaced = voyageur(
+        "onboard", "run", "--role", "atom", "--package", str(flat), "--gps", gps,
+        "--state-dir", str(tmp_path / "atom"),
+    )  # fmt: skip
+    assert unplaced.returncode != 0 and "pass --origin LON,LAT" in unplaced.stderr
+    bad_origin = voyageur(
+        "onboard", "run", "--role", "atom", "--package", str(flat), "--gps", gps,
+        "--origin", "46.0", "--state-dir", str(tmp_path / "atom"),
+    )  # fmt: skip
+    assert bad_origin.returncode != 0 and "give LON,LAT in degrees" in bad_origin.stderr
