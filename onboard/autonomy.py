@@ -50,6 +50,7 @@ class AutonomyParameters:
     replan_s: float = 1.0  # reconnect the boat to the tree this often
     improve_s: float = 3.0  # ... and grow the tree for a better path this often
     hold_after_s: float = 1.0  # no valid local path for this long: hold station
+    slow_search_s: float = 5.0  # ... or this long when the searches ran out of time
     lateral_step_m: float = 10.0  # how far the boat moves along an obstacle per try
     max_lateral_m: float = 40.0  # ... up to this far off the global path
     lateral_reached_m: float = 3.0
@@ -360,7 +361,13 @@ class LocalAutonomy:
         elif (self.path and self._path_blocked()) or t - self._last_plan_t >= a.replan_s:
             self._plan((x, y), t)  # cut, or due; a failed search is retried when due
         if not self.path:
-            if t - max(self._last_valid_t, self._last_slide_t) >= a.hold_after_s:
+            since = t - max(self._last_valid_t, self._last_slide_t)
+            # A search cut short by its deadline proves nothing: hold and search on (the tree
+            # keeps growing), up to `slow_search_s`, before taking the way as shut.
+            wait = a.hold_after_s
+            if self.planner.out_of_time:
+                wait = max(wait, a.slow_search_s)
+            if since >= wait:
                 self._last_slide_t = t
                 self._explore(p_boat, q_boat)
                 self._plan((x, y), t)

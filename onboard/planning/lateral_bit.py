@@ -126,6 +126,9 @@ class LateralBIT:
         self.window: Window | None = None
         self._kd: cKDTree | None = None
         self._radius = self.p.min_radius_m
+        # The last search that found nothing stopped on its deadline, not on its limits: the
+        # way may be open and the computer merely slow (the tree keeps growing next call).
+        self.out_of_time = False
 
     # Costs
 
@@ -259,6 +262,7 @@ class LateralBIT:
         began = time.perf_counter()
         if self.tree is None or self.goal is None:
             raise RuntimeError("LateralBIT.plan before reset(goal, window)")
+        self.out_of_time = False
         start = np.asarray(self.frame.to_pq(*start_xy))
         sxy = np.asarray(start_xy, dtype=float)
         repaired = self._repair(sxy, blocked)
@@ -314,6 +318,7 @@ class LateralBIT:
             found = math.isfinite(c_best)
             out_of_time = time.perf_counter() - began > self.p.deadline_s
             if out_of_time or batches >= self.p.max_batches:
+                self.out_of_time = out_of_time and not found
                 break
             if found and (batches > self.p.improve_batches or tree.n >= self.p.max_samples):
                 break

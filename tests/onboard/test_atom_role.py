@@ -74,6 +74,7 @@ def test_the_atom_sails_on_nmea_and_zenoh_perception_and_survives_a_kill(tmp_pat
     atom_command = _voyageur(
         "onboard", "run", "--role", "atom", "--package", str(package), "--gps", gps,
         "--listen", endpoint, "--hold", "2", "--state-dir", str(tmp_path / "atom"),
+        "--log-dir", str(tmp_path / "logs"),
     )  # fmt: skip
     log = open(tmp_path / "atom.log", "ab")  # noqa: SIM115
     atom = subprocess.Popen(atom_command, stdout=log, stderr=log)
@@ -83,9 +84,8 @@ def test_the_atom_sails_on_nmea_and_zenoh_perception_and_survives_a_kill(tmp_pat
             "--connect", endpoint, "--rock", f"{LEG_M / 2},0.3,1.5", "--seed", "3",
             "--max-wall-s", "240",
         ),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
+        stdout=open(tmp_path / "hardware.json", "wb"),  # noqa: SIM115 (the child's)
+        stderr=open(tmp_path / "hardware.log", "wb"),  # noqa: SIM115
     )  # fmt: skip
     monitor = Monitor("ASV-1", 1, [endpoint])
     frame = LocalFrame(*ORIGIN)
@@ -122,9 +122,10 @@ def test_the_atom_sails_on_nmea_and_zenoh_perception_and_survives_a_kill(tmp_pat
         if atom.poll() is None:
             atom.kill()
         hardware.send_signal(signal.SIGTERM)
-        stdout, stderr = hardware.communicate(timeout=30)
+        hardware.wait(timeout=30)
         log.close()
-    assert stdout.strip(), stderr[-2000:]
+    stdout = (tmp_path / "hardware.json").read_text()
+    assert stdout.strip(), (tmp_path / "hardware.log").read_text()[-2000:]
     world = json.loads(stdout)
     assert world["collisions"] == 0, world
     assert world["distance_m"] > 2 * LEG_M - 5, "the boat went out and back"
@@ -136,6 +137,10 @@ def test_the_atom_sails_on_nmea_and_zenoh_perception_and_survives_a_kill(tmp_pat
     summary = json.loads(atom_log[atom_log.rindex('{"status"') :])
     assert summary["status"] == "done" and summary["route"] == ["0", "1", "0"]
     assert summary["bad_sentences"] == 0 and summary["malformed_perception"] == 0
+    counts, size = _logged_topics(tmp_path / "logs")
+    for topic in ("gps", "state", "thrust", "waterline", "sonar", "depth"):
+        assert counts.get(topic, 0) > 10, counts
+    assert size / 1e6 / (summary["wall_s"] / 60) <= 20, "at most 20 MB a minute"
 
 
 def test_the_atom_says_what_it_lacks(tmp_path, package):
@@ -158,3 +163,24 @@ def test_the_atom_says_what_it_lacks(tmp_path, package):
         "--origin", "46.0", "--state-dir", str(tmp_path / "atom"),
     )  # fmt: skip
     assert bad_origin.returncode != 0 and "give LON,LAT in degrees" in bad_origin.stderr
+
+
+def _logged_topics(folder: Path) -> tuple[dict[str, int], int]:
+    from mcap.exceptions import McapError
+    from mcap.reader import make_reader
+
+    counts: dict[str, int] = {}
+    size = 0
+    for path in sorted(folder.glob("*.mcap")):
+        size += path.stat().st_size
+        with open(path, "rb") as f:
+            try:
+                summary = make_reader(f).get_summary()
+            except McapError:
+                summary = None
+            if summary is None or summary.statistics is None:
+                continue  # the file the kill -9 cut short has no summary yet
+            for channel_id, n in summary.statistics.channel_message_counts.items():
+                topic = summary.channels[channel_id].topic
+                counts[topic] = counts.get(topic, 0) + n
+    return counts, size

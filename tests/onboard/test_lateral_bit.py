@@ -106,3 +106,14 @@ def test_a_boat_inside_an_obstacle_margin_can_still_leave():
     planner = LateralBIT(STRAIGHT, seed=2)
     planner.reset((30.0, 0.0), Window(-5, 35, -15, 15))
     assert planner.plan((0.5, 0.0), margin) is not None
+
+
+def test_a_search_cut_short_by_its_deadline_says_so_and_a_finished_one_does_not():
+    wall = _circles(*[(20.0, float(y), 1.5) for y in range(-16, 17, 2)])  # the whole window
+    slow = LateralBIT(STRAIGHT, LateralBITParameters(deadline_s=0.0), seed=1)
+    slow.reset((30.0, 0.0), Window(-5, 35, -15, 15))
+    assert slow.plan((0.0, 0.0), wall) is None and slow.out_of_time
+    patient = LateralBIT(STRAIGHT, LateralBITParameters(deadline_s=math.inf), seed=1)
+    patient.reset((30.0, 0.0), Window(-5, 35, -15, 15))
+    assert patient.plan((0.0, 0.0), wall) is None and not patient.out_of_time
+    assert patient.plan((0.0, 0.0), _circles()) is not None and not patient.out_of_time
