@@ -24,7 +24,6 @@ perception within seconds).
 
 from __future__ import annotations
 
-import collections
 import logging
 import math
 import time
@@ -107,10 +106,7 @@ class PoseFilter:
 
 @dataclass
 class _Heard:
-    messages: collections.deque[tuple[str, Any]] = field(
-        default_factory=lambda: collections.deque(maxlen=2000)
-    )
-    last: dict[str, float] = field(default_factory=dict)
+    last: dict[str, float] = field(default_factory=dict)  # topic -> when last heard
     malformed: int = 0
 
 
@@ -146,8 +142,7 @@ class AtomNode:
             record={**PERCEPTION, "thrust": ThrustCommand},
         )
         self.heard = _Heard()
-        for topic in PERCEPTION:
-            self.link.subscribe(topic, self._hearer(topic))
+        self.channels = {topic: self.link.channel(topic, 256) for topic in PERCEPTION}
         self.thrust_pub = self.link.publisher("thrust")
         self.nmea = NmeaGps(self.frame)
         self.pose = PoseFilter()
@@ -159,20 +154,17 @@ class AtomNode:
         self.fixes = 0
         self.thrusts = 0
 
-    # Zenoh callbacks (other threads): parse and queue.
-
-    def _hearer(self, topic: str) -> Any:
-        schema = PERCEPTION[topic]
-
-        def hear(sample: Any) -> None:
-            try:
-                message = schema.model_validate_json(sample.payload.to_bytes())
-            except ValidationError:
-                self.heard.malformed += 1
-                return
-            self.heard.messages.append((topic, message))
-
-        return hear
+    def _drain(self) -> list[tuple[str, BaseModel]]:
+        """What the Jetson published since the last step (at most the last 256 of each)."""
+        out: list[tuple[str, BaseModel]] = []
+        for topic, channel in self.channels.items():
+            schema = PERCEPTION[topic]
+            while (sample := channel.try_recv()) is not None:
+                try:
+                    out.append((topic, schema.model_validate_json(sample.payload.to_bytes())))
+                except ValidationError:
+                    self.heard.malformed += 1
+        return out
 
     # The control step
 
@@ -200,8 +192,7 @@ class AtomNode:
         def to_lake(points: list[tuple[float, float]]) -> list[tuple[float, float]]:
             return [(x + a * c - b * s, y + a * s + b * c) for a, b in points]
 
-        while self.heard.messages:
-            topic, message = self.heard.messages.popleft()
+        for topic, message in self._drain():
             self.heard.last[topic] = now
             if self.link.recorder is not None:
                 self.link.recorder.write(topic, message, now)
@@ -229,7 +220,8 @@ class AtomNode:
         if grid_owner is not None and self.pose.ready:
             self._perceive(grid_owner, now)
         else:
-            self.heard.messages.clear()
+            for topic, _ in self._drain():  # nothing to map it into yet; heard all the same
+                self.heard.last[topic] = now
         if now - self.last_fix_t > self.options.gps_timeout_s or stack is None:
             mode = "stop" if self.executor.done else "hold"
             self.command = Command(0.0, 0.0, mode)
@@ -330,3 +322,15 @@ class AtomNode:
     def close(self) -> None:
         self.gps_port.close()
         self.link.close()
+
+
+def main(argv: list[str] | None = None) -> None:
+    """The Atom PC's node: `python -m onboard.atom ARGS` is `voyageur onboard
+    run --role atom ARGS`."""
+    from voyageur.onboard_cli import run_role
+
+    run_role("atom", argv)
+
+
+if __name__ == "__main__":
+    main()

@@ -110,9 +110,14 @@ class BoatLink:
                     history.popitem(last=False)
         return history
 
-    def subscribe(self, topic: str, callback: Any) -> None:
-        """Hear one of the boat's own topics (e.g. the Jetson's perception)."""
-        self._entities.insert(0, self.session.declare_subscriber(self.keys[topic], callback))
+    def channel(self, topic: str, capacity: int) -> Any:
+        """A subscriber to one of the boat's own topics (the Jetson's perception, say) that
+        keeps the latest `capacity` samples for the caller's loop to drain with `try_recv()`:
+        no Python runs on Zenoh's threads for a stream at sensor rates."""
+        ring: Any = zenoh.handlers.RingChannel(capacity)
+        sub = self.session.declare_subscriber(self.keys[topic], ring)
+        self._entities.insert(0, sub)
+        return sub
 
     def publisher(self, topic: str) -> Any:
         pub = self.session.declare_publisher(self.keys[topic])

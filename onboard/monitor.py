@@ -122,3 +122,15 @@ class Monitor:
     def latest(self) -> ExecutionState | None:
         with self.lock:
             return self.states[max(self.states)] if self.states else None
+
+
+def main(argv: list[str] | None = None) -> None:
+    """The field laptop's monitor: `python -m onboard.monitor ARGS` is `voyageur onboard
+    run --role laptop ARGS`."""
+    from voyageur.onboard_cli import run_role
+
+    run_role("laptop", argv)
+
+
+if __name__ == "__main__":
+    main()

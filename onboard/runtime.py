@@ -158,3 +158,15 @@ class BoatRuntime:
             self.link.close()
         outcome = self.sim.outcome(time.monotonic() - began).as_dict()
         return {**outcome, "max_lag_s": round(loop.max_lag_s, 4), "overruns": loop.overruns}
+
+
+def main(argv: list[str] | None = None) -> None:
+    """The executor on the simulated boat: `python -m onboard.runtime ARGS` is `voyageur onboard
+    run --role all ARGS`."""
+    from voyageur.onboard_cli import run_role
+
+    run_role("all", argv)
+
+
+if __name__ == "__main__":
+    main()

@@ -399,10 +399,10 @@ def _demo_lake(out_dir: Path) -> Instance:
     )
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     """Entry point: user errors become one clear line on stderr and exit status 2."""
     try:
-        app()
+        app(args=argv, prog_name="voyageur")
     except VoyageurError as exc:
         err.print(f"[red]error:[/] {escape(str(exc))}", highlight=False, soft_wrap=True)
         sys.exit(2)

@@ -10,7 +10,7 @@ import typer
 
 from shared.errors import VoyageurError
 
-__all__ = ["lonlat", "onboard_app"]
+__all__ = ["lonlat", "onboard_app", "run_role"]
 
 onboard_app = typer.Typer(
     help="The boat's runtime over Eclipse Zenoh: executor, simulator, laptop monitor.",
@@ -270,3 +270,14 @@ def topics() -> None:
             for t in TOPICS.values()
         ]
     )
+
+
+def run_role(role: str, argv: list[str] | None = None) -> None:
+    """A node module's `main()`: `python -m onboard.atom ARGS` is `voyageur onboard run --role
+    atom ARGS`, with the same options, messages and exit codes."""
+    import sys
+
+    from voyageur.cli import main as cli_main
+
+    args = sys.argv[1:] if argv is None else argv
+    cli_main(["onboard", "run", "--role", role, *args])

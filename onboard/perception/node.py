@@ -268,3 +268,15 @@ class PerceptionNode:
         for publisher in self.publishers.values():
             publisher.undeclare()  # type: ignore[no-untyped-call]
         self.session.close()  # type: ignore[no-untyped-call]
+
+
+def main(argv: list[str] | None = None) -> None:
+    """The Jetson's perception node: `python -m onboard.perception.node ARGS` is `voyageur onboard
+    run --role jetson ARGS`."""
+    from voyageur.onboard_cli import run_role
+
+    run_role("jetson", argv)
+
+
+if __name__ == "__main__":
+    main()

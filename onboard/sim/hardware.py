@@ -118,9 +118,8 @@ class SimulatedHardware:
             zenoh_config(list(options.listen), list(options.connect), options.mode)
         )
         key = TOPICS["thrust"].expr(options.boat)
-        self._lock = threading.Lock()
         self._thrust: tuple[float, ThrustCommand] | None = None
-        self.thrust_sub = self.session.declare_subscriber(key, self._on_thrust)
+        self.thrust_sub = self.session.declare_subscriber(key, zenoh.handlers.RingChannel(16))
         self.publishers = (
             {
                 n: self.session.declare_publisher(TOPICS[n].expr(options.boat))
@@ -138,12 +137,13 @@ class SimulatedHardware:
         self._touching = self._watchdog_tripped = False
         self._stop = threading.Event()
 
-    def _on_thrust(self, sample: Any) -> None:
-        try:
-            command = ThrustCommand.model_validate_json(sample.payload.to_bytes())
-        except ValidationError:
-            return
-        with self._lock:
+    def _hear_thrust(self) -> None:
+        """The motor driver: the latest command that came since the last step."""
+        while (sample := self.thrust_sub.try_recv()) is not None:
+            try:
+                command = ThrustCommand.model_validate_json(sample.payload.to_bytes())
+            except ValidationError:
+                continue
             self._thrust = (time.monotonic(), command)
             self.thrusts_heard += 1
 
@@ -155,8 +155,8 @@ class SimulatedHardware:
 
     def step(self) -> None:
         b = self.boat
-        with self._lock:
-            thrust = self._thrust
+        self._hear_thrust()
+        thrust = self._thrust
         fresh = thrust is not None and time.monotonic() - thrust[0] <= self.options.watchdog_s
         if thrust is not None and not fresh and not self._watchdog_tripped:
             self.watchdog_stops += 1

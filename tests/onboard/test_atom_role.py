@@ -147,7 +147,16 @@ def test_the_atom_says_what_it_lacks(tmp_path, package):
     from tests.voyageur.test_cli import voyageur
 
     no_gps = voyageur("onboard", "run", "--role", "atom", "--package", str(package))
-    assert no_gps.returncode != 0 and "--role atom needs --gps" in no_gps.stderr
+    assert no_gps.returncode == 2 and "--role atom needs --gps" in no_gps.stderr
+    # The node's module is a program too, with the same options and messages.
+    module = subprocess.run(
+        [sys.executable, "-m", "onboard.atom", "--package", str(package)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert module.returncode == 2 and "--role atom needs --gps" in module.stderr
     metres = json.loads(package.read_text())
     metres["instance"]["nodes"] = [{"id": 0, "x": 0, "y": 0}, {"id": 1, "x": LEG_M, "y": 0}]
     flat = tmp_path / "metres.json"
