@@ -8,7 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from onboard.autonomy import LocalAutonomy
+from onboard.autonomy import Command, LocalAutonomy
+from onboard.planning.lateral_bit import LateralBITParameters
 from onboard.sim.scenarios import SCENARIOS, run_scenario, summarise
 from onboard.sim.sensors import CameraModel, SonarSweep, depth_under
 from onboard.sim.world import Obstacle
@@ -63,22 +64,35 @@ def test_a_shallow_rock_is_avoided_only_because_the_sonar_saw_it():
     assert camera <= 0, "the camera cannot see a rock under the surface"
 
 
-def test_the_stack_holds_station_when_the_way_ahead_is_walled_off():
+def _walled_off(deadline_s: float, steps: int) -> tuple[LocalAutonomy, list[Command]]:
     path = [(0.0, 0.0), (100.0, 0.0)]
-    stack = LocalAutonomy(path)
+    stack = LocalAutonomy(path, planner_params=LateralBITParameters(deadline_s=deadline_s))
     wall = [Obstacle(12.0, float(y), 1.2) for y in np.arange(-20, 20.5, 1.0)]
     camera = CameraModel(fov_rad=math.radians(170), columns=120)
     rng = np.random.default_rng(0)
     commands = []
-    for k in range(15):
+    for k in range(steps):
         hits, misses = camera.scan(0.0, 0.0, 0.0, wall, rng)
         stack.observe_camera((0.0, 0.0), hits, misses)
         commands.append(stack.step((0.0, 0.0, 0.0), k * 0.1, 1.0))
+    return stack, commands
+
+
+def test_the_stack_holds_station_when_the_way_ahead_is_walled_off():
+    stack, commands = _walled_off(math.inf, 15)  # every search runs to its limits
     # No way through for the first second: hold station, thrusters at zero.
     assert [c.mode for c in commands[:10]] == ["hold"] * 10
     assert all(c.speed_mps == 0.0 and c.turn_rps == 0.0 for c in commands[:10])
     # Then it looks sideways for a way round the end of what it has seen.
     assert stack.q_centre != 0.0
+
+
+def test_searches_cut_short_by_a_slow_computer_hold_longer_before_exploring():
+    stack, commands = _walled_off(0.0, 45)  # every search runs out of time at once
+    assert {c.mode for c in commands} == {"hold"} and stack.q_centre == 0.0
+    assert stack.planner.out_of_time
+    stack, _ = _walled_off(0.0, 60)
+    assert stack.q_centre != 0.0, "after slow_search_s (5 s) the way is taken as shut"
 
 
 def test_the_suite_summary_reports_rates_and_failures():
