@@ -180,8 +180,10 @@ class AtomNode:
                 continue  # no position yet since boot: nothing to steer by
             if math.isnan(fix.x):  # no fix: the executor hears where we reckon we are, unfit
                 fix = Fix(self.pose.x, self.pose.y, 0, 99.0, fix.heading_rad, fix.speed_mps)
+            else:
+                self.last_fix_t = now  # a position, however poor (trees): steer on
             self.fixes += 1
-            self.last_fix, self.last_fix_t = fix, now
+            self.last_fix = fix
             self.link.record_fix(fix, now)
             self.guidance = self.executor.update(fix, now)
 

@@ -193,3 +193,43 @@ def _logged_topics(folder: Path) -> tuple[dict[str, int], int]:
                 topic = summary.channels[channel_id].topic
                 counts[topic] = counts.get(topic, 0) + n
     return counts, size
+
+
+def test_without_a_position_for_two_seconds_the_atom_stops_the_motors(tmp_path, package):
+    import datetime as dt
+    import socket
+
+    from onboard.atom import AtomNode, AtomOptions
+    from onboard.executor.arrival import Fix
+    from onboard.link import LinkOptions
+    from onboard.package import load_package
+    from onboard.sim.hardware import nmea_epoch
+
+    port = free_port()
+    link = LinkOptions(state_dir=tmp_path / "atom", listen=(f"tcp/127.0.0.1:{free_port()}",))
+    node = AtomNode(load_package(package), AtomOptions(gps=f"udp:127.0.0.1:{port}", link=link))
+    gps = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    frame = LocalFrame(*ORIGIN)
+
+    def send(fix: Fix) -> None:
+        epoch = nmea_epoch(fix, frame, dt.datetime.now(dt.UTC))
+        gps.sendto(("\r\n".join(epoch) + "\r\n").encode(), ("127.0.0.1", port))
+        time.sleep(0.05)  # loopback delivery
+
+    try:
+        send(Fix(0.5, 0.0, 1, 1.0, 0.0, 0.0))
+        first = node.step(0.0, 0.0)
+        assert first.mode == "track" and first.speed_mps > 0, first
+        t = 0.0
+        for _ in range(25):  # 2.5 s of GGA sentences that carry no position (quality 0)
+            t += 0.1
+            send(Fix(float("nan"), float("nan"), 0, 99.0, 0.0, 0.0))
+            command = node.step(t, 0.1)
+        assert command.mode == "hold" and command.speed_mps == 0 and command.turn_rps == 0
+        assert node.health(t)["gps"].startswith("lost")
+        assert node.health(t)["sonar"] == "never heard"
+        send(Fix(0.6, 0.0, 1, 1.0, 0.0, 0.0))
+        assert node.step(t + 0.1, 0.1).mode == "track", "a fix again: under way again"
+    finally:
+        gps.close()
+        node.close()
