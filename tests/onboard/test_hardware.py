@@ -183,7 +183,8 @@ def free_udp_port() -> int:
 def _lines_within(port, timeout_s: float) -> list[str]:
     import time
 
-    deadline, lines = time.monotonic() + timeout_s, []
+    deadline = time.monotonic() + timeout_s
+    lines: list[str] = []
     while time.monotonic() < deadline and len(lines) < 3:
         lines += port.lines()
         time.sleep(0.01)
