@@ -133,12 +133,8 @@ class LocalAutonomy:
     ) -> None:
         """One Ping360 beam (`angle_rad` from the bow): a confirmed detection marks its
         point; a beam with nothing in it clears up to where anything unconfirmed began."""
-        found = self.sonar.update(profile, max_range_m, angle_rad)
-        raw = self.sonar.last_raw
-        clear = max_range_m if raw is None else max(0.0, raw.range_m - 1.0)
-        self.observe_sonar_return(
-            origin, heading, angle_rad, None if found is None else found.range_m, clear
-        )
+        obstacle_range_m, clear_to_m = self.sonar.beam(profile, max_range_m, angle_rad)
+        self.observe_sonar_return(origin, heading, angle_rad, obstacle_range_m, clear_to_m)
 
     def observe_sonar_return(
         self,

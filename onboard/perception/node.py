@@ -186,19 +186,19 @@ class PerceptionNode:
                 self._failed("ping360", exc)
                 scanner = None
                 continue
-            found = tracker.update(beam.profile, beam.max_range_m, beam.angle_rad)
-            raw = tracker.last_raw
-            clear = beam.max_range_m if raw is None else max(0.0, raw.range_m - 1.0)
+            obstacle_range_m, clear_to_m = tracker.beam(
+                beam.profile, beam.max_range_m, beam.angle_rad
+            )
             message = SonarReturn(
                 time_s=self._now(),
                 angle_rad=beam.angle_rad,
                 max_range_m=beam.max_range_m,
-                obstacle_range_m=None if found is None else found.range_m,
-                clear_to_m=clear,
+                obstacle_range_m=obstacle_range_m,
+                clear_to_m=clear_to_m,
             )
             self.publishers["sonar"].put(message.model_dump_json().encode())
             self.counters.beams += 1
-            self.counters.detections += found is not None
+            self.counters.detections += obstacle_range_m is not None
 
     def _depth_loop(self) -> None:
         from onboard.hardware.ping import DeviceError, EchoSounder

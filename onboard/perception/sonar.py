@@ -107,6 +107,17 @@ class SonarTracker:
         self._run.append((found, smoothed))
         return found if len(self._run) >= self.params.persistence else None
 
+    def beam(
+        self, profile: npt.ArrayLike, max_range_m: float, angle_rad: float = 0.0
+    ) -> tuple[float | None, float]:
+        """Feed a scan; what the grid takes from it: the range of a confirmed obstacle (or
+        None), and how far the beam is clear (to a metre short of where anything seen, even
+        unconfirmed, began)."""
+        found = self.update(profile, max_range_m, angle_rad)
+        raw = self.last_raw
+        clear = max_range_m if raw is None else max(0.0, raw.range_m - 1.0)
+        return (None if found is None else found.range_m), clear
+
     def _alike(self, a: npt.NDArray[np.float64], b: npt.NDArray[np.float64]) -> bool:
         if a.shape != b.shape:
             return False

@@ -207,14 +207,13 @@ class SimulatedHardware:
         for _ in range(2):
             angle = self.sweep.next_angle()
             profile = ping360_scan(b.x, b.y, b.heading + angle, sonar_seen, self.rng)
-            found = self.sonar.update(profile, self.sweep.max_range_m, angle)
-            raw = self.sonar.last_raw
+            obstacle_range_m, clear_to_m = self.sonar.beam(profile, self.sweep.max_range_m, angle)
             beam = SonarReturn(
                 time_s=now,
                 angle_rad=angle,
                 max_range_m=self.sweep.max_range_m,
-                obstacle_range_m=None if found is None else found.range_m,
-                clear_to_m=self.sweep.max_range_m if raw is None else max(0.0, raw.range_m - 1),
+                obstacle_range_m=obstacle_range_m,
+                clear_to_m=clear_to_m,
             )
             self.publishers["sonar"].put(beam.model_dump_json().encode())
         if self.steps % 5 == 0:
