@@ -198,8 +198,9 @@ class SimulatedHardware:
                 frame_index=self.steps // 2,
                 obstacle_points_m=boat_frame(hits),
                 free_points_m=boat_frame(misses),
-                water_fraction=0.5,
-                segment_ms=0.0,
+                # The ray camera has no pixels: the share of columns open to the range limit.
+                water_fraction=len(misses) / max(1, len(hits) + len(misses)),
+                segment_ms=0.0,  # no network ran
                 track_ms=0.0,
             )
             self.publishers["waterline"].put(scan.model_dump_json().encode())
