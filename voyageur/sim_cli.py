@@ -415,6 +415,9 @@ def sim_hardware(
         bool, typer.Option(help="Also publish the Jetson's perception (off: a real Jetson does).")
     ] = True,
     max_wall_s: Annotated[float | None, typer.Option(help="Stop after this many seconds.")] = None,
+    figure: Annotated[
+        Path | None, typer.Option(help="At the end, a picture of the track over the map.")
+    ] = None,
 ) -> None:
     """The boat's hardware, simulated in real time, for `onboard run --role atom`: the lake
     and hull, a GPS sending NMEA over UDP, the motor driver and the Jetson over Zenoh."""
@@ -443,4 +446,7 @@ def sim_hardware(
     except ValueError as exc:
         raise VoyageurError(str(exc)) from None
     signal.signal(signal.SIGTERM, lambda *_: node.stop())
-    _print_json(node.run(max_wall_s))
+    outcome = node.run(max_wall_s)
+    if figure is not None:
+        outcome["figure"] = str(node.picture(figure))
+    _print_json(outcome)

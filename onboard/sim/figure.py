@@ -19,7 +19,13 @@ __all__ = ["plot_mission"]
 FOUND = {"traversable": "#1a9c4a", "blocked": "#d33a2c", None: "#e6a700"}
 
 
-def plot_mission(world: World, outcome: SimOutcome, out: str | Path, title: str = "") -> Path:
+def plot_mission(
+    world: World,
+    outcome: SimOutcome,
+    out: str | Path,
+    title: str = "",
+    obstacle_scale: float = 3.0,  # drawn larger than life, to be seen on a lake's map
+) -> Path:
     mission = world.mission
     fig, ax = plt.subplots(figsize=(8, 7))
     for key, leg in mission.legs.items():
@@ -31,7 +37,7 @@ def plot_mission(world: World, outcome: SimOutcome, out: str | Path, title: str 
         else:
             ax.plot(xs, ys, color="#9aa8b5", lw=1)
     for o in world.obstacles:
-        ax.add_patch(Circle((o.x, o.y), o.radius_m * 3, color="#5a3825", alpha=0.8))
+        ax.add_patch(Circle((o.x, o.y), o.radius_m * obstacle_scale, color="#5a3825", alpha=0.8))
     if outcome.trajectory:
         tx, ty = zip(*outcome.trajectory, strict=True)
         ax.plot(tx, ty, color="#d35400", lw=1.2, label="boat track")

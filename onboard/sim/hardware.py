@@ -18,6 +18,7 @@ import socket
 import threading
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -220,6 +221,33 @@ class SimulatedHardware:
         if self.steps % 5 == 0:
             sounding = DepthSounding(time_s=now, depth_m=depth_under(b.x, b.y, near))
             self.publishers["depth"].put(sounding.model_dump_json().encode())
+
+    def picture(self, out: str | Path) -> Path:
+        """The track over the map and the obstacles (like `voyageur sim run`'s)."""
+        from onboard.sim.figure import plot_mission
+        from onboard.sim.run import SimOutcome
+
+        outcome = SimOutcome(
+            status="stopped",
+            targets_visited=0,
+            targets_reachable=0,
+            edges={
+                k: {"truth": "traversable" if v else "blocked", "found": None}
+                for k, v in self.world.open_edges.items()
+            },
+            distance_m=self.distance_m,
+            sim_time_s=self.steps * STEP_S,
+            wall_time_s=self._now(),
+            obstacle_contacts=self.contacts,
+            interventions=0,
+            collisions=self.collisions,
+            trajectory=[*self.track, (self.boat.x, self.boat.y)],
+        )
+        title = (
+            f"The hull under the Atom: {self.distance_m:.0f} m in {self.steps * STEP_S:.0f} s, "
+            f"{self.collisions} collisions"
+        )
+        return plot_mission(self.world, outcome, out, title=title, obstacle_scale=1.0)
 
     def run(self, max_wall_s: float | None = None) -> dict[str, Any]:
         """Run until stopped (`stop()`, SIGTERM, Ctrl-C) or `max_wall_s`; what happened."""

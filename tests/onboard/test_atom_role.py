@@ -82,7 +82,7 @@ def test_the_atom_sails_on_nmea_and_zenoh_perception_and_survives_a_kill(tmp_pat
         _voyageur(
             "sim", "hardware", "--package", str(package), "--gps-to", gps,
             "--connect", endpoint, "--rock", f"{LEG_M / 2},0.3,1.5", "--seed", "3",
-            "--max-wall-s", "240",
+            "--max-wall-s", "240", "--figure", str(tmp_path / "track.png"),
         ),
         stdout=open(tmp_path / "hardware.json", "wb"),  # noqa: SIM115 (the child's)
         stderr=open(tmp_path / "hardware.log", "wb"),  # noqa: SIM115
@@ -133,6 +133,7 @@ def test_the_atom_sails_on_nmea_and_zenoh_perception_and_survives_a_kill(tmp_pat
     assert world["from_start_m"] < 10.0, world
     assert world["watchdog_stops"] >= 2, "the motors stopped when the killed Atom fell silent"
     assert world["thrust_commands_heard"] > 300
+    assert Path(world["figure"]).stat().st_size > 10_000, "a picture of the track"
     atom_log = (tmp_path / "atom.log").read_text()
     summary = json.loads(atom_log[atom_log.rindex('{"status"') :])
     assert summary["status"] == "done" and summary["route"] == ["0", "1", "0"]
