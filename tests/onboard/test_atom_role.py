@@ -18,8 +18,7 @@ import pytest
 from onboard.monitor import Monitor
 from server.loadtest import free_port
 from shared.geo import LocalFrame
-from shared.planning.policy import document_sha256
-from shared.planning.solve import solve
+from tests.fixtures.packages import write_package
 
 ORIGIN = (7.0, 46.0)
 LEG_M = 40.0
@@ -35,23 +34,7 @@ def package(tmp_path: Path) -> Path:
         "start": 0,
         "targets": [1],
     }
-    policy = solve(instance).policy
-    assert policy is not None
-    document = {
-        "execution": {
-            "id": 1,
-            "boat": "ASV-1",
-            "policy_id": 1,
-            "policy_sha256": document_sha256(policy),
-            "status": "active",
-        },
-        "policy": policy,
-        "instance": instance,
-        "graph": None,
-    }
-    path = tmp_path / "package.json"
-    path.write_text(json.dumps(document))
-    return path
+    return write_package(instance, tmp_path / "package.json")
 
 
 def _voyageur(*args: str) -> list[str]:

@@ -21,10 +21,9 @@ from onboard.monitor import Monitor
 from onboard.sim.world import World
 from server.loadtest import free_port
 from shared.messages import ExecutionState, OperatorCommand, command_key
-from shared.planning.policy import document_sha256
-from shared.planning.solve import solve
 from shared.signing import CommandSigner
 from shared.zenoh_link import zenoh_config
+from tests.fixtures.packages import write_package
 
 LAKE = Path(__file__).resolve().parents[1] / "fixtures" / "pcctp" / "lake_3.json"
 SEED = 4
@@ -44,23 +43,7 @@ def _small_lake() -> dict:
 @pytest.fixture
 def package(tmp_path):
     instance = _small_lake()
-    policy = solve(instance).policy
-    assert policy is not None
-    package = {
-        "execution": {
-            "id": 1,
-            "boat": "ASV-1",
-            "policy_id": 1,
-            "policy_sha256": document_sha256(policy),
-            "status": "active",
-        },
-        "policy": policy,
-        "instance": instance,
-        "graph": None,
-    }
-    path = tmp_path / "package.json"
-    path.write_text(json.dumps(package))
-    return path, instance
+    return write_package(instance, tmp_path / "package.json"), instance
 
 
 def _now(monitor: Monitor) -> ExecutionState:
