@@ -180,6 +180,16 @@ def run(
     from onboard.link import LinkOptions
     from onboard.package import load_package
 
+    link = LinkOptions(
+        state_dir=state_dir,
+        listen=tuple(listen),
+        connect=tuple(connect),
+        mode=mode,
+        command_key=command_key,
+        server_url=server,
+        token=token,
+        log_dir=log_dir,
+    )
     if role == "atom":
         if gps is None:
             raise VoyageurError(
@@ -187,16 +197,6 @@ def run(
             )
         from onboard.atom import AtomNode, AtomOptions
 
-        link = LinkOptions(
-            state_dir=state_dir,
-            listen=tuple(listen),
-            connect=tuple(connect),
-            mode=mode,
-            command_key=command_key,
-            server_url=server,
-            token=token,
-            log_dir=log_dir,
-        )
         atom_options = AtomOptions(
             gps=gps,
             link=link,
@@ -213,17 +213,10 @@ def run(
     from onboard.runtime import BoatRuntime, RuntimeOptions
 
     options = RuntimeOptions(
-        state_dir=state_dir,
-        listen=tuple(listen),
-        connect=tuple(connect),
-        mode=mode,
-        command_key=command_key,
+        **vars(link),  # the same link as the Atom's
         seed=seed,
         speedup=speedup,
         sample_hold_s=hold,
-        server_url=server,
-        token=token,
-        log_dir=log_dir,
         start_paused=start_paused,
         local_stack=local_stack,
         hidden_rocks=hidden_rocks,

@@ -19,6 +19,7 @@ from onboard.monitor import Monitor
 from server.loadtest import free_port
 from shared.geo import LocalFrame
 from tests.fixtures.packages import write_package
+from tests.fixtures.waiting import wait_until
 
 ORIGIN = (7.0, 46.0)
 LEG_M = 40.0
@@ -39,16 +40,6 @@ def package(tmp_path: Path) -> Path:
 
 def _voyageur(*args: str) -> list[str]:
     return [sys.executable, "-m", "voyageur", *args]
-
-
-def _wait(predicate, timeout_s, what):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        found = predicate()
-        if found:
-            return found
-        time.sleep(0.1)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 def test_the_atom_sails_on_nmea_and_zenoh_perception_and_survives_a_kill(tmp_path, package):
@@ -79,7 +70,7 @@ def test_the_atom_sails_on_nmea_and_zenoh_perception_and_survives_a_kill(tmp_pat
             state = monitor.latest()
             return frame.to_xy(state.lon, state.lat)[0] if state is not None else -1.0
 
-        _wait(lambda: east_m() > 8.0, 90, "the boat under way")
+        wait_until(lambda: east_m() > 8.0, 90, "the boat under way")
         moving = monitor.latest()
         assert moving is not None and moving.mode == "travel"
         health = moving.health
@@ -90,12 +81,12 @@ def test_the_atom_sails_on_nmea_and_zenoh_perception_and_survives_a_kill(tmp_pat
         atom.wait()
         time.sleep(2.0)
         atom = subprocess.Popen(atom_command, stdout=log, stderr=log)
-        resumed = _wait(
+        resumed = wait_until(
             lambda: [s for s in monitor.states.values() if s.seq > moving.seq], 30, "a resume"
         )[0]
         assert resumed.visited_targets == [], "the restarted Atom goes on to the target"
 
-        out = _wait(
+        out = wait_until(
             lambda: (s := monitor.latest()) is not None and s.mode == "done" and s, 200, "done"
         )
         assert out.visited_targets == ["1"]

@@ -24,6 +24,7 @@ from shared.messages import ExecutionState, OperatorCommand, command_key
 from shared.signing import CommandSigner
 from shared.zenoh_link import zenoh_config
 from tests.fixtures.packages import write_package
+from tests.fixtures.waiting import wait_until
 
 LAKE = Path(__file__).resolve().parents[1] / "fixtures" / "pcctp" / "lake_3.json"
 SEED = 4
@@ -52,16 +53,6 @@ def _now(monitor: Monitor) -> ExecutionState:
     return state
 
 
-def _wait(predicate, timeout_s, what):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        found = predicate()
-        if found:
-            return found
-        time.sleep(0.05)
-    raise AssertionError(f"timed out waiting for {what}")
-
-
 def _command(signer, number, name):
     command = OperatorCommand(
         id=number, execution_id=1, command=name, issued_at=dt.datetime.now(dt.UTC)
@@ -87,20 +78,20 @@ def test_a_mission_over_zenoh_survives_a_kill_a_forgery_and_a_wifi_drop(tmp_path
     operator = None
     try:
         monitor.open()
-        first = _wait(monitor.latest, 30, "the first state")
+        first = wait_until(monitor.latest, 30, "the first state")
         assert first.mode == "paused", "the boat must wait for the operator's go"
         operator = zenoh.open(zenoh_config([], [endpoint]))
         key = command_key("ASV-1", 1)
         time.sleep(0.5)  # the operator's session joins the boat's hub
         operator.put(key, _command(impostor, 1, "resume"))
-        _wait(lambda: "1 rejected" in _now(monitor).health["commands"], 10, "the refusal")
+        wait_until(lambda: "1 rejected" in _now(monitor).health["commands"], 10, "the refusal")
         time.sleep(1.0)
         assert _now(monitor).mode == "paused", "a forged resume moved the boat"
         operator.put(key, _command(server_key, 1, "resume"))
-        _wait(lambda: _now(monitor).mode != "paused", 10, "the go")
+        wait_until(lambda: _now(monitor).mode != "paused", 10, "the go")
 
         # kill -9 halfway along an uncertain passage.
-        attempt = _wait(
+        attempt = wait_until(
             lambda: (s := _now(monitor)).mode == "attempt" and s.timer_remaining_s and s,
             60,
             "an attempt",
@@ -112,7 +103,7 @@ def test_a_mission_over_zenoh_survives_a_kill_a_forgery_and_a_wifi_drop(tmp_path
         assert before.mode == "attempt" and before.decision_path == attempt.decision_path
 
         boat = subprocess.Popen(command, stdout=log, stderr=log)
-        resumed = _wait(
+        resumed = wait_until(
             lambda: [s for s in monitor.states.values() if s.seq > before.seq], 30, "the resume"
         )[0]
         assert resumed.decision_path[: len(before.decision_path)] == before.decision_path
@@ -125,23 +116,24 @@ def test_a_mission_over_zenoh_survives_a_kill_a_forgery_and_a_wifi_drop(tmp_path
         late = Monitor("ASV-1", 1, [endpoint])
         late.open()
         try:
-            _wait(lambda: late.states.keys() >= set(range(1, before.seq + 1)), 10, "the history")
+            caught_up = set(range(1, before.seq + 1))
+            wait_until(lambda: late.states.keys() >= caught_up, 10, "the history")
         finally:
             late.close()
 
         operator.put(key, _command(server_key, 2, "pause"))
-        _wait(lambda: _now(monitor).mode == "paused", 10, "the pause")
+        wait_until(lambda: _now(monitor).mode == "paused", 10, "the pause")
         operator.put(key, _command(server_key, 1, "resume"))  # a replay: ignored
         time.sleep(1.0)
         assert _now(monitor).mode == "paused", "a replayed command was applied twice"
         operator.put(key, _command(server_key, 3, "resume"))
-        _wait(lambda: _now(monitor).mode != "paused", 10, "the resume")
+        wait_until(lambda: _now(monitor).mode != "paused", 10, "the resume")
 
         # The laptop loses Wi-Fi for a while; on its return the history fills the gap.
         monitor.close()
         time.sleep(1.5)
         monitor.open()
-        final = _wait(lambda: (s := _now(monitor)).mode == "done" and s, 120, "the end")
+        final = wait_until(lambda: (s := _now(monitor)).mode == "done" and s, 120, "the end")
         assert boat.wait(timeout=30) == 0
     finally:
         if operator is not None:
