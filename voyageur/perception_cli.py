@@ -87,6 +87,11 @@ def _contact_sheet(examples, out: Path, masks=None) -> Path:  # type: ignore[no-
         water = e.water if masks is None else masks[k]
         tile = e.image.copy()
         tile[water] = (0.55 * tile[water] + 0.45 * np.array([40, 120, 255])).astype(np.uint8)
+        if masks is not None:  # the label's outline over the prediction, in yellow
+            outline, _ = cv2.findContours(
+                e.water.astype(np.uint8), cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE
+            )
+            cv2.drawContours(tile, outline, -1, (255, 220, 0), 1)
         tiles.append(cv2.resize(tile, (256, 192)))
     while len(tiles) % 6:
         tiles.append(np.zeros_like(tiles[0]))
@@ -113,6 +118,9 @@ def train_command(
     hold_out: Annotated[
         list[str] | None, typer.Option(help="Also hold out this image (folder/stem).")
     ] = None,
+    labelled_weight: Annotated[
+        int, typer.Option(min=1, max=1000, help="Samples of a WaSR image per auto-labelled one.")
+    ] = 10,
     max_steps: Annotated[int | None, typer.Option(min=1, help="Stop after this many.")] = None,
     seed: int = 0,
     resume: Annotated[bool, typer.Option(help="Go on from checkpoint.pt.")] = False,
@@ -153,6 +161,7 @@ def train_command(
         width=w,
         height=h,
         seed=seed,
+        labelled_weight=labelled_weight,
         model=ModelConfig(width=width),
         max_steps=max_steps,
     )
@@ -170,7 +179,14 @@ def train_command(
         "validation": {k: round(v, 4) for k, v in scores.items()},
         "validation_mean_iou": round(statistics.fmean(scores.values()), 4) if scores else None,
         "epochs": len(history),
-        "config": {"epochs": epochs, "lr": lr, "size": [w, h], "width": width, "seed": seed},
+        "config": {
+            "epochs": epochs,
+            "lr": lr,
+            "size": [w, h],
+            "width": width,
+            "labelled_weight": labelled_weight,
+            "seed": seed,
+        },
     }
     onnx = export_onnx(model, out_dir / "model.onnx", (w, h), info)
     _write_json(out_dir / "report.json", info)
@@ -354,46 +370,64 @@ def _plot_waterline(raw, filtered, image, out: Path) -> Path:  # type: ignore[no
 
 
 @perception_app.command("loo")
-def leave_one_out(
+def leave_one_out_command(
     folders: Folders = None,
-    out_dir: Annotated[Path, typer.Option(help="One training folder per fold.")] = Path(
+    out_dir: Annotated[Path, typer.Option(help="One training folder per fold, loo.json.")] = Path(
         "artifacts/segmentation/loo"
     ),
-    epochs: Annotated[int, typer.Option(min=1, max=1000)] = 6,
+    epochs: Annotated[int, typer.Option(min=1, max=1000)] = 8,
     width: Annotated[float, typer.Option(min=0.125, max=2.0)] = 0.25,
-    threads: Annotated[int | None, typer.Option(min=1)] = None,
+    labelled_weight: Annotated[
+        int, typer.Option(min=1, max=1000, help="Samples of a WaSR image per auto-labelled one.")
+    ] = 10,
+    jobs: Annotated[int, typer.Option(min=1, max=64, help="Folds trained at once.")] = 1,
+    threads: Annotated[int, typer.Option(min=1, help="Torch CPU threads per fold.")] = 1,
     max_steps: Annotated[int | None, typer.Option(min=1)] = None,
+    seed: int = 0,
 ) -> None:
     """Leave-one-out water IoU over the WaSR-labelled real images: each is held out in turn,
-    a model trained on everything else, and scored on the image it never saw."""
-    import torch
-
+    a model trained on everything else, and scored on the image it never saw. A cut-off run
+    goes on from each fold's last checkpoint."""
     from onboard.perception.segmentation.model import ModelConfig
-    from onboard.perception.segmentation.train import TrainConfig, evaluate, train
+    from onboard.perception.segmentation.train import TrainConfig, leave_one_out
     from voyageur.cli import _print_json, _write_json, progress_bar
 
-    if threads is not None:
-        torch.set_num_threads(threads)
     examples = _examples(folders, (320, 240), out_dir / "labels")
     labelled = [e for e in examples if e.source == "wasr"]
     if not labelled:
         raise VoyageurError("leave-one-out needs images with WaSR masks (image_K + wasr_mask_K)")
-    config = TrainConfig(epochs=epochs, model=ModelConfig(width=width), max_steps=max_steps)
-    scores: dict[str, float] = {}
+    config = TrainConfig(
+        epochs=epochs,
+        labelled_weight=labelled_weight,
+        seed=seed,
+        model=ModelConfig(width=width),
+        max_steps=max_steps,
+    )
     with progress_bar(counted=True) as bar:
-        task = bar.add_task("folds", total=len(labelled))
-        for held in labelled:
-            rest = [e for e in examples if e.name != held.name]
-            fold = out_dir / held.name.replace("/", "_")
-            model, _ = train(rest, [], config, fold)  # no peeking: the held image is unseen
-            scores[held.name] = round(evaluate(model, [held])[held.name], 4)
-            bar.advance(task)
-    report = {
+        tasks = {e.name: bar.add_task(f"fold {e.name}", total=None) for e in labelled}
+
+        def report(name: str, step: int, total: int) -> None:
+            bar.update(tasks[name], completed=step, total=total)
+
+        folds = leave_one_out(examples, config, out_dir, jobs, threads, report)
+    scores = {f.name: round(f.iou, 4) for f in folds}
+    held = {e.name: e for e in labelled}
+    sheet = _contact_sheet(
+        [held[f.name] for f in folds], out_dir / "held_out.jpg", [f.predicted for f in folds]
+    )
+    report_json = {
         "folds": scores,
         "mean_iou": round(statistics.fmean(scores.values()), 4),
         "min_iou": min(scores.values()),
-        "epochs": epochs,
-        "width": width,
+        "trained_on_per_fold": len(examples) - 1,
+        "config": {
+            "epochs": epochs,
+            "width": width,
+            "labelled_weight": labelled_weight,
+            "seed": seed,
+            "max_steps": max_steps,
+        },
+        "sheet": str(sheet),
     }
-    _write_json(out_dir / "loo.json", report)
-    _print_json(report)
+    _write_json(out_dir / "loo.json", report_json)
+    _print_json(report_json)

@@ -14,9 +14,12 @@ from onboard.perception.segmentation.model import ModelConfig, WaterSegNet
 from onboard.perception.segmentation.runtime import DEFAULT_MODEL, WaterSegmenter, export_onnx
 from onboard.perception.segmentation.train import (
     TrainConfig,
+    _chop,
+    _geometry,
     cutmix,
     evaluate,
     iou,
+    leave_one_out,
     load_examples,
     split_hardest,
     train,
@@ -81,6 +84,43 @@ def test_cutmix_pastes_labels_with_their_pixels():
     assert len(np.unique(image[pasted])) == 1  # one exposure multiplier for the box
 
 
+def test_a_labelled_folder_yields_only_its_labelled_images(tmp_path):
+    import cv2
+
+    frame = np.zeros((48, 64, 3), np.uint8)
+    mask = np.zeros((48, 64, 3), np.uint8)
+    mask[24:] = (222, 168, 51)  # WaSR's water colour, in OpenCV's BGR
+    cv2.imwrite(str(tmp_path / "image_0.png"), frame)
+    cv2.imwrite(str(tmp_path / "mask_0.png"), mask)
+    cv2.imwrite(str(tmp_path / "renders.jpg"), frame)  # the renderer's contact sheet
+    (example,) = load_examples([tmp_path], (64, 48))
+    assert example.source == "render" and example.water[24:].all() and not example.water[:24].any()
+
+
+def test_geometric_augmentation_moves_labels_with_their_pixels():
+    rng = np.random.default_rng(1)
+    water = np.zeros((60, 80), bool)
+    water[30:] = True
+    water[40:50, 10:30] = False  # an obstacle in the water
+    image = np.where(water[..., None], 1.0, 0.0).astype(np.float32).repeat(3, axis=-1)
+    for _ in range(20):
+        moved, labels = _geometry(image, water, rng)
+        agree = (moved[..., 0] > 0.5) == labels
+        assert agree.mean() > 0.97  # only interpolated edge pixels may disagree
+        assert 0.2 < labels.mean() < 0.8
+
+
+def test_chop_changes_only_the_water():
+    rng = np.random.default_rng(2)
+    water = np.zeros((60, 80), bool)
+    water[25:] = True
+    image = np.full((60, 80, 3), 0.5, np.float32)
+    out = _chop(image, water, rng)
+    assert np.array_equal(out[~water], image[~water])
+    assert out[water].std() > 0.01  # troughs and crests
+    assert np.array_equal(_chop(image, np.zeros_like(water), rng), image)
+
+
 def test_a_few_training_steps_end_to_end(tmp_path, wasr_examples):
     small = load_examples([WASR], (128, 96))
     training, validation = split_hardest(small, 0.3)
@@ -110,6 +150,27 @@ def test_a_few_training_steps_end_to_end(tmp_path, wasr_examples):
     segmenter.size = (256, 192)  # the export takes any frame size, not only its own
     assert segmenter.predict(wasr_examples[0].image).shape == (384, 512)
     assert set(evaluate(model, validation)) == {validation[0].name}
+
+
+def test_leave_one_out_scores_each_labelled_image_with_a_model_that_never_saw_it(tmp_path):
+    examples = load_examples([WASR], (64, 48))
+    config = TrainConfig(
+        batch=2, cutmix_per_image=1, labelled_weight=1, width=64, height=48, max_steps=2
+    )
+    seen = []
+    folds = leave_one_out(examples, config, tmp_path, jobs=2, progress=lambda *a: seen.append(a))
+    assert [f.name for f in folds] == [e.name for e in examples]
+    for fold, held in zip(folds, examples, strict=True):
+        assert fold.predicted.shape == (48, 64)
+        assert fold.iou == pytest.approx(iou(fold.predicted, held.water))
+        state = torch.load(tmp_path / held.name.replace("/", "_") / "checkpoint.pt")
+        assert state["step"] == 2
+    assert {name for name, _, _ in seen} == {e.name for e in examples}  # progress per fold
+    # A second run finds every fold finished and gives the same answer without training.
+    again = leave_one_out(examples, config, tmp_path)
+    assert [f.iou for f in again] == [f.iou for f in folds]
+    with pytest.raises(ValueError, match="WaSR masks"):
+        leave_one_out([e for e in examples if False], config, tmp_path)
 
 
 def test_bad_frames_and_missing_models_are_named(tmp_path):

@@ -13,9 +13,12 @@ from __future__ import annotations
 
 import json
 import math
+import multiprocessing
 import os
+import queue
 import time
 from collections.abc import Callable, Iterable
+from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -35,9 +38,11 @@ __all__ = [
     "cutmix",
     "evaluate",
     "iou",
+    "leave_one_out",
     "load_examples",
     "plot_history",
     "read_rgb",
+    "segmentation_loss",
     "split_hardest",
     "train",
 ]
@@ -62,7 +67,7 @@ class TrainConfig:
     width: int = 320
     height: int = 240
     cutmix_per_image: int = 10
-    labelled_weight: int = 5  # WaSR-labelled images get this many times more samples
+    labelled_weight: int = 10  # WaSR-labelled images get this many times more samples
     holdout_fraction: float = 0.15
     seed: int = 0
     model: ModelConfig = field(default_factory=ModelConfig)
@@ -99,18 +104,16 @@ def load_examples(
         )
         if not images:
             raise ValueError(f"{folder}: no .jpg or .png images in it")
+        if any(_label_of(p) is not None for p in images):
+            # A labelled set: only its image_K files are examples (not, say, the contact
+            # sheet `voyageur sim render` writes beside its frames).
+            images = [p for p in images if p.name.startswith("image_")]
         for path in images:
             rgb = read_rgb(path)
-            mask_path = path.with_name(path.name.replace("image_", "wasr_mask_")).with_suffix(
-                ".png"
-            )
-            exact_path = path.with_name(path.name.replace("image_", "mask_")).with_suffix(".png")
-            if path.name.startswith("image_") and mask_path.exists():
+            label = _label_of(path)
+            if label is not None:
+                source, mask_path = label
                 water = np.all(read_rgb(mask_path) == WASR_WATER, axis=-1)
-                source = "wasr"
-            elif path.name.startswith("image_") and exact_path.exists():
-                water = np.all(read_rgb(exact_path) == WASR_WATER, axis=-1)
-                source = "render"
             else:
                 water = _cached_label(rgb, path, cache)
                 source = "auto"
@@ -121,6 +124,18 @@ def load_examples(
             if progress is not None:
                 progress(name)
     return out
+
+
+def _label_of(path: Path) -> tuple[str, Path] | None:
+    """("wasr", its WaSR mask) or ("render", the simulator's exact mask), if `path` is an
+    `image_K` with one beside it."""
+    if not path.name.startswith("image_"):
+        return None
+    for source, prefix in (("wasr", "wasr_mask_"), ("render", "mask_")):
+        mask = path.with_name(path.name.replace("image_", prefix, 1)).with_suffix(".png")
+        if mask.exists():
+            return source, mask
+    return None
 
 
 def _cached_label(
@@ -158,14 +173,77 @@ def split_hardest(
 
 
 def _jitter(image: npt.NDArray[np.float32], rng: np.random.Generator) -> npt.NDArray[np.float32]:
-    """Brightness, contrast and saturation, each by up to +-30 %."""
+    """Brightness, contrast and saturation, each by up to +-30 %; a white-balance cast (each
+    channel by up to +-12 %: one camera's water is green, another's grey); a hue turn of up
+    to +-12 degrees; now and then a blur or sensor noise."""
     image = image * rng.uniform(0.7, 1.3)
+    image = image * rng.uniform(0.88, 1.12, size=3).astype(np.float32)
     mean = image.mean()
     image = (image - mean) * rng.uniform(0.7, 1.3) + mean
     grey = image.mean(axis=-1, keepdims=True)
     image = (image - grey) * rng.uniform(0.7, 1.3) + grey
+    image = np.clip(image, 0.0, 1.0).astype(np.float32)
+    if rng.random() < 0.5:
+        hsv = cv2.cvtColor(image, cv2.COLOR_RGB2HSV)  # float32: hue in degrees
+        hsv[..., 0] = (hsv[..., 0] + rng.uniform(-12.0, 12.0)) % 360.0
+        image = np.asarray(cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB), np.float32)
+    if rng.random() < 0.2:
+        image = np.asarray(cv2.GaussianBlur(image, (0, 0), rng.uniform(0.5, 1.5)), np.float32)
+    if rng.random() < 0.3:
+        image = image + rng.normal(0.0, rng.uniform(0.005, 0.03), image.shape).astype(np.float32)
     out: npt.NDArray[np.float32] = np.clip(image, 0.0, 1.0).astype(np.float32)
     return out
+
+
+def _chop(
+    image: npt.NDArray[np.float32], water: npt.NDArray[np.bool_], rng: np.random.Generator
+) -> npt.NDArray[np.float32]:
+    """Wind-driven chop on calm water: dark troughs and bright crests, large near the boat
+    and shrinking towards the horizon, as a multiplicative pattern on the water's pixels
+    only. Real choppy water is mottled where a harbour's is smooth; without this the
+    network learns that texture means land."""
+    h, w = water.shape
+    rows = np.nonzero(water.any(axis=1))[0]
+    if rows.size == 0:
+        return image
+    top = int(rows[0])
+    # Waves are wider than tall in the image: swells ~16 x 24 px, ripples ~4 x 8 px.
+    coarse = rng.normal(0.0, 1.0, (max(2, h // 16), max(2, w // 24))).astype(np.float32)
+    fine = rng.normal(0.0, 1.0, (max(2, h // 4), max(2, w // 8))).astype(np.float32)
+    noise = cv2.resize(coarse, (w, h), interpolation=cv2.INTER_CUBIC)
+    detail = cv2.resize(fine, (w, h), interpolation=cv2.INTER_CUBIC)
+    depth = np.clip((np.arange(h, dtype=np.float32) - top) / max(1, h - top), 0.0, 1.0)[:, None]
+    pattern = depth * noise + (1.0 - depth) * detail  # near: big swells; far: fine ripples
+    gain = 1.0 + rng.uniform(0.1, 0.35) * np.tanh(pattern)
+    out = image.copy()
+    out[water] = np.clip(image[water] * gain[water][:, None], 0.0, 1.0)
+    return out
+
+
+def _geometry(
+    image: npt.NDArray[np.float32], water: npt.NDArray[np.bool_], rng: np.random.Generator
+) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.bool_]]:
+    """A mirror, a roll of up to +-6 degrees (the boat rocks), a zoom of 1 to 1.6 and a
+    shift that moves the horizon up or down: one affine map for pixels and labels alike."""
+    if rng.random() < 0.5:
+        image, water = image[:, ::-1], water[:, ::-1]
+    h, w = water.shape
+    scale = rng.uniform(1.0, 1.6)
+    matrix = cv2.getRotationMatrix2D((w / 2, h / 2), rng.uniform(-6.0, 6.0), scale)
+    matrix[0, 2] += rng.uniform(-0.5, 0.5) * (scale - 1.0) * w
+    matrix[1, 2] += rng.uniform(-0.5, 0.5) * (scale - 1.0) * h + rng.uniform(-0.08, 0.08) * h
+    border = cv2.BORDER_REFLECT_101
+    moved = cv2.warpAffine(
+        np.ascontiguousarray(image), matrix, (w, h), flags=cv2.INTER_LINEAR, borderMode=border
+    )
+    labels = cv2.warpAffine(
+        np.ascontiguousarray(water, dtype=np.uint8),
+        matrix,
+        (w, h),
+        flags=cv2.INTER_NEAREST,
+        borderMode=border,
+    )
+    return moved.astype(np.float32), labels.astype(bool)
 
 
 def cutmix(
@@ -189,11 +267,10 @@ def _sample(
     examples: list[Example], i: int, rng: np.random.Generator
 ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.bool_]]:
     def prepared(e: Example) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.bool_]]:
-        image = _jitter(e.image.astype(np.float32) / 255.0, rng)
-        water = e.water
-        if rng.random() < 0.5:
-            image, water = image[:, ::-1], water[:, ::-1]
-        return image, water
+        image, water = _geometry(e.image.astype(np.float32) / 255.0, e.water, rng)
+        if rng.random() < 0.4:
+            image = _chop(image, water, rng)
+        return _jitter(image, rng), water
 
     other = int(rng.integers(0, len(examples)))
     return cutmix(prepared(examples[i]), prepared(examples[other]), rng)
@@ -201,6 +278,16 @@ def _sample(
 
 def _to_tensor(images: list[npt.NDArray[np.float32]]) -> torch.Tensor:
     return torch.from_numpy(np.ascontiguousarray(np.stack(images).transpose(0, 3, 1, 2)))
+
+
+def segmentation_loss(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Cross-entropy plus one minus the soft water IoU of the batch: the metric itself, made
+    differentiable, so that the thin horizon band counts as much as it does in the score."""
+    water = logits.softmax(dim=1)[:, 1]
+    truth = (target == 1).float()
+    overlap = (water * truth).sum()
+    soft_iou = overlap / (water.sum() + truth.sum() - overlap + 1.0)
+    return F.cross_entropy(logits, target) + (1.0 - soft_iou)
 
 
 def iou(predicted: npt.NDArray[np.bool_], truth: npt.NDArray[np.bool_]) -> float:
@@ -272,6 +359,8 @@ def train(
         best = max((h["val_iou"] for h in history), default=-1.0)
         rng = np.random.default_rng([config.seed, start_epoch])
     for epoch in range(start_epoch, config.epochs):
+        if step >= total:  # resumed after the last step: nothing left to do
+            break
         model.train()
         order = np.repeat(np.arange(len(examples)), per_image)
         rng.shuffle(order)
@@ -283,7 +372,7 @@ def train(
             batch = [_sample(examples, int(i), rng) for i in order[k : k + config.batch]]
             images = _to_tensor([b[0] for b in batch])
             target = torch.from_numpy(np.stack([b[1] for b in batch]).astype(np.int64))
-            loss = F.cross_entropy(model(images), target)
+            loss = segmentation_loss(model(images), target)
             optimiser.zero_grad()
             loss.backward()  # type: ignore[no-untyped-call]
             optimiser.step()
@@ -346,3 +435,84 @@ def plot_history(history: list[dict[str, float]], out: Path) -> Path:
     fig.savefig(out, dpi=110)
     plt.close(fig)
     return out
+
+
+FoldProgress = Callable[[str, int, int], None]
+
+
+@dataclass(frozen=True)
+class Fold:
+    """One image held out: its water IoU, and the mask the fold's model drew for it."""
+
+    name: str
+    iou: float
+    predicted: npt.NDArray[np.bool_]
+
+
+def _run_fold(
+    held: Example,
+    rest: list[Example],
+    config: TrainConfig,
+    out_dir: Path,
+    threads: int,
+    steps: Any = None,
+) -> Fold:
+    torch.set_num_threads(threads)
+
+    def report(step: int, total: int, _loss: float) -> None:
+        if steps is not None and (step % 10 == 0 or step == total):
+            steps.put((held.name, step, total))
+
+    # No validation: nothing about the held image steers the fold (no best-epoch choice).
+    # `resume` makes a fold that was cut off go on from its last epoch.
+    model, _ = train(rest, [], config, out_dir, report, resume=True)
+    mask = predict(model, [held.image])[0]
+    return Fold(held.name, iou(mask, held.water), mask)
+
+
+def leave_one_out(
+    examples: list[Example],
+    config: TrainConfig,
+    out_dir: Path,
+    jobs: int = 1,
+    threads: int = 1,
+    progress: FoldProgress | None = None,
+) -> list[Fold]:
+    """Hold out each WaSR-labelled image in turn, train on everything else, and score the
+    model on the image it never saw. Folds run `jobs` at a time in their own processes (one
+    fold per core on a small machine), each in `out_dir/<image>` with its checkpoints."""
+    labelled = [e for e in examples if e.source == "wasr"]
+    if not labelled:
+        raise ValueError("leave-one-out needs images with WaSR masks (image_K + wasr_mask_K)")
+    folds = [
+        (held, [e for e in examples if e.name != held.name], out_dir / held.name.replace("/", "_"))
+        for held in labelled
+    ]
+    if jobs == 1:
+        done = []
+        for held, rest, fold_dir in folds:
+
+            def report(step: int, total: int, _loss: float, name: str = held.name) -> None:
+                if progress is not None:
+                    progress(name, step, total)
+
+            torch.set_num_threads(threads)
+            model, _ = train(rest, [], config, fold_dir, report, resume=True)
+            mask = predict(model, [held.image])[0]
+            done.append(Fold(held.name, iou(mask, held.water), mask))
+        return done
+    context = multiprocessing.get_context("spawn")  # torch's thread pools do not survive fork
+    with context.Manager() as manager, ProcessPoolExecutor(jobs, mp_context=context) as pool:
+        steps = manager.Queue()
+        futures: list[Future[Fold]] = [
+            pool.submit(_run_fold, held, rest, config, fold_dir, threads, steps)
+            for held, rest, fold_dir in folds
+        ]
+        while not all(f.done() for f in futures):
+            try:
+                name, step, total = steps.get(timeout=0.5)
+            except queue.Empty:
+                continue
+            if progress is not None:
+                progress(name, step, total)
+        return [f.result() for f in futures]
