@@ -106,6 +106,10 @@ def run(
         Path | None,
         typer.Option(help="jetson: a segmentation model (ONNX); default the shipped one."),
     ] = None,
+    refine_masks: Annotated[
+        bool,
+        typer.Option(help="jetson: snap each water mask to the frame's edges (tens of ms more)."),
+    ] = False,
     max_wall_s: Annotated[
         float | None,
         typer.Option(help="Stop after this many seconds (default: run until stopped)."),
@@ -162,6 +166,7 @@ def run(
                     ping360=ping360,
                     ping1d=ping1d,
                     model=model,
+                    refine_masks=refine_masks,
                     listen=tuple(listen),
                     connect=tuple(connect),
                     mode="peer" if mode == "router" and connect else mode,

@@ -49,6 +49,13 @@ def _examples(folders: list[Path] | None, size: tuple[int, int], cache: Path):  
         raise VoyageurError(str(exc)) from exc
 
 
+def _training_examples(folders: list[Path] | None, size: tuple[int, int], cache: Path):  # type: ignore[no-untyped-def]
+    """The examples to train on, and the auto-labelled frames left out as inconsistent."""
+    from onboard.perception.segmentation.train import consistent_auto_labels
+
+    return consistent_auto_labels(_examples(folders, size, cache))
+
+
 @perception_app.command("label")
 def label(
     folders: Folders = None,
@@ -57,7 +64,7 @@ def label(
     ),
 ) -> None:
     """Auto-label images (water = the proposal maximising area / (height + 1), filtered)."""
-    from onboard.perception.segmentation.train import iou
+    from onboard.perception.segmentation.train import consistent_auto_labels, iou
     from voyageur.cli import _print_json
 
     examples = _examples(folders, (512, 384), out_dir)
@@ -68,17 +75,19 @@ def label(
 
         agreement = {e.name: round(iou(auto_label(e.image), e.water), 4) for e in wasr}
     sheet = _contact_sheet(examples, out_dir / "labels.jpg")
+    _, dropped = consistent_auto_labels(examples)
     _print_json(
         {
             "images": len(examples),
             "auto_labelled": sum(e.source == "auto" for e in examples),
+            "inconsistent_with_their_neighbours": dropped,
             "auto_label_iou_vs_wasr": agreement,
             "contact_sheet": str(sheet),
         }
     )
 
 
-def _contact_sheet(examples, out: Path, masks=None) -> Path:  # type: ignore[no-untyped-def]
+def _contact_sheet(examples, out: Path, masks=None, columns: int = 6) -> Path:  # type: ignore[no-untyped-def]
     import cv2
     import numpy as np
 
@@ -93,9 +102,9 @@ def _contact_sheet(examples, out: Path, masks=None) -> Path:  # type: ignore[no-
             )
             cv2.drawContours(tile, outline, -1, (255, 220, 0), 1)
         tiles.append(cv2.resize(tile, (256, 192)))
-    while len(tiles) % 6:
+    while len(tiles) % columns:
         tiles.append(np.zeros_like(tiles[0]))
-    rows = [np.hstack(tiles[i : i + 6]) for i in range(0, len(tiles), 6)]
+    rows = [np.hstack(tiles[i : i + columns]) for i in range(0, len(tiles), columns)]
     out.parent.mkdir(parents=True, exist_ok=True)
     cv2.imwrite(str(out), cv2.cvtColor(np.vstack(rows), cv2.COLOR_RGB2BGR))
     return out
@@ -143,7 +152,7 @@ def train_command(
     if threads is not None:
         torch.set_num_threads(threads)
     w, h = _size(size)
-    examples = _examples(folders, (w, h), out_dir / "labels")
+    examples, dropped = _training_examples(folders, (w, h), out_dir / "labels")
     known = {e.name for e in examples}
     missing = sorted(set(hold_out or []) - known)
     if missing:
@@ -176,6 +185,7 @@ def train_command(
     figure = plot_history(history, out_dir / "training.png")
     info = {
         "trained_on": len(training),
+        "labels_left_out": dropped,
         "validation": {k: round(v, 4) for k, v in scores.items()},
         "validation_mean_iou": round(statistics.fmean(scores.values()), 4) if scores else None,
         "epochs": len(history),
@@ -202,6 +212,7 @@ def eval_command(
     out_dir: Annotated[Path, typer.Option(help="Predictions sheet.")] = Path(
         "artifacts/segmentation/eval"
     ),
+    refine: Annotated[bool, typer.Option(help="Snap masks to the image's edges.")] = False,
 ) -> None:
     """Water IoU of a model against the labels (WaSR masks, or auto-labels)."""
     from onboard.perception.segmentation.runtime import WaterSegmenter
@@ -209,7 +220,7 @@ def eval_command(
     from voyageur.cli import _print_json
 
     try:
-        segmenter = WaterSegmenter(model)
+        segmenter = WaterSegmenter(model, refine=refine)
     except FileNotFoundError as exc:
         raise VoyageurError(str(exc)) from exc
     examples = _examples(folders, segmenter.size, out_dir / "labels")
@@ -228,6 +239,7 @@ def eval_command(
     _print_json(
         {
             "model": str(segmenter.path),
+            "refined": refine,
             "mean_iou": by_source,
             "min_iou": round(min(scores.values()), 4),
             "iou": {k: round(v, 4) for k, v in scores.items()},
@@ -245,33 +257,49 @@ def bench_command(
     runs: Annotated[int, typer.Option(min=3, max=1000)] = 30,
 ) -> None:
     """Inference time per frame with onnxruntime on one CPU thread."""
+    import cv2
     import numpy as np
 
     from onboard.perception.segmentation.runtime import WaterSegmenter, model_info
+    from onboard.perception.segmentation.train import read_rgb
     from voyageur.cli import _print_json
 
     try:
         segmenter = WaterSegmenter(model)  # one session, timed at every size
     except FileNotFoundError as exc:
         raise VoyageurError(str(exc)) from exc
-    out = {}
-    for text in sizes or ["320x240", "640x480"]:
-        w, h = _size(text)
-        # Run the network at the frame's own size, as a camera at that resolution would.
-        segmenter.size = (w, h)
-        frame = np.random.default_rng(0).integers(0, 255, (h, w, 3), dtype=np.uint8)
+
+    def timed(frame: np.ndarray) -> dict[str, float]:
         segmenter.predict(frame)
         times = []
         for _ in range(runs):
             began = time.perf_counter()
             segmenter.predict(frame)
             times.append((time.perf_counter() - began) * 1e3)
-        out[text] = {
+        return {
             "median_ms": round(statistics.median(times), 2),
             "min_ms": round(min(times), 2),
             "max_ms": round(max(times), 2),
         }
-    _print_json({"model": model_info(segmenter.path), "onnxruntime_1_thread": out})
+
+    out, refined = {}, {}
+    real = read_rgb(FIXTURES / "wasr_examples" / "image_1.jpg")
+    for text in sizes or ["320x240", "640x480"]:
+        w, h = _size(text)
+        # Run the network at the frame's own size, as a camera at that resolution would.
+        segmenter.size = (w, h)
+        segmenter.refine = False
+        out[text] = timed(np.random.default_rng(0).integers(0, 255, (h, w, 3), dtype=np.uint8))
+        # The refinement's segments depend on the picture: time it on a real frame.
+        segmenter.refine = True
+        refined[text] = timed(cv2.resize(real, (w, h), interpolation=cv2.INTER_AREA))
+    _print_json(
+        {
+            "model": model_info(segmenter.path),
+            "onnxruntime_1_thread": out,
+            "with_refine_real_frame": refined,
+        }
+    )
 
 
 @perception_app.command("waterline")
@@ -392,7 +420,7 @@ def leave_one_out_command(
     from onboard.perception.segmentation.train import TrainConfig, leave_one_out
     from voyageur.cli import _print_json, _write_json, progress_bar
 
-    examples = _examples(folders, (320, 240), out_dir / "labels")
+    examples, dropped = _training_examples(folders, (320, 240), out_dir / "labels")
     labelled = [e for e in examples if e.source == "wasr"]
     if not labelled:
         raise VoyageurError("leave-one-out needs images with WaSR masks (image_K + wasr_mask_K)")
@@ -411,15 +439,27 @@ def leave_one_out_command(
 
         folds = leave_one_out(examples, config, out_dir, jobs, threads, report)
     scores = {f.name: round(f.iou, 4) for f in folds}
+    refined = {f.name: round(f.refined_iou, 4) for f in folds}
     held = {e.name: e for e in labelled}
+    # First row: the network's masks; second row: refined to the images' edges.
+    shown = [held[f.name] for f in folds]
     sheet = _contact_sheet(
-        [held[f.name] for f in folds], out_dir / "held_out.jpg", [f.predicted for f in folds]
+        shown + shown,
+        out_dir / "held_out.jpg",
+        [f.predicted for f in folds] + [f.refined for f in folds],
+        columns=len(folds),
     )
     report_json = {
         "folds": scores,
         "mean_iou": round(statistics.fmean(scores.values()), 4),
         "min_iou": min(scores.values()),
+        "refined": {
+            "folds": refined,
+            "mean_iou": round(statistics.fmean(refined.values()), 4),
+            "min_iou": min(refined.values()),
+        },
         "trained_on_per_fold": len(examples) - 1,
+        "labels_left_out": dropped,
         "config": {
             "epochs": epochs,
             "width": width,

@@ -51,6 +51,7 @@ class PerceptionOptions:
     ping360: str | None = None  # udp:HOST:PORT or a serial device
     ping1d: str | None = None
     model: Path | None = None  # None: the shipped segmentation model
+    refine_masks: bool = False  # snap masks to the frame's edges (segmentation.refine)
     hfov_deg: float = 80.0
     camera_height_m: float = 0.8
     camera_pitch_rad: float = 0.0
@@ -102,7 +103,7 @@ class PerceptionNode:
 
         o = self.options
         assert o.camera is not None
-        segmenter = WaterSegmenter(o.model)
+        segmenter = WaterSegmenter(o.model, refine=o.refine_masks)
         tracker = WaterlineTracker()
         loop = RateLoop(o.camera_hz)
         source: CameraSource | None = None

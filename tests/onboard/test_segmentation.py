@@ -11,11 +11,14 @@ import torch
 
 from onboard.perception.segmentation.autolabel import auto_label, water_score
 from onboard.perception.segmentation.model import ModelConfig, WaterSegNet
+from onboard.perception.segmentation.refine import refine
 from onboard.perception.segmentation.runtime import DEFAULT_MODEL, WaterSegmenter, export_onnx
 from onboard.perception.segmentation.train import (
+    Example,
     TrainConfig,
     _chop,
     _geometry,
+    consistent_auto_labels,
     cutmix,
     evaluate,
     iou,
@@ -95,6 +98,26 @@ def test_a_labelled_folder_yields_only_its_labelled_images(tmp_path):
     cv2.imwrite(str(tmp_path / "renders.jpg"), frame)  # the renderer's contact sheet
     (example,) = load_examples([tmp_path], (64, 48))
     assert example.source == "render" and example.water[24:].all() and not example.water[:24].any()
+
+
+def test_auto_labels_that_disagree_with_their_neighbouring_frames_are_left_out():
+    frames = []
+    for k in range(12):
+        water = np.zeros((40, 60), bool)
+        water[20 + k // 4 :] = True  # the waterline drifts slowly, as from a moving boat
+        frames.append(Example(f"seq/{k:05d}", np.zeros((40, 60, 3), np.uint8), water, "auto"))
+    frames[5].water[:] = False
+    frames[5].water[30:, :10] = True  # the heuristic took a corner patch for the river
+    labelled = Example("wasr/image_1", frames[0].image, ~frames[0].water, "wasr")
+    kept, dropped = consistent_auto_labels([*frames, labelled])
+    assert dropped == ["seq/00005"]
+    assert labelled in kept and len(kept) == 12
+    # Unrelated images are not a sequence: nothing is dropped.
+    rng = np.random.default_rng(0)
+    scattered = [
+        Example(f"misc/{k}", frames[0].image, rng.random((40, 60)) < 0.5, "auto") for k in range(9)
+    ]
+    assert consistent_auto_labels(scattered)[1] == []
 
 
 def test_geometric_augmentation_moves_labels_with_their_pixels():
@@ -184,9 +207,40 @@ def test_bad_frames_and_missing_models_are_named(tmp_path):
 
 
 @pytest.mark.skipif(not DEFAULT_MODEL.exists(), reason="no shipped model in this checkout")
-def test_the_shipped_model_finds_the_water_in_real_images_it_never_saw(wasr_examples):
+def test_the_shipped_model_finds_the_water_in_real_images(wasr_examples):
     segmenter = WaterSegmenter()
     scores = [iou(segmenter.predict(e.image), e.water) for e in wasr_examples]
-    # Trained on a harbour sequence only; these open-water images are new to it (0.78-0.86
-    # when it was shipped). A retrained model must not fall below that.
-    assert min(scores) > 0.75, scores
+    # The shipped model trained on these three (each fold of `voyageur perception loo`, in
+    # default_model.json, is the figure for an image a model never saw); 0.97-0.99 when it
+    # was shipped. A retrained model must not fall below this.
+    assert min(scores) > 0.95, scores
+    refined = WaterSegmenter(refine=True)
+    snapped = [iou(refined.predict(e.image), e.water) for e in wasr_examples]
+    assert min(snapped) > 0.95, snapped
+    assert refined.predict(wasr_examples[0].image).shape == (384, 512)
+    # The harbour sequence: its auto-labels, where they agree with their neighbours.
+    sequence = load_examples([WASR.parent / "sequence"], (320, 240))
+    kept, _ = consistent_auto_labels(sequence)
+    agreement = [iou(segmenter.predict(e.image), e.water) for e in kept]
+    assert float(np.median(agreement)) > 0.85, agreement
+
+
+def test_refinement_snaps_the_mask_to_the_horizon_and_keeps_sure_obstacles():
+    rng = np.random.default_rng(0)
+    image = np.empty((120, 160, 3), np.uint8)
+    image[:60] = (225, 235, 230)  # hazy sky
+    image[60:] = (60, 90, 80)  # water
+    image = np.clip(image + rng.normal(0, 3, image.shape), 0, 255).astype(np.uint8)
+    probability = np.zeros((120, 160), np.float32)
+    probability[52:] = 0.9  # the network's water bleeds 8 rows into the sky ...
+    probability[90:100, 40:60] = 0.3  # ... and breaks up on a wave trough
+    probability[70:74, 100:104] = 0.01  # a buoy it is sure of, water-coloured here
+    truth = np.zeros((120, 160), bool)
+    truth[60:] = True
+    truth[70:74, 100:104] = False
+    water = refine(image, probability)
+    # Felzenszwalb keeps a row or two of the blurred edge apart; the bleed is gone.
+    assert iou(water, truth) > 0.96 > iou(probability > 0.5, truth) + 0.05
+    assert not water[70:74, 100:104].any()
+    with pytest.raises(ValueError, match="differ in size"):
+        refine(image, probability[:60])

@@ -23,6 +23,7 @@ import numpy.typing as npt
 import torch
 
 from onboard.perception.segmentation.model import WaterSegNet
+from onboard.perception.segmentation.refine import refine
 
 __all__ = ["DEFAULT_MODEL", "WaterSegmenter", "export_onnx", "model_info"]
 
@@ -67,7 +68,10 @@ def model_info(path: Path = DEFAULT_MODEL) -> dict[str, Any]:
 
 
 class WaterSegmenter:
-    def __init__(self, path: Path | None = None, threads: int = 1) -> None:
+    """`refine=True` snaps each mask to the frame's colour edges (`refine.refine`): better
+    masks on water the network never saw, for tens of milliseconds more per frame."""
+
+    def __init__(self, path: Path | None = None, threads: int = 1, refine: bool = False) -> None:
         import onnxruntime as ort
 
         self.path = Path(path) if path is not None else DEFAULT_MODEL
@@ -84,26 +88,40 @@ class WaterSegmenter:
         )
         info = model_info(self.path)
         self.size = tuple(info.get("input_size", (320, 240)))
+        self.refine = refine
 
     def logits(self, batch: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
         out: npt.NDArray[np.float32] = self.session.run(["logits"], {"image": batch})[0]
         return out
 
-    def predict(self, frame: npt.NDArray[np.uint8]) -> npt.NDArray[np.bool_]:
-        """The water mask of an RGB frame (H, W, 3), at the frame's size."""
+    def probability(self, frame: npt.NDArray[np.uint8]) -> npt.NDArray[np.float32]:
+        """The water probability of an RGB frame (H, W, 3), at the network's input size."""
         if frame.ndim != 3 or frame.shape[2] != 3 or frame.dtype != np.uint8:
             raise ValueError(
                 f"a frame is an RGB uint8 array (H, W, 3); got {frame.dtype} {frame.shape}"
             )
+        batch = (self._resized(frame).astype(np.float32) / 255.0).transpose(2, 0, 1)[None]
+        logits = self.logits(np.ascontiguousarray(batch))[0]
+        # Softmax over two classes is the logistic function of their difference.
+        margin = np.clip(logits[0] - logits[1], -60.0, 60.0)
+        water: npt.NDArray[np.float32] = (1.0 / (1.0 + np.exp(margin))).astype(np.float32)
+        return water
+
+    def predict(self, frame: npt.NDArray[np.uint8]) -> npt.NDArray[np.bool_]:
+        """The water mask of an RGB frame (H, W, 3), at the frame's size."""
+        probability = self.probability(frame)
+        if self.refine:
+            water = refine(self._resized(frame), probability).astype(np.uint8)
+        else:
+            water = (probability > 0.5).astype(np.uint8)
         h, w = frame.shape[:2]
-        resized = (
-            frame
-            if (w, h) == self.size
-            else cv2.resize(frame, self.size, interpolation=cv2.INTER_AREA)
-        )
-        batch = (resized.astype(np.float32) / 255.0).transpose(2, 0, 1)[None]
-        water = (self.logits(np.ascontiguousarray(batch))[0].argmax(axis=0) == 1).astype(np.uint8)
         if (w, h) != self.size:
-            water = cv2.resize(water, (w, h), interpolation=cv2.INTER_NEAREST)
+            water = np.asarray(cv2.resize(water, (w, h), interpolation=cv2.INTER_NEAREST))
         mask: npt.NDArray[np.bool_] = water.astype(bool)
         return mask
+
+    def _resized(self, frame: npt.NDArray[np.uint8]) -> npt.NDArray[np.uint8]:
+        h, w = frame.shape[:2]
+        if (w, h) == self.size:
+            return frame
+        return np.asarray(cv2.resize(frame, self.size, interpolation=cv2.INTER_AREA), np.uint8)

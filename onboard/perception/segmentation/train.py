@@ -11,6 +11,7 @@ n_tp / (n_g + n_p - n_tp).
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import multiprocessing
@@ -31,16 +32,19 @@ import torch.nn.functional as F
 
 from onboard.perception.segmentation.autolabel import auto_label
 from onboard.perception.segmentation.model import ModelConfig, WaterSegNet
+from onboard.perception.segmentation.refine import refine
 
 __all__ = [
     "Example",
     "TrainConfig",
+    "consistent_auto_labels",
     "cutmix",
     "evaluate",
     "iou",
     "leave_one_out",
     "load_examples",
     "plot_history",
+    "probabilities",
     "read_rgb",
     "segmentation_loss",
     "split_hardest",
@@ -124,6 +128,36 @@ def load_examples(
             if progress is not None:
                 progress(name)
     return out
+
+
+def consistent_auto_labels(
+    examples: list[Example], window: int = 3, min_iou: float = 0.6
+) -> tuple[list[Example], list[str]]:
+    """(kept, dropped names): auto-labels of a camera sequence that disagree with their
+    neighbours are dropped. Each folder's auto-labelled frames, in name order, count as a
+    sequence when neighbouring labels mostly agree (median IoU >= 0.7); a frame whose label
+    has IoU < `min_iou` with the pixel-wise majority of the `window` frames either side is
+    a false positive of the heuristic (it took a patch beside the boat for the whole river,
+    say) and is left out. Folders of unrelated images, and every other label, are kept."""
+    dropped: set[str] = set()
+    folders: dict[str, list[Example]] = {}
+    for e in examples:
+        if e.source == "auto":
+            folders.setdefault(e.name.rsplit("/", 1)[0], []).append(e)
+    for frames in folders.values():
+        frames.sort(key=lambda e: e.name)
+        if len(frames) < 2 * window + 1:
+            continue
+        adjacent = [iou(a.water, b.water) for a, b in itertools.pairwise(frames)]
+        if float(np.median(adjacent)) < 0.7:
+            continue  # not a sequence
+        stack = np.stack([e.water for e in frames])
+        for k, e in enumerate(frames):
+            around = np.r_[max(0, k - window) : k, k + 1 : min(len(frames), k + window + 1)]
+            majority = stack[around].mean(axis=0) > 0.5
+            if iou(e.water, majority) < min_iou:
+                dropped.add(e.name)
+    return [e for e in examples if e.name not in dropped], sorted(dropped)
 
 
 def _label_of(path: Path) -> tuple[str, Path] | None:
@@ -298,13 +332,20 @@ def iou(predicted: npt.NDArray[np.bool_], truth: npt.NDArray[np.bool_]) -> float
 
 
 @torch.no_grad()
-def predict(model: WaterSegNet, images: list[npt.NDArray[np.uint8]]) -> list[npt.NDArray[np.bool_]]:
+def probabilities(
+    model: WaterSegNet, images: list[npt.NDArray[np.uint8]]
+) -> list[npt.NDArray[np.float32]]:
+    """The water probability of each image, at its size."""
     model.eval()
     out = []
     for image in images:
         logits = model(_to_tensor([image.astype(np.float32) / 255.0]))
-        out.append(logits.argmax(dim=1)[0].numpy() == 1)
+        out.append(logits.softmax(dim=1)[0, 1].numpy())
     return out
+
+
+def predict(model: WaterSegNet, images: list[npt.NDArray[np.uint8]]) -> list[npt.NDArray[np.bool_]]:
+    return [p > 0.5 for p in probabilities(model, images)]
 
 
 def evaluate(model: WaterSegNet, examples: list[Example]) -> dict[str, float]:
@@ -348,7 +389,7 @@ def train(
     optimiser = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=1e-4)
     schedule = torch.optim.lr_scheduler.OneCycleLR(optimiser, config.lr, total_steps=total)
     history: list[dict[str, float]] = []
-    start_epoch, step, best = 0, 0, -1.0
+    start_epoch, step, best = 0, 0, -math.inf  # the best model's score: val IoU, or -loss
     checkpoint = out_dir / "checkpoint.pt"
     if resume and checkpoint.exists():
         state = torch.load(checkpoint, weights_only=False)
@@ -356,7 +397,7 @@ def train(
         optimiser.load_state_dict(state["optimiser"])
         schedule.load_state_dict(state["schedule"])
         start_epoch, step, history = state["epoch"], state["step"], state["history"]
-        best = max((h["val_iou"] for h in history), default=-1.0)
+        best = state.get("best", -math.inf)
         rng = np.random.default_rng([config.seed, start_epoch])
     for epoch in range(start_epoch, config.epochs):
         if step >= total:  # resumed after the last step: nothing left to do
@@ -390,6 +431,10 @@ def train(
             "seconds": time.perf_counter() - began,
         }
         history.append(record)
+        score = record["val_iou"] if scores else -record["loss"]
+        if score > best:  # the best model first: a checkpoint never claims one not saved
+            best = score
+            _save(out_dir / "model.pt", {"model": model.state_dict(), "config": asdict(config)})
         _save(
             checkpoint,
             {
@@ -399,13 +444,10 @@ def train(
                 "epoch": epoch + 1,
                 "step": step,
                 "history": history,
+                "best": best,
                 "config": asdict(config),
             },
         )
-        score = record["val_iou"] if scores else -record["loss"]
-        if score > best:
-            best = score
-            _save(out_dir / "model.pt", {"model": model.state_dict(), "config": asdict(config)})
         if step >= total:
             break
     (out_dir / "history.json").write_text(json.dumps(history, indent=1), encoding="utf-8")
@@ -442,11 +484,20 @@ FoldProgress = Callable[[str, int, int], None]
 
 @dataclass(frozen=True)
 class Fold:
-    """One image held out: its water IoU, and the mask the fold's model drew for it."""
+    """One image held out: the water IoU of the fold's model on it, and its mask, as the
+    network drew it and refined to the image's edges (`refine.refine`)."""
 
     name: str
     iou: float
     predicted: npt.NDArray[np.bool_]
+    refined_iou: float
+    refined: npt.NDArray[np.bool_]
+
+
+def _score(model: WaterSegNet, held: Example) -> Fold:
+    probability = probabilities(model, [held.image])[0]
+    mask, refined = probability > 0.5, refine(held.image, probability)
+    return Fold(held.name, iou(mask, held.water), mask, iou(refined, held.water), refined)
 
 
 def _run_fold(
@@ -466,8 +517,7 @@ def _run_fold(
     # No validation: nothing about the held image steers the fold (no best-epoch choice).
     # `resume` makes a fold that was cut off go on from its last epoch.
     model, _ = train(rest, [], config, out_dir, report, resume=True)
-    mask = predict(model, [held.image])[0]
-    return Fold(held.name, iou(mask, held.water), mask)
+    return _score(model, held)
 
 
 def leave_one_out(
@@ -498,8 +548,7 @@ def leave_one_out(
 
             torch.set_num_threads(threads)
             model, _ = train(rest, [], config, fold_dir, report, resume=True)
-            mask = predict(model, [held.image])[0]
-            done.append(Fold(held.name, iou(mask, held.water), mask))
+            done.append(_score(model, held))
         return done
     context = multiprocessing.get_context("spawn")  # torch's thread pools do not survive fork
     with context.Manager() as manager, ProcessPoolExecutor(jobs, mp_context=context) as pool:
