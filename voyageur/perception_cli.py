@@ -49,11 +49,23 @@ def _examples(folders: list[Path] | None, size: tuple[int, int], cache: Path):  
         raise VoyageurError(str(exc)) from exc
 
 
-def _training_examples(folders: list[Path] | None, size: tuple[int, int], cache: Path):  # type: ignore[no-untyped-def]
+def _training_examples(  # type: ignore[no-untyped-def]
+    folders: list[Path] | None, size: tuple[int, int], cache: Path, drop_inconsistent: bool
+):
     """The examples to train on, and the auto-labelled frames left out as inconsistent."""
     from onboard.perception.segmentation.train import consistent_auto_labels
 
-    return consistent_auto_labels(_examples(folders, size, cache))
+    examples = _examples(folders, size, cache)
+    return consistent_auto_labels(examples) if drop_inconsistent else (examples, [])
+
+
+DropInconsistent = Annotated[
+    bool,
+    typer.Option(
+        help="Leave out auto-labels that disagree with their neighbouring frames "
+        "(`voyageur perception label` lists them)."
+    ),
+]
 
 
 @perception_app.command("label")
@@ -130,6 +142,7 @@ def train_command(
     labelled_weight: Annotated[
         int, typer.Option(min=1, max=1000, help="Samples of a WaSR image per auto-labelled one.")
     ] = 10,
+    drop_inconsistent: DropInconsistent = False,
     max_steps: Annotated[int | None, typer.Option(min=1, help="Stop after this many.")] = None,
     seed: int = 0,
     resume: Annotated[bool, typer.Option(help="Go on from checkpoint.pt.")] = False,
@@ -152,7 +165,7 @@ def train_command(
     if threads is not None:
         torch.set_num_threads(threads)
     w, h = _size(size)
-    examples, dropped = _training_examples(folders, (w, h), out_dir / "labels")
+    examples, dropped = _training_examples(folders, (w, h), out_dir / "labels", drop_inconsistent)
     known = {e.name for e in examples}
     missing = sorted(set(hold_out or []) - known)
     if missing:
@@ -410,6 +423,7 @@ def leave_one_out_command(
     ] = 10,
     jobs: Annotated[int, typer.Option(min=1, max=64, help="Folds trained at once.")] = 1,
     threads: Annotated[int, typer.Option(min=1, help="Torch CPU threads per fold.")] = 1,
+    drop_inconsistent: DropInconsistent = False,
     max_steps: Annotated[int | None, typer.Option(min=1)] = None,
     seed: int = 0,
 ) -> None:
@@ -420,7 +434,9 @@ def leave_one_out_command(
     from onboard.perception.segmentation.train import TrainConfig, leave_one_out
     from voyageur.cli import _print_json, _write_json, progress_bar
 
-    examples, dropped = _training_examples(folders, (320, 240), out_dir / "labels")
+    examples, dropped = _training_examples(
+        folders, (320, 240), out_dir / "labels", drop_inconsistent
+    )
     labelled = [e for e in examples if e.source == "wasr"]
     if not labelled:
         raise VoyageurError("leave-one-out needs images with WaSR masks (image_K + wasr_mask_K)")
