@@ -500,18 +500,29 @@ def _score(model: WaterSegNet, held: Example) -> Fold:
     return Fold(held.name, iou(mask, held.water), mask, iou(refined, held.water), refined)
 
 
+class _Relay:
+    """Stands in for the pool's queue when folds run in this process."""
+
+    def __init__(self, progress: FoldProgress | None) -> None:
+        self.progress = progress
+
+    def put(self, item: tuple[str, int, int]) -> None:
+        if self.progress is not None:
+            self.progress(*item)
+
+
 def _run_fold(
     held: Example,
     rest: list[Example],
     config: TrainConfig,
     out_dir: Path,
     threads: int,
-    steps: Any = None,
+    steps: Any,  # anything with put((name, step, total)): a manager's queue or a _Relay
 ) -> Fold:
     torch.set_num_threads(threads)
 
     def report(step: int, total: int, _loss: float) -> None:
-        if steps is not None and (step % 10 == 0 or step == total):
+        if step % 10 == 0 or step == total:
             steps.put((held.name, step, total))
 
     # No validation: nothing about the held image steers the fold (no best-epoch choice).
@@ -539,17 +550,11 @@ def leave_one_out(
         for held in labelled
     ]
     if jobs == 1:
-        done = []
-        for held, rest, fold_dir in folds:
-
-            def report(step: int, total: int, _loss: float, name: str = held.name) -> None:
-                if progress is not None:
-                    progress(name, step, total)
-
-            torch.set_num_threads(threads)
-            model, _ = train(rest, [], config, fold_dir, report, resume=True)
-            done.append(_score(model, held))
-        return done
+        relay = _Relay(progress)
+        return [
+            _run_fold(held, rest, config, fold_dir, threads, relay)
+            for held, rest, fold_dir in folds
+        ]
     context = multiprocessing.get_context("spawn")  # torch's thread pools do not survive fork
     with context.Manager() as manager, ProcessPoolExecutor(jobs, mp_context=context) as pool:
         steps = manager.Queue()
@@ -557,11 +562,10 @@ def leave_one_out(
             pool.submit(_run_fold, held, rest, config, fold_dir, threads, steps)
             for held, rest, fold_dir in folds
         ]
-        while not all(f.done() for f in futures):
+        relay = _Relay(progress)
+        while not all(f.done() for f in futures) or not steps.empty():
             try:
-                name, step, total = steps.get(timeout=0.5)
+                relay.put(steps.get(timeout=0.5))
             except queue.Empty:
                 continue
-            if progress is not None:
-                progress(name, step, total)
         return [f.result() for f in futures]
