@@ -59,6 +59,9 @@ def _training_examples(  # type: ignore[no-untyped-def]
     return consistent_auto_labels(examples) if drop_inconsistent else (examples, [])
 
 
+LabelledWeight = Annotated[
+    int, typer.Option(min=1, max=1000, help="Samples of a WaSR image per auto-labelled one.")
+]
 DropInconsistent = Annotated[
     bool,
     typer.Option(
@@ -139,9 +142,7 @@ def train_command(
     hold_out: Annotated[
         list[str] | None, typer.Option(help="Also hold out this image (folder/stem).")
     ] = None,
-    labelled_weight: Annotated[
-        int, typer.Option(min=1, max=1000, help="Samples of a WaSR image per auto-labelled one.")
-    ] = 10,
+    labelled_weight: LabelledWeight = 10,
     drop_inconsistent: DropInconsistent = False,
     max_steps: Annotated[int | None, typer.Option(min=1, help="Stop after this many.")] = None,
     seed: int = 0,
@@ -418,9 +419,7 @@ def leave_one_out_command(
     ),
     epochs: Annotated[int, typer.Option(min=1, max=1000)] = 8,
     width: Annotated[float, typer.Option(min=0.125, max=2.0)] = 0.25,
-    labelled_weight: Annotated[
-        int, typer.Option(min=1, max=1000, help="Samples of a WaSR image per auto-labelled one.")
-    ] = 10,
+    labelled_weight: LabelledWeight = 10,
     jobs: Annotated[int, typer.Option(min=1, max=64, help="Folds trained at once.")] = 1,
     threads: Annotated[int, typer.Option(min=1, help="Torch CPU threads per fold.")] = 1,
     drop_inconsistent: DropInconsistent = False,
