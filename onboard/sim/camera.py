@@ -2,17 +2,20 @@
 
 The boat's camera looks out over flat water from `height_m` above it. Each image column is a
 ray in the water plane; it meets the nearest visible obstacle (rocks, a log, weeds, the shore)
-and, behind everything, a tree-lined far shore. A thing at range z along the optical axis
+and, behind everything, the far shore. A thing at range z along the optical axis
 and `h` metres tall stands between rows `horizon + f (H_cam - h) / z` and
 `horizon + f H_cam / z`, its waterline; rows below a column's nearest waterline are water,
 at depth `f H_cam / (v - horizon)`. So the mask and the depth image are exact, and the
 waterline tracker's projection (`onboard.perception.waterline.project_with_depth`) must
 give back the obstacle's position.
 
-The looks vary the way the seed paper's field days did: sky and water colours, the sun's
-glare on the water, reflections of the shore (mirrored about each column's waterline and
+The looks vary the way the seed paper's field days did: sky and water colours, clouds, the
+sun's glare on the water, reflections of the shore (mirrored about each column's waterline and
 broken up by ripples), haze, the camera's exposure and sensor noise, and the boat's pitch
-moving the horizon. Everything is numpy over whole columns and rows, no per-pixel Python.
+moving the horizon. Some days the far shore is a tree line a few hundred metres off; others
+it is a coast kilometres away, a low band of hills that the haze has turned nearly the
+colour of the water below it (a network that has only seen tree lines calls that band water).
+Everything is numpy over whole columns and rows, no per-pixel Python.
 """
 
 from __future__ import annotations
@@ -73,6 +76,10 @@ class Look:
     noise: float = 0.015
     pitch_rad: float = 0.0  # bow down moves the horizon up
     far_shore_m: float = 150.0
+    far_height_m: float = HEIGHTS_M["shore"] + 5.0  # the trees, or a distant coast's hills
+    hills: float = 0.0  # how much the far shore's height rises and falls along the horizon
+    haze_tone: float = 1.0  # distant land fades to this share of the horizon sky's colour
+    clouds: float = 0.0  # the share of the sky under cloud
 
     @classmethod
     def random(cls, rng: np.random.Generator) -> Look:
@@ -82,6 +89,9 @@ class Look:
 
         overcast = rng.random() < 0.35
         top = (0.62, 0.64, 0.68) if overcast else (0.30, 0.50, 0.85)
+        coast = rng.random() < 0.4  # else a tree line
+        far_shore_m = float(rng.uniform(600.0, 4000.0) if coast else rng.uniform(60.0, 400.0))
+        far_height_m = far_shore_m * float(rng.uniform(0.006, 0.03)) if coast else 12.0
         return cls(
             sky_top=jitter(top, 0.15),
             sky_horizon=jitter((0.82, 0.84, 0.86) if overcast else (0.78, 0.85, 0.93), 0.08),
@@ -96,7 +106,11 @@ class Look:
             exposure=float(np.exp(rng.normal(0.0, 0.3))),
             noise=float(rng.uniform(0.005, 0.03)),
             pitch_rad=float(rng.normal(0.0, 0.02)),
-            far_shore_m=float(rng.uniform(60.0, 400.0)),
+            far_shore_m=far_shore_m,
+            far_height_m=far_height_m,
+            hills=float(rng.uniform(0.2, 0.6)) if coast else 0.0,
+            haze_tone=float(rng.uniform(0.65, 0.95)) if coast else 1.0,
+            clouds=float(rng.uniform(0.2, 0.9)) if rng.random() < 0.6 else 0.0,
         )
 
 
@@ -136,7 +150,9 @@ class RenderedCamera:
         else:
             phase = (x + 3 * y) * 0.01
             far = look.far_shore_m * (1.0 + 0.25 * np.sin(2.0 * bearings + phase))
-        far_height = np.full(w, HEIGHTS_M["shore"] + 5.0)
+        far_height = np.full(w, look.far_height_m)
+        if look.hills > 0:
+            far_height *= 1.0 + look.hills * self._ridge(rng, bearings)
         visible = [o for o in obstacles if o.kind in HEIGHTS_M]
         near, index, central = first_circle(x, y, bearings, visible)
 
@@ -173,11 +189,15 @@ class RenderedCamera:
         sky_h, sky_t = np.asarray(look.sky_horizon, f32), np.asarray(look.sky_top, f32)
         glow = np.exp(-(sun_off[None, :] ** 2 + (elevation - look.sun_elevation_rad) ** 2) / 0.05)
         colour = (sky_h + t[..., None] * (sky_t - sky_h)) + (0.4 * look.glare) * glow[..., None]
+        if look.clouds > 0:
+            colour = self._clouds(colour, look.clouds, elevation, sky_h, rng)
         texture = self._texture(rng, h, w)
         is_land, is_obstacle, water = kind == LAND, kind == OBSTACLE, kind == WATER
         trees = np.asarray(look.trees, f32) * (0.55 + 0.6 * texture)[..., None]
         haze = 1.0 - np.exp(-depth / f32(400.0 * (1.0 - look.haze)))
-        trees += haze[..., None] * (sky_h - trees)
+        # Far land fades to a haze a little darker than the sky at the horizon, never wholly.
+        veil = f32(look.haze_tone) * sky_h
+        trees += np.minimum(haze, 0.92)[..., None] * (veil - trees)
         colour = np.where(is_land[..., None], trees, colour)
         if closer.any():
             by_kind = np.array([_COLOURS[o.kind] for o in visible], f32)[np.maximum(index, 0)]
@@ -215,6 +235,41 @@ class RenderedCamera:
         dry = land(xs.ravel(), ys.ravel()).reshape(xs.shape)
         first = np.where(dry.any(axis=1), np.argmax(dry, axis=1), len(steps) - 1)
         out: Array = steps[first]
+        return out
+
+    @staticmethod
+    def _ridge(rng: np.random.Generator, bearings: Array) -> Array:
+        """A hill line in [-1, 1] along the horizon: a few sines of random phase."""
+        out = np.zeros_like(bearings)
+        for cycles, weight in ((2, 0.5), (5, 0.3), (13, 0.2)):
+            out += weight * np.sin(cycles * bearings + rng.uniform(0.0, 2.0 * math.pi))
+        return out
+
+    @staticmethod
+    def _clouds(
+        sky: npt.NDArray[np.float32],
+        cover: float,
+        elevation: npt.NDArray[np.float32],
+        horizon_colour: npt.NDArray[np.float32],
+        rng: np.random.Generator,
+    ) -> npt.NDArray[np.float32]:
+        """Clouds over the sky: soft blotches, wide and flat, flattest towards the horizon,
+        grey with their own light and shade, tinted like the haze at the horizon."""
+        h, w = sky.shape[:2]
+        field = np.zeros((h, w), np.float32)
+        for ny, nx, weight in ((3, 4, 0.55), (8, 12, 0.3), (20, 40, 0.15)):
+            small = rng.random((ny, nx)).astype(np.float32)
+            field += weight * cv2.resize(small, (w, h), interpolation=cv2.INTER_CUBIC)
+        # Squash the field towards the horizon: a cloud far off is a thin streak.
+        v = np.clip(np.sqrt(np.clip(elevation, 0.0, None) / 0.6), 0.0, 1.0)[:, 0]
+        rows = np.clip(v * (h - 1), 0, h - 1).astype(np.float32)
+        grid_c, grid_r = np.meshgrid(np.arange(w, dtype=np.float32), rows)
+        field = np.asarray(cv2.remap(field, grid_c, grid_r, cv2.INTER_LINEAR), np.float32)
+        threshold = np.quantile(field, 1.0 - cover)
+        amount = np.clip((field - threshold) / 0.08, 0.0, 1.0)[..., None]
+        shade = (0.85 + 0.2 * (field - field.mean()) / (field.std() + 1e-6)).clip(0.6, 1.05)
+        grey = horizon_colour.mean() * shade[..., None] * (0.6 + 0.4 * horizon_colour)
+        out: npt.NDArray[np.float32] = (sky + amount * (grey - sky)).astype(np.float32)
         return out
 
     @staticmethod

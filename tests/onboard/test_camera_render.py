@@ -64,7 +64,8 @@ def test_looks_change_the_pixels_not_the_labels() -> None:
     log = [Obstacle(12.0, x, 0.4, "log") for x in np.linspace(-2.0, 2.0, 7)]
     rng = np.random.default_rng(4)
     looks = [Look.random(rng) for _ in range(4)]
-    looks = [Look(**{**vars(look), "pitch_rad": 0.0, "far_shore_m": 150.0}) for look in looks]
+    same_shore = {"pitch_rad": 0.0, "far_shore_m": 150.0, "far_height_m": 12.0, "hills": 0.0}
+    looks = [Look(**{**vars(look), **same_shore}) for look in looks]
     frames = [_render(log, look, seed=i) for i, look in enumerate(looks)]
     for f in frames[1:]:
         assert (f.water == frames[0].water).all()
@@ -72,6 +73,34 @@ def test_looks_change_the_pixels_not_the_labels() -> None:
     assert max(means) - min(means) > 10, "exposure, sky and water colours vary"
     again = _render(log, looks[0], seed=0)
     assert (again.rgb == frames[0].rgb).all(), "a seed renders the same frame"
+
+
+def test_clouds_change_the_sky_and_its_reflection_not_the_labels() -> None:
+    clear, cloudy = _render([]), _render([], Look(clouds=0.6))
+    assert (clear.water == cloudy.water).all()
+    grey = [cv2.cvtColor(f.rgb, cv2.COLOR_RGB2GRAY).astype(float) for f in (clear, cloudy)]
+    change = np.abs(grey[1] - grey[0])
+    horizon = int(clear.horizon_row)
+    assert change[: horizon - 5].mean() > 10, "clouds over the sky"
+    # The calm water mirrors them: the near-horizon water changes more than the foreground.
+    assert change[horizon + 5 : horizon + 30].mean() > change[-30:].mean()
+
+
+def test_a_distant_coast_is_a_thin_hazy_band_of_hills_labelled_not_water() -> None:
+    coast = Look(far_shore_m=2500.0, far_height_m=45.0, hills=0.5, haze=0.4, haze_tone=0.8)
+    frame = _render([], coast)
+    horizon = int(frame.horizon_row)
+    assert not frame.water[:horizon].any(), "the coast and the sky are not water"
+    grey = cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2GRAY).astype(float)
+    columns = range(0, CAMERA.width, 8)
+    sky = np.array([grey[horizon - 25 : horizon - 15, c].mean() for c in columns])
+    heights = []
+    for sky_grey, c in zip(sky, columns, strict=True):
+        row = int(np.argmax(frame.water[:, c])) - 1  # up from the waterline
+        while row > 0 and grey[row, c] < sky_grey - 10:  # the hills are darker than the sky
+            row -= 1
+        heights.append(int(np.argmax(frame.water[:, c])) - 1 - row)
+    assert 1 <= min(heights) < max(heights) <= 12, "a low band whose height rises and falls"
 
 
 def test_bow_down_pitch_raises_the_horizon() -> None:
