@@ -288,6 +288,13 @@ def sim_render(
     out_dir: Annotated[Path, typer.Option(help="image_K, mask_K, depth_K PNGs.")] = Path(
         "artifacts/renders"
     ),
+    varied_skies: Annotated[
+        bool,
+        typer.Option(
+            help="Clouds, and distant hazy coasts as well as tree lines. The default looks "
+            "are those the shipped segmentation model was trained on."
+        ),
+    ] = False,
 ) -> None:
     """Rendered camera frames with exact water masks and depth, for training and tests."""
     from onboard.sim.camera import render_dataset
@@ -297,7 +304,12 @@ def sim_render(
     with progress_bar(counted=True) as bar:
         task = bar.add_task("frames", total=frames)
         summary = render_dataset(
-            out_dir, frames, seed, width_height, progress=lambda k: bar.update(task, completed=k)
+            out_dir,
+            frames,
+            seed,
+            width_height,
+            progress=lambda k: bar.update(task, completed=k),
+            varied=varied_skies,
         )
     _print_json(summary)
 

@@ -12,9 +12,11 @@ give back the obstacle's position.
 The looks vary the way the seed paper's field days did: sky and water colours, clouds, the
 sun's glare on the water, reflections of the shore (mirrored about each column's waterline and
 broken up by ripples), haze, the camera's exposure and sensor noise, and the boat's pitch
-moving the horizon. Some days the far shore is a tree line a few hundred metres off; others
-it is a coast kilometres away, a low band of hills that the haze has turned nearly the
-colour of the water below it (a network that has only seen tree lines calls that band water).
+moving the horizon. With `varied` looks (`voyageur sim render --varied-skies`) there are
+clouds too, and some days the far shore is not a tree line a few hundred metres off but a
+coast kilometres away: a low band of hills that the haze has turned nearly the colour of the
+water below it. The default looks are the ones the shipped segmentation model was trained on,
+so that its recipe still reproduces it.
 Everything is numpy over whole columns and rows, no per-pixel Python.
 """
 
@@ -22,7 +24,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import cv2
@@ -79,20 +81,21 @@ class Look:
     far_height_m: float = HEIGHTS_M["shore"] + 5.0  # the trees, or a distant coast's hills
     hills: float = 0.0  # how much the far shore's height rises and falls along the horizon
     haze_tone: float = 1.0  # distant land fades to this share of the horizon sky's colour
+    haze_max: float = 1.0  # and at most this far (a coast stays a band, however distant)
     clouds: float = 0.0  # the share of the sky under cloud
 
     @classmethod
-    def random(cls, rng: np.random.Generator) -> Look:
+    def random(cls, rng: np.random.Generator, varied: bool = False) -> Look:
+        """A day's look; `varied` adds clouds and distant coasts (drawn after the rest, so
+        the default looks of a seed stay the same)."""
+
         def jitter(c: tuple[float, float, float], s: float) -> tuple[float, float, float]:
             out = np.clip(np.asarray(c) * rng.uniform(1 - s, 1 + s, 3), 0.0, 1.0)
             return (float(out[0]), float(out[1]), float(out[2]))
 
         overcast = rng.random() < 0.35
         top = (0.62, 0.64, 0.68) if overcast else (0.30, 0.50, 0.85)
-        coast = rng.random() < 0.4  # else a tree line
-        far_shore_m = float(rng.uniform(600.0, 4000.0) if coast else rng.uniform(60.0, 400.0))
-        far_height_m = far_shore_m * float(rng.uniform(0.006, 0.03)) if coast else 12.0
-        return cls(
+        look = cls(
             sky_top=jitter(top, 0.15),
             sky_horizon=jitter((0.82, 0.84, 0.86) if overcast else (0.78, 0.85, 0.93), 0.08),
             water=jitter((0.09, 0.18, 0.22), 0.35),
@@ -106,11 +109,22 @@ class Look:
             exposure=float(np.exp(rng.normal(0.0, 0.3))),
             noise=float(rng.uniform(0.005, 0.03)),
             pitch_rad=float(rng.normal(0.0, 0.02)),
+            far_shore_m=float(rng.uniform(60.0, 400.0)),
+        )
+        if not varied:
+            return look
+        clouds = float(rng.uniform(0.2, 0.9)) if rng.random() < 0.6 else 0.0
+        if rng.random() >= 0.4:  # a tree line
+            return replace(look, clouds=clouds)
+        far_shore_m = float(rng.uniform(600.0, 4000.0))
+        return replace(
+            look,
+            clouds=clouds,
             far_shore_m=far_shore_m,
-            far_height_m=far_height_m,
-            hills=float(rng.uniform(0.2, 0.6)) if coast else 0.0,
-            haze_tone=float(rng.uniform(0.65, 0.95)) if coast else 1.0,
-            clouds=float(rng.uniform(0.2, 0.9)) if rng.random() < 0.6 else 0.0,
+            far_height_m=far_shore_m * float(rng.uniform(0.006, 0.03)),
+            hills=float(rng.uniform(0.2, 0.6)),
+            haze_tone=float(rng.uniform(0.65, 0.95)),
+            haze_max=0.92,
         )
 
 
@@ -195,9 +209,10 @@ class RenderedCamera:
         is_land, is_obstacle, water = kind == LAND, kind == OBSTACLE, kind == WATER
         trees = np.asarray(look.trees, f32) * (0.55 + 0.6 * texture)[..., None]
         haze = 1.0 - np.exp(-depth / f32(400.0 * (1.0 - look.haze)))
-        # Far land fades to a haze a little darker than the sky at the horizon, never wholly.
+        # Far land fades towards the sky at the horizon (a distant coast: to a veil a little
+        # darker, and never wholly).
         veil = f32(look.haze_tone) * sky_h
-        trees += np.minimum(haze, 0.92)[..., None] * (veil - trees)
+        trees += np.minimum(haze, f32(look.haze_max))[..., None] * (veil - trees)
         colour = np.where(is_land[..., None], trees, colour)
         if closer.any():
             by_kind = np.array([_COLOURS[o.kind] for o in visible], f32)[np.maximum(index, 0)]
@@ -301,6 +316,7 @@ def render_dataset(
     seed: int = 0,
     size: tuple[int, int] = (640, 480),
     progress: Callable[[int], None] | None = None,
+    varied: bool = False,
 ) -> dict[str, object]:
     """`frames` rendered frames with exact labels, in the layout the segmentation trainer
     reads: image_K.png (RGB), mask_K.png (water in WaSR's colour), depth_K.png (uint16,
@@ -313,7 +329,7 @@ def render_dataset(
     water_share = []
     for k in range(1, frames + 1):
         pose, obstacles = _scene(rng)
-        frame = camera.render(pose, obstacles, Look.random(rng), rng)
+        frame = camera.render(pose, obstacles, Look.random(rng, varied), rng)
         mask = np.zeros((*frame.water.shape, 3), np.uint8)
         mask[frame.water] = water_colour
         depth_mm = np.clip(frame.depth_m * 1000.0, 0, 65535).astype(np.uint16)
@@ -340,6 +356,7 @@ def render_dataset(
         "frames": frames,
         "size": list(size),
         "seed": seed,
+        "varied_skies": varied,
         "out_dir": str(out_dir),
         "water_fraction_mean": round(float(np.mean(water_share)), 3),
         "contact_sheet": str(contact) if rows else None,

@@ -103,6 +103,17 @@ def test_a_distant_coast_is_a_thin_hazy_band_of_hills_labelled_not_water() -> No
     assert 1 <= min(heights) < max(heights) <= 12, "a low band whose height rises and falls"
 
 
+def test_varied_looks_add_clouds_and_coasts_and_leave_the_default_looks_alone() -> None:
+    plain = [Look.random(np.random.default_rng(k)) for k in range(40)]
+    varied = [Look.random(np.random.default_rng(k), varied=True) for k in range(40)]
+    assert all(p.clouds == 0 and p.hills == 0 for p in plain)
+    assert 10 <= sum(v.clouds > 0 for v in varied) <= 35
+    coasts = [v for v in varied if v.far_shore_m > 500]
+    assert 5 <= len(coasts) <= 30 and all(v.hills > 0 and v.haze_max < 1 for v in coasts)
+    for p, v in zip(plain, varied, strict=True):  # the same day, with the extras on top
+        assert (p.sky_top, p.water, p.exposure) == (v.sky_top, v.water, v.exposure)
+
+
 def test_bow_down_pitch_raises_the_horizon() -> None:
     level, bow_down = _render([]), _render([], Look(pitch_rad=0.05))
     assert bow_down.horizon_row < level.horizon_row - 5
