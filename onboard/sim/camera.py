@@ -9,15 +9,15 @@ at depth `f H_cam / (v - horizon)`. So the mask and the depth image are exact, a
 waterline tracker's projection (`onboard.perception.waterline.project_with_depth`) must
 give back the obstacle's position.
 
-The looks vary the way the seed paper's field days did: sky and water colours, clouds, the
-sun's glare on the water, reflections of the shore (mirrored about each column's waterline and
+The looks vary the way the seed paper's field days did: sky and water colours, the sun's
+glare on the water, reflections of the shore (mirrored about each column's waterline and
 broken up by ripples), haze, the camera's exposure and sensor noise, and the boat's pitch
 moving the horizon. With `varied` looks (`voyageur sim render --varied-skies`) there are
 clouds too, and some days the far shore is not a tree line a few hundred metres off but a
 coast kilometres away: a low band of hills that the haze has turned nearly the colour of the
 water below it. The default looks are the ones the shipped segmentation model was trained on,
-so that its recipe still reproduces it.
-Everything is numpy over whole columns and rows, no per-pixel Python.
+so that its recipe still reproduces it. Everything is numpy over whole columns and rows, no
+per-pixel Python.
 """
 
 from __future__ import annotations
