@@ -14,7 +14,9 @@ to its left), as VT&R3 and the seed paper's boat use it:
 - edges are checked lazily, in the plane, against the occupancy grid's obstacle map.
 
 A search stops at its first solution plus `improve_batches` batches, or when `max_batches`
-batches or `deadline_s` seconds are spent without one (the caller then holds station).
+batches are spent without one. One that runs out of a call's `deadline_s` before any
+solution keeps its queues and goes on at the next call (the caller holds station meanwhile):
+on a slow or busy computer a search takes more control steps, and still ends.
 """
 
 from __future__ import annotations
@@ -50,7 +52,9 @@ class LateralBITParameters:
     improve_batches: int = 1
     max_batches: int = 8
     max_samples: int = 1500  # a tree this big stops growing until pruning makes room
-    deadline_s: float = 1.0
+    deadline_s: float = 1.0  # per call; a search cut short goes on at the next call
+    min_expansions: int = 10  # ... after at least this much work in every call
+    resume_within_m: float = 2.0  # ... unless the boat moved further meanwhile
 
 
 @dataclass(frozen=True)
@@ -111,6 +115,26 @@ class _Tree:
         return out
 
 
+@dataclass
+class _Search:
+    """A search in progress: its queues survive a call cut short by the deadline."""
+
+    start: Array  # the boat in (p, q), where this search connects to
+    start_xy: tuple[float, float]
+    repaired: bool = False
+    c_best: float = math.inf
+    best_parent: int = -1
+    batches: int = 0
+    checks: int = 0
+    spent_s: float = 0.0  # in earlier calls
+    first_s: float | None = None
+    h: Array = field(default_factory=lambda: np.empty(0))
+    qv: list[tuple[float, int]] | None = None  # None: between batches
+    qe: list[tuple[float, int, int]] = field(default_factory=list)
+    expanded: set[int] = field(default_factory=set)
+    cache: dict[tuple[int, int], bool] = field(default_factory=dict)
+
+
 class LateralBIT:
     def __init__(
         self,
@@ -129,6 +153,7 @@ class LateralBIT:
         # The last search that found nothing stopped on its deadline, not on its limits: the
         # way may be open and the computer merely slow (the tree keeps growing next call).
         self.out_of_time = False
+        self._pending: _Search | None = None
 
     # Costs
 
@@ -163,6 +188,7 @@ class LateralBIT:
     def reset(self, goal: tuple[float, float], window: Window) -> None:
         """A new tree rooted at `goal` (p, q), seeded along the global path in the window."""
         self.goal, self.window = goal, window
+        self._pending = None
         tree = _Tree(
             pq=np.array([goal], dtype=float),
             xy=self.frame.to_xy([goal[0]], [goal[1]]),
@@ -258,85 +284,140 @@ class LateralBIT:
 
         With `improve=False` an intact tree is only reconnected to the boat (the cheapest
         collision-free edge from a vertex near it), which is all a boat that moved a little
-        needs; the full search runs when that fails or the tree was cut."""
+        needs; the full search runs when that fails or the tree was cut.
+
+        A search that runs out of `deadline_s` before any solution is not thrown away: it
+        stops where it is (`searching` is then True) and the next call goes on from there,
+        even if a new obstacle cut the tree meanwhile, unless the boat moved more than
+        `resume_within_m`. Each
+        call does at least `min_expansions` vertex expansions first, so a slow computer
+        still finishes every search, only over more calls."""
         began = time.perf_counter()
         if self.tree is None or self.goal is None:
             raise RuntimeError("LateralBIT.plan before reset(goal, window)")
         self.out_of_time = False
-        start = np.asarray(self.frame.to_pq(*start_xy))
         sxy = np.asarray(start_xy, dtype=float)
         repaired = self._repair(sxy, blocked)
-        self._checks = 0
-        batches = 0
-        c_best, best_parent = math.inf, -1
-        first_s: float | None = None
-        self._cache: dict[tuple[int, int], bool] = {}
-        if not improve and not repaired:
-            best_parent, c_best = self._reconnect(start, sxy, blocked)
-            if best_parent >= 0:
-                first_s = time.perf_counter() - began
-                return self._result(best_parent, c_best, start, start_xy, 0, began, first_s, False)
+        search, self._pending = self._pending, None
+        if search is not None and math.dist(search.start_xy, start_xy) > self.p.resume_within_m:
+            search = None  # it connects to where the boat was: start over (the tree is kept)
+        elif search is not None and repaired:
+            # Go on: what the cut detached has no cost now and leads nowhere, which the
+            # queues see as they pop it. (Starting over instead would redo the same first
+            # expansions, along the straight line through the new obstacle, at every call
+            # while a camera keeps refining its edge: a search that never ends.)
+            search.cache.clear()
+            search.repaired = True
+        if search is None:
+            start = np.asarray(self.frame.to_pq(*start_xy))
+            if not improve and not repaired:
+                best_parent, c_best = self._reconnect(start, sxy, blocked)
+                if best_parent >= 0:
+                    self._checks = 0
+                    first_s = time.perf_counter() - began
+                    return self._result(
+                        best_parent, c_best, start, start_xy, 0, began, first_s, False
+                    )
+            search = _Search(start, (float(sxy[0]), float(sxy[1])), repaired=repaired)
+        self._cache = search.cache
+        self._checks = search.checks
+        start, sxy = search.start, np.asarray(search.start_xy)
+        expansions = 0
+
+        def out_of_time() -> bool:
+            return (
+                expansions >= self.p.min_expansions
+                and time.perf_counter() - began > self.p.deadline_s
+            )
+
         while True:
             tree = self.tree
             assert tree is not None and self._kd is not None
-            pq = tree.pq
-            h = np.hypot(*(pq - start).T)  # cost-to-boat heuristic
-            # The boat connects to vertices; it is never itself a vertex.
-            qv: list[tuple[float, int]] = [
-                (float(tree.g[i] + h[i]), int(i)) for i in np.flatnonzero(tree.parent >= 0)
-            ]
-            qv.append((float(h[0]), 0))
-            heapq.heapify(qv)
-            qe: list[tuple[float, int, int]] = []  # (value, from vertex, to: index or -1 = boat)
-            expanded: set[int] = set()
+            if search.qv is None:  # a new batch: every vertex may lead to the boat anew
+                search.h = np.hypot(*(tree.pq - start).T)  # cost-to-boat heuristic
+                h = search.h
+                # The boat connects to vertices; it is never itself a vertex.
+                search.qv = [
+                    (float(tree.g[i] + h[i]), int(i)) for i in np.flatnonzero(tree.parent >= 0)
+                ]
+                search.qv.append((float(h[0]), 0))
+                heapq.heapify(search.qv)
+                search.qe, search.expanded = [], set()
+            qv, qe, expanded, h = search.qv, search.qe, search.expanded, search.h
+            cut_short = False
             while qv or qe:
-                if time.perf_counter() - began > self.p.deadline_s:
+                if out_of_time():
+                    cut_short = True
                     break
                 while qv and (not qe or qv[0][0] <= qe[0][0]):
                     key, v = heapq.heappop(qv)
-                    if v in expanded or key > tree.g[v] + h[v] + 1e-9 or key >= c_best:
+                    if v in expanded or key > tree.g[v] + h[v] + 1e-9 or key >= search.c_best:
                         continue
                     expanded.add(v)
-                    self._expand(v, start, sxy, h, c_best, qe, blocked)
+                    expansions += 1
+                    self._expand(v, start, sxy, h, search.c_best, qe, blocked)
                 if not qe:
                     break
                 value, v, x = heapq.heappop(qe)
-                if value >= c_best:
+                if value >= search.c_best:
                     break
                 if x < 0:  # v to the boat (checked when queued)
-                    c_best, best_parent = value, v
-                    if first_s is None:
-                        first_s = time.perf_counter() - began
+                    # Queued before a cut (in an earlier call), v may lead nowhere now.
+                    value = float(tree.g[v] + self._cost(tree.pq[v], start))
+                    if value >= search.c_best:
+                        continue
+                    search.c_best, search.best_parent = value, v
+                    if search.first_s is None:
+                        search.first_s = search.spent_s + time.perf_counter() - began
                     continue
-                g_new = float(tree.g[v] + self._cost(pq[v], pq[x]))
-                if g_new + h[x] >= c_best or g_new >= tree.g[x] - 1e-9:
+                g_new = float(tree.g[v] + self._cost(tree.pq[v], tree.pq[x]))
+                if g_new + h[x] >= search.c_best or g_new >= tree.g[x] - 1e-9:
                     continue
                 self._set_parent(x, v, g_new)
                 expanded.discard(x)
                 heapq.heappush(qv, (g_new + float(h[x]), x))
-            batches += 1
-            found = math.isfinite(c_best)
-            out_of_time = time.perf_counter() - began > self.p.deadline_s
-            if out_of_time or batches >= self.p.max_batches:
-                self.out_of_time = out_of_time and not found
+            found = math.isfinite(search.c_best)
+            if cut_short and not found:  # go on from here next call
+                search.checks = self._checks
+                search.spent_s += time.perf_counter() - began
+                self._pending = search
+                self.out_of_time = True
+                return None
+            search.qv = None
+            search.batches += 1
+            if cut_short or out_of_time() or search.batches >= self.p.max_batches:
                 break
-            if found and (batches > self.p.improve_batches or tree.n >= self.p.max_samples):
+            if found and (search.batches > self.p.improve_batches or tree.n >= self.p.max_samples):
                 break
             if tree.n >= 2 * self.p.max_samples:
                 break  # dense enough: no path in this window
-            index = self._prune_samples(c_best, start)
+            index = self._prune_samples(search.c_best, start)
             if index is not None:
-                if best_parent >= 0:
-                    best_parent = int(index[best_parent])
-                self._cache = {
+                if search.best_parent >= 0:
+                    search.best_parent = int(index[search.best_parent])
+                self._cache = search.cache = {
                     (int(index[i]), int(index[j])): ok
                     for (i, j), ok in self._cache.items()
                     if index[i] >= 0 and index[j] >= 0
                 }
-            self._sample(self.p.batch, c_best, start)
-        if best_parent < 0:
+            self._sample(self.p.batch, search.c_best, start)
+        if search.best_parent < 0:
             return None
-        return self._result(best_parent, c_best, start, start_xy, batches, began, first_s, repaired)
+        return self._result(
+            search.best_parent,
+            search.c_best,
+            start,
+            search.start_xy,
+            search.batches,
+            began - search.spent_s,
+            search.first_s,
+            search.repaired,
+        )
+
+    @property
+    def searching(self) -> bool:
+        """A search ran out of time before its first solution and goes on next call."""
+        return self._pending is not None
 
     def _reconnect(self, start: Array, start_xy: Array, blocked: Blocked) -> tuple[int, float]:
         """The tree vertex near the boat with the cheapest collision-free way to the goal."""
@@ -373,6 +454,8 @@ class LateralBIT:
         chain = [best_parent]
         while chain[-1] != 0:
             chain.append(int(tree.parent[chain[-1]]))
+            if chain[-1] < 0 or len(chain) > tree.n:
+                raise RuntimeError(f"Lateral BIT*: vertex {best_parent} does not lead to the goal")
         path_pq = [(float(start[0]), float(start[1]))] + [
             (float(tree.pq[i, 0]), float(tree.pq[i, 1])) for i in chain
         ]

@@ -117,3 +117,50 @@ def test_a_search_cut_short_by_its_deadline_says_so_and_a_finished_one_does_not(
     patient.reset((30.0, 0.0), Window(-5, 35, -15, 15))
     assert patient.plan((0.0, 0.0), wall) is None and not patient.out_of_time
     assert patient.plan((0.0, 0.0), _circles()) is not None and not patient.out_of_time
+
+
+def test_a_search_cut_short_goes_on_at_the_next_call_until_it_finds_the_way():
+    """A slow computer: every call stops after its few expansions, and the search still
+    ends, with the same kind of path as one that had all the time it wanted, even when a
+    new obstacle cuts the tree part-way through."""
+    rock = _circles((15.0, 0.3, 4.0))
+    planner = LateralBIT(STRAIGHT, LateralBITParameters(deadline_s=0.0), seed=2)
+    planner.reset((30.0, 0.0), Window(-5, 35, -15, 15))
+    calls, result = 0, None
+    while result is None and calls < 500:
+        calls += 1
+        blocked = rock if calls < 5 else _circles((15.0, 0.3, 4.0), (25.0, -6.0, 2.0))
+        result = planner.plan((0.0, 0.0), blocked)
+        assert result is not None or planner.searching, "an unfinished search is kept"
+    assert result is not None and calls > 5, "it took many calls, and it finished"
+    assert not planner.searching and result.batches >= 1
+    assert _clear_of(result.path_xy, _circles((15.0, 0.3, 4.0), (25.0, -6.0, 2.0)))
+    assert 30.0 < result.cost < 30.0 * 1.8
+
+
+def test_a_search_left_behind_by_the_boat_starts_again_from_where_it_is():
+    wall = _circles(*[(20.0, float(y), 1.5) for y in range(-16, 17, 2)])
+    planner = LateralBIT(STRAIGHT, LateralBITParameters(deadline_s=0.0), seed=1)
+    planner.reset((30.0, 0.0), Window(-5, 35, -15, 15))
+    assert planner.plan((0.0, 0.0), wall) is None and planner.searching
+    result = planner.plan((5.0, 0.0), _circles())  # moved 5 m: a search from here
+    while result is None and planner.searching:
+        result = planner.plan((5.0, 0.0), _circles())
+    assert result is not None and result.path_xy[0] == (5.0, 0.0)
+
+
+def test_searches_resumed_over_a_changing_map_stay_sound():
+    """A camera refining a rock's edge at every step while each search is cut short: what
+    comes back is always a path to the goal clear of the map of its call."""
+    planner = LateralBIT(STRAIGHT, LateralBITParameters(deadline_s=0.0, min_expansions=4), seed=7)
+    planner.reset((30.0, 0.0), Window(-5, 35, -15, 15))
+    rng = np.random.default_rng(0)
+    found = 0
+    for _ in range(400):
+        rocks = _circles((15.0, rng.uniform(-1, 1), rng.uniform(2.5, 4.5)), (22.0, -5.0, 1.5))
+        result = planner.plan((0.0, 0.0), rocks)
+        if result is not None:
+            found += 1
+            assert _clear_of(result.path_xy, rocks)
+            assert result.path_xy[-1] == pytest.approx((30.0, 0.0))
+    assert found >= 3
