@@ -7,13 +7,15 @@ follow, and at what speed) and the thrusters. Every control step (0.1 s) it
    confirmed detections (`observe_camera`, `observe_sonar`);
 2. keeps a Lateral BIT* tree rooted at a goal on the global path some 30 m ahead, moving
    the goal on as the boat nears it; replans when the current local path is cut by an
-   obstacle, and once a second to improve it; with no solution for a second it holds
-   station, and when the way ahead stays shut it explores sideways (a wall of rocks with an
-   opening off the path, seed paper Fig. 20): it moves the boat itself 10 m along the
-   obstacle, first towards the side with fewer obstacles, tries the way forward again from
-   there, and so on up to 40 m off the path (a move that fails is tried once more, half as
-   far), then sweeps the other side; past the place it
-   was shut by a horizon's length it comes back to the global path;
+   obstacle, and once a second to improve it. A search the computer cannot finish within
+   the planner's deadline goes on over the next steps, the boat following its old path as
+   far as that is still clear. With no solution for a second (from searches that ended) it
+   holds station, and when the way ahead stays shut it explores sideways (a wall of rocks
+   with an opening off the path, seed paper Fig. 20): it moves the boat itself 10 m along
+   the obstacle, first towards the side with fewer obstacles, tries the way forward again
+   from there, and so on up to 40 m off the path (a move that fails is tried once more,
+   half as far), then sweeps the other side; past the place it was shut by a horizon's
+   length it comes back to the global path, and near the leg's end it makes for the end;
 3. tracks the local path with the MPC;
 4. watches progress: commanded forward but not moving (a log under the hull, weeds in the
    propeller) means back off, mark the spot ahead as an obstacle and try again; after
@@ -23,6 +25,7 @@ follow, and at what speed) and the thrusters. Every control step (0.1 s) it
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections import deque
 from dataclasses import dataclass, field
@@ -49,14 +52,15 @@ class AutonomyParameters:
     half_width_m: float = 15.0  # the window is at most 40 m along by 30 m across
     replan_s: float = 1.0  # reconnect the boat to the tree this often
     improve_s: float = 3.0  # ... and grow the tree for a better path this often
-    hold_after_s: float = 1.0  # no valid local path for this long: hold station
-    slow_search_s: float = 5.0  # ... or this long when the searches ran out of time
+    hold_after_s: float = 1.0  # no valid local path for this long (searches ended): explore
     lateral_step_m: float = 10.0  # how far the boat moves along an obstacle per try
     max_lateral_m: float = 40.0  # ... up to this far off the global path
     lateral_reached_m: float = 3.0
     approach_m: float = 7.0  # sideways moves run this far short of what shut the way
     sweep_overlap_m: float = 3.0  # forward tries keep this much of the side swept from
     rejoin_step_m: float = 10.0  # back to the path at most this far across per new goal
+    keep_short_m: float = 4.0  # while a search goes on, the old path up to this far short
+    keep_min_m: float = 3.0  # ... of what cut it, if as much as this is left of it
     brake_lookahead_s: float = 1.5  # brake when the bow would reach an obstacle this soon
     stall_s: float = 20.0  # a path but no metre gained towards its goal for this long
     max_sweeps: int = 3  # both sides tried this often in vain: stuck
@@ -190,7 +194,7 @@ class LocalAutonomy:
                 return p + dp, q + dq
         return p, q
 
-    def _reset_tree(self, p_boat: float) -> None:
+    def _reset_tree(self, p_boat: float, q_boat: float) -> None:
         a = self.params
         self._last_improve_t = -math.inf  # a new tree: search it in full
         if self.lateral_goal is not None:
@@ -199,7 +203,12 @@ class LocalAutonomy:
             self.lateral_goal = goal
         else:
             self._goal_p = min(p_boat + a.horizon_m, self.frame.length)
-            goal = self._free_goal(self._goal_p, self.q_centre)
+            q_goal = self.q_centre
+            if self._goal_p >= self.frame.length:
+                # The leg's end is where the executor waits for the boat, not a point beside
+                # it: go there, through a window that holds both the boat and the end.
+                q_goal, self.q_centre = 0.0, 0.5 * q_boat
+            goal = self._free_goal(self._goal_p, q_goal)
         self.planner.reset(goal, self._window(p_boat))
         self._best_to_goal, self._best_t = math.inf, self._last_t or 0.0
 
@@ -222,7 +231,7 @@ class LocalAutonomy:
         search to the other side."""
         a = self.params
         if a.max_lateral_m <= 0.0:  # a strait: nowhere to go but ahead; search it again
-            self._reset_tree(p_boat)
+            self._reset_tree(p_boat, q_boat)
             return
         self._slid_at_p = p_boat
         step = a.lateral_step_m
@@ -240,7 +249,7 @@ class LocalAutonomy:
         q_goal = float(np.clip(q_boat + self.side * step, -a.max_lateral_m, a.max_lateral_m))
         self.lateral_goal = (self._near_obstacle_ahead(p_boat, q_boat), q_goal)
         self.q_centre = 0.5 * (q_boat + q_goal)
-        self._reset_tree(p_boat)
+        self._reset_tree(p_boat, q_boat)
 
     def _near_obstacle_ahead(self, p_boat: float, q_boat: float) -> float:
         """Where a sideways move should run: `approach_m` short of the first obstacle ahead,
@@ -265,23 +274,56 @@ class LocalAutonomy:
         self._lateral_retried = False
         q = q_boat + self.side * (a.half_width_m - a.sweep_overlap_m)
         self.q_centre = float(np.clip(q, -a.max_lateral_m, a.max_lateral_m))
-        self._reset_tree(p_boat)
+        self._reset_tree(p_boat, q_boat)
 
     def _toward_path(self, q_boat: float) -> float:
         """Where the window's centre goes on the way back to the global path: at most
         `rejoin_step_m` nearer the path than the boat, so the window still holds the boat."""
         return math.copysign(max(0.0, abs(q_boat) - self.params.rejoin_step_m), q_boat)
 
-    def _path_blocked(self) -> bool:
+    def _along_path(self) -> tuple[float, float]:
+        """How far along the local path the first obstacle on it lies (inf: none), and
+        how far along it the boat is now."""
         if len(self.path) < 2:
-            return True
+            return 0.0, 0.0
         pts = np.asarray(self.path)
         seg = np.diff(pts, axis=0)
-        n = max(2, math.ceil(float(np.hypot(*seg.T).max()) / 0.25) + 1)
-        t = np.linspace(0.0, 1.0, n)[None, :, None]
-        samples = (pts[:-1, None, :] + seg[:, None, :] * t).reshape(-1, 2)
-        far = np.hypot(*(samples - pts[0]).T) > self.planner_params.start_clearance_m
-        return bool(self.blocked(samples[far]).any())
+        lengths = np.hypot(*seg.T)
+        n = max(2, math.ceil(float(lengths.max()) / 0.25) + 1)
+        t = np.linspace(0.0, 1.0, n)
+        samples = (pts[:-1, None, :] + seg[:, None, :] * t[None, :, None]).reshape(-1, 2)
+        along = np.concatenate([[0.0], np.cumsum(lengths)[:-1]])[:, None] + lengths[:, None] * t
+        along = along.ravel()
+        hit = self.blocked(samples)
+        hit &= np.hypot(*(samples - pts[0]).T) > self.planner_params.start_clearance_m
+        boat = 0.0
+        if self._last_xy is not None:
+            boat = float(along[np.argmin(np.hypot(*(samples - self._last_xy).T))])
+        return (float(along[hit].min()) if hit.any() else math.inf), boat
+
+    def _path_blocked(self) -> bool:
+        return self._along_path()[0] < math.inf
+
+    def _clear_part(self) -> list[Point]:
+        """The local path up to `keep_short_m` before the first obstacle on it, if that
+        leaves the boat at least `keep_min_m` to follow; else nothing."""
+        a = self.params
+        obstacle, boat = self._along_path()
+        keep = obstacle - a.keep_short_m
+        if not math.isfinite(keep):
+            return self.path
+        if keep - boat < a.keep_min_m:
+            return []
+        out, walked = [self.path[0]], 0.0
+        for p, q in itertools.pairwise(self.path):
+            d = math.dist(p, q)
+            if walked + d >= keep:
+                f = (keep - walked) / d
+                out.append((p[0] + f * (q[0] - p[0]), p[1] + f * (q[1] - p[1])))
+                break
+            out.append(q)
+            walked += d
+        return out
 
     def _plan(self, here: Point, t: float) -> None:
         improve = t - self._last_improve_t >= self.params.improve_s
@@ -291,7 +333,11 @@ class LocalAutonomy:
         if improve:
             self._last_improve_t = t
         if result is None:
-            self.path, self.plan_result = [], None
+            # A search still going on (cut by its deadline) says nothing yet: follow the old
+            # path where it is still clear, rather than stop the boat for every replan.
+            self.path = self._clear_part() if self.planner.searching else []
+            if not self.path:
+                self.plan_result = None
             return
         self.plan_result = result
         self.path = result.path_xy
@@ -334,7 +380,7 @@ class LocalAutonomy:
         ):
             # Past whatever shut the way: back to the global path, a step at a time.
             self.q_centre, self.side, self.sweeps = self._toward_path(q_boat), 0.0, 0
-            self._reset_tree(p_boat)
+            self._reset_tree(p_boat, q_boat)
             self._plan((x, y), t)
         elif (
             self.lateral_goal is not None
@@ -352,18 +398,19 @@ class LocalAutonomy:
         ):
             if self.side == 0.0:
                 self.q_centre = self._toward_path(q_boat)
-            self._reset_tree(p_boat)
+            self._reset_tree(p_boat, q_boat)
             self._plan((x, y), t)
-        elif (self.path and self._path_blocked()) or t - self._last_plan_t >= a.replan_s:
-            self._plan((x, y), t)  # cut, or due; a failed search is retried when due
+        elif (
+            (self.path and self._path_blocked())
+            or self.planner.searching
+            or t - self._last_plan_t >= a.replan_s
+        ):
+            self._plan((x, y), t)  # cut, unfinished, or due; a failed search is retried when due
         if not self.path:
             since = t - max(self._last_valid_t, self._last_slide_t)
-            # A search cut short by its deadline proves nothing: hold and search on (the tree
-            # keeps growing), up to `slow_search_s`, before taking the way as shut.
-            wait = a.hold_after_s
-            if self.planner.out_of_time:
-                wait = max(wait, a.slow_search_s)
-            if since >= wait:
+            # A search cut short by its deadline proves nothing: hold while it goes on (it
+            # resumes every step), and take the way as shut only once one has ended empty.
+            if since >= a.hold_after_s and not self.planner.searching:
                 self._last_slide_t = t
                 self._explore(p_boat, q_boat)
                 self._plan((x, y), t)

@@ -64,22 +64,29 @@ def test_a_shallow_rock_is_avoided_only_because_the_sonar_saw_it():
     assert camera <= 0, "the camera cannot see a rock under the surface"
 
 
-def _walled_off(deadline_s: float, steps: int) -> tuple[LocalAutonomy, list[Command]]:
+def _walled_off(
+    params: LateralBITParameters, steps: int
+) -> tuple[LocalAutonomy, list[Command], list[bool]]:
+    """The boat before a wall across the whole window; the commands, and after each step
+    whether a search was still going on."""
     path = [(0.0, 0.0), (100.0, 0.0)]
-    stack = LocalAutonomy(path, planner_params=LateralBITParameters(deadline_s=deadline_s))
+    stack = LocalAutonomy(path, planner_params=params)
     wall = [Obstacle(12.0, float(y), 1.2) for y in np.arange(-20, 20.5, 1.0)]
     camera = CameraModel(fov_rad=math.radians(170), columns=120)
     rng = np.random.default_rng(0)
-    commands = []
+    commands, searching = [], []
     for k in range(steps):
         hits, misses = camera.scan(0.0, 0.0, 0.0, wall, rng)
         stack.observe_camera((0.0, 0.0), hits, misses)
         commands.append(stack.step((0.0, 0.0, 0.0), k * 0.1, 1.0))
-    return stack, commands
+        searching.append(stack.planner.searching)
+        if stack.q_centre != 0.0:
+            break
+    return stack, commands, searching
 
 
 def test_the_stack_holds_station_when_the_way_ahead_is_walled_off():
-    stack, commands = _walled_off(math.inf, 15)  # every search runs to its limits
+    stack, commands, _ = _walled_off(LateralBITParameters(deadline_s=math.inf), 15)
     # No way through for the first second: hold station, thrusters at zero.
     assert [c.mode for c in commands[:10]] == ["hold"] * 10
     assert all(c.speed_mps == 0.0 and c.turn_rps == 0.0 for c in commands[:10])
@@ -87,12 +94,28 @@ def test_the_stack_holds_station_when_the_way_ahead_is_walled_off():
     assert stack.q_centre != 0.0
 
 
-def test_searches_cut_short_by_a_slow_computer_hold_longer_before_exploring():
-    stack, commands = _walled_off(0.0, 45)  # every search runs out of time at once
-    assert {c.mode for c in commands} == {"hold"} and stack.q_centre == 0.0
-    assert stack.planner.out_of_time
-    stack, _ = _walled_off(0.0, 60)
-    assert stack.q_centre != 0.0, "after slow_search_s (5 s) the way is taken as shut"
+def test_searches_cut_short_by_a_slow_computer_hold_until_one_ends():
+    """Every call runs out of time after a few expansions: the stack holds while the search
+    goes on, however long that takes, and explores only once it has ended empty."""
+    small = LateralBITParameters(deadline_s=0.0, first_batch=120, batch=60, max_batches=2)
+    stack, commands, searching = _walled_off(small, 2000)
+    assert stack.q_centre != 0.0, "the search ended, found nothing, and the boat explores"
+    assert all(searching), "each step's search was cut short and went on at the next"
+    assert len(commands) > 15, "holding on past the second a finished search would wait"
+    assert {c.mode for c in commands[:-1]} == {"hold"}
+
+
+def test_the_end_of_a_leg_is_the_goal_even_after_exploring_sideways():
+    """Exploring moves the window off the path; near the leg's end the goal is the end
+    itself, where the executor waits, not a point 20 m beside it."""
+    stack = LocalAutonomy([(0.0, 0.0), (40.0, 0.0)], seed=1)
+    stack.side, stack.q_centre = -1.0, -20.0  # as after a sideways move to the right
+    command = stack.step((15.0, -12.0, 0.0), 0.0, 1.0)
+    assert command.mode == "track"
+    assert stack.planner.goal == pytest.approx((40.0, 0.0))
+    assert stack.path[-1] == pytest.approx((40.0, 0.0))
+    window = stack.planner.window
+    assert window is not None and window.q_min <= -12.0 and window.q_max >= 0.0
 
 
 def test_the_suite_summary_reports_rates_and_failures():
