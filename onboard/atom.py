@@ -7,7 +7,9 @@ Ten times a second on the monotonic clock:
    feeds the executor (arrival, the timers, the next decision), which names the global path;
 2. the pose for the local stack is the GPS's, filtered: dead reckoning from the fix's speed
    and the compass between fixes, pulled a fifth of the way towards each good fix, so that a
-   metre of GPS noise does not smear the occupancy grid or shake the controller;
+   metre of GPS noise does not smear the occupancy grid or shake the controller; the
+   heading is the compass's latest, carried on at its rate of turn (a heading a GPS epoch
+   old, 0.2 s at a full turn, makes the controller weave);
 3. the Jetson's waterline scans, sonar returns and soundings heard over Zenoh since the last
    step go into the grid, turned from the boat's frame into the lake's at the current pose;
 4. the local stack (`onboard.legs`: one per leg, a narrow one on an uncertain passage) gives
@@ -73,13 +75,16 @@ class AtomOptions:
 
 @dataclass
 class PoseFilter:
-    """Dead reckoning between fixes, corrected towards each good one."""
+    """Dead reckoning between fixes, corrected towards each good one; with a compass, the
+    heading is the compass's latest, carried on at the rate of turn its last two gave."""
 
     gain: float = 0.2
     x: float = math.nan
     y: float = math.nan
     heading: float = 0.0
     speed: float = 0.0
+    turn_rps: float = 0.0
+    _compass: tuple[float, float] | None = None  # (when, heading) of the last reading
 
     @property
     def ready(self) -> bool:
@@ -88,7 +93,8 @@ class PoseFilter:
     def correct(self, fix: Fix, good: bool, reversing: bool = False) -> None:
         """Take a fix. Speed over ground has no sign: whether the boat backs (an evasive
         manoeuvre) comes from the last command."""
-        self.heading = fix.heading_rad
+        if self._compass is None:
+            self.heading = fix.heading_rad
         self.speed = -abs(fix.speed_mps) if reversing else abs(fix.speed_mps)
         if math.isnan(fix.x):
             return
@@ -98,7 +104,18 @@ class PoseFilter:
             self.x += self.gain * (fix.x - self.x)
             self.y += self.gain * (fix.y - self.y)
 
+    def compass(self, heading: float, now: float) -> None:
+        """A compass reading (HDT) heard at `now`: the bow's heading, at most one GPS epoch
+        old, where the fix's heading is the epoch before's."""
+        if self._compass is not None and now - self._compass[0] > 0.05:
+            turned = math.remainder(heading - self._compass[1], math.tau)
+            self.turn_rps = turned / (now - self._compass[0])
+        self._compass = (now, heading)
+        self.heading = heading
+
     def predict(self, dt: float) -> None:
+        if self._compass is not None:
+            self.heading = math.remainder(self.heading + self.turn_rps * dt, math.tau)
         if self.ready:
             self.x += self.speed * math.cos(self.heading) * dt
             self.y += self.speed * math.sin(self.heading) * dt
@@ -170,6 +187,7 @@ class AtomNode:
 
     def _read_gps(self, now: float) -> None:
         cfg = self.executor.config
+        headings = self.nmea.headings
         for line in self.gps_port.lines():
             fix = self.nmea.feed(line)
             if fix is None:
@@ -186,6 +204,8 @@ class AtomNode:
             self.last_fix = fix
             self.link.record_fix(fix, now)
             self.guidance = self.executor.update(fix, now)
+        if self.nmea.headings != headings:
+            self.pose.compass(self.nmea.heading_rad, now)
 
     def _perceive(self, stack: LocalAutonomy, now: float) -> None:
         x, y, heading = self.pose.x, self.pose.y, self.pose.heading

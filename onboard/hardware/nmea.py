@@ -30,6 +30,7 @@ class NmeaGps:
         self.speed_mps = 0.0
         self.bad = 0
         self.compass = False  # an HDT was heard: the heading is the bow's
+        self.headings = 0  # HDT sentences heard
 
     def feed(self, line: str) -> Fix | None:
         """One sentence; a Fix when it was a GGA with a position."""
@@ -47,6 +48,7 @@ class NmeaGps:
         if isinstance(sentence, pynmea2.HDT):
             if sentence.heading not in (None, ""):
                 self.compass = True
+                self.headings += 1
                 self.heading_rad = _heading(float(sentence.heading))
             return None
         if isinstance(sentence, pynmea2.GGA):

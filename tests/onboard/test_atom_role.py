@@ -6,6 +6,7 @@ way out, the motors stop by themselves, and the restarted Atom finishes the miss
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import subprocess
@@ -102,7 +103,8 @@ def test_the_atom_sails_on_nmea_and_zenoh_perception_and_survives_a_kill(tmp_pat
     assert stdout.strip(), (tmp_path / "hardware.log").read_text()[-2000:]
     world = json.loads(stdout)
     assert world["collisions"] == 0, world
-    assert world["distance_m"] > 2 * LEG_M - 5, "the boat went out and back"
+    # Out to the target's 4 m arrival radius (give or take GPS noise), round the rock, back.
+    assert world["distance_m"] > 2 * (LEG_M - 6.0), "the boat went out and back"
     # Home: within the 4 m arrival radius, give or take GPS noise and the coast to a stop.
     assert world["from_start_m"] < 10.0, world
     assert world["watchdog_stops"] >= 2, "the motors stopped when the killed Atom fell silent"
@@ -208,3 +210,24 @@ def test_without_a_position_for_two_seconds_the_atom_stops_the_motors(tmp_path, 
     finally:
         gps.close()
         node.close()
+
+
+def test_between_compass_readings_the_heading_carries_on_at_the_rate_of_turn():
+    """A boat in a steady 0.5 rad/s turn, its compass heard at 5 Hz, the pose read at 10 Hz:
+    the filtered heading stays within a hundredth of a radian of the bow, where the last
+    reading alone would lag by 0.05 rad on every step between readings."""
+    from onboard.atom import PoseFilter
+    from onboard.executor.arrival import Fix
+
+    rate, pose = 0.5, PoseFilter()
+    pose.correct(Fix(0.0, 0.0, 1, 1.0, 0.0, 1.0), good=True)
+    worst, t = 0.0, 0.0
+    for step in range(1, 41):
+        t = step * 0.1
+        pose.predict(0.1)
+        if step % 2 == 0:
+            pose.compass(rate * t, t)
+        if step > 4:
+            worst = max(worst, abs(math.remainder(pose.heading - rate * t, math.tau)))
+    assert worst < 0.01, worst
+    assert pose.turn_rps == pytest.approx(rate)
