@@ -378,16 +378,17 @@ class LateralBIT:
                 heapq.heappush(qv, (g_new + float(h[x]), x))
             found = math.isfinite(search.c_best)
             if cut_short and not found:  # go on from here next call
-                search.checks = self._checks
-                search.spent_s += time.perf_counter() - began
-                self._pending = search
-                self.out_of_time = True
+                self._suspend(search, began)
                 return None
             search.qv = None
             search.batches += 1
-            if cut_short or out_of_time() or search.batches >= self.p.max_batches:
+            if cut_short or search.batches >= self.p.max_batches:
                 break
-            if found and (search.batches > self.p.improve_batches or tree.n >= self.p.max_samples):
+            if found and (
+                out_of_time()
+                or search.batches > self.p.improve_batches
+                or tree.n >= self.p.max_samples
+            ):
                 break
             if tree.n >= 2 * self.p.max_samples:
                 break  # dense enough: no path in this window
@@ -401,6 +402,9 @@ class LateralBIT:
                     if index[i] >= 0 and index[j] >= 0
                 }
             self._sample(self.p.batch, search.c_best, start)
+            if not found and out_of_time():  # the next batch at the next call
+                self._suspend(search, began)
+                return None
         if search.best_parent < 0:
             return None
         return self._result(
@@ -413,6 +417,13 @@ class LateralBIT:
             search.first_s,
             search.repaired,
         )
+
+    def _suspend(self, search: _Search, began: float) -> None:
+        """Keep a search that ran out of time before any solution, for the next call."""
+        search.checks = self._checks
+        search.spent_s += time.perf_counter() - began
+        self._pending = search
+        self.out_of_time = True
 
     @property
     def searching(self) -> bool:
