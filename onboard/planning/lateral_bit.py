@@ -289,9 +289,8 @@ class LateralBIT:
         A search that runs out of `deadline_s` before any solution is not thrown away: it
         stops where it is (`searching` is then True) and the next call goes on from there,
         even if a new obstacle cut the tree meanwhile, unless the boat moved more than
-        `resume_within_m`. Each
-        call does at least `min_expansions` vertex expansions first, so a slow computer
-        still finishes every search, only over more calls."""
+        `resume_within_m`. Each call does at least `min_expansions` vertex expansions
+        first, so a slow computer still finishes every search, only over more calls."""
         began = time.perf_counter()
         if self.tree is None or self.goal is None:
             raise RuntimeError("LateralBIT.plan before reset(goal, window)")
