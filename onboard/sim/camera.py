@@ -15,9 +15,11 @@ broken up by ripples), haze, the camera's exposure and sensor noise, and the boa
 moving the horizon. With `varied` looks (`voyageur sim render --varied-skies`) there are
 clouds too, and some days the far shore is not a tree line a few hundred metres off but a
 coast kilometres away: a low band of hills that the haze has turned nearly the colour of the
-water below it. The default looks are the ones the shipped segmentation model was trained on,
-so that its recipe still reproduces it. Everything is numpy over whole columns and rows, no
-per-pixel Python.
+water below it. Some days part of the horizon, or all of it, is open water meeting the sky,
+and calm water mirrors what is above it at grazing angles, as Fresnel's law has it, until
+water and sky are nearly one colour at the horizon. The default looks are the ones the
+shipped segmentation model was trained on, so that its recipe still reproduces it.
+Everything is numpy over whole columns and rows, no per-pixel Python.
 """
 
 from __future__ import annotations
@@ -83,6 +85,8 @@ class Look:
     haze_tone: float = 1.0  # distant land fades to this share of the horizon sky's colour
     haze_max: float = 1.0  # and at most this far (a coast stays a band, however distant)
     clouds: float = 0.0  # the share of the sky under cloud
+    open_sky: float = 0.0  # the share of the horizon with no far shore: water meets the sky
+    mirror: float = 0.0  # how much calm water mirrors what stands above it at grazing angles
 
     @classmethod
     def random(cls, rng: np.random.Generator, varied: bool = False) -> Look:
@@ -114,12 +118,18 @@ class Look:
         if not varied:
             return look
         clouds = float(rng.uniform(0.2, 0.9)) if rng.random() < 0.6 else 0.0
+        # Calm water seen at a grazing angle is a mirror (Fresnel): towards the horizon it
+        # takes the colour of what is above it, until only a faint line parts water and sky.
+        mirror = float(rng.uniform(0.5, 1.0)) if rng.random() < 0.5 else 0.0
+        open_sky = float(rng.uniform(0.3, 1.0)) if rng.random() < 0.3 else 0.0
         if rng.random() >= 0.4:  # a tree line
-            return replace(look, clouds=clouds)
+            return replace(look, clouds=clouds, mirror=mirror, open_sky=open_sky)
         far_shore_m = float(rng.uniform(600.0, 4000.0))
         return replace(
             look,
             clouds=clouds,
+            mirror=mirror,
+            open_sky=open_sky,
             far_shore_m=far_shore_m,
             far_height_m=far_shore_m * float(rng.uniform(0.006, 0.03)),
             hills=float(rng.uniform(0.2, 0.6)),
@@ -183,7 +193,13 @@ class RenderedCamera:
             return bottom
 
         z_far = far / secant
-        waterline = face(z_far, far_height, np.ones(w, dtype=bool), LAND)
+        shore = np.ones(w, dtype=bool)
+        if look.open_sky >= 1.0:  # open water all along the horizon
+            shore[:] = False
+        elif look.open_sky > 0:  # open water where a random ridge line is lowest
+            gaps = self._ridge(rng, bearings)
+            shore = gaps > np.quantile(gaps, look.open_sky)
+        waterline = np.where(shore, face(z_far, far_height, shore, LAND), horizon)
         hit = index >= 0
         if hit.any():
             tall = np.array([HEIGHTS_M[o.kind] for o in visible])[np.maximum(index, 0)]
@@ -231,6 +247,10 @@ class RenderedCamera:
         streak = np.exp(-(sun_off[None, :] ** 2) / (0.02 + 0.2 * below)) * (1.0 - below)
         sparkle = streak * look.glare * (0.3 + 1.5 * (texture > 0.75))
         sea += sparkle[..., None]
+        if look.mirror > 0:  # Schlick's Fresnel term: all mirror at the horizon, little below
+            grazing = np.clip((rows - horizon) / k.fy, 0.0, 1.0).astype(f32)  # cos incidence
+            fresnel_exact = 0.02 + 0.98 * (1.0 - grazing) ** 5
+            sea += (f32(look.mirror) * fresnel_exact)[..., None] * (reflected - sea)
         colour = np.where(water[..., None], sea, colour)
 
         colour *= f32(look.exposure * 255.0)

@@ -103,6 +103,36 @@ def test_a_distant_coast_is_a_thin_hazy_band_of_hills_labelled_not_water() -> No
     assert 1 <= min(heights) < max(heights) <= 12, "a low band whose height rises and falls"
 
 
+def test_an_open_horizon_has_water_right_up_to_it_where_the_far_shore_is_missing() -> None:
+    # A near shore, whose waterline is rows below the horizon.
+    shore, part, open_sea = (
+        _render([], Look(open_sky=s, far_shore_m=40.0)) for s in (0.0, 0.5, 1.0)
+    )
+    first = [np.argmax(f.water, axis=0) for f in (shore, part, open_sea)]
+    edge = math.floor(open_sea.horizon_row) + 1  # the first row below the horizon
+    assert (first[2] == edge).all(), "open sea: water from the horizon row down, every column"
+    assert (first[0] > edge).all(), "a far shore everywhere stands between water and sky"
+    open_cols = first[1] == edge
+    assert 0.35 <= open_cols.mean() <= 0.65, "half the horizon open"
+    runs = np.count_nonzero(np.diff(open_cols.astype(int)))
+    assert 1 <= runs <= 8, "in a few stretches, not column by column"
+
+
+def test_calm_water_mirrors_the_sky_at_the_horizon_and_not_at_the_bow() -> None:
+    plain = _render([], Look(open_sky=1.0))
+    mirror = _render([], Look(open_sky=1.0, mirror=1.0))
+    assert (plain.water == mirror.water).all(), "a mirror changes no label"
+    grey = [cv2.cvtColor(f.rgb, cv2.COLOR_RGB2GRAY).astype(float) for f in (plain, mirror)]
+    horizon = math.floor(plain.horizon_row) + 1
+    sky = grey[0][horizon - 4 : horizon - 1].mean()
+    near_horizon = [g[horizon : horizon + 3].mean() for g in grey]
+    assert abs(near_horizon[1] - sky) < 0.3 * abs(near_horizon[0] - sky), (
+        "at grazing angles the water takes the sky's colour"
+    )
+    at_bow = abs(grey[1][-20:].mean() - grey[0][-20:].mean())
+    assert at_bow < 0.1 * abs(near_horizon[1] - near_horizon[0]), "looking down, little mirror"
+
+
 def test_varied_looks_add_clouds_and_coasts_and_leave_the_default_looks_alone() -> None:
     plain = [Look.random(np.random.default_rng(k)) for k in range(40)]
     varied = [Look.random(np.random.default_rng(k), varied=True) for k in range(40)]
@@ -110,6 +140,9 @@ def test_varied_looks_add_clouds_and_coasts_and_leave_the_default_looks_alone() 
     assert 10 <= sum(v.clouds > 0 for v in varied) <= 35
     coasts = [v for v in varied if v.far_shore_m > 500]
     assert 5 <= len(coasts) <= 30 and all(v.hills > 0 and v.haze_max < 1 for v in coasts)
+    assert 4 <= sum(v.open_sky > 0 for v in varied) <= 25
+    assert 8 <= sum(v.mirror > 0 for v in varied) <= 32
+    assert all(p.open_sky == 0 and p.mirror == 0 for p in plain)
     for p, v in zip(plain, varied, strict=True):  # the same day, with the extras on top
         assert (p.sky_top, p.water, p.exposure) == (v.sky_top, v.water, v.exposure)
 
