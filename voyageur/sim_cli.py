@@ -295,6 +295,13 @@ def sim_render(
             "are those the shipped segmentation model was trained on."
         ),
     ] = False,
+    open_horizons: Annotated[
+        bool,
+        typer.Option(
+            help="Stretches of open water meeting the sky, and calm water that mirrors the "
+            "sky at grazing angles."
+        ),
+    ] = False,
 ) -> None:
     """Rendered camera frames with exact water masks and depth, for training and tests."""
     from onboard.sim.camera import render_dataset
@@ -310,6 +317,7 @@ def sim_render(
             width_height,
             progress=lambda k: bar.update(task, completed=k),
             varied=varied_skies,
+            open_horizons=open_horizons,
         )
     _print_json(summary)
 

@@ -15,11 +15,12 @@ broken up by ripples), haze, the camera's exposure and sensor noise, and the boa
 moving the horizon. With `varied` looks (`voyageur sim render --varied-skies`) there are
 clouds too, and some days the far shore is not a tree line a few hundred metres off but a
 coast kilometres away: a low band of hills that the haze has turned nearly the colour of the
-water below it. Some days part of the horizon, or all of it, is open water meeting the sky,
-and calm water mirrors what is above it at grazing angles, as Fresnel's law has it, until
-water and sky are nearly one colour at the horizon. The default looks are the ones the
-shipped segmentation model was trained on, so that its recipe still reproduces it.
-Everything is numpy over whole columns and rows, no per-pixel Python.
+water below it. With `open_horizons` (`--open-horizons`), some days part of the horizon, or
+all of it, is open water meeting the sky, and calm water mirrors what is above it at grazing
+angles, as Fresnel's law has it, until water and sky are nearly one colour at the horizon.
+The default looks are the ones the shipped segmentation model was trained on, so that its
+recipe still reproduces it. Everything is numpy over whole columns and rows, no per-pixel
+Python.
 """
 
 from __future__ import annotations
@@ -89,9 +90,12 @@ class Look:
     mirror: float = 0.0  # how much calm water mirrors what stands above it at grazing angles
 
     @classmethod
-    def random(cls, rng: np.random.Generator, varied: bool = False) -> Look:
-        """A day's look; `varied` adds clouds and distant coasts (drawn after the rest, so
-        the default looks of a seed stay the same)."""
+    def random(
+        cls, rng: np.random.Generator, varied: bool = False, open_horizons: bool = False
+    ) -> Look:
+        """A day's look; `varied` adds clouds and distant coasts, `open_horizons` stretches
+        of open water meeting the sky and a mirror-calm surface. Each set is drawn after
+        the ones before it, so that the looks of a seed without it stay the same."""
 
         def jitter(c: tuple[float, float, float], s: float) -> tuple[float, float, float]:
             out = np.clip(np.asarray(c) * rng.uniform(1 - s, 1 + s, 3), 0.0, 1.0)
@@ -115,21 +119,27 @@ class Look:
             pitch_rad=float(rng.normal(0.0, 0.02)),
             far_shore_m=float(rng.uniform(60.0, 400.0)),
         )
-        if not varied:
-            return look
+        if varied:
+            look = cls._varied(look, rng)
+        if open_horizons:
+            # Calm water seen at a grazing angle is a mirror (Fresnel): towards the horizon
+            # it takes the colour of what is above it, until a faint line parts water and sky.
+            look = replace(
+                look,
+                mirror=float(rng.uniform(0.5, 1.0)) if rng.random() < 0.5 else 0.0,
+                open_sky=float(rng.uniform(0.3, 1.0)) if rng.random() < 0.3 else 0.0,
+            )
+        return look
+
+    @staticmethod
+    def _varied(look: Look, rng: np.random.Generator) -> Look:
         clouds = float(rng.uniform(0.2, 0.9)) if rng.random() < 0.6 else 0.0
-        # Calm water seen at a grazing angle is a mirror (Fresnel): towards the horizon it
-        # takes the colour of what is above it, until only a faint line parts water and sky.
-        mirror = float(rng.uniform(0.5, 1.0)) if rng.random() < 0.5 else 0.0
-        open_sky = float(rng.uniform(0.3, 1.0)) if rng.random() < 0.3 else 0.0
         if rng.random() >= 0.4:  # a tree line
-            return replace(look, clouds=clouds, mirror=mirror, open_sky=open_sky)
+            return replace(look, clouds=clouds)
         far_shore_m = float(rng.uniform(600.0, 4000.0))
         return replace(
             look,
             clouds=clouds,
-            mirror=mirror,
-            open_sky=open_sky,
             far_shore_m=far_shore_m,
             far_height_m=far_shore_m * float(rng.uniform(0.006, 0.03)),
             hills=float(rng.uniform(0.2, 0.6)),
@@ -337,6 +347,7 @@ def render_dataset(
     size: tuple[int, int] = (640, 480),
     progress: Callable[[int], None] | None = None,
     varied: bool = False,
+    open_horizons: bool = False,
 ) -> dict[str, object]:
     """`frames` rendered frames with exact labels, in the layout the segmentation trainer
     reads: image_K.png (RGB), mask_K.png (water in WaSR's colour), depth_K.png (uint16,
@@ -349,7 +360,7 @@ def render_dataset(
     water_share = []
     for k in range(1, frames + 1):
         pose, obstacles = _scene(rng)
-        frame = camera.render(pose, obstacles, Look.random(rng, varied), rng)
+        frame = camera.render(pose, obstacles, Look.random(rng, varied, open_horizons), rng)
         mask = np.zeros((*frame.water.shape, 3), np.uint8)
         mask[frame.water] = water_colour
         depth_mm = np.clip(frame.depth_m * 1000.0, 0, 65535).astype(np.uint16)
@@ -377,6 +388,7 @@ def render_dataset(
         "size": list(size),
         "seed": seed,
         "varied_skies": varied,
+        "open_horizons": open_horizons,
         "out_dir": str(out_dir),
         "water_fraction_mean": round(float(np.mean(water_share)), 3),
         "contact_sheet": str(contact) if rows else None,

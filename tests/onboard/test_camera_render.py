@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -140,11 +141,19 @@ def test_varied_looks_add_clouds_and_coasts_and_leave_the_default_looks_alone() 
     assert 10 <= sum(v.clouds > 0 for v in varied) <= 35
     coasts = [v for v in varied if v.far_shore_m > 500]
     assert 5 <= len(coasts) <= 30 and all(v.hills > 0 and v.haze_max < 1 for v in coasts)
-    assert 4 <= sum(v.open_sky > 0 for v in varied) <= 25
-    assert 8 <= sum(v.mirror > 0 for v in varied) <= 32
-    assert all(p.open_sky == 0 and p.mirror == 0 for p in plain)
+    assert all(v.open_sky == 0 and v.mirror == 0 for v in plain + varied)
     for p, v in zip(plain, varied, strict=True):  # the same day, with the extras on top
         assert (p.sky_top, p.water, p.exposure) == (v.sky_top, v.water, v.exposure)
+
+
+def test_open_horizons_come_on_top_of_the_other_looks() -> None:
+    for varied in (False, True):
+        before = [Look.random(np.random.default_rng(k), varied) for k in range(40)]
+        after = [Look.random(np.random.default_rng(k), varied, True) for k in range(40)]
+        assert 4 <= sum(v.open_sky > 0 for v in after) <= 25
+        assert 8 <= sum(v.mirror > 0 for v in after) <= 32
+        for b, a in zip(before, after, strict=True):
+            assert replace(a, open_sky=0.0, mirror=0.0) == b, "the same day, with open water"
 
 
 def test_bow_down_pitch_raises_the_horizon() -> None:
