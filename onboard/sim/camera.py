@@ -259,8 +259,8 @@ class RenderedCamera:
         sea += sparkle[..., None]
         if look.mirror > 0:  # Schlick's Fresnel term: all mirror at the horizon, little below
             grazing = np.clip((rows - horizon) / k.fy, 0.0, 1.0).astype(f32)  # cos incidence
-            fresnel_exact = 0.02 + 0.98 * (1.0 - grazing) ** 5
-            sea += (f32(look.mirror) * fresnel_exact)[..., None] * (reflected - sea)
+            schlick = 0.02 + 0.98 * (1.0 - grazing) ** 5
+            sea += (f32(look.mirror) * schlick)[..., None] * (reflected - sea)
         colour = np.where(water[..., None], sea, colour)
 
         colour *= f32(look.exposure * 255.0)
