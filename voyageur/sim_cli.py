@@ -302,6 +302,10 @@ def sim_render(
             "sky at grazing angles."
         ),
     ] = False,
+    colour_casts: Annotated[
+        bool,
+        typer.Option(help="Most frames tinted as a camera's white balance tints them."),
+    ] = False,
 ) -> None:
     """Rendered camera frames with exact water masks and depth, for training and tests."""
     from onboard.sim.camera import render_dataset
@@ -318,6 +322,7 @@ def sim_render(
             progress=lambda k: bar.update(task, completed=k),
             varied=varied_skies,
             open_horizons=open_horizons,
+            colour_casts=colour_casts,
         )
     _print_json(summary)
 

@@ -18,6 +18,9 @@ coast kilometres away: a low band of hills that the haze has turned nearly the c
 water below it. With `open_horizons` (`--open-horizons`), some days part of the horizon, or
 all of it, is open water meeting the sky, and calm water mirrors what is above it at grazing
 angles, as Fresnel's law has it, until water and sky are nearly one colour at the horizon.
+With `colour_casts` (`--colour-casts`), most days the whole frame takes a tint, the way a
+camera's white balance goes wrong under a hazy or overcast sky (the real camera of
+`../shared/data/maritime` turns a blue sky green), so that a colour alone never says water.
 The default looks are the ones the shipped segmentation model was trained on, so that its
 recipe still reproduces it. Everything is numpy over whole columns and rows, no per-pixel
 Python.
@@ -88,14 +91,20 @@ class Look:
     clouds: float = 0.0  # the share of the sky under cloud
     open_sky: float = 0.0  # the share of the horizon with no far shore: water meets the sky
     mirror: float = 0.0  # how much calm water mirrors what stands above it at grazing angles
+    cast: tuple[float, float, float] = (1.0, 1.0, 1.0)  # the white balance's gain on R, G, B
 
     @classmethod
     def random(
-        cls, rng: np.random.Generator, varied: bool = False, open_horizons: bool = False
+        cls,
+        rng: np.random.Generator,
+        varied: bool = False,
+        open_horizons: bool = False,
+        colour_casts: bool = False,
     ) -> Look:
         """A day's look; `varied` adds clouds and distant coasts, `open_horizons` stretches
-        of open water meeting the sky and a mirror-calm surface. Each set is drawn after
-        the ones before it, so that the looks of a seed without it stay the same."""
+        of open water meeting the sky and a mirror-calm surface, `colour_casts` a tint over
+        the whole frame. Each set is drawn after the ones before it, so that the looks of a
+        seed without it stay the same."""
 
         def jitter(c: tuple[float, float, float], s: float) -> tuple[float, float, float]:
             out = np.clip(np.asarray(c) * rng.uniform(1 - s, 1 + s, 3), 0.0, 1.0)
@@ -129,6 +138,9 @@ class Look:
                 mirror=float(rng.uniform(0.5, 1.0)) if rng.random() < 0.5 else 0.0,
                 open_sky=float(rng.uniform(0.3, 1.0)) if rng.random() < 0.3 else 0.0,
             )
+        if colour_casts and rng.random() < 0.6:
+            gains = rng.uniform(0.75, 1.25, 3)
+            look = replace(look, cast=(float(gains[0]), float(gains[1]), float(gains[2])))
         return look
 
     @staticmethod
@@ -263,7 +275,7 @@ class RenderedCamera:
             sea += (f32(look.mirror) * schlick)[..., None] * (reflected - sea)
         colour = np.where(water[..., None], sea, colour)
 
-        colour *= f32(look.exposure * 255.0)
+        colour *= (look.exposure * 255.0 * np.asarray(look.cast)).astype(f32)
         colour += rng.standard_normal(colour.shape, dtype=f32) * f32(look.noise * 255.0)
         rgb = np.clip(colour, 0, 255).astype(np.uint8)
         z_water = self.height_m * k.fy / np.maximum(rows - horizon, 1e-6)
@@ -348,6 +360,7 @@ def render_dataset(
     progress: Callable[[int], None] | None = None,
     varied: bool = False,
     open_horizons: bool = False,
+    colour_casts: bool = False,
 ) -> dict[str, object]:
     """`frames` rendered frames with exact labels, in the layout the segmentation trainer
     reads: image_K.png (RGB), mask_K.png (water in WaSR's colour), depth_K.png (uint16,
@@ -360,7 +373,8 @@ def render_dataset(
     water_share = []
     for k in range(1, frames + 1):
         pose, obstacles = _scene(rng)
-        frame = camera.render(pose, obstacles, Look.random(rng, varied, open_horizons), rng)
+        look = Look.random(rng, varied, open_horizons, colour_casts)
+        frame = camera.render(pose, obstacles, look, rng)
         mask = np.zeros((*frame.water.shape, 3), np.uint8)
         mask[frame.water] = water_colour
         depth_mm = np.clip(frame.depth_m * 1000.0, 0, 65535).astype(np.uint16)
@@ -389,6 +403,7 @@ def render_dataset(
         "seed": seed,
         "varied_skies": varied,
         "open_horizons": open_horizons,
+        "colour_casts": colour_casts,
         "out_dir": str(out_dir),
         "water_fraction_mean": round(float(np.mean(water_share)), 3),
         "contact_sheet": str(contact) if rows else None,

@@ -156,6 +156,26 @@ def test_open_horizons_come_on_top_of_the_other_looks() -> None:
             assert replace(a, open_sky=0.0, mirror=0.0) == b, "the same day, with open water"
 
 
+def test_colour_casts_tint_most_days_and_come_on_top_of_the_other_looks() -> None:
+    before = [Look.random(np.random.default_rng(k), True, True) for k in range(40)]
+    after = [Look.random(np.random.default_rng(k), True, True, True) for k in range(40)]
+    tinted = [a.cast for a in after if a.cast != (1.0, 1.0, 1.0)]
+    assert 16 <= len(tinted) <= 34, "most days, not all"
+    assert all(0.75 <= g <= 1.25 for cast in tinted for g in cast)
+    for b, a in zip(before, after, strict=True):
+        assert replace(a, cast=(1.0, 1.0, 1.0)) == b, "the same day, with a tint"
+
+
+def test_a_colour_cast_scales_each_channel_and_changes_no_label() -> None:
+    rock = [Obstacle(15.0, 2.0, 1.0, "rock")]
+    look = Look(noise=0.0, exposure=0.8)
+    plain, green = _render(rock, look), _render(rock, replace(look, cast=(0.8, 1.2, 1.0)))
+    assert (plain.water == green.water).all()
+    unclipped = (plain.rgb > 5).all(axis=2) & (green.rgb < 250).all(axis=2)
+    ratio = green.rgb[unclipped].astype(float).mean(axis=0) / plain.rgb[unclipped].mean(axis=0)
+    assert ratio == pytest.approx([0.8, 1.2, 1.0], abs=0.02)
+
+
 def test_bow_down_pitch_raises_the_horizon() -> None:
     level, bow_down = _render([]), _render([], Look(pitch_rad=0.05))
     assert bow_down.horizon_row < level.horizon_row - 5
