@@ -69,14 +69,6 @@ DropInconsistent = Annotated[
         "(`voyageur perception label` lists them)."
     ),
 ]
-AutoWaterOnly = Annotated[
-    bool,
-    typer.Option(
-        help="Trust an auto-label only for its water and what lies above it: its non-water "
-        "below the water's top edge (reflections the heuristic left out, or boats) is left "
-        "out of the loss."
-    ),
-]
 
 
 @perception_app.command("label")
@@ -152,7 +144,6 @@ def train_command(
     ] = None,
     labelled_weight: LabelledWeight = 10,
     drop_inconsistent: DropInconsistent = False,
-    auto_water_only: AutoWaterOnly = False,
     max_steps: Annotated[int | None, typer.Option(min=1, help="Stop after this many.")] = None,
     seed: int = 0,
     resume: Annotated[bool, typer.Option(help="Go on from checkpoint.pt.")] = False,
@@ -196,7 +187,6 @@ def train_command(
         labelled_weight=labelled_weight,
         model=ModelConfig(width=width),
         max_steps=max_steps,
-        auto_water_only=auto_water_only,
     )
     with progress_bar(counted=True) as bar:
         task = bar.add_task("training", total=None)
@@ -220,7 +210,6 @@ def train_command(
             "width": width,
             "labelled_weight": labelled_weight,
             "seed": seed,
-            "auto_water_only": auto_water_only,
         },
     }
     onnx = export_onnx(model, out_dir / "model.onnx", (w, h), info)
@@ -434,7 +423,6 @@ def leave_one_out_command(
     jobs: Annotated[int, typer.Option(min=1, max=64, help="Folds trained at once.")] = 1,
     threads: Annotated[int, typer.Option(min=1, help="Torch CPU threads per fold.")] = 1,
     drop_inconsistent: DropInconsistent = False,
-    auto_water_only: AutoWaterOnly = False,
     max_steps: Annotated[int | None, typer.Option(min=1)] = None,
     seed: int = 0,
 ) -> None:
@@ -457,7 +445,6 @@ def leave_one_out_command(
         seed=seed,
         model=ModelConfig(width=width),
         max_steps=max_steps,
-        auto_water_only=auto_water_only,
     )
     with progress_bar(counted=True) as bar:
         tasks = {e.name: bar.add_task(f"fold {e.name}", total=None) for e in labelled}
@@ -494,7 +481,6 @@ def leave_one_out_command(
             "labelled_weight": labelled_weight,
             "seed": seed,
             "max_steps": max_steps,
-            "auto_water_only": auto_water_only,
         },
         "sheet": str(sheet),
     }

@@ -14,22 +14,18 @@ from onboard.perception.segmentation.model import ModelConfig, WaterSegNet
 from onboard.perception.segmentation.refine import refine
 from onboard.perception.segmentation.runtime import DEFAULT_MODEL, WaterSegmenter, export_onnx
 from onboard.perception.segmentation.train import (
-    UNSURE,
     Example,
     TrainConfig,
     _chop,
     _geometry,
-    _sample,
     consistent_auto_labels,
     cutmix,
     evaluate,
     iou,
     leave_one_out,
     load_examples,
-    segmentation_loss,
     split_hardest,
     train,
-    unsure_auto_negatives,
 )
 
 WASR = Path(__file__).resolve().parents[1] / "fixtures" / "maritime" / "wasr_examples"
@@ -146,51 +142,6 @@ def test_chop_changes_only_the_water():
     assert np.array_equal(out[~water], image[~water])
     assert out[water].std() > 0.01  # troughs and crests
     assert np.array_equal(_chop(image, np.zeros_like(water), rng), image)
-
-
-def _half_river() -> np.ndarray:
-    """An auto-label that took the right half of a river for all of it."""
-    water = np.zeros((40, 60), bool)
-    water[20:, 30:] = True
-    return water
-
-
-def test_an_auto_label_is_unsure_of_its_non_water_below_its_water():
-    water = _half_river()
-    unsure = unsure_auto_negatives(water)
-    assert unsure[20:, :30].all(), "the left half of the river, left out"
-    assert not unsure[:20].any(), "above the water's top edge: sky and shore, trusted"
-    assert not (unsure & water).any()
-    assert not unsure_auto_negatives(np.zeros_like(water)).any()
-
-
-def test_unsure_pixels_count_in_neither_term_of_the_loss():
-    target = torch.from_numpy(_half_river().astype(np.int64))[None]
-    target[0, 20:, :30] = UNSURE
-    torch.manual_seed(0)
-    logits = torch.randn(1, 2, 40, 60)
-    other = logits.clone()
-    other[0, :, 20:, :30] = torch.randn(2, 20, 30) * 5  # anything at all where unsure
-    assert segmentation_loss(logits, target) == pytest.approx(
-        segmentation_loss(other, target).item(), rel=1e-6
-    )
-    known = target.clone()
-    known[known == UNSURE] = 0
-    assert segmentation_loss(other, known) != pytest.approx(segmentation_loss(other, target).item())
-
-
-def test_auto_water_only_marks_only_auto_labels_unsure_through_augmentation():
-    image = np.zeros((40, 60, 3), np.uint8)
-    auto = Example("seq/00000", image, _half_river(), "auto")
-    wasr = Example("wasr/image_1", image, _half_river(), "wasr")
-    rng = np.random.default_rng(3)
-    for examples, trusted in (([auto], False), ([wasr], True)):
-        for _ in range(10):
-            _, target = _sample(examples, 0, rng, auto_water_only=True)
-            assert set(np.unique(target)) <= {0, 1, UNSURE}
-            assert (target == UNSURE).any() != trusted
-    _, target = _sample([auto], 0, rng, auto_water_only=False)
-    assert not (target == UNSURE).any(), "off by default: the shipped recipe trusts them"
 
 
 def test_a_few_training_steps_end_to_end(tmp_path, wasr_examples):

@@ -7,12 +7,6 @@ out for validation. Each epoch draws `cutmix_per_image` samples per training ima
 colour-jittered and flipped, with a box from another image pasted in under a random exposure
 multiplier (seed paper Section V-B1). The metric is the water class's IoU,
 n_tp / (n_g + n_p - n_tp).
-
-With `auto_water_only`, an auto-label counts only for what it says is water and for what
-lies above that water's top edge (sky, far shore). The heuristic takes the biggest, lowest
-patch of water, and where reflections split the water it leaves the rest of it out: called
-non-water, those pixels would teach that a reflective stretch of water is land. So a
-non-water pixel of an auto-label at or below its water's top row is left out of the loss.
 """
 
 from __future__ import annotations
@@ -28,7 +22,7 @@ from collections.abc import Callable, Iterable
 from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any
 
 import cv2
 import numpy as np
@@ -55,11 +49,9 @@ __all__ = [
     "segmentation_loss",
     "split_hardest",
     "train",
-    "unsure_auto_negatives",
 ]
 
 WASR_WATER = (51, 168, 222)
-UNSURE = 255  # a training target's pixel that is left out of the loss
 IMAGE_SUFFIXES = {".jpg", ".jpeg", ".png"}
 
 
@@ -84,7 +76,6 @@ class TrainConfig:
     seed: int = 0
     model: ModelConfig = field(default_factory=ModelConfig)
     max_steps: int | None = None  # stop early (CI proves the pipeline in a few steps)
-    auto_water_only: bool = False  # an auto-label's non-water below its water is unsure
 
 
 def read_rgb(path: Path) -> npt.NDArray[np.uint8]:
@@ -263,26 +254,11 @@ def _chop(
     return out
 
 
-def unsure_auto_negatives(water: npt.NDArray[np.bool_]) -> npt.NDArray[np.bool_]:
-    """The pixels of an auto-label that are not water yet lie at or below the top row of
-    its water: reflections the heuristic left out, or boats, it cannot tell."""
-    rows = np.nonzero(water.any(axis=1))[0]
-    unsure = np.zeros_like(water)
-    if rows.size:
-        unsure[rows[0] :] = ~water[rows[0] :]
-    return unsure
-
-
-# Water, or a target with UNSURE pixels: augmentation keeps whichever it is given.
-Labels = TypeVar("Labels", npt.NDArray[np.bool_], npt.NDArray[np.uint8])
-
-
 def _geometry(
-    image: npt.NDArray[np.float32], water: Labels, rng: np.random.Generator
-) -> tuple[npt.NDArray[np.float32], Labels]:
+    image: npt.NDArray[np.float32], water: npt.NDArray[np.bool_], rng: np.random.Generator
+) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.bool_]]:
     """A mirror, a roll of up to +-6 degrees (the boat rocks), a zoom of 1 to 1.6 and a
-    shift that moves the horizon up or down: one affine map for pixels and labels alike
-    (a target's unsure pixels move with it)."""
+    shift that moves the horizon up or down: one affine map for pixels and labels alike."""
     if rng.random() < 0.5:
         image, water = image[:, ::-1], water[:, ::-1]
     h, w = water.shape
@@ -301,15 +277,14 @@ def _geometry(
         flags=cv2.INTER_NEAREST,
         borderMode=border,
     )
-    out: Labels = labels.astype(water.dtype)
-    return moved.astype(np.float32), out
+    return moved.astype(np.float32), labels.astype(bool)
 
 
 def cutmix(
-    a: tuple[npt.NDArray[np.float32], Labels],
-    b: tuple[npt.NDArray[np.float32], Labels],
+    a: tuple[npt.NDArray[np.float32], npt.NDArray[np.bool_]],
+    b: tuple[npt.NDArray[np.float32], npt.NDArray[np.bool_]],
     rng: np.random.Generator,
-) -> tuple[npt.NDArray[np.float32], Labels]:
+) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.bool_]]:
     """A box of b (a quarter to a half of the image's side lengths) pasted into a, its
     exposure scaled by a random multiplier, labels pasted with it."""
     image, water = a[0].copy(), a[1].copy()
@@ -323,18 +298,13 @@ def cutmix(
 
 
 def _sample(
-    examples: list[Example], i: int, rng: np.random.Generator, auto_water_only: bool = False
-) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.uint8]]:
-    """A training image and its target: 1 water, 0 not, UNSURE left out of the loss."""
-
-    def prepared(e: Example) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.uint8]]:
-        target = e.water.astype(np.uint8)
-        if auto_water_only and e.source == "auto":
-            target[unsure_auto_negatives(e.water)] = UNSURE
-        image, target = _geometry(e.image.astype(np.float32) / 255.0, target, rng)
+    examples: list[Example], i: int, rng: np.random.Generator
+) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.bool_]]:
+    def prepared(e: Example) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.bool_]]:
+        image, water = _geometry(e.image.astype(np.float32) / 255.0, e.water, rng)
         if rng.random() < 0.4:
-            image = _chop(image, target == 1, rng)
-        return _jitter(image, rng), target
+            image = _chop(image, water, rng)
+        return _jitter(image, rng), water
 
     other = int(rng.integers(0, len(examples)))
     return cutmix(prepared(examples[i]), prepared(examples[other]), rng)
@@ -346,15 +316,12 @@ def _to_tensor(images: list[npt.NDArray[np.float32]]) -> torch.Tensor:
 
 def segmentation_loss(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     """Cross-entropy plus one minus the soft water IoU of the batch: the metric itself, made
-    differentiable, so that the thin horizon band counts as much as it does in the score.
-    Pixels whose target is UNSURE count in neither."""
+    differentiable, so that the thin horizon band counts as much as it does in the score."""
     water = logits.softmax(dim=1)[:, 1]
     truth = (target == 1).float()
-    if (target == UNSURE).any():
-        water = water * (target != UNSURE).float()
     overlap = (water * truth).sum()
     soft_iou = overlap / (water.sum() + truth.sum() - overlap + 1.0)
-    return F.cross_entropy(logits, target, ignore_index=UNSURE) + (1.0 - soft_iou)
+    return F.cross_entropy(logits, target) + (1.0 - soft_iou)
 
 
 def iou(predicted: npt.NDArray[np.bool_], truth: npt.NDArray[np.bool_]) -> float:
@@ -443,10 +410,7 @@ def train(
         for k in range(0, len(order), config.batch):
             if step >= total:
                 break
-            batch = [
-                _sample(examples, int(i), rng, config.auto_water_only)
-                for i in order[k : k + config.batch]
-            ]
+            batch = [_sample(examples, int(i), rng) for i in order[k : k + config.batch]]
             images = _to_tensor([b[0] for b in batch])
             target = torch.from_numpy(np.stack([b[1] for b in batch]).astype(np.int64))
             loss = segmentation_loss(model(images), target)
