@@ -36,26 +36,36 @@ def _size(text: str) -> tuple[int, int]:
     return w, h
 
 
-def _examples(folders: list[Path] | None, size: tuple[int, int], cache: Path):  # type: ignore[no-untyped-def]
+def _examples(  # type: ignore[no-untyped-def]
+    folders: list[Path] | None, size: tuple[int, int], cache: Path, sam: Path | None = None
+):
     from onboard.perception.segmentation.train import load_examples
     from voyageur.cli import progress_bar
 
     chosen = folders or DEFAULT_FOLDERS
     try:
+        if sam is not None:  # a wrong path or a missing package fails now, not mid-way
+            from onboard.perception.segmentation.autolabel import sam_generator
+
+            sam_generator(sam)
         with progress_bar() as bar:
             task = bar.add_task("loading and labelling images", total=None)
-            return load_examples(chosen, size, cache, lambda _: bar.advance(task))
-    except ValueError as exc:
+            return load_examples(chosen, size, cache, lambda _: bar.advance(task), sam)
+    except (ValueError, FileNotFoundError, RuntimeError) as exc:
         raise VoyageurError(str(exc)) from exc
 
 
 def _training_examples(  # type: ignore[no-untyped-def]
-    folders: list[Path] | None, size: tuple[int, int], cache: Path, drop_inconsistent: bool
+    folders: list[Path] | None,
+    size: tuple[int, int],
+    cache: Path,
+    drop_inconsistent: bool,
+    sam: Path | None = None,
 ):
     """The examples to train on, and the auto-labelled frames left out as inconsistent."""
     from onboard.perception.segmentation.train import consistent_auto_labels
 
-    examples = _examples(folders, size, cache)
+    examples = _examples(folders, size, cache, sam)
     return consistent_auto_labels(examples) if drop_inconsistent else (examples, [])
 
 
@@ -69,6 +79,14 @@ DropInconsistent = Annotated[
         "(`voyageur perception label` lists them)."
     ),
 ]
+Sam = Annotated[
+    Path | None,
+    typer.Option(
+        "--sam",
+        help="A Segment Anything checkpoint (sam_vit_b_01ec64.pth, ...): auto-label from its "
+        "mask proposals instead of the over-segmentation's (`pip install segment-anything`).",
+    ),
+]
 
 
 @perception_app.command("label")
@@ -77,18 +95,19 @@ def label(
     out_dir: Annotated[Path, typer.Option(help="Masks (PNG) and a contact sheet.")] = Path(
         "artifacts/segmentation/labels"
     ),
+    sam: Sam = None,
 ) -> None:
     """Auto-label images (water = the proposal maximising area / (height + 1), filtered)."""
     from onboard.perception.segmentation.train import consistent_auto_labels, iou
     from voyageur.cli import _print_json
 
-    examples = _examples(folders, (512, 384), out_dir)
+    examples = _examples(folders, (512, 384), out_dir, sam)
     wasr = [e for e in examples if e.source == "wasr"]
     agreement = {}
     if wasr:
         from onboard.perception.segmentation.autolabel import auto_label
 
-        agreement = {e.name: round(iou(auto_label(e.image), e.water), 4) for e in wasr}
+        agreement = {e.name: round(iou(auto_label(e.image, sam=sam), e.water), 4) for e in wasr}
     sheet = _contact_sheet(examples, out_dir / "labels.jpg")
     _, dropped = consistent_auto_labels(examples)
     _print_json(
@@ -144,6 +163,7 @@ def train_command(
     ] = None,
     labelled_weight: LabelledWeight = 10,
     drop_inconsistent: DropInconsistent = False,
+    sam: Sam = None,
     max_steps: Annotated[int | None, typer.Option(min=1, help="Stop after this many.")] = None,
     seed: int = 0,
     resume: Annotated[bool, typer.Option(help="Go on from checkpoint.pt.")] = False,
@@ -166,7 +186,9 @@ def train_command(
     if threads is not None:
         torch.set_num_threads(threads)
     w, h = _size(size)
-    examples, dropped = _training_examples(folders, (w, h), out_dir / "labels", drop_inconsistent)
+    examples, dropped = _training_examples(
+        folders, (w, h), out_dir / "labels", drop_inconsistent, sam
+    )
     known = {e.name for e in examples}
     missing = sorted(set(hold_out or []) - known)
     if missing:
@@ -423,6 +445,7 @@ def leave_one_out_command(
     jobs: Annotated[int, typer.Option(min=1, max=64, help="Folds trained at once.")] = 1,
     threads: Annotated[int, typer.Option(min=1, help="Torch CPU threads per fold.")] = 1,
     drop_inconsistent: DropInconsistent = False,
+    sam: Sam = None,
     max_steps: Annotated[int | None, typer.Option(min=1)] = None,
     seed: int = 0,
 ) -> None:
@@ -434,7 +457,7 @@ def leave_one_out_command(
     from voyageur.cli import _print_json, _write_json, progress_bar
 
     examples, dropped = _training_examples(
-        folders, (320, 240), out_dir / "labels", drop_inconsistent
+        folders, (320, 240), out_dir / "labels", drop_inconsistent, sam
     )
     labelled = [e for e in examples if e.source == "wasr"]
     if not labelled:

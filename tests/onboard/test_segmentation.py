@@ -3,6 +3,8 @@ training steps end to end with a checkpoint and resume, ONNX equal to torch."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -204,6 +206,35 @@ def test_bad_frames_and_missing_models_are_named(tmp_path):
             WaterSegmenter().predict(np.zeros((10, 10), np.float32))
     with pytest.raises(ValueError, match="not a folder"):
         load_examples([tmp_path / "missing"])
+
+
+def _label_with_sam(checkpoint: Path, out: Path) -> subprocess.CompletedProcess[str]:
+    command = ["perception", "label", str(WASR), "--sam", str(checkpoint), "--out-dir", str(out)]
+    return subprocess.run(
+        [sys.executable, "-m", "voyageur", *command], capture_output=True, text=True
+    )
+
+
+def test_a_missing_segment_anything_checkpoint_is_named_before_any_labelling(tmp_path):
+    done = _label_with_sam(tmp_path / "sam_vit_b.pth", tmp_path / "labels")
+    assert done.returncode != 0
+    assert "no such checkpoint" in done.stderr and "sam_vit_b.pth" in done.stderr
+    assert "Traceback" not in done.stderr
+    assert not (tmp_path / "labels").exists(), "nothing written"
+
+
+def test_segment_anything_proposals_without_the_package_say_how_to_get_it(tmp_path):
+    try:
+        import segment_anything  # noqa: F401
+    except ImportError:
+        pass
+    else:
+        pytest.skip("segment-anything is installed here")
+    checkpoint = tmp_path / "sam_vit_b_01ec64.pth"
+    checkpoint.write_bytes(b"\0")
+    done = _label_with_sam(checkpoint, tmp_path / "labels")
+    assert done.returncode != 0
+    assert "pip install segment-anything" in done.stderr and "Traceback" not in done.stderr
 
 
 @pytest.mark.skipif(not DEFAULT_MODEL.exists(), reason="no shipped model in this checkout")

@@ -12,7 +12,9 @@ water into several); holes smaller than an obstacle could be are filled.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -21,7 +23,7 @@ from skimage.color import rgb2lab
 from skimage.segmentation import felzenszwalb
 from skimage.transform import resize
 
-__all__ = ["LabelParameters", "auto_label", "proposals", "water_score"]
+__all__ = ["LabelParameters", "auto_label", "proposals", "sam_generator", "water_score"]
 
 Mask = npt.NDArray[np.bool_]
 
@@ -51,7 +53,14 @@ def proposals(
     return segments
 
 
-def _sam_proposals(image: npt.NDArray[np.uint8], checkpoint: Path) -> npt.NDArray[np.int64]:
+@lru_cache(maxsize=1)
+def sam_generator(checkpoint: Path) -> Any:
+    """Segment Anything's mask generator, loaded once per checkpoint (it is hundreds of MB)."""
+    if not checkpoint.is_file():
+        raise FileNotFoundError(
+            f"--sam {checkpoint}: no such checkpoint; give the path of a Segment Anything "
+            "checkpoint (sam_vit_b_01ec64.pth, ...), or leave out --sam"
+        )
     try:
         from segment_anything import SamAutomaticMaskGenerator, sam_model_registry
     except ImportError as exc:
@@ -60,8 +69,11 @@ def _sam_proposals(image: npt.NDArray[np.uint8], checkpoint: Path) -> npt.NDArra
             "leave out --sam to use the built-in over-segmentation"
         ) from exc
     kind = next((k for k in ("vit_h", "vit_l", "vit_b") if k in checkpoint.name), "vit_b")
-    model = sam_model_registry[kind](checkpoint=str(checkpoint))
-    masks = SamAutomaticMaskGenerator(model).generate(image)
+    return SamAutomaticMaskGenerator(sam_model_registry[kind](checkpoint=str(checkpoint)))
+
+
+def _sam_proposals(image: npt.NDArray[np.uint8], checkpoint: Path) -> npt.NDArray[np.int64]:
+    masks = sam_generator(checkpoint).generate(image)
     labels = np.zeros(image.shape[:2], dtype=np.int64)
     for i, m in enumerate(sorted(masks, key=lambda m: -m["area"]), start=1):
         labels[m["segmentation"]] = i

@@ -90,11 +90,12 @@ def load_examples(
     size: tuple[int, int] = (320, 240),
     cache: Path | None = None,
     progress: Callable[[str], None] | None = None,
+    sam: Path | None = None,
 ) -> list[Example]:
     """Every image under the folders, with its label: a WaSR mask beside it
     (`image_K.jpg` + `wasr_mask_K.png`), an exact mask from the simulator's camera
     (`image_K.png` + `mask_K.png`, `voyageur sim render`), or else an auto-label (cached as
-    PNG in `cache`)."""
+    PNG in `cache`), from Segment Anything's proposals when `sam` names its checkpoint."""
     out: list[Example] = []
     for folder in folders:
         folder = Path(folder)
@@ -119,7 +120,7 @@ def load_examples(
                 source, mask_path = label
                 water = np.all(read_rgb(mask_path) == WASR_WATER, axis=-1)
             else:
-                water = _cached_label(rgb, path, cache)
+                water = _cached_label(rgb, path, cache, sam)
                 source = "auto"
             name = f"{folder.name}/{path.stem}"
             image = np.asarray(cv2.resize(rgb, size, interpolation=cv2.INTER_AREA), np.uint8)
@@ -173,14 +174,16 @@ def _label_of(path: Path) -> tuple[str, Path] | None:
 
 
 def _cached_label(
-    rgb: npt.NDArray[np.uint8], path: Path, cache: Path | None
+    rgb: npt.NDArray[np.uint8], path: Path, cache: Path | None, sam: Path | None = None
 ) -> npt.NDArray[np.bool_]:
     if cache is None:
-        return auto_label(rgb)
-    target = cache / path.parent.name / f"{path.stem}.png"
+        return auto_label(rgb, sam=sam)
+    # Labels from Segment Anything are cached apart from the over-segmentation's.
+    folder = cache if sam is None else cache / f"sam-{sam.stem}"
+    target = folder / path.parent.name / f"{path.stem}.png"
     if target.exists():
         return np.asarray(read_rgb(target)[..., 0] > 127)
-    water = auto_label(rgb)
+    water = auto_label(rgb, sam=sam)
     target.parent.mkdir(parents=True, exist_ok=True)
     tmp = target.with_name(f".{target.name}.tmp.png")
     cv2.imwrite(str(tmp), water.astype(np.uint8) * 255)
