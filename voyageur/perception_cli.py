@@ -43,15 +43,18 @@ def _examples(  # type: ignore[no-untyped-def]
     from voyageur.cli import progress_bar
 
     chosen = folders or DEFAULT_FOLDERS
-    try:
-        if sam is not None:  # a wrong path or a missing package fails now, not mid-way
-            from onboard.perception.segmentation.autolabel import sam_generator
+    if sam is not None:  # a wrong path or a missing package fails now, not mid-way
+        from onboard.perception.segmentation.autolabel import sam_generator
 
+        try:
             sam_generator(sam)
+        except (FileNotFoundError, RuntimeError) as exc:
+            raise VoyageurError(str(exc)) from exc
+    try:
         with progress_bar() as bar:
             task = bar.add_task("loading and labelling images", total=None)
             return load_examples(chosen, size, cache, lambda _: bar.advance(task), sam)
-    except (ValueError, FileNotFoundError, RuntimeError) as exc:
+    except ValueError as exc:
         raise VoyageurError(str(exc)) from exc
 
 
