@@ -20,7 +20,8 @@ all of it, is open water meeting the sky, and calm water mirrors what is above i
 angles, as Fresnel's law has it, until water and sky are nearly one colour at the horizon.
 With `colour_casts` (`--colour-casts`), most days the whole frame takes a tint, the way a
 camera's white balance goes wrong under a hazy or overcast sky (the real camera of
-`../shared/data/maritime` turns a blue sky green), so that a colour alone never says water.
+`tests/fixtures/maritime/wasr_examples` turns a blue sky green), so that a colour alone
+never says water.
 The default looks are the ones the shipped segmentation model was trained on, so that its
 recipe still reproduces it. Everything is numpy over whole columns and rows, no per-pixel
 Python.

@@ -3,6 +3,7 @@ training steps end to end with a checkpoint and resume, ONNX equal to torch."""
 
 from __future__ import annotations
 
+import importlib.util
 import subprocess
 import sys
 from pathlib import Path
@@ -223,13 +224,11 @@ def test_a_missing_segment_anything_checkpoint_is_named_before_any_labelling(tmp
     assert not (tmp_path / "labels").exists(), "nothing written"
 
 
+@pytest.mark.skipif(
+    importlib.util.find_spec("segment_anything") is not None,
+    reason="segment-anything is installed here",
+)
 def test_segment_anything_proposals_without_the_package_say_how_to_get_it(tmp_path):
-    try:
-        import segment_anything  # noqa: F401
-    except ImportError:
-        pass
-    else:
-        pytest.skip("segment-anything is installed here")
     checkpoint = tmp_path / "sam_vit_b_01ec64.pth"
     checkpoint.write_bytes(b"\0")
     done = _label_with_sam(checkpoint, tmp_path / "labels")
