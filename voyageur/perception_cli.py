@@ -82,6 +82,17 @@ DropInconsistent = Annotated[
         "(`voyageur perception label` lists them)."
     ),
 ]
+Scales = Annotated[
+    list[float] | None,
+    typer.Option(
+        "--scale",
+        min=0.25,
+        max=4.0,
+        help="A test-time scale (repeat for several): the network runs at its input size "
+        "times each, and its water probability is averaged [train, loo: 1 and 1.2; "
+        "eval, bench: the model's own].",
+    ),
+]
 Sam = Annotated[
     Path | None,
     typer.Option(
@@ -171,12 +182,14 @@ def train_command(
     seed: int = 0,
     resume: Annotated[bool, typer.Option(help="Go on from checkpoint.pt.")] = False,
     threads: Annotated[int | None, typer.Option(min=1, help="Torch CPU threads.")] = None,
+    scales: Scales = None,
 ) -> None:
     """Train the water segmentation network with colour jitter and CutMix; export ONNX."""
     import torch
 
     from onboard.perception.segmentation.model import ModelConfig
     from onboard.perception.segmentation.runtime import export_onnx
+    from onboard.perception.segmentation.scales import DEFAULT_SCALES
     from onboard.perception.segmentation.train import (
         TrainConfig,
         evaluate,
@@ -212,6 +225,7 @@ def train_command(
         labelled_weight=labelled_weight,
         model=ModelConfig(width=width),
         max_steps=max_steps,
+        scales=tuple(scales) if scales else DEFAULT_SCALES,
     )
     with progress_bar(counted=True) as bar:
         task = bar.add_task("training", total=None)
@@ -220,7 +234,7 @@ def train_command(
             bar.update(task, completed=step, total=total, description=f"training, loss {loss:.3f}")
 
         model, history = train(training, validation, config, out_dir, report, resume=resume)
-    scores = evaluate(model, validation) if validation else {}
+    scores = evaluate(model, validation, config.scales) if validation else {}
     figure = plot_history(history, out_dir / "training.png")
     info = {
         "trained_on": len(training),
@@ -228,6 +242,7 @@ def train_command(
         "validation": {k: round(v, 4) for k, v in scores.items()},
         "validation_mean_iou": round(statistics.fmean(scores.values()), 4) if scores else None,
         "epochs": len(history),
+        "scales": list(config.scales),
         "config": {
             "epochs": epochs,
             "lr": lr,
@@ -252,6 +267,7 @@ def eval_command(
         "artifacts/segmentation/eval"
     ),
     refine: Annotated[bool, typer.Option(help="Snap masks to the image's edges.")] = False,
+    scales: Scales = None,
 ) -> None:
     """Water IoU of a model against the labels (WaSR masks, or auto-labels)."""
     from onboard.perception.segmentation.runtime import WaterSegmenter
@@ -259,7 +275,7 @@ def eval_command(
     from voyageur.cli import _print_json
 
     try:
-        segmenter = WaterSegmenter(model, refine=refine)
+        segmenter = WaterSegmenter(model, refine=refine, scales=scales or None)
     except FileNotFoundError as exc:
         raise VoyageurError(str(exc)) from exc
     examples = _examples(folders, segmenter.size, out_dir / "labels")
@@ -279,6 +295,7 @@ def eval_command(
         {
             "model": str(segmenter.path),
             "refined": refine,
+            "scales": list(segmenter.scales),
             "mean_iou": by_source,
             "min_iou": round(min(scores.values()), 4),
             "iou": {k: round(v, 4) for k, v in scores.items()},
@@ -294,8 +311,10 @@ def bench_command(
     ] = None,
     sizes: Annotated[list[str] | None, typer.Option("--size", help="Frame sizes.")] = None,
     runs: Annotated[int, typer.Option(min=3, max=1000)] = 30,
+    scales: Scales = None,
 ) -> None:
-    """Inference time per frame with onnxruntime on one CPU thread."""
+    """Inference time per frame with onnxruntime on one CPU thread: over the model's
+    test-time scales, and in one pass at the frame's size."""
     import cv2
     import numpy as np
 
@@ -304,7 +323,7 @@ def bench_command(
     from voyageur.cli import _print_json
 
     try:
-        segmenter = WaterSegmenter(model)  # one session, timed at every size
+        segmenter = WaterSegmenter(model, scales=scales or None)  # one session, every size
     except FileNotFoundError as exc:
         raise VoyageurError(str(exc)) from exc
 
@@ -321,21 +340,28 @@ def bench_command(
             "max_ms": round(max(times), 2),
         }
 
-    out, refined = {}, {}
+    out, single, refined = {}, {}, {}
     real = read_rgb(FIXTURES / "wasr_examples" / "image_1.jpg")
+    chosen = segmenter.scales
     for text in sizes or ["320x240", "640x480"]:
         w, h = _size(text)
         # Run the network at the frame's own size, as a camera at that resolution would.
         segmenter.size = (w, h)
         segmenter.refine = False
-        out[text] = timed(np.random.default_rng(0).integers(0, 255, (h, w, 3), dtype=np.uint8))
+        noise = np.random.default_rng(0).integers(0, 255, (h, w, 3), dtype=np.uint8)
+        out[text] = timed(noise)
+        segmenter.scales = (1.0,)
+        single[text] = timed(noise)
+        segmenter.scales = chosen
         # The refinement's segments depend on the picture: time it on a real frame.
         segmenter.refine = True
         refined[text] = timed(cv2.resize(real, (w, h), interpolation=cv2.INTER_AREA))
     _print_json(
         {
             "model": model_info(segmenter.path),
+            "scales": list(chosen),
             "onnxruntime_1_thread": out,
+            "one_pass_at_the_frame_size": single,
             "with_refine_real_frame": refined,
         }
     )
@@ -451,11 +477,13 @@ def leave_one_out_command(
     sam: Sam = None,
     max_steps: Annotated[int | None, typer.Option(min=1)] = None,
     seed: int = 0,
+    scales: Scales = None,
 ) -> None:
     """Leave-one-out water IoU over the WaSR-labelled real images: each is held out in turn,
     a model trained on everything else, and scored on the image it never saw. A cut-off run
     goes on from each fold's last checkpoint."""
     from onboard.perception.segmentation.model import ModelConfig
+    from onboard.perception.segmentation.scales import DEFAULT_SCALES
     from onboard.perception.segmentation.train import TrainConfig, leave_one_out
     from voyageur.cli import _print_json, _write_json, progress_bar
 
@@ -471,6 +499,7 @@ def leave_one_out_command(
         seed=seed,
         model=ModelConfig(width=width),
         max_steps=max_steps,
+        scales=tuple(scales) if scales else DEFAULT_SCALES,
     )
     with progress_bar(counted=True) as bar:
         tasks = {e.name: bar.add_task(f"fold {e.name}", total=None) for e in labelled}
@@ -507,6 +536,7 @@ def leave_one_out_command(
             "labelled_weight": labelled_weight,
             "seed": seed,
             "max_steps": max_steps,
+            "scales": list(config.scales),
         },
         "sheet": str(sheet),
     }

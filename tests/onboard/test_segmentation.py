@@ -4,6 +4,7 @@ training steps end to end with a checkpoint and resume, ONNX equal to torch."""
 from __future__ import annotations
 
 import importlib.util
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -16,6 +17,7 @@ from onboard.perception.segmentation.autolabel import auto_label, water_score
 from onboard.perception.segmentation.model import ModelConfig, WaterSegNet
 from onboard.perception.segmentation.refine import refine
 from onboard.perception.segmentation.runtime import DEFAULT_MODEL, WaterSegmenter, export_onnx
+from onboard.perception.segmentation.scales import averaged, check_scales
 from onboard.perception.segmentation.train import (
     Example,
     TrainConfig,
@@ -27,6 +29,7 @@ from onboard.perception.segmentation.train import (
     iou,
     leave_one_out,
     load_examples,
+    probabilities,
     split_hardest,
     train,
 )
@@ -176,6 +179,34 @@ def test_a_few_training_steps_end_to_end(tmp_path, wasr_examples):
     segmenter.size = (256, 192)  # the export takes any frame size, not only its own
     assert segmenter.predict(wasr_examples[0].image).shape == (384, 512)
     assert set(evaluate(model, validation)) == {validation[0].name}
+    # An export names no test-time scales unless told: one pass. Over several, the boat's
+    # onnxruntime and the training's torch average the same sizes, so the figures of
+    # `voyageur perception loo` are those of the masks on the boat.
+    assert WaterSegmenter(onnx).scales == (1.0,)
+    several = WaterSegmenter(onnx, scales=(1.0, 1.5))
+    several.size = (128, 96)
+    expected_water = probabilities(model, [frame], (1.0, 1.5))[0]
+    assert np.allclose(several.probability(frame), expected_water, atol=1e-4)
+    single = probabilities(model, [frame], (1.0,))[0]
+    assert not np.allclose(single, expected_water, atol=1e-3)
+    export_onnx(model, tmp_path / "scaled.onnx", (128, 96), {"scales": [1.0, 1.5]})
+    assert WaterSegmenter(tmp_path / "scaled.onnx").scales == (1.0, 1.5)
+
+
+def test_test_time_scales_average_the_network_over_sizes():
+    image = np.zeros((50, 100, 3), np.uint8)
+
+    def width_over_100(frame):  # a "network" whose answer is the width it was run at
+        return np.full(frame.shape[:2], frame.shape[1] / 100, np.float32)
+
+    assert np.all(averaged(width_over_100, image, (1.0,)) == 1.0)
+    both = averaged(width_over_100, image, (1.0, 2.0))
+    assert both.shape == (50, 100) and np.allclose(both, 1.5)
+    assert np.allclose(averaged(width_over_100, image, (0.5, 1.5)), 1.0)
+    with pytest.raises(ValueError, match="no test-time scales"):
+        check_scales([])
+    with pytest.raises(ValueError, match="scale 0 is out of range"):
+        check_scales([1.0, 0.0])
 
 
 def test_leave_one_out_scores_each_labelled_image_with_a_model_that_never_saw_it(tmp_path):
@@ -234,6 +265,26 @@ def test_segment_anything_proposals_without_the_package_say_how_to_get_it(tmp_pa
     done = _label_with_sam(checkpoint, tmp_path / "labels")
     assert done.returncode != 0
     assert "pip install segment-anything" in done.stderr and "Traceback" not in done.stderr
+
+
+@pytest.mark.skipif(not DEFAULT_MODEL.exists(), reason="no shipped model in this checkout")
+def test_eval_runs_the_network_at_the_scales_asked_for(tmp_path):
+    def evaluate_at(*scales: str) -> subprocess.CompletedProcess[str]:
+        command = ["perception", "eval", str(WASR), "--out-dir", str(tmp_path)]
+        for scale in scales:
+            command += ["--scale", scale]
+        return subprocess.run(
+            [sys.executable, "-m", "voyageur", *command], capture_output=True, text=True
+        )
+
+    done = evaluate_at("1", "1.4")
+    assert done.returncode == 0, done.stderr
+    report = json.loads(done.stdout)
+    assert report["scales"] == [1.0, 1.4]
+    assert set(report["iou"]) == {f"wasr_examples/image_{k}" for k in (1, 2, 3)}
+    refused = evaluate_at("9")
+    assert refused.returncode != 0 and "--scale" in refused.stderr
+    assert "Traceback" not in refused.stderr
 
 
 @pytest.mark.skipif(not DEFAULT_MODEL.exists(), reason="no shipped model in this checkout")

@@ -6,7 +6,7 @@ hardest images (the most water boundary per image width: shores, obstacles, glar
 out for validation. Each epoch draws `cutmix_per_image` samples per training image: the image
 colour-jittered and flipped, with a box from another image pasted in under a random exposure
 multiplier (seed paper Section V-B1). The metric is the water class's IoU,
-n_tp / (n_g + n_p - n_tp).
+n_tp / (n_g + n_p - n_tp), of the network's mean over the test-time scales (`scales.py`).
 """
 
 from __future__ import annotations
@@ -33,6 +33,7 @@ import torch.nn.functional as F
 from onboard.perception.segmentation.autolabel import auto_label
 from onboard.perception.segmentation.model import ModelConfig, WaterSegNet
 from onboard.perception.segmentation.refine import refine
+from onboard.perception.segmentation.scales import DEFAULT_SCALES, averaged
 
 __all__ = [
     "Example",
@@ -76,6 +77,7 @@ class TrainConfig:
     seed: int = 0
     model: ModelConfig = field(default_factory=ModelConfig)
     max_steps: int | None = None  # stop early (CI proves the pipeline in a few steps)
+    scales: tuple[float, ...] = DEFAULT_SCALES  # test-time scales for scoring and export
 
 
 def read_rgb(path: Path) -> npt.NDArray[np.uint8]:
@@ -336,24 +338,35 @@ def iou(predicted: npt.NDArray[np.bool_], truth: npt.NDArray[np.bool_]) -> float
 
 @torch.no_grad()
 def probabilities(
-    model: WaterSegNet, images: list[npt.NDArray[np.uint8]]
+    model: WaterSegNet,
+    images: list[npt.NDArray[np.uint8]],
+    scales: Iterable[float] = DEFAULT_SCALES,
 ) -> list[npt.NDArray[np.float32]]:
-    """The water probability of each image, at its size."""
+    """The water probability of each image, at its size: the mean over the scales."""
     model.eval()
-    out = []
-    for image in images:
+
+    def run(image: npt.NDArray[np.uint8]) -> npt.NDArray[np.float32]:
         logits = model(_to_tensor([image.astype(np.float32) / 255.0]))
-        out.append(logits.softmax(dim=1)[0, 1].numpy())
-    return out
+        water: npt.NDArray[np.float32] = logits.softmax(dim=1)[0, 1].numpy()
+        return water
+
+    chosen = tuple(scales)
+    return [averaged(run, image, chosen) for image in images]
 
 
-def predict(model: WaterSegNet, images: list[npt.NDArray[np.uint8]]) -> list[npt.NDArray[np.bool_]]:
-    return [p > 0.5 for p in probabilities(model, images)]
+def predict(
+    model: WaterSegNet,
+    images: list[npt.NDArray[np.uint8]],
+    scales: Iterable[float] = DEFAULT_SCALES,
+) -> list[npt.NDArray[np.bool_]]:
+    return [p > 0.5 for p in probabilities(model, images, scales)]
 
 
-def evaluate(model: WaterSegNet, examples: list[Example]) -> dict[str, float]:
+def evaluate(
+    model: WaterSegNet, examples: list[Example], scales: Iterable[float] = DEFAULT_SCALES
+) -> dict[str, float]:
     """Water IoU of each example."""
-    masks = predict(model, [e.image for e in examples])
+    masks = predict(model, [e.image for e in examples], scales)
     return {e.name: iou(m, e.water) for e, m in zip(examples, masks, strict=True)}
 
 
@@ -426,7 +439,7 @@ def train(
             losses.append(value)
             if progress is not None:
                 progress(step, total, value)
-        scores = evaluate(model, validation) if validation else {}
+        scores = evaluate(model, validation, config.scales) if validation else {}
         record = {
             "epoch": epoch + 1,
             "loss": float(np.mean(losses)) if losses else math.nan,
@@ -497,8 +510,8 @@ class Fold:
     refined: npt.NDArray[np.bool_]
 
 
-def _score(model: WaterSegNet, held: Example) -> Fold:
-    probability = probabilities(model, [held.image])[0]
+def _score(model: WaterSegNet, held: Example, scales: tuple[float, ...]) -> Fold:
+    probability = probabilities(model, [held.image], scales)[0]
     mask, refined = probability > 0.5, refine(held.image, probability)
     return Fold(held.name, iou(mask, held.water), mask, iou(refined, held.water), refined)
 
@@ -531,7 +544,7 @@ def _run_fold(
     # No validation: nothing about the held image steers the fold (no best-epoch choice).
     # `resume` makes a fold that was cut off go on from its last epoch.
     model, _ = train(rest, [], config, out_dir, report, resume=True)
-    return _score(model, held)
+    return _score(model, held, config.scales)
 
 
 def leave_one_out(
