@@ -184,7 +184,6 @@ def test_a_few_training_steps_end_to_end(tmp_path, wasr_examples):
     # `voyageur perception loo` are those of the masks on the boat.
     assert WaterSegmenter(onnx).scales == (1.0,)
     several = WaterSegmenter(onnx, scales=(1.0, 1.5))
-    several.size = (128, 96)
     expected_water = probabilities(model, [frame], (1.0, 1.5))[0]
     assert np.allclose(several.probability(frame), expected_water, atol=1e-4)
     single = probabilities(model, [frame], (1.0,))[0]
