@@ -275,7 +275,7 @@ def eval_command(
     from voyageur.cli import _print_json
 
     try:
-        segmenter = WaterSegmenter(model, refine=refine, scales=scales or None)
+        segmenter = WaterSegmenter(model, refine=refine, scales=scales)
     except FileNotFoundError as exc:
         raise VoyageurError(str(exc)) from exc
     examples = _examples(folders, segmenter.size, out_dir / "labels")
@@ -323,7 +323,7 @@ def bench_command(
     from voyageur.cli import _print_json
 
     try:
-        segmenter = WaterSegmenter(model, scales=scales or None)  # one session, every size
+        segmenter = WaterSegmenter(model, scales=scales)  # one session, timed at every size
     except FileNotFoundError as exc:
         raise VoyageurError(str(exc)) from exc
 

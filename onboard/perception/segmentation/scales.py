@@ -5,8 +5,9 @@ those apparent sizes. Run at the training size only, it sees the far shore small
 ever learnt it, and its answer swings from one size to the next: a held-out image's IoU moves
 by up to 0.2 between neighbouring scales. The mean over two or more sizes is steadier. Each
 scale costs that scale squared in time, so the default (1 and 1.2) costs 2.4 single passes,
-inside the 50 ms budget at 320 x 240 where four scales (1 to 1.6, seven passes) are not; it
-gains the most per pass over the leave-one-out folds (`docs/benchmarks.md`).
+inside the 50 ms budget at 320 x 240 where four scales (1 to 1.6, seven passes) are not. Of
+the grids tried that keep the input size, it gains the most per pass over the leave-one-out
+folds (`docs/benchmarks.md`).
 """
 
 from __future__ import annotations
