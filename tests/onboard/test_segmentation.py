@@ -15,7 +15,7 @@ import torch
 
 from onboard.perception.segmentation.autolabel import auto_label, water_score
 from onboard.perception.segmentation.model import ModelConfig, WaterSegNet
-from onboard.perception.segmentation.refine import refine
+from onboard.perception.segmentation.refine import RefineParameters, refine
 from onboard.perception.segmentation.runtime import DEFAULT_MODEL, WaterSegmenter, export_onnx
 from onboard.perception.segmentation.scales import averaged, check_scales
 from onboard.perception.segmentation.train import (
@@ -324,3 +324,25 @@ def test_refinement_snaps_the_mask_to_the_horizon_and_keeps_sure_obstacles():
     assert not water[70:74, 100:104].any()
     with pytest.raises(ValueError, match="differ in size"):
         refine(image, probability[:60])
+
+
+def test_refinement_adds_no_water_to_a_segment_the_network_only_partly_calls_water():
+    # A band of hazy hills at the horizon, one segment, whose lower rows the network
+    # calls water: filling it would add water a boat would sail into.
+    rng = np.random.default_rng(1)
+    image = np.empty((120, 160, 3), np.uint8)
+    image[:50] = (225, 235, 230)  # sky
+    image[50:60] = (120, 140, 135)  # hazy hills
+    image[60:] = (60, 90, 80)  # water
+    image = np.clip(image + rng.normal(0, 3, image.shape), 0, 255).astype(np.uint8)
+    probability = np.zeros((120, 160), np.float32)
+    probability[50:54] = 0.2  # unsure of the band's upper rows ...
+    probability[54:] = 0.9  # ... and calls its lower 6 rows water
+    water = refine(image, probability)
+    assert not water[:54].any()  # nothing the network called land becomes water
+    assert water[62:].all()
+    # The old rule (fill at the vote's share) filled the whole band.
+    filled = refine(image, probability, RefineParameters(fill=0.5))
+    assert filled[51:54].all()
+    with pytest.raises(ValueError, match="vote <= fill"):
+        RefineParameters(vote=0.6, fill=0.5)
