@@ -109,10 +109,10 @@ def run(
     refine_masks: Annotated[
         bool,
         typer.Option(
-            help="jetson: snap each water mask to the frame's edges; better on every "
-            "held-out image, for about 75 ms more per frame on one core."
+            help="jetson: snap each water mask to the frame's edges: better single masks, "
+            "a jumpier waterline, about 75 ms more per frame on one core."
         ),
-    ] = True,
+    ] = False,
     max_wall_s: Annotated[
         float | None,
         typer.Option(help="Stop after this many seconds (default: run until stopped)."),

@@ -377,6 +377,10 @@ def waterline_command(
     colour_model: Annotated[
         bool, typer.Option(help="Masks from the auto-labeller instead of the network.")
     ] = False,
+    refine_masks: Annotated[
+        bool,
+        typer.Option(help="Snap the network's masks to the frame's edges (--refine-masks)."),
+    ] = False,
     out_dir: Annotated[Path, typer.Option(help="stability.json and figures.")] = Path(
         "artifacts/waterline"
     ),
@@ -397,7 +401,7 @@ def waterline_command(
         from onboard.perception.segmentation.runtime import WaterSegmenter
 
         try:
-            segment = WaterSegmenter(model).predict
+            segment = WaterSegmenter(model, refine=refine_masks).predict
         except FileNotFoundError as exc:
             raise VoyageurError(f"{exc}; or pass --colour-model") from exc
     tracker = WaterlineTracker()
@@ -417,7 +421,9 @@ def waterline_command(
     r, f = np.asarray(raw, dtype=float), np.asarray(filtered)
     report = {
         "frames": len(frames),
-        "masks": "auto-labeller (colour model)" if colour_model else "segmentation network",
+        "masks": "auto-labeller (colour model)"
+        if colour_model
+        else "segmentation network" + (", refined" if refine_masks else ""),
         "raw_jitter_px": round(float(np.abs(np.diff(r, axis=0)).mean()), 3),
         "filtered_jitter_px": round(float(np.abs(np.diff(f, axis=0)).mean()), 3),
         "raw_jitter_p95_px": round(float(np.percentile(np.abs(np.diff(r, axis=0)), 95)), 2),

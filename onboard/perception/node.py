@@ -51,7 +51,7 @@ class PerceptionOptions:
     ping360: str | None = None  # udp:HOST:PORT or a serial device
     ping1d: str | None = None
     model: Path | None = None  # None: the shipped segmentation model
-    refine_masks: bool = True  # snap masks to the frame's edges (segmentation.refine)
+    refine_masks: bool = False  # snap masks to the frame's edges (segmentation.refine)
     hfov_deg: float = 80.0
     camera_height_m: float = 0.8
     camera_pitch_rad: float = 0.0

@@ -5,9 +5,11 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -284,6 +286,29 @@ def test_eval_runs_the_network_at_the_scales_asked_for(tmp_path):
     refused = evaluate_at("9")
     assert refused.returncode != 0 and "--scale" in refused.stderr
     assert "Traceback" not in refused.stderr
+
+
+@pytest.mark.skipif(not DEFAULT_MODEL.exists(), reason="no shipped model in this checkout")
+def test_waterline_reports_which_masks_it_tracked(tmp_path):
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    for source in sorted((WASR.parent / "sequence").glob("*.jpg"))[:6]:
+        shutil.copy(source, frames / source.name)
+
+    def track(*options: str) -> dict[str, Any]:
+        command = ["perception", "waterline", str(frames), "--out-dir", str(tmp_path), *options]
+        done = subprocess.run(
+            [sys.executable, "-m", "voyageur", *command], capture_output=True, text=True
+        )
+        assert done.returncode == 0, done.stderr
+        report: dict[str, Any] = json.loads(done.stdout)
+        return report
+
+    network, refined = track(), track("--refine-masks")
+    assert network["masks"] == "segmentation network"
+    assert refined["masks"] == "segmentation network, refined"
+    assert network["frames"] == refined["frames"] == 6
+    assert (tmp_path / "waterline.png").is_file()
 
 
 @pytest.mark.skipif(not DEFAULT_MODEL.exists(), reason="no shipped model in this checkout")
