@@ -379,7 +379,7 @@ def waterline_command(
     ] = False,
     refine_masks: Annotated[
         bool,
-        typer.Option(help="Snap the network's masks to the frame's edges (--refine-masks)."),
+        typer.Option(help="Snap the network's masks to the frame's edges, as the Jetson can."),
     ] = False,
     out_dir: Annotated[Path, typer.Option(help="stability.json and figures.")] = Path(
         "artifacts/waterline"
@@ -396,12 +396,12 @@ def waterline_command(
     frames = sorted(p for p in folder.iterdir() if p.suffix.lower() in {".jpg", ".jpeg", ".png"})
     if len(frames) < 2:
         raise VoyageurError(f"{folder}: a sequence needs at least two frames")
-    segment = None
+    segmenter = None
     if not colour_model:
         from onboard.perception.segmentation.runtime import WaterSegmenter
 
         try:
-            segment = WaterSegmenter(model, refine=refine_masks).predict
+            segmenter = WaterSegmenter(model, refine=refine_masks)
         except FileNotFoundError as exc:
             raise VoyageurError(f"{exc}; or pass --colour-model") from exc
     tracker = WaterlineTracker()
@@ -411,7 +411,7 @@ def waterline_command(
         task = bar.add_task("frames", total=len(frames))
         for path in frames:
             image = read_rgb(path)
-            water = segment(image) if segment is not None else auto_label(image)
+            water = segmenter.predict(image) if segmenter is not None else auto_label(image)
             began = time.perf_counter()
             raw.append(waterline_rows(water))
             filtered.append(tracker.update(water))
@@ -421,9 +421,10 @@ def waterline_command(
     r, f = np.asarray(raw, dtype=float), np.asarray(filtered)
     report = {
         "frames": len(frames),
+        # Named from the segmenter that drew them, so the report cannot claim what it did not do.
         "masks": "auto-labeller (colour model)"
-        if colour_model
-        else "segmentation network" + (", refined" if refine_masks else ""),
+        if segmenter is None
+        else "segmentation network" + (", refined" if segmenter.refine else ""),
         "raw_jitter_px": round(float(np.abs(np.diff(r, axis=0)).mean()), 3),
         "filtered_jitter_px": round(float(np.abs(np.diff(f, axis=0)).mean()), 3),
         "raw_jitter_p95_px": round(float(np.percentile(np.abs(np.diff(r, axis=0)), 95)), 2),

@@ -352,8 +352,9 @@ def test_refinement_snaps_the_mask_to_the_horizon_and_keeps_sure_obstacles():
 
 
 def test_refinement_adds_no_water_to_a_segment_the_network_only_partly_calls_water():
-    # A band of hazy hills at the horizon, one segment, whose lower rows the network
-    # calls water: filling it would add water a boat would sail into.
+    # A band of hazy hills at the horizon, mostly one segment (its edge rows split off),
+    # whose lower rows the network calls water: filling it would add water a boat would
+    # sail into.
     rng = np.random.default_rng(1)
     image = np.empty((120, 160, 3), np.uint8)
     image[:50] = (225, 235, 230)  # sky
