@@ -396,6 +396,12 @@ def waterline_command(
     frames = sorted(p for p in folder.iterdir() if p.suffix.lower() in {".jpg", ".jpeg", ".png"})
     if len(frames) < 2:
         raise VoyageurError(f"{folder}: a sequence needs at least two frames")
+    if colour_model and (refine_masks or model is not None):
+        ignored = "--refine-masks" if refine_masks else "--model"
+        raise VoyageurError(
+            f"--colour-model draws its masks without the network, so {ignored} would do "
+            f"nothing; drop {ignored}, or drop --colour-model to track the network's masks"
+        )
     segmenter = None
     if not colour_model:
         from onboard.perception.segmentation.runtime import WaterSegmenter

@@ -295,11 +295,14 @@ def test_waterline_reports_which_masks_it_tracked(tmp_path):
     for source in sorted((WASR.parent / "sequence").glob("*.jpg"))[:6]:
         shutil.copy(source, frames / source.name)
 
-    def track(*options: str) -> dict[str, Any]:
+    def run(*options: str) -> subprocess.CompletedProcess[str]:
         command = ["perception", "waterline", str(frames), "--out-dir", str(tmp_path), *options]
-        done = subprocess.run(
+        return subprocess.run(
             [sys.executable, "-m", "voyageur", *command], capture_output=True, text=True
         )
+
+    def track(*options: str) -> dict[str, Any]:
+        done = run(*options)
         assert done.returncode == 0, done.stderr
         report: dict[str, Any] = json.loads(done.stdout)
         return report
@@ -309,6 +312,13 @@ def test_waterline_reports_which_masks_it_tracked(tmp_path):
     assert refined["masks"] == "segmentation network, refined"
     assert network["frames"] == refined["frames"] == 6
     assert (tmp_path / "waterline.png").is_file()
+    assert track("--colour-model")["masks"] == "auto-labeller (colour model)"
+    # The colour model has no probability to refine and no network to load: asking for
+    # either is a mistake the command names, not a report that claims what it skipped.
+    for options in (["--refine-masks"], ["--model", str(DEFAULT_MODEL)]):
+        refused = run("--colour-model", *options)
+        assert refused.returncode != 0
+        assert options[0] in refused.stderr and "Traceback" not in refused.stderr
 
 
 @pytest.mark.skipif(not DEFAULT_MODEL.exists(), reason="no shipped model in this checkout")
