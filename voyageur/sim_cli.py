@@ -306,6 +306,13 @@ def sim_render(
         bool,
         typer.Option(help="Most frames tinted as a camera's white balance tints them."),
     ] = False,
+    rough_water: Annotated[
+        bool,
+        typer.Option(
+            help="Half the days a breeze breaks the shore's reflection: far water takes the "
+            "sky's glow, and a dark shore meets bright water."
+        ),
+    ] = False,
 ) -> None:
     """Rendered camera frames with exact water masks and depth, for training and tests."""
     from onboard.sim.camera import render_dataset
@@ -323,6 +330,7 @@ def sim_render(
             varied=varied_skies,
             open_horizons=open_horizons,
             colour_casts=colour_casts,
+            rough_water=rough_water,
         )
     _print_json(summary)
 

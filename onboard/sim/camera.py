@@ -22,6 +22,9 @@ With `colour_casts` (`--colour-casts`), most days the whole frame takes a tint, 
 camera's white balance goes wrong under a hazy or overcast sky (the real camera of
 `tests/fixtures/maritime/wasr_examples` turns a blue sky green), so that a colour alone
 never says water.
+With `rough_water` (`--rough-water`), half the days a breeze roughens the water so that it
+no longer mirrors the shore: far off it takes the glow of the sky instead, and a dark shore
+meets bright water with no dark reflection beneath it.
 The default looks are the ones the shipped segmentation model was trained on, so that its
 recipe still reproduces it. Everything is numpy over whole columns and rows, no per-pixel
 Python.
@@ -93,6 +96,7 @@ class Look:
     open_sky: float = 0.0  # the share of the horizon with no far shore: water meets the sky
     mirror: float = 0.0  # how much calm water mirrors what stands above it at grazing angles
     cast: tuple[float, float, float] = (1.0, 1.0, 1.0)  # the white balance's gain on R, G, B
+    rough: float = 0.0  # how much a breeze breaks the shore's reflection into the sky's glow
 
     @classmethod
     def random(
@@ -101,10 +105,12 @@ class Look:
         varied: bool = False,
         open_horizons: bool = False,
         colour_casts: bool = False,
+        rough_water: bool = False,
     ) -> Look:
         """A day's look; `varied` adds clouds and distant coasts, `open_horizons` stretches
         of open water meeting the sky and a mirror-calm surface, `colour_casts` a tint over
-        the whole frame. Each set is drawn after the ones before it, so that the looks of a
+        the whole frame, `rough_water` water that reflects the sky's glow instead of the shore.
+        Each set is drawn after the ones before it, so that the looks of a
         seed without it stay the same."""
 
         def jitter(c: tuple[float, float, float], s: float) -> tuple[float, float, float]:
@@ -142,6 +148,8 @@ class Look:
         if colour_casts and rng.random() < 0.6:
             gains = rng.uniform(0.75, 1.25, 3)
             look = replace(look, cast=(float(gains[0]), float(gains[1]), float(gains[2])))
+        if rough_water and rng.random() < 0.5:
+            look = replace(look, rough=float(rng.uniform(0.6, 1.0)))
         return look
 
     @staticmethod
@@ -263,6 +271,8 @@ class RenderedCamera:
         mirror_r = (2 * waterline[None, :] - rows).clip(0, h - 1).astype(f32)
         mirror_c = (u[None, :] + ripple).clip(0, w - 1).astype(f32)
         reflected = cv2.remap(colour, mirror_c, mirror_r, cv2.INTER_NEAREST)
+        if look.rough > 0:  # each wavelet mirrors a patch of sky, and together the sky's glow
+            reflected += f32(look.rough) * (sky_h - reflected)
         below = np.clip((rows - horizon) / (h - horizon), 0.0, 1.0).astype(f32)
         fresnel = (look.reflection * (1.0 - 0.7 * below))[..., None]
         base = np.asarray(look.water, f32) * (0.85 + 0.3 * texture)[..., None]
@@ -362,6 +372,7 @@ def render_dataset(
     varied: bool = False,
     open_horizons: bool = False,
     colour_casts: bool = False,
+    rough_water: bool = False,
 ) -> dict[str, object]:
     """`frames` rendered frames with exact labels, in the layout the segmentation trainer
     reads: image_K.png (RGB), mask_K.png (water in WaSR's colour), depth_K.png (uint16,
@@ -374,7 +385,7 @@ def render_dataset(
     water_share = []
     for k in range(1, frames + 1):
         pose, obstacles = _scene(rng)
-        look = Look.random(rng, varied, open_horizons, colour_casts)
+        look = Look.random(rng, varied, open_horizons, colour_casts, rough_water)
         frame = camera.render(pose, obstacles, look, rng)
         mask = np.zeros((*frame.water.shape, 3), np.uint8)
         mask[frame.water] = water_colour
@@ -405,6 +416,7 @@ def render_dataset(
         "varied_skies": varied,
         "open_horizons": open_horizons,
         "colour_casts": colour_casts,
+        "rough_water": rough_water,
         "out_dir": str(out_dir),
         "water_fraction_mean": round(float(np.mean(water_share)), 3),
         "contact_sheet": str(contact) if rows else None,

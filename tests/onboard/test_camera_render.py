@@ -166,6 +166,28 @@ def test_colour_casts_tint_most_days_and_come_on_top_of_the_other_looks() -> Non
         assert replace(a, cast=(1.0, 1.0, 1.0)) == b, "the same day, with a tint"
 
 
+def test_rough_water_comes_on_top_of_the_other_looks_half_the_days() -> None:
+    before = [Look.random(np.random.default_rng(k), True, True, True) for k in range(40)]
+    after = [Look.random(np.random.default_rng(k), True, True, True, True) for k in range(40)]
+    rough = [a.rough for a in after if a.rough > 0]
+    assert 10 <= len(rough) <= 30 and all(0.6 <= r <= 1.0 for r in rough)
+    for b, a in zip(before, after, strict=True):
+        assert replace(a, rough=0.0) == b, "the same day, with a breeze"
+
+
+def test_rough_water_shows_no_dark_reflection_under_the_shore() -> None:
+    look = Look(noise=0.0, glare=0.0, reflection=0.8, far_shore_m=80.0)
+    calm, rough = _render([], look), _render([], replace(look, rough=1.0))
+    assert (calm.water == rough.water).all(), "a breeze changes no label"
+    grey = [cv2.cvtColor(f.rgb, cv2.COLOR_RGB2GRAY).astype(float) for f in (calm, rough)]
+    first = np.argmax(calm.water, axis=0)  # each column's waterline
+    cols = np.arange(CAMERA.width)
+    shore = np.mean([grey[0][first - 1 - k, cols].mean() for k in range(3)])
+    under = [np.mean([g[first + k, cols].mean() for k in range(3)]) for g in grey]
+    assert abs(under[0] - shore) < 40, "calm water mirrors the dark shore right under it"
+    assert under[1] > shore + 40, "rough water under the shore is bright with the sky's glow"
+
+
 def test_a_colour_cast_scales_each_channel_and_changes_no_label() -> None:
     rock = [Obstacle(15.0, 2.0, 1.0, "rock")]
     look = Look(noise=0.0, exposure=0.8)
