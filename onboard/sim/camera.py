@@ -270,9 +270,9 @@ class RenderedCamera:
         ripple = look.ripple_px * np.sin(rows * 0.9 + 7.0 * texture[:, :1] + u[None, :] * 0.05)
         mirror_r = (2 * waterline[None, :] - rows).clip(0, h - 1).astype(f32)
         mirror_c = (u[None, :] + ripple).clip(0, w - 1).astype(f32)
-        reflected = cv2.remap(colour, mirror_c, mirror_r, cv2.INTER_NEAREST)
+        reflected = np.asarray(cv2.remap(colour, mirror_c, mirror_r, cv2.INTER_NEAREST), f32)
         if look.rough > 0:  # each wavelet mirrors a patch of sky, and together the sky's glow
-            reflected += f32(look.rough) * (sky_h - reflected)
+            reflected = reflected + f32(look.rough) * (sky_h - reflected)
         below = np.clip((rows - horizon) / (h - horizon), 0.0, 1.0).astype(f32)
         fresnel = (look.reflection * (1.0 - 0.7 * below))[..., None]
         base = np.asarray(look.water, f32) * (0.85 + 0.3 * texture)[..., None]
