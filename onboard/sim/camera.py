@@ -109,9 +109,9 @@ class Look:
     ) -> Look:
         """A day's look; `varied` adds clouds and distant coasts, `open_horizons` stretches
         of open water meeting the sky and a mirror-calm surface, `colour_casts` a tint over
-        the whole frame, `rough_water` water that reflects the sky's glow instead of the shore.
-        Each set is drawn after the ones before it, so that the looks of a
-        seed without it stay the same."""
+        the whole frame, `rough_water` (half the days) water that reflects the sky's glow
+        instead of the shore. Each set is drawn after the ones before it, so that the looks
+        of a seed without it stay the same."""
 
         def jitter(c: tuple[float, float, float], s: float) -> tuple[float, float, float]:
             out = np.clip(np.asarray(c) * rng.uniform(1 - s, 1 + s, 3), 0.0, 1.0)
