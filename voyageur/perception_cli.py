@@ -491,21 +491,31 @@ def leave_one_out_command(
     max_steps: Annotated[int | None, typer.Option(min=1)] = None,
     seed: int = 0,
     scales: Scales = None,
+    fold: Annotated[
+        list[str] | None,
+        typer.Option(
+            help="Only this fold (repeat for several): the held-out image as folder/stem, "
+            "e.g. wasr_examples/image_1. Default: every WaSR-labelled image."
+        ),
+    ] = None,
 ) -> None:
     """Leave-one-out water IoU over the WaSR-labelled real images: each is held out in turn,
     a model trained on everything else, and scored on the image it never saw. A cut-off run
     goes on from each fold's last checkpoint."""
     from onboard.perception.segmentation.model import ModelConfig
     from onboard.perception.segmentation.scales import DEFAULT_SCALES
-    from onboard.perception.segmentation.train import TrainConfig, leave_one_out
+    from onboard.perception.segmentation.train import TrainConfig, held_out, leave_one_out
     from voyageur.cli import _print_json, _write_json, progress_bar
 
     examples, dropped = _training_examples(
         folders, (320, 240), out_dir / "labels", drop_inconsistent, sam
     )
-    labelled = [e for e in examples if e.source == "wasr"]
-    if not labelled:
-        raise VoyageurError("leave-one-out needs images with WaSR masks (image_K + wasr_mask_K)")
+    try:
+        labelled = held_out(examples, fold or None)
+    except ValueError as exc:
+        raise VoyageurError(
+            f"{exc} (--fold names one as folder/stem)" if fold else str(exc)
+        ) from None
     config = TrainConfig(
         epochs=epochs,
         labelled_weight=labelled_weight,
@@ -520,7 +530,9 @@ def leave_one_out_command(
         def report(name: str, step: int, total: int) -> None:
             bar.update(tasks[name], completed=step, total=total)
 
-        folds = leave_one_out(examples, config, out_dir, jobs, threads, report)
+        folds = leave_one_out(
+            examples, config, out_dir, jobs, threads, report, only=[e.name for e in labelled]
+        )
     scores = {f.name: round(f.iou, 4) for f in folds}
     refined = {f.name: round(f.refined_iou, 4) for f in folds}
     held = {e.name: e for e in labelled}

@@ -227,6 +227,11 @@ def test_leave_one_out_scores_each_labelled_image_with_a_model_that_never_saw_it
     # A second run finds every fold finished and gives the same answer without training.
     again = leave_one_out(examples, config, tmp_path)
     assert [f.iou for f in again] == [f.iou for f in folds]
+    # One fold alone is that fold, and a name that is no fold is named back with the choices.
+    alone = leave_one_out(examples, config, tmp_path, only=[examples[1].name])
+    assert [(f.name, f.iou) for f in alone] == [(folds[1].name, folds[1].iou)]
+    with pytest.raises(ValueError, match="no WaSR-labelled image 'wasr_examples/image_9'"):
+        leave_one_out(examples, config, tmp_path, only=["wasr_examples/image_9"])
     with pytest.raises(ValueError, match="WaSR masks"):
         leave_one_out([e for e in examples if False], config, tmp_path)
 
@@ -266,6 +271,26 @@ def test_segment_anything_proposals_without_the_package_say_how_to_get_it(tmp_pa
     done = _label_with_sam(checkpoint, tmp_path / "labels")
     assert done.returncode != 0
     assert "pip install segment-anything" in done.stderr and "Traceback" not in done.stderr
+
+
+def test_loo_trains_only_the_folds_asked_for(tmp_path):
+    def loo(*folds: str) -> subprocess.CompletedProcess[str]:
+        command = ["perception", "loo", str(WASR), "--out-dir", str(tmp_path)]
+        command += ["--epochs", "1", "--max-steps", "1"]
+        for fold in folds:
+            command += ["--fold", fold]
+        return subprocess.run(
+            [sys.executable, "-m", "voyageur", *command], capture_output=True, text=True
+        )
+
+    done = loo("wasr_examples/image_2")
+    assert done.returncode == 0, done.stderr
+    assert set(json.loads(done.stdout)["folds"]) == {"wasr_examples/image_2"}
+    assert not (tmp_path / "wasr_examples_image_1").exists(), "no other fold was trained"
+    refused = loo("wasr_examples/image_9")
+    assert refused.returncode != 0 and "--fold" in refused.stderr
+    assert "wasr_examples/image_1" in refused.stderr, "the message lists the folds there are"
+    assert "Traceback" not in refused.stderr
 
 
 @pytest.mark.skipif(not DEFAULT_MODEL.exists(), reason="no shipped model in this checkout")

@@ -41,6 +41,7 @@ __all__ = [
     "consistent_auto_labels",
     "cutmix",
     "evaluate",
+    "held_out",
     "iou",
     "leave_one_out",
     "load_examples",
@@ -547,6 +548,24 @@ def _run_fold(
     return _score(model, held, config.scales)
 
 
+def held_out(examples: list[Example], only: Iterable[str] | None = None) -> list[Example]:
+    """The images leave-one-out holds out: every WaSR-labelled one, or those named in
+    `only` (folder/stem); a ValueError names what is missing."""
+    labelled = [e for e in examples if e.source == "wasr"]
+    if not labelled:
+        raise ValueError("leave-one-out needs images with WaSR masks (image_K + wasr_mask_K)")
+    if only is None:
+        return labelled
+    wanted = set(only)
+    unknown = sorted(wanted - {e.name for e in labelled})
+    if unknown:
+        raise ValueError(
+            f"no WaSR-labelled image {unknown[0]!r} to hold out; the folds are "
+            + ", ".join(e.name for e in labelled)
+        )
+    return [e for e in labelled if e.name in wanted]
+
+
 def leave_one_out(
     examples: list[Example],
     config: TrainConfig,
@@ -554,13 +573,13 @@ def leave_one_out(
     jobs: int = 1,
     threads: int = 1,
     progress: FoldProgress | None = None,
+    only: Iterable[str] | None = None,
 ) -> list[Fold]:
-    """Hold out each WaSR-labelled image in turn, train on everything else, and score the
-    model on the image it never saw. Folds run `jobs` at a time in their own processes (one
-    fold per core on a small machine), each in `out_dir/<image>` with its checkpoints."""
-    labelled = [e for e in examples if e.source == "wasr"]
-    if not labelled:
-        raise ValueError("leave-one-out needs images with WaSR masks (image_K + wasr_mask_K)")
+    """Hold out each WaSR-labelled image in turn (or only those named in `only`), train on
+    everything else, and score the model on the image it never saw. Folds run `jobs` at a
+    time in their own processes (one fold per core on a small machine), each in
+    `out_dir/<image>` with its checkpoints."""
+    labelled = held_out(examples, only)
     folds = [
         (held, [e for e in examples if e.name != held.name], out_dir / held.name.replace("/", "_"))
         for held in labelled
