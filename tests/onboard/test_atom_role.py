@@ -196,12 +196,12 @@ def test_without_a_position_for_two_seconds_the_atom_stops_the_motors(tmp_path, 
     try:
         # The first leg's search has a wall-clock deadline; on a busy machine it may be cut and
         # go on over the next steps, the boat holding meanwhile. A second of fixes is plenty.
-        t = 0.0
-        send(Fix(0.5, 0.0, 1, 1.0, 0.0, 0.0))
+        t, start = 0.0, Fix(0.5, 0.0, 1, 1.0, 0.0, 0.0)
+        send(start)
         first = node.step(t, 0.0)
         while first.mode != "track" and t < 1.0:
             t += 0.1
-            send(Fix(0.5, 0.0, 1, 1.0, 0.0, 0.0))
+            send(start)
             first = node.step(t, 0.1)
         assert first.mode == "track" and first.speed_mps > 0, first
         for _ in range(25):  # 2.5 s of GGA sentences that carry no position (quality 0)
