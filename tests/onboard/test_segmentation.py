@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import torch
 
-from onboard.perception.segmentation.autolabel import auto_label, water_score
+from onboard.perception.segmentation.autolabel import auto_label, sam_labels, water_score
 from onboard.perception.segmentation.model import ModelConfig, WaterSegNet
 from onboard.perception.segmentation.refine import RefineParameters, refine
 from onboard.perception.segmentation.runtime import DEFAULT_MODEL, WaterSegmenter, export_onnx
@@ -246,11 +246,19 @@ def test_bad_frames_and_missing_models_are_named(tmp_path):
         load_examples([tmp_path / "missing"])
 
 
-def _label_with_sam(checkpoint: Path, out: Path) -> subprocess.CompletedProcess[str]:
+def _label_with_sam(
+    checkpoint: Path, out: Path, *, without: tuple[str, ...] = ()
+) -> subprocess.CompletedProcess[str]:
+    """`voyageur perception label --sam` in a fresh interpreter, in which the modules named
+    in `without` cannot be imported (as on a machine that lacks them)."""
     command = ["perception", "label", str(WASR), "--sam", str(checkpoint), "--out-dir", str(out)]
-    return subprocess.run(
-        [sys.executable, "-m", "voyageur", *command], capture_output=True, text=True
+    script = (
+        "import sys\n"
+        f"sys.modules.update(dict.fromkeys({list(without)!r}))\n"
+        "from voyageur.cli import main\n"
+        f"main({command!r})\n"
     )
+    return subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
 
 
 def test_a_missing_segment_anything_checkpoint_is_named_before_any_labelling(tmp_path):
@@ -261,16 +269,60 @@ def test_a_missing_segment_anything_checkpoint_is_named_before_any_labelling(tmp
     assert not (tmp_path / "labels").exists(), "nothing written"
 
 
-@pytest.mark.skipif(
-    importlib.util.find_spec("segment_anything") is not None,
-    reason="segment-anything is installed here",
+@pytest.mark.parametrize(
+    ("without", "says"),
+    [
+        (("segment_anything",), "pip install -e .[sam]"),
+        # segment-anything imports torchvision without declaring it: the message names
+        # torchvision, not the package the user has just installed.
+        (("torchvision",), "Segment Anything needs torchvision"),
+    ],
 )
-def test_segment_anything_proposals_without_the_package_say_how_to_get_it(tmp_path):
+def test_segment_anything_proposals_without_what_they_need_say_how_to_get_it(
+    tmp_path, without, says
+):
+    if without == ("torchvision",) and importlib.util.find_spec("segment_anything") is None:
+        pytest.skip("segment-anything is not installed here (the dev extra installs it)")
     checkpoint = tmp_path / "sam_vit_b_01ec64.pth"
     checkpoint.write_bytes(b"\0")
-    done = _label_with_sam(checkpoint, tmp_path / "labels")
+    done = _label_with_sam(checkpoint, tmp_path / "labels", without=without)
     assert done.returncode != 0
-    assert "pip install segment-anything" in done.stderr and "Traceback" not in done.stderr
+    assert says in done.stderr and "leave out --sam" in done.stderr
+    assert "Traceback" not in done.stderr
+    assert not (tmp_path / "labels").exists(), "nothing written"
+
+
+def test_segment_anything_masks_become_proposals_that_keep_small_masks_and_split_the_rest():
+    # Records as SamAutomaticMaskGenerator.generate gives them: the far lake, a buoy on it, a
+    # hill and a mast. The generator left out the sky either side of the mast, and the near
+    # water under the bow, which it often does with plain water.
+    shape = (10, 12)
+    lake, buoy, hill, mast = (np.zeros(shape, bool) for _ in range(4))
+    lake[4:7] = True
+    buoy[5:7, 3:5] = True
+    hill[:4, :3] = True
+    mast[:4, 6] = True
+    masks = [{"segmentation": m, "area": int(m.sum())} for m in (buoy, lake, hill, mast)]
+    labels = sam_labels(masks, shape)
+
+    def one_id(region: np.ndarray) -> int:
+        ids = np.unique(labels[region])
+        assert ids.size == 1, f"one proposal expected, found {ids}"
+        return int(ids[0])
+
+    left_sky, right_sky, near_water = (np.zeros(shape, bool) for _ in range(3))
+    left_sky[:4, 3:6] = True
+    right_sky[:4, 7:] = True
+    near_water[7:] = True
+    regions = [buoy, lake & ~buoy, hill, mast, left_sky, right_sky, near_water]
+    ids = [one_id(r) for r in regions]
+    assert len(set(ids)) == len(regions), "the buoy, each mask and each uncovered piece apart"
+    assert np.isin(labels, ids).all(), "every pixel is in one of them"
+    # The big, low proposal the water heuristic picks is the near water alone. Had the
+    # pixels no mask covers been one proposal, it would have been the sky and the near
+    # water together, and the label would have called the sky water.
+    scores = {i: water_score(labels == i) for i in ids}
+    assert max(scores, key=scores.__getitem__) == one_id(near_water)
 
 
 def test_loo_trains_only_the_folds_asked_for(tmp_path):

@@ -23,7 +23,14 @@ from skimage.color import rgb2lab
 from skimage.segmentation import felzenszwalb
 from skimage.transform import resize
 
-__all__ = ["LabelParameters", "auto_label", "proposals", "sam_generator", "water_score"]
+__all__ = [
+    "LabelParameters",
+    "auto_label",
+    "proposals",
+    "sam_generator",
+    "sam_labels",
+    "water_score",
+]
 
 Mask = npt.NDArray[np.bool_]
 
@@ -55,28 +62,75 @@ def proposals(
 
 @lru_cache(maxsize=1)
 def sam_generator(checkpoint: Path) -> Any:
-    """Segment Anything's mask generator, loaded once per checkpoint (it is hundreds of MB)."""
+    """Segment Anything's mask generator, loaded once per checkpoint (it is hundreds of MB).
+
+    Each way this can fail says what to install or which file to give: the package, its
+    torchvision (which segment-anything imports without declaring it), a torchvision built
+    for another torch, and a file that is not a checkpoint of the model its name says.
+    """
     if not checkpoint.is_file():
         raise FileNotFoundError(
             f"--sam {checkpoint}: no such checkpoint; give the path of a Segment Anything "
             "checkpoint (sam_vit_b_01ec64.pth, ...), or leave out --sam"
         )
+    generator, registry = _import_segment_anything()
+    kind = next((k for k in ("vit_h", "vit_l", "vit_b") if k in checkpoint.name), "vit_b")
+    try:
+        model = registry[kind](checkpoint=str(checkpoint))
+    except Exception as exc:  # torch.load's and load_state_dict's many kinds of refusal
+        if isinstance(exc, RuntimeError) and "state_dict" in str(exc):
+            why = f"it holds the weights of another model than {kind}"
+        else:
+            why = "it cannot be read as a PyTorch checkpoint (cut short? download it again)"
+        raise RuntimeError(
+            f"--sam {checkpoint}: not a Segment Anything {kind} checkpoint: {why}. The "
+            "model is chosen by the file's name (vit_h, vit_l or vit_b in it, vit_b "
+            "otherwise), so keep the name it was downloaded with, e.g. sam_vit_b_01ec64.pth"
+        ) from exc
+    return generator(model)
+
+
+def _import_segment_anything() -> tuple[Any, Any]:
+    import torch
+
     try:
         from segment_anything import SamAutomaticMaskGenerator, sam_model_registry
-    except ImportError as exc:
+    except ModuleNotFoundError as exc:
+        if (exc.name or "").split(".")[0] == "segment_anything":
+            raise RuntimeError(
+                "Segment Anything proposals need `pip install -e .[sam]` (segment-anything "
+                "and its torchvision); leave out --sam to use the built-in over-segmentation"
+            ) from exc
         raise RuntimeError(
-            "Segment Anything proposals need `pip install segment-anything`; "
-            "leave out --sam to use the built-in over-segmentation"
+            f"Segment Anything needs {exc.name}, which is not installed: `pip install -e "
+            f".[sam]` brings it, or install the torchvision built for this torch "
+            f"({torch.__version__}); leave out --sam to use the built-in over-segmentation"
         ) from exc
-    kind = next((k for k in ("vit_h", "vit_l", "vit_b") if k in checkpoint.name), "vit_b")
-    return SamAutomaticMaskGenerator(sam_model_registry[kind](checkpoint=str(checkpoint)))
+    except Exception as exc:  # a torchvision built for another torch fails as it registers
+        raise RuntimeError(
+            f"Segment Anything could not be loaded: {type(exc).__name__}: {exc}. Its "
+            f"torchvision must be the build made for this torch ({torch.__version__}): a CPU "
+            "build of torch needs the CPU build of torchvision from the same place; leave "
+            "out --sam to use the built-in over-segmentation"
+        ) from exc
+    return SamAutomaticMaskGenerator, sam_model_registry
 
 
 def _sam_proposals(image: npt.NDArray[np.uint8], checkpoint: Path) -> npt.NDArray[np.int64]:
-    masks = sam_generator(checkpoint).generate(image)
-    labels = np.zeros(image.shape[:2], dtype=np.int64)
-    for i, m in enumerate(sorted(masks, key=lambda m: -m["area"]), start=1):
+    return sam_labels(sam_generator(checkpoint).generate(image), image.shape[:2])
+
+
+def sam_labels(masks: list[dict[str, Any]], shape: tuple[int, ...]) -> npt.NDArray[np.int64]:
+    """A label image of proposals from Segment Anything's mask records (`segmentation`, a
+    boolean image, and `area`). The larger masks are drawn first, so a mask inside another
+    (a buoy on the water) keeps its own id. The pixels no mask covers are not one proposal
+    but one for each connected region: the automatic generator leaves out much of a plain
+    sky or a calm lake, and the water must not win by taking the sky's leftovers with it."""
+    labels = np.zeros(shape, dtype=np.int64)
+    for i, m in enumerate(sorted(masks, key=lambda m: -int(m["area"])), start=1):
         labels[m["segmentation"]] = i
+    uncovered, _ = ndimage.label(labels == 0)
+    labels[uncovered > 0] = uncovered[uncovered > 0] + len(masks)
     return labels
 
 
