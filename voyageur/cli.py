@@ -308,9 +308,11 @@ def demo(
         bool, typer.Option(help="--serve: stop when the boat is home.")
     ] = False,
 ) -> None:
-    """Satellite scenes to a policy: a synthetic lake's scenes are fetched from a local STAC
-    catalogue, masked, turned into a stochastic lake graph and planned with PCCTP-AO*.
-    With --serve, the same on the server, then a simulated boat sails it live."""
+    """Satellite scenes to a policy, on a synthetic lake.
+
+    Its scenes are fetched from a local STAC catalogue, masked, turned into a stochastic lake
+    graph and planned with PCCTP-AO*. With --serve, the same on the server, then a simulated
+    boat sails it live."""
     if serve:
         from voyageur.live_demo import live_demo
 

@@ -313,8 +313,9 @@ def bench_command(
     runs: Annotated[int, typer.Option(min=3, max=1000)] = 30,
     scales: Scales = None,
 ) -> None:
-    """Inference time per frame with onnxruntime on one CPU thread: over the model's
-    test-time scales, and in one pass at the frame's size."""
+    """Inference time per frame with onnxruntime on one CPU thread.
+
+    Over the model's test-time scales, and in one pass at the frame's size."""
     import cv2
     import numpy as np
 
@@ -499,9 +500,10 @@ def leave_one_out_command(
         ),
     ] = None,
 ) -> None:
-    """Leave-one-out water IoU over the WaSR-labelled real images: each is held out in turn,
-    a model trained on everything else, and scored on the image it never saw. A cut-off run
-    goes on from each fold's last checkpoint."""
+    """Leave-one-out water IoU over the WaSR-labelled real images.
+
+    Each is held out in turn, a model trained on everything else, and scored on the image it
+    never saw. A cut-off run goes on from each fold's last checkpoint."""
     from onboard.perception.segmentation.model import ModelConfig
     from onboard.perception.segmentation.scales import DEFAULT_SCALES
     from onboard.perception.segmentation.train import TrainConfig, held_out, leave_one_out

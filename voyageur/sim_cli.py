@@ -339,8 +339,10 @@ def sim_render(
 def sim_local_bench(
     runs: Annotated[int, typer.Option(min=3, max=1000, help="Timed repetitions of each.")] = 30,
 ) -> None:
-    """The local stack's speed on one core: grid update, sonar detection, MPC solve, and
-    Lateral BIT*'s first solution around a rock (targets 5, 2, 10 and 200 ms)."""
+    """The local stack's speed on one core, against its targets.
+
+    Grid update (5 ms), sonar detection (2 ms), MPC solve (10 ms) and Lateral BIT*'s first
+    solution around a rock (200 ms)."""
     import math
     import time
 
@@ -452,8 +454,10 @@ def sim_hardware(
         Path | None, typer.Option(help="At the end, a picture of the track over the map.")
     ] = None,
 ) -> None:
-    """The boat's hardware, simulated in real time, for `onboard run --role atom`: the lake
-    and hull, a GPS sending NMEA over UDP, the motor driver and the Jetson over Zenoh."""
+    """The boat's hardware, simulated in real time, for `onboard run --role atom`.
+
+    The lake and hull, a GPS sending NMEA over UDP, the motor driver and the Jetson over
+    Zenoh."""
     import signal
 
     from onboard.package import load_package

@@ -128,3 +128,28 @@ def test_help_reads_well():
     assert run.returncode == 0
     for command in ("solve", "compare", "bench", "check", "example"):
         assert command in run.stdout
+
+
+def test_every_command_has_a_one_line_summary_in_the_command_lists():
+    """The command lists of `--help` keep the line breaks of a summary: one written over
+    several lines comes out ragged ("... the lake" alone on a row). The details go in the
+    docstring's later paragraphs, which `voyageur GROUP COMMAND --help` shows in full."""
+    import click
+    import typer.main
+
+    from voyageur.cli import app
+
+    def commands(group: click.Command, path: str) -> list[tuple[str, click.Command]]:
+        found = [(path, group)]
+        for name, sub in getattr(group, "commands", {}).items():
+            found += commands(sub, f"{path} {name}".strip())
+        return found
+
+    everything = commands(typer.main.get_command(app), "")
+    assert len(everything) > 40, "every group and command is walked"
+    ragged = {
+        path: command.help.split("\n\n")[0]
+        for path, command in everything
+        if command.help and "\n" in command.help.strip().split("\n\n")[0]
+    }
+    assert not ragged, f"write these summaries on one line, details after a blank line: {ragged}"
