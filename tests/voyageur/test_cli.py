@@ -134,12 +134,11 @@ def test_every_command_has_a_one_line_summary_in_the_command_lists():
     """The command lists of `--help` keep the line breaks of a summary: one written over
     several lines comes out ragged ("... the lake" alone on a row). The details go in the
     docstring's later paragraphs, which `voyageur GROUP COMMAND --help` shows in full."""
-    import click
     import typer.main
 
     from voyageur.cli import app
 
-    def commands(group: click.Command, path: str) -> list[tuple[str, click.Command]]:
+    def commands(group, path: str) -> list:
         found = [(path, group)]
         for name, sub in getattr(group, "commands", {}).items():
             found += commands(sub, f"{path} {name}".strip())
