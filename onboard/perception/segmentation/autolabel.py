@@ -101,10 +101,14 @@ def _import_segment_anything() -> tuple[Any, Any]:
                 "Segment Anything proposals need `pip install -e .[sam]` (segment-anything "
                 "and its torchvision); leave out --sam to use the built-in over-segmentation"
             ) from exc
+        how = (
+            f"or install the torchvision built for this torch ({torch.__version__})"
+            if (exc.name or "").split(".")[0] == "torchvision"
+            else "or install that module"
+        )
         raise RuntimeError(
             f"Segment Anything needs {exc.name}, which is not installed: `pip install -e "
-            f".[sam]` brings it, or install the torchvision built for this torch "
-            f"({torch.__version__}); leave out --sam to use the built-in over-segmentation"
+            f".[sam]` brings it, {how}; leave out --sam to use the built-in over-segmentation"
         ) from exc
     except Exception as exc:  # a torchvision built for another torch fails as it registers
         raise RuntimeError(
