@@ -21,21 +21,18 @@ from rich.tree import Tree
 from shared.errors import VoyageurError
 from shared.planning.instance import Instance, load_instance
 from shared.planning.policy import Decision, Policy, load_policy, policy_statistics
+from voyageur.groups import command_group
 
 __all__ = ["app", "main"]
 
-app = typer.Typer(
-    name="voyageur",
-    help="Mission planning for lake-sampling robot boats: satellite images to stochastic lake "
+app = command_group(
+    "Mission planning for lake-sampling robot boats: satellite images to stochastic lake "
     "graphs, exact PCCTP-AO* policies, and their execution on the boat.",
-    no_args_is_help=True,
+    name="voyageur",
     add_completion=False,
     pretty_exceptions_enable=False,
 )
-plan_app = typer.Typer(
-    help="Solve PCCTP instances, compare with baselines, benchmark the solver.",
-    no_args_is_help=True,
-)
+plan_app = command_group("Solve PCCTP instances, compare with baselines, benchmark the solver.")
 app.add_typer(plan_app, name="plan")
 
 

@@ -10,14 +10,13 @@ from typing import Annotated, Any
 import typer
 
 from shared.errors import VoyageurError
+from voyageur.groups import command_group
 
 __all__ = ["graph_app", "lake_app", "water_app"]
 
-water_app = typer.Typer(help="Water probability from Sentinel-2 scenes.", no_args_is_help=True)
-graph_app = typer.Typer(help="Stochastic lake graphs from water probability.", no_args_is_help=True)
-lake_app = typer.Typer(
-    help="Whole areas: fetch scenes, mask water, build the graph.", no_args_is_help=True
-)
+water_app = command_group("Water probability from Sentinel-2 scenes.")
+graph_app = command_group("Stochastic lake graphs from water probability.")
+lake_app = command_group("Whole areas: fetch scenes, mask water, build the graph.")
 
 
 def _print(payload: Any) -> None:

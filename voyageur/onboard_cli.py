@@ -9,12 +9,12 @@ from typing import Annotated
 import typer
 
 from shared.errors import VoyageurError
+from voyageur.groups import command_group
 
 __all__ = ["lonlat", "onboard_app", "run_role"]
 
-onboard_app = typer.Typer(
-    help="The boat's runtime over Eclipse Zenoh: executor, simulator, laptop monitor.",
-    no_args_is_help=True,
+onboard_app = command_group(
+    "The boat's runtime over Eclipse Zenoh: executor, simulator, laptop monitor."
 )
 
 

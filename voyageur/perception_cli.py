@@ -10,12 +10,12 @@ from typing import Annotated
 import typer
 
 from shared.errors import VoyageurError
+from voyageur.groups import command_group
 
 __all__ = ["perception_app"]
 
-perception_app = typer.Typer(
-    help="The camera's water segmentation: auto-labels, CutMix training, ONNX, IoU, speed.",
-    no_args_is_help=True,
+perception_app = command_group(
+    "The camera's water segmentation: auto-labels, CutMix training, ONNX, IoU, speed."
 )
 
 FIXTURES = Path(__file__).resolve().parents[1] / "tests" / "fixtures" / "maritime"

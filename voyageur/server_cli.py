@@ -11,10 +11,11 @@ from sqlalchemy import Engine
 from sqlalchemy.orm import Session, sessionmaker
 
 from shared.errors import VoyageurError
+from voyageur.groups import command_group
 
 __all__ = ["serve", "token_app"]
 
-token_app = typer.Typer(help="API tokens (stored hashed; shown once).", no_args_is_help=True)
+token_app = command_group("API tokens (stored hashed; shown once).")
 
 
 @token_app.command("create")
@@ -145,7 +146,7 @@ def serve(
     )
 
 
-api_app = typer.Typer(help="The server's API: load benchmark.", no_args_is_help=True)
+api_app = command_group("The server's API: load benchmark.")
 
 
 @api_app.command("bench")

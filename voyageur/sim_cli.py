@@ -18,12 +18,12 @@ from shared.errors import VoyageurError
 from shared.planning.instance import load_instance
 from shared.planning.policy import load_policy
 from shared.planning.solve import SolveStatus, solve
+from voyageur.groups import command_group
 
 __all__ = ["sim_app"]
 
-sim_app = typer.Typer(
-    help="Run policies in the lake simulator: whole missions, faster than real time.",
-    no_args_is_help=True,
+sim_app = command_group(
+    "Run policies in the lake simulator: whole missions, faster than real time."
 )
 
 InstanceOpt = Annotated[Path, typer.Option(help="The PCCTP instance the policy was solved on.")]

@@ -152,3 +152,40 @@ def test_every_command_has_a_one_line_summary_in_the_command_lists():
         if command.help and "\n" in command.help.strip().split("\n\n")[0]
     }
     assert not ragged, f"write these summaries on one line, details after a blank line: {ragged}"
+
+
+def test_help_shows_every_word_of_every_command_and_option_description(monkeypatch):
+    """Help is rendered as Markdown: under Typer's default Rich markup, a description's
+    "[train, loo: 1 and 1.2; eval, bench: the model's own]" was taken for a style and
+    vanished from `voyageur perception eval --help`."""
+    import re
+    from collections import Counter
+
+    import typer.main
+    from typer.testing import CliRunner
+
+    from voyageur.cli import app
+
+    monkeypatch.setenv("COLUMNS", "250")
+    monkeypatch.setenv("TERMINAL_WIDTH", "250")
+
+    def words(text: str) -> Counter[str]:
+        return Counter(re.findall(r"[A-Za-z]+", text))
+
+    def commands(group, path: list[str]) -> list:
+        found = [(path, group)]
+        for name, sub in getattr(group, "commands", {}).items():
+            found += commands(sub, [*path, name])
+        return found
+
+    runner = CliRunner()
+    lost = {}
+    for path, command in commands(typer.main.get_command(app), []):
+        written = " ".join(
+            [command.help or ""] + [getattr(p, "help", None) or "" for p in command.params]
+        )
+        shown = runner.invoke(app, [*path, "--help"], prog_name="voyageur").output
+        missing = words(written) - words(shown)
+        if missing:
+            lost[" ".join(path) or "voyageur"] = sorted(missing)
+    assert not lost, f"words of the descriptions missing from --help: {lost}"
