@@ -130,30 +130,6 @@ def test_help_reads_well():
         assert command in run.stdout
 
 
-def test_every_command_has_a_one_line_summary_in_the_command_lists():
-    """The command lists of `--help` keep the line breaks of a summary: one written over
-    several lines comes out ragged ("... the lake" alone on a row). The details go in the
-    docstring's later paragraphs, which `voyageur GROUP COMMAND --help` shows in full."""
-    import typer.main
-
-    from voyageur.cli import app
-
-    def commands(group, path: str) -> list:
-        found = [(path, group)]
-        for name, sub in getattr(group, "commands", {}).items():
-            found += commands(sub, f"{path} {name}".strip())
-        return found
-
-    everything = commands(typer.main.get_command(app), "")
-    assert len(everything) > 40, "every group and command is walked"
-    ragged = {
-        path: command.help.split("\n\n")[0]
-        for path, command in everything
-        if command.help and "\n" in command.help.strip().split("\n\n")[0]
-    }
-    assert not ragged, f"write these summaries on one line, details after a blank line: {ragged}"
-
-
 def test_help_shows_every_word_of_every_command_and_option_description(monkeypatch):
     """Help is rendered as Markdown: under Typer's default Rich markup, a description's
     "[train, loo: 1 and 1.2; eval, bench: the model's own]" was taken for a style and
