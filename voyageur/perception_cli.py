@@ -98,7 +98,7 @@ Sam = Annotated[
     typer.Option(
         "--sam",
         help="A Segment Anything checkpoint (sam_vit_b_01ec64.pth, ...): auto-label from its "
-        "mask proposals instead of the over-segmentation's (`pip install segment-anything`).",
+        "mask proposals instead of the over-segmentation's (after `pip install -e .[sam]`).",
     ),
 ]
 
