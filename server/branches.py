@@ -1,19 +1,30 @@
-"""Every branch of a policy as a geotagged route: for maps, exports and inspection."""
+"""Every branch of a policy as a geotagged route: for maps, exports and inspection.
+
+The legs come from the shared route model (`shared.planning.routes`): an attempt that finds its
+edge blocked is a turn-back, drawn out along the edge's waterway to its midpoint and back, and
+never an arrival at the far node.
+"""
 
 from __future__ import annotations
 
-import itertools
+import math
 from dataclasses import dataclass
 from typing import Any
 
-from shared.planning.instance import Instance
-from shared.planning.policy import Branch, Decision, Policy, branches
+from shapely.geometry import LineString
+from shapely.ops import substring
+
+from shared.planning.instance import Instance, NodeId
+from shared.planning.policy import Branch, Policy, branches
+from shared.planning.routes import RouteLeg, arrivals, branch_legs
 
 __all__ = ["BranchRoute", "branch_routes", "branches_geojson"]
 
+LonLat = list[float]
 
-def _edge_paths(graph_geojson: dict[str, Any] | None) -> dict[frozenset[Any], list[list[float]]]:
-    paths: dict[frozenset[Any], list[list[float]]] = {}
+
+def _edge_paths(graph_geojson: dict[str, Any] | None) -> dict[frozenset[Any], list[LonLat]]:
+    paths: dict[frozenset[Any], list[LonLat]] = {}
     for feature in (graph_geojson or {}).get("features", []):
         props = feature.get("properties", {})
         if feature["geometry"]["type"] == "LineString" and "u" in props:
@@ -21,37 +32,21 @@ def _edge_paths(graph_geojson: dict[str, Any] | None) -> dict[frozenset[Any], li
     return paths
 
 
-def _route(policy: Policy) -> list[list[Any]]:
-    """Node routes of every branch, in the order `branches` lists them."""
-    routes: list[list[Any]] = []
-
-    def visit(node: Decision, route: list[Any]) -> None:
-        route = route + node.path[1:] if route else list(node.path)
-        if node.attempt is None:
-            routes.append(route)
-            return
-        u, v = node.attempt
-        assert node.if_traversable is not None and node.if_blocked is not None
-        visit(node.if_traversable, [*route, v])
-        visit(node.if_blocked, [*route, v, u])  # to the blockage and back
-
-    visit(policy.root, [])
-    return routes
-
-
 @dataclass
 class BranchRoute:
-    """One branch: its outcomes and cost, the nodes it visits, and each leg's waterway."""
+    """One branch: its outcomes and cost, the legs it sails, the nodes it stands on, and each
+    leg's waterway (lon, lat)."""
 
     branch: Branch
-    route: list[Any]
-    legs: list[list[list[float]]]  # one polyline (lon, lat) per consecutive pair of nodes
+    legs: list[RouteLeg]
+    route: list[Any]  # the nodes the boat arrives at, in order (turn-backs add none)
+    polylines: list[list[LonLat]]  # one per leg; a turn-back goes out and comes back
 
     @property
-    def coordinates(self) -> list[list[float]]:
-        out = [self.legs[0][0]] if self.legs else []
-        for leg in self.legs:
-            out.extend(leg[1:])
+    def coordinates(self) -> list[LonLat]:
+        out = [self.polylines[0][0]] if self.polylines else []
+        for line in self.polylines:
+            out.extend(line[1:])
         return out
 
 
@@ -61,10 +56,9 @@ def branch_routes(
     """Every branch with its legs, in the order `branches` lists them.
 
     Legs follow the graph's geotagged waterway paths when the lake graph is known, straight
-    lines between node coordinates otherwise. A blocked attempt is drawn to the far end of
-    the edge and back.
+    lines between node coordinates otherwise.
     """
-    where: dict[Any, list[float]] = {
+    where: dict[Any, LonLat] = {
         n.id: [float(n.lon), float(n.lat)]
         for n in instance.nodes
         if n.lon is not None and n.lat is not None
@@ -72,41 +66,67 @@ def branch_routes(
     if len(where) < len(instance.nodes):
         raise ValueError("the instance's nodes have no lon/lat; branches cannot be mapped")
     paths = _edge_paths(graph_geojson)
+
+    def waterway(a: NodeId, b: NodeId) -> list[LonLat]:
+        leg = paths.get(frozenset((a, b)))
+        if leg is None:
+            return [where[a], where[b]]
+        if (leg[0] != where[a] and leg[-1] == where[a]) or _closer(leg[-1], where[a], leg[0]):
+            leg = leg[::-1]
+        return [where[a], *leg[1:-1], where[b]]
+
     out = []
-    for branch, route in zip(branches(instance, policy), _route(policy), strict=True):
-        legs = []
-        for a, b in itertools.pairwise(route):
-            leg = paths.get(frozenset((a, b)))
-            if leg is None:
-                legs.append([where[a], where[b]])
-                continue
-            if (leg[0] != where[a] and leg[-1] == where[a]) or _closer(leg[-1], where[a], leg[0]):
-                leg = leg[::-1]
-            legs.append([where[a], *leg[1:-1], where[b]])
-        if not legs:
-            legs = [[where[route[0]], where[route[0]]]]
-        out.append(BranchRoute(branch, route, legs))
+    for branch, legs in zip(branches(instance, policy), branch_legs(policy), strict=True):
+        polylines = []
+        for leg in legs:
+            line = waterway(leg.start, leg.far)
+            if leg.blocked:
+                there = _cut(line, leg.turn_fraction)
+                line = there + there[-2::-1]  # out to the blockage and back the same way
+            polylines.append(line)
+        if not polylines:
+            polylines = [[where[instance.start], where[instance.start]]]
+        out.append(BranchRoute(branch, legs, arrivals(legs, instance.start), polylines))
     return out
 
 
 def branches_geojson(routes: list[BranchRoute]) -> dict[str, Any]:
     """A FeatureCollection with one LineString per branch (index, probability, cost, outcomes,
-    the node route)."""
+    the nodes arrived at, and where each blocked attempt turned back)."""
     features = [
         {
             "type": "Feature",
             "geometry": {"type": "LineString", "coordinates": b.coordinates},
-            "properties": {"index": i, **b.branch.as_dict(), "route": b.route},
+            "properties": {
+                "index": i,
+                **b.branch.as_dict(),
+                "route": b.route,
+                "turn_backs": [
+                    {"edge": [leg.start, leg.far], "at": line[len(line) // 2]}
+                    for leg, line in zip(b.legs, b.polylines, strict=True)
+                    if leg.blocked
+                ],
+            },
         }
         for i, b in enumerate(routes)
     ]
     return {"type": "FeatureCollection", "features": features}
 
 
-def _closer(p: list[float], target: list[float], q: list[float]) -> bool:
+def _cut(line: list[LonLat], fraction: float) -> list[LonLat]:
+    """The polyline from its start to `fraction` of its length (metres, locally)."""
+    sx = 111_320.0 * math.cos(math.radians(line[0][1]))
+    sy = 110_540.0
+    metric = LineString([(x * sx, y * sy) for x, y in line])
+    part = substring(metric, 0.0, fraction, normalized=True)
+    coords = list(part.coords) if part.geom_type == "LineString" else [part.coords[0]] * 2
+    return [[x / sx, y / sy] for x, y in coords]
+
+
+def _closer(p: LonLat, target: LonLat, q: LonLat) -> bool:
     """Is `p` nearer `target` than `q` is (which end of a path a node sits at)."""
 
-    def d(a: list[float], b: list[float]) -> float:
+    def d(a: LonLat, b: LonLat) -> float:
         return (a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2
 
     return d(p, target) < d(q, target)

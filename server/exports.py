@@ -3,7 +3,9 @@
 Boats that run ArduPilot Rover can fly one branch (one world's route) as a plain waypoint
 mission: QGroundControl opens the file, and uploads it as MAVLink `MAV_CMD_NAV_WAYPOINT`
 items. Each leg is simplified to the waypoints that keep the route within `tolerance_m` of the
-waterway; targets keep their exact position and a hold time for sampling.
+waterway; targets keep their exact position and a hold time for sampling, at the first arrival
+only. A blocked attempt is a turn-back: out to where the blockage is expected and back, with
+no hold and no arrival beyond it.
 """
 
 from __future__ import annotations
@@ -61,14 +63,16 @@ def qgc_plan(
     """A QGroundControl plan file (JSON) of one branch, home at the mission's start."""
     targets = set(instance.targets)
     sampled: set[Any] = set()
-    start = branch.legs[0][0]
+    start = branch.polylines[0][0]
     items: list[dict[str, Any]] = []
-    for leg, node in zip(branch.legs, branch.route[1:], strict=True):
-        points = _simplified(leg, tolerance_m)
+    for leg, line in zip(branch.legs, branch.polylines, strict=True):
+        points = _simplified(line, tolerance_m)
         for lon, lat in points[1:-1]:
             items.append(_item(len(items) + 1, lon, lat, 0.0, acceptance_m))
-        hold = hold_s if node in targets and node not in sampled else 0.0
-        if node in targets:
+        node = leg.end
+        # A turn-back ends where it began: no arrival beyond the blockage, and no sample.
+        hold = hold_s if not leg.blocked and node in targets and node not in sampled else 0.0
+        if not leg.blocked and node in targets:
             sampled.add(node)
         lon, lat = points[-1]
         items.append(_item(len(items) + 1, lon, lat, hold, acceptance_m))

@@ -17,7 +17,8 @@ import numpy as np
 from server.graph.figure import save_figure
 from shared.planning.bench import BenchRecord
 from shared.planning.instance import Instance, NodeId
-from shared.planning.policy import Decision, Policy
+from shared.planning.policy import Policy, branches
+from shared.planning.routes import branch_legs
 
 __all__ = ["plot_bench", "plot_comparison", "plot_policy"]
 
@@ -34,24 +35,23 @@ def _layout(instance: Instance) -> dict[NodeId, tuple[float, float]]:
     return {k: (float(v[0]), float(v[1])) for k, v in positions.items()}
 
 
-def _routes(instance: Instance, policy: Policy) -> list[tuple[list[NodeId], float]]:
-    """Each branch's full route (blocked attempts drawn as spurs) with its probability."""
-    p_block = {frozenset((e.u, e.v)): e.p_block for e in instance.edges}
-    routes: list[tuple[list[NodeId], float]] = []
-
-    def visit(node: Decision, route: list[NodeId], prob: float) -> None:
-        route = route + node.path[1:] if route else list(node.path)
-        if node.attempt is None:
-            routes.append((route, prob))
-            return
-        u, v = node.attempt
-        p = p_block[frozenset((u, v))]
-        assert node.if_traversable is not None and node.if_blocked is not None
-        visit(node.if_traversable, [*route, v], prob * (1 - p))
-        visit(node.if_blocked, [*route, v, u], prob * p)
-
-    visit(policy.root, [], 1.0)
-    return routes
+def _routes(
+    instance: Instance, policy: Policy, xy: dict[NodeId, tuple[float, float]]
+) -> list[tuple[list[tuple[float, float]], float]]:
+    """Each branch's track (a blocked attempt a spur to the edge's midpoint and back) with its
+    probability, from the shared route model."""
+    tracks: list[tuple[list[tuple[float, float]], float]] = []
+    for branch, legs in zip(branches(instance, policy), branch_legs(policy), strict=True):
+        points = [xy[instance.start]]
+        for leg in legs:
+            (x0, y0), (x1, y1) = xy[leg.start], xy[leg.far]
+            if leg.blocked:
+                f = leg.turn_fraction
+                points += [(x0 + f * (x1 - x0), y0 + f * (y1 - y0)), (x0, y0)]
+            else:
+                points.append((x1, y1))
+        tracks.append((points, branch.probability))
+    return tracks
 
 
 def plot_policy(instance: Instance, policy: Policy, out: Path, *, title: str = "") -> Path:
@@ -73,10 +73,10 @@ def plot_policy(instance: Instance, policy: Policy, out: Path, *, title: str = "
             )
         else:
             ax.plot([x0, x1], [y0, y1], lw=0.6, color="0.82", zorder=1)
-    routes = _routes(instance, policy)
+    routes = _routes(instance, policy, xy)
     colours = plt.get_cmap("tab10")
-    for i, (route, prob) in enumerate(sorted(routes, key=lambda r: -r[1])):
-        pts = np.array([xy[n] for n in route])
+    for i, (track, prob) in enumerate(sorted(routes, key=lambda r: -r[1])):
+        pts = np.array(track)
         offset = (i - len(routes) / 2) * 0.002 * float(np.ptp(pts[:, 0]) + 1)
         ax.plot(
             pts[:, 0] + offset,
