@@ -36,7 +36,7 @@ from pydantic import BaseModel, ValidationError
 
 from onboard.autonomy import Command, LocalAutonomy
 from onboard.executor.arrival import Fix
-from onboard.executor.core import Executor, ExecutorConfig, Guidance
+from onboard.executor.core import Executor, Guidance
 from onboard.executor.mission import MissionMap
 from onboard.executor.state import StateStore
 from onboard.hardware.gps import GpsPort
@@ -44,8 +44,15 @@ from onboard.hardware.nmea import NmeaGps
 from onboard.legs import LegAutonomy
 from onboard.link import BoatLink, LinkOptions
 from onboard.rate import RateLoop
-from shared.geo import LocalFrame
-from shared.messages import DepthSounding, SonarReturn, ThrustCommand, WaterlineScan
+from shared.errors import PolicyError
+from shared.messages import (
+    GOOD_FIX_QUALITIES,
+    DepthSounding,
+    ExecutionPackage,
+    SonarReturn,
+    ThrustCommand,
+    WaterlineScan,
+)
 
 __all__ = ["AtomNode", "AtomOptions", "PoseFilter"]
 
@@ -61,7 +68,7 @@ PERCEPTION: dict[str, type[BaseModel]] = {
 class AtomOptions:
     gps: str  # udp:HOST:PORT to listen on, or /dev/ttyUSB0[:BAUD]
     link: LinkOptions
-    sample_hold_s: float = 60.0
+    executor: dict[str, Any] = field(default_factory=dict)  # overrides of the package's
     origin_lonlat: tuple[float, float] | None = None  # for instances in x, y metres
     control_hz: float = 10.0
     publish_hz: float = 2.0
@@ -128,25 +135,22 @@ class _Heard:
 
 
 class AtomNode:
-    def __init__(self, package: dict[str, Any], options: AtomOptions) -> None:
+    def __init__(self, package: ExecutionPackage, options: AtomOptions) -> None:
         self.options = options
-        execution = package["execution"]
-        self.boat, self.execution_id = str(execution["boat"]), int(execution["id"])
-        self.mission = MissionMap.build(package["instance"], package.get("graph"))
+        self.boat, self.execution_id = package.execution.boat, package.execution.id
+        self.mission = MissionMap.from_package(package, options.origin_lonlat)
         if self.mission.frame is None:
-            if options.origin_lonlat is None:
-                raise ValueError(
-                    "the package's nodes are in x, y metres with no place on Earth, and GPS "
-                    "fixes are longitude and latitude: pass --origin LON,LAT (where x = y = 0)"
-                )
-            self.mission.frame = LocalFrame(*options.origin_lonlat)
+            raise PolicyError(
+                "the package's nodes are in x, y metres with no place on Earth, and GPS "
+                "fixes are longitude and latitude: pass --origin LON,LAT (where x = y = 0)"
+            )
         self.frame = self.mission.frame
         link = options.link
         self.executor = Executor(
-            package["policy"],
+            package.policy,
             self.mission,
             StateStore(link.state_dir / "execution.json"),
-            ExecutorConfig(sample_hold_s=options.sample_hold_s),
+            package.executor.overridden(options.executor),
         )
         if options.start_paused and not self.executor.resumed:
             self.executor.memory.paused = True
@@ -186,24 +190,29 @@ class AtomNode:
     # The control step
 
     def _read_gps(self, now: float) -> None:
-        cfg = self.executor.config
         headings = self.nmea.headings
+        heard = False
         for line in self.gps_port.lines():
             fix = self.nmea.feed(line)
             if fix is None:
                 continue
-            good = fix.quality >= cfg.min_fix_quality and fix.hdop <= cfg.max_hdop
-            self.pose.correct(fix, good, reversing=self.command.speed_mps < 0)
-            if not self.pose.ready:
+            heard = True
+            measured = fix.quality in GOOD_FIX_QUALITIES and not math.isnan(fix.x)
+            if not self.pose.ready and not measured:
                 continue  # no position yet since boot: nothing to steer by
-            if math.isnan(fix.x):  # no fix: the executor hears where we reckon we are, unfit
+            if not measured:  # the executor hears where we reckon we are, marked no fix
                 fix = Fix(self.pose.x, self.pose.y, 0, 99.0, fix.heading_rad, fix.speed_mps)
-            else:
-                self.last_fix_t = now  # a position, however poor (trees): steer on
+            self.guidance = self.executor.update(fix, now)
+            verdict = self.executor.last_verdict
+            if verdict in ("good", "poor"):  # a position, however poor (trees): steer on
+                self.last_fix_t = now
+                self.pose.correct(fix, verdict == "good", reversing=self.command.speed_mps < 0)
             self.fixes += 1
             self.last_fix = fix
             self.link.record_fix(fix, now)
-            self.guidance = self.executor.update(fix, now)
+        if not heard and self.pose.ready and now - self.last_fix_t > self.options.gps_timeout_s:
+            # Silence: time passes for the executor too (its watchdog), with no fix to count.
+            self.guidance = self.executor.update(None, now)
         if self.nmea.headings != headings:
             self.pose.compass(self.nmea.heading_rad, now)
 
@@ -250,6 +259,10 @@ class AtomNode:
         else:
             pose = (self.pose.x, self.pose.y, self.pose.heading)
             self.command = stack.step(pose, now, self.guidance.speed_mps)
+            if self.command.mode == "stuck" and self.executor.local_stack_stuck():
+                log.info("the local stack is stuck on the attempt: the passage is blocked")
+                if self.last_fix is not None:
+                    self.guidance = self.executor.guidance(self.last_fix)
         thrust = ThrustCommand(
             time_s=now,
             speed_mps=self.command.speed_mps,
@@ -272,8 +285,10 @@ class AtomNode:
             if age > self.options.gps_timeout_s
             else f"quality {fix.quality}"
         )
+        if self.executor.gate.rejected:
+            gps += f", {self.executor.gate.rejected} outliers rejected"
         out = {
-            "executor": "ok",
+            **self.executor.health(),
             "gps": gps,
             "local": self.command.mode,
             "commands": f"{self.link.rejected} rejected",

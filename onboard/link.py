@@ -12,6 +12,7 @@ Nothing here needs the link to go on: a put on a session with no peer is dropped
 
 from __future__ import annotations
 
+import datetime as dt
 import json
 import logging
 import queue
@@ -31,7 +32,7 @@ from onboard.uplink import RestUplink
 from shared.geo import LocalFrame
 from shared.messages import ExecutionState, GlobalPath, GpsFix, OperatorCommand
 from shared.signing import CommandVerifier
-from shared.zenoh_link import zenoh_config
+from shared.zenoh_link import ZenohTls, zenoh_config
 
 __all__ = ["BoatLink", "LinkOptions"]
 
@@ -49,6 +50,14 @@ class LinkOptions:
     server_url: str | None = None  # states also go here over REST (a boat token)
     token: str | None = None
     log_dir: Path | None = None  # MCAP logs of every topic
+    max_command_age_s: float = 120.0  # a signed command older than this is a replay: refused
+    tls_dir: Path | None = None  # the boat's keys (`voyageur onboard keys`): TLS and its ACL
+
+
+def _loopback(endpoint: str) -> bool:
+    """Does a Zenoh endpoint (tcp/HOST:PORT) listen on this computer only?"""
+    host = endpoint.partition("/")[2].rpartition(":")[0].strip("[]")
+    return host in ("localhost", "::1") or host.startswith("127.")
 
 
 class BoatLink:
@@ -64,6 +73,7 @@ class BoatLink:
         self.boat, self.execution_id = boat, execution_id
         options.state_dir.mkdir(parents=True, exist_ok=True)
         self.verifier = CommandVerifier(options.command_key) if options.command_key else None
+        self.max_command_age_s = options.max_command_age_s
         self.commands: queue.Queue[OperatorCommand] = queue.Queue()
         self.rejected = 0
         self.history_file = options.state_dir / "history.jsonl"
@@ -72,8 +82,21 @@ class BoatLink:
         if self.history:
             self._history_out.write(b"\n")  # ends a line a kill -9 may have torn
         self.session = zenoh.open(
-            zenoh_config(list(options.listen), list(options.connect), options.mode)
+            zenoh_config(
+                list(options.listen),
+                list(options.connect),
+                options.mode,
+                ZenohTls(options.tls_dir, "atom") if options.tls_dir is not None else None,
+            )
         )
+        if options.tls_dir is None:
+            open_to = [e for e in options.listen if not _loopback(e)]
+            if open_to:
+                log.warning(
+                    "listening on %s without the boat's keys: anything on that network can "
+                    "publish thrust and perception; give --tls-dir (voyageur onboard keys)",
+                    ", ".join(open_to),
+                )
         self.keys = {name: t.expr(boat, execution_id) for name, t in TOPICS.items()}
         self.state_pub = self.session.declare_publisher(self.keys["state"])
         self.path_pub = self.session.declare_publisher(self.keys["global_path"])
@@ -139,6 +162,15 @@ class BoatLink:
             return
         if command.execution_id != self.execution_id:
             self.rejected += 1
+            return
+        issued = command.issued_at
+        if issued.tzinfo is None:
+            issued = issued.replace(tzinfo=dt.UTC)
+        age_s = (dt.datetime.now(dt.UTC) - issued).total_seconds()
+        if abs(age_s) > self.max_command_age_s:
+            # Signed, but stale (a recording played back) or from a clock far off: refused.
+            self.rejected += 1
+            log.warning("dropped command %s: issued %.0f s from now", command.id, -age_s)
             return
         self.commands.put(command)
 

@@ -16,16 +16,22 @@ import zenoh
 
 from onboard.topics import TOPICS
 from shared.messages import ExecutionState
-from shared.zenoh_link import zenoh_config
+from shared.zenoh_link import ZenohTls, zenoh_config
 
 __all__ = ["Monitor"]
 
 
 class Monitor:
     def __init__(
-        self, boat: str, execution_id: int, connect: list[str], recheck_s: float = 2.0
+        self,
+        boat: str,
+        execution_id: int,
+        connect: list[str],
+        recheck_s: float = 2.0,
+        tls: ZenohTls | None = None,
     ) -> None:
         self.boat, self.execution_id, self.connect = boat, execution_id, connect
+        self.tls = tls
         self.recheck_s = recheck_s
         self.states: dict[int, ExecutionState] = {}
         self.lock = threading.Lock()
@@ -61,7 +67,7 @@ class Monitor:
             self._unbroken += 1
 
     def open(self) -> None:
-        self.session = zenoh.open(zenoh_config([], self.connect, "peer"))
+        self.session = zenoh.open(zenoh_config([], self.connect, "peer", self.tls))
         key = TOPICS["state"].expr(self.boat, self.execution_id)
         self.subscriber = self.session.declare_subscriber(
             key, lambda s: self._keep(s.payload.to_bytes())

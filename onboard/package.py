@@ -1,33 +1,22 @@
 """The execution package: downloaded once over the link, verified, cached; then no link needed.
 
-A package holds the policy, its instance and the lake graph. The policy is accepted only when
-its canonical SHA-256 equals the one the server announced for the execution; the cache is
-checked again each time it is read, so a corrupted file never runs.
+A package (`shared.messages.ExecutionPackage`) holds the policy, its instance, each edge's
+waterway, the local frame and the executor's parameters. It is accepted only when its policy
+hashes to the SHA-256 the server announced for the execution; the cache is validated again
+each time it is read, so a corrupted file never runs.
 """
 
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
-from typing import Any
 
 import httpx
 
 from shared.errors import PolicyError
-from shared.planning.policy import document_sha256
+from shared.messages import ExecutionPackage
 
 __all__ = ["fetch_package", "load_package"]
-
-
-def _check(package: dict[str, Any], announced: str, where: str) -> dict[str, Any]:
-    actual = document_sha256(package["policy"])
-    if actual != announced:
-        raise PolicyError(
-            f"{where}: the policy's sha256 is {actual[:16]}…, the server announced "
-            f"{announced[:16]}…; refusing it (fetch the package again)"
-        )
-    return package
 
 
 def fetch_package(
@@ -37,7 +26,7 @@ def fetch_package(
     out: str | Path,
     *,
     client: httpx.Client | None = None,
-) -> dict[str, Any]:
+) -> ExecutionPackage:
     """Download, verify and cache the package of an execution (boat token)."""
     headers = {"Authorization": f"Bearer {token}"}
     http = client or httpx.Client(base_url=server, timeout=30)
@@ -54,22 +43,28 @@ def fetch_package(
     finally:
         if client is None:
             http.close()
-    package = _check(got.json(), announced.json()["policy_sha256"], server)
+    package = ExecutionPackage.parse(got.content, server)
+    expected = announced.json()["policy_sha256"]
+    if package.policy_sha256 != expected:
+        raise PolicyError(
+            f"{server}: the package's policy hashes to {package.policy_sha256[:16]}…, the "
+            f"server announced {expected[:16]}…; refusing it (fetch the package again)"
+        )
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.tmp")
-    tmp.write_text(json.dumps(package), encoding="utf-8")
+    tmp.write_bytes(got.content)
     os.replace(tmp, out)
     return package
 
 
-def load_package(path: str | Path) -> dict[str, Any]:
-    """A cached package, checked against the hash it was announced with."""
+def load_package(path: str | Path) -> ExecutionPackage:
+    """A cached package, validated and checked against the hash it was announced with."""
     path = Path(path)
     try:
-        package: dict[str, Any] = json.loads(path.read_text(encoding="utf-8"))
+        data = path.read_bytes()
     except FileNotFoundError:
         raise PolicyError(
             f"{path}: no package here; fetch it with `voyageur onboard fetch`"
         ) from None
-    return _check(package, package["execution"]["policy_sha256"], str(path))
+    return ExecutionPackage.parse(data, str(path))

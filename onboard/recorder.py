@@ -3,7 +3,9 @@
 Each message is the JSON of its `shared.messages` schema, which is stored in the file as a
 JSON Schema, so any MCAP tool (Foxglove, `mcap cat`) can read a log without Voyageur. Files
 rotate by size and by duration; a file is complete (summary and index written) as soon as it
-is rotated or closed, and a crash loses at most the chunk being filled.
+is rotated or closed. Chunks are closed and flushed to the file at least once a second, so a
+kill -9 loses at most the last second; such a file has no summary, and `read_log` reads it
+in order up to its last whole chunk and says how much it recovered.
 
 Replay feeds the logged GPS fixes and operator commands, at their logged times, into a fresh
 executor with the same policy: it must take the same decisions, which makes a field log a
@@ -13,20 +15,30 @@ regression test.
 from __future__ import annotations
 
 import json
+import struct
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
-from mcap.reader import make_reader
+from mcap.exceptions import McapError
+from mcap.records import Channel, Message
+from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
-from pydantic import BaseModel
+from pydantic import BaseModel, ValidationError
 
 from onboard.executor.arrival import Fix
-from onboard.executor.core import Executor, ExecutorConfig
+from onboard.executor.core import Executor
 from onboard.executor.mission import MissionMap
-from shared.messages import ExecutionState, GpsFix, OperatorCommand
+from shared.messages import (
+    ExecutionPackage,
+    ExecutionState,
+    ExecutorParameters,
+    GpsFix,
+    OperatorCommand,
+)
 
-__all__ = ["Recorder", "replay"]
+__all__ = ["LogRead", "Recorder", "read_log", "replay"]
 
 SCHEMAS: dict[str, type[BaseModel]] = {
     "gps": GpsFix,
@@ -42,11 +54,14 @@ class Recorder:
         *,
         max_bytes: int = 64 * 1024 * 1024,
         max_seconds: float = 600.0,
+        flush_every_s: float = 1.0,
         extra: dict[str, type[BaseModel]] | None = None,
     ) -> None:
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
         self.max_bytes, self.max_seconds = max_bytes, max_seconds
+        self.flush_every_s = flush_every_s
+        self._flushed = 0.0
         self.schemas = {**SCHEMAS, **(extra or {})}
         self.files: list[Path] = []
         self._file: IO[bytes] | None = None
@@ -75,6 +90,9 @@ class Recorder:
             )
         self.files.append(path)
         self._writer, self._opened = writer, time.monotonic()
+        # The header and schemas at once: a file killed before its first chunk is still MCAP.
+        writer.flush()  # type: ignore[no-untyped-call]
+        self._flushed = self._opened
         return writer
 
     def write(self, topic: str, message: BaseModel, log_time_s: float) -> None:
@@ -92,6 +110,11 @@ class Recorder:
             data=message.model_dump_json().encode(),
             sequence=self._sequence,
         )
+        now = time.monotonic()
+        if now - self._flushed >= self.flush_every_s:
+            # Close the chunk: what a kill -9 can lose is under a second of log.
+            writer.flush()  # type: ignore[no-untyped-call]
+            self._flushed = now
 
     def _close_file(self) -> None:
         if self._writer is not None:
@@ -108,35 +131,65 @@ class Recorder:
         return sum(p.stat().st_size for p in self.files if p.exists())
 
 
-def read_log(paths: list[Path]) -> list[tuple[str, float, Any]]:
-    """(topic, log time in seconds, message) of every message, in log-time order."""
-    out: list[tuple[str, float, Any]] = []
+@dataclass
+class LogRead:
+    """What a log held: its messages in log-time order, and how each file ended."""
+
+    messages: list[tuple[str, float, Any]] = field(default_factory=list)  # topic, s, message
+    truncated: dict[str, int] = field(default_factory=dict)  # file -> messages recovered
+    skipped: int = 0  # messages of a known topic that did not parse
+
+    @property
+    def notes(self) -> list[str]:
+        return [
+            f"{name} ends mid-record (the recorder was killed): recovered {count} messages "
+            "up to its last whole chunk"
+            for name, count in self.truncated.items()
+        ] + ([f"{self.skipped} messages did not parse and were skipped"] if self.skipped else [])
+
+
+def read_log(paths: list[Path]) -> LogRead:
+    """Every message of the logs, in log-time order. Files are read in order, record by record,
+    so one cut short by a crash gives what it holds up to its last whole chunk."""
+    out = LogRead()
     for path in paths:
+        channels: dict[int, Channel] = {}
+        count = 0
         with open(path, "rb") as f:
-            for _, channel, message in make_reader(f).iter_messages(log_time_order=True):
-                schema = SCHEMAS.get(channel.topic)
-                if schema is None:
-                    continue
-                out.append(
-                    (
-                        channel.topic,
-                        message.log_time / 1e9,
-                        schema.model_validate_json(message.data),
-                    )
-                )
-    out.sort(key=lambda m: m[1])
+            try:
+                for record in StreamReader(f, record_size_limit=1 << 30).records:
+                    if isinstance(record, Channel):
+                        channels[record.id] = record
+                    elif isinstance(record, Message) and record.channel_id in channels:
+                        topic = channels[record.channel_id].topic
+                        schema = SCHEMAS.get(topic)
+                        if schema is None:
+                            continue
+                        try:
+                            message = schema.model_validate_json(record.data)
+                        except ValidationError:
+                            out.skipped += 1
+                            continue
+                        out.messages.append((topic, record.log_time / 1e9, message))
+                        count += 1
+            except (McapError, struct.error, EOFError, ValueError):
+                out.truncated[path.name] = count
+    out.messages.sort(key=lambda m: m[1])
     return out
 
 
 def replay(
-    paths: list[Path], package: dict[str, Any], config: ExecutorConfig | None = None
+    paths: list[Path], package: ExecutionPackage, config: ExecutorParameters | None = None
 ) -> dict[str, Any]:
     """Feed a log's fixes and commands to a fresh executor; compare with the logged states."""
-    mission = MissionMap.build(package["instance"], package.get("graph"))
-    executor = Executor(package["policy"], mission, None, config)
+    mission = MissionMap.from_package(package)
+    executor = Executor(package.policy, mission, None, config or package.executor)
     logged: ExecutionState | None = None
     fixes = commands = 0
-    for topic, _, message in read_log(paths):
+    log = read_log(paths)
+    # Up to the last state logged: what a log cut short by a crash can be checked against.
+    last_state = max((i for i, m in enumerate(log.messages) if m[0] == "state"), default=-1)
+    for topic, _, message in log.messages[: last_state + 1]:
         if topic == "gps":
             fixes += 1
             fix = Fix(
@@ -176,4 +229,5 @@ def replay(
         "replayed": replayed,
         "logged": recorded,
         "matches_log": recorded == replayed,
+        "notes": log.notes,
     }

@@ -21,17 +21,18 @@ from __future__ import annotations
 import json
 import os
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from onboard.executor.core import ExecutorConfig
 from onboard.executor.mission import MissionMap
 from onboard.executor.state import StateStore
 from onboard.link import BoatLink, LinkOptions
 from onboard.rate import RateLoop
 from onboard.sim.run import Simulation, sim_clock_utc
 from onboard.sim.world import Boat, World
+from shared.errors import PolicyError
+from shared.messages import ExecutionPackage
 
 __all__ = ["BoatRuntime", "RuntimeOptions"]
 
@@ -45,7 +46,8 @@ class RuntimeOptions:
     command_key: str | None = None
     seed: int = 0
     speedup: float = 1.0
-    sample_hold_s: float = 60.0
+    executor: dict[str, Any] = field(default_factory=dict)  # overrides of the package's
+    origin_lonlat: tuple[float, float] | None = None  # for packages in x, y metres
     publish_hz: float = 2.0
     linger_s: float = 2.0
     server_url: str | None = None  # states also go here over REST (a boat token)
@@ -70,11 +72,15 @@ class RuntimeOptions:
 
 
 class BoatRuntime:
-    def __init__(self, package: dict[str, Any], options: RuntimeOptions) -> None:
+    def __init__(self, package: ExecutionPackage, options: RuntimeOptions) -> None:
         self.options = options
-        execution = package["execution"]
-        self.boat, self.execution_id = str(execution["boat"]), int(execution["id"])
-        mission = MissionMap.build(package["instance"], package.get("graph"))
+        self.boat, self.execution_id = package.execution.boat, package.execution.id
+        mission = MissionMap.from_package(package, options.origin_lonlat)
+        if mission.frame is None:
+            raise PolicyError(
+                "the package's nodes are in x, y metres with no place on Earth, so its states "
+                "could not say where the boat is: pass --origin LON,LAT (where x = y = 0)"
+            )
         world = World.sample(
             mission, options.seed, hidden_rocks=options.hidden_rocks, walls=options.local_stack
         )
@@ -82,11 +88,11 @@ class BoatRuntime:
         self.pose_file = options.state_dir / "sim_pose.json"
         boat, sim_t = self._load_pose()
         self.sim = Simulation(
-            package["policy"],
+            package.policy,
             mission,
             world,
             seed=options.seed,
-            config=ExecutorConfig(sample_hold_s=options.sample_hold_s),
+            config=package.executor.overridden(options.executor),
             store=StateStore(options.state_dir / "execution.json"),
             boat=boat,
             local_stack=options.local_stack,
@@ -121,7 +127,6 @@ class BoatRuntime:
 
     def _publish(self) -> None:
         health = {
-            "executor": "ok",
             "gps": f"quality {self.sim.last_fix.quality}",
             "commands": f"{self.link.rejected} rejected",
         }

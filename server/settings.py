@@ -42,6 +42,11 @@ class Settings(BaseSettings):
         default_factory=list, description="Zenoh endpoints to connect to (a boat's hub)"
     )
     zenoh_mode: str = Field(default="peer", pattern="^(peer|client|router)$")
+    zenoh_tls_dir: Path | None = Field(
+        default=None,
+        description="the boat's keys (`voyageur onboard keys`): the server then joins the "
+        "boat's network over TLS as `server`, watching and sending signed commands only",
+    )
     max_study_instances: int = Field(default=5000, ge=1)
     max_job_seconds: float = Field(default=3600.0, gt=0, description="ceiling on time limits")
     web_dir: Path = Field(

@@ -27,7 +27,7 @@ from shared.messages import (
     OperatorCommand,
     command_key,
 )
-from shared.zenoh_link import zenoh_config
+from shared.zenoh_link import ZenohTls, zenoh_config
 
 __all__ = ["ZenohBridge"]
 
@@ -51,7 +51,12 @@ class ZenohBridge:
         self.rejected = 0
         self.last_seq: dict[int, int] = {}  # per execution, the newest seq seen here
         self.session = zenoh.open(
-            zenoh_config(settings.zenoh_listen, settings.zenoh_connect, settings.zenoh_mode)
+            zenoh_config(
+                settings.zenoh_listen,
+                settings.zenoh_connect,
+                settings.zenoh_mode,
+                ZenohTls(settings.zenoh_tls_dir, "server") if settings.zenoh_tls_dir else None,
+            )
         )
         self.subscriber = self.session.declare_subscriber(EXECUTION_STATE_KEY, self._on_sample)
 

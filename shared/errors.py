@@ -6,7 +6,14 @@ line and the API can show it as it is, without a traceback.
 
 from __future__ import annotations
 
-__all__ = ["InstanceError", "LimitError", "PolicyError", "StartStateError", "VoyageurError"]
+__all__ = [
+    "ConfigError",
+    "InstanceError",
+    "LimitError",
+    "PolicyError",
+    "StartStateError",
+    "VoyageurError",
+]
 
 
 class VoyageurError(Exception):
@@ -27,3 +34,7 @@ class StartStateError(VoyageurError, ValueError):
 
 class PolicyError(VoyageurError, ValueError):
     """A policy document is malformed or does not fit its instance."""
+
+
+class ConfigError(VoyageurError, ValueError):
+    """A setting, option or file a process was given cannot be used as it is."""

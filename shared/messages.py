@@ -7,9 +7,15 @@ newer message; `schema_version` says which fields a writer knew.
 from __future__ import annotations
 
 import datetime as dt
-from typing import Literal
+import json
+from collections.abc import Mapping
+from typing import Any, Literal, Self
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from shared.errors import PolicyError
+from shared.planning.instance import Instance, NodeId, format_validation_error
+from shared.planning.policy import Policy, policy_sha256
 
 __all__ = [
     "COMMAND_KEY",
@@ -20,13 +26,20 @@ __all__ = [
     "EXECUTION_STATE_TEMPLATE",
     "EXECUTION_STATE_VERSION",
     "GLOBAL_PATH_VERSION",
+    "GOOD_FIX_QUALITIES",
+    "PACKAGE_FORMAT_VERSION",
     "CommandName",
     "DepthSounding",
+    "EdgePath",
     "EdgeStateName",
+    "ExecutionPackage",
     "ExecutionState",
+    "ExecutorParameters",
     "GlobalPath",
     "GpsFix",
+    "MissionFrame",
     "OperatorCommand",
+    "PackageExecution",
     "SonarReturn",
     "ThrustCommand",
     "WaterlineScan",
@@ -77,6 +90,12 @@ class ExecutionState(BaseModel):
     visited_targets: list[str] = Field(default_factory=list, max_length=64)
     mode: str = Field(default="running", max_length=40)
     health: dict[str, str] = Field(default_factory=dict, max_length=32)
+    undecided_edges: list[str] = Field(
+        default_factory=list,
+        max_length=64,
+        description="passages whose attempt the watchdog ended with no good fix to time it "
+        "by: taken as blocked, the operator may check them",
+    )
 
 
 COMMAND_VERSION = 1
@@ -195,3 +214,195 @@ class ThrustCommand(BaseModel):
     speed_mps: float = Field(ge=-2, le=5)
     turn_rps: float = Field(ge=-3, le=3)
     mode: str = Field(description="track, hold, evade, stuck, arrived; stop when done")
+
+
+GOOD_FIX_QUALITIES = frozenset({1, 2, 4, 5})
+"""NMEA GGA fix qualities that measure a position: GPS, DGPS, RTK fixed and float. Not 0 (no
+fix), 3 (PPS), 6 (dead reckoning: the receiver's guess), 7 (manual) or 8 (simulation)."""
+
+
+class ExecutorParameters(BaseModel):
+    """How the executor decides: arrival, the timer of an uncertain passage, which fixes it
+    trusts. The server writes them into the execution package; a boat may override any of
+    them (`voyageur onboard run --executor KEY=VALUE`)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    arrival_radius_m: float = Field(default=4.0, gt=0, description="a fix this near has arrived")
+    leave_radius_m: float = Field(
+        default=8.0, gt=0, description="once inside, a fix stays inside up to this far"
+    )
+    confirm_fixes: int = Field(
+        default=2, ge=1, description="consecutive good fixes inside the radius that confirm arrival"
+    )
+    max_hdop: float = Field(default=5.0, gt=0, description="a fix with a larger HDOP is poor")
+    max_speed_mps: float = Field(
+        default=3.0,
+        gt=0,
+        description="a fix farther from the last accepted one than this speed (plus the "
+        "jump allowance) could carry the boat is an outlier, rejected and counted",
+    )
+    jump_allowance_m: float = Field(
+        default=8.0, ge=0, description="GPS noise allowed on top of the speed gate"
+    )
+    nominal_speed_mps: float = Field(default=1.0, gt=0, description="the boat's cruise speed")
+    timer_factor: float = Field(
+        default=2.0, ge=1, description="an attempt may take this many times its nominal time"
+    )
+    timer_margin_s: float = Field(default=30.0, ge=0, description="plus this, for the timer")
+    max_fix_gap_s: float = Field(
+        default=2.0,
+        gt=0,
+        description="the timer counts at most this much between two good fixes: time with no "
+        "good fix never decides a passage",
+    )
+    watchdog_s: float = Field(
+        default=600.0,
+        gt=0,
+        description="an attempt whose timer has not advanced for this long (no good fix where "
+        "it must run) ends undecided: the boat goes back and takes the blocked branch",
+    )
+    sample_hold_s: float = Field(default=60.0, ge=0, description="the hold at each target")
+    save_every_s: float = Field(default=1.0, gt=0, description="the state file's period")
+
+    def good(self, quality: int, hdop: float) -> bool:
+        """A fix good enough to count: a measured position with HDOP within the limit."""
+        return quality in GOOD_FIX_QUALITIES and hdop <= self.max_hdop
+
+    def overridden(self, overrides: Mapping[str, Any]) -> ExecutorParameters:
+        """These parameters with a boat's overrides, validated together."""
+        try:
+            return ExecutorParameters.model_validate({**self.model_dump(), **overrides})
+        except ValidationError as exc:
+            raise PolicyError(format_validation_error(exc, "executor parameters")) from None
+
+
+PACKAGE_FORMAT_VERSION: Literal[1] = 1
+
+
+class PackageExecution(BaseModel):
+    """Which execution a package is for, as the server announced it."""
+
+    model_config = ConfigDict(extra="ignore")
+
+    id: int = Field(ge=1)
+    boat: str = Field(min_length=1, max_length=200)
+    policy_id: int = Field(ge=1)
+    policy_sha256: str = Field(pattern=r"^[0-9a-f]{64}$")
+    status: str = "active"
+
+
+class MissionFrame(BaseModel):
+    """The boat's local frame: metres east and north of an origin on a tangent plane. Nodes
+    with lon, lat are placed through it; nodes with only x, y are taken as metres in it."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    origin_lon: float = Field(ge=-180, le=180, allow_inf_nan=False)
+    origin_lat: float = Field(ge=-90, le=90, allow_inf_nan=False)
+    nodes_crs: str | None = Field(
+        default=None,
+        max_length=200,
+        description="the CRS of the instance's x, y when they are not this frame's (the "
+        "graph's UTM zone); the boat then places nodes by lon, lat",
+    )
+
+
+class EdgePath(BaseModel):
+    """The waterway of one graph edge as the graph drew it, WGS84 (lon, lat)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    u: NodeId
+    v: NodeId
+    lonlat: list[tuple[float, float]] = Field(min_length=2, max_length=100_000)
+
+    @classmethod
+    def from_graph_geojson(cls, graph: Mapping[str, Any] | None) -> list[EdgePath]:
+        """The edge paths of a lake graph's GeoJSON (`server.graph`: LineStrings with u, v)."""
+        out: list[EdgePath] = []
+        for feature in (graph or {}).get("features", []):
+            props = feature.get("properties") or {}
+            geometry = feature.get("geometry") or {}
+            if geometry.get("type") == "LineString" and "u" in props and "v" in props:
+                out.append(cls(u=props["u"], v=props["v"], lonlat=geometry["coordinates"]))
+        return out
+
+
+class ExecutionPackage(BaseModel):
+    """Everything a boat needs to run an execution with no link: written by the server,
+    verified and cached by the boat, read by the executor, the simulator and replay.
+
+    `policy_sha256` is the policy's canonical hash (`policy_sha256`); `parse` refuses a
+    package whose policy does not hash to it, or whose hash is not the one announced.
+    """
+
+    model_config = ConfigDict(extra="forbid")
+
+    format_version: Literal[1] = PACKAGE_FORMAT_VERSION
+    execution: PackageExecution
+    policy_sha256: str = Field(pattern=r"^[0-9a-f]{64}$")
+    policy: Policy
+    instance: Instance
+    frame: MissionFrame | None = Field(
+        description="None when the nodes have no place on Earth (the boat needs --origin)"
+    )
+    paths: list[EdgePath] = Field(default_factory=list, description="each edge's waterway")
+    executor: ExecutorParameters = Field(default_factory=ExecutorParameters)
+
+    @model_validator(mode="after")
+    def _check_hash(self) -> Self:
+        actual = policy_sha256(self.policy)
+        if actual != self.policy_sha256:
+            raise ValueError(
+                f"the policy hashes to {actual[:16]}…, not the package's "
+                f"{self.policy_sha256[:16]}…; the package is corrupt: fetch it again"
+            )
+        if self.execution.policy_sha256 != self.policy_sha256:
+            raise ValueError("execution.policy_sha256 differs from the package's policy_sha256")
+        return self
+
+    @classmethod
+    def build(
+        cls,
+        execution: PackageExecution,
+        policy: Policy,
+        instance: Instance,
+        *,
+        frame: MissionFrame | None = None,
+        paths: list[EdgePath] | None = None,
+        executor: ExecutorParameters | None = None,
+    ) -> ExecutionPackage:
+        """A package for `execution`; the frame defaults to one at the start node's lon, lat."""
+        if frame is None:
+            start = next(n for n in instance.nodes if n.id == instance.start)
+            if start.lon is not None and start.lat is not None:
+                crs = instance.model_extra.get("crs") if instance.model_extra else None
+                frame = MissionFrame(
+                    origin_lon=float(start.lon),
+                    origin_lat=float(start.lat),
+                    nodes_crs=str(crs) if crs is not None else None,
+                )
+        return cls(
+            execution=execution,
+            policy_sha256=policy_sha256(policy),
+            policy=policy,
+            instance=instance,
+            frame=frame,
+            paths=paths or [],
+            executor=executor or ExecutorParameters(),
+        )
+
+    @classmethod
+    def parse(cls, data: str | bytes, where: str = "package") -> ExecutionPackage:
+        """Validate a package's JSON once, at load: one line naming the field on failure."""
+        try:
+            json.loads(data)
+        except json.JSONDecodeError as exc:
+            raise PolicyError(
+                f"{where}: not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})"
+            ) from None
+        try:
+            return cls.model_validate_json(data)
+        except ValidationError as exc:
+            raise PolicyError(f"{where}: {format_validation_error(exc, 'package')}") from None

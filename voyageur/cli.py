@@ -133,12 +133,17 @@ def plan_solve(
             state = json.loads(start_state.read_text(encoding="utf-8"))
         except (OSError, json.JSONDecodeError) as exc:
             raise VoyageurError(f"{start_state}: cannot read the start state ({exc})") from None
+    from shared.planning.geometry import cost_warnings
+
     result = solve(instance, time_limit_s=time_limit, start_state=state)
     if result.status is SolveStatus.INVALID_INPUT:
         raise VoyageurError(result.message)
     if result.message:
         err.print(f"[yellow]note:[/] {escape(result.message)}")
-    summary = result.summary()
+    warnings = cost_warnings(instance)
+    for warning in warnings:
+        err.print(f"[yellow]warning:[/] {escape(warning)}")
+    summary = {**result.summary(), **({"warnings": warnings} if warnings else {})}
     if result.policy is not None:
         statistics = dict(summary)
         if result.statistics is not None:

@@ -133,12 +133,12 @@ def live_demo(
         command_key=command_key,
         seed=int(execution["id"]),
         speedup=speedup,
-        sample_hold_s=60.0,
     )
     outcome = BoatRuntime(package, options).run()
     err.print(
         f"[bold]Mission over[/]: {outcome['targets_visited']} of {outcome['targets_reachable']} "
-        f"reachable targets, {outcome['distance_m'] / 1000:.2f} km."
+        f"reachable targets, {outcome['distance_m'] / 1000:.2f} km; the boat kept within "
+        f"{outcome['max_off_path_m']:.1f} m of the graph's water paths."
     )
     if not exit_when_done:
         err.print(f"The server keeps running at {url}/map/ — Ctrl-C to stop.")
@@ -149,4 +149,9 @@ def live_demo(
             pass
     server.should_exit = True
     thread.join(timeout=10)
-    return {"execution_id": execution["id"], "live_page": live, **outcome}
+    return {
+        "execution_id": execution["id"],
+        "live_page": live,
+        "area_bbox": truth["bbox"],
+        **outcome,
+    }

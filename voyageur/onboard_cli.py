@@ -32,6 +32,26 @@ def lonlat(text: str, option: str) -> tuple[float, float]:
 Endpoints = Annotated[list[str], typer.Option(help="Zenoh endpoint, e.g. tcp/127.0.0.1:7447.")]
 
 
+def executor_overrides(pairs: list[str], hold_s: float | None) -> dict[str, object]:
+    """`--executor KEY=VALUE` (and `--hold`) as overrides of the package's executor
+    parameters; the names are `ExecutorParameters`' fields."""
+    from shared.messages import ExecutorParameters
+
+    out: dict[str, object] = {}
+    known = ExecutorParameters.model_fields
+    for text in pairs:
+        key, sep, value = text.partition("=")
+        key = key.strip().replace("-", "_")
+        if not sep or key not in known:
+            raise VoyageurError(
+                f"--executor {text!r}: give KEY=VALUE with KEY one of {', '.join(known)}"
+            )
+        out[key] = value.strip()
+    if hold_s is not None:
+        out["sample_hold_s"] = hold_s
+    return out
+
+
 @onboard_app.command("fetch")
 def fetch(
     server: Annotated[str, typer.Option(help="The mission server, e.g. http://10.0.0.2:8000.")],
@@ -44,7 +64,7 @@ def fetch(
     from voyageur.cli import _print_json
 
     package = fetch_package(server, token, execution, out)
-    _print_json({"package": str(out), "policy_sha256": package["execution"]["policy_sha256"]})
+    _print_json({"package": str(out), "policy_sha256": package.policy_sha256})
 
 
 @onboard_app.command("run")
@@ -73,7 +93,17 @@ def run(
     ] = None,
     seed: Annotated[int, typer.Option(help="The simulated world and its noise.")] = 0,
     speedup: Annotated[float, typer.Option(min=0.1, help="Simulated seconds per second.")] = 1.0,
-    hold: Annotated[float, typer.Option(help="Sampling hold at each target, seconds.")] = 60.0,
+    hold: Annotated[
+        float | None,
+        typer.Option(help="Sampling hold at each target, seconds (default: the package's)."),
+    ] = None,
+    executor: Annotated[
+        list[str],
+        typer.Option(
+            help="Override one of the package's executor parameters, KEY=VALUE (repeatable), "
+            "e.g. watchdog_s=900; `voyageur onboard params` lists them."
+        ),
+    ] = [],  # noqa: B006
     server: Annotated[
         str | None, typer.Option(help="Also post states to this server over REST.")
     ] = None,
@@ -130,7 +160,17 @@ def run(
     ] = None,
     origin: Annotated[
         str | None,
-        typer.Option(help="atom: LON,LAT of x = y = 0, for a package whose nodes are in metres."),
+        typer.Option(
+            help="atom, all: LON,LAT of x = y = 0, for a package whose nodes are in metres."
+        ),
+    ] = None,
+    tls_dir: Annotated[
+        Path | None,
+        typer.Option(
+            help="The boat's keys (`voyageur onboard keys`): Zenoh over TLS with mutual "
+            "authentication, every endpoint tls/HOST:PORT; the Atom also enforces who may "
+            "publish what."
+        ),
     ] = None,
 ) -> None:
     """Run one role of the boat's processes (`all` runs the executor on the simulator)."""
@@ -140,8 +180,10 @@ def run(
         if boat is None or execution is None or not connect:
             raise VoyageurError("--role laptop needs --boat, --execution and --connect")
         from onboard.monitor import Monitor
+        from shared.zenoh_link import ZenohTls
 
-        monitor = Monitor(boat, execution, connect)
+        tls = ZenohTls(tls_dir, "laptop") if tls_dir is not None else None
+        monitor = Monitor(boat, execution, connect, tls=tls)
         monitor.open()
         printed = -1
         try:
@@ -173,6 +215,7 @@ def run(
                     listen=tuple(listen),
                     connect=tuple(connect),
                     mode="peer" if mode == "router" and connect else mode,
+                    tls_dir=tls_dir,
                 )
             )
         except ValueError as exc:
@@ -197,6 +240,7 @@ def run(
         server_url=server,
         token=token,
         log_dir=log_dir,
+        tls_dir=tls_dir,
     )
     if role == "atom":
         if gps is None:
@@ -208,15 +252,11 @@ def run(
         atom_options = AtomOptions(
             gps=gps,
             link=link,
-            sample_hold_s=hold,
+            executor=executor_overrides(executor, hold),
             origin_lonlat=lonlat(origin, "--origin") if origin else None,
             start_paused=start_paused,
         )
-        try:
-            atom = AtomNode(load_package(package), atom_options)
-        except ValueError as exc:
-            raise VoyageurError(str(exc)) from None
-        _print_json(atom.run(max_wall_s))
+        _print_json(AtomNode(load_package(package), atom_options).run(max_wall_s))
         return
     from onboard.runtime import BoatRuntime, RuntimeOptions
 
@@ -224,7 +264,8 @@ def run(
         **vars(link),  # the same link as the Atom's
         seed=seed,
         speedup=speedup,
-        sample_hold_s=hold,
+        executor=executor_overrides(executor, hold),
+        origin_lonlat=lonlat(origin, "--origin") if origin else None,
         start_paused=start_paused,
         local_stack=local_stack,
         hidden_rocks=hidden_rocks,
@@ -236,10 +277,15 @@ def run(
 def replay_command(
     logs: Annotated[list[Path], typer.Argument(help="MCAP files of one mission, in order.")],
     package: Annotated[Path, typer.Option(help="The package the mission ran.")],
-    hold: Annotated[float, typer.Option(help="The sampling hold the mission used.")] = 60.0,
+    hold: Annotated[
+        float | None,
+        typer.Option(help="The sampling hold the mission used (default: the package's)."),
+    ] = None,
+    executor: Annotated[
+        list[str], typer.Option(help="The executor overrides the mission ran with, KEY=VALUE.")
+    ] = [],  # noqa: B006
 ) -> None:
     """Feed a log's GPS fixes and commands into a fresh executor; do its decisions match?"""
-    from onboard.executor.core import ExecutorConfig
     from onboard.package import load_package
     from onboard.recorder import replay
     from voyageur.cli import _print_json
@@ -247,10 +293,66 @@ def replay_command(
     missing = [str(p) for p in logs if not p.exists()]
     if missing:
         raise VoyageurError(f"no such log: {', '.join(missing)}")
-    result = replay(logs, load_package(package), ExecutorConfig(sample_hold_s=hold))
+    loaded = load_package(package)
+    result = replay(logs, loaded, loaded.executor.overridden(executor_overrides(executor, hold)))
+    from voyageur.cli import err
+
+    for note in result["notes"]:
+        err.print(f"[yellow]{note}[/]")
     _print_json(result)
     if not result["matches_log"]:
         raise typer.Exit(1)
+
+
+@onboard_app.command("keys")
+def keys(
+    out_dir: Annotated[Path, typer.Option(help="The boat's key folder.")] = Path("boat-keys"),
+    boat: Annotated[str, typer.Option(help="The boat's name, in the certificates.")] = "boat",
+    host: Annotated[
+        list[str],
+        typer.Option(help="A name or IP address of a boat computer (repeatable)."),
+    ] = [],  # noqa: B006
+    replace: Annotated[
+        bool, typer.Option(help="Issue every certificate anew (the CA stays).")
+    ] = False,
+) -> None:
+    """The boat's CA and a certificate for each process (atom, jetson, laptop, server), for
+    Zenoh over TLS with mutual authentication (`--tls-dir`)."""
+    from shared.tls import issue_boat_keys
+    from shared.zenoh_link import ROLES
+    from voyageur.cli import _print_json
+
+    try:
+        written = issue_boat_keys(out_dir, ROLES, boat=boat, hosts=tuple(host), replace=replace)
+    except ValueError as exc:
+        raise VoyageurError(str(exc)) from None
+    _print_json(
+        {
+            "folder": str(out_dir),
+            "written": [p.name for p in written],
+            "copy": {
+                "atom": ["ca.pem", "atom.pem", "atom.key"],
+                "jetson": ["ca.pem", "jetson.pem", "jetson.key"],
+                "laptop": ["ca.pem", "laptop.pem", "laptop.key"],
+                "server": ["ca.pem", "server.pem", "server.key"],
+            },
+            "keep_apart": "ca.key: only the computer that issues certificates needs it",
+        }
+    )
+
+
+@onboard_app.command("params")
+def params() -> None:
+    """The executor's parameters: name, default and what each decides."""
+    from shared.messages import ExecutorParameters
+    from voyageur.cli import _print_json
+
+    _print_json(
+        [
+            {"name": name, "default": field.default, "doc": field.description}
+            for name, field in ExecutorParameters.model_fields.items()
+        ]
+    )
 
 
 @onboard_app.command("topics")

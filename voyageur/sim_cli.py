@@ -4,19 +4,20 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import statistics
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
-from onboard.executor.core import ExecutorConfig
 from onboard.executor.mission import MissionMap, pair
 from onboard.sim.run import Simulation
 from onboard.sim.world import World
 from shared.errors import VoyageurError
-from shared.planning.instance import load_instance
-from shared.planning.policy import load_policy
+from shared.messages import EdgePath, ExecutorParameters
+from shared.planning.instance import Instance, load_instance
+from shared.planning.policy import Policy, load_policy
 from shared.planning.solve import SolveStatus, solve
 from voyageur.groups import command_group
 
@@ -36,19 +37,38 @@ GraphOpt = Annotated[
 HoldOpt = Annotated[float, typer.Option(help="Sampling hold at each target, seconds.")]
 
 
-def _load(instance: Path, policy: Path | None, graph: Path | None) -> tuple[Any, Any, Any]:
-    document = json.loads(instance.read_text(encoding="utf-8"))
-    load_instance(instance)  # a malformed instance: one clear line
+def _load(
+    instance: Path, policy: Path | None, graph: Path | None
+) -> tuple[Instance, Policy, list[EdgePath]]:
+    """The instance, its policy (solved here when none is given) and the graph's waterways;
+    each malformed file is one clear line."""
+    document = load_instance(instance)
     if policy is not None:
-        load_policy(policy)  # a malformed file: one clear line
-        chosen = json.loads(policy.read_text(encoding="utf-8"))
+        chosen = load_policy(policy)
     else:
         result = solve(document)
         if result.status is SolveStatus.INVALID_INPUT or result.policy is None:
             raise VoyageurError(f"cannot plan {instance}: {result.message}")
-        chosen = result.policy
-    geojson = json.loads(graph.read_text(encoding="utf-8")) if graph is not None else None
-    return document, chosen, geojson
+        chosen = Policy.parse(result.policy)
+    paths = (
+        EdgePath.from_graph_geojson(json.loads(graph.read_text(encoding="utf-8")))
+        if graph is not None
+        else []
+    )
+    return document, chosen, paths
+
+
+def _cost_warnings(instance: Instance, mission: MissionMap) -> list[str]:
+    """Edges whose cost disagrees with what the simulated boat sails along them, said on
+    stderr: the policy's expected cost would not predict the mission's travel."""
+    from shared.planning.geometry import cost_warnings
+    from voyageur.cli import err
+
+    sailed = {frozenset((e.u, e.v)): mission.leg_length(str(e.u), str(e.v)) for e in instance.edges}
+    warnings = cost_warnings(instance, sailed)
+    for warning in warnings:
+        err.print(f"[yellow]warning:[/] {warning}", soft_wrap=True)
+    return warnings
 
 
 def _forced(mission: MissionMap, open_: list[str], blocked: list[str]) -> dict[str, bool]:
@@ -86,8 +106,8 @@ def sim_run(
     from onboard.sim.figure import plot_mission
     from voyageur.cli import _print_json
 
-    document, chosen, geojson = _load(instance, policy, graph)
-    mission = MissionMap.build(document, geojson)
+    document, chosen, paths = _load(instance, policy, graph)
+    mission = MissionMap.build(document, paths)
     world = World.sample(
         mission,
         seed,
@@ -100,12 +120,20 @@ def sim_run(
         mission,
         world,
         seed=seed,
-        config=ExecutorConfig(sample_hold_s=hold),
+        config=ExecutorParameters(sample_hold_s=hold),
         local_stack=local_stack,
     )
+    warnings = _cost_warnings(document, mission)
     outcome = sim.run()
     picture = plot_mission(world, outcome, out / f"mission_seed{seed}.png")
-    _print_json({**outcome.as_dict(), "picture": str(picture)})
+    _print_json(
+        {
+            **outcome.as_dict(),
+            "expected_cost_m": round(chosen.expected_cost, 1),
+            "picture": str(picture),
+            **({"warnings": warnings} if warnings else {}),
+        }
+    )
 
 
 @sim_app.command("table")
@@ -120,14 +148,15 @@ def sim_table(
     """Seeded missions, one row each, like the seed paper's Table 1; a summary on stdout."""
     from voyageur.cli import _print_json, progress_bar
 
-    document, chosen, geojson = _load(instance, policy, graph)
-    mission = MissionMap.build(document, geojson)
+    document, chosen, paths = _load(instance, policy, graph)
+    mission = MissionMap.build(document, paths)
+    warnings = _cost_warnings(document, mission)
     rows: list[dict[str, Any]] = []
     with progress_bar(counted=True) as bar:
         task = bar.add_task("missions", total=runs)
         for seed in range(runs):
             world = World.sample(mission, seed)
-            config = ExecutorConfig(sample_hold_s=hold)
+            config = ExecutorParameters(sample_hold_s=hold)
             o = Simulation(chosen, mission, world, seed=seed, config=config).run()
             rows.append(
                 {
@@ -140,7 +169,7 @@ def sim_table(
                     "findings_correct": o.findings_correct,
                     "distance_km": round(o.distance_m / 1000, 3),
                     "time_h": round(o.sim_time_s / 3600, 3),
-                    "interventions": o.interventions,
+                    "collisions": o.collisions,
                     "speed_factor": round(o.speed_factor),
                 }
             )
@@ -152,15 +181,20 @@ def sim_table(
         writer.writerows(rows)
     ok = [r for r in rows if r["status"] == "done" and r["findings_correct"]]
     complete = [r for r in ok if r["targets"].split("/")[0] == r["targets"].split("/")[1]]
+    sailed_km = [r["distance_km"] for r in rows]
+    error_km = statistics.stdev(sailed_km) / math.sqrt(runs) if runs > 1 else math.nan
     _print_json(
         {
             "runs": runs,
             "success_rate": len(complete) / runs,
-            "mean_distance_km": round(statistics.mean(r["distance_km"] for r in rows), 3),
+            "expected_cost_km": round(chosen.expected_cost / 1000, 3),
+            "mean_distance_km": round(statistics.mean(sailed_km), 3),
+            "mean_distance_standard_error_km": round(error_km, 3),
             "mean_time_h": round(statistics.mean(r["time_h"] for r in rows), 3),
-            "interventions": sum(r["interventions"] for r in rows),
+            "collisions": sum(r["collisions"] for r in rows),
             "median_speed_factor": statistics.median(r["speed_factor"] for r in rows),
             "table": str(out / "missions.csv"),
+            **({"warnings": warnings} if warnings else {}),
         }
     )
 
@@ -192,14 +226,14 @@ def sim_bench(
     document = _scaled(base, length_m / first.expected_cost)
     result = solve(document)
     assert result.policy is not None
-    mission = MissionMap.build(document)
+    mission = MissionMap.build(Instance.parse(document))
     factors, distances, sim_s, wall_s = [], [], [], []
     with progress_bar(counted=True) as bar:
         task = bar.add_task("missions", total=runs)
         for seed in range(runs):
             world = World.sample(mission, seed)
             began = time.perf_counter()
-            o = Simulation(result.policy, mission, world, seed=seed).run()
+            o = Simulation(Policy.parse(result.policy), mission, world, seed=seed).run()
             wall = time.perf_counter() - began
             factors.append(o.sim_time_s / wall)
             distances.append(o.distance_m)
@@ -453,6 +487,10 @@ def sim_hardware(
     figure: Annotated[
         Path | None, typer.Option(help="At the end, a picture of the track over the map.")
     ] = None,
+    tls_dir: Annotated[
+        Path | None,
+        typer.Option(help="The boat's keys: join the Atom over TLS as the Jetson does."),
+    ] = None,
 ) -> None:
     """The boat's hardware, simulated in real time, for `onboard run --role atom`.
 
@@ -467,7 +505,7 @@ def sim_hardware(
 
     document = load_package(package)
     options = HardwareOptions(
-        boat=str(document["execution"]["boat"]),
+        boat=document.execution.boat,
         gps_to=gps_to,
         listen=tuple(listen),
         connect=tuple(connect),
@@ -477,11 +515,9 @@ def sim_hardware(
         obstacles=tuple(_rock(r) for r in rock),
         origin_lonlat=lonlat(origin, "--origin") if origin else None,
         jetson=jetson,
+        tls_dir=tls_dir,
     )
-    try:
-        node = SimulatedHardware(document, options)
-    except ValueError as exc:
-        raise VoyageurError(str(exc)) from None
+    node = SimulatedHardware(document, options)
     signal.signal(signal.SIGTERM, lambda *_: node.stop())
     outcome = node.run(max_wall_s)
     if figure is not None:

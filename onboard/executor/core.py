@@ -5,8 +5,16 @@ executor hands the local planner the waterway to the next node (the global path)
 arrival from GPS, holds at each target to sample, and on an attempt starts a timer whose
 limit comes from the edge's length, the nominal speed and a factor: arrival in time means
 traversable; a timeout means blocked, and the boat returns to the edge's start. The outcome
-picks the next decision. The timer counts only while the GPS fix is good, so a degraded fix
-at an edge's end never turns into a false "blocked".
+picks the next decision.
+
+GPS faults never decide a passage. The timer counts only the time between two consecutive good
+fixes (at most `max_fix_gap_s` of it), so an outage or a degraded fix at an edge's end never
+turns into a false "blocked"; a fix that implies an impossible jump is rejected (`FixGate`),
+so one outlier past the goal never turns into a false "traversable". Where the timer cannot
+run at all (no good fix under the trees by a blockage), a watchdog ends the attempt after
+`watchdog_s` as *undecided*: the boat goes back to where it began and the policy takes the
+blocked branch, the conservative one. When the local stack gives up against an obstacle
+(`stuck` after its retries), the attempt ends blocked at once on that evidence.
 
 The executor is a pure state machine driven by `update(fix, now)`; it owns no thread and no
 link, so the simulator, the Zenoh node and the tests drive the same code.
@@ -18,28 +26,14 @@ import math
 from dataclasses import dataclass
 from typing import Any, Literal
 
-from onboard.executor.arrival import Arrival, Fix
+from onboard.executor.arrival import Arrival, Fix, FixGate, FixVerdict
 from onboard.executor.mission import MissionMap, Point, pair, polyline_length
 from onboard.executor.state import ExecutionMemory, StateStore
 from shared.errors import PolicyError
-from shared.messages import ExecutionState, OperatorCommand
-from shared.planning.policy import Decision, Policy, document_sha256
+from shared.messages import ExecutionState, ExecutorParameters, OperatorCommand
+from shared.planning.policy import Decision, Policy, policy_sha256
 
-__all__ = ["Executor", "ExecutorConfig", "Guidance"]
-
-
-@dataclass(frozen=True)
-class ExecutorConfig:
-    arrival_radius_m: float = 4.0
-    leave_radius_m: float = 8.0
-    confirm_fixes: int = 2
-    min_fix_quality: int = 1
-    max_hdop: float = 5.0
-    nominal_speed_mps: float = 1.0
-    timer_factor: float = 2.0
-    timer_margin_s: float = 30.0
-    sample_hold_s: float = 60.0
-    save_every_s: float = 1.0
+__all__ = ["Executor", "Guidance"]
 
 
 @dataclass(frozen=True)
@@ -54,17 +48,19 @@ class Guidance:
 class Executor:
     def __init__(
         self,
-        policy: dict[str, Any],
+        policy: Policy,
         mission: MissionMap,
         store: StateStore | None = None,
-        config: ExecutorConfig | None = None,
+        config: ExecutorParameters | None = None,
     ) -> None:
-        self.document = policy
-        self.policy = Policy.model_validate(policy)
+        self.policy = policy
         self.mission = mission
         self.store = store
-        self.config = config or ExecutorConfig()
-        self.sha256 = document_sha256(policy)
+        self.config = config or ExecutorParameters()
+        self.sha256 = policy_sha256(policy)
+        self.gate = FixGate(self.config)
+        self.last_verdict: FixVerdict = "none"
+        self._prev_good = False
         loaded = store.load(self.sha256) if store is not None else None
         self.resumed = loaded is not None
         self.memory = loaded or ExecutionMemory(policy_sha256=self.sha256, node=mission.start)
@@ -72,6 +68,7 @@ class Executor:
             self.memory.edge_states = {k: "ambiguous" for k, p in mission.p_block.items() if p > 0}
             self._visit(mission.start)
         self._last_now: float | None = None
+        self._last_fix = Fix(*mission.nodes[self.memory.node or mission.start], quality=0)
         self._since_save = 0.0
         self._arrival: Arrival | None = None
         self._enter_phase()
@@ -115,6 +112,11 @@ class Executor:
             return route[1], self.mission.leg(route[0], route[1])
         return None
 
+    def current_leg(self) -> list[Point] | None:
+        """The whole waterway of the leg being sailed (None when holding or done)."""
+        goal = self._goal()
+        return None if goal is None or self.memory.paused else goal[1]
+
     def _attempt(self) -> tuple[str, str]:
         attempt = self.decision().attempt
         assert attempt is not None
@@ -143,7 +145,7 @@ class Executor:
                     if known == "traversable"
                     else length / c.nominal_speed_mps * c.timer_factor + c.timer_margin_s
                 )
-                mem.timer_used_s = 0.0
+                mem.timer_used_s = mem.timer_stalled_s = 0.0
             if mem.phase == "homing" and len(mem.homing_route) < 2:
                 mem.phase = "done"
             break
@@ -159,8 +161,6 @@ class Executor:
             radius_m=c.arrival_radius_m,
             leave_radius_m=c.leave_radius_m,
             confirm=c.confirm_fixes,
-            min_quality=c.min_fix_quality,
-            max_hdop=c.max_hdop,
         )
 
     def _visit(self, node: str) -> bool:
@@ -194,23 +194,46 @@ class Executor:
             return
         self._enter_phase()
 
-    def _timed_out(self) -> None:
+    def _timed_out(self, why: str = "timer") -> None:
+        """End the attempt as blocked (`why`: timer, stuck, operator) or, when the watchdog
+        ends it, undecided: treated as blocked, reported as undecided."""
         mem = self.memory
         a, b = self._attempt()
-        mem.edge_states[pair(a, b)] = "blocked"
-        mem.phase, mem.timer_limit_s = "return", None
+        key = pair(a, b)
+        mem.edge_states[key] = "blocked"
+        mem.edge_evidence[key] = why
+        if why == "watchdog" and key not in mem.undecided:
+            mem.undecided.append(key)
+        mem.phase, mem.timer_limit_s, mem.timer_stalled_s = "return", None, 0.0
         self._enter_phase()
+
+    def local_stack_stuck(self) -> bool:
+        """The local stack gave up against an obstacle after its retries: on an attempt that
+        is evidence enough, and the passage is blocked now. True when it ended an attempt."""
+        if self.memory.phase != "attempt" or self.memory.timer_limit_s is None:
+            return False
+        self._timed_out("stuck")
+        self._save()
+        return True
 
     # Driving it
 
-    def update(self, fix: Fix, now: float) -> Guidance:
-        """Feed a GPS fix at monotonic time `now` (seconds); get what to do next."""
+    def update(self, fix: Fix | None, now: float) -> Guidance:
+        """Feed a GPS fix (None: none came) at monotonic time `now` (seconds); get what to
+        do next."""
         dt = 0.0 if self._last_now is None else max(0.0, now - self._last_now)
         self._last_now = now
-        mem = self.memory
-        good = fix.quality >= self.config.min_fix_quality and fix.hdop <= self.config.max_hdop
-        mem.distance_m += abs(fix.speed_mps) * dt  # odometry: GPS noise would add metres
+        mem, c = self.memory, self.config
+        verdict: FixVerdict = "none" if fix is None else self.gate.check(fix, now)
+        self.last_verdict = verdict
+        if fix is not None:
+            mem.distance_m += abs(fix.speed_mps) * dt  # odometry: GPS noise would add metres
+            self._last_fix = fix
         mem.elapsed_s += dt
+        # Time counts for the timer only between two consecutive good fixes, at most
+        # max_fix_gap_s of it: an outage or a run of poor fixes never decides a passage.
+        covered = min(dt, c.max_fix_gap_s) if verdict == "good" and self._prev_good else 0.0
+        self._prev_good = verdict == "good"
         before = (mem.phase, len(mem.outcomes), mem.leg, len(mem.visited), mem.paused)
         if not mem.paused:
             if mem.phase == "hold":
@@ -218,23 +241,23 @@ class Executor:
                 if mem.hold_left_s == 0:
                     mem.phase = "travel"
                     self._enter_phase()
-            elif mem.phase == "attempt" and mem.timer_limit_s is not None and good:
-                mem.timer_used_s += dt
-            if self._arrival is not None:
+            elif mem.phase == "attempt" and mem.timer_limit_s is not None:
+                mem.timer_used_s += covered
+                mem.timer_stalled_s = 0.0 if covered > 0 else mem.timer_stalled_s + dt
+            if self._arrival is not None and fix is not None:
                 goal = self._goal()
-                if goal is not None and self._arrival.update(fix):
+                if goal is not None and self._arrival.update(fix, verdict):
                     self._arrived(goal[0])
-            if (
-                mem.phase == "attempt"
-                and mem.timer_limit_s is not None
-                and mem.timer_used_s >= mem.timer_limit_s
-            ):
-                self._timed_out()
+            if mem.phase == "attempt" and mem.timer_limit_s is not None:
+                if mem.timer_used_s >= mem.timer_limit_s:
+                    self._timed_out("timer")
+                elif mem.timer_stalled_s >= c.watchdog_s:
+                    self._timed_out("watchdog")
         self._since_save += dt
         changed = before != (mem.phase, len(mem.outcomes), mem.leg, len(mem.visited), mem.paused)
-        if changed or self._since_save >= self.config.save_every_s:
+        if changed or self._since_save >= c.save_every_s:
             self._save()
-        return self.guidance(fix)
+        return self.guidance(fix or self._last_fix)
 
     def guidance(self, fix: Fix) -> Guidance:
         mem = self.memory
@@ -268,8 +291,9 @@ class Executor:
                 key = pair(u, v)
                 if key in mem.edge_states:
                     mem.edge_states[key] = "blocked"
+                    mem.edge_evidence[key] = "operator"
                     if mem.phase == "attempt" and pair(*self._attempt()) == key:
-                        self._timed_out()
+                        self._timed_out("operator")
         self._save()
         return True
 
@@ -292,6 +316,14 @@ class Executor:
         mem.phase, mem.paused, mem.timer_limit_s = "homing", False, None
         self._enter_phase()
 
+    def health(self) -> dict[str, str]:
+        """What the executor has to say: undecided passages, fixes it refused."""
+        mem = self.memory
+        parts = [f"{key} undecided (no good fix for the timer)" for key in mem.undecided]
+        if self.gate.rejected:
+            parts.append(f"{self.gate.rejected} implausible fixes rejected")
+        return {"executor": "; ".join(parts) or "ok"}
+
     def _save(self) -> None:
         self._since_save = 0.0
         if self.store is not None:
@@ -304,7 +336,12 @@ class Executor:
         mem = self.memory
         mem.seq += 1
         frame = self.mission.frame
-        lon, lat = frame.to_lonlat(*fix.xy) if frame is not None else (0.0, 0.0)
+        if frame is None:
+            raise PolicyError(
+                "the mission's nodes have no place on Earth (x, y only), so a state cannot say "
+                "where the boat is: give the package a frame, or the boat --origin LON,LAT"
+            )
+        lon, lat = frame.to_lonlat(*fix.xy)
         timer_edge = pair(*self._attempt()) if mem.phase == "attempt" else None
         remaining = (
             max(0.0, mem.timer_limit_s - mem.timer_used_s)
@@ -325,7 +362,8 @@ class Executor:
             timer_remaining_s=remaining,
             visited_targets=list(mem.visited),
             mode="paused" if mem.paused else mem.phase,
-            health=health or {},
+            health={**self.health(), **(health or {})},
+            undecided_edges=list(mem.undecided),
         )
         self._save()  # a resumed executor never reuses a seq it has sent
         return state

@@ -37,10 +37,19 @@ class ExecutionMemory(BaseModel):
     edge_states: dict[str, EdgeStateName] = Field(default_factory=dict)
     timer_used_s: float = 0.0
     timer_limit_s: float | None = None
+    timer_stalled_s: float = Field(
+        default=0.0, description="time on the attempt since its timer last advanced"
+    )
     hold_left_s: float = 0.0
     visited: list[str] = Field(default_factory=list)
     route: list[str] = Field(default_factory=list, description="nodes reached, in order")
     homing_route: list[str] = Field(default_factory=list)
+    edge_evidence: dict[str, str] = Field(
+        default_factory=dict, description="'u-v' -> what decided it: timer, stuck, operator..."
+    )
+    undecided: list[str] = Field(
+        default_factory=list, description="passages the watchdog ended (taken as blocked)"
+    )
     last_command_id: int = 0
     seq: int = 0
     distance_m: float = 0.0

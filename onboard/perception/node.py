@@ -36,7 +36,7 @@ from onboard.perception.waterline import (
 from onboard.rate import RateLoop
 from onboard.topics import TOPICS
 from shared.messages import DepthSounding, SonarReturn, WaterlineScan
-from shared.zenoh_link import zenoh_config
+from shared.zenoh_link import ZenohTls, zenoh_config
 
 __all__ = ["PerceptionNode", "PerceptionOptions"]
 
@@ -66,6 +66,7 @@ class PerceptionOptions:
     connect: tuple[str, ...] = ()
     mode: str = "peer"
     retry_s: float = 1.0
+    tls_dir: Path | None = None  # the boat's keys: this node speaks as `jetson`
 
 
 @dataclass
@@ -86,7 +87,12 @@ class PerceptionNode:
         self._stop = threading.Event()
         self._began = time.monotonic()
         self.session = zenoh.open(
-            zenoh_config(list(options.listen), list(options.connect), options.mode)
+            zenoh_config(
+                list(options.listen),
+                list(options.connect),
+                options.mode,
+                ZenohTls(options.tls_dir, "jetson") if options.tls_dir is not None else None,
+            )
         )
         keys = {name: TOPICS[name].expr(options.boat) for name in ("waterline", "sonar", "depth")}
         self.publishers = {name: self.session.declare_publisher(k) for name, k in keys.items()}

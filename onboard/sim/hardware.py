@@ -34,9 +34,16 @@ from onboard.sim.sensors import SONAR_KINDS, CameraModel, SonarSweep, depth_unde
 from onboard.sim.sonar import ping360_scan
 from onboard.sim.world import Boat, Obstacle, World
 from onboard.topics import TOPICS
+from shared.errors import PolicyError
 from shared.geo import LocalFrame
-from shared.messages import DepthSounding, SonarReturn, ThrustCommand, WaterlineScan
-from shared.zenoh_link import zenoh_config
+from shared.messages import (
+    DepthSounding,
+    ExecutionPackage,
+    SonarReturn,
+    ThrustCommand,
+    WaterlineScan,
+)
+from shared.zenoh_link import ZenohTls, zenoh_config
 
 __all__ = ["HardwareOptions", "SimulatedHardware", "nmea_epoch"]
 
@@ -57,6 +64,7 @@ class HardwareOptions:
     origin_lonlat: tuple[float, float] | None = None  # for instances in x, y metres
     jetson: bool = True
     watchdog_s: float = 0.5
+    tls_dir: Path | None = None  # the boat's keys: the simulated hardware speaks as `jetson`
 
 
 def _angle(value: float, degrees_width: int) -> str:
@@ -94,16 +102,14 @@ def nmea_epoch(fix: Fix, frame: LocalFrame, when: dt.datetime) -> list[str]:
 
 
 class SimulatedHardware:
-    def __init__(self, package: dict[str, Any], options: HardwareOptions) -> None:
+    def __init__(self, package: ExecutionPackage, options: HardwareOptions) -> None:
         self.options = options
-        mission = MissionMap.build(package["instance"], package.get("graph"))
+        mission = MissionMap.from_package(package, options.origin_lonlat)
         if mission.frame is None:
-            if options.origin_lonlat is None:
-                raise ValueError(
-                    "the package's nodes are in x, y metres: pass --origin LON,LAT, the same "
-                    "as the Atom's, to place them on Earth"
-                )
-            mission.frame = LocalFrame(*options.origin_lonlat)
+            raise PolicyError(
+                "the package's nodes are in x, y metres: pass --origin LON,LAT, the same "
+                "as the Atom's, to place them on Earth"
+            )
         self.frame = mission.frame
         self.world = World.sample(mission, options.seed, hidden_rocks=options.hidden_rocks)
         self.world.obstacles.extend(options.obstacles)
@@ -116,7 +122,12 @@ class SimulatedHardware:
         self.gps_address = (host, int(port))
         self.gps_socket = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.session = zenoh.open(
-            zenoh_config(list(options.listen), list(options.connect), options.mode)
+            zenoh_config(
+                list(options.listen),
+                list(options.connect),
+                options.mode,
+                ZenohTls(options.tls_dir, "jetson") if options.tls_dir is not None else None,
+            )
         )
         key = TOPICS["thrust"].expr(options.boat)
         self._thrust: tuple[float, ThrustCommand] | None = None
@@ -239,7 +250,6 @@ class SimulatedHardware:
             sim_time_s=self.steps * STEP_S,
             wall_time_s=self._now(),
             obstacle_contacts=self.contacts,
-            interventions=0,
             collisions=self.collisions,
             trajectory=[*self.track, (self.boat.x, self.boat.y)],
         )

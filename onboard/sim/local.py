@@ -29,6 +29,7 @@ class LocalDriver:
     sweep: SonarSweep = field(default_factory=SonarSweep)
     legs: LegAutonomy = field(init=False)
     steps: int = 0
+    last_mode: str = "hold"  # the stack's last command: "stuck" when it gave up
 
     def __post_init__(self) -> None:
         # Simulated time: no wall-clock deadline, so a seed sails the same on any machine.
@@ -50,9 +51,11 @@ class LocalDriver:
         """Speed and turn-rate commands for this 0.1 s step."""
         stack = self.legs.for_guidance(guidance, phase)
         if stack is None:
+            self.last_mode = "hold"
             return 0.0, 0.0
         self._sense(stack, boat, world, rng)
         command = stack.step((boat.x, boat.y, boat.heading), t, guidance.speed_mps)
+        self.last_mode = command.mode
         self.steps += 1
         return command.speed_mps, command.turn_rps
 

@@ -18,13 +18,15 @@ from typing import Any
 import numpy as np
 
 from onboard.executor.arrival import Fix
-from onboard.executor.core import Executor, ExecutorConfig
-from onboard.executor.mission import MissionMap, Point
+from onboard.executor.core import Executor
+from onboard.executor.mission import MissionMap, Point, distance_to_polyline
 from onboard.executor.state import StateStore
 from onboard.sim.follower import PassThroughPlanner, Pose, PurePursuit
 from onboard.sim.local import LocalDriver
 from onboard.sim.world import Boat, World
-from shared.messages import ExecutionState
+from shared.messages import EdgePath, ExecutionState, ExecutorParameters
+from shared.planning.instance import Instance
+from shared.planning.policy import Policy
 
 __all__ = ["SimOutcome", "Simulation", "sim_clock_utc", "simulate"]
 
@@ -42,9 +44,9 @@ class SimOutcome:
     sim_time_s: float
     wall_time_s: float
     obstacle_contacts: int  # steps spent pressed against an obstacle
-    interventions: int
     route: list[str] = field(default_factory=list)
     collisions: int = 0  # separate times the hull met an obstacle
+    max_off_path_m: float = 0.0  # the boat's farthest from the waterway of its leg
     trajectory: list[Point] = field(default_factory=list, repr=False)
 
     @property
@@ -68,7 +70,7 @@ class SimOutcome:
             "speed_factor": round(self.speed_factor, 1),
             "obstacle_contacts": self.obstacle_contacts,
             "collisions": self.collisions,
-            "interventions": self.interventions,
+            "max_off_path_m": round(self.max_off_path_m, 2),
             "route": self.route,
         }
 
@@ -95,12 +97,12 @@ class Simulation:
 
     def __init__(
         self,
-        policy: dict[str, Any],
+        policy: Policy,
         mission: MissionMap,
         world: World,
         *,
         seed: int = 0,
-        config: ExecutorConfig | None = None,
+        config: ExecutorParameters | None = None,
         store: StateStore | None = None,
         boat: Boat | None = None,
         local_stack: bool = False,
@@ -119,6 +121,7 @@ class Simulation:
         self.contacts = 0
         self.collisions = 0
         self._touching = False
+        self.max_off_path_m = 0.0
         self.trajectory: list[Point] = [(self.boat.x, self.boat.y)]
         self.on_fix: Callable[[Fix, float], None] | None = None  # e.g. a recorder
         self.guidance = self.executor.guidance(world.gps((sx, sy), 0.0, 0.0, self.rng))
@@ -127,13 +130,18 @@ class Simulation:
     def step(self) -> None:
         b = self.boat
         if self.steps % GPS_EVERY == 0:
-            self.last_fix = self.world.gps((b.x, b.y), b.heading, b.speed, self.rng)
-            if self.on_fix is not None:
-                self.on_fix(self.last_fix, self.t)
-            self.guidance = self.executor.update(self.last_fix, self.t)
+            if self.world.gps_silent(self.t):  # an outage: no sentence at all
+                self.guidance = self.executor.update(None, self.t)
+            else:
+                self.last_fix = self.world.gps((b.x, b.y), b.heading, b.speed, self.rng)
+                if self.on_fix is not None:
+                    self.on_fix(self.last_fix, self.t)
+                self.guidance = self.executor.update(self.last_fix, self.t)
         if self.local is not None:
             phase = self.executor.memory.phase
             speed, turn = self.local.drive(self.guidance, phase, b, self.t, self.world, self.rng)
+            if self.local.last_mode == "stuck" and self.executor.local_stack_stuck():
+                self.guidance = self.executor.guidance(self.last_fix)
         else:
             pose = Pose(b.x, b.y, b.heading, b.speed)
             path = self.planner.plan(self.guidance, pose)
@@ -147,9 +155,13 @@ class Simulation:
         self.steps += 1
         if self.steps % 10 == 0:
             self.trajectory.append((b.x, b.y))
+            leg = self.executor.current_leg()
+            if leg is not None:
+                off = distance_to_polyline((b.x, b.y), leg)
+                self.max_off_path_m = max(self.max_off_path_m, off)
 
     def state(self) -> ExecutionState:
-        health = {"executor": "ok", "gps": "sim"}
+        health = {"gps": "sim"}
         return self.executor.state(self.last_fix, sim_clock_utc(self.t), health)
 
     def run(
@@ -172,6 +184,7 @@ class Simulation:
                 "found": None
                 if mem.edge_states.get(key, "ambiguous") == "ambiguous"
                 else mem.edge_states[key],
+                "by": mem.edge_evidence.get(key),
             }
             for key, is_open in self.world.open_edges.items()
         }
@@ -185,24 +198,24 @@ class Simulation:
             wall_time_s=wall_s,
             obstacle_contacts=self.contacts,
             collisions=self.collisions,
-            interventions=0,
+            max_off_path_m=self.max_off_path_m,
             route=list(mem.route),
             trajectory=list(self.trajectory),
         )
 
 
 def simulate(
-    policy: dict[str, Any],
-    instance: dict[str, Any],
-    graph_geojson: dict[str, Any] | None = None,
+    policy: Policy,
+    instance: Instance,
+    paths: list[EdgePath] | None = None,
     *,
     seed: int = 0,
     states: dict[str, bool] | None = None,
-    config: ExecutorConfig | None = None,
+    config: ExecutorParameters | None = None,
     store_path: str | Path | None = None,
 ) -> SimOutcome:
     """One mission: the world sampled from `seed` (or with `states` forced), run to the end."""
-    mission = MissionMap.build(instance, graph_geojson)
+    mission = MissionMap.build(instance, paths or [])
     world = World.sample(mission, seed, states=states)
     store = StateStore(store_path) if store_path is not None else None
     return Simulation(policy, mission, world, seed=seed, config=config, store=store).run()

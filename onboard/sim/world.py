@@ -124,6 +124,11 @@ class World:
     degraded: list[DegradedZone] = field(default_factory=list)
     drift_mps: Point = (0.0, 0.0)
     gps_sigma_m: float = 1.0
+    gps_outages: list[tuple[float, float]] = field(default_factory=list)  # (from, to) sim s
+
+    def gps_silent(self, t: float) -> bool:
+        """Is the receiver silent at simulated time `t` (an outage: no sentence at all)?"""
+        return any(a <= t < b for a, b in self.gps_outages)
 
     @classmethod
     def sample(

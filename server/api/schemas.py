@@ -40,6 +40,11 @@ class InstanceOut(BaseModel):
     stochastic_edges: int
     created_at: dt.datetime
     document: dict[str, Any] | None = None
+    warnings: list[str] = Field(
+        default_factory=list,
+        description="edges whose cost disagrees with the node coordinates (a waterway is "
+        "never shorter than the straight line): the plan's expected cost will mislead",
+    )
 
 
 class PlanJobIn(BaseModel):

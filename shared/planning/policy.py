@@ -29,6 +29,7 @@ __all__ = [
     "branches",
     "document_sha256",
     "load_policy",
+    "policy_sha256",
     "policy_statistics",
     "walk",
     "world_outcomes",
@@ -40,6 +41,12 @@ def document_sha256(document: Mapping[str, Any]) -> str:
     server announces for a policy and the boat checks before it runs one."""
     text = json.dumps(document, sort_keys=True, separators=(",", ":"), ensure_ascii=False)
     return hashlib.sha256(text.encode()).hexdigest()
+
+
+def policy_sha256(policy: Policy) -> str:
+    """SHA-256 of a policy in canonical form: its model's JSON without the fields it leaves
+    out, so the document the server stored and the package the boat parsed hash alike."""
+    return document_sha256(policy.model_dump(mode="json", exclude_none=True))
 
 
 class Decision(BaseModel):

@@ -136,6 +136,7 @@ def test_the_atom_says_what_it_lacks(tmp_path, package):
     assert module.returncode == 2 and "--role atom needs --gps" in module.stderr
     metres = json.loads(package.read_text())
     metres["instance"]["nodes"] = [{"id": 0, "x": 0, "y": 0}, {"id": 1, "x": LEG_M, "y": 0}]
+    metres["frame"] = None  # nodes with no place on Earth, and no frame to put them in
     flat = tmp_path / "metres.json"
     flat.write_text(json.dumps(metres))
     gps = f"udp:127.0.0.1:{free_port()}"

@@ -10,25 +10,29 @@ from pathlib import Path
 import pytest
 
 from onboard.executor.arrival import Fix
-from onboard.executor.core import ExecutorConfig
 from onboard.executor.mission import MissionMap, pair
 from onboard.executor.state import StateStore
 from onboard.sim.run import Simulation, simulate
 from onboard.sim.world import DegradedZone, World
 from shared.errors import PolicyError
-from shared.messages import OperatorCommand
+from shared.geo import LocalFrame
+from shared.messages import ExecutorParameters, OperatorCommand
 from shared.planning.instance import Instance
 from shared.planning.policy import Policy, WorldOutcome, world_outcomes
 from shared.planning.solve import solve
 
 FIXTURES = Path(__file__).resolve().parents[1] / "fixtures" / "pcctp"
-QUICK = ExecutorConfig(sample_hold_s=5.0)
+QUICK = ExecutorParameters(sample_hold_s=5.0)
 
 
 @pytest.fixture(scope="module")
 def lake():
     document = json.loads((FIXTURES / "lake_3.json").read_text())
     return document, solve(document).policy
+
+
+def _sim(policy, *args, **kwargs):
+    return Simulation(Policy.parse(policy), *args, **kwargs)
 
 
 def _planned(policy, open_edges, mission, world=None):
@@ -68,7 +72,7 @@ def _states(open_edges, instance):
 def test_every_branch_ends_home_with_every_reachable_target_and_true_findings(lake):
     document, policy = lake
     instance = Instance.parse(document)
-    mission = MissionMap.build(document)
+    mission = MissionMap.build(Instance.parse(document))
     # One world per branch of the policy (the likeliest), since worlds of a branch sail alike.
     likeliest: dict[tuple[str, ...], WorldOutcome] = {}
     for world in world_outcomes(instance, Policy.model_validate(policy)):
@@ -78,7 +82,7 @@ def test_every_branch_ends_home_with_every_reachable_target_and_true_findings(la
     assert len(likeliest) == 4
     for route, world in likeliest.items():
         states = _states(world.open_edges, instance)
-        out = simulate(policy, document, states=states, config=QUICK)
+        out = simulate(Policy.parse(policy), instance, states=states, config=QUICK)
         assert out.status == "done", out.as_dict()
         assert out.targets_visited == out.targets_reachable
         assert out.findings_correct, out.edges
@@ -97,10 +101,10 @@ def _attempting(sim: Simulation) -> bool:
 
 def test_a_restart_mid_edge_resumes_at_the_same_decision_with_its_timer(tmp_path, lake):
     document, policy = lake
-    mission = MissionMap.build(document)
+    mission = MissionMap.build(Instance.parse(document))
     world = World.sample(mission, seed=5)
     store = StateStore(tmp_path / "execution.json")
-    first = Simulation(policy, mission, world, seed=5, config=QUICK, store=store)
+    first = _sim(policy, mission, world, seed=5, config=QUICK, store=store)
     for _ in range(200_000):
         if _attempting(first):
             break
@@ -111,7 +115,7 @@ def test_a_restart_mid_edge_resumes_at_the_same_decision_with_its_timer(tmp_path
         first.step()
     saved = json.loads((tmp_path / "execution.json").read_text())
     # kill -9: nothing but the file survives. A new process starts where the boat lies.
-    second = Simulation(policy, mission, world, seed=6, config=QUICK, store=store, boat=first.boat)
+    second = _sim(policy, mission, world, seed=6, config=QUICK, store=store, boat=first.boat)
     memory = second.executor.memory
     assert second.executor.resumed
     assert memory.outcomes == saved["outcomes"] and memory.phase == "attempt"
@@ -124,13 +128,13 @@ def test_a_restart_mid_edge_resumes_at_the_same_decision_with_its_timer(tmp_path
 
 def test_a_state_file_of_another_policy_is_refused(tmp_path, lake):
     document, policy = lake
-    mission = MissionMap.build(document)
+    mission = MissionMap.build(Instance.parse(document))
     store = StateStore(tmp_path / "execution.json")
-    Simulation(policy, mission, World.sample(mission, 0), store=store)
+    _sim(policy, mission, World.sample(mission, 0), store=store)
     other = json.loads(json.dumps(policy))
     other["expected_cost"] = 1.0
     with pytest.raises(PolicyError, match="another policy"):
-        Simulation(other, mission, World.sample(mission, 0), store=store)
+        _sim(other, mission, World.sample(mission, 0), store=store)
 
 
 SHORTCUT = {
@@ -161,10 +165,10 @@ def test_poor_gps_at_an_edge_end_is_not_a_false_timeout():
     trees = DegradedZone(100.0, 0.0, radius_m=30.0, sigma_m=8.0, quality=1, hdop=9.0)
     # A timer as tight as it gets: 100 m at 1 m/s, no margin; GPS is poor for the last 30 m,
     # so no single fix there can be trusted to say the boat has arrived.
-    config = ExecutorConfig(timer_factor=1.0, timer_margin_s=0.0, sample_hold_s=0.0)
-    mission = MissionMap.build(SHORTCUT)
+    config = ExecutorParameters(timer_factor=1.0, timer_margin_s=0.0, sample_hold_s=0.0)
+    mission = MissionMap.build(Instance.parse(SHORTCUT))
     world = World.sample(mission, 0, states={"0-1": True}, degraded=[trees])
-    sim = Simulation(policy, mission, world, seed=3, config=config)
+    sim = _sim(policy, mission, world, seed=3, config=config)
     out = sim.run(max_sim_s=3600)
     assert out.edges["0-1"]["found"] == "traversable" and out.status == "done", out.as_dict()
     assert out.sim_time_s > 100  # longer than the timer: only the good fixes' time counted
@@ -172,22 +176,24 @@ def test_poor_gps_at_an_edge_end_is_not_a_false_timeout():
 
 def test_the_timer_counts_only_good_fixes():
     policy = _solved(SHORTCUT)
-    mission = MissionMap.build(SHORTCUT)
-    executor = Simulation(policy, mission, World.sample(mission, 0)).executor
+    mission = MissionMap.build(Instance.parse(SHORTCUT))
+    executor = _sim(policy, mission, World.sample(mission, 0)).executor
     assert executor.memory.phase == "attempt"
     good, poor, none = Fix(10, 0, 1, 1.0), Fix(10, 0, 1, 9.0), Fix(10, 0, 0, 1.0)
     for t, fix in enumerate([good, good, poor, poor, none, none, good]):
         executor.update(fix, float(t))
-    assert executor.memory.timer_used_s == pytest.approx(2.0)  # the good fixes at t=1 and t=6
+    # Only the second between the good fixes at t=0 and t=1: the time up to t=6 was covered
+    # by poor fixes and none, and the good fix at t=6 follows no good one.
+    assert executor.memory.timer_used_s == pytest.approx(1.0)
 
 
 def test_operator_commands_pause_mark_blocked_and_send_the_boat_home(lake):
     document, policy = lake
-    mission = MissionMap.build(document)
+    mission = MissionMap.build(Instance.parse(document), frame=LocalFrame(7.0, 46.0))
     world = World.sample(
         mission, seed=1, states={k: True for k in mission.p_block if mission.p_block[k] > 0}
     )
-    sim = Simulation(policy, mission, world, config=QUICK)
+    sim = _sim(policy, mission, world, config=QUICK)
     for _ in range(300):
         sim.step()
 

@@ -4,10 +4,12 @@ it blocked and the boat takes the other way)."""
 
 from __future__ import annotations
 
-from onboard.executor.core import ExecutorConfig
 from onboard.executor.mission import MissionMap
 from onboard.sim.run import Simulation
 from onboard.sim.world import Obstacle, World
+from shared.messages import ExecutorParameters
+from shared.planning.instance import Instance
+from shared.planning.policy import Policy
 from shared.planning.solve import solve
 
 INSTANCE = {
@@ -31,15 +33,15 @@ ROCK = Obstacle(40.0, 0.4, 2.0, "rock")
 def _sail(local_stack: bool) -> dict:
     policy = solve(INSTANCE).policy
     assert policy is not None
-    mission = MissionMap.build(INSTANCE, None)
+    mission = MissionMap.build(Instance.parse(INSTANCE))
     world = World.sample(mission, 0, states={"1-2": False}, walls=local_stack)
     world.obstacles.append(ROCK)
     sim = Simulation(
-        policy,
+        Policy.parse(policy),
         mission,
         world,
         seed=3,
-        config=ExecutorConfig(sample_hold_s=2.0),
+        config=ExecutorParameters(sample_hold_s=2.0),
         local_stack=local_stack,
     )
     return sim.run(max_sim_s=1200.0).as_dict()
@@ -50,7 +52,9 @@ def test_the_local_stack_sails_round_the_rock_and_finds_the_strait_blocked() -> 
     assert outcome["status"] == "done", outcome
     assert outcome["collisions"] == 0, outcome
     assert outcome["targets_visited"] == outcome["targets_reachable"] == 2
-    assert outcome["edges"]["1-2"] == {"truth": "blocked", "found": "blocked"}, outcome
+    edge = outcome["edges"]["1-2"]
+    assert (edge["truth"], edge["found"]) == ("blocked", "blocked"), outcome
+    assert edge["by"] in ("timer", "stuck"), edge
     assert outcome["route"][0] == "0" and outcome["route"][-1] == "0"
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import datetime as dt
 import json
 
+from onboard.package import load_package
 from onboard.recorder import Recorder, read_log
 from onboard.runtime import BoatRuntime, RuntimeOptions
 from server.loadtest import free_port
@@ -26,7 +27,9 @@ def test_logs_rotate_and_read_back_in_order(tmp_path):
             recorder.write("state", state, i * 0.2)
     recorder.close()
     assert len(recorder.files) > 1
-    messages = read_log(recorder.files)
+    log = read_log(recorder.files)
+    assert not log.truncated and not log.notes
+    messages = log.messages
     assert len(messages) == 3000 + 600
     times = [t for _, t, _ in messages]
     assert times == sorted(times)
@@ -39,11 +42,11 @@ def test_a_recorded_mission_replays_to_the_same_decisions_and_logs_little(tmp_pa
         state_dir=tmp_path / "boat",
         listen=(f"tcp/127.0.0.1:{free_port()}",),
         speedup=2000,
-        sample_hold_s=10,
+        executor={"sample_hold_s": 10},
         log_dir=tmp_path / "logs",
         linger_s=0,
     )
-    runtime = BoatRuntime(json.loads(path.read_text()), options)
+    runtime = BoatRuntime(load_package(path), options)
     outcome = runtime.run()
     assert outcome["status"] == "done"
     logs = sorted((tmp_path / "logs").glob("*.mcap"))
@@ -58,3 +61,49 @@ def test_a_recorded_mission_replays_to_the_same_decisions_and_logs_little(tmp_pa
     result = json.loads(replayed.stdout)
     assert result["matches_log"] and result["fixes"] > 100
     assert result["replayed"]["mode"] == "done"
+
+
+def test_a_kill_9_loses_at_most_the_last_second_of_log_and_replay_says_so(tmp_path, package):  # noqa: F811
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    from tests.fixtures.waiting import wait_until
+
+    path, _ = package
+    logs, state_dir = tmp_path / "logs", tmp_path / "boat"
+    command = [
+        str(Path(sys.executable).parent / "voyageur"),
+        *("onboard", "run", "--role", "all", "--package", str(path), "--speedup", "5"),
+        *("--state-dir", str(state_dir), "--log-dir", str(logs)),
+        *("--listen", f"tcp/127.0.0.1:{free_port()}"),
+    ]
+    boat = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        saved = state_dir / "execution.json"
+        wait_until(
+            lambda: saved.exists() and json.loads(saved.read_text())["seq"] >= 8, 60, "states"
+        )
+        time.sleep(0.7)
+        os.kill(boat.pid, signal.SIGKILL)
+        boat.wait(timeout=10)
+    finally:
+        if boat.poll() is None:
+            boat.kill()
+    sent = json.loads(saved.read_text())["seq"]  # the last state the boat had sent
+    files = sorted(logs.glob("*.mcap"))
+    assert files and files[-1].stat().st_size > 0
+    log = read_log(files)
+    assert list(log.truncated) == [files[-1].name], "the file being written is cut short"
+    logged = [m.seq for topic, _, m in log.messages if topic == "state"]
+    # States go out twice a second: a second lost is at most about two of them.
+    assert logged and logged[-1] >= sent - 3, (logged[-1:], sent)
+    replayed = voyageur("onboard", "replay", *map(str, files), "--package", str(path))
+    assert "Traceback" not in replayed.stderr, replayed.stderr
+    result = json.loads(replayed.stdout)
+    assert result["fixes"] > 10 and result["logged"] is not None
+    assert "recovered" in result["notes"][0] and "recovered" in replayed.stderr
+    assert result["matches_log"], result  # the same decisions up to the last logged state

@@ -21,6 +21,7 @@ from onboard.monitor import Monitor
 from onboard.sim.world import World
 from server.loadtest import free_port
 from shared.messages import ExecutionState, OperatorCommand, command_key
+from shared.planning.instance import Instance
 from shared.signing import CommandSigner
 from shared.zenoh_link import zenoh_config
 from tests.fixtures.packages import write_package
@@ -145,7 +146,7 @@ def test_a_mission_over_zenoh_survives_a_kill_a_forgery_and_a_wifi_drop(tmp_path
     assert seqs == list(range(1, seqs[-1] + 1)), "a gap in the states the laptop holds"
     times = [monitor.states[s].time_utc for s in seqs]
     assert times == sorted(times)
-    mission = MissionMap.build(instance)
+    mission = MissionMap.build(Instance.parse(instance))
     world = World.sample(mission, SEED)
     for edge, state in final.edge_states.items():
         if state != "ambiguous":

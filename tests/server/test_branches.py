@@ -95,7 +95,9 @@ def _stood_on(policy: Policy, outcomes) -> list:
         assert node.attempt is not None
         if traversable:
             out.append(node.attempt[1])
-        node = node.if_traversable if traversable else node.if_blocked
+        child = node.if_traversable if traversable else node.if_blocked
+        assert child is not None
+        node = child
     return out + node.path[1:]
 
 

@@ -1,5 +1,6 @@
 """`voyageur demo --serve`: server, web map, a planned mission and a simulated boat over Zenoh;
-the server ends up holding every state the boat sent, gaps filled from the boat's history."""
+the server ends up holding every state the boat sent, gaps filled from the boat's history, and
+every one of them puts the boat on the lake, on the graph's water paths."""
 
 from __future__ import annotations
 
@@ -24,9 +25,16 @@ def test_the_live_demo_sails_a_planned_mission_into_the_server(tmp_path):
         seqs = [row[0] for row in db.execute("select seq from execution_states order by seq")]
     # The server connected to the boat after the boat had begun: its history filled the gap.
     assert seqs == list(range(1, seqs[-1] + 1)) and len(seqs) > 10
-    final = json.loads(
-        sqlite3.connect(tmp_path / "server" / "voyageur.db")
-        .execute("select state from execution_states order by seq desc limit 1")
-        .fetchone()[0]
-    )
-    assert final["mode"] == "done"
+    with sqlite3.connect(tmp_path / "server" / "voyageur.db") as db:
+        states = [json.loads(row[0]) for row in db.execute("select state from execution_states")]
+    assert max(states, key=lambda s: s["seq"])["mode"] == "done"
+    # Every state places the boat inside the lake's area (it once sent 0, 0 for a whole
+    # mission), and the track keeps to the water path of the leg it is on.
+    west, south, east, north = outcome["area_bbox"]
+    outside = [
+        (s["seq"], s["lon"], s["lat"])
+        for s in states
+        if not (west <= s["lon"] <= east and south <= s["lat"] <= north)
+    ]
+    assert not outside, outside[:5]
+    assert 0 < outcome["max_off_path_m"] <= 15.0, outcome["max_off_path_m"]

@@ -17,7 +17,7 @@ def test_sim_run_prints_the_outcome_and_draws_the_track(tmp_path):
     assert result.returncode == 0, result.stderr
     outcome = json.loads(result.stdout)
     assert outcome["status"] == "done" and outcome["findings_correct"]
-    assert outcome["edges"]["10-9"] == {"truth": "blocked", "found": "blocked"}
+    assert outcome["edges"]["10-9"] == {"truth": "blocked", "found": "blocked", "by": "timer"}
     assert Path(outcome["picture"]).read_bytes()[:4] == b"\x89PNG"
 
 
@@ -34,5 +34,27 @@ def test_sim_table_writes_one_row_per_seed(tmp_path):
     assert result.returncode == 0, result.stderr
     summary = json.loads(result.stdout)
     assert summary["runs"] == 2 and summary["success_rate"] == 1.0
+    # The policy's promise beside what the boat sailed: the fixture's costs are its geometry.
+    assert summary["expected_cost_km"] > 0 and summary["mean_distance_standard_error_km"] >= 0
+    assert "warnings" not in summary, summary["warnings"]
     rows = (tmp_path / "missions.csv").read_text().splitlines()
     assert len(rows) == 3 and rows[0].startswith("seed,world,status,targets")
+    assert "interventions" not in rows[0], "nothing in the simulator intervenes"
+
+
+def test_costs_that_disagree_with_the_geometry_are_warned_about(tmp_path):
+    """The shared lake_3 case priced its straits at 0.3 of their straight length: plan solve
+    and sim run say so, naming the edge."""
+    document = json.loads(LAKE.read_text())
+    for edge in document["edges"]:
+        if {edge["u"], edge["v"]} == {9, 10}:
+            edge["cost"] = 1759.0
+    cheap = tmp_path / "cheap.json"
+    cheap.write_text(json.dumps(document))
+    solved = voyageur("plan", "solve", str(cheap))
+    assert solved.returncode == 0, solved.stderr
+    assert "edge 9-10 costs 1,759 m but its nodes are 5,863 m apart" in solved.stderr
+    assert len(json.loads(solved.stdout)["warnings"]) == 1
+    sailed = voyageur("sim", "run", "--instance", str(cheap), "--out", str(tmp_path))
+    assert sailed.returncode == 0, sailed.stderr
+    assert "edge 9-10 costs 1,759 m but the boat sails 5,863 m" in sailed.stderr

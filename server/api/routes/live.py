@@ -31,8 +31,17 @@ from server.db.models import (
     Token,
     utcnow,
 )
-from shared.messages import CommandName, ExecutionState, OperatorCommand
-from shared.planning.policy import document_sha256
+from shared.messages import (
+    CommandName,
+    EdgePath,
+    ExecutionPackage,
+    ExecutionState,
+    OperatorCommand,
+    PackageExecution,
+)
+from shared.planning.instance import Instance as PcctpInstance
+from shared.planning.policy import Policy as PcctpPolicy
+from shared.planning.policy import policy_sha256
 from shared.signing import CommandSigner
 
 __all__ = ["LiveHub", "router", "store_states"]
@@ -85,15 +94,6 @@ class ExecutionOut(BaseModel):
     last_seq: int | None = None
 
 
-class PackageOut(BaseModel):
-    """Everything a boat needs to run an execution with no link: verified, then cached."""
-
-    execution: ExecutionOut
-    policy: dict[str, Any]
-    instance: dict[str, Any]
-    graph: dict[str, Any] | None = Field(description="the lake graph's GeoJSON, when built")
-
-
 class StatesIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
     states: list[ExecutionState] = Field(min_length=1, max_length=1000)
@@ -123,7 +123,7 @@ def _execution_out(session: Session, execution: Execution) -> ExecutionOut:
         id=execution.id,
         boat=boat.name if boat else "",
         policy_id=execution.policy_id,
-        policy_sha256=document_sha256(policy.document),
+        policy_sha256=policy_sha256(PcctpPolicy.model_validate(policy.document)),
         status=execution.status,
         last_seq=last,
     )
@@ -171,14 +171,15 @@ async def get_execution(
     return await run_in_threadpool(load)
 
 
-@router.get("/executions/{execution_id}/package", response_model=PackageOut)
+@router.get("/executions/{execution_id}/package", response_model=ExecutionPackage)
 async def get_package(
     execution_id: RowId, request: Request, credentials: Credentials
-) -> PackageOut:
-    """The policy, its instance and lake graph for the boat to download before it sails."""
+) -> ExecutionPackage:
+    """Everything the boat needs to sail with no link: the policy, its instance, each edge's
+    waterway, the local frame and the executor's parameters (`ExecutionPackage`)."""
     found = await authorize(request, credentials, "viewer", allow_roles=("boat",))
 
-    def load() -> PackageOut:
+    def load() -> ExecutionPackage:
         with session_scope(request.app.state.sessions) as session:
             execution = _readable_execution(session, execution_id, found)
             policy = session.get(Policy, execution.policy_id)
@@ -188,11 +189,12 @@ async def get_package(
             graph = session.scalar(
                 select(LakeGraphRecord).where(LakeGraphRecord.instance_id == policy.instance_id)
             )
-            return PackageOut(
-                execution=_execution_out(session, execution),
-                policy=policy.document,
-                instance=instance.document,
-                graph=graph.geojson if graph is not None else None,
+            out = _execution_out(session, execution)
+            return ExecutionPackage.build(
+                PackageExecution.model_validate(out.model_dump()),
+                PcctpPolicy.model_validate(policy.document),
+                PcctpInstance.model_validate(instance.document),
+                paths=EdgePath.from_graph_geojson(graph.geojson if graph is not None else None),
             )
 
     return await run_in_threadpool(load)

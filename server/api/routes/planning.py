@@ -26,6 +26,7 @@ from server.branches import BranchRoute, branch_routes, branches_geojson
 from server.db.engine import session_scope
 from server.db.models import Instance, Job, JobLog, LakeGraphRecord, Policy
 from server.exports import qgc_plan
+from shared.planning.geometry import cost_warnings
 from shared.planning.instance import Instance as PcctpInstance
 from shared.planning.policy import Policy as Policy_
 
@@ -65,7 +66,12 @@ def create_instance(
     session.add(row)
     session.flush()
     return InstanceOut(
-        id=row.id, name=row.name, targets=targets, stochastic_edges=edges, created_at=row.created_at
+        id=row.id,
+        name=row.name,
+        targets=targets,
+        stochastic_edges=edges,
+        created_at=row.created_at,
+        warnings=cost_warnings(body),
     )
 
 
@@ -81,6 +87,7 @@ def get_instance(instance_id: RowId, session: SessionDep, _: Viewer) -> Instance
         stochastic_edges=row.stochastic_edges,
         created_at=row.created_at,
         document=row.document,
+        warnings=cost_warnings(PcctpInstance.model_validate(row.document)),
     )
 
 

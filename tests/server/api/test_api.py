@@ -79,6 +79,26 @@ def test_plan_job_runs_to_an_optimal_stored_policy(client, tokens):
     assert policy["statistics"]["contingencies"] >= 1
 
 
+def test_an_instance_whose_costs_disagree_with_its_geometry_is_stored_with_a_warning(
+    client, tokens
+):
+    case = json.loads(json.dumps(CASES["lake_3"]))
+    assert (
+        client.post("/v1/instances", json=case, headers=auth(tokens, "planner")).json()["warnings"]
+        == []
+    ), "the fixture's costs are its geometry"
+    for edge in case["edges"]:
+        if {edge["u"], edge["v"]} == {9, 10}:
+            edge["cost"] = 1759.0  # as the shared case had it: a third of the straight line
+    made = client.post("/v1/instances", json=case, headers=auth(tokens, "planner")).json()
+    assert made["warnings"] == [
+        "edge 9-10 costs 1,759 m but its nodes are 5,863 m apart in a straight line, and no "
+        "waterway is shorter: correct the cost or the node coordinates"
+    ]
+    again = client.get(f"/v1/instances/{made['id']}", headers=auth(tokens, "viewer")).json()
+    assert again["warnings"] == made["warnings"]
+
+
 def test_tokens_and_roles(client, tokens):
     case = CASES["toy_one_shortcut"]
     assert client.post("/v1/instances", json=case).status_code == 401

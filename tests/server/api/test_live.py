@@ -192,14 +192,20 @@ def test_commands_are_signed_with_the_key_boats_pin(setup, execution):
 
 
 def test_a_boat_downloads_its_execution_package_and_checks_the_policy_hash(setup, execution):
-    from shared.planning.policy import document_sha256
+    import json
+
+    from shared.errors import PolicyError
+    from shared.messages import ExecutionPackage
 
     client, tokens = setup
-    package = client.get(f"/v1/executions/{execution}/package", headers=h(tokens, "boat"))
-    assert package.status_code == 200, package.text
-    body = package.json()
-    assert document_sha256(body["policy"]) == body["execution"]["policy_sha256"]
+    response = client.get(f"/v1/executions/{execution}/package", headers=h(tokens, "boat"))
+    assert response.status_code == 200, response.text
+    package = ExecutionPackage.parse(response.content)  # what the boat runs on load
     mine = client.get(f"/v1/executions/{execution}", headers=h(tokens, "boat")).json()
-    assert mine["policy_sha256"] == body["execution"]["policy_sha256"]
+    assert package.policy_sha256 == mine["policy_sha256"] == package.execution.policy_sha256
+    tampered = response.json()
+    tampered["policy"]["expected_cost"] += 1.0
+    with pytest.raises(PolicyError, match="corrupt"):
+        ExecutionPackage.parse(json.dumps(tampered))
     other = client.get(f"/v1/executions/{execution}/package", headers=h(tokens, "other_boat"))
     assert other.status_code == 403
