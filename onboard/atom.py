@@ -43,6 +43,7 @@ from onboard.hardware.gps import GpsPort
 from onboard.hardware.nmea import NmeaGps
 from onboard.legs import LegAutonomy
 from onboard.link import BoatLink, LinkOptions
+from onboard.pose import PoseFilter
 from onboard.rate import RateLoop
 from shared.errors import PolicyError
 from shared.messages import (
@@ -54,7 +55,7 @@ from shared.messages import (
     WaterlineScan,
 )
 
-__all__ = ["AtomNode", "AtomOptions", "PoseFilter"]
+__all__ = ["AtomNode", "AtomOptions"]
 
 log = logging.getLogger(__name__)
 PERCEPTION: dict[str, type[BaseModel]] = {
@@ -78,54 +79,6 @@ class AtomOptions:
     start_paused: bool = False
     linger_s: float = 2.0
     seed: int = 0
-
-
-@dataclass
-class PoseFilter:
-    """Dead reckoning between fixes, corrected towards each good one; with a compass, the
-    heading is the compass's latest, carried on at the rate of turn its last two gave."""
-
-    gain: float = 0.2
-    x: float = math.nan
-    y: float = math.nan
-    heading: float = 0.0
-    speed: float = 0.0
-    turn_rps: float = 0.0
-    _compass: tuple[float, float] | None = None  # (when, heading) of the last reading
-
-    @property
-    def ready(self) -> bool:
-        return not math.isnan(self.x)
-
-    def correct(self, fix: Fix, good: bool, reversing: bool = False) -> None:
-        """Take a fix. Speed over ground has no sign: whether the boat backs (an evasive
-        manoeuvre) comes from the last command."""
-        if self._compass is None:
-            self.heading = fix.heading_rad
-        self.speed = -abs(fix.speed_mps) if reversing else abs(fix.speed_mps)
-        if math.isnan(fix.x):
-            return
-        if not self.ready:
-            self.x, self.y = fix.x, fix.y
-        elif good:
-            self.x += self.gain * (fix.x - self.x)
-            self.y += self.gain * (fix.y - self.y)
-
-    def compass(self, heading: float, now: float) -> None:
-        """A compass reading (HDT) heard at `now`: the bow's heading, at most one GPS epoch
-        old, where the fix's heading is the epoch before's."""
-        if self._compass is not None and now - self._compass[0] > 0.05:
-            turned = math.remainder(heading - self._compass[1], math.tau)
-            self.turn_rps = turned / (now - self._compass[0])
-        self._compass = (now, heading)
-        self.heading = heading
-
-    def predict(self, dt: float) -> None:
-        if self._compass is not None:
-            self.heading = math.remainder(self.heading + self.turn_rps * dt, math.tau)
-        if self.ready:
-            self.x += self.speed * math.cos(self.heading) * dt
-            self.y += self.speed * math.sin(self.heading) * dt
 
 
 @dataclass
@@ -261,6 +214,7 @@ class AtomNode:
             self.command = stack.step(pose, now, self.guidance.speed_mps)
             if self.command.mode == "stuck" and self.executor.local_stack_stuck():
                 log.info("the local stack is stuck on the attempt: the passage is blocked")
+                self.link.record_event("stuck", now)
                 if self.last_fix is not None:
                     self.guidance = self.executor.guidance(self.last_fix)
         thrust = ThrustCommand(

@@ -19,8 +19,11 @@ follow, and at what speed) and the thrusters. Every control step (0.1 s) it
 3. tracks the local path with the MPC;
 4. watches progress: commanded forward but not moving (a log under the hull, weeds in the
    propeller) means back off, mark the spot ahead as an obstacle and try again; after
-   `max_evasions` it gives up and says so (`mode == "stuck"`), leaving the decision to the
-   executor's timer.
+   `max_evasions` it gives up and says so (`mode == "stuck"`); on an uncertain passage the
+   executor takes that as the passage blocked.
+
+The hull is a rectangle (`AutonomyParameters.hull`): the grid's obstacles are inflated by its
+half-diagonal plus `clearance_m`, and the bow check sweeps its width.
 """
 
 from __future__ import annotations
@@ -28,12 +31,13 @@ from __future__ import annotations
 import itertools
 import math
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import numpy.typing as npt
 
 from onboard.control.mpc import MPC, MPCParameters
+from onboard.hull import Hull
 from onboard.mapping.grid import GridParameters, OccupancyGrid
 from onboard.perception.sonar import SonarTracker
 from onboard.planning.lateral_bit import LateralBIT, LateralBITParameters, PlanResult, Window
@@ -70,6 +74,8 @@ class AutonomyParameters:
     backup_mps: float = -0.4
     max_evasions: int = 3
     arrive_m: float = 2.0
+    hull: Hull = field(default_factory=Hull)
+    clearance_m: float = 0.5  # kept between the hull and what the sensors saw
 
 
 @dataclass(frozen=True)
@@ -89,6 +95,10 @@ class LocalAutonomy:
     seed: int = 0
 
     def __post_init__(self) -> None:
+        # The planner steers the hull's centre: obstacles grow by the hull's half-diagonal
+        # and the clearance, so that the whole hull keeps its distance.
+        inflate = self.params.hull.radius_m + self.params.clearance_m
+        self.grid_params = replace(self.grid_params, inflate_m=inflate)
         self.grid = OccupancyGrid(self.grid_params, sensors=("camera", "sonar", "contact"))
         self.planner = LateralBIT(self.global_path, self.planner_params, self.seed)
         self.frame = self.planner.frame
@@ -459,9 +469,12 @@ class LocalAutonomy:
         """No sensed obstacle (before inflation) in the strip the bow sweeps in the next
         `brake_lookahead_s` at this speed: the MPC knows the path, not the grid, and a path
         that turns back near an obstacle would otherwise carry the boat into it."""
-        reach = 1.0 + speed * self.params.brake_lookahead_s
-        along = np.arange(0.5, reach + 1e-9, self.grid.params.cell_m)
-        across = np.array([-0.6, 0.0, 0.6])
+        hull = self.params.hull
+        bow = hull.length_m / 2
+        reach = bow + 0.5 + speed * self.params.brake_lookahead_s
+        along = np.arange(bow, reach + 1e-9, self.grid.params.cell_m)
+        half = hull.width_m / 2 + 0.15
+        across = np.array([-half, 0.0, half])
         aa, cc = np.meshgrid(along, across)
         c, s = math.cos(heading), math.sin(heading)
         pts = np.column_stack(

@@ -7,8 +7,8 @@ occupancy grid, which lives in the world's frame, carries over. On an uncertain 
 not explore sideways: a strait is as wide as it is, and going round what blocks it is not
 the local planner's call but the executor's timer's.
 
-The simulator and the Atom PC both drive through this class; the simulator gives the planner
-no wall-clock deadline (`deadline_s=math.inf`), so that a seed sails the same on any machine.
+The simulator and the Atom PC both drive through this class, with the same wall-clock
+deadline on each search (so a seed may sail differently on a busy machine, as a boat would).
 """
 
 from __future__ import annotations

@@ -19,7 +19,7 @@ import queue
 from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import zenoh
 from pydantic import BaseModel, ValidationError
@@ -30,7 +30,13 @@ from onboard.recorder import Recorder
 from onboard.topics import TOPICS
 from onboard.uplink import RestUplink
 from shared.geo import LocalFrame
-from shared.messages import ExecutionState, GlobalPath, GpsFix, OperatorCommand
+from shared.messages import (
+    ExecutionState,
+    ExecutorEvent,
+    GlobalPath,
+    GpsFix,
+    OperatorCommand,
+)
 from shared.signing import CommandVerifier
 from shared.zenoh_link import ZenohTls, zenoh_config
 
@@ -205,6 +211,10 @@ class BoatLink:
             speed_mps=fix.speed_mps,
         )
         self.recorder.write("gps", message, t)
+
+    def record_event(self, kind: Literal["stuck"], t: float) -> None:
+        if self.recorder is not None:
+            self.recorder.write("event", ExecutorEvent(time_s=t, kind=kind), t)
 
     def publish(
         self, state: ExecutionState, guidance: Guidance, frame: LocalFrame | None, t: float

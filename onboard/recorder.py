@@ -7,9 +7,9 @@ is rotated or closed. Chunks are closed and flushed to the file at least once a 
 kill -9 loses at most the last second; such a file has no summary, and `read_log` reads it
 in order up to its last whole chunk and says how much it recovered.
 
-Replay feeds the logged GPS fixes and operator commands, at their logged times, into a fresh
-executor with the same policy: it must take the same decisions, which makes a field log a
-regression test.
+Replay feeds the logged GPS fixes, operator commands and executor events (the local stack giving
+up), at their logged times, into a fresh executor with the same policy: it must take the same
+decisions, which makes a field log a regression test.
 """
 
 from __future__ import annotations
@@ -33,6 +33,7 @@ from onboard.executor.mission import MissionMap
 from shared.messages import (
     ExecutionPackage,
     ExecutionState,
+    ExecutorEvent,
     ExecutorParameters,
     GpsFix,
     OperatorCommand,
@@ -44,6 +45,7 @@ SCHEMAS: dict[str, type[BaseModel]] = {
     "gps": GpsFix,
     "state": ExecutionState,
     "command": OperatorCommand,
+    "event": ExecutorEvent,
 }
 
 
@@ -204,6 +206,8 @@ def replay(
         elif topic == "command":
             commands += 1
             executor.apply(message)
+        elif topic == "event" and message.kind == "stuck":
+            executor.local_stack_stuck()
         elif topic == "state":
             logged = message
     mem = executor.memory

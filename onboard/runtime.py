@@ -39,36 +39,20 @@ __all__ = ["BoatRuntime", "RuntimeOptions"]
 
 @dataclass(frozen=True)
 class RuntimeOptions:
-    state_dir: Path
-    listen: tuple[str, ...] = ()
-    connect: tuple[str, ...] = ()
-    mode: str = "router"
-    command_key: str | None = None
+    link: LinkOptions  # the same link as the Atom's: states, history, commands, logs, REST
     seed: int = 0
     speedup: float = 1.0
     executor: dict[str, Any] = field(default_factory=dict)  # overrides of the package's
     origin_lonlat: tuple[float, float] | None = None  # for packages in x, y metres
     publish_hz: float = 2.0
     linger_s: float = 2.0
-    server_url: str | None = None  # states also go here over REST (a boat token)
-    token: str | None = None
-    log_dir: Path | None = None  # MCAP logs of every topic
     start_paused: bool = False  # hold at the start until a signed "resume" (the operator's go)
     local_stack: bool = False  # the grid, Lateral BIT* and the MPC, not the path follower
     hidden_rocks: int = 0  # rocks the satellite never saw, for the local stack to meet
 
     @property
-    def link(self) -> LinkOptions:
-        return LinkOptions(
-            state_dir=self.state_dir,
-            listen=self.listen,
-            connect=self.connect,
-            mode=self.mode,
-            command_key=self.command_key,
-            server_url=self.server_url,
-            token=self.token,
-            log_dir=self.log_dir,
-        )
+    def state_dir(self) -> Path:
+        return self.link.state_dir
 
 
 class BoatRuntime:

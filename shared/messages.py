@@ -34,6 +34,7 @@ __all__ = [
     "EdgeStateName",
     "ExecutionPackage",
     "ExecutionState",
+    "ExecutorEvent",
     "ExecutorParameters",
     "GlobalPath",
     "GpsFix",
@@ -159,6 +160,17 @@ class GpsFix(BaseModel):
     hdop: float = Field(ge=0)
     heading_rad: float
     speed_mps: float
+
+
+class ExecutorEvent(BaseModel):
+    """Something the executor was told besides fixes and commands (for logs and replay):
+    `stuck`, the local stack gave up on the leg it was sailing."""
+
+    model_config = ConfigDict(extra="ignore")
+
+    schema_version: int = Field(default=1, ge=1)
+    time_s: float = Field(description="the boat's monotonic clock")
+    kind: Literal["stuck"]
 
 
 class WaterlineScan(BaseModel):

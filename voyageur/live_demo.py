@@ -44,6 +44,7 @@ def _wait_job(client: httpx.Client, job_id: int, what: str) -> dict[str, Any]:
 def live_demo(
     out_dir: Path, port: int = 8000, speedup: float = 20.0, exit_when_done: bool = False
 ) -> dict[str, Any]:
+    from onboard.link import LinkOptions
     from onboard.package import fetch_package
     from onboard.runtime import BoatRuntime, RuntimeOptions
     from server.api.app import create_app
@@ -127,10 +128,12 @@ def live_demo(
         f"Simulated time runs {speedup:g}x faster than yours. Ctrl-C stops the demo.\n"
     )
     options = RuntimeOptions(
-        state_dir=out_dir / "boat" / f"execution-{execution['id']}",
-        listen=(boat_endpoint,),
-        mode="router",
-        command_key=command_key,
+        LinkOptions(
+            state_dir=out_dir / "boat" / f"execution-{execution['id']}",
+            listen=(boat_endpoint,),
+            mode="router",
+            command_key=command_key,
+        ),
         seed=int(execution["id"]),
         speedup=speedup,
     )

@@ -261,7 +261,7 @@ def run(
     from onboard.runtime import BoatRuntime, RuntimeOptions
 
     options = RuntimeOptions(
-        **vars(link),  # the same link as the Atom's
+        link,
         seed=seed,
         speedup=speedup,
         executor=executor_overrides(executor, hold),

@@ -166,7 +166,8 @@ class Executor:
     def _visit(self, node: str) -> bool:
         """Mark a node reached; True when it is a target seen for the first time."""
         self.memory.node = node
-        self.memory.route.append(node)
+        if not self.memory.route or self.memory.route[-1] != node:
+            self.memory.route.append(node)  # back from a blocked attempt is no new arrival
         if node in self.mission.targets and node not in self.memory.visited:
             self.memory.visited.append(node)
             return True

@@ -36,7 +36,7 @@ class GridParameters:
     clamp: float = 4.0
     free_clamp: float = 1.0  # one sensor's "free" never outvotes another's confirmed hit
     decay_per_s: float = 0.05
-    inflate_m: float = 1.0
+    inflate_m: float = 1.0  # the local stack sets it: hull half-diagonal + clearance
     shallow_depth_m: float = 1.5
     shallow_extra_m: float = 1.0
     median_cells: int = 3

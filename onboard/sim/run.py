@@ -32,6 +32,7 @@ __all__ = ["SimOutcome", "Simulation", "sim_clock_utc", "simulate"]
 
 STEP_S = 0.1
 GPS_EVERY = 2  # steps: 5 Hz
+STOP_SHORT_M = 3.0  # the path follower stops this far short of a blockage it sees
 
 
 @dataclass
@@ -116,6 +117,7 @@ class Simulation:
         self.controller = PurePursuit()
         # The real local stack (grid, Lateral BIT*, MPC) in place of the path follower.
         self.local = LocalDriver(seed) if local_stack else None
+        self._blockages = [o for o in world.obstacles if o.kind == "blockage"]
         self.t = 0.0
         self.steps = 0
         self.contacts = 0
@@ -146,6 +148,8 @@ class Simulation:
             pose = Pose(b.x, b.y, b.heading, b.speed)
             path = self.planner.plan(self.guidance, pose)
             speed, turn = self.controller.command(path, pose, self.guidance.speed_mps)
+            if speed > 0 and self._blockage_ahead(b):
+                speed = 0.0  # seen: stop short of it, and let the timer decide
         touching = not b.step(speed, turn, STEP_S, self.world)
         if touching:
             self.contacts += 1
@@ -159,6 +163,19 @@ class Simulation:
             if leg is not None:
                 off = distance_to_polyline((b.x, b.y), leg)
                 self.max_off_path_m = max(self.max_off_path_m, off)
+
+    def _blockage_ahead(self, b: Boat) -> bool:
+        """What closes a blocked passage, within `STOP_SHORT_M` of the bow: the follower
+        stands for a local stack that sees it (rocks the satellite missed it does not)."""
+        blockages = self._blockages
+        if not blockages:
+            return False
+        c, s = math.cos(b.heading), math.sin(b.heading)
+        for ahead in (1.0, 2.0, STOP_SHORT_M):
+            x, y = b.x + ahead * c, b.y + ahead * s
+            if b.hull.nearest_m(x, y, b.heading, blockages) < 0.0:
+                return True
+        return False
 
     def state(self) -> ExecutionState:
         health = {"gps": "sim"}

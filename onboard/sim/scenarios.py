@@ -2,8 +2,11 @@
 
 Each scenario is a global path and what the satellite never saw, drawn from a seed; the boat
 runs the whole local stack on simulated sensors (`onboard.sim.sensors`) at 10 Hz until it
-reaches the end of the path, gives up, or runs out of time. A run succeeds when the boat
-arrives with no collision.
+reaches the end of the path, gives up, or runs out of time. As on the boat, the hull is a
+1.3 x 0.9 m rectangle, the stack steers on the pose its GPS and compass give (not the truth),
+a current of 0.05-0.2 m/s sets the boat sideways, and each search keeps the Atom's
+wall-clock deadline. A run succeeds when the boat arrives with no collision; its clearance
+is the least distance between the hull and any obstacle's surface along the way.
 
 - `rock_on_path`: an unmapped rock on the global path (Fig. 17).
 - `rock_field`: a wall of rocks across the path with a narrow opening 25-35 m off it (Fig. 20).
@@ -28,7 +31,9 @@ from typing import Any
 import numpy as np
 
 from onboard.autonomy import AutonomyParameters, LocalAutonomy
+from onboard.hull import Hull
 from onboard.planning.lateral_bit import LateralBITParameters
+from onboard.pose import SimulatedNavigation
 from onboard.sim.local import sense
 from onboard.sim.sensors import SONAR_KINDS, CameraModel, SonarSweep
 from onboard.sim.world import Boat, Obstacle
@@ -144,12 +149,14 @@ class ScenarioOutcome:
     snag_stops: int
     time_s: float
     distance_m: float
-    regress_m: float  # backwards along the path outside evasive manoeuvres
+    regress_m: float  # backwards along the path while steering ahead (not evading, not holding)
     evasions: int
     holds: int
     replans: int
     max_plan_ms: float
     wall_s: float
+    min_clearance_m: float = math.inf  # hull to the nearest obstacle's surface, over the run
+    drift_mps: Point = (0.0, 0.0)
     trajectory: list[Point] = field(repr=False, default_factory=list)
 
     @property
@@ -172,19 +179,22 @@ class ScenarioOutcome:
             "replans": self.replans,
             "max_plan_ms": round(self.max_plan_ms, 1),
             "wall_s": round(self.wall_s, 2),
+            "min_clearance_m": _metres(self.min_clearance_m),
+            "drift_mps": [round(v, 3) for v in self.drift_mps],
         }
 
 
 class _Water:
-    """The world as the boat's hull meets it (what `Boat.step` asks)."""
+    """The world as the boat's hull meets it (what `Boat.step` asks), drifting."""
 
-    drift_mps: Point = (0.0, 0.0)
-
-    def __init__(self, scenario: Scenario) -> None:
+    def __init__(self, scenario: Scenario, drift_mps: Point) -> None:
         self.solid = scenario.obstacles + scenario.snags
+        self.drift_mps = drift_mps
 
-    def blocked(self, p: Point) -> bool:
-        return any(o.contains(p) for o in self.solid)
+    def blocked(self, p: Point, heading: float = 0.0, hull: Hull | None = None) -> bool:
+        if hull is None:
+            return any(o.contains(p) for o in self.solid)
+        return hull.nearest_m(p[0], p[1], heading, self.solid) < 0.0
 
 
 def run_scenario(
@@ -192,6 +202,7 @@ def run_scenario(
     seed: int,
     params: AutonomyParameters | None = None,
     on_step: Callable[[LocalAutonomy, Boat, float], None] | None = None,
+    planner: LateralBITParameters | None = None,
 ) -> ScenarioOutcome:
     if name not in SCENARIOS:
         raise ValueError(f"unknown scenario {name!r}; choose one of {', '.join(SCENARIOS)}")
@@ -199,16 +210,22 @@ def run_scenario(
     scenario = SCENARIOS[name](seed)
     rng = np.random.default_rng([seed, 99])
     (x0, y0), (x1, y1) = scenario.path[0], scenario.path[1]
-    boat = Boat(x0, y0, heading=math.atan2(y1 - y0, x1 - x0))
-    # No wall-clock deadline in simulation: the search stops on its batch and sample limits
-    # alone, so that a seed gives the same run on a busy machine as on an idle one.
-    planner = LateralBITParameters(deadline_s=math.inf)
+    params = params or AutonomyParameters()
+    boat = Boat(x0, y0, heading=math.atan2(y1 - y0, x1 - x0), hull=params.hull)
+    # The Atom's wall-clock deadline (LateralBITParameters' default): a search cut short
+    # goes on over the next steps, as on the boat; a busy machine may sail a seed otherwise.
     stack = LocalAutonomy(
-        scenario.path, params or AutonomyParameters(), planner_params=planner, seed=seed
+        scenario.path, params, planner_params=planner or LateralBITParameters(), seed=seed
     )
     camera, sweep = CameraModel(), SonarSweep()
     sonar_seen = [o for o in scenario.obstacles if o.kind in SONAR_KINDS]
-    water = _Water(scenario)
+    current = _rng("current", seed)
+    speed, towards = current.uniform(0.05, 0.2), current.uniform(-math.pi, math.pi)
+    drift = (speed * math.cos(towards), speed * math.sin(towards))
+    water = _Water(scenario, drift)
+    navigation = SimulatedNavigation()
+    last_speed = 0.0
+    clearance = math.inf
     t, steps, distance, regress = 0.0, 0, 0.0, 0.0
     collisions = snag_stops = 0
     touching = False
@@ -218,23 +235,29 @@ def run_scenario(
     arrived = False
     while t < scenario.time_limit_s:
         here = (boat.x, boat.y)
-        sense(stack, boat, scenario.obstacles, sonar_seen, camera, sweep, rng, steps % 2 == 0)
+        truth = (boat.x, boat.y, boat.heading, boat.speed)
+        estimate = navigation.step(truth, t, STEP_S, rng, reversing=last_speed < 0)
+        due = steps % 2 == 0
+        sense(stack, boat, estimate, scenario.obstacles, sonar_seen, camera, sweep, rng, due)
         replans = stack.replans
         tic = time.perf_counter()
-        command = stack.step((boat.x, boat.y, boat.heading), t, 1.0)
+        command = stack.step(estimate, t, 1.0)
+        last_speed = command.speed_mps
         if stack.replans != replans:
             max_plan_ms = max(max_plan_ms, (time.perf_counter() - tic) * 1e3)
         if command.mode in {"arrived", "stuck"}:
             arrived = command.mode == "arrived"
             break
         moved = boat.step(command.speed_mps, command.turn_rps, STEP_S, water)  # type: ignore[arg-type]
+        clearance = min(
+            clearance, boat.hull.nearest_m(boat.x, boat.y, boat.heading, scenario.obstacles)
+        )
         if not moved:
-            ahead = (
-                boat.x + 0.2 * math.cos(boat.heading),
-                boat.y + 0.2 * math.sin(boat.heading),
-            )
-            hit_obstacle = any(o.contains(ahead) for o in scenario.obstacles) or not any(
-                s.contains(ahead) for s in scenario.snags
+            # What stopped the hull is what lies nearest it: an obstacle (a collision) or a
+            # snag (what the scenario is about).
+            hull, pose = boat.hull, (boat.x, boat.y, boat.heading)
+            hit_obstacle = hull.nearest_m(*pose, scenario.obstacles) <= hull.nearest_m(
+                *pose, scenario.snags
             )
             if not touching:
                 if hit_obstacle:
@@ -246,7 +269,7 @@ def run_scenario(
             touching = False
         distance += math.dist(here, (boat.x, boat.y))
         p_now = stack.frame.to_pq(boat.x, boat.y)[0]
-        if command.mode != "evade":
+        if command.mode not in ("evade", "hold"):  # backing off, or set back by the current
             regress += max(0.0, p_last - p_now)
         p_last = p_now
         if on_step is not None:
@@ -270,6 +293,8 @@ def run_scenario(
         replans=stack.replans,
         max_plan_ms=max_plan_ms,
         wall_s=time.perf_counter() - began,
+        min_clearance_m=clearance,
+        drift_mps=drift,
         trajectory=trajectory,
     )
 
@@ -291,11 +316,24 @@ def summarise(outcomes: list[ScenarioOutcome]) -> dict[str, Any]:
                 3,
             ),
             "max_regress_m": round(max(r.regress_m for r in runs), 2),
+            # Hull to obstacle surface, the least of each run: the worst run and the 5th
+            # percentile (None for a suite with nothing to keep clear of, the snag's).
+            "min_clearance_m": _metres(min(r.min_clearance_m for r in runs)),
+            "clearance_p5_m": _metres(_percentile([r.min_clearance_m for r in runs], 5)),
             "evasions": sum(r.evasions for r in runs),
             "max_plan_ms": round(max(r.max_plan_ms for r in runs), 1),
             "failed_seeds": sorted(r.seed for r in runs if not r.success),
         }
     return table
+
+
+def _metres(value: float) -> float | None:
+    return round(value, 2) if math.isfinite(value) else None
+
+
+def _percentile(values: list[float], q: float) -> float:
+    finite = [v for v in values if math.isfinite(v)]
+    return float(np.percentile(finite, q)) if finite else math.inf
 
 
 def _run(args: tuple[str, int]) -> ScenarioOutcome:
@@ -371,8 +409,11 @@ def plot_suite(outcomes: list[ScenarioOutcome], table: dict[str, Any], out: str 
         tx, ty = zip(*first.trajectory, strict=True)
         ax.plot(tx, ty, color="#d35400", lw=1.6, label=f"track, seed {first.seed}")
         row = table[name]
+        clearance = row["min_clearance_m"]
+        closest = f", closest {clearance:.2f} m" if clearance is not None else ""
         ax.set_title(
-            f"{name}: {row['success_rate']:.0%} of {row['runs']}, {row['collisions']} collisions",
+            f"{name}: {row['success_rate']:.0%} of {row['runs']}, "
+            f"{row['collisions']} collisions{closest}",
             fontsize=10,
         )
         ax.set_aspect("equal")

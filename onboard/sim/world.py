@@ -17,6 +17,7 @@ import numpy as np
 
 from onboard.executor.arrival import Fix
 from onboard.executor.mission import MissionMap, Point, polyline_length
+from onboard.hull import Hull
 
 __all__ = ["Boat", "Obstacle", "World", "point_along"]
 
@@ -158,8 +159,19 @@ class World:
         hidden = _hidden_rocks(mission, hidden_rocks, np.random.default_rng([seed, 11]))
         return cls(mission, truth, obstacles + hidden, list(degraded or []), drift_mps)
 
-    def blocked(self, p: Point) -> bool:
-        return any(o.contains(p) for o in self.obstacles)
+    def blocked(self, p: Point, heading: float = 0.0, hull: Hull | None = None) -> bool:
+        """Does anything solid lie at `p` (under the hull there, when one is given)?"""
+        if hull is None:
+            return any(o.contains(p) for o in self.obstacles)
+        return hull.nearest_m(p[0], p[1], heading, self._near(p, hull)) < 0.0
+
+    def _near(self, p: Point, hull: Hull) -> list[Obstacle]:
+        reach = hull.radius_m
+        return [
+            o
+            for o in self.obstacles
+            if abs(o.x - p[0]) < o.radius_m + reach and abs(o.y - p[1]) < o.radius_m + reach
+        ]
 
     def gps(self, p: Point, heading: float, speed: float, rng: np.random.Generator) -> Fix:
         sigma, quality, hdop = self.gps_sigma_m, 1, 1.0
@@ -181,6 +193,7 @@ class Boat:
     top_speed_mps: float = 1.2
     max_turn_rate: float = 0.6  # rad/s
     thrust_gain: float = 0.8  # 1/s: how fast surge follows the command
+    hull: Hull = field(default_factory=Hull)
 
     def step(self, speed_cmd: float, turn_cmd: float, dt: float, world: World) -> bool:
         """Advance `dt` seconds; False when an obstacle stopped the boat."""
@@ -189,12 +202,22 @@ class Boat:
         drag = 0.3 * self.speed * abs(self.speed) / self.top_speed_mps
         self.speed += (self.thrust_gain * (speed_cmd - self.speed) - drag * 0.1) * dt
         self.speed = min(max(self.speed, -0.5), self.top_speed_mps)
-        self.heading += min(max(turn_cmd, -self.max_turn_rate), self.max_turn_rate) * dt
-        vx = self.speed * math.cos(self.heading) + world.drift_mps[0]
-        vy = self.speed * math.sin(self.heading) + world.drift_mps[1]
+        heading = self.heading + min(max(turn_cmd, -self.max_turn_rate), self.max_turn_rate) * dt
+        vx = self.speed * math.cos(heading) + world.drift_mps[0]
+        vy = self.speed * math.sin(heading) + world.drift_mps[1]
         nxt = (self.x + vx * dt, self.y + vy * dt)
-        if world.blocked(nxt):
-            self.speed = 0.0
-            return False
-        self.x, self.y = nxt
+        if world.blocked(nxt, heading, self.hull):
+            # Whatever stops the hull also holds it against the current: under its own
+            # thrust it may still move off (backing away); else it neither moves nor swings.
+            own = (
+                self.x + self.speed * math.cos(heading) * dt,
+                self.y + self.speed * math.sin(heading) * dt,
+            )
+            if self.speed >= 0 or world.blocked(own, heading, self.hull):
+                self.speed = 0.0
+                if not world.blocked((self.x, self.y), heading, self.hull):
+                    self.heading = heading  # it may still pivot away from it
+                return False
+            nxt = own
+        self.x, self.y, self.heading = nxt[0], nxt[1], heading
         return True

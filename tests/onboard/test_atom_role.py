@@ -223,8 +223,8 @@ def test_between_compass_readings_the_heading_carries_on_at_the_rate_of_turn():
     """A boat in a steady 0.5 rad/s turn, its compass heard at 5 Hz, the pose read at 10 Hz:
     the filtered heading stays within a hundredth of a radian of the bow, where the last
     reading alone would lag by 0.05 rad on every step between readings."""
-    from onboard.atom import PoseFilter
     from onboard.executor.arrival import Fix
+    from onboard.pose import PoseFilter
 
     rate, pose = 0.5, PoseFilter()
     pose.correct(Fix(0.0, 0.0, 1, 1.0, 0.0, 1.0), good=True)

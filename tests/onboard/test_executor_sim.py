@@ -54,8 +54,7 @@ def _planned(policy, open_edges, mission, world=None):
             if world is not None:  # straight legs: to the obstacle's edge and back
                 o = min(world.obstacles, key=lambda o: _off_leg(o, mission.leg(a, b)))
                 metres += 2 * (math.dist(mission.nodes[str(a)], (o.x, o.y)) - o.radius_m)
-            route.append(str(a))  # back where the attempt began
-            decision = decision["if_blocked"]
+            decision = decision["if_blocked"]  # back where it began: no new arrival
 
 
 def _off_leg(obstacle, leg):

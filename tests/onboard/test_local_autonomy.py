@@ -31,12 +31,14 @@ def test_each_hazard_is_passed_without_a_collision(name, seed):
     assert outcome.arrived, outcome.as_dict()
     assert outcome.collisions == 0, outcome.as_dict()
     # No drunken sailor: barely any going backwards along the path outside evasions; at a
-    # rock wall the boat explores along it and turns back from a dead end, but not for long.
-    assert outcome.regress_m < (15.0 if name == "rock_field" else 2.0), outcome.as_dict()
-    scenario = SCENARIOS[name](seed)
-    hazard = scenario.obstacles + scenario.snags
-    closest = min(math.dist(p, (o.x, o.y)) - o.radius_m for p in outcome.trajectory for o in hazard)
-    assert closest > 0.0
+    # rock wall the boat explores along it and turns back from a dead end, but not for long;
+    # past a snag it has marked just ahead, the way round may begin a few metres back.
+    allowed = {"rock_field": 15.0, "snag": 6.0}.get(name, 2.0)
+    assert outcome.regress_m < allowed, outcome.as_dict()
+    # The hull (1.3 x 0.9 m, steered on the GPS and compass's estimate, set by a current)
+    # never touched anything; the snag is the one thing it is meant to meet.
+    assert outcome.min_clearance_m > 0.0, outcome.as_dict()
+    assert math.hypot(*outcome.drift_mps) >= 0.05
     if name == "snag":
         assert outcome.evasions >= 1 and outcome.snag_stops >= 1
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import datetime as dt
 import json
 
+from onboard.link import LinkOptions
 from onboard.package import load_package
 from onboard.recorder import Recorder, read_log
 from onboard.runtime import BoatRuntime, RuntimeOptions
@@ -38,14 +39,12 @@ def test_logs_rotate_and_read_back_in_order(tmp_path):
 
 def test_a_recorded_mission_replays_to_the_same_decisions_and_logs_little(tmp_path, package):  # noqa: F811
     path, _ = package
-    options = RuntimeOptions(
+    link = LinkOptions(
         state_dir=tmp_path / "boat",
         listen=(f"tcp/127.0.0.1:{free_port()}",),
-        speedup=2000,
-        executor={"sample_hold_s": 10},
         log_dir=tmp_path / "logs",
-        linger_s=0,
     )
+    options = RuntimeOptions(link, speedup=2000, executor={"sample_hold_s": 10}, linger_s=0)
     runtime = BoatRuntime(load_package(path), options)
     outcome = runtime.run()
     assert outcome["status"] == "done"

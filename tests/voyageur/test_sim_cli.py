@@ -12,12 +12,14 @@ LAKE = Path(__file__).resolve().parents[1] / "fixtures" / "pcctp" / "lake_3.json
 
 def test_sim_run_prints_the_outcome_and_draws_the_track(tmp_path):
     result = voyageur(
-        "sim", "run", "--instance", str(LAKE), "--blocked", "9-10", "--out", str(tmp_path)
+        "sim", "run", "--instance", str(LAKE), "--blocked", "7-8", "--out", str(tmp_path)
     )
     assert result.returncode == 0, result.stderr
     outcome = json.loads(result.stdout)
     assert outcome["status"] == "done" and outcome["findings_correct"]
-    assert outcome["edges"]["10-9"] == {"truth": "blocked", "found": "blocked", "by": "timer"}
+    assert outcome["edges"]["7-8"] == {"truth": "blocked", "found": "blocked", "by": "timer"}
+    # The follower stops short of what closes the strait: the timer decides, nothing is hit.
+    assert outcome["collisions"] == outcome["obstacle_contacts"] == 0
     assert Path(outcome["picture"]).read_bytes()[:4] == b"\x89PNG"
 
 

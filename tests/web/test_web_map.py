@@ -95,12 +95,12 @@ def test_plan_a_mission_by_clicking_and_inspect_every_branch(page, web_server, s
     assert page.errors == []
 
 
-def _policy(server, synthetic_lake):
+def _policy(server, synthetic_lake, name="Live lake"):
     """A planned mission through the API, as a script would make one."""
     headers = {"Authorization": f"Bearer {server.tokens['planner']}"}
     truth = synthetic_lake.truth
     with httpx.Client(base_url=server.url, headers=headers, timeout=30) as c:
-        area = c.post("/v1/areas", json={"name": "Live lake", "bbox": truth["bbox"]}).json()
+        area = c.post("/v1/areas", json={"name": name, "bbox": truth["bbox"]}).json()
         body = {"years": [2019, 2020, 2021, 2022], "max_cloud_cover": 90}
         job = c.post(
             f"/v1/areas/{area['id']}/imagery-jobs",
@@ -220,9 +220,104 @@ def test_the_live_page_follows_a_boat_and_catches_up_after_the_link_drops(
         f"{web_server.url}/v1/executions/{execution}/commands", headers=boat
     ).json()
     assert [c["command"] for c in commands] == ["pause"]
+
+    # No fix to time the next try: the boat's watchdog took the passage as blocked, undecided.
+    state = _states(branch, 40, 1, "blocked")[0]
+    edge = next(iter(state.edge_states))
+    state = state.model_copy(update={"undecided_edges": [edge]})
+    httpx.post(
+        f"{web_server.url}/v1/executions/{execution}/states",
+        json={"states": [state.model_dump(mode="json")]},
+        headers=boat,
+    )
+    page.wait_for_selector("#seq:text('40')")
+    assert page.locator("#edges .tag.blocked").count() == 1
+    assert page.locator("#edges .tag.undecided").count() == 1
+    assert _edge_colours(page, branch) == ["#d33a2c"]  # taken as blocked: red
     assert page.errors == [] or all("WebSocket" in e for e in page.errors)
 
     sign_in(page, web_server, "viewer")
     page.goto(f"{web_server.url}/map/#/executions/{execution}")
-    page.wait_for_selector("#seq:text('39')")
+    page.wait_for_selector("#seq:text('40')")
     assert page.locator("#operator").count() == 0
+
+
+def _boat_on_screen(page) -> dict:
+    """Where the live page draws the boat: its marker's lon, lat, and whether its icon lies
+    inside the map as the browser renders it."""
+    return page.evaluate(
+        "() => { const m = window.voyageur.lakeMap; if (!m.groups.boat) return null;"
+        " const marker = m.groups.boat.getLayers().find(l => l.getLatLng && !l.getLatLngs);"
+        " if (!marker) return null;"
+        " const at = marker.getLatLng();"
+        " const icon = marker.getElement().getBoundingClientRect();"
+        " const box = m.map.getContainer().getBoundingClientRect();"
+        " const x = icon.left + icon.width / 2, y = icon.top + icon.height / 2;"
+        " return {lon: at.lng, lat: at.lat, visible: icon.width > 0"
+        "   && x >= box.left && x <= box.right && y >= box.top && y <= box.bottom}; }"
+    )
+
+
+def test_a_boat_sailing_the_servers_package_is_drawn_on_the_lake(
+    page, web_server, synthetic_lake, tmp_path
+):
+    """The seam end to end: the boat fetches the package the server wrote, the simulated
+    boat sails it and posts its states, and the page draws the boat on the lake (once it
+    sent 0, 0 for a whole mission and the page never showed it)."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from server.loadtest import free_port
+    from tests.fixtures.waiting import wait_until
+
+    policy_id, _ = _policy(web_server, synthetic_lake, "Sailed lake")
+    admin = {"Authorization": f"Bearer {web_server.tokens['admin']}"}
+    httpx.post(f"{web_server.url}/v1/boats", json={"name": "ASV-1"}, headers=admin)
+    execution = httpx.post(
+        f"{web_server.url}/v1/executions",
+        json={"boat": "ASV-1", "policy_id": policy_id},
+        headers={"Authorization": f"Bearer {web_server.tokens['operator']}"},
+    ).json()["id"]
+    voyageur = [str(Path(sys.executable).parent / "voyageur"), "onboard"]
+    token = ["--token", web_server.tokens["boat"]]
+    package = tmp_path / "package.json"
+    server = ["--server", web_server.url, *token]
+    fetched = subprocess.run(
+        [*voyageur, "fetch", *server, "--execution", str(execution), "--out", str(package)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert fetched.returncode == 0, fetched.stderr
+    run = [*voyageur, "run", "--role", "all", "--package", str(package), *server]
+    sail = ["--speedup", "40", "--hold", "5", "--state-dir", str(tmp_path / "boat")]
+    boat = subprocess.Popen(
+        [*run, *sail, "--listen", f"tcp/127.0.0.1:{free_port()}"],
+        stdout=subprocess.DEVNULL,
+        stderr=open(tmp_path / "boat.log", "wb"),  # noqa: SIM115 (the child's)
+    )
+    west, south, east, north = synthetic_lake.truth["bbox"]
+    try:
+        sign_in(page, web_server, "operator")
+        page.goto(f"{web_server.url}/map/#/executions/{execution}")
+        first = wait_until(lambda: _boat_on_screen(page), 60, "the boat on the live page")
+        later = wait_until(
+            lambda: (
+                (b := _boat_on_screen(page))
+                and abs(b["lon"] - first["lon"]) + abs(b["lat"] - first["lat"]) > 2e-4
+                and b
+            ),
+            90,
+            "the boat under way",
+            poll_s=0.5,
+        )
+        screenshot(page, "live-sailing-boat")
+    finally:
+        boat.kill()
+        boat.wait(timeout=30)
+    for where in (first, later):
+        assert west <= where["lon"] <= east and south <= where["lat"] <= north, where
+        assert where["visible"], "the boat's icon is off the map"
+    assert page.errors == [], page.errors

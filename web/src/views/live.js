@@ -87,7 +87,11 @@ export async function liveView(executionId) {
     fields.seq.textContent = String(last.seq);
     fields.visited.textContent = `${(last.visited_targets || []).length} of ${instance.targets.length}`;
     show(health, Object.entries(last.health || {}).map(([node, value]) => h("li", {}, `${node}: `, h("b", {}, value))));
-    show(edges, Object.entries(last.edge_states || {}).map(([edge, state]) => h("li", {}, h("span", { class: `tag ${state}` }, state), ` ${edge}`)));
+    // A passage the watchdog ended with no fix to time it by is taken as blocked: say so, so
+    // the operator can check it.
+    const undecided = new Set(last.undecided_edges || []);
+    show(edges, Object.entries(last.edge_states || {}).map(([edge, state]) => h("li", {}, h("span", { class: `tag ${state}` }, state), ` ${edge}`,
+      undecided.has(edge) ? h("span", { class: "tag undecided", title: "no good GPS fix to time the attempt: taken as blocked" }, "undecided") : null)));
     timerDeadline = last.timer_edge && last.timer_remaining_s !== null && last.timer_remaining_s !== undefined
       ? { edge: last.timer_edge, at: performance.now() + 1000 * last.timer_remaining_s }
       : null;
