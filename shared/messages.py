@@ -14,7 +14,12 @@ from typing import Any, Literal, Self
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from shared.errors import PolicyError
-from shared.planning.instance import Instance, NodeId, format_validation_error
+from shared.planning.instance import (
+    Instance,
+    NodeId,
+    format_validation_error,
+    json_syntax_error,
+)
 from shared.planning.policy import Policy, policy_sha256
 
 __all__ = [
@@ -411,9 +416,7 @@ class ExecutionPackage(BaseModel):
         try:
             json.loads(data)
         except json.JSONDecodeError as exc:
-            raise PolicyError(
-                f"{where}: not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})"
-            ) from None
+            raise PolicyError(f"{where}: {json_syntax_error(exc)}") from None
         try:
             return cls.model_validate_json(data)
         except ValidationError as exc:

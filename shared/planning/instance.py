@@ -25,7 +25,15 @@ from pydantic import (
 
 from shared.errors import InstanceError
 
-__all__ = ["Edge", "Instance", "Node", "NodeId", "format_validation_error", "load_instance"]
+__all__ = [
+    "Edge",
+    "Instance",
+    "Node",
+    "NodeId",
+    "format_validation_error",
+    "json_syntax_error",
+    "load_instance",
+]
 
 NodeId = StrictInt | StrictStr
 """A node id: an integer or a string, unique within the instance."""
@@ -157,6 +165,11 @@ def format_validation_error(exc: ValidationError, what: str) -> str:
     return f"invalid {what}: " + "; ".join(lines)
 
 
+def json_syntax_error(exc: json.JSONDecodeError) -> str:
+    """Where a JSON text breaks, in words: "not valid JSON (line 3, column 7: ...)"."""
+    return f"not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})"
+
+
 def load_instance(path: str | Path) -> Instance:
     """Read an instance JSON file; every failure is an `InstanceError` naming the file."""
     path = Path(path)
@@ -169,9 +182,7 @@ def load_instance(path: str | Path) -> Instance:
     try:
         json.loads(text)
     except json.JSONDecodeError as exc:
-        raise InstanceError(
-            f"{path}: not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})"
-        ) from None
+        raise InstanceError(f"{path}: {json_syntax_error(exc)}") from None
     try:
         return Instance.parse(text)
     except InstanceError as exc:

@@ -131,6 +131,19 @@ def _wait(client, job_id):
     raise AssertionError(job)
 
 
+def _execution(server, policy_id: int) -> int:
+    """ASV-1 (registered once) set to run the policy, as an operator starts it."""
+    admin = {"Authorization": f"Bearer {server.tokens['admin']}"}
+    httpx.post(f"{server.url}/v1/boats", json={"name": "ASV-1"}, headers=admin)  # 409: known
+    started = httpx.post(
+        f"{server.url}/v1/executions",
+        json={"boat": "ASV-1", "policy_id": policy_id},
+        headers={"Authorization": f"Bearer {server.tokens['operator']}"},
+    )
+    assert started.status_code == 201, started.text
+    return int(started.json()["id"])
+
+
 def _states(branch, first, count, known):
     """States along a branch: position, heading, the edge being tried with its timer."""
     line = branch["geometry"]["coordinates"]
@@ -174,13 +187,7 @@ def test_the_live_page_follows_a_boat_and_catches_up_after_the_link_drops(
 ):
     policy_id, branches = _policy(web_server, synthetic_lake)
     branch = next(f for f in branches["features"] if f["properties"]["outcomes"])
-    admin = {"Authorization": f"Bearer {web_server.tokens['admin']}"}
-    httpx.post(f"{web_server.url}/v1/boats", json={"name": "ASV-1"}, headers=admin)
-    execution = httpx.post(
-        f"{web_server.url}/v1/executions",
-        json={"boat": "ASV-1", "policy_id": policy_id},
-        headers={"Authorization": f"Bearer {web_server.tokens['operator']}"},
-    ).json()["id"]
+    execution = _execution(web_server, policy_id)
     boat = {"Authorization": f"Bearer {web_server.tokens['boat']}"}
 
     sign_in(page, web_server, "operator")
@@ -272,13 +279,7 @@ def test_a_boat_sailing_the_servers_package_is_drawn_on_the_lake(
     from tests.fixtures.waiting import wait_until
 
     policy_id, _ = _policy(web_server, synthetic_lake, "Sailed lake")
-    admin = {"Authorization": f"Bearer {web_server.tokens['admin']}"}
-    httpx.post(f"{web_server.url}/v1/boats", json={"name": "ASV-1"}, headers=admin)
-    execution = httpx.post(
-        f"{web_server.url}/v1/executions",
-        json={"boat": "ASV-1", "policy_id": policy_id},
-        headers={"Authorization": f"Bearer {web_server.tokens['operator']}"},
-    ).json()["id"]
+    execution = _execution(web_server, policy_id)
     voyageur = [str(Path(sys.executable).parent / "voyageur"), "onboard"]
     token = ["--token", web_server.tokens["boat"]]
     package = tmp_path / "package.json"
