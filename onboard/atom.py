@@ -5,9 +5,10 @@ Ten times a second on the monotonic clock:
 
 1. every NMEA sentence the GPS sent since the last step (UDP or serial) is read; each fix
    feeds the executor (arrival, the timers, the next decision), which names the global path;
-2. the pose for the local stack is the GPS's, filtered: dead reckoning from the fix's speed
-   and the compass between fixes, pulled a fifth of the way towards each good fix, so that a
-   metre of GPS noise does not smear the occupancy grid or shake the controller; the
+2. the pose for the local stack is the GPS's, filtered (`onboard.pose.PoseFilter`): dead
+   reckoning along the course and speed over ground between fixes, pulled a tenth of the
+   way towards each good fix, so that a metre of GPS noise does not smear the occupancy grid
+   or shake the controller; the
    heading is the compass's latest, carried on at its rate of turn (a heading a GPS epoch
    old, 0.2 s at a full turn, makes the controller weave);
 3. the Jetson's waterline scans, sonar returns and soundings heard over Zenoh since the last

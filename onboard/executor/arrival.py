@@ -44,6 +44,7 @@ class Fix:
     hdop: float = 1.0
     heading_rad: float = 0.0
     speed_mps: float = 0.0
+    course_rad: float | None = None  # course over ground, where the receiver gives one
 
     @property
     def xy(self) -> Point:

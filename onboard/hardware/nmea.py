@@ -29,6 +29,7 @@ class NmeaGps:
         self.heading_rad = 0.0
         self.speed_mps = 0.0
         self.bad = 0
+        self.course_rad: float | None = None  # over ground (RMC, VTG): where the boat goes
         self.compass = False  # an HDT was heard: the heading is the bow's
         self.headings = 0  # HDT sentences heard
 
@@ -57,14 +58,16 @@ class NmeaGps:
                 return Fix(math.nan, math.nan, 0, 99.0, self.heading_rad, self.speed_mps)
             x, y = self.frame.to_xy(sentence.longitude, sentence.latitude)
             hdop = float(sentence.horizontal_dil) if sentence.horizontal_dil else 99.0
-            return Fix(x, y, quality, hdop, self.heading_rad, self.speed_mps)
+            return Fix(x, y, quality, hdop, self.heading_rad, self.speed_mps, self.course_rad)
         return None
 
     def _motion(self, knots: float | None, course_deg: float | None) -> None:
         if knots is not None:
             self.speed_mps = float(knots) * KNOT_MPS
-        if course_deg is not None and not self.compass:
-            self.heading_rad = _heading(float(course_deg))
+        if course_deg is not None:
+            self.course_rad = _heading(float(course_deg))
+            if not self.compass:
+                self.heading_rad = self.course_rad
 
     def fixes(self, lines: Iterable[str]) -> Iterator[Fix]:
         for line in lines:
