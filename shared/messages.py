@@ -282,10 +282,6 @@ class ExecutorParameters(BaseModel):
     sample_hold_s: float = Field(default=60.0, ge=0, description="the hold at each target")
     save_every_s: float = Field(default=1.0, gt=0, description="the state file's period")
 
-    def good(self, quality: int, hdop: float) -> bool:
-        """A fix good enough to count: a measured position with HDOP within the limit."""
-        return quality in GOOD_FIX_QUALITIES and hdop <= self.max_hdop
-
     def overridden(self, overrides: Mapping[str, Any]) -> ExecutorParameters:
         """These parameters with a boat's overrides, validated together."""
         try:

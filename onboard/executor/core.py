@@ -229,7 +229,8 @@ class Executor:
         self.last_verdict = verdict
         if fix is not None:
             mem.distance_m += abs(fix.speed_mps) * dt  # odometry: GPS noise would add metres
-            self._last_fix = fix
+            if verdict != "outlier":  # guidance starts where the boat is, not where it jumped
+                self._last_fix = fix
         mem.elapsed_s += dt
         # Time counts for the timer only between two consecutive good fixes, at most
         # max_fix_gap_s of it: an outage or a run of poor fixes never decides a passage.
@@ -258,7 +259,7 @@ class Executor:
         changed = before != (mem.phase, len(mem.outcomes), mem.leg, len(mem.visited), mem.paused)
         if changed or self._since_save >= c.save_every_s:
             self._save()
-        return self.guidance(fix or self._last_fix)
+        return self.guidance(self._last_fix)
 
     def guidance(self, fix: Fix) -> Guidance:
         mem = self.memory

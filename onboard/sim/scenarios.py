@@ -36,7 +36,7 @@ from onboard.planning.lateral_bit import LateralBITParameters
 from onboard.pose import SimulatedNavigation
 from onboard.sim.local import sense
 from onboard.sim.sensors import SONAR_KINDS, CameraModel, SonarSweep
-from onboard.sim.world import Boat, Obstacle
+from onboard.sim.world import Boat, Obstacle, solid_at
 
 __all__ = [
     "SCENARIOS",
@@ -192,9 +192,7 @@ class _Water:
         self.drift_mps = drift_mps
 
     def blocked(self, p: Point, heading: float = 0.0, hull: Hull | None = None) -> bool:
-        if hull is None:
-            return any(o.contains(p) for o in self.solid)
-        return hull.nearest_m(p[0], p[1], heading, self.solid) < 0.0
+        return solid_at(self.solid, p, heading, hull)
 
 
 def run_scenario(

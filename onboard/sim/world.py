@@ -19,7 +19,7 @@ from onboard.executor.arrival import Fix
 from onboard.executor.mission import MissionMap, Point, polyline_length
 from onboard.hull import Hull
 
-__all__ = ["Boat", "Obstacle", "World", "point_along"]
+__all__ = ["Boat", "Obstacle", "World", "point_along", "solid_at"]
 
 
 def point_along(points: list[Point], fraction: float) -> Point:
@@ -161,17 +161,7 @@ class World:
 
     def blocked(self, p: Point, heading: float = 0.0, hull: Hull | None = None) -> bool:
         """Does anything solid lie at `p` (under the hull there, when one is given)?"""
-        if hull is None:
-            return any(o.contains(p) for o in self.obstacles)
-        return hull.nearest_m(p[0], p[1], heading, self._near(p, hull)) < 0.0
-
-    def _near(self, p: Point, hull: Hull) -> list[Obstacle]:
-        reach = hull.radius_m
-        return [
-            o
-            for o in self.obstacles
-            if abs(o.x - p[0]) < o.radius_m + reach and abs(o.y - p[1]) < o.radius_m + reach
-        ]
+        return solid_at(self.obstacles, p, heading, hull)
 
     def gps(self, p: Point, heading: float, speed: float, rng: np.random.Generator) -> Fix:
         sigma, quality, hdop = self.gps_sigma_m, 1, 1.0
@@ -180,6 +170,21 @@ class World:
                 sigma, quality, hdop = zone.sigma_m, zone.quality, zone.hdop
         nx, ny = rng.normal(0.0, sigma, 2)
         return Fix(p[0] + nx, p[1] + ny, quality, hdop, heading, speed)
+
+
+def solid_at(
+    obstacles: list[Obstacle], p: Point, heading: float = 0.0, hull: Hull | None = None
+) -> bool:
+    """Does any of the obstacles lie at `p`, or under the hull centred there?"""
+    if hull is None:
+        return any(o.contains(p) for o in obstacles)
+    reach = hull.radius_m
+    near = [
+        o
+        for o in obstacles
+        if abs(o.x - p[0]) < o.radius_m + reach and abs(o.y - p[1]) < o.radius_m + reach
+    ]
+    return hull.nearest_m(p[0], p[1], heading, near) < 0.0
 
 
 @dataclass

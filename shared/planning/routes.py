@@ -7,18 +7,18 @@ the edge to the blockage and back to where it began, and never reaches the far n
 blockage lies is not known before the boat finds it, so a turn-back is drawn to the edge's
 midpoint (`TURN_FRACTION`) unless a finer guess is given.
 
-`arrivals(legs)` is the node route the boat really stands on, in order; a target is sampled at
-its first arrival and never at a turn-back beyond it.
+`arrivals(legs, start)` is the node route the boat really stands on, in order; a target is
+sampled at its first arrival and never at a turn-back beyond it.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-from shared.planning.instance import Instance, NodeId
+from shared.planning.instance import NodeId
 from shared.planning.policy import Decision, Policy
 
-__all__ = ["TURN_FRACTION", "RouteLeg", "arrivals", "branch_legs", "sampled_targets"]
+__all__ = ["TURN_FRACTION", "RouteLeg", "arrivals", "branch_legs"]
 
 TURN_FRACTION = 0.5
 """Where along a blocked edge a turn-back is drawn when nothing better is known."""
@@ -65,13 +65,3 @@ def arrivals(legs: list[RouteLeg], start: NodeId) -> list[NodeId]:
         if not leg.blocked:
             route.append(leg.far)
     return route
-
-
-def sampled_targets(instance: Instance, legs: list[RouteLeg]) -> list[NodeId]:
-    """The targets a branch samples, each once, in the order it first stands on them."""
-    targets = set(instance.targets)
-    seen: list[NodeId] = []
-    for node in arrivals(legs, instance.start):
-        if node in targets and node not in seen:
-            seen.append(node)
-    return seen

@@ -67,7 +67,6 @@ def test_a_kill_9_loses_at_most_the_last_second_of_log_and_replay_says_so(tmp_pa
     import signal
     import subprocess
     import sys
-    import time
     from pathlib import Path
 
     from tests.fixtures.waiting import wait_until
@@ -84,9 +83,8 @@ def test_a_kill_9_loses_at_most_the_last_second_of_log_and_replay_says_so(tmp_pa
     try:
         saved = state_dir / "execution.json"
         wait_until(
-            lambda: saved.exists() and json.loads(saved.read_text())["seq"] >= 8, 60, "states"
+            lambda: saved.exists() and json.loads(saved.read_text())["seq"] >= 10, 60, "states"
         )
-        time.sleep(0.7)
         os.kill(boat.pid, signal.SIGKILL)
         boat.wait(timeout=10)
     finally:
