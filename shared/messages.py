@@ -410,9 +410,14 @@ class ExecutionPackage(BaseModel):
     def parse(cls, data: str | bytes, where: str = "package") -> ExecutionPackage:
         """Validate a package's JSON once, at load: one line naming the field on failure."""
         try:
-            json.loads(data)
+            document = json.loads(data)
         except json.JSONDecodeError as exc:
             raise PolicyError(f"{where}: {json_syntax_error(exc)}") from None
+        if isinstance(document, dict) and "execution" not in document and "nodes" in document:
+            raise PolicyError(
+                f"{where}: a PCCTP instance, not an execution package; fetch the package with "
+                "`voyageur onboard fetch`, or sail the instance with `voyageur sim run --instance`"
+            )
         try:
             return cls.model_validate_json(data)
         except ValidationError as exc:
