@@ -92,6 +92,9 @@ def page(request, browser, web_server):
 
 def sign_in(page, server, role: str) -> None:
     page.goto(f"{server.url}/map/")
+    # The page fills the token field and wires the form once the server's config is in: a
+    # token typed before then is overwritten (seen on a loaded machine).
+    page.wait_for_selector("body[data-ready=true]")
     page.fill("#token", server.tokens[role])
     page.click("#login button")
     page.wait_for_selector(f"#role:text('{role}')")
