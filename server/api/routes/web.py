@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from urllib.parse import urlsplit
 
 from fastapi import APIRouter, FastAPI, Request
 from fastapi.responses import HTMLResponse, PlainTextResponse, RedirectResponse, Response
@@ -12,7 +13,7 @@ from pydantic import BaseModel
 from server.api.deps import Credentials, authorize
 from server.settings import Settings
 
-__all__ = ["mount_web", "router"]
+__all__ = ["content_security_policy", "mount_web", "router"]
 
 router = APIRouter()
 
@@ -48,6 +49,31 @@ async def get_me(request: Request, credentials: Credentials) -> MeOut:
     return MeOut(role="anonymous") if found is None else MeOut(role=found[0], boat=found[1])
 
 
+def content_security_policy(tile_url: str | None) -> str:
+    """Defence in depth for the map: scripts from this server only, no inline handlers, no
+    plugins, no framing; images from here (overlays come as blob: URLs) and the tile server."""
+    images = ["'self'", "data:", "blob:"]
+    if tile_url:
+        parts = urlsplit(tile_url)
+        # Leaflet's {s} sub-domains (a., b., c.) become a wildcard.
+        host = parts.netloc.replace("{s}", "*")
+        images.append(f"{parts.scheme}://{host}")
+    return "; ".join(
+        [
+            "default-src 'self'",
+            "script-src 'self'",
+            # Leaflet positions every marker and tile with inline styles.
+            "style-src 'self' 'unsafe-inline'",
+            "img-src " + " ".join(images),
+            "connect-src 'self'",
+            "object-src 'none'",
+            "base-uri 'none'",
+            "form-action 'self'",
+            "frame-ancestors 'none'",
+        ]
+    )
+
+
 def mount_web(app: FastAPI, web_dir: Path) -> None:
     """Serve the map at /map/ from `web_dir`, its npm packages at /map/vendor/."""
     modules = web_dir / "node_modules"
@@ -72,7 +98,15 @@ def mount_web(app: FastAPI, web_dir: Path) -> None:
         app.mount(f"/map/vendor/{name}", StaticFiles(directory=modules / sub), name=name)
     app.mount("/map/src", StaticFiles(directory=web_dir / "src"), name="web-src")
     index = (web_dir / "index.html").read_text(encoding="utf-8")
+    settings: Settings = app.state.settings
+    headers = {
+        "Cache-Control": "no-cache",
+        "Content-Security-Policy": content_security_policy(settings.tile_url),
+        "X-Content-Type-Options": "nosniff",
+        # The page's address may carry a token (`voyageur demo` prints one): never pass it on.
+        "Referrer-Policy": "no-referrer",
+    }
 
     @app.get("/map/", include_in_schema=False, response_class=HTMLResponse)
     def page() -> HTMLResponse:
-        return HTMLResponse(index, headers={"Cache-Control": "no-cache"})
+        return HTMLResponse(index, headers=headers)

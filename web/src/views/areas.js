@@ -22,7 +22,7 @@ export async function areasView() {
       list.append(h("li", {}, h("a", { href: `#/areas/${area.id}` }, area.name), " ",
         h("span", { class: "muted" }, area.bbox.map((v) => v.toFixed(3)).join(", "))));
       L.geoJSON(area.geometry, { style: { color: "#0b6e99", weight: 2, fillOpacity: 0.05 } })
-        .bindTooltip(area.name).on("click", () => { location.hash = `#/areas/${area.id}`; })
+        .bindTooltip(h("span", {}, area.name)).on("click", () => { location.hash = `#/areas/${area.id}`; })
         .addTo(outlines);
     }
     if (areas.length) lakeMap.map.fitBounds(L.geoJSON(areas.map((a) => a.geometry)).getBounds(), { maxZoom: 14 });

@@ -12,7 +12,7 @@ function icon(kind, label, check) {
   const extra = !check || check.off_m === 0 ? "" : check.ok ? " moved" : " refused";
   return L.divIcon({
     className: "",
-    html: `<div class="marker ${kind}${extra}" data-kind="${kind}">${label}</div>`,
+    html: h("div", { class: `marker ${kind}${extra}`, dataset: { kind } }, label),
     iconSize: [22, 22],
     iconAnchor: [11, 11],
   });

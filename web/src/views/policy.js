@@ -36,7 +36,7 @@ export function drawGraph(geojson, group, { states = {} } = {}) {
       const p = f.properties;
       if (p.kind === "windy_area") return;
       const what = p.kind === "deterministic" ? "deterministic" : `${p.kind} · blocked with p = ${percent(p.p_block)}`;
-      layer.bindTooltip(`${p.u}–${p.v} · ${metres(p.cost_m)} · ${what}`, { sticky: true });
+      layer.bindTooltip(h("span", {}, `${p.u}–${p.v} · ${metres(p.cost_m)} · ${what}`), { sticky: true });
     },
   }).addTo(group);
 }
@@ -49,7 +49,8 @@ export function drawNodes(instance, group, visited = new Set()) {
     const kind = id === String(instance.start) ? "start" : targets.has(id) ? (visited.has(id) ? "visited" : "target") : null;
     if (!kind) continue;
     L.marker([node.lat, node.lon], {
-      icon: L.divIcon({ className: "", html: `<div class="marker ${kind}" data-node="${id}">${kind === "start" ? "S" : id}</div>`, iconSize: [22, 22], iconAnchor: [11, 11] }),
+      // An element, not an HTML string: node ids come from whoever wrote the instance.
+      icon: L.divIcon({ className: "", html: h("div", { class: `marker ${kind}`, dataset: { node: id } }, kind === "start" ? "S" : id), iconSize: [22, 22], iconAnchor: [11, 11] }),
       title: kind === "start" ? "start" : `target ${id}`,
     }).addTo(group);
   }

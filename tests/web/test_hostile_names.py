@@ -1,0 +1,104 @@
+"""Names are shown as text: a hostile string in any name the map shows never runs.
+
+The page keeps the bearer token in localStorage, so a script smuggled in through an area's
+name could take an admin's token. Every server-provided string must reach the DOM as text;
+the page's Content-Security-Policy is defence in depth, and is checked on its own.
+"""
+
+from __future__ import annotations
+
+import httpx
+
+from tests.web.conftest import screenshot, sign_in
+from tests.web.test_web_map import _wait
+
+# Each payload, were it parsed as HTML, would leave a `.hostile` element and set window.__xss.
+HOSTILE = '<img class=hostile src=x onerror="window.__xss=(window.__xss||0)+1">'
+
+
+def _hostile_policy(server, synthetic_lake) -> tuple[int, int]:
+    """An area and a mission with hostile names, and a solved instance whose node ids are."""
+    truth = synthetic_lake.truth
+    lon, lat = truth["start"]
+    headers = {"Authorization": f"Bearer {server.tokens['planner']}"}
+    with httpx.Client(base_url=server.url, headers=headers, timeout=30) as c:
+        area = c.post(
+            "/v1/areas",
+            json={"name": f"Lake {HOSTILE}", "description": HOSTILE, "bbox": truth["bbox"]},
+        )
+        assert area.status_code == 201, area.text
+        ids = [f"start{HOSTILE}", f"a{HOSTILE}", f"b{HOSTILE}"]
+        instance = {
+            "name": f"instance {HOSTILE}",
+            "nodes": [
+                {"id": node, "lon": lon + 0.001 * i, "lat": lat + 0.0005 * i}
+                for i, node in enumerate(ids)
+            ],
+            "edges": [
+                {"u": ids[0], "v": ids[1], "cost": 100},
+                {"u": ids[1], "v": ids[2], "cost": 100, "p_block": 0.3},
+                {"u": ids[0], "v": ids[2], "cost": 250},
+            ],
+            "start": ids[0],
+            "targets": ids[1:],
+        }
+        made = c.post("/v1/instances", json=instance)
+        assert made.status_code == 201, made.text
+        job = c.post("/v1/plan-jobs", json={"instance_id": made.json()["id"]}).json()
+        policy_id = _wait(c, job["id"])["result"]["policy_id"]
+    return area.json()["id"], policy_id
+
+
+def _ran(page) -> dict:
+    return page.evaluate(
+        "() => ({ran: window.__xss || 0, elements: document.querySelectorAll('.hostile').length})"
+    )
+
+
+def test_hostile_names_are_shown_as_text_and_never_run(page, web_server, synthetic_lake):
+    area_id, policy_id = _hostile_policy(web_server, synthetic_lake)
+    sign_in(page, web_server, "planner")
+
+    # The areas list: names in the list and in every outline's tooltip (opened, as on hover).
+    page.wait_for_selector("#areas li a")
+    page.evaluate(
+        "() => window.voyageur.lakeMap.groups.areas.eachLayer(l => l.openTooltip && "
+        "l.openTooltip())"
+    )
+    tooltips = page.locator(".leaflet-tooltip").all_inner_texts()
+    assert any(HOSTILE in t for t in tooltips), tooltips
+    assert _ran(page) == {"ran": 0, "elements": 0}
+
+    # The area's page: its name and description as written.
+    page.goto(f"{web_server.url}/map/#/areas/{area_id}")
+    page.wait_for_selector(f"#panel h2:text('Lake {HOSTILE}')")
+    assert HOSTILE in page.inner_text("#panel")
+    assert _ran(page) == {"ran": 0, "elements": 0}
+
+    # The policy's page: node ids on the markers, in the decisions and the worlds.
+    page.goto(f"{web_server.url}/map/#/policies/{policy_id}")
+    page.wait_for_selector("#tree .node")
+    markers = page.locator(".marker[data-node]").all_inner_texts()
+    assert sorted(markers) == sorted(["S", f"a{HOSTILE}", f"b{HOSTILE}"])
+    assert HOSTILE in page.inner_text("#tree")
+    screenshot(page, "hostile-names-policy")
+    assert _ran(page) == {"ran": 0, "elements": 0}
+
+
+def test_the_map_page_forbids_inline_script(page, web_server):
+    """Defence in depth: were a name to reach the DOM as HTML, its handler would not run."""
+    response = httpx.get(f"{web_server.url}/map/")
+    policy = response.headers["content-security-policy"]
+    assert "script-src 'self'" in policy and "object-src 'none'" in policy
+    assert "unsafe-inline" not in policy.split("script-src")[1].split(";")[0]
+    assert response.headers["referrer-policy"] == "no-referrer"
+
+    sign_in(page, web_server, "viewer")
+    page.evaluate(
+        "html => { const d = document.createElement('div'); d.innerHTML = html;"
+        " document.body.append(d); }",
+        HOSTILE,
+    )
+    page.wait_for_timeout(300)  # the image's error would have fired by now
+    assert page.evaluate("window.__xss || 0") == 0
+    assert any("Content Security Policy" in e for e in page.errors), page.errors
