@@ -4,12 +4,13 @@ import asyncio
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
-from fastapi import FastAPI
+from fastapi import FastAPI, Request
 from fastapi.responses import JSONResponse
 from sqlalchemy.orm import sessionmaker
 from starlette.types import ASGIApp, Receive, Scope, Send
 
 from server.api.deps import SessionDep, TokenCache
+from server.api.redact import install_redaction
 from server.api.routes import areas, lakes, live, planning, studies, web
 from server.db.engine import make_engine, migrate
 from server.jobs.queue import JobQueue
@@ -46,6 +47,7 @@ class BodyLimit:
 def create_app(settings: Settings | None = None, *, run_jobs: bool = True) -> FastAPI:
     settings = settings or Settings()
     url = settings.resolved_database_url
+    install_redaction()
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
@@ -90,8 +92,13 @@ def create_app(settings: Settings | None = None, *, run_jobs: bool = True) -> Fa
     app.add_middleware(BodyLimit, max_bytes=settings.max_request_bytes)
 
     @app.get("/healthz")
-    def health(session: SessionDep) -> dict[str, str]:
-        return {"status": "ok", "database": session.get_bind().dialect.name}
+    def health(request: Request, session: SessionDep) -> dict[str, str | int]:
+        """Liveness, the database's kind, and this process's open live streams."""
+        return {
+            "status": "ok",
+            "database": session.get_bind().dialect.name,
+            "live_streams": request.app.state.live.streams,
+        }
 
     for module in (planning, areas, studies, lakes, live, web):
         app.include_router(module.router)

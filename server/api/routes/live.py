@@ -9,6 +9,7 @@ reached another server process.
 
 import asyncio
 import contextlib
+import time
 from typing import Annotated, Any
 
 from fastapi import APIRouter, HTTPException, Query, Request, WebSocket, WebSocketDisconnect
@@ -48,6 +49,7 @@ __all__ = ["LiveHub", "router", "store_states"]
 
 router = APIRouter(prefix="/v1")
 POLL_S = 1.0
+AUTH_TIMEOUT_S = 5.0
 
 
 class LiveHub:
@@ -63,6 +65,10 @@ class LiveHub:
 
     def unsubscribe(self, execution_id: int, event: asyncio.Event) -> None:
         self._events.get(execution_id, set()).discard(event)
+
+    @property
+    def streams(self) -> int:
+        return sum(len(events) for events in self._events.values())
 
     def publish(self, execution_id: int) -> None:
         for event in self._events.get(execution_id, set()):
@@ -285,31 +291,103 @@ def get_states(
     return _read_states(session, execution_id, after_seq, limit)
 
 
-@router.websocket("/executions/{execution_id}/live")
-async def live_states(
-    websocket: WebSocket, execution_id: int, token: str | None = None, after_seq: int = -1
-) -> None:
-    """History after `after_seq`, then every new state, as JSON messages."""
+class LiveAuth(BaseModel):
+    """The first message of a live stream: the caller's token (null on a public-read server)."""
+
+    model_config = ConfigDict(extra="forbid")
+    token: str | None = Field(default=None, max_length=500)
+
+
+async def _socket_token(websocket: WebSocket) -> str | None:
+    """The stream's token: the Authorization header (scripts) or the first message (browsers,
+    which cannot set headers on a WebSocket). Never the URL, which access logs keep."""
+    header = websocket.headers.get("authorization", "")
+    if header.lower().startswith("bearer "):
+        return header[7:].strip()
+    if "token" in websocket.query_params:
+        raise HTTPException(
+            401, 'send the token as the first message ({"token": ...}), not in the URL'
+        )
     try:
-        await authorize(websocket, None, "viewer", token_text=token)  # type: ignore[arg-type]
-    except HTTPException as exc:
-        await websocket.close(code=4401 if exc.status_code == 401 else 4403, reason=exc.detail)
-        return
+        async with asyncio.timeout(AUTH_TIMEOUT_S):
+            first = await websocket.receive_text()
+    except TimeoutError:
+        raise HTTPException(
+            401, f'no {{"token": ...}} message within {AUTH_TIMEOUT_S:.0f} s'
+        ) from None
+    try:
+        return LiveAuth.model_validate_json(first).token
+    except ValueError:
+        raise HTTPException(401, 'the first message must be {"token": "..."}') from None
+
+
+async def _until_disconnect(websocket: WebSocket) -> None:
+    """Read (and drop) what the client sends until it leaves, so a quiet stream notices."""
+    with contextlib.suppress(WebSocketDisconnect, RuntimeError):
+        while (await websocket.receive())["type"] != "websocket.disconnect":
+            pass
+
+
+@router.websocket("/executions/{execution_id}/live")
+async def live_states(websocket: WebSocket, execution_id: int, after_seq: int = -1) -> None:
+    """History after `after_seq`, then every new state, as JSON messages.
+
+    The socket is accepted first, so refusals reach the client as close codes: 4401 (no,
+    unknown, expired or revoked token; also when a token is revoked mid-stream), 4403 (the
+    role may not read), 4404 (no such execution). 1001 when the server shuts down.
+    """
     await websocket.accept()
+    token: str | None = None
+    try:
+        token = await _socket_token(websocket)
+        await authorize(websocket, None, "viewer", token_text=token)  # type: ignore[arg-type]
+
+        def exists() -> bool:
+            with session_scope(websocket.app.state.sessions) as session:
+                return session.get(Execution, execution_id) is not None
+
+        if not await run_in_threadpool(exists):
+            raise HTTPException(404, f"execution {execution_id} does not exist")
+    except HTTPException as exc:
+        code = {401: 4401, 403: 4403, 404: 4404}.get(exc.status_code, 4400)
+        with contextlib.suppress(WebSocketDisconnect, RuntimeError):
+            await websocket.close(code=code, reason=str(exc.detail)[:120])
+        return
+    except WebSocketDisconnect:
+        return
+    await _stream(websocket, execution_id, after_seq, token)
+
+
+async def _stream(
+    websocket: WebSocket, execution_id: int, after_seq: int, token: str | None
+) -> None:
     hub: LiveHub = websocket.app.state.live
     event = hub.subscribe(execution_id)
+    gone = asyncio.create_task(_until_disconnect(websocket))
     last = after_seq
+    checked = time.monotonic()
     try:
-        while True:
+        while not gone.done():
+            event.clear()  # before reading: a state stored during the read wakes the next wait
             for state in await run_in_threadpool(_states_after, websocket, execution_id, last):
                 await websocket.send_json(state)
                 last = max(last, int(state["seq"]))
-            event.clear()
-            with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(event.wait(), timeout=POLL_S)
-    except WebSocketDisconnect:
-        pass
+            woken = asyncio.create_task(event.wait())
+            await asyncio.wait({gone, woken}, timeout=POLL_S, return_when="FIRST_COMPLETED")
+            woken.cancel()
+            if token is not None and time.monotonic() - checked >= POLL_S:
+                # Cached for a few seconds: a revoked or expired token ends its streams
+                # within the token cache's lifetime.
+                checked = time.monotonic()
+                try:
+                    await authorize(websocket, None, "viewer", token_text=token)  # type: ignore[arg-type]
+                except HTTPException as exc:
+                    await websocket.close(code=4401, reason=str(exc.detail)[:120])
+                    return
+    except (WebSocketDisconnect, OSError):
+        pass  # the client left while we were sending
     finally:
+        gone.cancel()
         hub.unsubscribe(execution_id, event)
 
 

@@ -114,14 +114,16 @@ def test_websocket_replays_history_then_streams_live(setup, execution):
     client, tokens = setup
     url = f"/v1/executions/{execution}"
     client.post(f"{url}/states", json={"states": [state(10)]}, headers=h(tokens, "boat"))
-    with client.websocket_connect(f"{url}/live?token={tokens['viewer']}&after_seq=2") as ws:
+    with client.websocket_connect(f"{url}/live?after_seq=2") as ws:
+        ws.send_json({"token": tokens["viewer"]})
         assert ws.receive_json()["seq"] == 10  # what it missed
         client.post(f"{url}/states", json={"states": [state(11)]}, headers=h(tokens, "boat"))
         live = ws.receive_json()
         assert live["seq"] == 11 and live["timer_edge"] == "9-10"
     # Reconnecting after a Wi-Fi drop: catch up from the last seq seen.
     client.post(f"{url}/states", json={"states": [state(12)]}, headers=h(tokens, "boat"))
-    with client.websocket_connect(f"{url}/live?token={tokens['viewer']}&after_seq=11") as ws:
+    with client.websocket_connect(f"{url}/live?after_seq=11") as ws:
+        ws.send_json({"token": tokens["viewer"]})
         assert ws.receive_json()["seq"] == 12
 
 
@@ -129,11 +131,10 @@ def test_websocket_needs_a_token(setup, execution):
     client, _ = setup
     from starlette.websockets import WebSocketDisconnect
 
-    with (
-        pytest.raises(WebSocketDisconnect) as info,
-        client.websocket_connect(f"/v1/executions/{execution}/live?token=nope") as ws,
-    ):
-        ws.receive_json()
+    with client.websocket_connect(f"/v1/executions/{execution}/live") as ws:
+        ws.send_json({"token": "nope"})
+        with pytest.raises(WebSocketDisconnect) as info:
+            ws.receive_json()
     assert info.value.code == 4401
 
 

@@ -90,8 +90,7 @@ def test_states_published_over_zenoh_are_stored_and_streamed(server_and_boat):
     while bridge.rejected < 1 and time.monotonic() < deadline:
         time.sleep(0.05)
     assert bridge.rejected == 1 and bridge.received == 3
-    with client.websocket_connect(
-        f"/v1/executions/{execution_id}/live?token={token}&after_seq=2"
-    ) as ws:
+    with client.websocket_connect(f"/v1/executions/{execution_id}/live?after_seq=2") as ws:
+        ws.send_json({"token": token})
         publish(boat, "ASV-1", execution_id, 3)
         assert ws.receive_json()["seq"] == 3

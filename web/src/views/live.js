@@ -126,11 +126,14 @@ export async function liveView(executionId) {
   function connect() {
     if (stopped) return;
     const scheme = location.protocol === "https:" ? "wss" : "ws";
-    const params = new URLSearchParams({ after_seq: String(lastSeq) });
-    if (api.token) params.set("token", api.token);
-    socket = new WebSocket(`${scheme}://${location.host}/v1/executions/${executionId}/live?${params}`);
+    // The token goes in the first message, never in the URL (which access logs keep).
+    socket = new WebSocket(`${scheme}://${location.host}/v1/executions/${executionId}/live?after_seq=${lastSeq}`);
     let pending = false;
-    socket.onopen = () => { retry = 0; setLink(true, "live"); };
+    socket.onopen = () => {
+      socket.send(JSON.stringify({ token: api.token || null }));
+      retry = 0;
+      setLink(true, "live");
+    };
     socket.onmessage = (event) => {
       receive(JSON.parse(event.data));
       if (!pending) {
@@ -140,7 +143,7 @@ export async function liveView(executionId) {
     };
     socket.onclose = (event) => {
       if (stopped) return;
-      if (event.code === 4401 || event.code === 4403) {
+      if (event.code === 4401 || event.code === 4403 || event.code === 4404) {
         setLink(false, `refused: ${event.reason}`);
         return;
       }

@@ -1,0 +1,178 @@
+"""Live streams on a real `voyageur serve` (uvicorn, loopback), SQLite and PostgreSQL: refusals
+reach the client as close codes, no token reaches the log, revocation ends open streams,
+streams notice clients that leave, and SIGTERM closes them at once."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import time
+from collections.abc import Iterator
+
+import httpx
+import pytest
+from sqlalchemy.orm import sessionmaker
+from websockets.exceptions import ConnectionClosed
+from websockets.sync.client import ClientConnection, connect
+
+from server.api.security import create_token
+from server.db.engine import make_engine, migrate, session_scope
+from tests.fixtures.databases import database_url  # noqa: F401  (fixture)
+from tests.fixtures.instances import reference_cases
+from tests.fixtures.servers import Server
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory, database_url) -> Iterator[Server]:  # noqa: F811
+    data_dir = tmp_path_factory.mktemp("live-server")
+    server = Server(data_dir, data_dir, database_url=database_url)
+    migrate(server.database_url)
+    engine = make_engine(server.database_url)
+    with session_scope(sessionmaker(engine)) as s:
+        for role in ("viewer", "planner", "operator", "admin"):
+            server.tokens[role] = create_token(s, role, role)
+        server.tokens["boat"] = create_token(s, "asv", "boat", boat="ASV-1")
+    engine.dispose()
+    server.start()
+    yield server
+    server.kill()
+
+
+def _headers(server: Server, role: str) -> dict[str, str]:
+    return {"Authorization": f"Bearer {server.tokens[role]}"}
+
+
+@pytest.fixture(scope="module")
+def execution(server) -> int:
+    """A solved policy under way on ASV-1, through the API."""
+    case = dict(reference_cases())["sparse_2"]
+    with httpx.Client(base_url=server.url, timeout=30) as c:
+        made = c.post("/v1/instances", json=case, headers=_headers(server, "planner"))
+        job = c.post(
+            "/v1/plan-jobs",
+            json={"instance_id": made.json()["id"]},
+            headers=_headers(server, "planner"),
+        ).json()
+        for _ in range(300):
+            job = c.get(f"/v1/jobs/{job['id']}", headers=_headers(server, "viewer")).json()
+            if job["status"] == "succeeded":
+                break
+            time.sleep(0.2)
+        c.post("/v1/boats", json={"name": "ASV-1"}, headers=_headers(server, "admin"))
+        started = c.post(
+            "/v1/executions",
+            json={"boat": "ASV-1", "policy_id": job["result"]["policy_id"]},
+            headers=_headers(server, "operator"),
+        )
+        assert started.status_code == 201, started.text
+        return int(started.json()["id"])
+
+
+@contextlib.contextmanager
+def _open(server: Server, execution: int, token: str | None) -> Iterator[ClientConnection]:
+    """A map client: the token goes in the first message."""
+    with connect(
+        f"ws://127.0.0.1:{server.port}/v1/executions/{execution}/live", open_timeout=10
+    ) as ws:
+        ws.send(json.dumps({"token": token}))
+        yield ws
+
+
+def _refused(server: Server, execution: int, token: str | None) -> int | None:
+    with _open(server, execution, token) as ws:
+        return _close_code(ws)
+
+
+def _close_code(ws: ClientConnection, timeout: float = 10) -> int | None:
+    """The close code the server ends the stream with (reading past any states)."""
+    deadline = time.monotonic() + timeout
+    try:
+        while time.monotonic() < deadline:
+            ws.recv(timeout=deadline - time.monotonic())
+    except ConnectionClosed as closed:
+        return closed.rcvd.code if closed.rcvd else None
+    except TimeoutError:
+        return None
+    return None
+
+
+def _streams(server: Server) -> int:
+    return int(httpx.get(f"{server.url}/healthz").json()["live_streams"])
+
+
+def _wait_streams(server: Server, count: int, timeout: float = 10) -> int:
+    deadline = time.monotonic() + timeout
+    while (found := _streams(server)) != count and time.monotonic() < deadline:
+        time.sleep(0.2)
+    return found
+
+
+def test_refusals_reach_the_client_as_the_documented_close_codes(server, execution):
+    # Before the fix the handshake was refused with HTTP 403 whatever the reason.
+    assert _refused(server, execution, "vy_not-a-token") == 4401
+    assert _refused(server, execution, server.tokens["boat"]) == 4403
+    assert _refused(server, 10**9, server.tokens["viewer"]) == 4404
+    with connect(
+        f"ws://127.0.0.1:{server.port}/v1/executions/{execution}/live",
+        additional_headers=_headers(server, "viewer"),
+    ) as scripted:
+        assert _close_code(scripted, timeout=2) is None  # a script's header is enough
+    with connect(f"ws://127.0.0.1:{server.port}/v1/executions/{execution}/live") as silent:
+        assert _close_code(silent) == 4401  # no token message within 5 s
+
+
+def test_no_token_reaches_the_server_log(server, execution):
+    secret = server.tokens["operator"]
+    httpx.get(f"{server.url}/map/", params={"token": secret})  # a printed live link
+    with _open(server, execution, secret) as ws:
+        assert _close_code(ws, timeout=1.5) is None
+    # An old client that still puts it in the URL is refused, and the URL is redacted too.
+    with connect(
+        f"ws://127.0.0.1:{server.port}/v1/executions/{execution}/live?token={secret}"
+    ) as old:
+        assert _close_code(old) == 4401
+    time.sleep(0.5)
+    log = server.log
+    assert "/map/?token=[redacted]" in log
+    assert secret not in log and secret[3:20] not in log
+
+
+def test_revoking_a_token_ends_its_open_streams(server, execution):
+    engine = make_engine(server.database_url)
+    sessions = sessionmaker(engine)
+    with session_scope(sessions) as s:
+        doomed = create_token(s, "laptop-7", "viewer")
+    with _open(server, execution, doomed) as ws:
+        assert _close_code(ws, timeout=1.5) is None  # streaming
+        from server.db.models import Token, utcnow
+
+        with session_scope(sessions) as s:
+            s.query(Token).filter(Token.name == "laptop-7").update({"revoked_at": utcnow()})
+        revoked = time.monotonic()
+        assert _close_code(ws, timeout=15) == 4401
+        # The token cache's 5 s, plus a poll of the stream.
+        assert time.monotonic() - revoked < 7.5
+    engine.dispose()
+
+
+def test_quiet_streams_notice_their_clients_leaving(server, execution):
+    before = _streams(server)
+    with contextlib.ExitStack() as stack:
+        for _ in range(5):
+            stack.enter_context(_open(server, execution, server.tokens["viewer"]))
+        assert _wait_streams(server, before + 5) == before + 5
+    # Before the fix a stream with no new states never noticed: 5 opened, 0 closed.
+    assert _wait_streams(server, before) == before
+
+
+def test_sigterm_closes_open_streams_and_the_server_exits_at_once(server, execution):
+    before = _streams(server)
+    with contextlib.ExitStack() as stack:
+        clients = [
+            stack.enter_context(_open(server, execution, server.tokens["viewer"])) for _ in range(5)
+        ]
+        assert _wait_streams(server, before + 5) == before + 5
+        took = server.terminate()
+        assert all(_close_code(ws, timeout=5) in {1001, 1012} for ws in clients)
+    assert took < 15, f"voyageur serve took {took:.0f} s to stop"  # was 40 s+ before the fix
+    server.start()  # the module's server, for whoever runs after
