@@ -10,7 +10,9 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from shared.planning.problem import MAX_STOCHASTIC_EDGES, MAX_TARGETS
 
-__all__ = ["Settings", "get_settings"]
+__all__ = ["EARTH_SEARCH_URL", "Settings", "get_settings"]
+
+EARTH_SEARCH_URL = "https://earth-search.aws.element84.com/v1"
 
 
 class Settings(BaseSettings):
@@ -34,6 +36,11 @@ class Settings(BaseSettings):
         default_factory=list,
         description="folders whose static STAC catalogues lake jobs may read (JSON list); "
         "the data directory's catalogs/ folder is always allowed",
+    )
+    stac_urls: list[str] = Field(
+        default_factory=lambda: [EARTH_SEARCH_URL],
+        description="the STAC APIs imagery jobs may search (JSON list); a request naming "
+        "another is refused before any connection is made",
     )
     zenoh_listen: list[str] = Field(
         default_factory=list, description='Zenoh endpoints to listen on, e.g. ["tcp/0.0.0.0:7447"]'

@@ -19,6 +19,7 @@ from shapely.geometry import box, mapping
 
 from server.errors import ImageryError
 from server.imagery.grid import aoi_geometry
+from server.settings import EARTH_SEARCH_URL
 
 __all__ = [
     "EARTH_SEARCH_URL",
@@ -29,7 +30,6 @@ __all__ = [
     "seasonal_windows",
 ]
 
-EARTH_SEARCH_URL = "https://earth-search.aws.element84.com/v1"
 SENTINEL2_COLLECTION = "sentinel-2-l2a"
 
 Window = tuple[dt.datetime, dt.datetime]
@@ -92,7 +92,9 @@ def search_api(query: SceneQuery, url: str = EARTH_SEARCH_URL) -> list[pystac.It
             )
             found.extend(search.items())
     except APIError as exc:
-        raise ImageryError(f"STAC API at {url} refused the search: {exc}") from None
+        # The answer's first line only: a long echo of someone else's server helps nobody.
+        said = (str(exc).strip().splitlines() or [""])[0][:200]
+        raise ImageryError(f"STAC API at {url} refused the search: {said}") from None
     except OSError as exc:  # connection errors from requests derive from OSError
         raise ImageryError(
             f"cannot reach the STAC API at {url} ({exc}); check the URL or "

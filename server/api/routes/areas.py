@@ -41,18 +41,28 @@ from server.imagery.rasters import read_probability
 from server.settings import Settings
 from shared.errors import VoyageurError
 
-__all__ = ["check_catalog", "overlay_png", "router"]
+__all__ = ["check_source", "overlay_png", "router"]
 
 router = APIRouter(prefix="/v1")
 
 LAYERS = ("water", "truecolour")
 
 
-def check_catalog(catalog: str | None, settings: Settings) -> None:
-    """A static catalogue named by a request must lie under one of the allowed roots."""
-    if catalog is None:
+def check_source(body: ImageryQueryIn, settings: Settings) -> None:
+    """Where a request's scenes come from must be an admin's choice: a STAC API from the
+    allow-list (`VOYAGEUR_STAC_URLS`), or a static catalogue under an allowed root."""
+    if body.stac_url is not None:
+        allowed = [u.rstrip("/") for u in settings.stac_urls]
+        if body.stac_url.rstrip("/") not in allowed:
+            raise unprocessable(
+                "stac_url",
+                "this server searches only "
+                + (", ".join(allowed) or "no STAC API")
+                + "; an admin adds others to VOYAGEUR_STAC_URLS",
+            )
+    if body.catalog is None:
         return
-    where = Path(catalog).expanduser().resolve()
+    where = Path(body.catalog).expanduser().resolve()
     roots = settings.allowed_catalog_roots
     if not any(where.is_relative_to(r.resolve()) for r in roots):
         raise unprocessable(
@@ -227,7 +237,7 @@ def create_imagery_job(
 ) -> JobOut:
     """Fetch the area's scenes and make its water probability and overlays (a job)."""
     area = _area(session, area_id)
-    check_catalog(body.catalog, settings)
+    check_source(body, settings)
     folder = settings.resolved_data_dir / "areas" / f"area-{area.id}" / uuid.uuid4().hex
     params = {
         **body.model_dump(mode="json"),
@@ -276,8 +286,11 @@ def get_imagery_raster(run_id: RowId, session: SessionDep, _: Viewer) -> Respons
 
 
 @router.post("/imagery-runs/{run_id}/snap")
-def snap(run_id: RowId, body: SnapIn, session: SessionDep, _: Viewer) -> list[dict[str, Any]]:
-    """Where points land on sure water (what the graph build will do), with a warning each."""
+def snap(run_id: RowId, body: SnapIn, session: SessionDep, _: Planner) -> list[dict[str, Any]]:
+    """Where points land on sure water (what the graph build will do), with a warning each.
+
+    Planner-level: it reads a raster per call, which is work anonymous readers may not ask of
+    the server."""
     folder = Path(_run(session, run_id).folder)
     try:
         probability, grid = read_probability(folder / "water_probability.tif")

@@ -8,7 +8,7 @@ from fastapi.responses import Response
 from sqlalchemy.orm import Session
 
 from server.api.deps import Planner, QueueDep, RowId, SessionDep, SettingsDep, Viewer, unprocessable
-from server.api.routes.areas import check_catalog, overlay_png
+from server.api.routes.areas import check_source, overlay_png
 from server.api.routes.planning import enqueued
 from server.api.schemas import GraphOut, JobOut, LakeJobIn
 from server.db.models import ImageryRun, LakeGraphRecord
@@ -30,7 +30,7 @@ def create_lake_job(
         Grid.for_area(list(body.bbox) if body.bbox else body.area)
     except VoyageurError as exc:
         raise unprocessable("area" if body.area else "bbox", str(exc)) from None
-    check_catalog(body.catalog, settings)
+    check_source(body, settings)
     params = body.model_dump(mode="json", exclude={"bbox"})
     params["area"] = list(body.bbox) if body.bbox else body.area
     params["folder"] = str(settings.resolved_data_dir / "areas" / "lake-jobs" / uuid.uuid4().hex)

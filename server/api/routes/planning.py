@@ -1,6 +1,7 @@
 """Instances, plan jobs, jobs and policies."""
 
 import json
+import re
 from typing import Annotated, Any
 
 from fastapi import APIRouter, HTTPException, Query, Request
@@ -24,19 +25,45 @@ from server.api.deps import (
 from server.api.schemas import ComparisonJobIn, InstanceOut, JobOut, PlanJobIn, PolicyOut
 from server.branches import BranchRoute, branch_routes, branches_geojson
 from server.db.engine import session_scope
-from server.db.models import Instance, Job, JobLog, LakeGraphRecord, Policy
+from server.db.models import Instance, Job, JobLog, LakeGraphRecord, Policy, Token
 from server.exports import qgc_plan
 from shared.planning.geometry import cost_warnings
 from shared.planning.instance import Instance as PcctpInstance
 from shared.planning.policy import Policy as Policy_
 
-__all__ = ["enqueued", "job_out", "router"]
+__all__ = ["enqueued", "job_out", "public_error", "router"]
 
 router = APIRouter(prefix="/v1")
 
 
-def job_out(job: Job) -> JobOut:
-    return JobOut.model_validate(job, from_attributes=True)
+# An absolute POSIX path (not the path part of a URL): /srv/voyageur/areas/a-1/catalog.json
+_PATH = re.compile(r"(?<![\w.:/])/(?:[^\s/:'\"]+/)+([^\s/:'\",;)]+)")
+# What a job records for its operators only: where its files are, how it failed inside.
+_ADMIN_PARAMS = ("folder",)
+
+
+def public_error(text: str) -> str:
+    """An error as anyone but an admin sees it: its first line, server paths cut to names."""
+    first = (text.strip().splitlines() or [""])[0]
+    return _PATH.sub(r"\1", first)[:500]
+
+
+def job_out(job: Job, who: Token | None = None) -> JobOut:
+    """A job as the caller may see it: admins get the traceback and server paths."""
+    out = JobOut.model_validate(job, from_attributes=True)
+    if who is not None and who.role == "admin":
+        return out
+    result = out.result
+    if result is not None and "traceback" in result:
+        result = {k: v for k, v in result.items() if k != "traceback"}
+    return out.model_copy(
+        update={
+            "params": {k: v for k, v in out.params.items() if k not in _ADMIN_PARAMS},
+            "result": result,
+            "error": None if out.error is None else public_error(out.error),
+            "message": public_error(out.message),
+        }
+    )
 
 
 def enqueued(session: Session, job_id: int) -> JobOut:
@@ -109,27 +136,32 @@ def create_plan_job(
 
 @router.get("/jobs", response_model=list[JobOut])
 def list_jobs(
-    session: SessionDep, _: Viewer, limit: Annotated[int, Query(ge=1, le=500)] = 50
+    session: SessionDep, who: Viewer, limit: Annotated[int, Query(ge=1, le=500)] = 50
 ) -> list[JobOut]:
+    """The newest jobs; errors in one line without server paths unless the caller is admin."""
     jobs = session.scalars(select(Job).order_by(Job.id.desc()).limit(limit))
-    return [job_out(j) for j in jobs]
+    return [job_out(j, who) for j in jobs]
 
 
 @router.get("/jobs/{job_id}", response_model=JobOut)
-def get_job(job_id: RowId, session: SessionDep, _: Viewer) -> JobOut:
+def get_job(job_id: RowId, session: SessionDep, who: Viewer) -> JobOut:
     job = session.get(Job, job_id)
     if job is None:
         raise HTTPException(404, f"job {job_id} does not exist")
-    return job_out(job)
+    return job_out(job, who)
 
 
 @router.get("/jobs/{job_id}/logs")
-def get_job_logs(job_id: RowId, session: SessionDep, _: Viewer) -> list[dict[str, str]]:
+def get_job_logs(job_id: RowId, session: SessionDep, who: Viewer) -> list[dict[str, str]]:
     """What happened to a job: claims, attempts, requeues, its end."""
     if session.get(Job, job_id) is None:
         raise HTTPException(404, f"job {job_id} does not exist")
     logs = session.scalars(select(JobLog).where(JobLog.job_id == job_id).order_by(JobLog.id))
-    return [{"at": log.at.isoformat(), "message": log.message} for log in logs]
+    admin = who is not None and who.role == "admin"
+    return [
+        {"at": log.at.isoformat(), "message": log.message if admin else public_error(log.message)}
+        for log in logs
+    ]
 
 
 @router.post("/comparison-jobs", status_code=202, response_model=JobOut)
@@ -144,13 +176,13 @@ def create_comparison_job(
 
 
 @router.post("/jobs/{job_id}/cancel", response_model=JobOut)
-def cancel_job(job_id: RowId, session: SessionDep, q: QueueDep, _: Planner) -> JobOut:
+def cancel_job(job_id: RowId, session: SessionDep, q: QueueDep, who: Planner) -> JobOut:
     if q.cancel(job_id) is None:
         raise HTTPException(404, f"job {job_id} does not exist")
     session.expire_all()
     job = session.get(Job, job_id)
     assert job is not None
-    return job_out(job)
+    return job_out(job, who)
 
 
 def _routes(session: Session, policy_id: int) -> tuple[PcctpInstance, list[BranchRoute]]:

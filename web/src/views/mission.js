@@ -102,7 +102,7 @@ async function editor(area, mission) {
     draw();
     const list = all();
     let answer = [];
-    if (list.length) {
+    if (list.length && editable) { // checking points is for those who may move them
       try {
         answer = await api.post(`/v1/imagery-runs/${run.id}/snap`, { points: list, graph: mission.graph });
       } catch (error) {

@@ -1,0 +1,139 @@
+"""The server as an attacker and a careless client find it, on SQLite and PostgreSQL: no fetch
+an admin did not allow, no server path or traceback for non-admins, no 5xx on bad input."""
+
+from __future__ import annotations
+
+import socket
+import time
+from collections.abc import Iterator
+
+import pytest
+from fastapi.testclient import TestClient
+from sqlalchemy.orm import sessionmaker
+
+from server.api.app import create_app
+from server.api.security import create_token
+from server.db.engine import make_engine, migrate, session_scope
+from server.settings import Settings
+from tests.fixtures.databases import database_url  # noqa: F401  (fixture)
+
+
+@pytest.fixture(scope="module")
+def listener() -> Iterator[socket.socket]:
+    """A loopback port standing for anything on the server's network (a database, say)."""
+    with socket.socket() as server:
+        server.bind(("127.0.0.1", 0))
+        server.listen()
+        server.settimeout(0.5)
+        yield server
+
+
+@pytest.fixture(scope="module")
+def tokens(database_url):  # noqa: F811
+    migrate(database_url)
+    engine = make_engine(database_url)
+    with session_scope(sessionmaker(engine)) as s:
+        made = {role: create_token(s, role, role) for role in ("viewer", "planner", "admin")}
+    engine.dispose()
+    return made
+
+
+@pytest.fixture(scope="module")
+def data_dir(tmp_path_factory):
+    return tmp_path_factory.mktemp("hardening")
+
+
+@pytest.fixture(scope="module")
+def client(database_url, tokens, data_dir) -> Iterator[TestClient]:  # noqa: F811
+    settings = Settings(
+        database_url=database_url,
+        data_dir=data_dir,
+        public_read=True,
+        workers=1,
+        job_poll_s=0.1,
+    )
+    with TestClient(create_app(settings)) as c:
+        yield c
+
+
+def auth(tokens, role):
+    return {"Authorization": f"Bearer {tokens[role]}"}
+
+
+@pytest.fixture(scope="module")
+def area(client, tokens) -> int:
+    made = client.post(
+        "/v1/areas",
+        json={"name": "Hardening lake", "bbox": [7.0, 46.0, 7.02, 46.02]},
+        headers=auth(tokens, "planner"),
+    )
+    assert made.status_code == 201, made.text
+    return int(made.json()["id"])
+
+
+def _wait(client, tokens, job_id, role="admin"):
+    for _ in range(300):
+        job = client.get(f"/v1/jobs/{job_id}", headers=auth(tokens, role)).json()
+        if job["status"] in {"succeeded", "failed", "cancelled"}:
+            return job
+        time.sleep(0.1)
+    raise AssertionError(job)
+
+
+def test_stac_apis_come_from_the_admins_allow_list(client, tokens, area, listener):
+    port = listener.getsockname()[1]
+    for url, body in (
+        (f"/v1/areas/{area}/imagery-jobs", {}),
+        (
+            "/v1/lake-jobs",
+            {
+                "bbox": [7.0, 46.0, 7.02, 46.02],
+                "start": [7.01, 46.01],
+                "targets": [[7.005, 46.005]],
+            },
+        ),
+    ):
+        refused = client.post(
+            url,
+            json=body | {"stac_url": f"http://127.0.0.1:{port}/"},
+            headers=auth(tokens, "planner"),
+        )
+        assert refused.status_code == 422, refused.text
+        (detail,) = refused.json()["detail"]
+        assert detail["loc"] == ["body", "stac_url"]
+        assert "earth-search" in detail["msg"] and "VOYAGEUR_STAC_URLS" in detail["msg"]
+    with pytest.raises(TimeoutError):
+        listener.accept()  # no connection was made
+
+
+def test_non_admins_see_one_line_errors_without_server_paths(client, tokens, area, data_dir):
+    missing = data_dir / "catalogs" / "no-such-catalogue"
+    job = client.post(
+        f"/v1/areas/{area}/imagery-jobs",
+        json={"catalog": str(missing)},
+        headers=auth(tokens, "planner"),
+    ).json()
+    full = _wait(client, tokens, job["id"])
+    assert full["status"] == "failed"
+    assert str(missing) in full["error"] and "traceback" in full["result"]
+    assert "folder" in full["params"]
+    for headers in ({}, auth(tokens, "viewer"), auth(tokens, "planner")):
+        seen = client.get(f"/v1/jobs/{job['id']}", headers=headers).json()
+        listed = next(
+            j for j in client.get("/v1/jobs", headers=headers).json() if j["id"] == job["id"]
+        )
+        logs = client.get(f"/v1/jobs/{job['id']}/logs", headers=headers).json()
+        for shown in (seen, listed):
+            assert "no-such-catalogue" in shown["error"], shown["error"]  # still says what
+            assert str(data_dir) not in shown["error"] and "\n" not in shown["error"]
+            assert shown["result"] is None or "traceback" not in shown["result"]
+            assert "folder" not in shown["params"]
+        assert all(str(data_dir) not in entry["message"] for entry in logs)
+
+
+def test_checking_points_on_water_needs_a_planner(client, tokens):
+    body = {"points": [[7.01, 46.01]]}
+    url = "/v1/imagery-runs/999999/snap"
+    assert client.post(url, json=body).status_code == 401  # anonymous, though reads are open
+    assert client.post(url, json=body, headers=auth(tokens, "viewer")).status_code == 403
+    assert client.post(url, json=body, headers=auth(tokens, "planner")).status_code == 404
