@@ -117,7 +117,8 @@ def test_non_admins_see_one_line_errors_without_server_paths(client, tokens, are
     assert full["status"] == "failed"
     assert str(missing) in full["error"] and "traceback" in full["result"]
     assert "folder" in full["params"]
-    for headers in ({}, auth(tokens, "viewer"), auth(tokens, "planner")):
+    anonymous: dict[str, str] = {}
+    for headers in (anonymous, auth(tokens, "viewer"), auth(tokens, "planner")):
         seen = client.get(f"/v1/jobs/{job['id']}", headers=headers).json()
         listed = next(
             j for j in client.get("/v1/jobs", headers=headers).json() if j["id"] == job["id"]
