@@ -23,20 +23,41 @@ def token_create(
     name: Annotated[str, typer.Option(help="Who or what the token is for.")],
     role: Annotated[str, typer.Option(help="viewer, planner, operator, admin or boat.")],
     boat: Annotated[str | None, typer.Option(help="The boat a boat token may post for.")] = None,
+    expires: Annotated[
+        str | None,
+        typer.Option(help="Lifetime: 30d, 12h, 90m, 2w or ISO 8601 (P30D); none: never."),
+    ] = None,
 ) -> None:
     """Create a token and print it once."""
-    from server.api.security import create_token
+    from server.api.security import create_token, parse_lifetime
     from server.db.engine import session_scope
+    from server.db.models import utcnow
 
+    try:
+        expires_at = (
+            None if expires is None else (utcnow() + parse_lifetime(expires)).replace(microsecond=0)
+        )
+    except ValueError as exc:
+        raise VoyageurError(str(exc)) from None
     engine, sessions = _sessions()
     try:
         with session_scope(sessions) as session:
-            token = create_token(session, name, role, boat)
+            token = create_token(session, name, role, boat, expires_at)
     except ValueError as exc:
         raise VoyageurError(str(exc)) from None
     finally:
         engine.dispose()
-    typer.echo(json.dumps({"name": name, "role": role, "boat": boat, "token": token}))
+    typer.echo(
+        json.dumps(
+            {
+                "name": name,
+                "role": role,
+                "boat": boat,
+                "expires_at": expires_at.isoformat(timespec="seconds") if expires_at else None,
+                "token": token,
+            }
+        )
+    )
 
 
 def _sessions() -> tuple[Engine, sessionmaker[Session]]:
@@ -71,6 +92,7 @@ def token_list() -> None:
                     "boat": t.boat,
                     "created_at": t.created_at.isoformat(),
                     "revoked_at": t.revoked_at.isoformat() if t.revoked_at else None,
+                    "expires_at": t.expires_at.isoformat() if t.expires_at else None,
                 }
                 for t in session.scalars(select(Token).order_by(Token.id))
             ]

@@ -1,5 +1,6 @@
 """Dependencies every route shares: the request's session, the job queue, who is calling."""
 
+import datetime as dt
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -11,9 +12,9 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy.orm import Session, sessionmaker
 
-from server.api.security import find_token, role_allows
+from server.api.security import TokenRefused, find_token, role_allows
 from server.db.engine import session_scope
-from server.db.models import Token
+from server.db.models import Token, utcnow
 from server.jobs.queue import JobQueue
 from server.settings import Settings
 
@@ -41,7 +42,7 @@ Credentials = Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)]
 class TokenCache:
     """Verified tokens for a few seconds, so hot reads need no database round trip.
 
-    A revoked token stops working within `ttl_s`.
+    A revoked token stops working within `ttl_s`; an expiring one at its expiry.
     """
 
     def __init__(self, ttl_s: float = 5.0) -> None:
@@ -56,11 +57,17 @@ class TokenCache:
             return None
         return found[1], found[2]
 
-    def put(self, token: str, role: str, boat: str | None) -> None:
+    def put(
+        self, token: str, role: str, boat: str | None, expires_at: dt.datetime | None = None
+    ) -> None:
+        """Keep a verified token for `ttl_s`, and never past its own expiry."""
+        keep_s = self.ttl_s
+        if expires_at is not None:
+            keep_s = min(keep_s, (expires_at - utcnow()).total_seconds())
         with self._lock:
             if len(self._entries) > 10_000:
                 self._entries.clear()
-            self._entries[token] = (time.monotonic() + self.ttl_s, role, boat)
+            self._entries[token] = (time.monotonic() + keep_s, role, boat)
 
 
 def get_settings(request: Request) -> Settings:
@@ -108,11 +115,14 @@ def principal(needed: str) -> Callable[..., Token | None]:
             if needed == "viewer" and settings.public_read:
                 return None
             raise _unauthorized("a bearer token is required (voyageur token create)")
-        token = find_token(session, credentials.credentials)
-        if token is None:
-            raise _unauthorized("unknown or revoked token")
+        try:
+            token = find_token(session, credentials.credentials)
+        except TokenRefused as exc:
+            raise _unauthorized(str(exc)) from None
         _check_role(token.role, needed)
-        request.app.state.tokens.put(credentials.credentials, token.role, token.boat)
+        request.app.state.tokens.put(
+            credentials.credentials, token.role, token.boat, token.expires_at
+        )
         return token
 
     return check
@@ -146,15 +156,19 @@ async def authorize(
     if found is None:
         sessions: sessionmaker[Session] = request.app.state.sessions
 
-        def lookup() -> tuple[str, str | None] | None:
+        def lookup() -> tuple[str, str | None, dt.datetime | None] | str:
             with session_scope(sessions) as session:
-                token = find_token(session, text)
-                return None if token is None else (token.role, token.boat)
+                try:
+                    token = find_token(session, text)
+                except TokenRefused as exc:
+                    return str(exc)
+                return token.role, token.boat, token.expires_at
 
-        found = await run_in_threadpool(lookup)
-        if found is None:
-            raise _unauthorized("unknown or revoked token")
-        cache.put(text, *found)
+        looked = await run_in_threadpool(lookup)
+        if isinstance(looked, str):
+            raise _unauthorized(looked)
+        cache.put(text, *looked)
+        found = looked[0], looked[1]
     if found[0] not in allow_roles:
         _check_role(found[0], needed)
     return found

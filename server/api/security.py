@@ -2,16 +2,28 @@
 
 from __future__ import annotations
 
+import datetime as dt
 import hashlib
+import re
 import secrets
 from typing import Literal
 
+from pydantic import TypeAdapter, ValidationError
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from server.db.models import Token
+from server.db.models import Token, utcnow
 
-__all__ = ["ROLES", "Role", "create_token", "find_token", "hash_token", "role_allows"]
+__all__ = [
+    "ROLES",
+    "Role",
+    "TokenRefused",
+    "create_token",
+    "find_token",
+    "hash_token",
+    "parse_lifetime",
+    "role_allows",
+]
 
 Role = Literal["viewer", "planner", "operator", "admin", "boat"]
 ROLES: tuple[str, ...] = ("viewer", "planner", "operator", "admin", "boat")
@@ -23,21 +35,63 @@ def hash_token(token: str) -> str:
     return hashlib.sha256(token.encode()).hexdigest()
 
 
-def create_token(session: Session, name: str, role: str, boat: str | None = None) -> str:
+class TokenRefused(ValueError):
+    """Why a token is not taken, in words for the caller."""
+
+
+_LIFETIME = re.compile(r"^\s*(\d+(?:\.\d+)?)\s*([smhdw])\s*$")
+_UNIT_S = {"s": 1, "m": 60, "h": 3600, "d": 86400, "w": 7 * 86400}
+
+
+def parse_lifetime(text: str) -> dt.timedelta:
+    """`30d`, `12h`, `90m`, `2w`, `45s`, or an ISO 8601 duration (`P30D`, `PT12H`)."""
+    found = _LIFETIME.match(text)
+    try:
+        lifetime = (
+            dt.timedelta(seconds=float(found[1]) * _UNIT_S[found[2]])
+            if found
+            else TypeAdapter(dt.timedelta).validate_python(text.strip())
+        )
+    except (ValidationError, OverflowError):
+        lifetime = dt.timedelta(0)
+    if lifetime <= dt.timedelta(0):
+        raise ValueError(
+            f"--expires {text!r}: give a positive lifetime such as 30d, 12h, 90m or P30D"
+        )
+    return lifetime
+
+
+def create_token(
+    session: Session,
+    name: str,
+    role: str,
+    boat: str | None = None,
+    expires_at: dt.datetime | None = None,
+) -> str:
     if role not in ROLES:
         raise ValueError(f"role {role!r}: choose one of {', '.join(ROLES)}")
     if role == "boat" and not boat:
         raise ValueError("a boat token needs --boat NAME: it may only post that boat's state")
     token = "vy_" + secrets.token_urlsafe(32)
-    session.add(Token(name=name, role=role, token_hash=hash_token(token), boat=boat))
+    session.add(
+        Token(name=name, role=role, token_hash=hash_token(token), boat=boat, expires_at=expires_at)
+    )
     session.flush()
     return token
 
 
-def find_token(session: Session, token: str) -> Token | None:
+def find_token(session: Session, token: str) -> Token:
+    """The live token, or `TokenRefused` saying why not (unknown, revoked, expired)."""
     found = session.scalar(select(Token).where(Token.token_hash == hash_token(token)))
-    if found is None or found.revoked_at is not None:
-        return None
+    if found is None:
+        raise TokenRefused("unknown token (voyageur token create)")
+    if found.revoked_at is not None:
+        raise TokenRefused(f"token {found.name!r} was revoked")
+    if found.expires_at is not None and found.expires_at <= utcnow():
+        raise TokenRefused(
+            f"token {found.name!r} expired at {found.expires_at.isoformat(timespec='seconds')}; "
+            "ask for a new one"
+        )
     return found
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import datetime as dt
 import json
 import os
 import signal
@@ -50,6 +51,19 @@ def test_tokens_are_created_listed_and_revoked(tmp_path):
     assert bad.returncode == 2 and "needs --boat" in bad.stderr
 
 
+def test_tokens_are_created_with_a_lifetime(tmp_path):
+    made = run(
+        tmp_path, "token", "create", "--name", "intern", "--role", "viewer", "--expires", "30d"
+    )
+    assert made.returncode == 0, made.stderr
+    expires = dt.datetime.fromisoformat(json.loads(made.stdout)["expires_at"])
+    assert abs(expires - dt.datetime.now(dt.UTC) - dt.timedelta(days=30)) < dt.timedelta(minutes=5)
+    (listed,) = json.loads(run(tmp_path, "token", "list").stdout)
+    assert dt.datetime.fromisoformat(listed["expires_at"]) == expires
+    bad = run(tmp_path, "token", "create", "--name", "x", "--role", "viewer", "--expires", "soon")
+    assert bad.returncode == 2 and "--expires 'soon'" in bad.stderr and "30d" in bad.stderr
+
+
 def test_serve_with_several_processes(tmp_path):
     port = free_port()
     env = {**os.environ, "VOYAGEUR_DATA_DIR": str(tmp_path)}
@@ -80,7 +94,7 @@ def test_serve_with_several_processes(tmp_path):
                     break
             except httpx.HTTPError:
                 time.sleep(0.3)
-        assert health.json() == {"status": "ok", "database": "sqlite"}
+        assert health.json() == {"status": "ok", "database": "sqlite", "live_streams": 0}
     finally:
         os.killpg(server.pid, signal.SIGTERM)
         server.wait(30)

@@ -3,6 +3,7 @@ an admin did not allow, no server path or traceback for non-admins, no 5xx on ba
 
 from __future__ import annotations
 
+import datetime as dt
 import socket
 import time
 from collections.abc import Iterator
@@ -14,6 +15,7 @@ from sqlalchemy.orm import sessionmaker
 from server.api.app import create_app
 from server.api.security import create_token
 from server.db.engine import make_engine, migrate, session_scope
+from server.db.models import utcnow
 from server.settings import Settings
 from tests.fixtures.databases import database_url  # noqa: F401  (fixture)
 
@@ -138,3 +140,28 @@ def test_checking_points_on_water_needs_a_planner(client, tokens):
     assert client.post(url, json=body).status_code == 401  # anonymous, though reads are open
     assert client.post(url, json=body, headers=auth(tokens, "viewer")).status_code == 403
     assert client.post(url, json=body, headers=auth(tokens, "planner")).status_code == 404
+
+
+def test_tokens_may_expire_and_expired_tokens_get_401(client, database_url):  # noqa: F811
+    engine = make_engine(database_url)
+    with session_scope(sessionmaker(engine)) as s:
+        gone = create_token(s, "last-season", "viewer", expires_at=utcnow() - dt.timedelta(1))
+        soon = create_token(s, "today", "viewer", expires_at=utcnow() + dt.timedelta(seconds=2))
+    engine.dispose()
+    refused = client.get("/v1/jobs", headers={"Authorization": f"Bearer {gone}"})
+    assert refused.status_code == 401 and "expired" in refused.json()["detail"]
+    for path in ("/v1/jobs", "/v1/me"):  # a sync route and a cached async one
+        assert client.get(path, headers={"Authorization": f"Bearer {soon}"}).status_code == 200
+    time.sleep(2.2)
+    for path in ("/v1/jobs", "/v1/me"):  # the cache never keeps a token past its expiry
+        late = client.get(path, headers={"Authorization": f"Bearer {soon}"})
+        assert late.status_code == 401 and "expired" in late.json()["detail"], late.text
+
+
+def test_timestamps_carry_their_time_zone_on_both_databases(client, tokens, area):
+    job = client.post(
+        f"/v1/areas/{area}/imagery-jobs", json={"years": [2020]}, headers=auth(tokens, "planner")
+    ).json()
+    client.post(f"/v1/jobs/{job['id']}/cancel", headers=auth(tokens, "planner"))
+    for stamp in (job["created_at"], client.get(f"/v1/jobs/{job['id']}").json()["created_at"]):
+        assert dt.datetime.fromisoformat(stamp).utcoffset() == dt.timedelta(0), stamp
