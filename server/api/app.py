@@ -5,10 +5,11 @@ from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
 from fastapi import FastAPI, Request
-from fastapi.responses import JSONResponse
+from fastapi.exceptions import RequestValidationError
+from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import sessionmaker
-from starlette.types import ASGIApp, Receive, Scope, Send
 
+from server.api.checks import BodyLimit, conflict, validation_failed
 from server.api.deps import SessionDep, TokenCache
 from server.api.redact import install_redaction
 from server.api.routes import areas, lakes, live, planning, studies, web
@@ -18,30 +19,7 @@ from server.jobs.runner import DaskLauncher, LocalRunner, ProcessLauncher
 from server.settings import Settings
 from shared.signing import CommandSigner
 
-__all__ = ["BodyLimit", "create_app"]
-
-
-class BodyLimit:
-    """Refuse bodies over the limit (413) before reading them: a plain ASGI middleware."""
-
-    def __init__(self, app: ASGIApp, max_bytes: int) -> None:
-        self.app = app
-        self.max_bytes = max_bytes
-
-    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        if scope["type"] == "http":
-            for name, value in scope["headers"]:
-                if name == b"content-length" and value.isdigit() and int(value) > self.max_bytes:
-                    response = JSONResponse(
-                        status_code=413,
-                        content={
-                            "detail": f"request body of {value.decode()} bytes is over "
-                            f"the limit of {self.max_bytes} bytes"
-                        },
-                    )
-                    await response(scope, receive, send)
-                    return
-        await self.app(scope, receive, send)
+__all__ = ["create_app"]
 
 
 def create_app(settings: Settings | None = None, *, run_jobs: bool = True) -> FastAPI:
@@ -90,6 +68,8 @@ def create_app(settings: Settings | None = None, *, run_jobs: bool = True) -> Fa
     app.state.tokens = TokenCache()
     app.state.policy_cache = {}
     app.add_middleware(BodyLimit, max_bytes=settings.max_request_bytes)
+    app.add_exception_handler(RequestValidationError, validation_failed)
+    app.add_exception_handler(IntegrityError, conflict)
 
     @app.get("/healthz")
     def health(request: Request, session: SessionDep) -> dict[str, str | int]:

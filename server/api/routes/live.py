@@ -19,6 +19,7 @@ from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
 
+from server.api.checks import CheckedRoute
 from server.api.deps import Admin, Credentials, Operator, RowId, SessionDep, Viewer, authorize
 from server.db.engine import session_scope
 from server.db.models import (
@@ -47,7 +48,7 @@ from shared.signing import CommandSigner
 
 __all__ = ["LiveHub", "router", "store_states"]
 
-router = APIRouter(prefix="/v1")
+router = APIRouter(prefix="/v1", route_class=CheckedRoute)
 POLL_S = 1.0
 AUTH_TIMEOUT_S = 5.0
 

@@ -11,6 +11,7 @@ from fastapi.responses import Response
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from server.api.checks import CheckedRoute
 from server.api.deps import (
     Credentials,
     Planner,
@@ -33,7 +34,8 @@ from shared.planning.policy import Policy as Policy_
 
 __all__ = ["enqueued", "job_out", "public_error", "router"]
 
-router = APIRouter(prefix="/v1")
+router = APIRouter(prefix="/v1", route_class=CheckedRoute)
+MAX_NAME = 200  # the names' column width
 
 
 # An absolute POSIX path (not the path part of a URL): /srv/voyageur/areas/a-1/catalog.json
@@ -84,8 +86,11 @@ def create_instance(
         raise unprocessable(
             "edges", f"{edges} stochastic edges; the limit is {settings.max_stochastic_edges}"
         )
+    name = getattr(body, "name", "") or ""
+    if not isinstance(name, str) or len(name) > MAX_NAME:
+        raise unprocessable("name", f"give the instance a name of at most {MAX_NAME} characters")
     row = Instance(
-        name=str(getattr(body, "name", "") or ""),
+        name=name,
         document=body.model_dump(mode="json", exclude_none=True),
         targets=targets,
         stochastic_edges=edges,

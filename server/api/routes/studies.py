@@ -7,6 +7,7 @@ from fastapi import APIRouter, HTTPException
 from fastapi.responses import PlainTextResponse, Response
 from sqlalchemy.orm import Session
 
+from server.api.checks import CheckedRoute
 from server.api.deps import Planner, QueueDep, RowId, SessionDep, SettingsDep, Viewer, unprocessable
 from server.api.routes.planning import enqueued
 from server.api.schemas import JobOut, StudyIn, StudyOut
@@ -15,7 +16,7 @@ from server.studies import regret_csv, regret_plot
 
 __all__ = ["router"]
 
-router = APIRouter(prefix="/v1")
+router = APIRouter(prefix="/v1", route_class=CheckedRoute)
 
 
 @router.post("/studies", status_code=202, response_model=JobOut)

@@ -4,6 +4,7 @@ an admin did not allow, no server path or traceback for non-admins, no 5xx on ba
 from __future__ import annotations
 
 import datetime as dt
+import json
 import socket
 import time
 from collections.abc import Iterator
@@ -165,3 +166,73 @@ def test_timestamps_carry_their_time_zone_on_both_databases(client, tokens, area
     client.post(f"/v1/jobs/{job['id']}/cancel", headers=auth(tokens, "planner"))
     for stamp in (job["created_at"], client.get(f"/v1/jobs/{job['id']}").json()["created_at"]):
         assert dt.datetime.fromisoformat(stamp).utcoffset() == dt.timedelta(0), stamp
+
+
+# Bad input: 4xx naming the field, never 5xx, the same on both databases.
+
+TINY = {
+    "nodes": [{"id": 0}, {"id": 1}],
+    "edges": [{"u": 0, "v": 1, "cost": 10}],
+    "start": 0,
+    "targets": [1],
+}
+
+
+def _raw(client, tokens, path, text, role="planner"):
+    """POST a JSON text as written (json.dumps would refuse NaN, or escape differently)."""
+    headers = auth(tokens, role) | {"Content-Type": "application/json"}
+    return client.post(path, content=text.encode("utf-8", "surrogatepass"), headers=headers)
+
+
+@pytest.mark.parametrize("number", ["NaN", "Infinity", "-Infinity", "1e999"])
+def test_numbers_that_are_not_finite_get_422_naming_the_field(client, tokens, number):
+    instance = json.dumps(TINY).replace('"cost": 10', f'"cost": {number}')
+    refused = _raw(client, tokens, "/v1/instances", instance)
+    assert refused.status_code == 422, refused.text
+    assert any(d["loc"][-1] == "cost" for d in refused.json()["detail"]), refused.text
+    area = f'{{"name": "x", "bbox": [7.0, 46.0, 7.02, {number}]}}'
+    refused = _raw(client, tokens, "/v1/areas", area)
+    assert refused.status_code == 422 and "bbox" in refused.text, refused.text
+
+
+def test_a_nan_coordinate_in_a_mission_gets_422(client, tokens, area):
+    mission = f'{{"area_id": {area}, "start": [7.01, NaN], "targets": [[7.005, 46.005]]}}'
+    refused = _raw(client, tokens, "/v1/missions", mission)
+    assert refused.status_code == 422, refused.text
+    assert refused.json()["detail"][0]["loc"] == ["body", "start", 1]
+
+
+@pytest.mark.parametrize(
+    ("text", "why"),
+    [("Lake \\ud800", "surrogate"), ("Lake \\u0000", "NUL"), ("L" * 201, "200 characters")],
+)
+def test_bad_names_get_422_naming_the_field(client, tokens, text, why):
+    refused = _raw(client, tokens, "/v1/areas", f'{{"name": "{text}", "bbox": [7, 46, 7.1, 46.1]}}')
+    assert refused.status_code == 422, refused.text
+    assert refused.json()["detail"][0]["loc"] == ["body", "name"] and why in refused.text
+    instance = json.dumps(TINY | {"name": "@"}).replace('"@"', f'"{text}"')
+    refused = _raw(client, tokens, "/v1/instances", instance)
+    assert refused.status_code == 422, refused.text
+    assert refused.json()["detail"][0]["loc"] == ["body", "name"] and why in refused.text
+    if why != "200 characters":  # node ids are no column: any length, but text
+        node = json.dumps(TINY).replace('"targets": [1]', f'"targets": [1, "{text}"]')
+        refused = _raw(client, tokens, "/v1/instances", node)
+        assert refused.status_code == 422, refused.text
+        assert refused.json()["detail"][0]["loc"] == ["body", "targets", 1], refused.text
+
+
+def test_large_invalid_input_is_not_echoed(client, tokens):
+    body = json.dumps(TINY | {"edges": "x" * 100_000})
+    refused = _raw(client, tokens, "/v1/instances", body)
+    assert refused.status_code == 422 and len(refused.content) < 2000, len(refused.content)
+
+
+def test_concurrent_registrations_of_one_name_get_409_not_500(client, tokens):
+    from concurrent.futures import ThreadPoolExecutor
+
+    def register(_):
+        return client.post("/v1/boats", json={"name": "RACE-1"}, headers=auth(tokens, "admin"))
+
+    with ThreadPoolExecutor(20) as pool:
+        codes = sorted(r.status_code for r in pool.map(register, range(20)))
+    assert codes == [201] + [409] * 19, codes

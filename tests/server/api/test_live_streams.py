@@ -1,11 +1,13 @@
-"""Live streams on a real `voyageur serve` (uvicorn, loopback), SQLite and PostgreSQL: refusals
+"""A real `voyageur serve` (uvicorn, loopback), SQLite and PostgreSQL: live streams' refusals
 reach the client as close codes, no token reaches the log, revocation ends open streams,
-streams notice clients that leave, and SIGTERM closes them at once."""
+streams notice clients that leave, and SIGTERM closes them at once; a chunked body over
+the limit is refused while it streams."""
 
 from __future__ import annotations
 
 import contextlib
 import json
+import socket
 import time
 from collections.abc import Iterator
 
@@ -25,7 +27,9 @@ from tests.fixtures.servers import Server
 @pytest.fixture(scope="module")
 def server(tmp_path_factory, database_url) -> Iterator[Server]:  # noqa: F811
     data_dir = tmp_path_factory.mktemp("live-server")
-    server = Server(data_dir, data_dir, database_url=database_url)
+    server = Server(
+        data_dir, data_dir, database_url=database_url, env={"VOYAGEUR_MAX_REQUEST_BYTES": "200000"}
+    )
     migrate(server.database_url)
     engine = make_engine(server.database_url)
     with session_scope(sessionmaker(engine)) as s:
@@ -176,3 +180,32 @@ def test_sigterm_closes_open_streams_and_the_server_exits_at_once(server, execut
         assert all(_close_code(ws, timeout=5) in {1001, 1012} for ws in clients)
     assert took < 15, f"voyageur serve took {took:.0f} s to stop"  # was 40 s+ before the fix
     server.start()  # the module's server, for whoever runs after
+
+
+def test_a_chunked_body_over_the_limit_is_refused_while_it_streams(server):
+    """No Content-Length to refuse it by: the server counts as it reads, and stops."""
+    limit = 200_000
+    sent = 0
+    with socket.create_connection(("127.0.0.1", server.port), timeout=5) as s:
+        s.sendall(
+            b"POST /v1/areas HTTP/1.1\r\nHost: 127.0.0.1\r\nTransfer-Encoding: chunked\r\n"
+            b"Content-Type: application/json\r\n"
+            + f"Authorization: Bearer {server.tokens['planner']}\r\n\r\n".encode()
+        )
+        piece = b"x" * 16_384
+        chunk = b"%x\r\n%s\r\n" % (len(piece), piece)
+        # 10 MB; before the fix all of it was read, parsed and echoed in a 422.
+        with contextlib.suppress(OSError):
+            while sent < 50 * limit:
+                s.sendall(chunk)
+                sent += len(piece)
+        answer = b""
+        with contextlib.suppress(OSError):
+            while b"\r\n\r\n" not in answer or not answer.endswith(b"}"):
+                more = s.recv(65_536)
+                if not more:
+                    break
+                answer += more
+    status = answer.split(b"\r\n", 1)[0]
+    assert b" 413 " in status, answer[:300]
+    assert b"VOYAGEUR_MAX_REQUEST_BYTES" in answer and len(answer) < 2000  # no echo

@@ -1,0 +1,161 @@
+"""Bad input gets a 4xx naming what is wrong, never a 5xx, and is never echoed back.
+
+- `BodyLimit` counts a body's bytes as they arrive (with or without Content-Length) and
+  answers 413 once it is over the limit, without reading the rest.
+- `CheckedRoute` walks a JSON body before the route runs: a number that is not finite (NaN,
+  Infinity, 1e999), a NUL or a lone UTF-16 surrogate in any string or key gets a 422 naming
+  its place. Databases cannot store them (PostgreSQL refuses NUL and lone surrogates; JSON
+  has no NaN), so without this SQLite and PostgreSQL answered differently, or 500.
+- `validation_failed` answers 422 with each error's place, message and type: the input
+  that failed is not echoed (it may be huge, or not encodable as JSON at all).
+- `conflict` turns a uniqueness race lost at the database into 409.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Coroutine
+from typing import Any
+
+from fastapi import HTTPException, Request, Response
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from fastapi.routing import APIRoute
+from sqlalchemy.exc import IntegrityError
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+__all__ = ["BodyLimit", "CheckedRoute", "conflict", "validation_failed"]
+
+MAX_ERRORS = 20
+
+
+class BodyLimit:
+    """Refuse bodies over `max_bytes` with 413: by Content-Length before reading, and by
+    counting while reading when there is none (chunked uploads)."""
+
+    def __init__(self, app: ASGIApp, max_bytes: int) -> None:
+        self.app = app
+        self.max_bytes = max_bytes
+
+    def _why(self, size: str) -> str:
+        return (
+            f"request body of {size} is over the limit of {self.max_bytes} bytes "
+            "(VOYAGEUR_MAX_REQUEST_BYTES)"
+        )
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        for name, value in scope["headers"]:
+            if name == b"content-length" and value.isdigit() and int(value) > self.max_bytes:
+                refusal = JSONResponse({"detail": self._why(f"{value.decode()} bytes")}, 413)
+                await refusal(scope, receive, send)
+                return
+        seen = 0
+
+        async def counted() -> Message:
+            # Raised where the route reads its body: FastAPI passes HTTPExceptions through
+            # as responses, and the rest of the body is never read.
+            nonlocal seen
+            message = await receive()
+            if message["type"] == "http.request":
+                seen += len(message.get("body", b""))
+                if seen > self.max_bytes:
+                    raise HTTPException(413, self._why(f"more than {seen} bytes"))
+            return message
+
+        await self.app(scope, counted, send)
+
+
+def _bad_value(value: Any) -> str | None:
+    if isinstance(value, float) and not math.isfinite(value):
+        return "must be a finite number (not NaN, Infinity or beyond 1.8e308)"
+    if isinstance(value, str):
+        if "\x00" in value:
+            return "must not contain a NUL character (\\u0000)"
+        try:
+            value.encode("utf-8")
+        except UnicodeEncodeError:
+            return "must not contain a lone UTF-16 surrogate (such as \\ud800): not valid text"
+    return None
+
+
+def _find_bad(value: Any, where: tuple[str | int, ...]) -> tuple[tuple[str | int, ...], str] | None:
+    """The first place in a JSON document whose value no database can store, and why."""
+    stack = [(value, where)]
+    while stack:
+        item, at = stack.pop()
+        if isinstance(item, dict):
+            for key, child in reversed(item.items()):
+                if (why := _bad_value(key)) is not None:
+                    return (*at, key), f"a key {why}"
+                stack.append((child, (*at, key)))
+        elif isinstance(item, list):
+            stack.extend((child, (*at, i)) for i, child in reversed(list(enumerate(item))))
+        elif (why := _bad_value(item)) is not None:
+            return at, why
+    return None
+
+
+class CheckedRoute(APIRoute):
+    """A route whose JSON body is checked for values no database stores (see the module)."""
+
+    def get_route_handler(self) -> Callable[[Request], Coroutine[Any, Any, Response]]:
+        handler = super().get_route_handler()
+
+        async def checked(request: Request) -> Response:
+            if request.method in {"POST", "PUT", "PATCH"} and "json" in request.headers.get(
+                "content-type", ""
+            ):
+                try:
+                    body = await request.json()  # cached: the route reads the same document
+                except ValueError:
+                    body = None  # FastAPI answers malformed JSON with its own 422
+                bad = _find_bad(body, ("body",))
+                if bad is not None:
+                    where, why = bad
+                    raise RequestValidationError(
+                        [{"loc": where, "msg": f"Value error, {why}", "type": "value_error"}]
+                    )
+            return await handler(request)
+
+        return checked
+
+
+def _safe(part: Any) -> str | int:
+    if isinstance(part, int):
+        return part
+    text = str(part)
+    return text.encode("utf-8", "backslashreplace").decode("utf-8")[:200]
+
+
+async def validation_failed(request: Request, exc: Exception) -> JSONResponse:
+    """422 in FastAPI's shape (loc, msg, type) without the input that failed."""
+    assert isinstance(exc, RequestValidationError)
+    errors = list(exc.errors())
+    detail = [
+        {
+            "loc": [_safe(p) for p in error.get("loc", ())],
+            "msg": _safe(error.get("msg", "")),
+            "type": _safe(error.get("type", "value_error")),
+        }
+        for error in errors[:MAX_ERRORS]
+    ]
+    if len(errors) > MAX_ERRORS:
+        detail.append(
+            {"loc": ["body"], "msg": f"and {len(errors) - MAX_ERRORS} more", "type": "more"}
+        )
+    return JSONResponse(status_code=422, content={"detail": detail})
+
+
+async def conflict(request: Request, exc: Exception) -> JSONResponse:
+    """A write that lost a race at the database (a name taken a moment ago): 409."""
+    assert isinstance(exc, IntegrityError)
+    return JSONResponse(
+        status_code=409,
+        content={
+            "detail": "this conflicts with something stored at the same moment (a name "
+            "already taken, or a row just deleted); check and try again"
+        },
+    )
