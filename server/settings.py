@@ -55,7 +55,17 @@ class Settings(BaseSettings):
         "boat's network over TLS as `server`, watching and sending signed commands only",
     )
     max_study_instances: int = Field(default=5000, ge=1)
-    max_job_seconds: float = Field(default=3600.0, gt=0, description="ceiling on time limits")
+    max_job_seconds: float = Field(
+        default=3600.0,
+        gt=0,
+        description="every job's time limit: the one asked for, at most this; this when none",
+    )
+    max_job_processes: int = Field(
+        default=2, ge=1, le=64, description="the most processes one job (a study) may use"
+    )
+    max_instance_seconds: float = Field(
+        default=60.0, gt=0, description="the most a study may give the solver per instance"
+    )
     web_dir: Path = Field(
         default=Path(__file__).resolve().parent.parent / "web",
         description="the web map's folder (index.html, src/, node_modules/)",

@@ -7,6 +7,7 @@ tools can pipe the output. A user error prints one line naming the problem and e
 from __future__ import annotations
 
 import json
+import statistics
 import sys
 from importlib import resources
 from pathlib import Path
@@ -235,6 +236,15 @@ def plan_bench(
         )
     summary = summarise(records)
     summary["repeats"] = repeats
+    if time_limit is not None:
+        # How well the solver keeps its limit: whole solves, the policy written out included.
+        stopped = [r.seconds_max for r in records if r.status != "exact"]
+        summary["time_limit"] = {
+            "limit_s": time_limit,
+            "stopped_by_it": len(stopped),
+            "worst_s": max((r.seconds_max for r in records), default=0.0),
+            "median_stopped_s": statistics.median(stopped) if stopped else None,
+        }
     summary["suite"] = {
         "seed": seed,
         "per_cell": per_cell,

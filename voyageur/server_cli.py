@@ -155,6 +155,10 @@ def serve(
     if processes == 1:
         uvicorn.run(create_app(settings), host=host, port=port, log_level="info")
         return
+    # Migrate once, here, before the workers start (each then finds the schema at head).
+    from server.db.engine import migrate
+
+    migrate(settings.resolved_database_url)
     # Several processes import the app anew: the options travel as environment variables.
     for key, value in overrides.items():
         os.environ[f"VOYAGEUR_{key.upper()}"] = str(value)

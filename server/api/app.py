@@ -11,6 +11,7 @@ from sqlalchemy.orm import sessionmaker
 
 from server.api.checks import BodyLimit, conflict, validation_failed
 from server.api.deps import SessionDep, TokenCache
+from server.api.limits import state_limits_in_openapi
 from server.api.redact import install_redaction
 from server.api.routes import areas, lakes, live, planning, studies, web
 from server.db.engine import make_engine, migrate
@@ -32,7 +33,9 @@ def create_app(settings: Settings | None = None, *, run_jobs: bool = True) -> Fa
         migrate(url)
         engine = make_engine(url)
         app.state.sessions = sessionmaker(engine, expire_on_commit=False)
-        app.state.queue = JobQueue(app.state.sessions, settings.job_lease_s)
+        app.state.queue = JobQueue(
+            app.state.sessions, settings.job_lease_s, settings.max_job_seconds
+        )
         app.state.live = live.LiveHub()
         app.state.signer = CommandSigner.load_or_create(
             settings.resolved_data_dir / "keys" / "command_signing.pem"
@@ -83,4 +86,5 @@ def create_app(settings: Settings | None = None, *, run_jobs: bool = True) -> Fa
     for module in (planning, areas, studies, lakes, live, web):
         app.include_router(module.router)
     web.mount_web(app, settings.web_dir)
+    state_limits_in_openapi(app, settings)
     return app

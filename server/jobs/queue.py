@@ -36,9 +36,15 @@ def _owned(job_id: int, worker: str, attempt: int) -> tuple[Any, ...]:
 
 
 class JobQueue:
-    def __init__(self, sessions: sessionmaker[Session], lease_s: float = 20.0) -> None:
+    def __init__(
+        self,
+        sessions: sessionmaker[Session],
+        lease_s: float = 20.0,
+        max_time_limit_s: float | None = None,
+    ) -> None:
         self.sessions = sessions
         self.lease_s = lease_s
+        self.max_time_limit_s = max_time_limit_s
 
     def enqueue(
         self,
@@ -48,6 +54,8 @@ class JobQueue:
         time_limit_s: float | None = None,
         session: Session | None = None,
     ) -> int:
+        if self.max_time_limit_s is not None:  # no job runs unbounded
+            time_limit_s = min(time_limit_s or self.max_time_limit_s, self.max_time_limit_s)
         job = Job(
             kind=kind,
             params=params,

@@ -16,6 +16,7 @@ visits, so these macro-actions lose nothing: the optimum over them is the optimu
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, NamedTuple
@@ -29,6 +30,7 @@ __all__ = [
     "Goto",
     "State",
     "TreeBuilder",
+    "TreeTimeout",
     "attempt_outcomes",
     "finish_cost",
     "finish_route",
@@ -167,6 +169,10 @@ def legal_actions(problem: Problem, state: State) -> list[Action]:
     return actions
 
 
+class TreeTimeout(Exception):
+    """A tree walk with a deadline ran past it."""
+
+
 class TreeBuilder:
     """Turns a rule `state -> action` into a policy tree in the exchange format.
 
@@ -174,12 +180,23 @@ class TreeBuilder:
     subtree per outcome. The tree's expected cost comes out of the same walk.
     """
 
-    def __init__(self, problem: Problem, choose: Callable[[State], Action]) -> None:
+    def __init__(
+        self,
+        problem: Problem,
+        choose: Callable[[State], Action],
+        deadline: float | None = None,
+    ) -> None:
         self.problem = problem
         self.choose = choose
+        self.deadline = deadline
 
     def build(self, state: State) -> tuple[dict[str, Any], float]:
-        """The decision tree from `state` and its expected cost."""
+        """The decision tree from `state` and its expected cost.
+
+        With a `deadline` (a `time.perf_counter()` value) the walk gives up once it passes,
+        raising `TreeTimeout`: for a candidate tree that is only worth having in time."""
+        if self.deadline is not None and time.perf_counter() >= self.deadline:
+            raise TreeTimeout
         p = self.problem
         path = [p.positions[state.pos]]
         cost = 0.0

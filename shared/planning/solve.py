@@ -3,6 +3,7 @@ bad input."""
 
 from __future__ import annotations
 
+import contextlib
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -17,7 +18,7 @@ from shared.planning.aostar import AOStar, SearchStats
 from shared.planning.baselines import tsp_rule
 from shared.planning.heuristic import DEFAULT_TABLE_BUDGET, ClairvoyantBound
 from shared.planning.instance import Instance, NodeId, format_validation_error
-from shared.planning.model import State, TreeBuilder
+from shared.planning.model import State, TreeBuilder, TreeTimeout
 from shared.planning.policy import Policy, PolicyStatistics, policy_statistics
 from shared.planning.problem import BlockingModel, Problem
 
@@ -139,6 +140,8 @@ def _root_state(problem: Problem, start: StartState | None) -> State:
 
 BUDGET_SCHEDULE = (1 << 20, 1 << 23, DEFAULT_TABLE_BUDGET << 2)
 """Heuristic table budgets tried in turn (work units, see `ClairvoyantBound`)."""
+SEARCH_SHARE = 0.75
+"""Of a time limit, the search's share; the rest is for writing the policy tree out."""
 SECONDS_PER_WORK_UNIT = 2e-8
 """Rough cost of building tables, to decide when a stronger heuristic pays for itself."""
 
@@ -232,15 +235,20 @@ def solve(
             seconds=time.perf_counter() - began,
         )
 
-    deadline = None if params.time_limit_s is None else began + params.time_limit_s
-    search, exact = _search(problem, root, params, deadline)
+    # The search stops early enough to leave time for writing the policy out, so the whole
+    # solve keeps within its limit; the TSP-rule alternative is built only while time remains.
+    limit = params.time_limit_s
+    deadline = None if limit is None else began + limit
+    search_deadline = None if limit is None else began + SEARCH_SHARE * limit
+    search, exact = _search(problem, root, params, search_deadline)
 
     fallback = tsp_rule(problem)
     tree, cost = TreeBuilder(problem, search.choose(fallback)).build(root)
     if not exact:
-        alt_tree, alt_cost = TreeBuilder(problem, fallback).build(root)
-        if alt_cost < cost:
-            tree, cost = alt_tree, alt_cost
+        with contextlib.suppress(TreeTimeout):
+            alt_tree, alt_cost = TreeBuilder(problem, fallback, deadline).build(root)
+            if alt_cost < cost:
+                tree, cost = alt_tree, alt_cost
     lower = cost if exact else min(search.lower_bound, cost)
     policy_doc = {"expected_cost": cost, "root": tree}
     message = ""

@@ -17,3 +17,27 @@ def test_migrating_to_head_gives_the_models_schema(database_url):  # noqa: F811
         differences = compare_metadata(MigrationContext.configure(connection), Base.metadata)
     engine.dispose()
     assert differences == [], "a model changed without a migration: alembic revision --autogenerate"
+
+
+def _migrate_in_a_process(url: str) -> str:
+    try:
+        migrate(url)
+    except Exception as exc:  # reported, not raised: the parent counts the failures
+        return f"{type(exc).__name__}: {exc}"
+    return "ok"
+
+
+def test_processes_migrating_a_fresh_database_at_once_all_succeed(tmp_path, request):
+    """`voyageur serve --processes 2` on a fresh database: each worker migrates at start."""
+    import multiprocessing as mp
+
+    from tests.fixtures.databases import _pg_database
+
+    urls = [f"sqlite:///{tmp_path / 'fresh.db'}"]
+    pg = _pg_database()
+    urls.append(next(pg))
+    request.addfinalizer(lambda: next(pg, None))
+    with mp.get_context("spawn").Pool(4) as pool:
+        for url in urls:
+            outcomes = pool.map(_migrate_in_a_process, [url] * 4)
+            assert outcomes == ["ok"] * 4, outcomes

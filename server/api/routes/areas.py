@@ -21,6 +21,7 @@ from server.api.deps import (
     Viewer,
     unprocessable,
 )
+from server.api.limits import at_most
 from server.api.routes.planning import enqueued
 from server.api.schemas import (
     AreaIn,
@@ -329,6 +330,7 @@ def _check_mission(body: MissionIn, session: Session, settings: Settings) -> Are
         raise unprocessable(
             "targets", f"{len(body.targets)} targets; the limit is {settings.max_targets}"
         )
+    at_most(body.solver.time_limit_s, settings, "max_job_seconds", "solver.time_limit_s")
     outline = aoi_geometry(area.geometry)
     named = [("start", body.start)] + [(f"target {i + 1}", t) for i, t in enumerate(body.targets)]
     for name, (lon, lat) in named:
@@ -428,8 +430,7 @@ def create_mission_plan_job(
                 "imagery_run_id",
                 f"area {mission.area_id} has no imagery yet; start an imagery job for it first",
             )
-    if body.time_limit_s is not None and body.time_limit_s > settings.max_job_seconds:
-        raise unprocessable("time_limit_s", f"over the limit of {settings.max_job_seconds} s")
+    at_most(body.time_limit_s, settings, "max_job_seconds", "time_limit_s")
     params = {"mission_id": mission.id, "imagery_run_id": run.id}
     job_id = q.enqueue("mission", params, time_limit_s=body.time_limit_s, session=session)
     return enqueued(session, job_id)

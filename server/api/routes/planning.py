@@ -23,6 +23,7 @@ from server.api.deps import (
     authorize,
     unprocessable,
 )
+from server.api.limits import at_most
 from server.api.schemas import ComparisonJobIn, InstanceOut, JobOut, PlanJobIn, PolicyOut
 from server.branches import BranchRoute, branch_routes, branches_geojson
 from server.db.engine import session_scope
@@ -129,8 +130,8 @@ def create_plan_job(
 ) -> JobOut:
     if session.get(Instance, body.instance_id) is None:
         raise unprocessable("instance_id", f"instance {body.instance_id} does not exist")
-    if body.time_limit_s is not None and body.time_limit_s > settings.max_job_seconds:
-        raise unprocessable("time_limit_s", f"over the limit of {settings.max_job_seconds} s")
+    at_most(body.time_limit_s, settings, "max_job_seconds", "time_limit_s")
+    at_most(body.parameters.time_limit_s, settings, "max_job_seconds", "parameters.time_limit_s")
     params = {
         "instance_id": body.instance_id,
         "parameters": body.parameters.model_dump(exclude_none=True),
@@ -171,11 +172,12 @@ def get_job_logs(job_id: RowId, session: SessionDep, who: Viewer) -> list[dict[s
 
 @router.post("/comparison-jobs", status_code=202, response_model=JobOut)
 def create_comparison_job(
-    body: ComparisonJobIn, session: SessionDep, q: QueueDep, _: Planner
+    body: ComparisonJobIn, session: SessionDep, q: QueueDep, settings: SettingsDep, _: Planner
 ) -> JobOut:
     """PCCTP against greedy, TSP and cyclic routing on one instance, evaluated exactly."""
     if session.get(Instance, body.instance_id) is None:
         raise unprocessable("instance_id", f"instance {body.instance_id} does not exist")
+    at_most(body.time_limit_s, settings, "max_job_seconds", "time_limit_s")
     job_id = q.enqueue("compare", body.model_dump(exclude_none=True), session=session)
     return enqueued(session, job_id)
 

@@ -9,6 +9,7 @@ from sqlalchemy.orm import Session
 
 from server.api.checks import CheckedRoute
 from server.api.deps import Planner, QueueDep, RowId, SessionDep, SettingsDep, Viewer, unprocessable
+from server.api.limits import at_most
 from server.api.routes.planning import enqueued
 from server.api.schemas import JobOut, StudyIn, StudyOut
 from server.db.models import Study
@@ -35,6 +36,8 @@ def create_study(
         )
     if size <= 0:
         raise unprocessable("suite", "the suite is empty: check the min/max ranges")
+    at_most(body.processes, settings, "max_job_processes", "processes")
+    at_most(body.time_limit_s, settings, "max_instance_seconds", "time_limit_s")
     job_id = q.enqueue("study", body.model_dump(exclude_none=True), session=session)
     return enqueued(session, job_id)
 

@@ -236,3 +236,45 @@ def test_concurrent_registrations_of_one_name_get_409_not_500(client, tokens):
     with ThreadPoolExecutor(20) as pool:
         codes = sorted(r.status_code for r in pool.map(register, range(20)))
     assert codes == [201] + [409] * 19, codes
+
+
+# Ceilings on work: every job bounded, stated in the schema.
+
+
+def test_every_job_runs_under_a_time_limit_within_the_servers_ceiling(client, tokens):
+    made = client.post("/v1/instances", json=TINY, headers=auth(tokens, "planner")).json()
+    plain = client.post(
+        "/v1/plan-jobs", json={"instance_id": made["id"]}, headers=auth(tokens, "planner")
+    )
+    assert plain.status_code == 202 and plain.json()["time_limit_s"] == 3600  # the ceiling
+    for body, field in (
+        ({"time_limit_s": 1e6}, "time_limit_s"),
+        ({"parameters": {"time_limit_s": 4.6e16}}, "time_limit_s"),
+    ):
+        refused = client.post(
+            "/v1/plan-jobs",
+            json={"instance_id": made["id"]} | body,
+            headers=auth(tokens, "planner"),
+        )
+        assert refused.status_code == 422, refused.text
+        assert refused.json()["detail"][0]["loc"][-1] == field
+        assert "VOYAGEUR_MAX_JOB_SECONDS" in refused.text
+    for body, variable in (
+        ({"processes": 64}, "VOYAGEUR_MAX_JOB_PROCESSES"),
+        ({"time_limit_s": 4.6e16}, "VOYAGEUR_MAX_INSTANCE_SECONDS"),
+    ):
+        refused = client.post("/v1/studies", json=body, headers=auth(tokens, "planner"))
+        assert refused.status_code == 422 and variable in refused.text, refused.text
+
+
+def test_the_openapi_schema_states_the_configured_ceilings(client):
+    schemas = client.get("/openapi.json").json()["components"]["schemas"]
+
+    def maximum(model, prop):
+        spec = next(v for k, v in schemas.items() if k.split("-")[0] == model)["properties"][prop]
+        return next(s["maximum"] for s in spec.get("anyOf", [spec]) if "maximum" in s)
+
+    assert maximum("StudyIn", "processes") == 2
+    assert maximum("StudyIn", "time_limit_s") == 60
+    assert maximum("PlanJobIn", "time_limit_s") == 3600
+    assert maximum("SolverParameters", "time_limit_s") == 3600
