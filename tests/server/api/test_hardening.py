@@ -259,11 +259,12 @@ def test_every_job_runs_under_a_time_limit_within_the_servers_ceiling(client, to
         assert refused.status_code == 422, refused.text
         assert refused.json()["detail"][0]["loc"][-1] == field
         assert "VOYAGEUR_MAX_JOB_SECONDS" in refused.text
-    for body, variable in (
+    studies: list[tuple[dict[str, float], str]] = [
         ({"processes": 64}, "VOYAGEUR_MAX_JOB_PROCESSES"),
         ({"time_limit_s": 4.6e16}, "VOYAGEUR_MAX_INSTANCE_SECONDS"),
-    ):
-        refused = client.post("/v1/studies", json=body, headers=auth(tokens, "planner"))
+    ]
+    for study, variable in studies:
+        refused = client.post("/v1/studies", json=study, headers=auth(tokens, "planner"))
         assert refused.status_code == 422 and variable in refused.text, refused.text
 
 
