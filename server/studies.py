@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import io
 import multiprocessing as mp
+import os
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -13,6 +14,7 @@ from typing import Any
 from pydantic import BaseModel, ConfigDict, Field
 
 from server.figures import plot_comparison
+from server.jobs.lifetime import die_with_parent
 from shared.planning.evaluate import METHODS, study_row
 from shared.planning.generator import SuiteSpec, generate_suite
 
@@ -52,7 +54,13 @@ def run_study(
             if progress is not None:
                 progress(i + 1, len(documents))
         return rows
-    with ProcessPoolExecutor(processes, mp_context=mp.get_context("spawn")) as pool:
+    # Pool workers die with the job process, so a cancelled or killed study leaves none.
+    with ProcessPoolExecutor(
+        processes,
+        mp_context=mp.get_context("spawn"),
+        initializer=die_with_parent,
+        initargs=(os.getpid(),),
+    ) as pool:
         limits = [time_limit_s] * len(documents)
         for i, row in enumerate(pool.map(study_row, documents, limits, chunksize=8)):
             rows.append(row)

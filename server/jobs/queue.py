@@ -177,6 +177,19 @@ class JobQueue:
                 job.cancel_requested = True
             return job.status
 
+    def release(self, job_id: int, worker: str, attempt: int, why: str) -> bool:
+        """Put a job we own back in the queue now (a shutdown interrupted it)."""
+        with session_scope(self.sessions) as s:
+            released = s.execute(
+                update(Job)
+                .where(*_owned(job_id, worker, attempt))
+                .values(status="queued", worker=None, message=f"requeued: {why}")
+                .returning(Job.id)
+            ).scalar()
+            if released is not None:
+                s.add(JobLog(job_id=job_id, message=f"requeued: {why}"))
+        return released is not None
+
     def requeue_expired(self) -> list[int]:
         """Jobs whose worker stopped renewing its lease go back to the queue."""
         with session_scope(self.sessions) as s:

@@ -9,24 +9,26 @@ the lease: the job is requeued when it expires and runs again to completion, onc
 from __future__ import annotations
 
 import logging
-import multiprocessing as mp
 import os
 import socket
+import sys
 import threading
 import time
 import traceback
 from dataclasses import dataclass, field
-from multiprocessing.process import BaseProcess
+from subprocess import Popen
 from typing import Any, Protocol
 
-from sqlalchemy.orm import sessionmaker
+from sqlalchemy.orm import Session, sessionmaker
 
 from server.db.engine import make_engine
 from server.db.models import Job
+from server.jobs.child import ENV_URL
 from server.jobs.handlers import HANDLERS
+from server.jobs.lifetime import stop_group
 from server.jobs.queue import JobQueue
 
-__all__ = ["DaskLauncher", "LocalRunner", "ProcessLauncher", "execute"]
+__all__ = ["DaskLauncher", "LocalRunner", "ProcessLauncher", "execute", "execute_isolated"]
 
 log = logging.getLogger(__name__)
 
@@ -82,41 +84,90 @@ class Launcher(Protocol):
     def close(self) -> None: ...
 
 
+def spawn_job(url: str, job_id: int, worker: str, attempt: int, lease_s: float) -> Popen[bytes]:
+    """A fresh interpreter for one job (no state leaks between jobs), leading its own process
+    group and dying with its parent (`server.jobs.lifetime`)."""
+    return Popen(
+        [
+            sys.executable,
+            "-m",
+            "server.jobs.child",
+            str(job_id),
+            worker,
+            str(attempt),
+            str(lease_s),
+            str(os.getpid()),
+        ],
+        env={**os.environ, ENV_URL: url},
+        start_new_session=True,
+    )
+
+
 class _ProcessExecution:
-    def __init__(self, process: BaseProcess) -> None:
+    def __init__(self, process: Popen[bytes]) -> None:
         self.process = process
 
     def running(self) -> bool:
-        return self.process.is_alive()
+        return self.process.poll() is None
 
     def failure(self) -> str | None:
-        self.process.join()
-        code = self.process.exitcode
+        code = self.process.wait()
+        stop_group(self.process)  # pool workers a crashed job may have left behind
         return f"job process died (exit code {code})" if code else None
 
     def stop(self) -> None:
-        self.process.terminate()
-        self.process.join(5)
+        stop_group(self.process)
 
 
 class ProcessLauncher:
-    """Each job in a fresh local process (spawned, so no state leaks between jobs)."""
-
-    def __init__(self) -> None:
-        self._context = mp.get_context("spawn")
+    """Each job in a fresh local process."""
 
     def launch(self, url: str, job_id: int, worker: str, attempt: int, lease_s: float) -> Execution:
-        process = self._context.Process(
-            target=execute,
-            args=(url, job_id, worker, attempt, lease_s),
-            name=f"voyageur-job-{job_id}",
-            daemon=False,  # a job may run a process pool of its own
-        )
-        process.start()
-        return _ProcessExecution(process)
+        return _ProcessExecution(spawn_job(url, job_id, worker, attempt, lease_s))
 
     def close(self) -> None:
         return None
+
+
+def _still_ours(sessions: sessionmaker[Session], job_id: int, worker: str, attempt: int) -> bool:
+    with sessions() as session:
+        job = session.get(Job, job_id)
+        return (
+            job is not None
+            and job.status == "running"
+            and job.worker == worker
+            and job.attempts == attempt
+            and not job.cancel_requested
+        )
+
+
+def execute_isolated(
+    url: str,
+    job_id: int,
+    worker: str,
+    attempt: int,
+    lease_s: float,
+    time_limit_s: float | None,
+    poll_s: float = 0.5,
+) -> None:
+    """A job as a Dask task: the work runs in a child process that this task kills when the
+    job is cancelled, over its time limit, or no longer this attempt's. A Dask task itself
+    cannot be interrupted; this way its worker thread is free again at once."""
+    process = spawn_job(url, job_id, worker, attempt, lease_s)
+    engine = make_engine(url)
+    sessions = sessionmaker(engine)
+    began = time.monotonic()
+    try:
+        while process.poll() is None:
+            time.sleep(poll_s)
+            over = time_limit_s is not None and time.monotonic() - began > time_limit_s
+            if over or not _still_ours(sessions, job_id, worker, attempt):
+                break
+    finally:
+        stop_group(process)
+        engine.dispose()
+    if process.returncode:
+        raise RuntimeError(f"job process died (exit code {process.returncode})")
 
 
 class _DaskExecution:
@@ -134,8 +185,8 @@ class _DaskExecution:
         return None
 
     def stop(self) -> None:
-        # A running Dask task cannot be interrupted; once the job is no longer ours its
-        # result is refused by the queue, so stopping it here is best effort.
+        # The task ends its job process itself once the job is no longer its attempt's
+        # (`execute_isolated`); cancelling the future frees a task not yet started.
         self.future.cancel()
 
 
@@ -151,13 +202,21 @@ class DaskLauncher:
             raise RuntimeError(f"cannot reach the Dask scheduler at {address} ({exc})") from None
 
     def launch(self, url: str, job_id: int, worker: str, attempt: int, lease_s: float) -> Execution:
+        engine = make_engine(url)
+        try:
+            with sessionmaker(engine)() as session:
+                job = session.get(Job, job_id)
+                limit = job.time_limit_s if job is not None else None
+        finally:
+            engine.dispose()
         future = self.client.submit(
-            execute,
+            execute_isolated,
             url,
             job_id,
             worker,
             attempt,
             lease_s,
+            limit,
             key=f"voyageur-job-{job_id}-{attempt}",
             pure=False,
         )
@@ -219,8 +278,11 @@ class LocalRunner:
             except Exception:  # keep serving; the database may be briefly unavailable
                 log.exception("job loop")
             self._stop.wait(self.poll_s)
+        # Shutting down: stop what runs and put it back in the queue, as a crash would (but
+        # without waiting for the lease), so the next server start runs it again.
         for run in self._running.values():
             run.execution.stop()
+            self.queue.release(run.job_id, self.name, run.attempt, "the server shut down")
 
     def _launch(self, job_id: int, attempt: int) -> None:
         with self.queue.sessions() as session:

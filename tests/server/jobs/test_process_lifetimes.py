@@ -1,0 +1,166 @@
+"""Job processes never outlive their server or their job, on local processes and on Dask.
+
+Each test runs a real `voyageur serve` (or a real Dask cluster) and watches the real
+processes with psutil: a job is never run twice, a cancelled study leaves no pool behind, a
+job that a shutdown interrupted is requeued, not failed.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import signal
+import time
+
+import httpx
+import psutil
+import pytest
+from distributed import LocalCluster
+from sqlalchemy.orm import sessionmaker
+
+from server.api.security import create_token
+from server.db.engine import make_engine, migrate, session_scope
+from server.loadtest import free_port
+from shared.planning.generator import generate_instance
+from tests.fixtures.instances import reference_cases
+from tests.server.jobs.test_durability import start_server
+from tests.server.jobs.test_runners import planner_client, submit, wait
+
+HARD = json.loads(generate_instance(4, 8, 14).to_json())
+
+
+@pytest.fixture
+def served(tmp_path):
+    """A server with one worker, a planner's headers, and its base URL."""
+    url = f"sqlite:///{tmp_path / 'voyageur.db'}"
+    migrate(url)
+    engine = make_engine(url)
+    with session_scope(sessionmaker(engine)) as s:
+        token = create_token(s, "test", "planner")
+    engine.dispose()
+    port = free_port()
+    server = start_server(tmp_path, port)
+    yield server, {"Authorization": f"Bearer {token}"}, f"http://127.0.0.1:{port}", tmp_path
+    if server.poll() is None:
+        os.killpg(server.pid, signal.SIGKILL)
+        server.wait()
+
+
+def _running(base, headers, job_id, timeout=60.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        job = httpx.get(f"{base}/v1/jobs/{job_id}", headers=headers).json()
+        if job["status"] == "running":
+            return job
+        time.sleep(0.1)
+    raise AssertionError(f"job {job_id} never ran: {job}")
+
+
+def _settled(base, headers, job_id, statuses, timeout=120.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        job = httpx.get(f"{base}/v1/jobs/{job_id}", headers=headers).json()
+        if job["status"] in statuses:
+            return job
+        time.sleep(0.2)
+    raise AssertionError(f"job {job_id} still {job['status']}")
+
+
+def _plan(base, headers, document, **body):
+    instance = httpx.post(f"{base}/v1/instances", json=document, headers=headers).json()
+    return httpx.post(
+        f"{base}/v1/plan-jobs", json={"instance_id": instance["id"], **body}, headers=headers
+    ).json()
+
+
+def _descendants(pid: int, settle_s: float = 1.0) -> list[psutil.Process]:
+    """The process's children and theirs, once they have had a moment to start."""
+    time.sleep(settle_s)
+    return psutil.Process(pid).children(recursive=True)
+
+
+def _alive_after(processes: list[psutil.Process], timeout: float = 10.0) -> list[int]:
+    _, alive = psutil.wait_procs(processes, timeout=timeout)
+    return [p.pid for p in alive]
+
+
+def test_killing_the_server_kills_its_job_processes(served):
+    server, headers, base, _ = served
+    job = _plan(base, headers, HARD, parameters={"time_limit_s": 60})
+    _running(base, headers, job["id"])
+    children = _descendants(server.pid)
+    assert children, "the job runs in a process of its own"
+    os.kill(server.pid, signal.SIGKILL)  # the server alone, not its group
+    server.wait()
+    # Before the fix the job process kept solving, and ran again after a restart.
+    assert _alive_after(children) == []
+
+
+def test_cancelling_a_study_ends_its_pool(served):
+    server, headers, base, _ = served
+    study = httpx.post(
+        f"{base}/v1/studies",
+        json={"suite": {"per_cell": 50, "max_edges": 8, "max_targets": 8}, "processes": 2},
+        headers=headers,
+    ).json()
+    _running(base, headers, study["id"])
+    deadline = time.monotonic() + 60
+    while len(pool := _descendants(server.pid, settle_s=0.5)) < 3:
+        assert time.monotonic() < deadline, pool  # the job process and its two pool workers
+    httpx.post(f"{base}/v1/jobs/{study['id']}/cancel", headers=headers)
+    assert _settled(base, headers, study["id"], {"cancelled"})["status"] == "cancelled"
+    assert _alive_after(pool) == []  # before the fix 2 pool processes stayed
+
+
+def test_a_job_interrupted_by_shutdown_is_requeued_and_runs_again(served):
+    server, headers, base, data_dir = served
+    job = _plan(base, headers, HARD, parameters={"time_limit_s": 3})
+    _running(base, headers, job["id"])
+    time.sleep(0.5)
+    os.killpg(server.pid, signal.SIGTERM)  # a service manager stopping the server's group
+    server.wait(timeout=60)
+    port = int(base.rsplit(":", 1)[1])
+    restarted = start_server(data_dir, port)
+    try:
+        done = _settled(base, headers, job["id"], {"succeeded", "failed"})
+        assert done["status"] == "succeeded", done  # before the fix: failed, for good
+        assert done["attempts"] == 2
+        logs = httpx.get(f"{base}/v1/jobs/{job['id']}/logs", headers=headers).json()
+        assert any("server shut down" in entry["message"] for entry in logs), logs
+    finally:
+        os.killpg(restarted.pid, signal.SIGKILL)
+        restarted.wait()
+
+
+def _cpu_percent(pid: int, interval: float = 1.5) -> float:
+    """CPU used by a process and its children over `interval` (100 = one core)."""
+    processes = [psutil.Process(pid), *psutil.Process(pid).children(recursive=True)]
+    for p in processes:
+        p.cpu_percent(None)
+    time.sleep(interval)
+    total = 0.0
+    for p in processes:
+        with contextlib.suppress(psutil.NoSuchProcess):
+            total += p.cpu_percent(None)
+    return total
+
+
+def test_a_dask_job_over_its_time_limit_stops_on_the_worker(tmp_path):
+    case = dict(reference_cases())["lake_4"]
+    with LocalCluster(
+        n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None, host="127.0.0.1"
+    ) as cluster:
+        (worker,) = cluster.workers.values()
+        client, headers = planner_client(
+            tmp_path, workers=2, dask_scheduler=cluster.scheduler_address
+        )
+        with client:
+            limited = submit(client, headers, HARD, time_limit_s=2, parameters={"time_limit_s": 60})
+            failed = wait(client, headers, limited["id"])
+            assert failed["status"] == "failed" and "time limit" in failed["error"]
+            time.sleep(1.0)  # the task's next look at the job
+            # Before the fix the task kept solving on the worker: a whole core, for a minute.
+            assert _cpu_percent(worker.process.pid) < 30
+            after = wait(client, headers, submit(client, headers, case)["id"], timeout=45)
+            assert after["status"] == "succeeded", after
