@@ -8,6 +8,7 @@ from pathlib import Path
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from shared.errors import ConfigError
 from shared.planning.problem import MAX_STOCHASTIC_EDGES, MAX_TARGETS
 
 __all__ = ["EARTH_SEARCH_URL", "Settings", "get_settings"]
@@ -23,6 +24,11 @@ class Settings(BaseSettings):
     data_dir: Path = Field(default=Path("~/.local/share/voyageur"))
     database_url: str | None = Field(
         default=None, description="SQLAlchemy URL; default SQLite in the data directory"
+    )
+    database_password_file: Path | None = Field(
+        default=None,
+        description="a file holding the database password (a Docker secret), put into the "
+        "URL at start, so the password is in no environment or compose file",
     )
     public_read: bool = Field(default=False, description="reads need no token")
     workers: int = Field(default=2, ge=0, description="local job processes; 0 runs none")
@@ -90,9 +96,19 @@ class Settings(BaseSettings):
 
     @property
     def resolved_database_url(self) -> str:
-        if self.database_url:
-            return self.database_url
-        return f"sqlite:///{self.resolved_data_dir / 'voyageur.db'}"
+        url = self.database_url or f"sqlite:///{self.resolved_data_dir / 'voyageur.db'}"
+        if self.database_password_file is None:
+            return url
+        from sqlalchemy.engine import make_url
+
+        try:
+            password = self.database_password_file.read_text(encoding="utf-8").strip()
+        except OSError as exc:
+            raise ConfigError(
+                f"VOYAGEUR_DATABASE_PASSWORD_FILE {self.database_password_file}: cannot read "
+                f"it ({exc.strerror})"
+            ) from None
+        return make_url(url).set(password=password).render_as_string(hide_password=False)
 
 
 @lru_cache

@@ -1,40 +1,105 @@
-"""The compose file parses, and every setting it passes is one the server really reads."""
+"""The deployment files, read as Docker would (no Docker on these machines): every setting is
+one the server reads, every service is health-checked and restarts, nothing runs as root,
+no password is written down, Zenoh is TLS only, and the image carries the web map."""
 
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
+import pytest
 import yaml
 
 from server.settings import Settings
+from shared.errors import ConfigError
 
-COMPOSE = Path(__file__).parents[1] / "docker-compose.yml"
+ROOT = Path(__file__).parents[1]
+COMPOSE = yaml.safe_load((ROOT / "docker-compose.yml").read_text())
+SERVICES = COMPOSE["services"]
+DOCKERFILE = (ROOT / "Dockerfile").read_text()
+OURS = ("server", "dask-scheduler", "dask-worker")
 
 
-def test_compose_names_real_settings_services_and_ports(monkeypatch):
-    compose = yaml.safe_load(COMPOSE.read_text())
-    services = compose["services"]
-    server = services["server"]
+def test_every_setting_is_one_the_server_reads(monkeypatch, tmp_path):
+    server = SERVICES["server"]
     fields = {f"VOYAGEUR_{name.upper()}" for name in Settings.model_fields}
     for key, value in server["environment"].items():
         assert key in fields, f"{key} is not a server setting"
         monkeypatch.setenv(key, value)
+    secret = tmp_path / "db_password"
+    secret.write_text("s3cret-from-a-file\n")
+    monkeypatch.setenv("VOYAGEUR_DATABASE_PASSWORD_FILE", str(secret))
     read = Settings()  # as the server reads them: from the environment
-    assert read.zenoh_connect == ["tcp/zenoh:7447"] and read.workers == 4
-    assert server["command"][0] == "serve"
-    assert server["ports"] == ["127.0.0.1:8000:8000"]
-    env = server["environment"]
-    assert env["VOYAGEUR_DATABASE_URL"].startswith("postgresql+psycopg://")
+    assert read.workers == 4 and read.zenoh_listen == ["tls/0.0.0.0:7447"]
+    assert read.resolved_database_url == (
+        "postgresql+psycopg://voyageur:s3cret-from-a-file@postgres:5432/voyageur"
+    )
+    secret.unlink()
+    with pytest.raises(ConfigError, match="VOYAGEUR_DATABASE_PASSWORD_FILE"):
+        _ = Settings().resolved_database_url
+
+
+def test_addresses_point_at_services_defined_here():
+    env = SERVICES["server"]["environment"]
     assert "@postgres:5432/" in env["VOYAGEUR_DATABASE_URL"]
-    assert services["postgres"]["image"].startswith("postgis/postgis:")
-    # The Dask address is the scheduler service, on the port it is started with.
+    assert SERVICES["postgres"]["image"].startswith("postgis/postgis:")
     assert env["VOYAGEUR_DASK_SCHEDULER"] == "tcp://dask-scheduler:8786"
-    assert services["dask-scheduler"]["entrypoint"][-1] == "8786"
-    assert "tcp://dask-scheduler:8786" in services["dask-worker"]["entrypoint"]
-    # The server joins the Zenoh router the compose file starts, on the port it listens on.
-    assert json.loads(env["VOYAGEUR_ZENOH_CONNECT"]) == ["tcp/zenoh:7447"]
-    assert services["zenoh"]["image"].startswith("eclipse/zenoh:")
-    assert "tcp/0.0.0.0:7447" in services["zenoh"]["command"]
-    for name in ("dask-scheduler", "dask-worker"):
-        assert services[name]["image"] == server["image"]  # workers run the project's code
+    assert "8786" in SERVICES["dask-scheduler"]["entrypoint"]
+    assert "tcp://dask-scheduler:8786" in SERVICES["dask-worker"]["entrypoint"]
+
+
+def test_services_are_health_checked_restarted_and_started_in_order():
+    for name, service in SERVICES.items():
+        assert service.get("restart") in {"unless-stopped", "always", "on-failure"}, name
+        assert service.get("healthcheck", {}).get("test"), f"{name} has no health check"
+    for name, service in SERVICES.items():
+        for needed, how in (service.get("depends_on") or {}).items():
+            assert needed in SERVICES and how == {"condition": "service_healthy"}, (name, needed)
+    assert set(SERVICES["server"]["depends_on"]) == {"postgres", "dask-scheduler"}
+    # The health checks probe what the services really serve.
+    probes = {n: " ".join(SERVICES[n]["healthcheck"]["test"]) for n in SERVICES}
+    assert "/healthz" in probes["server"] and "8000" in probes["server"]
+    assert ":8787" in " ".join(SERVICES["dask-scheduler"]["entrypoint"])
+    assert "8787/health" in probes["dask-scheduler"]
+    assert ":8789" in " ".join(SERVICES["dask-worker"]["entrypoint"])
+    assert "8789/health" in probes["dask-worker"]
+    assert "pg_isready" in probes["postgres"]
+
+
+def test_our_services_build_one_image_that_runs_as_a_user_with_the_web_map():
+    images = {SERVICES[n]["image"] for n in OURS}
+    assert len(images) == 1 and images != {"voyageur:latest"}  # built here, never pulled
+    assert all(SERVICES[n]["build"] == "." for n in OURS)
+    users = re.findall(r"^USER\s+(\S+)", DOCKERFILE, re.MULTILINE)
+    assert users and users[-1] not in {"root", "0"}
+    assert "npm --prefix web ci" in DOCKERFILE  # /map/ needs web/node_modules
+    # torch from the CPU index, pinned: the default index resolves a CUDA build.
+    assert re.search(
+        r"--index-url https://download.pytorch.org/whl/cpu torch==2\.13\.0", DOCKERFILE
+    )
+
+
+def test_no_password_is_written_in_the_compose_file():
+    text = (ROOT / "docker-compose.yml").read_text()
+    assert "POSTGRES_PASSWORD:" not in text
+    url = SERVICES["server"]["environment"]["VOYAGEUR_DATABASE_URL"]
+    assert re.match(r"^postgresql\+psycopg://[^:@/]+@", url), "the URL carries no password"
+    assert SERVICES["postgres"]["environment"]["POSTGRES_PASSWORD_FILE"] == (
+        "/run/secrets/db_password"
+    )
+    assert "file" in COMPOSE["secrets"]["db_password"]
+    for name in ("server", "postgres"):
+        assert "db_password" in SERVICES[name]["secrets"]
+
+
+def test_zenoh_is_published_on_the_hosts_interface_over_tls_only():
+    server = SERVICES["server"]
+    env = server["environment"]
+    endpoints = json.loads(env["VOYAGEUR_ZENOH_LISTEN"])
+    assert endpoints and all(e.startswith("tls/") for e in endpoints)
+    assert env["VOYAGEUR_ZENOH_TLS_DIR"] == "/keys"
+    assert "./boat-keys:/keys:ro" in server["volumes"]
+    port = endpoints[0].rsplit(":", 1)[1]
+    assert f"{port}:{port}" in server["ports"]  # every interface: the boats are on Wi-Fi
+    assert "127.0.0.1:8000:8000" in server["ports"]  # the API stays behind the host's proxy

@@ -142,6 +142,8 @@ BUDGET_SCHEDULE = (1 << 20, 1 << 23, DEFAULT_TABLE_BUDGET << 2)
 """Heuristic table budgets tried in turn (work units, see `ClairvoyantBound`)."""
 SEARCH_SHARE = 0.75
 """Of a time limit, the search's share; the rest is for writing the policy tree out."""
+BUILD_MARGIN = 3.0
+"""A stronger bound is built only when the time left exceeds this many times its estimate."""
 SECONDS_PER_WORK_UNIT = 2e-8
 """Rough cost of building tables, to decide when a stronger heuristic pays for itself."""
 
@@ -161,17 +163,31 @@ def _search(
     counts = [ClairvoyantBound.conditioned_count(problem, b) for b in budgets]
     levels = [i for i, c in enumerate(counts) if i == 0 or c > counts[i - 1]]
     total = SearchStats()
+    # Seconds per work unit, as measured on this instance's own tables (at least the prior).
+    rate = SECONDS_PER_WORK_UNIT
+
+    def fits(level_index: int) -> bool:
+        """Whether the tables of `levels[level_index]` can be built before the deadline."""
+        estimate = BUILD_MARGIN * budgets[levels[level_index]] * rate
+        return deadline is None or deadline - time.perf_counter() > estimate
+
     for n, level in enumerate(levels):
+        building = time.perf_counter()
         bound = ClairvoyantBound(problem, table_budget=budgets[level])
+        rate = max(rate, (time.perf_counter() - building) / budgets[level])
         conditioned = len(bound.conditioned)
         search = AOStar(problem, root, bound)
-        final = n == len(levels) - 1
+        final = n == len(levels) - 1 or not fits(n + 1)
         limit = deadline
         if not final:
             stronger = budgets[levels[n + 1]]
-            patience = time.perf_counter() + stronger * SECONDS_PER_WORK_UNIT
+            patience = time.perf_counter() + stronger * rate
             limit = patience if deadline is None else min(deadline, patience)
         exact = search.run(deadline=limit, max_expansions=params.max_expansions)
+        if not exact and not final and not fits(n + 1):
+            # No time left to build the stronger bound: this one searches on to the deadline.
+            exact = search.run(deadline=deadline, max_expansions=params.max_expansions)
+            final = True
         total.nodes += search.stats.nodes
         total.expanded += search.stats.expanded
         total.seconds += search.stats.seconds
