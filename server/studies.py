@@ -24,14 +24,14 @@ __all__ = ["StudySpec", "regret_csv", "regret_plot", "run_study", "suite_documen
 class StudySpec(BaseModel):
     """A generated suite: every (targets, edges) size in range, `per_cell` seeds each."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", strict=True)  # no true/false for a count
 
     min_edges: int = Field(1, ge=0, le=16)
     max_edges: int = Field(8, ge=1, le=16)
     min_targets: int = Field(2, ge=1, le=12)
     max_targets: int = Field(8, ge=1, le=12)
     per_cell: int = Field(2, ge=1, le=1000)
-    seed: int = 7
+    seed: int = Field(7, description="the suite's seed: the same seed, the same suite")
 
 
 def suite_documents(spec: StudySpec) -> list[dict[str, Any]]:

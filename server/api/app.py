@@ -8,8 +8,9 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import sessionmaker
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from server.api.checks import BodyLimit, conflict, validation_failed
+from server.api.checks import BodyLimit, conflict, method_not_allowed, validation_failed
 from server.api.deps import SessionDep, TokenCache
 from server.api.limits import state_limits_in_openapi
 from server.api.redact import install_redaction
@@ -73,6 +74,7 @@ def create_app(settings: Settings | None = None, *, run_jobs: bool = True) -> Fa
     app.add_middleware(BodyLimit, max_bytes=settings.max_request_bytes)
     app.add_exception_handler(RequestValidationError, validation_failed)
     app.add_exception_handler(IntegrityError, conflict)
+    app.add_exception_handler(StarletteHTTPException, method_not_allowed)
 
     @app.get("/healthz")
     def health(request: Request, session: SessionDep) -> dict[str, str | int]:

@@ -2,7 +2,8 @@
 
 - `BodyLimit` counts a body's bytes as they arrive (with or without Content-Length) and
   answers 413 once it is over the limit, without reading the rest.
-- `CheckedRoute` walks a JSON body before the route runs: a number that is not finite (NaN,
+- `CheckedRoute` refuses query parameters the route does not take, and walks a JSON body
+  before the route runs: a number that is not finite (NaN,
   Infinity, 1e999), a NUL or a lone UTF-16 surrogate in any string or key gets a 422 naming
   its place. Databases cannot store them (PostgreSQL refuses NUL and lone surrogates; JSON
   has no NaN), so without this SQLite and PostgreSQL answered differently, or 500.
@@ -18,15 +19,51 @@ from collections.abc import Callable, Coroutine
 from typing import Any
 
 from fastapi import HTTPException, Request, Response
+from fastapi.dependencies.models import Dependant
+from fastapi.exception_handlers import http_exception_handler
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from fastapi.routing import APIRoute
 from sqlalchemy.exc import IntegrityError
+from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.routing import Match
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-__all__ = ["BodyLimit", "CheckedRoute", "conflict", "validation_failed"]
+__all__ = [
+    "ERROR_RESPONSES",
+    "BodyLimit",
+    "CheckedRoute",
+    "conflict",
+    "method_not_allowed",
+    "validation_failed",
+]
 
 MAX_ERRORS = 20
+
+
+_PROBLEM = {
+    "application/json": {
+        "schema": {
+            "title": "Problem",
+            "type": "object",
+            "properties": {"detail": {"type": "string", "title": "Detail"}},
+            "required": ["detail"],
+        }
+    }
+}
+# Given as content, not as a model: a route answering text/csv still refuses in JSON.
+ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
+    code: {"description": description, "content": _PROBLEM}
+    for code, description in (
+        (400, "the request is malformed"),
+        (401, "no token, or an unknown, expired or revoked one"),
+        (403, "the token's role may not do this"),
+        (404, "what the path names does not exist"),
+        (409, "it conflicts with what is stored (a name taken)"),
+        (413, "the body is over VOYAGEUR_MAX_REQUEST_BYTES"),
+    )
+}
+"""The refusals every route may answer with, for the OpenAPI schema."""
 
 
 class BodyLimit:
@@ -98,13 +135,35 @@ def _find_bad(value: Any, where: tuple[str | int, ...]) -> tuple[tuple[str | int
     return None
 
 
+def _query_names(dependant: Dependant) -> set[str]:
+    """The query parameters a route reads, its dependencies' included."""
+    names = {p.alias for p in dependant.query_params}
+    for sub in dependant.dependencies:
+        names |= _query_names(sub)
+    return names
+
+
 class CheckedRoute(APIRoute):
     """A route whose JSON body is checked for values no database stores (see the module)."""
 
     def get_route_handler(self) -> Callable[[Request], Coroutine[Any, Any, Response]]:
         handler = super().get_route_handler()
+        known = _query_names(self.dependant)
 
         async def checked(request: Request) -> Response:
+            unknown = sorted(set(request.query_params) - known)
+            if unknown:  # a typo (?after_sq=) would otherwise be ignored without a word
+                takes = ", ".join(sorted(known)) or "no query parameters"
+                raise RequestValidationError(
+                    [
+                        {
+                            "loc": ("query", name),
+                            "msg": f"unknown query parameter; this route takes {takes}",
+                            "type": "extra_forbidden",
+                        }
+                        for name in unknown[:MAX_ERRORS]
+                    ]
+                )
             if request.method in {"POST", "PUT", "PATCH"} and "json" in request.headers.get(
                 "content-type", ""
             ):
@@ -158,4 +217,22 @@ async def conflict(request: Request, exc: Exception) -> JSONResponse:
             "detail": "this conflicts with something stored at the same moment (a name "
             "already taken, or a row just deleted); check and try again"
         },
+    )
+
+
+async def method_not_allowed(request: Request, exc: Exception) -> Response:
+    """405 with the methods the path has on every route (Starlette names only those of the
+    first route that matched the path); other HTTP errors as FastAPI answers them."""
+    assert isinstance(exc, StarletteHTTPException)
+    if exc.status_code != 405:
+        return await http_exception_handler(request, exc)
+    methods: set[str] = set()
+    for route in request.app.routes:
+        if isinstance(route, APIRoute) and route.matches(request.scope)[0] != Match.NONE:
+            methods |= route.methods or set()
+    allowed = ", ".join(sorted(methods))
+    return JSONResponse(
+        {"detail": f"{request.method} is not allowed here; use {allowed}"},
+        status_code=405,
+        headers={"Allow": allowed},
     )

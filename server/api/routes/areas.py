@@ -11,7 +11,7 @@ from sqlalchemy import func, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
-from server.api.checks import CheckedRoute
+from server.api.checks import ERROR_RESPONSES, CheckedRoute
 from server.api.deps import (
     Planner,
     QueueDep,
@@ -45,7 +45,7 @@ from shared.errors import VoyageurError
 
 __all__ = ["check_source", "overlay_png", "router"]
 
-router = APIRouter(prefix="/v1", route_class=CheckedRoute)
+router = APIRouter(prefix="/v1", route_class=CheckedRoute, responses=ERROR_RESPONSES)
 
 LAYERS = ("water", "truecolour")
 

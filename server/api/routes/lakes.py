@@ -7,7 +7,7 @@ from fastapi import APIRouter, HTTPException
 from fastapi.responses import Response
 from sqlalchemy.orm import Session
 
-from server.api.checks import CheckedRoute
+from server.api.checks import ERROR_RESPONSES, CheckedRoute
 from server.api.deps import Planner, QueueDep, RowId, SessionDep, SettingsDep, Viewer, unprocessable
 from server.api.routes.areas import check_source, overlay_png
 from server.api.routes.planning import enqueued
@@ -18,7 +18,7 @@ from shared.errors import VoyageurError
 
 __all__ = ["router"]
 
-router = APIRouter(prefix="/v1", route_class=CheckedRoute)
+router = APIRouter(prefix="/v1", route_class=CheckedRoute, responses=ERROR_RESPONSES)
 
 
 @router.post("/lake-jobs", status_code=202, response_model=JobOut)

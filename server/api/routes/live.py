@@ -19,8 +19,17 @@ from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
 
-from server.api.checks import CheckedRoute
-from server.api.deps import Admin, Credentials, Operator, RowId, SessionDep, Viewer, authorize
+from server.api.checks import ERROR_RESPONSES, CheckedRoute
+from server.api.deps import (
+    Admin,
+    Credentials,
+    Operator,
+    RowId,
+    SessionDep,
+    Viewer,
+    authorize,
+    unprocessable,
+)
 from server.db.engine import session_scope
 from server.db.models import (
     Boat,
@@ -48,7 +57,7 @@ from shared.signing import CommandSigner
 
 __all__ = ["LiveHub", "router", "store_states"]
 
-router = APIRouter(prefix="/v1", route_class=CheckedRoute)
+router = APIRouter(prefix="/v1", route_class=CheckedRoute, responses=ERROR_RESPONSES)
 POLL_S = 1.0
 AUTH_TIMEOUT_S = 5.0
 
@@ -140,9 +149,9 @@ def _execution_out(session: Session, execution: Execution) -> ExecutionOut:
 def create_execution(body: ExecutionIn, session: SessionDep, _: Operator) -> ExecutionOut:
     boat = session.scalar(select(Boat).where(Boat.name == body.boat))
     if boat is None:
-        raise HTTPException(422, f"boat {body.boat!r} does not exist; register it first")
+        raise unprocessable("boat", f"boat {body.boat!r} does not exist; register it first")
     if session.get(Policy, body.policy_id) is None:
-        raise HTTPException(422, f"policy {body.policy_id} does not exist")
+        raise unprocessable("policy_id", f"policy {body.policy_id} does not exist")
     execution = Execution(
         boat_id=boat.id, policy_id=body.policy_id, status="active", started_at=utcnow()
     )

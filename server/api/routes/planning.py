@@ -11,7 +11,7 @@ from fastapi.responses import Response
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from server.api.checks import CheckedRoute
+from server.api.checks import ERROR_RESPONSES, CheckedRoute
 from server.api.deps import (
     Credentials,
     Planner,
@@ -35,7 +35,7 @@ from shared.planning.policy import Policy as Policy_
 
 __all__ = ["enqueued", "job_out", "public_error", "router"]
 
-router = APIRouter(prefix="/v1", route_class=CheckedRoute)
+router = APIRouter(prefix="/v1", route_class=CheckedRoute, responses=ERROR_RESPONSES)
 MAX_NAME = 200  # the names' column width
 
 

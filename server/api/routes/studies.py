@@ -7,7 +7,7 @@ from fastapi import APIRouter, HTTPException
 from fastapi.responses import PlainTextResponse, Response
 from sqlalchemy.orm import Session
 
-from server.api.checks import CheckedRoute
+from server.api.checks import ERROR_RESPONSES, CheckedRoute
 from server.api.deps import Planner, QueueDep, RowId, SessionDep, SettingsDep, Viewer, unprocessable
 from server.api.limits import at_most
 from server.api.routes.planning import enqueued
@@ -17,7 +17,7 @@ from server.studies import regret_csv, regret_plot
 
 __all__ = ["router"]
 
-router = APIRouter(prefix="/v1", route_class=CheckedRoute)
+router = APIRouter(prefix="/v1", route_class=CheckedRoute, responses=ERROR_RESPONSES)
 
 
 @router.post("/studies", status_code=202, response_model=JobOut)

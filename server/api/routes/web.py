@@ -10,13 +10,13 @@ from fastapi.responses import HTMLResponse, PlainTextResponse, RedirectResponse,
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel
 
-from server.api.checks import CheckedRoute
+from server.api.checks import ERROR_RESPONSES, CheckedRoute
 from server.api.deps import Credentials, authorize
 from server.settings import Settings
 
 __all__ = ["content_security_policy", "mount_web", "router"]
 
-router = APIRouter(route_class=CheckedRoute)
+router = APIRouter(route_class=CheckedRoute, responses=ERROR_RESPONSES)
 
 VENDOR = {"leaflet": "leaflet/dist", "chart.js": "chart.js/dist"}
 

@@ -1,4 +1,8 @@
-"""Schemathesis against the OpenAPI schema: no input, valid or not, makes the server fail."""
+"""Schemathesis against the OpenAPI schema with every check: no server error, every status,
+content type and body as documented, invalid input refused, Allow headers right.
+
+All but one: positive data acceptance, because a schema-valid body may name rows that do
+not exist (`policy_id: 9223372036854775999`), and its 422 is the right answer."""
 
 from __future__ import annotations
 
@@ -9,7 +13,7 @@ import pytest
 import schemathesis
 from fastapi.testclient import TestClient
 from hypothesis import HealthCheck, settings
-from schemathesis.checks import not_a_server_error
+from schemathesis.specs.openapi.checks import positive_data_acceptance
 from sqlalchemy.orm import sessionmaker
 
 from server.api.app import create_app
@@ -37,7 +41,8 @@ def admin_token():
 
 @schema.parametrize()
 @settings(max_examples=25, deadline=None, suppress_health_check=list(HealthCheck))
-def test_no_request_gives_a_server_error(case, admin_token):
+def test_every_answer_is_as_documented(case, admin_token):
     case.call_and_validate(
-        headers={"Authorization": f"Bearer {admin_token}"}, checks=[not_a_server_error]
+        headers={"Authorization": f"Bearer {admin_token}"},
+        excluded_checks=[positive_data_acceptance],
     )
