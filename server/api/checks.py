@@ -26,7 +26,7 @@ from fastapi.responses import JSONResponse
 from fastapi.routing import APIRoute
 from sqlalchemy.exc import IntegrityError
 from starlette.exceptions import HTTPException as StarletteHTTPException
-from starlette.routing import Match
+from starlette.routing import compile_path
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 __all__ = [
@@ -220,16 +220,32 @@ async def conflict(request: Request, exc: Exception) -> JSONResponse:
     )
 
 
+def _path_methods(app: Any) -> list[tuple[Any, set[str]]]:
+    """(path regex, methods) for every path of the app's OpenAPI schema, compiled once."""
+    table: list[tuple[Any, set[str]]] | None = getattr(app.state, "path_methods", None)
+    if table is None:
+        table = []
+        for template, operations in app.openapi().get("paths", {}).items():
+            methods = {m.upper() for m in operations}
+            if "GET" in methods:
+                methods.add("HEAD")
+            table.append((compile_path(template)[0], methods))
+        app.state.path_methods = table
+    return table
+
+
 async def method_not_allowed(request: Request, exc: Exception) -> Response:
-    """405 with the methods the path has on every route (Starlette names only those of the
-    first route that matched the path); other HTTP errors as FastAPI answers them."""
+    """405 with every method the path has (Starlette names only those of the first route
+    that matched the path); other HTTP errors as FastAPI answers them."""
     assert isinstance(exc, StarletteHTTPException)
     if exc.status_code != 405:
         return await http_exception_handler(request, exc)
     methods: set[str] = set()
-    for route in request.app.routes:
-        if isinstance(route, APIRoute) and route.matches(request.scope)[0] != Match.NONE:
-            methods |= route.methods or set()
+    for pattern, allowed_here in _path_methods(request.app):
+        if pattern.match(request.url.path):
+            methods |= allowed_here
+    if not methods and exc.headers:
+        methods = {m.strip() for m in exc.headers.get("Allow", "").split(",") if m.strip()}
     allowed = ", ".join(sorted(methods))
     return JSONResponse(
         {"detail": f"{request.method} is not allowed here; use {allowed}"},

@@ -279,3 +279,11 @@ def test_the_openapi_schema_states_the_configured_ceilings(client):
     assert maximum("StudyIn", "time_limit_s") == 60
     assert maximum("PlanJobIn", "time_limit_s") == 3600
     assert maximum("SolverParameters", "time_limit_s") == 3600
+
+
+def test_a_method_the_path_lacks_gets_405_naming_every_method_it_has(client):
+    # Starlette named only the first matching route's methods (and FastAPI 0.168 none).
+    refused = client.delete("/v1/areas")
+    assert refused.status_code == 405
+    assert refused.headers["allow"] == "GET, HEAD, POST" and "use GET, HEAD, POST" in refused.text
+    assert client.delete("/v1/jobs").headers["allow"] == "GET, HEAD"
