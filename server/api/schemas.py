@@ -5,7 +5,7 @@ from __future__ import annotations
 import datetime as dt
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, StrictInt
 
 from server.graph.build import GraphParameters
 from server.studies import StudySpec
@@ -50,7 +50,7 @@ class InstanceOut(BaseModel):
 class PlanJobIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    instance_id: int = Field(ge=1, le=2**63 - 1)
+    instance_id: int = Field(strict=True, ge=1, le=2**63 - 1)
     parameters: SolverParameters = Field(default_factory=SolverParameters)
     time_limit_s: float | None = Field(
         default=None, gt=0, description="the job is stopped (failed) after this long"
@@ -89,7 +89,9 @@ class StudyIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     suite: StudySpec = Field(default_factory=StudySpec)
-    processes: int = Field(default=2, ge=1, le=64, description="local processes for the study")
+    processes: int = Field(
+        strict=True, default=2, ge=1, le=64, description="local processes for the study"
+    )
     time_limit_s: float | None = Field(default=None, gt=0, description="per instance")
 
 
@@ -105,12 +107,12 @@ class ImageryQueryIn(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    years: list[int] = Field(
+    years: list[StrictInt] = Field(
         default_factory=lambda: [2018, 2019, 2020, 2021, 2022], min_length=1, max_length=30
     )
-    month: int = Field(default=6, ge=1, le=12)
-    day: int = Field(default=1, ge=1, le=28)
-    days: int = Field(default=30, ge=1, le=366)
+    month: int = Field(strict=True, default=6, ge=1, le=12)
+    day: int = Field(strict=True, default=1, ge=1, le=28)
+    days: int = Field(strict=True, default=30, ge=1, le=366)
     max_cloud_cover: float = Field(default=30.0, ge=0, le=100)
     min_valid_fraction: float = Field(default=0.5, ge=0, le=1)
     catalog: str | None = Field(
@@ -178,7 +180,7 @@ class MissionIn(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    area_id: int = Field(ge=1, le=2**63 - 1)
+    area_id: int = Field(strict=True, ge=1, le=2**63 - 1)
     name: str = Field(default="", max_length=200)
     start: tuple[float, float] = Field(description="lon, lat")
     targets: list[tuple[float, float]] = Field(min_length=1, description="lon, lat each")
@@ -202,7 +204,7 @@ class MissionPlanIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     imagery_run_id: int | None = Field(
-        default=None, ge=1, le=2**63 - 1, description="default: the area's newest run"
+        strict=True, default=None, ge=1, le=2**63 - 1, description="default: the area's newest run"
     )
     time_limit_s: float | None = Field(
         default=None, gt=0, description="the job is stopped (failed) after this long"
@@ -235,7 +237,7 @@ class GraphOut(BaseModel):
 class ComparisonJobIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    instance_id: int = Field(ge=1, le=2**63 - 1)
+    instance_id: int = Field(strict=True, ge=1, le=2**63 - 1)
     time_limit_s: float | None = Field(
         default=None, gt=0, le=3600, description="PCCTP's search budget"
     )

@@ -56,14 +56,16 @@ class GraphParameters(BaseModel):
     stochastic_threshold: float = Field(0.5, gt=0, lt=1)
     windy_distance_m: float = Field(200.0, gt=0, description="distance from shore")
     windy_p_block: float = Field(0.1, ge=0, lt=1, description="0 disables windy edges")
-    max_windy_edges: int = Field(4, ge=0)
+    max_windy_edges: int = Field(4, ge=0, strict=True)
     snap_radius_m: float = Field(150.0, gt=0, description="how far a point may be off water")
     shortcut_ratio: float = Field(2.0, gt=1, description="way round / through, at least")
     shortcut_saving_m: float = Field(200.0, ge=0)
     pinch_cluster_m: float = Field(60.0, gt=0, description="DBSCAN eps for pinch points")
-    min_body_pixels: int = Field(9, ge=1, description="smaller water bodies are ignored")
-    smoothing_iterations: int = Field(60, ge=0)
-    seed: int = 0
+    min_body_pixels: int = Field(
+        9, ge=1, strict=True, description="smaller water bodies are ignored"
+    )
+    smoothing_iterations: int = Field(60, ge=0, strict=True)
+    seed: int = Field(0, strict=True)
 
 
 @dataclass

@@ -42,8 +42,9 @@ class SolverParameters(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     time_limit_s: float | None = Field(default=None, gt=0, description="wall-clock budget")
-    max_expansions: int | None = Field(default=None, gt=0, description="search budget")
+    max_expansions: int | None = Field(strict=True, default=None, gt=0, description="search budget")
     table_budget: int | None = Field(
+        strict=True,
         default=None,
         ge=1,
         description="work units for the heuristic's tables; by default the solver starts "

@@ -98,7 +98,7 @@ class BoatOut(BaseModel):
 class ExecutionIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
     boat: str = Field(min_length=1, max_length=200)
-    policy_id: int = Field(ge=1, le=2**63 - 1)
+    policy_id: int = Field(strict=True, ge=1, le=2**63 - 1)
 
 
 class ExecutionOut(BaseModel):

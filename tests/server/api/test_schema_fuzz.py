@@ -40,7 +40,7 @@ def admin_token():
 
 
 @schema.parametrize()
-@settings(max_examples=25, deadline=None, suppress_health_check=list(HealthCheck))
+@settings(max_examples=25, deadline=None, derandomize=True, suppress_health_check=list(HealthCheck))
 def test_every_answer_is_as_documented(case, admin_token):
     case.call_and_validate(
         headers={"Authorization": f"Bearer {admin_token}"},
