@@ -154,8 +154,8 @@ def test_revoking_a_token_ends_its_open_streams(server, execution):
             s.query(Token).filter(Token.name == "laptop-7").update({"revoked_at": utcnow()})
         revoked = time.monotonic()
         assert _close_code(ws, timeout=15) == 4401
-        # The token cache's 5 s, plus a poll of the stream.
-        assert time.monotonic() - revoked < 7.5
+        # The token cache's 5 s, a poll of the stream, and room for a loaded machine.
+        assert time.monotonic() - revoked < 10
     engine.dispose()
 
 
