@@ -8,6 +8,7 @@ the page's Content-Security-Policy is defence in depth, and is checked on its ow
 from __future__ import annotations
 
 import httpx
+import pytest
 
 from tests.web.conftest import screenshot, sign_in
 from tests.web.test_web_map import _wait
@@ -55,8 +56,21 @@ def _ran(page) -> dict:
     )
 
 
-def test_hostile_names_are_shown_as_text_and_never_run(page, web_server, synthetic_lake):
+@pytest.fixture
+def hostile(web_server, synthetic_lake):
+    """The hostile area and policy, the area deleted afterwards: its outline lies over the
+    synthetic lake, where the next tests click the map to draw theirs."""
     area_id, policy_id = _hostile_policy(web_server, synthetic_lake)
+    yield area_id, policy_id
+    deleted = httpx.delete(
+        f"{web_server.url}/v1/areas/{area_id}",
+        headers={"Authorization": f"Bearer {web_server.tokens['planner']}"},
+    )
+    assert deleted.status_code == 204, deleted.text
+
+
+def test_hostile_names_are_shown_as_text_and_never_run(page, web_server, hostile):
+    area_id, policy_id = hostile
     sign_in(page, web_server, "planner")
 
     # The areas list: names in the list and in every outline's tooltip (opened, as on hover).

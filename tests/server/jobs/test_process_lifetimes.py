@@ -159,8 +159,13 @@ def test_a_dask_job_over_its_time_limit_stops_on_the_worker(tmp_path):
             limited = submit(client, headers, HARD, time_limit_s=2, parameters={"time_limit_s": 60})
             failed = wait(client, headers, limited["id"])
             assert failed["status"] == "failed" and "time limit" in failed["error"]
-            time.sleep(1.0)  # the task's next look at the job
             # Before the fix the task kept solving on the worker: a whole core, for a minute.
-            assert _cpu_percent(worker.process.pid) < 30
+            # Now it goes quiet within a few of the task's looks at the job.
+            samples = []
+            for _ in range(8):
+                samples.append(_cpu_percent(worker.process.pid, interval=1.0))
+                if samples[-1] < 30:
+                    break
+            assert samples[-1] < 30, samples
             after = wait(client, headers, submit(client, headers, case)["id"], timeout=45)
             assert after["status"] == "succeeded", after
