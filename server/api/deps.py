@@ -156,19 +156,16 @@ async def authorize(
     if found is None:
         sessions: sessionmaker[Session] = request.app.state.sessions
 
-        def lookup() -> tuple[str, str | None, dt.datetime | None] | str:
+        def lookup() -> Token:
             with session_scope(sessions) as session:
-                try:
-                    token = find_token(session, text)
-                except TokenRefused as exc:
-                    return str(exc)
-                return token.role, token.boat, token.expires_at
+                return find_token(session, text)
 
-        looked = await run_in_threadpool(lookup)
-        if isinstance(looked, str):
-            raise _unauthorized(looked)
-        cache.put(text, *looked)
-        found = looked[0], looked[1]
+        try:
+            token = await run_in_threadpool(lookup)
+        except TokenRefused as exc:
+            raise _unauthorized(str(exc)) from None
+        cache.put(text, token.role, token.boat, token.expires_at)
+        found = token.role, token.boat
     if found[0] not in allow_roles:
         _check_role(found[0], needed)
     return found

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import datetime as dt
-from typing import Any
+from typing import Annotated, Any
 
 from pydantic import BaseModel, ConfigDict, Field, StrictInt
 
@@ -14,6 +14,7 @@ from shared.planning.solve import SolverParameters
 __all__ = [
     "AreaIn",
     "AreaOut",
+    "BodyId",
     "ComparisonJobIn",
     "GraphOut",
     "ImageryQueryIn",
@@ -33,6 +34,10 @@ __all__ = [
 ]
 
 
+BodyId = Annotated[int, Field(strict=True, ge=1, le=2**63 - 1, description="a row id")]
+"""A row id in a request body: an integer (never true/false), within the id column."""
+
+
 class InstanceOut(BaseModel):
     id: int
     name: str
@@ -50,7 +55,7 @@ class InstanceOut(BaseModel):
 class PlanJobIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    instance_id: int = Field(strict=True, ge=1, le=2**63 - 1)
+    instance_id: BodyId
     parameters: SolverParameters = Field(default_factory=SolverParameters)
     time_limit_s: float | None = Field(
         default=None, gt=0, description="the job is stopped (failed) after this long"
@@ -180,7 +185,7 @@ class MissionIn(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    area_id: int = Field(strict=True, ge=1, le=2**63 - 1)
+    area_id: BodyId
     name: str = Field(default="", max_length=200)
     start: tuple[float, float] = Field(description="lon, lat")
     targets: list[tuple[float, float]] = Field(min_length=1, description="lon, lat each")
@@ -203,8 +208,8 @@ class MissionOut(BaseModel):
 class MissionPlanIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    imagery_run_id: int | None = Field(
-        strict=True, default=None, ge=1, le=2**63 - 1, description="default: the area's newest run"
+    imagery_run_id: BodyId | None = Field(
+        default=None, description="default: the area's newest run"
     )
     time_limit_s: float | None = Field(
         default=None, gt=0, description="the job is stopped (failed) after this long"
@@ -237,7 +242,5 @@ class GraphOut(BaseModel):
 class ComparisonJobIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    instance_id: int = Field(strict=True, ge=1, le=2**63 - 1)
-    time_limit_s: float | None = Field(
-        default=None, gt=0, le=3600, description="PCCTP's search budget"
-    )
+    instance_id: BodyId
+    time_limit_s: float | None = Field(default=None, gt=0, description="PCCTP's search budget")

@@ -19,12 +19,20 @@ __all__ = ["make_engine", "migrate", "session_scope"]
 MIGRATIONS = Path(__file__).resolve().parents[2] / "migrations"
 
 
+def _sqlite_file(url: str) -> Path | None:
+    """The database file of a SQLite URL; None for in-memory SQLite or another database."""
+    if not url.startswith("sqlite"):
+        return None
+    path = url.split("///", 1)[-1]
+    return Path(path) if path and path != ":memory:" else None
+
+
 def make_engine(url: str) -> Engine:
     """An engine; SQLite gets WAL, foreign keys and a busy timeout so workers can share it."""
     if url.startswith("sqlite"):
-        path = url.split("///", 1)[-1]
-        if path and path != ":memory:":
-            Path(path).parent.mkdir(parents=True, exist_ok=True)
+        path = _sqlite_file(url)
+        if path is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
         engine = create_engine(url, connect_args={"timeout": 30, "check_same_thread": False})
 
         @event.listens_for(engine, "connect")
@@ -50,11 +58,11 @@ def _migration_lock(url: str) -> Iterator[None]:
     SQLite: an exclusive lock on a file beside the database; PostgreSQL: an advisory lock.
     """
     if url.startswith("sqlite"):
-        path = url.split("///", 1)[-1]
-        if not path or path == ":memory:":
+        path = _sqlite_file(url)
+        if path is None:
             yield
             return
-        lock = Path(path + ".migrate-lock")
+        lock = path.with_name(path.name + ".migrate-lock")
         lock.parent.mkdir(parents=True, exist_ok=True)
         with lock.open("a") as handle:
             fcntl.flock(handle, fcntl.LOCK_EX)

@@ -177,6 +177,14 @@ class JobQueue:
                 job.cancel_requested = True
             return job.status
 
+    def owns(self, job_id: int, worker: str, attempt: int) -> bool:
+        """Whether the job still runs as this attempt, uncancelled (nothing written)."""
+        with session_scope(self.sessions) as s:
+            found = s.execute(
+                select(Job.cancel_requested).where(*_owned(job_id, worker, attempt))
+            ).scalar()
+        return found is not None and not found
+
     def release(self, job_id: int, worker: str, attempt: int, why: str) -> bool:
         """Put a job we own back in the queue now (a shutdown interrupted it)."""
         with session_scope(self.sessions) as s:

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from subprocess import Popen
 from typing import Any, Protocol
 
-from sqlalchemy.orm import Session, sessionmaker
+from sqlalchemy.orm import sessionmaker
 
 from server.db.engine import make_engine
 from server.db.models import Job
@@ -28,7 +28,14 @@ from server.jobs.handlers import HANDLERS
 from server.jobs.lifetime import stop_group
 from server.jobs.queue import JobQueue
 
-__all__ = ["DaskLauncher", "LocalRunner", "ProcessLauncher", "execute", "execute_isolated"]
+__all__ = [
+    "Attempt",
+    "DaskLauncher",
+    "LocalRunner",
+    "ProcessLauncher",
+    "execute",
+    "execute_isolated",
+]
 
 log = logging.getLogger(__name__)
 
@@ -76,15 +83,25 @@ class Execution(Protocol):
     def stop(self) -> None: ...
 
 
+@dataclass(frozen=True)
+class Attempt:
+    """One attempt at a job, as a launcher starts it."""
+
+    url: str
+    job_id: int
+    worker: str
+    attempt: int
+    lease_s: float
+    time_limit_s: float | None
+
+
 class Launcher(Protocol):
-    def launch(
-        self, url: str, job_id: int, worker: str, attempt: int, lease_s: float
-    ) -> Execution: ...
+    def launch(self, attempt: Attempt) -> Execution: ...
 
     def close(self) -> None: ...
 
 
-def spawn_job(url: str, job_id: int, worker: str, attempt: int, lease_s: float) -> Popen[bytes]:
+def spawn_job(a: Attempt) -> Popen[bytes]:
     """A fresh interpreter for one job (no state leaks between jobs), leading its own process
     group and dying with its parent (`server.jobs.lifetime`)."""
     return Popen(
@@ -92,13 +109,13 @@ def spawn_job(url: str, job_id: int, worker: str, attempt: int, lease_s: float) 
             sys.executable,
             "-m",
             "server.jobs.child",
-            str(job_id),
-            worker,
-            str(attempt),
-            str(lease_s),
+            str(a.job_id),
+            a.worker,
+            str(a.attempt),
+            str(a.lease_s),
             str(os.getpid()),
         ],
-        env={**os.environ, ENV_URL: url},
+        env={**os.environ, ENV_URL: a.url},
         start_new_session=True,
     )
 
@@ -120,48 +137,28 @@ class _ProcessExecution:
 
 
 class ProcessLauncher:
-    """Each job in a fresh local process."""
+    """Each job in a fresh local process; the runner watches its time limit."""
 
-    def launch(self, url: str, job_id: int, worker: str, attempt: int, lease_s: float) -> Execution:
-        return _ProcessExecution(spawn_job(url, job_id, worker, attempt, lease_s))
+    def launch(self, attempt: Attempt) -> Execution:
+        return _ProcessExecution(spawn_job(attempt))
 
     def close(self) -> None:
         return None
 
 
-def _still_ours(sessions: sessionmaker[Session], job_id: int, worker: str, attempt: int) -> bool:
-    with sessions() as session:
-        job = session.get(Job, job_id)
-        return (
-            job is not None
-            and job.status == "running"
-            and job.worker == worker
-            and job.attempts == attempt
-            and not job.cancel_requested
-        )
-
-
-def execute_isolated(
-    url: str,
-    job_id: int,
-    worker: str,
-    attempt: int,
-    lease_s: float,
-    time_limit_s: float | None,
-    poll_s: float = 0.5,
-) -> None:
+def execute_isolated(a: Attempt, poll_s: float = 0.5) -> None:
     """A job as a Dask task: the work runs in a child process that this task kills when the
     job is cancelled, over its time limit, or no longer this attempt's. A Dask task itself
     cannot be interrupted; this way its worker thread is free again at once."""
-    process = spawn_job(url, job_id, worker, attempt, lease_s)
-    engine = make_engine(url)
-    sessions = sessionmaker(engine)
+    process = spawn_job(a)
+    engine = make_engine(a.url)
+    queue = JobQueue(sessionmaker(engine), a.lease_s)
     began = time.monotonic()
     try:
         while process.poll() is None:
             time.sleep(poll_s)
-            over = time_limit_s is not None and time.monotonic() - began > time_limit_s
-            if over or not _still_ours(sessions, job_id, worker, attempt):
+            over = a.time_limit_s is not None and time.monotonic() - began > a.time_limit_s
+            if over or not queue.owns(a.job_id, a.worker, a.attempt):
                 break
     finally:
         stop_group(process)
@@ -201,23 +198,11 @@ class DaskLauncher:
         except OSError as exc:
             raise RuntimeError(f"cannot reach the Dask scheduler at {address} ({exc})") from None
 
-    def launch(self, url: str, job_id: int, worker: str, attempt: int, lease_s: float) -> Execution:
-        engine = make_engine(url)
-        try:
-            with sessionmaker(engine)() as session:
-                job = session.get(Job, job_id)
-                limit = job.time_limit_s if job is not None else None
-        finally:
-            engine.dispose()
+    def launch(self, attempt: Attempt) -> Execution:
         future = self.client.submit(
             execute_isolated,
-            url,
-            job_id,
-            worker,
             attempt,
-            lease_s,
-            limit,
-            key=f"voyageur-job-{job_id}-{attempt}",
+            key=f"voyageur-job-{attempt.job_id}-{attempt.attempt}",
             pure=False,
         )
         return _DaskExecution(future)
@@ -288,7 +273,9 @@ class LocalRunner:
         with self.queue.sessions() as session:
             job = session.get(Job, job_id)
             limit = job.time_limit_s if job is not None else None
-        execution = self.launcher.launch(self.url, job_id, self.name, attempt, self.queue.lease_s)
+        execution = self.launcher.launch(
+            Attempt(self.url, job_id, self.name, attempt, self.queue.lease_s, limit)
+        )
         self._running[job_id] = _Running(job_id, attempt, execution, time.monotonic(), limit)
 
     def _watch(self) -> None:

@@ -30,6 +30,7 @@ from server.api.deps import (
     authorize,
     unprocessable,
 )
+from server.api.schemas import BodyId
 from server.db.engine import session_scope
 from server.db.models import (
     Boat,
@@ -98,7 +99,7 @@ class BoatOut(BaseModel):
 class ExecutionIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
     boat: str = Field(min_length=1, max_length=200)
-    policy_id: int = Field(strict=True, ge=1, le=2**63 - 1)
+    policy_id: BodyId
 
 
 class ExecutionOut(BaseModel):
@@ -344,7 +345,7 @@ async def live_states(websocket: WebSocket, execution_id: int, after_seq: int = 
 
     The socket is accepted first, so refusals reach the client as close codes: 4401 (no,
     unknown, expired or revoked token; also when a token is revoked mid-stream), 4403 (the
-    role may not read), 4404 (no such execution). 1001 when the server shuts down.
+    role may not read), 4404 (no such execution); uvicorn's 1012 when the server shuts down.
     """
     await websocket.accept()
     token: str | None = None

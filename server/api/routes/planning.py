@@ -25,6 +25,7 @@ from server.api.deps import (
 )
 from server.api.limits import at_most
 from server.api.schemas import ComparisonJobIn, InstanceOut, JobOut, PlanJobIn, PolicyOut
+from server.api.security import role_allows
 from server.branches import BranchRoute, branch_routes, branches_geojson
 from server.db.engine import session_scope
 from server.db.models import Instance, Job, JobLog, LakeGraphRecord, Policy, Token
@@ -51,10 +52,14 @@ def public_error(text: str) -> str:
     return _PATH.sub(r"\1", first)[:500]
 
 
+def _sees_all(who: Token | None) -> bool:
+    return who is not None and role_allows(who.role, "admin")
+
+
 def job_out(job: Job, who: Token | None = None) -> JobOut:
     """A job as the caller may see it: admins get the traceback and server paths."""
     out = JobOut.model_validate(job, from_attributes=True)
-    if who is not None and who.role == "admin":
+    if _sees_all(who):
         return out
     result = out.result
     if result is not None and "traceback" in result:
@@ -163,7 +168,7 @@ def get_job_logs(job_id: RowId, session: SessionDep, who: Viewer) -> list[dict[s
     if session.get(Job, job_id) is None:
         raise HTTPException(404, f"job {job_id} does not exist")
     logs = session.scalars(select(JobLog).where(JobLog.job_id == job_id).order_by(JobLog.id))
-    admin = who is not None and who.role == "admin"
+    admin = _sees_all(who)
     return [
         {"at": log.at.isoformat(), "message": log.message if admin else public_error(log.message)}
         for log in logs

@@ -7,13 +7,10 @@ import time
 
 import pytest
 from fastapi.testclient import TestClient
-from sqlalchemy.orm import sessionmaker
 
 from server.api.app import create_app
-from server.api.security import create_token
-from server.db.engine import make_engine, migrate, session_scope
 from server.settings import Settings
-from tests.fixtures.databases import database_url  # noqa: F401  (fixture)
+from tests.fixtures.databases import database_url, issue_tokens  # noqa: F401  (fixture)
 from tests.fixtures.instances import reference_cases
 
 CASES = dict(reference_cases())
@@ -21,13 +18,7 @@ CASES = dict(reference_cases())
 
 @pytest.fixture(scope="module")
 def tokens(database_url):  # noqa: F811
-    migrate(database_url)
-    engine = make_engine(database_url)
-    with session_scope(sessionmaker(engine)) as s:
-        made = {role: create_token(s, role, role) for role in ("viewer", "planner", "admin")}
-        made["boat"] = create_token(s, "boat", "boat", boat="ASV-1")
-    engine.dispose()
-    return made
+    return issue_tokens(database_url, "viewer", "planner", "admin", boat="ASV-1")
 
 
 @pytest.fixture(scope="module")

@@ -15,10 +15,11 @@ from sqlalchemy.orm import sessionmaker
 
 from server.api.app import create_app
 from server.api.security import create_token
-from server.db.engine import make_engine, migrate, session_scope
+from server.db.engine import make_engine, session_scope
 from server.db.models import utcnow
 from server.settings import Settings
-from tests.fixtures.databases import database_url  # noqa: F401  (fixture)
+from tests.fixtures.databases import database_url, issue_tokens  # noqa: F401  (fixture)
+from tests.fixtures.waiting import wait_until
 
 
 @pytest.fixture(scope="module")
@@ -33,12 +34,7 @@ def listener() -> Iterator[socket.socket]:
 
 @pytest.fixture(scope="module")
 def tokens(database_url):  # noqa: F811
-    migrate(database_url)
-    engine = make_engine(database_url)
-    with session_scope(sessionmaker(engine)) as s:
-        made = {role: create_token(s, role, role) for role in ("viewer", "planner", "admin")}
-    engine.dispose()
-    return made
+    return issue_tokens(database_url, "viewer", "planner", "admin")
 
 
 @pytest.fixture(scope="module")
@@ -75,12 +71,11 @@ def area(client, tokens) -> int:
 
 
 def _wait(client, tokens, job_id, role="admin"):
-    for _ in range(300):
+    def ended():
         job = client.get(f"/v1/jobs/{job_id}", headers=auth(tokens, role)).json()
-        if job["status"] in {"succeeded", "failed", "cancelled"}:
-            return job
-        time.sleep(0.1)
-    raise AssertionError(job)
+        return job if job["status"] in {"succeeded", "failed", "cancelled"} else None
+
+    return wait_until(ended, 30, f"job {job_id} to end", 0.1)
 
 
 def test_stac_apis_come_from_the_admins_allow_list(client, tokens, area, listener):

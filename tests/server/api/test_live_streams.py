@@ -18,10 +18,11 @@ from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import ClientConnection, connect
 
 from server.api.security import create_token
-from server.db.engine import make_engine, migrate, session_scope
-from tests.fixtures.databases import database_url  # noqa: F401  (fixture)
+from server.db.engine import make_engine, session_scope
+from tests.fixtures.databases import database_url, issue_tokens  # noqa: F401  (fixture)
 from tests.fixtures.instances import reference_cases
 from tests.fixtures.servers import Server
+from tests.fixtures.waiting import wait_until
 
 
 @pytest.fixture(scope="module")
@@ -30,13 +31,9 @@ def server(tmp_path_factory, database_url) -> Iterator[Server]:  # noqa: F811
     server = Server(
         data_dir, data_dir, database_url=database_url, env={"VOYAGEUR_MAX_REQUEST_BYTES": "200000"}
     )
-    migrate(server.database_url)
-    engine = make_engine(server.database_url)
-    with session_scope(sessionmaker(engine)) as s:
-        for role in ("viewer", "planner", "operator", "admin"):
-            server.tokens[role] = create_token(s, role, role)
-        server.tokens["boat"] = create_token(s, "asv", "boat", boat="ASV-1")
-    engine.dispose()
+    server.tokens = issue_tokens(
+        server.database_url, "viewer", "planner", "operator", "admin", boat="ASV-1"
+    )
     server.start()
     yield server
     server.kill()
@@ -57,11 +54,12 @@ def execution(server) -> int:
             json={"instance_id": made.json()["id"]},
             headers=_headers(server, "planner"),
         ).json()
-        for _ in range(300):
-            job = c.get(f"/v1/jobs/{job['id']}", headers=_headers(server, "viewer")).json()
-            if job["status"] == "succeeded":
-                break
-            time.sleep(0.2)
+
+        def solved():
+            state = c.get(f"/v1/jobs/{job['id']}", headers=_headers(server, "viewer")).json()
+            return state if state["status"] == "succeeded" else None
+
+        job = wait_until(solved, 60, "the plan job", 0.2)
         c.post("/v1/boats", json={"name": "ASV-1"}, headers=_headers(server, "admin"))
         started = c.post(
             "/v1/executions",
@@ -105,10 +103,8 @@ def _streams(server: Server) -> int:
 
 
 def _wait_streams(server: Server, count: int, timeout: float = 10) -> int:
-    deadline = time.monotonic() + timeout
-    while (found := _streams(server)) != count and time.monotonic() < deadline:
-        time.sleep(0.2)
-    return found
+    wait_until(lambda: _streams(server) == count, timeout, f"{count} open streams", 0.2)
+    return _streams(server)
 
 
 def test_refusals_reach_the_client_as_the_documented_close_codes(server, execution):

@@ -17,13 +17,12 @@ import httpx
 import psutil
 import pytest
 from distributed import LocalCluster
-from sqlalchemy.orm import sessionmaker
 
-from server.api.security import create_token
-from server.db.engine import make_engine, migrate, session_scope
 from server.loadtest import free_port
 from shared.planning.generator import generate_instance
+from tests.fixtures.databases import issue_tokens
 from tests.fixtures.instances import reference_cases
+from tests.fixtures.waiting import wait_until
 from tests.server.jobs.test_durability import start_server
 from tests.server.jobs.test_runners import planner_client, submit, wait
 
@@ -33,12 +32,7 @@ HARD = json.loads(generate_instance(4, 8, 14).to_json())
 @pytest.fixture
 def served(tmp_path):
     """A server with one worker, a planner's headers, and its base URL."""
-    url = f"sqlite:///{tmp_path / 'voyageur.db'}"
-    migrate(url)
-    engine = make_engine(url)
-    with session_scope(sessionmaker(engine)) as s:
-        token = create_token(s, "test", "planner")
-    engine.dispose()
+    token = issue_tokens(f"sqlite:///{tmp_path / 'voyageur.db'}", "planner")["planner"]
     port = free_port()
     server = start_server(tmp_path, port)
     yield server, {"Authorization": f"Bearer {token}"}, f"http://127.0.0.1:{port}", tmp_path
@@ -47,24 +41,14 @@ def served(tmp_path):
         server.wait()
 
 
-def _running(base, headers, job_id, timeout=60.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        job = httpx.get(f"{base}/v1/jobs/{job_id}", headers=headers).json()
-        if job["status"] == "running":
-            return job
-        time.sleep(0.1)
-    raise AssertionError(f"job {job_id} never ran: {job}")
+def _job_when(base, headers, job_id, statuses, timeout=120.0):
+    """The job once its status is one of `statuses`."""
 
-
-def _settled(base, headers, job_id, statuses, timeout=120.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
+    def seen():
         job = httpx.get(f"{base}/v1/jobs/{job_id}", headers=headers).json()
-        if job["status"] in statuses:
-            return job
-        time.sleep(0.2)
-    raise AssertionError(f"job {job_id} still {job['status']}")
+        return job if job["status"] in statuses else None
+
+    return wait_until(seen, timeout, f"job {job_id} to be {' or '.join(sorted(statuses))}", 0.1)
 
 
 def _plan(base, headers, document, **body):
@@ -88,7 +72,7 @@ def _alive_after(processes: list[psutil.Process], timeout: float = 10.0) -> list
 def test_killing_the_server_kills_its_job_processes(served):
     server, headers, base, _ = served
     job = _plan(base, headers, HARD, parameters={"time_limit_s": 60})
-    _running(base, headers, job["id"])
+    _job_when(base, headers, job["id"], {"running"}, 60)
     children = _descendants(server.pid)
     assert children, "the job runs in a process of its own"
     os.kill(server.pid, signal.SIGKILL)  # the server alone, not its group
@@ -104,26 +88,26 @@ def test_cancelling_a_study_ends_its_pool(served):
         json={"suite": {"per_cell": 50, "max_edges": 8, "max_targets": 8}, "processes": 2},
         headers=headers,
     ).json()
-    _running(base, headers, study["id"])
+    _job_when(base, headers, study["id"], {"running"}, 60)
     deadline = time.monotonic() + 60
     while len(pool := _descendants(server.pid, settle_s=0.5)) < 3:
         assert time.monotonic() < deadline, pool  # the job process and its two pool workers
     httpx.post(f"{base}/v1/jobs/{study['id']}/cancel", headers=headers)
-    assert _settled(base, headers, study["id"], {"cancelled"})["status"] == "cancelled"
+    assert _job_when(base, headers, study["id"], {"cancelled"})["status"] == "cancelled"
     assert _alive_after(pool) == []  # before the fix 2 pool processes stayed
 
 
 def test_a_job_interrupted_by_shutdown_is_requeued_and_runs_again(served):
     server, headers, base, data_dir = served
     job = _plan(base, headers, HARD, parameters={"time_limit_s": 3})
-    _running(base, headers, job["id"])
+    _job_when(base, headers, job["id"], {"running"}, 60)
     time.sleep(0.5)
     os.killpg(server.pid, signal.SIGTERM)  # a service manager stopping the server's group
     server.wait(timeout=60)
     port = int(base.rsplit(":", 1)[1])
     restarted = start_server(data_dir, port)
     try:
-        done = _settled(base, headers, job["id"], {"succeeded", "failed"})
+        done = _job_when(base, headers, job["id"], {"succeeded", "failed"})
         assert done["status"] == "succeeded", done  # before the fix: failed, for good
         assert done["attempts"] == 2
         logs = httpx.get(f"{base}/v1/jobs/{job['id']}/logs", headers=headers).json()
