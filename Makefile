@@ -35,7 +35,7 @@ test: lint browser
 	$(BIN)/pytest
 
 bench: install
-	$(BIN)/voyageur plan bench
+	$(BIN)/voyageur bench planner
 
 clean:
 	rm -rf $(VENV) artifacts .pytest_cache .mypy_cache .ruff_cache .hypothesis

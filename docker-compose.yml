@@ -18,7 +18,7 @@ x-voyageur: &voyageur
 services:
   server:
     <<: *voyageur
-    command: ["serve", "--host", "0.0.0.0", "--port", "8000"]
+    command: ["server", "serve", "--host", "0.0.0.0", "--port", "8000"]
     environment:
       VOYAGEUR_DATABASE_URL: postgresql+psycopg://voyageur@postgres:5432/voyageur
       VOYAGEUR_DATABASE_PASSWORD_FILE: /run/secrets/db_password

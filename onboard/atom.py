@@ -1,4 +1,4 @@
-"""The Atom PC's node (`voyageur onboard run --role atom`): the executor and the local stack
+"""The Atom PC's node (`voyageur onboard atom`): the executor and the local stack
 on the boat's own GPS and the Jetson's perception, commanding the motor driver.
 
 Ten times a second on the monotonic clock:
@@ -314,15 +314,3 @@ class AtomNode:
     def close(self) -> None:
         self.gps_port.close()
         self.link.close()
-
-
-def main(argv: list[str] | None = None) -> None:
-    """The Atom PC's node: `python -m onboard.atom ARGS` is `voyageur onboard
-    run --role atom ARGS`."""
-    from voyageur.onboard_cli import run_role
-
-    run_role("atom", argv)
-
-
-if __name__ == "__main__":
-    main()

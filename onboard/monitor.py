@@ -1,4 +1,5 @@
-"""The field laptop's view of a boat (`--role laptop`): live states, and the history it missed.
+"""The field laptop's view of a boat (`voyageur onboard laptop`): live states and what it
+missed.
 
 States arrive on the boat's state key. Zenoh reconnects on its own after a Wi-Fi drop or a
 reboot of the boat, silently, so the monitor watches the sequence numbers instead: on opening,
@@ -10,6 +11,8 @@ state the boat sent, in order, however the link came and went.
 from __future__ import annotations
 
 import threading
+import time
+from collections.abc import Callable
 from typing import Any
 
 import zenoh
@@ -129,14 +132,16 @@ class Monitor:
         with self.lock:
             return self.states[max(self.states)] if self.states else None
 
-
-def main(argv: list[str] | None = None) -> None:
-    """The field laptop's monitor: `python -m onboard.monitor ARGS` is `voyageur onboard
-    run --role laptop ARGS`."""
-    from voyageur.onboard_cli import run_role
-
-    run_role("laptop", argv)
-
-
-if __name__ == "__main__":
-    main()
+    def follow(self, emit: Callable[[ExecutionState], None], poll_s: float = 0.2) -> None:
+        """Emit every state in order as it arrives, until the execution is done."""
+        emitted = -1
+        while True:
+            with self.lock:
+                fresh = [(seq, self.states[seq]) for seq in sorted(self.states) if seq > emitted]
+            for seq, state in fresh:
+                emit(state)
+                emitted = seq
+            latest = self.latest()
+            if latest is not None and latest.mode == "done":
+                return
+            time.sleep(poll_s)

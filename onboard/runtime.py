@@ -1,4 +1,4 @@
-"""The boat's executor node over Zenoh, here sailing the simulated lake (`--role all`).
+"""The boat's executor node over Zenoh, here sailing the simulated lake (`voyageur onboard sim`).
 
 The node runs the executor against the simulator on a clock `speedup` times faster than the
 wall's, publishes the execution state (and the global path) on the boat's keys, answers
@@ -147,15 +147,3 @@ class BoatRuntime:
             self.link.close()
         outcome = self.sim.outcome(time.monotonic() - began).as_dict()
         return {**outcome, "max_lag_s": round(loop.max_lag_s, 4), "overruns": loop.overruns}
-
-
-def main(argv: list[str] | None = None) -> None:
-    """The executor on the simulated boat: `python -m onboard.runtime ARGS` is `voyageur onboard
-    run --role all ARGS`."""
-    from voyageur.onboard_cli import run_role
-
-    run_role("all", argv)
-
-
-if __name__ == "__main__":
-    main()

@@ -119,7 +119,7 @@ def mask_files(
     *,
     valid_band: int | None = None,
 ) -> dict[str, Any]:
-    """`voyageur water mask`: multi-band scene files to one water-probability GeoTIFF."""
+    """`voyageur lake mask`: multi-band scene files to one water-probability GeoTIFF."""
     if not scenes:
         raise RasterError("no scene files given")
     masks = []
@@ -166,7 +166,7 @@ def build_lake_graph(
     out_dir: str | Path,
     parameters: GraphParameters | dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """`voyageur graph build`: instance.json, graph.geojson and graph.png in `out_dir`."""
+    """`voyageur lake graph`: instance.json, graph.geojson and graph.png in `out_dir`."""
     probability, grid = read_probability(water)
     began = time.perf_counter()
     graph = build_graph(probability, grid, start, targets, parameters)

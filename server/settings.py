@@ -17,7 +17,8 @@ EARTH_SEARCH_URL = "https://earth-search.aws.element84.com/v1"
 
 
 class Settings(BaseSettings):
-    """Everything `voyageur serve` reads; each field is `VOYAGEUR_<NAME>` in the environment."""
+    """Everything `voyageur server serve` reads; each field is `VOYAGEUR_<NAME>` in the
+    environment."""
 
     model_config = SettingsConfigDict(env_prefix="VOYAGEUR_", extra="ignore")
 

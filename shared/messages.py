@@ -241,7 +241,7 @@ fix), 3 (PPS), 6 (dead reckoning: the receiver's guess), 7 (manual) or 8 (simula
 class ExecutorParameters(BaseModel):
     """How the executor decides: arrival, the timer of an uncertain passage, which fixes it
     trusts. The server writes them into the execution package; a boat may override any of
-    them (`voyageur onboard run --executor KEY=VALUE`)."""
+    them (`voyageur onboard sim --executor KEY=VALUE`)."""
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 

@@ -103,3 +103,14 @@ def test_zenoh_is_published_on_the_hosts_interface_over_tls_only():
     port = endpoints[0].rsplit(":", 1)[1]
     assert f"{port}:{port}" in server["ports"]  # every interface: the boats are on Wi-Fi
     assert "127.0.0.1:8000:8000" in server["ports"]  # the API stays behind the host's proxy
+
+
+def test_the_server_service_runs_a_command_the_cli_has():
+    """The image's entry point is `voyageur`: the service's command must be one of its
+    commands with options it takes (`serve` moved under `server` once)."""
+    from tests.fixtures.cli import voyageur
+
+    command = SERVICES["server"]["command"]
+    assert DOCKERFILE.count('ENTRYPOINT ["voyageur"]') == 1
+    shown = voyageur(*command, "--help")
+    assert shown.returncode == 0, shown.stderr

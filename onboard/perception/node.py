@@ -1,4 +1,4 @@
-"""The Jetson's perception node (`voyageur onboard run --role jetson`).
+"""The Jetson's perception node (`voyageur onboard jetson`).
 
 Three loops, each on its own thread and rate, each publishing over Zenoh to the Atom PC:
 
@@ -81,7 +81,7 @@ class Counters:
 class PerceptionNode:
     def __init__(self, options: PerceptionOptions) -> None:
         if not (options.camera or options.ping360 or options.ping1d):
-            raise ValueError("--role jetson needs a sensor: --camera, --ping360 and/or --ping1d")
+            raise ValueError("the Jetson needs a sensor: --camera, --ping360 and/or --ping1d")
         self.options = options
         self.counters = Counters()
         self._stop = threading.Event()
@@ -275,15 +275,3 @@ class PerceptionNode:
         for publisher in self.publishers.values():
             publisher.undeclare()  # type: ignore[no-untyped-call]
         self.session.close()  # type: ignore[no-untyped-call]
-
-
-def main(argv: list[str] | None = None) -> None:
-    """The Jetson's perception node: `python -m onboard.perception.node ARGS` is `voyageur onboard
-    run --role jetson ARGS`."""
-    from voyageur.onboard_cli import run_role
-
-    run_role("jetson", argv)
-
-
-if __name__ == "__main__":
-    main()

@@ -6,7 +6,7 @@ noise and degraded zones), the motor driver obeying `ThrustCommand`s over Zenoh 
 stopping the motors when none came for half a second, as a real driver's watchdog does),
 and, unless `jetson=False`, the Jetson's perception publishing waterline scans, sonar
 returns and soundings from the simulated camera and Ping360 (through the same detector the
-Jetson runs). So `--role atom` runs here exactly as on the water: its own process, its own
+Jetson runs). So `voyageur onboard atom` runs here exactly as on the water: its own process, its own
 clock, its GPS on a socket, its perception and its motors over Zenoh.
 """
 

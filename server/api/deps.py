@@ -114,7 +114,7 @@ def principal(needed: str) -> Callable[..., Token | None]:
         if credentials is None:
             if needed == "viewer" and settings.public_read:
                 return None
-            raise _unauthorized("a bearer token is required (voyageur token create)")
+            raise _unauthorized("a bearer token is required (voyageur server token create)")
         try:
             token = find_token(session, credentials.credentials)
         except TokenRefused as exc:
@@ -150,7 +150,7 @@ async def authorize(
     if text is None:
         if needed == "viewer" and settings.public_read:
             return None
-        raise _unauthorized("a bearer token is required (voyageur token create)")
+        raise _unauthorized("a bearer token is required (voyageur server token create)")
     cache: TokenCache = request.app.state.tokens
     found = cache.get(text)
     if found is None:

@@ -84,7 +84,7 @@ def find_token(session: Session, token: str) -> Token:
     """The live token, or `TokenRefused` saying why not (unknown, revoked, expired)."""
     found = session.scalar(select(Token).where(Token.token_hash == hash_token(token)))
     if found is None:
-        raise TokenRefused("unknown token (voyageur token create)")
+        raise TokenRefused("unknown token (voyageur server token create)")
     if found.revoked_at is not None:
         raise TokenRefused(f"token {found.name!r} was revoked")
     if found.expires_at is not None and found.expires_at <= utcnow():

@@ -118,6 +118,6 @@ def read_probability(path: str | Path) -> tuple[npt.NDArray[np.float32], Grid]:
     if finite.min() < 0 or finite.max() > 1:
         raise RasterError(
             f"{path}: values run from {finite.min():.3g} to {finite.max():.3g}; a water "
-            "probability raster holds values in [0, 1] (make one with `voyageur water mask`)"
+            "probability raster holds values in [0, 1] (make one with `voyageur lake mask`)"
         )
     return data, grid

@@ -1,4 +1,4 @@
-"""Runs queued jobs: one process per job, watched by a thread of `voyageur serve`.
+"""Runs queued jobs: one process per job, watched by a thread of `voyageur server serve`.
 
 The watcher renews each job's lease while its process lives, stops the process when the job
 is cancelled or over its time limit, and fails the job if the process dies. A job process

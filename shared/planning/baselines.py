@@ -17,7 +17,6 @@ from __future__ import annotations
 from collections.abc import Callable
 from itertools import pairwise
 
-import networkx as nx
 import numpy as np
 
 from shared.planning.heuristic import insert_edges
@@ -79,6 +78,8 @@ def cr_rule(problem: Problem, root: State) -> Rule:
     if len(stops) <= 3:
         cycle = stops
     else:
+        import networkx as nx  # only the CR baseline needs it; `plan solve` never does
+
         graph = nx.Graph()
         for i, a in enumerate(stops):
             for b in stops[i + 1 :]:

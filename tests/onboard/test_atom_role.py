@@ -17,8 +17,8 @@ from pathlib import Path
 import pytest
 
 from onboard.monitor import Monitor
-from server.loadtest import free_port
 from shared.geo import LocalFrame
+from shared.net import free_port
 from tests.fixtures.packages import write_package
 from tests.fixtures.waiting import wait_until
 
@@ -47,8 +47,8 @@ def test_the_atom_sails_on_nmea_and_zenoh_perception_and_survives_a_kill(tmp_pat
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     gps = f"udp:127.0.0.1:{free_port()}"
     atom_command = _voyageur(
-        "onboard", "run", "--role", "atom", "--package", str(package), "--gps", gps,
-        "--listen", endpoint, "--hold", "2", "--state-dir", str(tmp_path / "atom"),
+        "onboard", "atom", "--package", str(package), "--gps", gps,
+        "--listen", endpoint, "--hold-s", "2", "--state-dir", str(tmp_path / "atom"),
         "--log-dir", str(tmp_path / "logs"),
     )  # fmt: skip
     log = open(tmp_path / "atom.log", "ab")  # noqa: SIM115
@@ -121,19 +121,10 @@ def test_the_atom_sails_on_nmea_and_zenoh_perception_and_survives_a_kill(tmp_pat
 
 
 def test_the_atom_says_what_it_lacks(tmp_path, package):
-    from tests.voyageur.test_cli import voyageur
+    from tests.fixtures.cli import voyageur
 
-    no_gps = voyageur("onboard", "run", "--role", "atom", "--package", str(package))
-    assert no_gps.returncode == 2 and "--role atom needs --gps" in no_gps.stderr
-    # The node's module is a program too, with the same options and messages.
-    module = subprocess.run(
-        [sys.executable, "-m", "onboard.atom", "--package", str(package)],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        check=False,
-    )
-    assert module.returncode == 2 and "--role atom needs --gps" in module.stderr
+    no_gps = voyageur("onboard", "atom", "--package", str(package))
+    assert no_gps.returncode == 2 and "Missing option '--gps'" in no_gps.stderr
     metres = json.loads(package.read_text())
     metres["instance"]["nodes"] = [{"id": 0, "x": 0, "y": 0}, {"id": 1, "x": LEG_M, "y": 0}]
     metres["frame"] = None  # nodes with no place on Earth, and no frame to put them in
@@ -141,12 +132,12 @@ def test_the_atom_says_what_it_lacks(tmp_path, package):
     flat.write_text(json.dumps(metres))
     gps = f"udp:127.0.0.1:{free_port()}"
     unplaced = voyageur(
-        "onboard", "run", "--role", "atom", "--package", str(flat), "--gps", gps,
+        "onboard", "atom", "--package", str(flat), "--gps", gps,
         "--state-dir", str(tmp_path / "atom"),
     )  # fmt: skip
     assert unplaced.returncode != 0 and "pass --origin LON,LAT" in unplaced.stderr
     bad_origin = voyageur(
-        "onboard", "run", "--role", "atom", "--package", str(flat), "--gps", gps,
+        "onboard", "atom", "--package", str(flat), "--gps", gps,
         "--origin", "46.0", "--state-dir", str(tmp_path / "atom"),
     )  # fmt: skip
     assert bad_origin.returncode != 0 and "give LON,LAT in degrees" in bad_origin.stderr

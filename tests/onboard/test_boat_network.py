@@ -14,14 +14,14 @@ import pytest
 import zenoh
 
 from onboard.link import BoatLink, LinkOptions
-from server.loadtest import free_port
 from shared.errors import ConfigError
 from shared.messages import ExecutionState, OperatorCommand, command_key
+from shared.net import free_port
 from shared.signing import CommandSigner
 from shared.tls import issue_boat_keys
 from shared.zenoh_link import ROLES, ZenohTls, zenoh_config
+from tests.fixtures.cli import voyageur
 from tests.fixtures.waiting import wait_until
-from tests.voyageur.test_cli import voyageur
 
 THRUST = "voyageur/boat/ASV-1/thrust"
 WATERLINE = "voyageur/boat/ASV-1/perception/waterline"

@@ -19,9 +19,9 @@ from onboard.package import load_package
 from onboard.sim.hardware import nmea_epoch
 from onboard.sim.run import Simulation
 from onboard.sim.world import DegradedZone, World
-from server.loadtest import free_port
 from shared.geo import LocalFrame
 from shared.messages import ExecutorParameters
+from shared.net import free_port
 from shared.planning.instance import Instance
 from shared.planning.policy import Policy
 from shared.planning.solve import solve

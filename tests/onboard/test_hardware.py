@@ -14,8 +14,8 @@ from onboard.hardware.ping import DeviceError, EchoSounder, Ping360Scanner, grad
 from onboard.perception.sonar import SonarTracker
 from onboard.sim.ping_device import FakePingDevice
 from onboard.sim.world import Obstacle
-from server.loadtest import free_port
 from shared.geo import LocalFrame
+from shared.net import free_port
 
 
 def test_gradians_run_clockwise_from_the_bow():

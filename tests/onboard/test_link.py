@@ -8,8 +8,8 @@ import datetime as dt
 import zenoh
 
 from onboard.link import BoatLink, LinkOptions
-from server.loadtest import free_port
 from shared.messages import OperatorCommand, command_key
+from shared.net import free_port
 from shared.signing import CommandSigner
 from shared.zenoh_link import zenoh_config
 from tests.fixtures.waiting import wait_until

@@ -15,8 +15,8 @@ import zenoh
 
 from onboard.sim.ping_device import FakePingDevice
 from onboard.sim.world import Obstacle
-from server.loadtest import free_port
 from shared.messages import DepthSounding, SonarReturn, WaterlineScan
+from shared.net import free_port
 from shared.zenoh_link import zenoh_config
 
 SEQUENCE = Path(__file__).parents[1] / "fixtures" / "maritime" / "sequence"
@@ -44,7 +44,7 @@ def test_jetson_publishes_waterline_sonar_and_depth_to_the_atom() -> None:
     ):
         node = subprocess.Popen(
             _voyageur(
-                "onboard", "run", "--role", "jetson", "--boat", "b7",
+                "onboard", "jetson", "--boat", "b7",
                 "--camera", str(SEQUENCE / "%05d.jpg"),
                 "--ping360", sonar.address, "--ping1d", sounder.address,
                 "--listen", endpoint, "--mode", "peer", "--max-wall-s", "60",
@@ -93,7 +93,7 @@ def test_jetson_publishes_waterline_sonar_and_depth_to_the_atom() -> None:
 
 def test_jetson_without_sensors_says_which_to_give() -> None:
     done = subprocess.run(
-        _voyageur("onboard", "run", "--role", "jetson", "--boat", "b7"),
+        _voyageur("onboard", "jetson", "--boat", "b7"),
         capture_output=True,
         text=True,
     )
@@ -104,7 +104,7 @@ def test_jetson_without_sensors_says_which_to_give() -> None:
 def test_jetson_reports_a_sonar_that_is_not_there_and_keeps_going() -> None:
     done = subprocess.run(
         _voyageur(
-            "onboard", "run", "--role", "jetson", "--boat", "b7",
+            "onboard", "jetson", "--boat", "b7",
             "--ping360", f"udp:127.0.0.1:{free_port()}", "--max-wall-s", "2",
         ),
         capture_output=True,

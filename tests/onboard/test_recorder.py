@@ -9,10 +9,10 @@ from onboard.link import LinkOptions
 from onboard.package import load_package
 from onboard.recorder import Recorder, read_log
 from onboard.runtime import BoatRuntime, RuntimeOptions
-from server.loadtest import free_port
 from shared.messages import ExecutionState, GpsFix
+from shared.net import free_port
+from tests.fixtures.cli import voyageur
 from tests.onboard.test_runtime_zenoh import package  # noqa: F401  (fixture)
-from tests.voyageur.test_cli import voyageur
 
 
 def test_logs_rotate_and_read_back_in_order(tmp_path):
@@ -54,7 +54,7 @@ def test_a_recorded_mission_replays_to_the_same_decisions_and_logs_little(tmp_pa
     megabytes_per_minute = recorder.bytes_written / 1e6 / (outcome["sim_time_s"] / 60)
     assert megabytes_per_minute <= 20  # the seed system logged about 1 GB a minute
     replayed = voyageur(
-        "onboard", "replay", *map(str, logs), "--package", str(path), "--hold", "10"
+        "onboard", "replay", *map(str, logs), "--package", str(path), "--hold-s", "10"
     )
     assert replayed.returncode == 0, replayed.stdout + replayed.stderr
     result = json.loads(replayed.stdout)
@@ -75,7 +75,7 @@ def test_a_kill_9_loses_at_most_the_last_second_of_log_and_replay_says_so(tmp_pa
     logs, state_dir = tmp_path / "logs", tmp_path / "boat"
     command = [
         str(Path(sys.executable).parent / "voyageur"),
-        *("onboard", "run", "--role", "all", "--package", str(path), "--speedup", "5"),
+        *("onboard", "sim", "--package", str(path), "--speedup", "5"),
         *("--state-dir", str(state_dir), "--log-dir", str(logs)),
         *("--listen", f"tcp/127.0.0.1:{free_port()}"),
     ]

@@ -19,8 +19,8 @@ import zenoh
 from onboard.executor.mission import MissionMap
 from onboard.monitor import Monitor
 from onboard.sim.world import World
-from server.loadtest import free_port
 from shared.messages import ExecutionState, OperatorCommand, command_key
+from shared.net import free_port
 from shared.planning.instance import Instance
 from shared.signing import CommandSigner
 from shared.zenoh_link import zenoh_config
@@ -68,10 +68,10 @@ def test_a_mission_over_zenoh_survives_a_kill_a_forgery_and_a_wifi_drop(tmp_path
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     command = [
         str(Path(sys.executable).parent / "voyageur"),
-        *("onboard", "run", "--role", "all", "--package", str(path)),
+        *("onboard", "sim", "--package", str(path)),
         *("--state-dir", str(tmp_path / "boat"), "--listen", endpoint),
         *("--command-key", server_key.public_key, "--seed", str(SEED)),
-        *("--speedup", "100", "--hold", "10", "--start-paused"),
+        *("--speedup", "100", "--hold-s", "10", "--start-paused"),
     ]
     log = open(tmp_path / "boat.log", "ab")  # noqa: SIM115
     boat = subprocess.Popen(command, stdout=log, stderr=log)

@@ -28,7 +28,7 @@ def _migrate_in_a_process(url: str) -> str:
 
 
 def test_processes_migrating_a_fresh_database_at_once_all_succeed(tmp_path, request):
-    """`voyageur serve --processes 2` on a fresh database: each worker migrates at start."""
+    """`voyageur server serve --processes 2` on a fresh database: each worker migrates at start."""
     import multiprocessing as mp
 
     from tests.fixtures.databases import _pg_database

@@ -3,34 +3,20 @@
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 
+from tests.fixtures.cli import voyageur, voyageur_process
 from tests.fixtures.instances import CASES_DIR
 
 CASE = CASES_DIR / "sparse_2.json"
 
 
-def voyageur(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
-    env = {**os.environ, "COLUMNS": "120"}
-    return subprocess.run(
-        [sys.executable, "-m", "voyageur", *args],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        cwd=cwd,
-        env=env,
-        check=False,
-    )
-
-
 def test_plan_solve_prints_only_json_and_writes_the_policy(tmp_path):
     out = tmp_path / "policy.json"
-    run = voyageur("plan", "solve", str(CASE), "--out", str(out), "--time-limit", "60")
+    run = voyageur("plan", "solve", str(CASE), "--out", str(out), "--time-limit-s", "60")
     assert run.returncode == 0, run.stderr
     summary = json.loads(run.stdout)
     for key in ("status", "expected_cost", "lower_bound", "contingencies", "depth", "seconds"):
@@ -104,8 +90,8 @@ def test_demo_on_the_bundled_example(tmp_path):
 
 def test_bench_runs_a_small_suite(tmp_path):
     run = voyageur(
-        "plan",
         "bench",
+        "planner",
         "--per-cell",
         "1",
         "--max-edges",
@@ -126,7 +112,7 @@ def test_bench_runs_a_small_suite(tmp_path):
 def test_help_reads_well():
     run = voyageur("plan", "--help")
     assert run.returncode == 0
-    for command in ("solve", "compare", "bench", "check", "example"):
+    for command in ("solve", "compare", "check", "example", "study"):
         assert command in run.stdout
 
 
@@ -137,10 +123,9 @@ def test_help_shows_every_word_of_every_command_and_option_description(monkeypat
     import re
     from collections import Counter
 
-    import typer.main
     from typer.testing import CliRunner
 
-    from voyageur.cli import app
+    from voyageur.cli import app, every_command
 
     monkeypatch.setenv("COLUMNS", "250")
     monkeypatch.setenv("TERMINAL_WIDTH", "250")
@@ -156,7 +141,7 @@ def test_help_shows_every_word_of_every_command_and_option_description(monkeypat
 
     runner = CliRunner()
     lost = {}
-    for path, command in commands(typer.main.get_command(app), []):
+    for path, command in commands(every_command(), []):
         written = " ".join(
             [command.help or ""] + [getattr(p, "help", None) or "" for p in command.params]
         )
@@ -165,3 +150,57 @@ def test_help_shows_every_word_of_every_command_and_option_description(monkeypat
         if missing:
             lost[" ".join(path) or "voyageur"] = sorted(missing)
     assert not lost, f"words of the descriptions missing from --help: {lost}"
+
+
+def test_the_program_starts_and_names_its_errors():
+    """The installed program itself: its help, a user error's one line and exit status 2."""
+    helped = voyageur_process("--help")
+    assert helped.returncode == 0, helped.stderr
+    for group in ("demo", "plan", "lake", "server", "onboard", "sim", "bench", "perception"):
+        assert group in helped.stdout
+    failed = voyageur_process("plan", "solve", "no-such-instance.json")
+    assert failed.returncode == 2
+    assert failed.stderr.startswith("error:") and "Traceback" not in failed.stderr
+
+
+def test_help_and_plan_solve_load_no_group_they_do_not_use():
+    """`voyageur --help` imports no command group; `plan solve` none of the server's, the
+    boat's or the learner's libraries (what made the command take seconds to start)."""
+    probe = (
+        "import sys\n"
+        "from voyageur.cli import main\n"
+        "try:\n"
+        "    main(sys.argv[1:])\n"
+        "except SystemExit:\n"
+        "    pass\n"
+        "heavy = ('sqlalchemy', 'torch', 'osqp', 'fastapi', 'zenoh', 'cv2', 'rasterio', "
+        "'distributed', 'voyageur.commands')\n"
+        "print(sorted({m.split('.')[0] if not m.startswith('voyageur') else m "
+        "for m in sys.modules if m.startswith(heavy)}), file=sys.stderr)\n"
+    )
+
+    def loaded(*args: str) -> str:
+        run = subprocess.run(
+            [sys.executable, "-c", probe, *args], capture_output=True, text=True, check=False
+        )
+        return run.stderr.strip().splitlines()[-1]
+
+    assert loaded("--help") == "[]"
+    solved = loaded("plan", "solve", str(CASE))
+    assert solved == "['voyageur.commands', 'voyageur.commands.plan']"
+
+
+def test_each_boat_process_takes_only_its_own_options():
+    """`onboard atom|jetson|laptop|sim`: one command per computer, each with its own flags
+    (one `run --role` once took all 27 options for all four)."""
+    own = {  # options that one role alone takes
+        "atom": {"--gps"},
+        "jetson": {"--camera", "--ping360", "--model"},
+        "laptop": {"--execution"},
+        "sim": {"--speedup", "--hidden-rocks"},
+    }
+    shown = {role: set(voyageur("onboard", role, "--help").stdout.split()) for role in own}
+    for role, options in own.items():
+        assert options <= shown[role], role
+        for other, theirs in own.items():
+            assert other == role or not theirs & shown[role], (role, theirs & shown[role])

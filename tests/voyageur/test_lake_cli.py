@@ -1,4 +1,4 @@
-"""`voyageur water mask`, `graph build` and `lake build` as a user runs them."""
+"""`voyageur lake mask`, `lake graph` and `lake build` as a user runs them."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import rasterio
 
-from tests.voyageur.test_cli import voyageur
+from tests.fixtures.cli import voyageur
 
 ABERYSTWYTH = (
     Path(__file__).parents[1] / "fixtures" / "sentinel2" / "aberystwyth_20210527_s2_subset.tif"
@@ -18,7 +18,7 @@ ABERYSTWYTH = (
 def test_water_mask_on_a_real_scene(tmp_path):
     out = tmp_path / "prob.tif"
     run = voyageur(
-        "water", "mask", str(ABERYSTWYTH), "--green-band", "2", "--nir-band", "7", "--out", str(out)
+        "lake", "mask", str(ABERYSTWYTH), "--green-band", "2", "--nir-band", "7", "--out", str(out)
     )
     assert run.returncode == 0, run.stderr
     summary = json.loads(run.stdout)
@@ -32,7 +32,7 @@ def test_water_mask_on_a_real_scene(tmp_path):
 
 def test_water_mask_errors_name_the_problem(tmp_path):
     run = voyageur(
-        "water",
+        "lake",
         "mask",
         str(ABERYSTWYTH),
         "--green-band",
@@ -51,7 +51,7 @@ def test_water_mask_errors_name_the_problem(tmp_path):
     with rasterio.open(other, "w", **profile) as dst:
         dst.write(data)
     run = voyageur(
-        "water",
+        "lake",
         "mask",
         str(ABERYSTWYTH),
         str(other),
@@ -67,7 +67,7 @@ def test_water_mask_errors_name_the_problem(tmp_path):
     with rasterio.open(empty, "w", **(profile | {"transform": src.transform})) as dst:
         dst.write(np.zeros_like(data))
     run = voyageur(
-        "water",
+        "lake",
         "mask",
         str(empty),
         "--green-band",
@@ -79,7 +79,7 @@ def test_water_mask_errors_name_the_problem(tmp_path):
     )
     assert run.returncode == 2 and "no valid pixels" in run.stderr
     missing = voyageur(
-        "water",
+        "lake",
         "mask",
         str(tmp_path / "nope.tif"),
         "--green-band",
@@ -133,8 +133,8 @@ def test_lake_build_chains_fetch_mask_graph(synthetic_lake, tmp_path):
     assert solved.returncode == 0 and json.loads(solved.stdout)["status"] == "exact"
     # The graph can be rebuilt from the probability raster alone.
     again = voyageur(
+        "lake",
         "graph",
-        "build",
         "--water",
         str(out / "water_probability.tif"),
         "--start",
@@ -149,8 +149,8 @@ def test_lake_build_chains_fetch_mask_graph(synthetic_lake, tmp_path):
 
 def test_bad_coordinates_are_named(tmp_path):
     run = voyageur(
+        "lake",
         "graph",
-        "build",
         "--water",
         "x.tif",
         "--start",
@@ -160,4 +160,4 @@ def test_bad_coordinates_are_named(tmp_path):
         "--out-dir",
         str(tmp_path),
     )
-    assert run.returncode == 2 and "--start 'east': expected LON,LAT" in run.stderr
+    assert run.returncode == 2 and "--start 'east': give LON,LAT in degrees" in run.stderr

@@ -7,12 +7,12 @@ from __future__ import annotations
 import json
 import sqlite3
 
-from server.loadtest import free_port
-from tests.voyageur.test_cli import voyageur
+from shared.net import free_port
+from tests.fixtures.cli import voyageur_process
 
 
 def test_the_live_demo_sails_a_planned_mission_into_the_server(tmp_path):
-    result = voyageur(
+    result = voyageur_process(
         *("demo", "--serve", "--out-dir", str(tmp_path), "--port", str(free_port())),
         *("--speedup", "400", "--exit-when-done"),
     )

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from tests.voyageur.test_cli import voyageur
+from tests.fixtures.cli import voyageur
 
 LAKE = Path(__file__).resolve().parents[1] / "fixtures" / "pcctp" / "lake_3.json"
 
@@ -31,7 +31,7 @@ def test_sim_run_names_an_edge_that_is_not_stochastic(tmp_path):
 def test_sim_table_writes_one_row_per_seed(tmp_path):
     result = voyageur(
         *("sim", "table", "--instance", str(LAKE), "--runs", "2"),
-        *("--hold", "0", "--out", str(tmp_path)),
+        *("--hold-s", "0", "--out", str(tmp_path)),
     )
     assert result.returncode == 0, result.stderr
     summary = json.loads(result.stdout)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import csv
 import json
 
-from tests.voyageur.test_cli import voyageur
+from tests.fixtures.cli import voyageur
 
 
 def test_study_writes_regret_table_and_plot(tmp_path):

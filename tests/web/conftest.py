@@ -1,4 +1,4 @@
-"""A real `voyageur serve` on loopback and Debian's Chromium driven by Playwright.
+"""A real `voyageur server serve` on loopback and Debian's Chromium driven by Playwright.
 
 Screenshots of every page go to artifacts/screenshots/ (kept by CI, looked at by people).
 """

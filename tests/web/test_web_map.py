@@ -275,7 +275,7 @@ def test_a_boat_sailing_the_servers_package_is_drawn_on_the_lake(
     import sys
     from pathlib import Path
 
-    from server.loadtest import free_port
+    from shared.net import free_port
     from tests.fixtures.waiting import wait_until
 
     policy_id, _ = _policy(web_server, synthetic_lake, "Sailed lake")
@@ -292,8 +292,8 @@ def test_a_boat_sailing_the_servers_package_is_drawn_on_the_lake(
         check=False,
     )
     assert fetched.returncode == 0, fetched.stderr
-    run = [*voyageur, "run", "--role", "all", "--package", str(package), *server]
-    sail = ["--speedup", "40", "--hold", "5", "--state-dir", str(tmp_path / "boat")]
+    run = [*voyageur, "sim", "--package", str(package), *server]
+    sail = ["--speedup", "40", "--hold-s", "5", "--state-dir", str(tmp_path / "boat")]
     boat = subprocess.Popen(
         [*run, *sail, "--listen", f"tcp/127.0.0.1:{free_port()}"],
         stdout=subprocess.DEVNULL,

@@ -46,7 +46,7 @@ async function route() {
       panel,
       h("h2", {}, "Sign in"),
       h("p", {}, "This server needs an API token. Ask its administrator for one (",
-        h("code", {}, "voyageur token create --name you --role planner"), ") and paste it above."),
+        h("code", {}, "voyageur server token create --name you --role planner"), ") and paste it above."),
     );
     return;
   }

@@ -1,4 +1,4 @@
-"""A real `voyageur serve` (uvicorn, loopback), SQLite and PostgreSQL: live streams' refusals
+"""A real `voyageur server serve` (uvicorn, loopback), SQLite and PostgreSQL: live streams' refusals
 reach the client as close codes, no token reaches the log, revocation ends open streams,
 streams notice clients that leave, and SIGTERM closes them at once; a chunked body over
 the limit is refused while it streams."""
@@ -174,7 +174,7 @@ def test_sigterm_closes_open_streams_and_the_server_exits_at_once(server, execut
         assert _wait_streams(server, before + 5) == before + 5
         took = server.terminate()
         assert all(_close_code(ws, timeout=5) in {1001, 1012} for ws in clients)
-    assert took < 15, f"voyageur serve took {took:.0f} s to stop"  # was 40 s+ before the fix
+    assert took < 15, f"voyageur server serve took {took:.0f} s to stop"  # was 40 s+ before the fix
     server.start()  # the module's server, for whoever runs after
 
 

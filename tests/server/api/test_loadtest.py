@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from server.loadtest import bench_policy_reads
 from shared.planning.instance import Instance
 from tests.fixtures.instances import reference_cases
+from voyageur.loadtest import bench_policy_reads
 
 
 def test_policy_read_benchmark_reports_latencies():

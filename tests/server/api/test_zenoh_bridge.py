@@ -15,9 +15,9 @@ from server.api.app import create_app
 from server.api.security import create_token
 from server.db.engine import make_engine, migrate, session_scope
 from server.db.models import Boat, Execution, Instance, Policy
-from server.loadtest import free_port
 from server.settings import Settings
 from shared.messages import execution_state_key
+from shared.net import free_port
 from shared.zenoh_link import zenoh_config
 
 

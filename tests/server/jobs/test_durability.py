@@ -17,7 +17,7 @@ from sqlalchemy.orm import sessionmaker
 from server.api.security import create_token
 from server.db.engine import make_engine, migrate, session_scope
 from server.db.models import Policy
-from server.loadtest import free_port
+from shared.net import free_port
 from shared.planning.generator import generate_instance
 
 
@@ -30,7 +30,7 @@ def start_server(data_dir: Path, port: int) -> subprocess.Popen[bytes]:
         "VOYAGEUR_JOB_POLL_S": "0.2",
     }
     process = subprocess.Popen(
-        [sys.executable, "-m", "voyageur", "serve", "--port", str(port)],
+        [sys.executable, "-m", "voyageur", "server", "serve", "--port", str(port)],
         env=env,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,

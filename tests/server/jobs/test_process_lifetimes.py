@@ -1,6 +1,6 @@
 """Job processes never outlive their server or their job, on local processes and on Dask.
 
-Each test runs a real `voyageur serve` (or a real Dask cluster) and watches the real
+Each test runs a real `voyageur server serve` (or a real Dask cluster) and watches the real
 processes with psutil: a job is never run twice, a cancelled study leaves no pool behind, a
 job that a shutdown interrupted is requeued, not failed.
 """
@@ -18,7 +18,7 @@ import psutil
 import pytest
 from distributed import LocalCluster
 
-from server.loadtest import free_port
+from shared.net import free_port
 from shared.planning.generator import generate_instance
 from tests.fixtures.databases import issue_tokens
 from tests.fixtures.instances import reference_cases

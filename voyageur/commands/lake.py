@@ -1,4 +1,4 @@
-"""`voyageur water`, `voyageur graph` and `voyageur lake`: from satellite scenes to a lake graph."""
+"""`voyageur lake`: from satellite scenes to a lake graph, in steps or at once."""
 
 from __future__ import annotations
 
@@ -10,30 +10,15 @@ from typing import Annotated, Any
 import typer
 
 from shared.errors import VoyageurError
-from voyageur.groups import command_group
+from voyageur.console import command_group, lonlat, print_json, progress_bar
 
-__all__ = ["graph_app", "lake_app", "water_app"]
+__all__ = ["app"]
 
-water_app = command_group("Water probability from Sentinel-2 scenes.")
-graph_app = command_group("Stochastic lake graphs from water probability.")
-lake_app = command_group("Whole areas: fetch scenes, mask water, build the graph.")
-
-
-def _print(payload: Any) -> None:
-    typer.echo(json.dumps(payload, default=str))
-
-
-def parse_lonlat(text: str, what: str) -> tuple[float, float]:
-    """'LON,LAT' in degrees."""
-    try:
-        lon, lat = (float(v) for v in text.split(","))
-    except ValueError:
-        raise VoyageurError(
-            f"{what} {text!r}: expected LON,LAT in degrees, e.g. 7.05,46.2"
-        ) from None
-    if not (-180 <= lon <= 180 and -90 <= lat <= 90):
-        raise VoyageurError(f"{what} {text!r}: longitude or latitude out of range")
-    return lon, lat
+app = command_group(
+    "From satellite scenes to a lake graph: synthetic areas, fetch, water mask, graph.\n\n"
+    "`build` runs `fetch` and `graph` at once; `mask` makes a water probability from scenes "
+    "you already have."
+)
 
 
 def _years(text: str) -> list[int]:
@@ -73,7 +58,7 @@ def _aoi(bbox: str | None, aoi: Path | None) -> Any:
     return data
 
 
-@water_app.command("mask")
+@app.command("mask")
 def water_mask_command(
     scenes: Annotated[list[Path], typer.Argument(help="Multi-band scene GeoTIFFs.")],
     green_band: Annotated[int, typer.Option(help="1-based band number of green (B03).")],
@@ -86,10 +71,10 @@ def water_mask_command(
     """NDWI and a per-scene mixture, averaged: float32 water probability on the first grid."""
     from server.pipeline import mask_files
 
-    _print(mask_files(list(scenes), green_band, nir_band, out, valid_band=valid_band))
+    print_json(mask_files(list(scenes), green_band, nir_band, out, valid_band=valid_band))
 
 
-@graph_app.command("build")
+@app.command("graph")
 def graph_build_command(
     water: Annotated[Path, typer.Option(help="Water-probability GeoTIFF.")],
     start: Annotated[str, typer.Option(help="LON,LAT of the start and end of the mission.")],
@@ -108,8 +93,8 @@ def graph_build_command(
 
     summary = build_lake_graph(
         water,
-        parse_lonlat(start, "--start"),
-        [parse_lonlat(t, "--target") for t in target],
+        lonlat(start, "--start"),
+        [lonlat(t, "--target") for t in target],
         out_dir,
         {
             "windy_p_block": windy_p,
@@ -117,10 +102,10 @@ def graph_build_command(
             "stochastic_threshold": stochastic,
         },
     )
-    _print(summary)
+    print_json(summary)
 
 
-@lake_app.command("synthetic")
+@app.command("synthetic")
 def lake_synthetic_command(
     out_dir: Annotated[Path, typer.Option(help="Where the catalogue and truth.json go.")],
     size: Annotated[int, typer.Option(min=100, max=4000, help="Pixels per side (10 m).")] = 400,
@@ -131,7 +116,7 @@ def lake_synthetic_command(
     from server.imagery.synthetic import write_synthetic_lake
 
     lake = write_synthetic_lake(out_dir, size=size, scenes=scenes, seed=seed)
-    _print({"catalog": str(lake.catalog), "truth": lake.truth})
+    print_json({"catalog": str(lake.catalog), "truth": lake.truth})
 
 
 def _fetch(
@@ -155,7 +140,6 @@ def _fetch(
         windows=seasonal_windows(_years(years), month, day, days),
         max_cloud_cover=max_cloud,
     )
-    from voyageur.cli import progress_bar
 
     with progress_bar() as bar:
         task = bar.add_task("fetching", total=1.0)
@@ -184,7 +168,7 @@ FetchValid = Annotated[
 ]
 
 
-@lake_app.command("fetch")
+@app.command("fetch")
 def lake_fetch_command(
     out_dir: Annotated[
         Path, typer.Option(help="Scenes cache, water_probability.tif, scenes.json.")
@@ -200,12 +184,12 @@ def lake_fetch_command(
     min_valid: FetchValid = 0.5,
 ) -> None:
     """Search Sentinel-2 L2A, read the area from each scene, and average water masks."""
-    _print(
+    print_json(
         _fetch(bbox, aoi, years, start_day, days, max_cloud, catalog, stac_url, out_dir, min_valid)
     )
 
 
-@lake_app.command("build")
+@app.command("build")
 def lake_build_command(
     out_dir: Annotated[Path, typer.Option(help="Where every step writes.")],
     start: Annotated[str, typer.Option(help="LON,LAT of the start and end.")],
@@ -229,87 +213,9 @@ def lake_build_command(
     )
     graph = build_lake_graph(
         out_dir / "water_probability.tif",
-        parse_lonlat(start, "--start"),
-        [parse_lonlat(t, "--target") for t in target],
+        lonlat(start, "--start"),
+        [lonlat(t, "--target") for t in target],
         out_dir,
         {"windy_p_block": windy_p},
     )
-    _print({"scenes_used": fetched["scenes_used"], "dropped": len(fetched["dropped"]), **graph})
-
-
-@lake_app.command("bench")
-def lake_bench_command(
-    size: Annotated[int, typer.Option(min=100, help="Pixels per side (10 m).")] = 1000,
-    scenes: Annotated[int, typer.Option(min=1)] = 40,
-    nodes: Annotated[int, typer.Option(min=2, help="Nodes for the all-pairs timing.")] = 30,
-    repeats: Annotated[int, typer.Option(min=1)] = 3,
-    work_dir: Annotated[Path | None, typer.Option(help="Keep the synthetic lake here.")] = None,
-) -> None:
-    """Time mask + graph on a synthetic area, and all-pairs paths between many nodes."""
-    import statistics
-    import tempfile
-    import time
-
-    import numpy as np
-
-    from server.graph.build import build_graph
-    from server.imagery.grid import Grid
-    from server.imagery.rasters import read_probability
-    from server.imagery.stac import SceneQuery, seasonal_windows
-    from server.imagery.synthetic import write_synthetic_lake
-    from server.pipeline import fetch_water
-    from voyageur.cli import err
-
-    root = Path(work_dir) if work_dir else Path(tempfile.mkdtemp(prefix="voyageur-bench-"))
-    err.print(f"writing a {size} x {size} px lake with {scenes} scenes under {root}")
-    lake = write_synthetic_lake(root / "lake", size=size, scenes=scenes)
-    truth = lake.truth
-    query = SceneQuery(
-        aoi=truth["bbox"], windows=seasonal_windows(range(2019, 2023), days=60), max_cloud_cover=90
-    )
-    mask_s, graph_s, pairs_s = [], [], []
-    for r in range(repeats):
-        out = root / f"run{r}"
-        began = time.perf_counter()
-        fetched = fetch_water(query, out, catalog=lake.catalog)
-        mask_s.append(time.perf_counter() - began)
-        prob, grid = read_probability(out / "water_probability.tif")
-        began = time.perf_counter()
-        build_graph(prob, grid, tuple(truth["start"]), [tuple(t) for t in truth["targets"]])
-        graph_s.append(time.perf_counter() - began)
-        # All-pairs: start plus nodes-1 targets spread over sure water.
-        sure = np.argwhere(np.nan_to_num(prob) > 0.95)
-        rng = np.random.default_rng(r)
-        picks = sure[rng.choice(len(sure), size=nodes, replace=False)]
-        lons, lats = Grid.to_lonlat(grid, picks[:, 0].tolist(), picks[:, 1].tolist())
-        points = list(zip(lons, lats, strict=True))
-        began = time.perf_counter()
-        graph = build_graph(
-            prob, grid, points[0], points[1:], {"windy_p_block": 0, "snap_radius_m": 50}
-        )
-        pairs_s.append(time.perf_counter() - began)
-        err.print(
-            f"run {r + 1}: fetch+mask {mask_s[-1]:.1f} s ({fetched['scenes_used']} scenes),"
-            f" graph {graph_s[-1]:.1f} s, {len(graph.nodes)}-node all-pairs "
-            f"{pairs_s[-1]:.1f} s"
-        )
-
-    def spread(values: list[float]) -> dict[str, float]:
-        return {
-            "median": round(statistics.median(values), 3),
-            "min": round(min(values), 3),
-            "max": round(max(values), 3),
-        }
-
-    _print(
-        {
-            "size_px": size,
-            "scenes": scenes,
-            "repeats": repeats,
-            "fetch_and_mask_s": spread(mask_s),
-            "graph_s": spread(graph_s),
-            "mask_plus_graph_s": spread([a + b for a, b in zip(mask_s, graph_s, strict=True)]),
-            "all_pairs_s": spread(pairs_s),
-            "nodes": nodes,
-        }
-    )
+    print_json({"scenes_used": fetched["scenes_used"], "dropped": len(fetched["dropped"]), **graph})

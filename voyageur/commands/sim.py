@@ -19,12 +19,20 @@ from shared.messages import EdgePath, ExecutorParameters
 from shared.planning.instance import Instance, load_instance
 from shared.planning.policy import Policy, load_policy
 from shared.planning.solve import SolveStatus, solve
-from voyageur.groups import command_group
+from voyageur.console import (
+    command_group,
+    err,
+    frame_size,
+    lonlat,
+    print_json,
+    progress_bar,
+    write_json,
+)
 
-__all__ = ["sim_app"]
+__all__ = ["app", "scaled"]
 
-sim_app = command_group(
-    "Run policies in the lake simulator: whole missions, faster than real time."
+app = command_group(
+    "The simulator: sail policies in sampled worlds, scenario suites, camera frames."
 )
 
 InstanceOpt = Annotated[Path, typer.Option(help="The PCCTP instance the policy was solved on.")]
@@ -32,7 +40,7 @@ PolicyOpt = Annotated[
     Path | None, typer.Option(help="Policy JSON (exchange format); solved here when omitted.")
 ]
 GraphOpt = Annotated[
-    Path | None, typer.Option(help="graph.geojson with the waterways (from `graph build`).")
+    Path | None, typer.Option(help="graph.geojson with the waterways (from `lake graph`).")
 ]
 HoldOpt = Annotated[float, typer.Option(help="Sampling hold at each target, seconds.")]
 
@@ -62,7 +70,6 @@ def _cost_warnings(instance: Instance, mission: MissionMap) -> list[str]:
     """Edges whose cost disagrees with what the simulated boat sails along them, said on
     stderr: the policy's expected cost would not predict the mission's travel."""
     from shared.planning.geometry import cost_warnings
-    from voyageur.cli import err
 
     sailed = {frozenset((e.u, e.v)): mission.leg_length(str(e.u), str(e.v)) for e in instance.edges}
     warnings = cost_warnings(instance, sailed)
@@ -82,7 +89,7 @@ def _forced(mission: MissionMap, open_: list[str], blocked: list[str]) -> dict[s
     return states
 
 
-@sim_app.command("run")
+@app.command("run")
 def sim_run(
     instance: InstanceOpt,
     policy: PolicyOpt = None,
@@ -90,7 +97,7 @@ def sim_run(
     seed: Annotated[int, typer.Option(help="Draws the true world and the sensor noise.")] = 0,
     open_edge: Annotated[list[str], typer.Option("--open", help="U-V forced open.")] = [],  # noqa: B006
     blocked: Annotated[list[str], typer.Option("--blocked", help="U-V forced blocked.")] = [],  # noqa: B006
-    hold: HoldOpt = 60.0,
+    hold_s: HoldOpt = 60.0,
     out: Annotated[Path, typer.Option(help="Where the picture goes.")] = Path("artifacts/sim"),
     local_stack: Annotated[
         bool,
@@ -104,7 +111,6 @@ def sim_run(
 ) -> None:
     """One mission in a sampled world: the outcome as JSON, the track as a picture."""
     from onboard.sim.figure import plot_mission
-    from voyageur.cli import _print_json
 
     document, chosen, paths = _load(instance, policy, graph)
     mission = MissionMap.build(document, paths)
@@ -120,13 +126,13 @@ def sim_run(
         mission,
         world,
         seed=seed,
-        config=ExecutorParameters(sample_hold_s=hold),
+        config=ExecutorParameters(sample_hold_s=hold_s),
         local_stack=local_stack,
     )
     warnings = _cost_warnings(document, mission)
     outcome = sim.run()
     picture = plot_mission(world, outcome, out / f"mission_seed{seed}.png")
-    _print_json(
+    print_json(
         {
             **outcome.as_dict(),
             "expected_cost_m": round(chosen.expected_cost, 1),
@@ -136,17 +142,16 @@ def sim_run(
     )
 
 
-@sim_app.command("table")
+@app.command("table")
 def sim_table(
     instance: InstanceOpt,
     policy: PolicyOpt = None,
     graph: GraphOpt = None,
     runs: Annotated[int, typer.Option(min=1, max=1000, help="Seeds 0..runs-1.")] = 10,
-    hold: HoldOpt = 60.0,
+    hold_s: HoldOpt = 60.0,
     out: Annotated[Path, typer.Option(help="Where missions.csv goes.")] = Path("artifacts/sim"),
 ) -> None:
     """Seeded missions, one row each, like the seed paper's Table 1; a summary on stdout."""
-    from voyageur.cli import _print_json, progress_bar
 
     document, chosen, paths = _load(instance, policy, graph)
     mission = MissionMap.build(document, paths)
@@ -156,7 +161,7 @@ def sim_table(
         task = bar.add_task("missions", total=runs)
         for seed in range(runs):
             world = World.sample(mission, seed)
-            config = ExecutorParameters(sample_hold_s=hold)
+            config = ExecutorParameters(sample_hold_s=hold_s)
             o = Simulation(chosen, mission, world, seed=seed, config=config).run()
             rows.append(
                 {
@@ -183,7 +188,7 @@ def sim_table(
     complete = [r for r in ok if r["targets"].split("/")[0] == r["targets"].split("/")[1]]
     sailed_km = [r["distance_km"] for r in rows]
     error_km = statistics.stdev(sailed_km) / math.sqrt(runs) if runs > 1 else math.nan
-    _print_json(
+    print_json(
         {
             "runs": runs,
             "success_rate": len(complete) / runs,
@@ -199,64 +204,19 @@ def sim_table(
     )
 
 
-def _scaled(document: dict[str, Any], factor: float) -> dict[str, Any]:
-    scaled: dict[str, Any] = json.loads(json.dumps(document))
-    for node in scaled["nodes"]:
+def scaled(document: dict[str, Any], factor: float) -> dict[str, Any]:
+    """An instance document with every coordinate and cost times `factor`."""
+    out: dict[str, Any] = json.loads(json.dumps(document))
+    for node in out["nodes"]:
         for axis in ("x", "y"):
             if node.get(axis) is not None:
                 node[axis] *= factor
-    for edge in scaled["edges"]:
+    for edge in out["edges"]:
         edge["cost"] *= factor
-    return scaled
+    return out
 
 
-@sim_app.command("bench")
-def sim_bench(
-    length_m: Annotated[float, typer.Option(help="Expected mission length to scale to.")] = 3000.0,
-    runs: Annotated[int, typer.Option(min=1, max=100)] = 7,
-) -> None:
-    """How much faster than real time a whole mission simulates (bundled lake, scaled)."""
-    import time
-
-    from voyageur.cli import _print_json, example_instance_path, progress_bar
-
-    base = json.loads(example_instance_path().read_text(encoding="utf-8"))
-    first = solve(base)
-    assert first.expected_cost is not None
-    document = _scaled(base, length_m / first.expected_cost)
-    result = solve(document)
-    assert result.policy is not None
-    mission = MissionMap.build(Instance.parse(document))
-    factors, distances, sim_s, wall_s = [], [], [], []
-    with progress_bar(counted=True) as bar:
-        task = bar.add_task("missions", total=runs)
-        for seed in range(runs):
-            world = World.sample(mission, seed)
-            began = time.perf_counter()
-            o = Simulation(Policy.parse(result.policy), mission, world, seed=seed).run()
-            wall = time.perf_counter() - began
-            factors.append(o.sim_time_s / wall)
-            distances.append(o.distance_m)
-            sim_s.append(o.sim_time_s)
-            wall_s.append(wall)
-            bar.advance(task)
-    _print_json(
-        {
-            "runs": runs,
-            "expected_length_m": round(result.expected_cost or 0.0, 1),
-            "median_distance_m": round(statistics.median(distances), 1),
-            "median_sim_time_s": round(statistics.median(sim_s), 1),
-            "median_wall_s": round(statistics.median(wall_s), 3),
-            "speed_factor": {
-                "median": round(statistics.median(factors)),
-                "min": round(min(factors)),
-                "max": round(max(factors)),
-            },
-        }
-    )
-
-
-@sim_app.command("scenarios")
+@app.command("scenarios")
 def sim_scenarios(
     names: Annotated[
         list[str] | None, typer.Argument(help="Scenarios to run (default: all of them).")
@@ -270,7 +230,6 @@ def sim_scenarios(
 ) -> None:
     """The local stack in closed loop: seeded scenario suites and their success rates."""
     from onboard.sim.scenarios import SCENARIOS, plot_suite, run_suite, summarise
-    from voyageur.cli import _print_json, _write_json, progress_bar
 
     chosen = names or list(SCENARIOS)
     unknown = [n for n in chosen if n not in SCENARIOS]
@@ -294,27 +253,17 @@ def sim_scenarios(
             chosen, range(first_seed, first_seed + seeds), jobs=jobs, progress=done
         )
     table = summarise(outcomes)
-    _write_json(out_dir / "scenarios.json", table)
+    write_json(out_dir / "scenarios.json", table)
     rows = [o.as_dict() for o in outcomes]
     with open(out_dir / "runs.csv", "w", newline="", encoding="utf-8") as f:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
     figure = plot_suite(outcomes, table, out_dir / "scenarios.png")
-    _print_json({"scenarios": table, "figure": str(figure), "runs_csv": str(out_dir / "runs.csv")})
+    print_json({"scenarios": table, "figure": str(figure), "runs_csv": str(out_dir / "runs.csv")})
 
 
-def _size(text: str) -> tuple[int, int]:
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise VoyageurError(f"--size {text!r}: give WIDTHxHEIGHT, e.g. 640x480") from None
-    if not (32 <= w <= 4096 and 32 <= h <= 4096):
-        raise VoyageurError(f"--size {text!r}: each side must be 32 to 4096 pixels")
-    return w, h
-
-
-@sim_app.command("render")
+@app.command("render")
 def sim_render(
     frames: Annotated[int, typer.Option(min=1, max=100_000, help="How many frames.")] = 200,
     seed: Annotated[int, typer.Option(min=0, help="Draws scenes, poses and looks.")] = 0,
@@ -350,9 +299,8 @@ def sim_render(
 ) -> None:
     """Rendered camera frames with exact water masks and depth, for training and tests."""
     from onboard.sim.camera import render_dataset
-    from voyageur.cli import _print_json, progress_bar
 
-    width_height = _size(size)
+    width_height = frame_size(size, "--size")
     with progress_bar(counted=True) as bar:
         task = bar.add_task("frames", total=frames)
         summary = render_dataset(
@@ -366,88 +314,7 @@ def sim_render(
             colour_casts=colour_casts,
             rough_water=rough_water,
         )
-    _print_json(summary)
-
-
-@sim_app.command("local-bench")
-def sim_local_bench(
-    runs: Annotated[int, typer.Option(min=3, max=1000, help="Timed repetitions of each.")] = 30,
-) -> None:
-    """The local stack's speed on one core, against its targets.
-
-    Grid update (5 ms), sonar detection (2 ms), MPC solve (10 ms) and Lateral BIT*'s first
-    solution around a rock (200 ms)."""
-    import math
-    import time
-
-    import numpy as np
-
-    from onboard.control.mpc import MPC
-    from onboard.mapping.grid import OccupancyGrid
-    from onboard.perception.sonar import detect
-    from onboard.planning.lateral_bit import LateralBIT, Window
-    from onboard.sim.sensors import CameraModel
-    from onboard.sim.sonar import ping360_scan
-    from onboard.sim.world import Obstacle
-    from voyageur.cli import _print_json, progress_bar
-
-    rng = np.random.default_rng(0)
-    rock = Obstacle(15.0, 0.5, 3.0)
-
-    def timed(fn: Any) -> dict[str, float]:
-        fn()
-        samples = []
-        for _ in range(runs):
-            began = time.perf_counter()
-            fn()
-            samples.append((time.perf_counter() - began) * 1e3)
-        return {
-            "median_ms": round(statistics.median(samples), 3),
-            "min_ms": round(min(samples), 3),
-            "max_ms": round(max(samples), 3),
-        }
-
-    grid = OccupancyGrid(sensors=("camera", "sonar", "contact"))
-    hits, misses = CameraModel().scan(0.0, 0.0, 0.0, [rock], rng)
-
-    def grid_update() -> None:
-        grid.follow(0.1, 0.0)
-        grid.decay(0.1)
-        grid.integrate("camera", (0.0, 0.0), hits, misses)
-        grid.obstacles(2.0)
-
-    scan = ping360_scan(0.0, 0.0, 0.0, [rock], rng)
-    mpc = MPC()
-    path = [(float(x), 0.5 * math.sin(x / 5)) for x in np.arange(0, 40, 1.0)]
-
-    def blocked(xy: Any) -> Any:
-        return np.hypot(xy[:, 0] - rock.x, xy[:, 1] - rock.y) < rock.radius_m + 1.0
-
-    firsts: list[float] = []
-
-    def first_solution() -> None:
-        planner = LateralBIT([(0.0, 0.0), (100.0, 0.0)], seed=len(firsts))
-        planner.reset((30.0, 0.0), Window(-5.0, 35.0, -15.0, 15.0))
-        result = planner.plan((0.0, 0.0), blocked)
-        assert result is not None
-        firsts.append(result.first_solution_s * 1e3)
-
-    with progress_bar() as bar:
-        task = bar.add_task("benchmarks", total=4)
-        out = {"grid_update_camera_48_rays": timed(grid_update)}
-        bar.advance(task)
-        out["sonar_detection_per_scan"] = timed(lambda: detect(scan, 20.0))
-        bar.advance(task)
-        out["mpc_solve"] = timed(lambda: mpc.command(path, (0.0, 0.2, 0.05), 1.0))
-        bar.advance(task)
-        timed(first_solution)
-        out["lateral_bit_first_solution"] = {
-            "median_ms": round(statistics.median(firsts), 2),
-            "min_ms": round(min(firsts), 2),
-            "max_ms": round(max(firsts), 2),
-        }
-        bar.advance(task)
-    _print_json({"runs": runs, **out})
+    print_json(summary)
 
 
 def _rock(text: str) -> Any:
@@ -462,7 +329,7 @@ def _rock(text: str) -> Any:
     return Obstacle(x, y, r, "rock")
 
 
-@sim_app.command("hardware")
+@app.command("hardware")
 def sim_hardware(
     package: Annotated[Path, typer.Option(help="The package the Atom runs.")],
     gps_to: Annotated[
@@ -500,8 +367,6 @@ def sim_hardware(
 
     from onboard.package import load_package
     from onboard.sim.hardware import HardwareOptions, SimulatedHardware
-    from voyageur.cli import _print_json
-    from voyageur.onboard_cli import lonlat
 
     document = load_package(package)
     options = HardwareOptions(
@@ -522,4 +387,4 @@ def sim_hardware(
     outcome = node.run(max_wall_s)
     if figure is not None:
         outcome["figure"] = str(node.picture(figure))
-    _print_json(outcome)
+    print_json(outcome)

@@ -1,21 +1,25 @@
-"""`voyageur serve` and `voyageur token`: run the mission server, manage API tokens."""
+"""`voyageur server`: run the mission server (API, job workers, web map), manage API tokens."""
 
 from __future__ import annotations
 
 import json
 import os
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
-from sqlalchemy import Engine
-from sqlalchemy.orm import Session, sessionmaker
 
 from shared.errors import VoyageurError
-from voyageur.groups import command_group
+from voyageur.console import command_group
 
-__all__ = ["serve", "token_app"]
+if TYPE_CHECKING:
+    from sqlalchemy import Engine
+    from sqlalchemy.orm import Session, sessionmaker
 
+__all__ = ["app"]
+
+app = command_group("The mission server: serve the API and web map, API tokens.")
 token_app = command_group("API tokens (stored hashed; shown once).")
+app.add_typer(token_app, name="token")
 
 
 @token_app.command("create")
@@ -118,7 +122,7 @@ def token_revoke(
                 session.scalars(select(Token).where(Token.name == name, Token.revoked_at.is_(None)))
             )
             if not live:
-                raise VoyageurError(f"no live token named {name!r} (voyageur token list)")
+                raise VoyageurError(f"no live token named {name!r} (voyageur server token list)")
             for token in live:
                 token.revoked_at = utcnow()
     finally:
@@ -126,16 +130,20 @@ def token_revoke(
     typer.echo(json.dumps({"revoked": len(live), "name": name}))
 
 
+@app.command("serve")
 def serve(
     host: Annotated[str, typer.Option(help="Interface to listen on.")] = "127.0.0.1",
     port: Annotated[int, typer.Option(min=1, max=65535)] = 8000,
-    workers: Annotated[int | None, typer.Option(help="Local job processes.")] = None,
+    jobs: Annotated[
+        int | None, typer.Option(min=0, help="Jobs run at once, each in its own process.")
+    ] = None,
     public_read: Annotated[bool, typer.Option(help="Allow reads without a token.")] = False,
     dask_scheduler: Annotated[
         str | None, typer.Option(help="Run jobs on a Dask cluster: tcp://HOST:PORT.")
     ] = None,
-    processes: Annotated[
-        int, typer.Option(min=1, max=32, help="Server processes (each also runs job workers).")
+    api_processes: Annotated[
+        int,
+        typer.Option(min=1, max=32, help="Server processes (each also runs its job workers)."),
     ] = 1,
 ) -> None:
     """Run the mission-planning server (API, job workers) on the embedded default database."""
@@ -145,14 +153,14 @@ def serve(
     from server.settings import Settings
 
     overrides: dict[str, object] = {}
-    if workers is not None:
-        overrides["workers"] = workers
+    if jobs is not None:
+        overrides["workers"] = jobs
     if public_read:
         overrides["public_read"] = True
     if dask_scheduler:
         overrides["dask_scheduler"] = dask_scheduler
     settings = Settings(**overrides)  # type: ignore[arg-type]
-    if processes == 1:
+    if api_processes == 1:
         uvicorn.run(create_app(settings), host=host, port=port, log_level="info")
         return
     # Migrate once, here, before the workers start (each then finds the schema at head).
@@ -167,30 +175,6 @@ def serve(
         factory=True,
         host=host,
         port=port,
-        workers=processes,
+        workers=api_processes,
         log_level="info",
     )
-
-
-api_app = command_group("The server's API: load benchmark.")
-
-
-@api_app.command("bench")
-def api_bench(
-    clients: Annotated[int, typer.Option(min=1, max=500)] = 50,
-    requests_per_client: Annotated[int, typer.Option(min=1, max=10_000)] = 40,
-    server_workers: Annotated[int, typer.Option(min=1, max=8)] = 2,
-    duration: Annotated[float, typer.Option(min=1, max=120, help="Seconds of load (wrk).")] = 10,
-) -> None:
-    """GET a stored policy from many concurrent clients on loopback; latency percentiles."""
-    from server.loadtest import bench_policy_reads
-    from shared.planning.instance import load_instance
-    from voyageur.cli import example_instance_path
-
-    result = bench_policy_reads(
-        load_instance(example_instance_path()),
-        clients=clients,
-        requests_per_client=requests_per_client,
-        server_workers=server_workers,
-    )
-    typer.echo(json.dumps(result))

@@ -8,7 +8,6 @@ from __future__ import annotations
 import asyncio
 import os
 import shutil
-import socket
 import statistics
 import subprocess
 import sys
@@ -23,17 +22,11 @@ from sqlalchemy.orm import sessionmaker
 from server.api.security import create_token
 from server.db.engine import make_engine, migrate, session_scope
 from server.db.models import Instance, Policy
+from shared.net import free_port
 from shared.planning.instance import Instance as PcctpInstance
 from shared.planning.solve import solve
 
-__all__ = ["bench_policy_reads", "free_port"]
-
-
-def free_port() -> int:
-    """A TCP port free on loopback right now."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+__all__ = ["bench_policy_reads"]
 
 
 def _seed(url: str, instance: PcctpInstance) -> tuple[str, int]:

@@ -10,39 +10,27 @@ from typing import Annotated
 import typer
 
 from shared.errors import VoyageurError
-from voyageur.groups import command_group
+from voyageur.console import command_group, frame_size, print_json, progress_bar, write_json
 
-__all__ = ["perception_app"]
+__all__ = ["Scales", "app"]
 
-perception_app = command_group(
-    "The camera's water segmentation: auto-labels, CutMix training, ONNX, IoU, speed."
-)
+app = command_group("Camera water segmentation: auto-labels, training, evaluation, the waterline.")
 
-FIXTURES = Path(__file__).resolve().parents[1] / "tests" / "fixtures" / "maritime"
-DEFAULT_FOLDERS = [FIXTURES / "wasr_examples", FIXTURES / "sequence"]
 Folders = Annotated[
-    list[Path] | None,
-    typer.Argument(help="Folders of images (default: the bundled real on-water images)."),
+    list[Path],
+    typer.Argument(
+        help="Folders of on-water camera images (JPEG or PNG; a WaSR mask beside an image is "
+        "its label).",
+        show_default=False,
+    ),
 ]
 
 
-def _size(text: str) -> tuple[int, int]:
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError as exc:
-        raise VoyageurError(f"size {text!r}: write it as WIDTHxHEIGHT, e.g. 320x240") from exc
-    if not (32 <= w <= 4096 and 32 <= h <= 4096):
-        raise VoyageurError(f"size {text}: each side must lie between 32 and 4096 pixels")
-    return w, h
-
-
 def _examples(  # type: ignore[no-untyped-def]
-    folders: list[Path] | None, size: tuple[int, int], cache: Path, sam: Path | None = None
+    folders: list[Path], size: tuple[int, int], cache: Path, sam: Path | None = None
 ):
     from onboard.perception.segmentation.train import load_examples
-    from voyageur.cli import progress_bar
 
-    chosen = folders or DEFAULT_FOLDERS
     if sam is not None:  # a wrong path or a missing package fails now, not mid-way
         from onboard.perception.segmentation.autolabel import sam_generator
 
@@ -53,13 +41,13 @@ def _examples(  # type: ignore[no-untyped-def]
     try:
         with progress_bar() as bar:
             task = bar.add_task("loading and labelling images", total=None)
-            return load_examples(chosen, size, cache, lambda _: bar.advance(task), sam)
+            return load_examples(folders, size, cache, lambda _: bar.advance(task), sam)
     except ValueError as exc:
         raise VoyageurError(str(exc)) from exc
 
 
 def _training_examples(  # type: ignore[no-untyped-def]
-    folders: list[Path] | None,
+    folders: list[Path],
     size: tuple[int, int],
     cache: Path,
     drop_inconsistent: bool,
@@ -103,9 +91,9 @@ Sam = Annotated[
 ]
 
 
-@perception_app.command("label")
+@app.command("label")
 def label(
-    folders: Folders = None,
+    folders: Folders,
     out_dir: Annotated[Path, typer.Option(help="Masks (PNG) and a contact sheet.")] = Path(
         "artifacts/segmentation/labels"
     ),
@@ -113,7 +101,6 @@ def label(
 ) -> None:
     """Auto-label images (water = the proposal maximising area / (height + 1), filtered)."""
     from onboard.perception.segmentation.train import consistent_auto_labels, iou
-    from voyageur.cli import _print_json
 
     examples = _examples(folders, (512, 384), out_dir, sam)
     wasr = [e for e in examples if e.source == "wasr"]
@@ -124,7 +111,7 @@ def label(
         agreement = {e.name: round(iou(auto_label(e.image, sam=sam), e.water), 4) for e in wasr}
     sheet = _contact_sheet(examples, out_dir / "labels.jpg")
     _, dropped = consistent_auto_labels(examples)
-    _print_json(
+    print_json(
         {
             "images": len(examples),
             "auto_labelled": sum(e.source == "auto" for e in examples),
@@ -158,9 +145,9 @@ def _contact_sheet(examples, out: Path, masks=None, columns: int = 6) -> Path:  
     return out
 
 
-@perception_app.command("train")
+@app.command("train")
 def train_command(
-    folders: Folders = None,
+    folders: Folders,
     out_dir: Annotated[Path, typer.Option(help="Checkpoints, model, ONNX, plots.")] = Path(
         "artifacts/segmentation"
     ),
@@ -169,11 +156,12 @@ def train_command(
     lr: Annotated[float, typer.Option(min=1e-6, max=1.0)] = 3e-3,
     size: Annotated[str, typer.Option(help="Training size, WIDTHxHEIGHT.")] = "320x240",
     width: Annotated[float, typer.Option(min=0.125, max=2.0, help="ResNet-18 width.")] = 0.25,
-    holdout: Annotated[
-        float, typer.Option(min=0.0, max=0.9, help="Fraction held out: the hardest images.")
+    holdout_share: Annotated[
+        float,
+        typer.Option(min=0.0, max=0.9, help="Share of the images held out: the hardest ones."),
     ] = 0.15,
-    hold_out: Annotated[
-        list[str] | None, typer.Option(help="Also hold out this image (folder/stem).")
+    holdout: Annotated[
+        list[str] | None, typer.Option(help="Also hold out this image, folder/stem (repeatable).")
     ] = None,
     labelled_weight: LabelledWeight = 10,
     drop_inconsistent: DropInconsistent = False,
@@ -197,24 +185,23 @@ def train_command(
         split_hardest,
         train,
     )
-    from voyageur.cli import _print_json, _write_json, progress_bar
 
     if threads is not None:
         torch.set_num_threads(threads)
-    w, h = _size(size)
+    w, h = frame_size(size, "--size")
     examples, dropped = _training_examples(
         folders, (w, h), out_dir / "labels", drop_inconsistent, sam
     )
     known = {e.name for e in examples}
-    missing = sorted(set(hold_out or []) - known)
+    missing = sorted(set(holdout or []) - known)
     if missing:
         raise VoyageurError(
-            f"--hold-out {', '.join(missing)}: no such image; names look like "
+            f"--holdout {', '.join(missing)}: no such image; names look like "
             f"{next(iter(sorted(known)))}"
         )
-    training, validation = split_hardest(examples, holdout, set(hold_out or []))
+    training, validation = split_hardest(examples, holdout_share, set(holdout or []))
     if not training:
-        raise VoyageurError("every image is held out; lower --holdout")
+        raise VoyageurError("every image is held out; lower --holdout-share")
     config = TrainConfig(
         epochs=epochs,
         batch=batch,
@@ -253,13 +240,13 @@ def train_command(
         },
     }
     onnx = export_onnx(model, out_dir / "model.onnx", (w, h), info)
-    _write_json(out_dir / "report.json", info)
-    _print_json({**info, "onnx": str(onnx), "plot": str(figure)})
+    write_json(out_dir / "report.json", info)
+    print_json({**info, "onnx": str(onnx), "plot": str(figure)})
 
 
-@perception_app.command("eval")
+@app.command("eval")
 def eval_command(
-    folders: Folders = None,
+    folders: Folders,
     model: Annotated[
         Path | None, typer.Option(help="ONNX model (default: the shipped one).")
     ] = None,
@@ -272,7 +259,6 @@ def eval_command(
     """Water IoU of a model against the labels (WaSR masks, or auto-labels)."""
     from onboard.perception.segmentation.runtime import WaterSegmenter
     from onboard.perception.segmentation.train import iou
-    from voyageur.cli import _print_json
 
     try:
         segmenter = WaterSegmenter(model, refine=refine, scales=scales)
@@ -291,7 +277,7 @@ def eval_command(
         for source in {e.source for e in examples}
     }
     sheet = _contact_sheet(examples, out_dir / "predictions.jpg", masks)
-    _print_json(
+    print_json(
         {
             "model": str(segmenter.path),
             "refined": refine,
@@ -304,74 +290,11 @@ def eval_command(
     )
 
 
-@perception_app.command("bench")
-def bench_command(
-    model: Annotated[
-        Path | None, typer.Option(help="ONNX model (default: the shipped one).")
-    ] = None,
-    sizes: Annotated[list[str] | None, typer.Option("--size", help="Frame sizes.")] = None,
-    runs: Annotated[int, typer.Option(min=3, max=1000)] = 30,
-    scales: Scales = None,
-) -> None:
-    """Inference time per frame with onnxruntime on one CPU thread.
-
-    Over the model's test-time scales, and in one pass at the frame's size."""
-    import cv2
-    import numpy as np
-
-    from onboard.perception.segmentation.runtime import WaterSegmenter, model_info
-    from onboard.perception.segmentation.train import read_rgb
-    from voyageur.cli import _print_json
-
-    try:
-        segmenter = WaterSegmenter(model, scales=scales)  # one session, timed at every size
-    except FileNotFoundError as exc:
-        raise VoyageurError(str(exc)) from exc
-
-    def timed(frame: np.ndarray) -> dict[str, float]:
-        segmenter.predict(frame)
-        times = []
-        for _ in range(runs):
-            began = time.perf_counter()
-            segmenter.predict(frame)
-            times.append((time.perf_counter() - began) * 1e3)
-        return {
-            "median_ms": round(statistics.median(times), 2),
-            "min_ms": round(min(times), 2),
-            "max_ms": round(max(times), 2),
-        }
-
-    out, single, refined = {}, {}, {}
-    real = read_rgb(FIXTURES / "wasr_examples" / "image_1.jpg")
-    chosen = segmenter.scales
-    for text in sizes or ["320x240", "640x480"]:
-        w, h = _size(text)
-        # Run the network at the frame's own size, as a camera at that resolution would.
-        segmenter.size = (w, h)
-        segmenter.refine = False
-        noise = np.random.default_rng(0).integers(0, 255, (h, w, 3), dtype=np.uint8)
-        out[text] = timed(noise)
-        segmenter.scales = (1.0,)
-        single[text] = timed(noise)
-        segmenter.scales = chosen
-        # The refinement's segments depend on the picture: time it on a real frame.
-        segmenter.refine = True
-        refined[text] = timed(cv2.resize(real, (w, h), interpolation=cv2.INTER_AREA))
-    _print_json(
-        {
-            "model": model_info(segmenter.path),
-            "scales": list(chosen),
-            "onnxruntime_1_thread": out,
-            "one_pass_at_the_frame_size": single,
-            "with_refine_real_frame": refined,
-        }
-    )
-
-
-@perception_app.command("waterline")
+@app.command("waterline")
 def waterline_command(
-    folder: Annotated[Path, typer.Argument(help="Consecutive frames, in name order.")] = FIXTURES
-    / "sequence",
+    folder: Annotated[
+        Path, typer.Argument(help="Consecutive frames, in name order.", show_default=False)
+    ],
     model: Annotated[
         Path | None, typer.Option(help="ONNX model for the masks (default: the shipped one).")
     ] = None,
@@ -392,7 +315,6 @@ def waterline_command(
     from onboard.perception.segmentation.autolabel import auto_label
     from onboard.perception.segmentation.train import read_rgb
     from onboard.perception.waterline import WaterlineTracker, waterline_rows
-    from voyageur.cli import _print_json, _write_json, progress_bar
 
     frames = sorted(p for p in folder.iterdir() if p.suffix.lower() in {".jpg", ".jpeg", ".png"})
     if len(frames) < 2:
@@ -443,9 +365,9 @@ def waterline_command(
         },
     }
     out_dir.mkdir(parents=True, exist_ok=True)
-    _write_json(out_dir / "stability.json", report)
+    write_json(out_dir / "stability.json", report)
     figure = _plot_waterline(r, f, last_image, out_dir / "waterline.png")
-    _print_json({**report, "figure": str(figure)})
+    print_json({**report, "figure": str(figure)})
 
 
 def _plot_waterline(raw, filtered, image, out: Path) -> Path:  # type: ignore[no-untyped-def]
@@ -476,9 +398,9 @@ def _plot_waterline(raw, filtered, image, out: Path) -> Path:  # type: ignore[no
     return out
 
 
-@perception_app.command("loo")
+@app.command("loo")
 def leave_one_out_command(
-    folders: Folders = None,
+    folders: Folders,
     out_dir: Annotated[Path, typer.Option(help="One training folder per fold, loo.json.")] = Path(
         "artifacts/segmentation/loo"
     ),
@@ -507,7 +429,6 @@ def leave_one_out_command(
     from onboard.perception.segmentation.model import ModelConfig
     from onboard.perception.segmentation.scales import DEFAULT_SCALES
     from onboard.perception.segmentation.train import TrainConfig, held_out, leave_one_out
-    from voyageur.cli import _print_json, _write_json, progress_bar
 
     examples, dropped = _training_examples(
         folders, (320, 240), out_dir / "labels", drop_inconsistent, sam
@@ -567,5 +488,5 @@ def leave_one_out_command(
         },
         "sheet": str(sheet),
     }
-    _write_json(out_dir / "loo.json", report_json)
-    _print_json(report_json)
+    write_json(out_dir / "loo.json", report_json)
+    print_json(report_json)

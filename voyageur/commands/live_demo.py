@@ -17,16 +17,15 @@ from typing import Any
 
 import httpx
 import uvicorn
-from rich.console import Console
 from sqlalchemy.orm import sessionmaker
+
+from shared.net import free_port
+from voyageur.console import err, progress_bar
 
 __all__ = ["live_demo"]
 
-err = Console(stderr=True)
-
 
 def _wait_job(client: httpx.Client, job_id: int, what: str) -> dict[str, Any]:
-    from voyageur.cli import progress_bar
 
     with progress_bar() as bar:
         task = bar.add_task(what, total=1.0)
@@ -51,7 +50,6 @@ def live_demo(
     from server.api.security import create_token
     from server.db.engine import make_engine, migrate, session_scope
     from server.imagery.synthetic import write_synthetic_lake
-    from server.loadtest import free_port
     from server.settings import Settings
 
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -1,0 +1,1 @@
+"""One module per command group; each defines `app` (see `voyageur.cli.GROUPS`)."""

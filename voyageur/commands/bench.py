@@ -1,0 +1,369 @@
+"""`voyageur bench`: every benchmark, each printing its figures (median and spread) as JSON.
+
+Figures are for the machine they ran on; docs/benchmarks.md says which machine gave each.
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+import time
+from collections.abc import Callable
+from functools import partial
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from shared.errors import VoyageurError
+from voyageur.commands.perception import Scales
+from voyageur.commands.plan import TimeLimit
+from voyageur.console import (
+    command_group,
+    err,
+    example_instance_path,
+    frame_size,
+    print_json,
+    progress_bar,
+    write_json,
+)
+
+__all__ = ["app", "spread", "timed_ms"]
+
+app = command_group("Benchmarks: planner, lake pipeline, API, simulator, local stack, perception.")
+
+
+def spread(values: list[float], digits: int = 3, unit: str = "") -> dict[str, float]:
+    """Median, min and max, rounded; `unit` is appended to each key (`median_ms`)."""
+    suffix = f"_{unit}" if unit else ""
+    return {
+        f"median{suffix}": round(statistics.median(values), digits),
+        f"min{suffix}": round(min(values), digits),
+        f"max{suffix}": round(max(values), digits),
+    }
+
+
+def timed_ms(fn: Callable[[], Any], runs: int, digits: int = 3) -> dict[str, float]:
+    """`fn` once to warm up, then `runs` timed calls: milliseconds, median and spread."""
+    fn()
+    samples = []
+    for _ in range(runs):
+        began = time.perf_counter()
+        fn()
+        samples.append((time.perf_counter() - began) * 1e3)
+    return spread(samples, digits, "ms")
+
+
+@app.command("planner")
+def plan_bench(
+    per_cell: Annotated[int, typer.Option(min=1, help="Instances per (targets, edges) size.")] = 3,
+    max_edges: Annotated[int, typer.Option(min=1, max=16)] = 10,
+    max_targets: Annotated[int, typer.Option(min=2, max=12)] = 10,
+    seed: Annotated[int, typer.Option(help="Suite seed: the same seed, the same suite.")] = 2023,
+    dp_max_edges: Annotated[
+        int, typer.Option(help="Cross-check with DP up to this many stochastic edges.")
+    ] = 5,
+    time_limit: TimeLimit = None,
+    repeats: Annotated[
+        int, typer.Option(min=1, help="Solve each instance this often; keep the fastest.")
+    ] = 1,
+    out_dir: Annotated[Path, typer.Option(help="Where records, summary and plot go.")] = Path(
+        "artifacts/bench"
+    ),
+) -> None:
+    """Benchmark PCCTP-AO* on a seeded suite of lake instances (single thread)."""
+    from server.figures import plot_bench
+    from shared.planning.bench import run_bench, summarise
+    from shared.planning.generator import SuiteSpec, generate_suite
+
+    spec = SuiteSpec(max_edges=max_edges, max_targets=max_targets, per_cell=per_cell, seed=seed)
+    suite = generate_suite(spec)
+    with progress_bar(counted=True) as bar:
+        task = bar.add_task("solving", total=len(suite))
+        records = run_bench(
+            suite,
+            time_limit_s=time_limit,
+            dp_max_edges=dp_max_edges,
+            repeats=repeats,
+            progress=lambda r: bar.update(task, advance=1, description=f"solving {r.name}"),
+        )
+    summary = summarise(records)
+    summary["repeats"] = repeats
+    if time_limit is not None:
+        # How well the solver keeps its limit: whole solves, the policy written out included.
+        stopped = [r.seconds_max for r in records if r.status != "exact"]
+        summary["time_limit"] = {
+            "limit_s": time_limit,
+            "stopped_by_it": len(stopped),
+            "worst_s": max((r.seconds_max for r in records), default=0.0),
+            "median_stopped_s": statistics.median(stopped) if stopped else None,
+        }
+    summary["suite"] = {
+        "seed": seed,
+        "per_cell": per_cell,
+        "max_edges": max_edges,
+        "max_targets": max_targets,
+    }
+    out_dir.mkdir(parents=True, exist_ok=True)
+    write_json(out_dir / "records.json", [r.__dict__ for r in records])
+    write_json(out_dir / "summary.json", summary)
+    plot = plot_bench(records, out_dir / "solve_times.png")
+    err.print(f"records, summary and {plot} written to {out_dir}")
+    mismatches = summary["dp_checked"] - summary["dp_agree"]
+    print_json({k: v for k, v in summary.items() if k not in {"worst", "median_seconds_by_size"}})
+    if mismatches:
+        err.print(f"[red]{mismatches} instances disagree with exhaustive DP[/]")
+        raise typer.Exit(1)
+
+
+@app.command("lake")
+def lake_bench_command(
+    size: Annotated[int, typer.Option(min=100, help="Pixels per side (10 m).")] = 1000,
+    scenes: Annotated[int, typer.Option(min=1)] = 40,
+    nodes: Annotated[int, typer.Option(min=2, help="Nodes for the all-pairs timing.")] = 30,
+    repeats: Annotated[int, typer.Option(min=1)] = 3,
+    out_dir: Annotated[Path | None, typer.Option(help="Keep the synthetic lake here.")] = None,
+) -> None:
+    """Time mask + graph on a synthetic area, and all-pairs paths between many nodes."""
+    import tempfile
+
+    import numpy as np
+
+    from server.graph.build import build_graph
+    from server.imagery.grid import Grid
+    from server.imagery.rasters import read_probability
+    from server.imagery.stac import SceneQuery, seasonal_windows
+    from server.imagery.synthetic import write_synthetic_lake
+    from server.pipeline import fetch_water
+
+    root = out_dir if out_dir else Path(tempfile.mkdtemp(prefix="voyageur-bench-"))
+    err.print(f"writing a {size} x {size} px lake with {scenes} scenes under {root}")
+    lake = write_synthetic_lake(root / "lake", size=size, scenes=scenes)
+    truth = lake.truth
+    query = SceneQuery(
+        aoi=truth["bbox"], windows=seasonal_windows(range(2019, 2023), days=60), max_cloud_cover=90
+    )
+    mask_s, graph_s, pairs_s = [], [], []
+    for r in range(repeats):
+        out = root / f"run{r}"
+        began = time.perf_counter()
+        fetched = fetch_water(query, out, catalog=lake.catalog)
+        mask_s.append(time.perf_counter() - began)
+        prob, grid = read_probability(out / "water_probability.tif")
+        began = time.perf_counter()
+        build_graph(prob, grid, tuple(truth["start"]), [tuple(t) for t in truth["targets"]])
+        graph_s.append(time.perf_counter() - began)
+        # All-pairs: start plus nodes-1 targets spread over sure water.
+        sure = np.argwhere(np.nan_to_num(prob) > 0.95)
+        rng = np.random.default_rng(r)
+        picks = sure[rng.choice(len(sure), size=nodes, replace=False)]
+        lons, lats = Grid.to_lonlat(grid, picks[:, 0].tolist(), picks[:, 1].tolist())
+        points = list(zip(lons, lats, strict=True))
+        began = time.perf_counter()
+        graph = build_graph(
+            prob, grid, points[0], points[1:], {"windy_p_block": 0, "snap_radius_m": 50}
+        )
+        pairs_s.append(time.perf_counter() - began)
+        err.print(
+            f"run {r + 1}: fetch+mask {mask_s[-1]:.1f} s ({fetched['scenes_used']} scenes),"
+            f" graph {graph_s[-1]:.1f} s, {len(graph.nodes)}-node all-pairs "
+            f"{pairs_s[-1]:.1f} s"
+        )
+
+    print_json(
+        {
+            "size_px": size,
+            "scenes": scenes,
+            "repeats": repeats,
+            "fetch_and_mask_s": spread(mask_s),
+            "graph_s": spread(graph_s),
+            "mask_plus_graph_s": spread([a + b for a, b in zip(mask_s, graph_s, strict=True)]),
+            "all_pairs_s": spread(pairs_s),
+            "nodes": nodes,
+        }
+    )
+
+
+@app.command("api")
+def api_bench(
+    clients: Annotated[int, typer.Option(min=1, max=500)] = 50,
+    requests_per_client: Annotated[int, typer.Option(min=1, max=10_000)] = 40,
+    api_processes: Annotated[
+        int, typer.Option(min=1, max=8, help="Server processes (uvicorn workers).")
+    ] = 2,
+    duration_s: Annotated[
+        float, typer.Option(min=1, max=120, help="Seconds of load (with wrk).")
+    ] = 10,
+) -> None:
+    """GET a stored policy from many concurrent clients on loopback; latency percentiles."""
+    from shared.planning.instance import load_instance
+    from voyageur.loadtest import bench_policy_reads
+
+    result = bench_policy_reads(
+        load_instance(example_instance_path()),
+        clients=clients,
+        requests_per_client=requests_per_client,
+        server_workers=api_processes,
+        duration_s=duration_s,
+    )
+    print_json(result)
+
+
+@app.command("sim")
+def sim_bench(
+    length_m: Annotated[float, typer.Option(help="Expected mission length to scale to.")] = 3000.0,
+    runs: Annotated[int, typer.Option(min=1, max=100)] = 7,
+) -> None:
+    """How much faster than real time a whole mission simulates (bundled lake, scaled)."""
+    from onboard.executor.mission import MissionMap
+    from onboard.sim.run import Simulation
+    from onboard.sim.world import World
+    from shared.planning.instance import Instance
+    from shared.planning.policy import Policy
+    from shared.planning.solve import solve
+    from voyageur.commands.sim import scaled
+
+    base = json.loads(example_instance_path().read_text(encoding="utf-8"))
+    first = solve(base)
+    assert first.expected_cost is not None
+    document = scaled(base, length_m / first.expected_cost)
+    result = solve(document)
+    assert result.policy is not None
+    mission = MissionMap.build(Instance.parse(document))
+    factors, distances, sim_s, wall_s = [], [], [], []
+    with progress_bar(counted=True) as bar:
+        task = bar.add_task("missions", total=runs)
+        for seed in range(runs):
+            world = World.sample(mission, seed)
+            began = time.perf_counter()
+            o = Simulation(Policy.parse(result.policy), mission, world, seed=seed).run()
+            wall = time.perf_counter() - began
+            factors.append(o.sim_time_s / wall)
+            distances.append(o.distance_m)
+            sim_s.append(o.sim_time_s)
+            wall_s.append(wall)
+            bar.advance(task)
+    print_json(
+        {
+            "runs": runs,
+            "expected_length_m": round(result.expected_cost or 0.0, 1),
+            "median_distance_m": round(statistics.median(distances), 1),
+            "median_sim_time_s": round(statistics.median(sim_s), 1),
+            "median_wall_s": round(statistics.median(wall_s), 3),
+            "speed_factor": spread(factors, digits=0),
+        }
+    )
+
+
+@app.command("local")
+def sim_local_bench(
+    runs: Annotated[int, typer.Option(min=3, max=1000, help="Timed repetitions of each.")] = 30,
+) -> None:
+    """The local stack's speed on one core, against its targets.
+
+    Grid update (5 ms), sonar detection (2 ms), MPC solve (10 ms) and Lateral BIT*'s first
+    solution around a rock (200 ms)."""
+    import math
+
+    import numpy as np
+
+    from onboard.control.mpc import MPC
+    from onboard.mapping.grid import OccupancyGrid
+    from onboard.perception.sonar import detect
+    from onboard.planning.lateral_bit import LateralBIT, Window
+    from onboard.sim.sensors import CameraModel
+    from onboard.sim.sonar import ping360_scan
+    from onboard.sim.world import Obstacle
+
+    rng = np.random.default_rng(0)
+    rock = Obstacle(15.0, 0.5, 3.0)
+
+    grid = OccupancyGrid(sensors=("camera", "sonar", "contact"))
+    hits, misses = CameraModel().scan(0.0, 0.0, 0.0, [rock], rng)
+
+    def grid_update() -> None:
+        grid.follow(0.1, 0.0)
+        grid.decay(0.1)
+        grid.integrate("camera", (0.0, 0.0), hits, misses)
+        grid.obstacles(2.0)
+
+    scan = ping360_scan(0.0, 0.0, 0.0, [rock], rng)
+    mpc = MPC()
+    path = [(float(x), 0.5 * math.sin(x / 5)) for x in np.arange(0, 40, 1.0)]
+
+    def blocked(xy: Any) -> Any:
+        return np.hypot(xy[:, 0] - rock.x, xy[:, 1] - rock.y) < rock.radius_m + 1.0
+
+    firsts: list[float] = []
+
+    def first_solution() -> None:
+        planner = LateralBIT([(0.0, 0.0), (100.0, 0.0)], seed=len(firsts))
+        planner.reset((30.0, 0.0), Window(-5.0, 35.0, -15.0, 15.0))
+        result = planner.plan((0.0, 0.0), blocked)
+        assert result is not None
+        firsts.append(result.first_solution_s * 1e3)
+
+    with progress_bar() as bar:
+        task = bar.add_task("benchmarks", total=4)
+        out = {"grid_update_camera_48_rays": timed_ms(grid_update, runs)}
+        bar.advance(task)
+        out["sonar_detection_per_scan"] = timed_ms(lambda: detect(scan, 20.0), runs)
+        bar.advance(task)
+        out["mpc_solve"] = timed_ms(lambda: mpc.command(path, (0.0, 0.2, 0.05), 1.0), runs)
+        bar.advance(task)
+        timed_ms(first_solution, runs)
+        out["lateral_bit_first_solution"] = spread(firsts, 2, "ms")
+        bar.advance(task)
+    print_json({"runs": runs, **out})
+
+
+@app.command("perception")
+def perception_bench(
+    model: Annotated[
+        Path | None, typer.Option(help="ONNX model (default: the shipped one).")
+    ] = None,
+    sizes: Annotated[list[str] | None, typer.Option("--size", help="Frame sizes.")] = None,
+    runs: Annotated[int, typer.Option(min=3, max=1000)] = 30,
+    scales: Scales = None,
+) -> None:
+    """Inference time per frame with onnxruntime on one CPU thread.
+
+    Over the model's test-time scales, and in one pass at the frame's size."""
+    import cv2
+    import numpy as np
+
+    from onboard.perception.samples import sample_frame
+    from onboard.perception.segmentation.runtime import WaterSegmenter, model_info
+    from onboard.perception.segmentation.train import read_rgb
+
+    try:
+        segmenter = WaterSegmenter(model, scales=scales)  # one session, timed at every size
+    except FileNotFoundError as exc:
+        raise VoyageurError(str(exc)) from exc
+
+    out, single, refined = {}, {}, {}
+    real = read_rgb(sample_frame())
+    chosen = segmenter.scales
+    for text in sizes or ["320x240", "640x480"]:
+        w, h = frame_size(text, "--size")
+        # Run the network at the frame's own size, as a camera at that resolution would.
+        segmenter.size = (w, h)
+        segmenter.refine = False
+        noise = np.random.default_rng(0).integers(0, 255, (h, w, 3), dtype=np.uint8)
+        out[text] = timed_ms(partial(segmenter.predict, noise), runs, 2)
+        segmenter.scales = (1.0,)
+        single[text] = timed_ms(partial(segmenter.predict, noise), runs, 2)
+        segmenter.scales = chosen
+        # The refinement's segments depend on the picture: time it on a real frame.
+        segmenter.refine = True
+        resized = np.asarray(cv2.resize(real, (w, h), interpolation=cv2.INTER_AREA), np.uint8)
+        refined[text] = timed_ms(partial(segmenter.predict, resized), runs, 2)
+    print_json(
+        {
+            "model": model_info(segmenter.path),
+            "scales": list(chosen),
+            "onnxruntime_1_thread": out,
+            "one_pass_at_the_frame_size": single,
+            "with_refine_real_frame": refined,
+        }
+    )

@@ -1,0 +1,186 @@
+"""`voyageur plan`: solve PCCTP instances exactly, check policies, compare with baselines."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated
+
+import typer
+from rich.markup import escape
+
+from shared.errors import VoyageurError
+from voyageur.console import (
+    command_group,
+    err,
+    example_instance_path,
+    print_json,
+    progress_bar,
+    write_json,
+)
+
+if TYPE_CHECKING:
+    from rich.tree import Tree
+
+    from shared.planning.instance import Instance
+    from shared.planning.policy import Decision
+
+__all__ = ["TimeLimit", "app"]
+
+app = command_group("Solve PCCTP instances exactly, check policies, compare with the baselines.")
+
+InstanceArg = Annotated[
+    Path, typer.Argument(help="PCCTP instance JSON (see pcctp/FORMAT.md).", show_default=False)
+]
+TimeLimit = Annotated[
+    float | None,
+    typer.Option(
+        "--time-limit-s", min=0.001, help="Seconds; on expiry the best policy and its gap."
+    ),
+]
+
+
+def policy_tree(instance: Instance, node: Decision, label: str = "") -> Tree:
+    """The policy as a tree of routes and attempts, for the terminal."""
+    from rich.tree import Tree
+
+    p_block = {frozenset((e.u, e.v)): e.p_block for e in instance.edges}
+    route = " → ".join(str(n) for n in node.path)
+    if node.attempt is None:
+        return Tree(f"{label}[bold]{route}[/] (home)")
+    u, v = node.attempt
+    p = p_block[frozenset((u, v))]
+    tree = Tree(f"{label}{route}, then try [yellow]{u}–{v}[/]")
+    assert node.if_traversable is not None and node.if_blocked is not None
+    tree.add(policy_tree(instance, node.if_traversable, f"[green]open ({1 - p:.2f})[/]: "))
+    tree.add(policy_tree(instance, node.if_blocked, f"[red]blocked ({p:.2f})[/]: "))
+    return tree
+
+
+@app.command("solve")
+def plan_solve(
+    instance_path: InstanceArg,
+    out: Annotated[Path | None, typer.Option("--out", help="Write the policy JSON here.")] = None,
+    time_limit: TimeLimit = None,
+    start_state: Annotated[
+        Path | None,
+        typer.Option(
+            "--start-state", help="JSON {current, visited, edge_states}: replan mid-mission."
+        ),
+    ] = None,
+    show: Annotated[bool, typer.Option("--show", help="Draw the policy tree on stderr.")] = False,
+) -> None:
+    """Solve an instance exactly with PCCTP-AO* and print its statistics as one JSON object."""
+    from shared.planning.instance import load_instance
+    from shared.planning.policy import Policy
+    from shared.planning.solve import SolveStatus, solve
+
+    instance = load_instance(instance_path)
+    state = None
+    if start_state is not None:
+        try:
+            state = json.loads(start_state.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError) as exc:
+            raise VoyageurError(f"{start_state}: cannot read the start state ({exc})") from None
+    from shared.planning.geometry import cost_warnings
+
+    result = solve(instance, time_limit_s=time_limit, start_state=state)
+    if result.status is SolveStatus.INVALID_INPUT:
+        raise VoyageurError(result.message)
+    if result.message:
+        err.print(f"[yellow]note:[/] {escape(result.message)}")
+    warnings = cost_warnings(instance)
+    for warning in warnings:
+        err.print(f"[yellow]warning:[/] {escape(warning)}")
+    summary = {**result.summary(), **({"warnings": warnings} if warnings else {})}
+    if result.policy is not None:
+        statistics = dict(summary)
+        if result.statistics is not None:
+            statistics["branches"] = [b.as_dict() for b in result.statistics.branches]
+        policy_doc = {**result.policy, "statistics": statistics}
+        if out is not None:
+            write_json(out, policy_doc)
+            err.print(f"policy written to {out}")
+        if show:
+            err.print(policy_tree(instance, Policy.model_validate(result.policy).root))
+    print_json(summary)
+    if result.status is SolveStatus.INFEASIBLE:
+        raise typer.Exit(1)
+
+
+@app.command("compare")
+def plan_compare(instance_path: InstanceArg, time_limit: TimeLimit = None) -> None:
+    """Expected cost and expected regret of PCCTP and the greedy, TSP and CR baselines."""
+    from shared.planning.evaluate import compare
+    from shared.planning.instance import load_instance
+
+    print_json(compare(load_instance(instance_path), time_limit_s=time_limit).summary())
+
+
+@app.command("check")
+def plan_check(instance_path: InstanceArg, policy_path: Path) -> None:
+    """Walk a policy in every world, check each step is legal, and recompute its cost."""
+    from shared.planning.instance import load_instance
+    from shared.planning.policy import load_policy, policy_statistics, world_outcomes
+
+    instance = load_instance(instance_path)
+    policy = load_policy(policy_path)
+    outcomes = list(world_outcomes(instance, policy))
+    expected = sum(o.probability * o.cost for o in outcomes)
+    stats = policy_statistics(instance, policy)
+    print_json(
+        {
+            "valid": True,
+            "worlds": len(outcomes),
+            "expected_cost": expected,
+            "stated_expected_cost": policy.expected_cost,
+            "contingencies": stats.contingencies,
+            "depth": stats.depth,
+        }
+    )
+
+
+@app.command("example")
+def plan_example(
+    out: Annotated[Path, typer.Option("--out", help="Where to write it.")] = Path(
+        "example_lake.json"
+    ),
+) -> None:
+    """Write the bundled example lake instance, a starting point for your own."""
+    write_json(out, json.loads(example_instance_path().read_text(encoding="utf-8")))
+    err.print(f"example instance written to {out}")
+
+
+@app.command("study")
+def plan_study(
+    per_cell: Annotated[int, typer.Option(min=1, help="Instances per (targets, edges) size.")] = 2,
+    max_edges: Annotated[int, typer.Option(min=1, max=16)] = 8,
+    max_targets: Annotated[int, typer.Option(min=2, max=12)] = 8,
+    seed: Annotated[int, typer.Option(help="Suite seed: the same seed, the same suite.")] = 7,
+    time_limit: TimeLimit = None,
+    jobs: Annotated[int, typer.Option(min=1, help="Local processes to use.")] = 2,
+    out_dir: Annotated[Path, typer.Option(help="Where the table and plot go.")] = Path(
+        "artifacts/study"
+    ),
+) -> None:
+    """Expected regret of PCCTP and the baselines over a suite (the seed paper's Fig. 8)."""
+    from server.studies import StudySpec, regret_csv, regret_plot, run_study, suite_documents
+    from shared.planning.evaluate import study_summary
+
+    documents = suite_documents(
+        StudySpec(max_edges=max_edges, max_targets=max_targets, per_cell=per_cell, seed=seed)
+    )
+    with progress_bar(counted=True) as bar:
+        task = bar.add_task("comparing", total=len(documents))
+        rows = run_study(
+            documents,
+            processes=jobs,
+            time_limit_s=time_limit,
+            progress=lambda done, total: bar.update(task, completed=done),
+        )
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "regret.csv").write_text(regret_csv(rows), encoding="utf-8")
+    plot = regret_plot(rows, out_dir / "regret_by_targets.png")
+    err.print(f"{out_dir / 'regret.csv'} and {plot} written")
+    summary = study_summary(rows)
+    print_json({k: v for k, v in summary.items() if k != "mean_regret_by_targets"})
