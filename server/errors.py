@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from shared.errors import VoyageurError
 
-__all__ = ["GraphError", "ImageryError", "RasterError"]
+__all__ = ["Forbidden", "GraphError", "ImageryError", "NotFound", "RasterError"]
 
 
 class ImageryError(VoyageurError, ValueError):
@@ -17,3 +17,11 @@ class RasterError(VoyageurError, ValueError):
 
 class GraphError(VoyageurError, ValueError):
     """A lake graph cannot be built as asked (a point on land, no water, ...)."""
+
+
+class NotFound(VoyageurError, LookupError):
+    """A stored thing asked for by id does not exist (the API answers 404)."""
+
+
+class Forbidden(VoyageurError, PermissionError):
+    """The caller may not do this to that thing (the API answers 403)."""

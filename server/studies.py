@@ -14,7 +14,7 @@ from typing import Any
 from pydantic import BaseModel, ConfigDict, Field
 
 from server.figures import plot_comparison
-from server.jobs.lifetime import die_with_parent
+from server.lifetime import die_with_parent
 from shared.planning.evaluate import METHODS, study_row
 from shared.planning.generator import SuiteSpec, generate_suite
 

@@ -173,8 +173,7 @@ class PerceptionNode:
 
     def _sonar_loop(self) -> None:
         from onboard.hardware.ping import DeviceError, Ping360Scanner
-        from onboard.perception.sonar import SonarTracker
-        from onboard.sim.sensors import SonarSweep  # the back-and-forth sweep, not simulated
+        from onboard.perception.sonar import SonarSweep, SonarTracker
 
         o = self.options
         assert o.ping360 is not None

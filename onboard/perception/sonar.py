@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["Detection", "SonarParameters", "SonarTracker", "detect"]
+__all__ = ["Detection", "SonarParameters", "SonarSweep", "SonarTracker", "detect"]
 
 
 @dataclass(frozen=True)
@@ -126,3 +126,25 @@ class SonarTracker:
 
     def _near(self, a: Detection, b: Detection) -> bool:
         return math.dist(a.xy(), b.xy()) <= self.params.max_jump_m
+
+
+@dataclass
+class SonarSweep:
+    """A Ping360 sweeping a sector ahead, one beam per call."""
+
+    sector_rad: float = math.radians(120.0)
+    step_rad: float = math.radians(1.8)  # 2 of the Ping360's 400 gradian steps
+    max_range_m: float = 20.0
+    _angle: float = 0.0
+    _direction: float = 1.0
+
+    def next_angle(self) -> float:
+        """The next beam's bearing relative to the bow (back and forth across the sector)."""
+        half = self.sector_rad / 2
+        angle = self._angle
+        nxt = angle + self._direction * self.step_rad
+        if abs(nxt) > half:
+            self._direction = -self._direction
+            nxt = angle + self._direction * self.step_rad
+        self._angle = nxt
+        return angle

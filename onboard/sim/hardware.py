@@ -28,9 +28,9 @@ from pydantic import ValidationError
 
 from onboard.executor.arrival import Fix
 from onboard.executor.mission import MissionMap
-from onboard.perception.sonar import SonarTracker
+from onboard.perception.sonar import SonarSweep, SonarTracker
 from onboard.rate import RateLoop
-from onboard.sim.sensors import SONAR_KINDS, CameraModel, SonarSweep, depth_under
+from onboard.sim.sensors import SONAR_KINDS, CameraModel, depth_under
 from onboard.sim.sonar import ping360_scan
 from onboard.sim.world import Boat, Obstacle, World
 from onboard.topics import TOPICS

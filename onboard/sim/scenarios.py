@@ -32,10 +32,11 @@ import numpy as np
 
 from onboard.autonomy import AutonomyParameters, LocalAutonomy
 from onboard.hull import Hull
+from onboard.perception.sonar import SonarSweep
 from onboard.planning.lateral_bit import LateralBITParameters
 from onboard.pose import SimulatedNavigation
 from onboard.sim.local import sense
-from onboard.sim.sensors import SONAR_KINDS, CameraModel, SonarSweep
+from onboard.sim.sensors import SONAR_KINDS, CameraModel
 from onboard.sim.world import Boat, Obstacle, solid_at
 
 __all__ = [

@@ -25,7 +25,6 @@ __all__ = [
     "CAMERA_KINDS",
     "SONAR_KINDS",
     "CameraModel",
-    "SonarSweep",
     "depth_under",
     "first_circle",
 ]
@@ -93,28 +92,6 @@ class CameraModel:
         ).clip(0.0)
         pts = np.column_stack([x + ranges * np.cos(bearings), y + ranges * np.sin(bearings)])
         return pts[hit], pts[~hit]
-
-
-@dataclass
-class SonarSweep:
-    """A Ping360 sweeping a sector ahead, one beam per call."""
-
-    sector_rad: float = math.radians(120.0)
-    step_rad: float = math.radians(1.8)  # 2 of the Ping360's 400 gradian steps
-    max_range_m: float = 20.0
-    _angle: float = 0.0
-    _direction: float = 1.0
-
-    def next_angle(self) -> float:
-        """The next beam's bearing relative to the bow (back and forth across the sector)."""
-        half = self.sector_rad / 2
-        angle = self._angle
-        nxt = angle + self._direction * self.step_rad
-        if abs(nxt) > half:
-            self._direction = -self._direction
-            nxt = angle + self._direction * self.step_rad
-        self._angle = nxt
-        return angle
 
 
 def depth_under(x: float, y: float, obstacles: Sequence[Obstacle], deep_m: float = 5.0) -> float:

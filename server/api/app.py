@@ -10,14 +10,22 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import sessionmaker
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from server.api.checks import BodyLimit, conflict, method_not_allowed, validation_failed
+from server.api.checks import (
+    BodyLimit,
+    conflict,
+    method_not_allowed,
+    refused,
+    validation_failed,
+)
 from server.api.deps import SessionDep, TokenCache
 from server.api.limits import state_limits_in_openapi
 from server.api.redact import install_redaction
 from server.api.routes import areas, lakes, live, planning, studies, web
 from server.db.engine import make_engine, migrate
+from server.errors import Forbidden, NotFound
 from server.jobs.queue import JobQueue
 from server.jobs.runner import DaskLauncher, LocalRunner, ProcessLauncher
+from server.live.hub import LiveHub
 from server.settings import Settings
 from shared.signing import CommandSigner
 
@@ -37,7 +45,7 @@ def create_app(settings: Settings | None = None, *, run_jobs: bool = True) -> Fa
         app.state.queue = JobQueue(
             app.state.sessions, settings.job_lease_s, settings.max_job_seconds
         )
-        app.state.live = live.LiveHub()
+        app.state.live = LiveHub()
         app.state.signer = CommandSigner.load_or_create(
             settings.resolved_data_dir / "keys" / "command_signing.pem"
         )
@@ -54,7 +62,7 @@ def create_app(settings: Settings | None = None, *, run_jobs: bool = True) -> Fa
             runner.start()
         bridge = None
         if settings.zenoh_listen or settings.zenoh_connect:
-            from server.zenoh_bridge import ZenohBridge
+            from server.live.zenoh_bridge import ZenohBridge
 
             bridge = ZenohBridge(
                 settings, app.state.sessions, app.state.live, asyncio.get_running_loop()
@@ -75,6 +83,8 @@ def create_app(settings: Settings | None = None, *, run_jobs: bool = True) -> Fa
     app.add_exception_handler(RequestValidationError, validation_failed)
     app.add_exception_handler(IntegrityError, conflict)
     app.add_exception_handler(StarletteHTTPException, method_not_allowed)
+    app.add_exception_handler(NotFound, refused)
+    app.add_exception_handler(Forbidden, refused)
 
     @app.get("/healthz")
     def health(request: Request, session: SessionDep) -> dict[str, str | int]:

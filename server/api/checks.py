@@ -29,12 +29,15 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import compile_path
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from server.errors import Forbidden, NotFound
+
 __all__ = [
     "ERROR_RESPONSES",
     "BodyLimit",
     "CheckedRoute",
     "conflict",
     "method_not_allowed",
+    "refused",
     "validation_failed",
 ]
 
@@ -217,6 +220,14 @@ async def conflict(request: Request, exc: Exception) -> JSONResponse:
             "detail": "this conflicts with something stored at the same moment (a name "
             "already taken, or a row just deleted); check and try again"
         },
+    )
+
+
+async def refused(request: Request, exc: Exception) -> JSONResponse:
+    """A service's `NotFound` (404) or `Forbidden` (403), in FastAPI's shape."""
+    assert isinstance(exc, NotFound | Forbidden)
+    return JSONResponse(
+        status_code=404 if isinstance(exc, NotFound) else 403, content={"detail": str(exc)}
     )
 
 

@@ -6,21 +6,62 @@ line, where `ps` would show its password.
 
 from __future__ import annotations
 
+import logging
 import os
 import sys
+import traceback
 
-from server.jobs.lifetime import die_with_parent
+from server.lifetime import die_with_parent
+
+__all__ = ["ENV_URL", "execute", "main"]
 
 ENV_URL = "VOYAGEUR_JOB_DATABASE_URL"
+log = logging.getLogger(__name__)
 
 
 def main(argv: list[str]) -> int:
     job_id, worker, attempt, lease_s, parent = argv
-    die_with_parent(int(parent))
-    from server.jobs.runner import execute
-
+    die_with_parent(int(parent))  # first: before the imports that take a while
     execute(os.environ[ENV_URL], int(job_id), worker, int(attempt), float(lease_s))
     return 0
+
+
+def execute(url: str, job_id: int, worker: str, attempt: int, lease_s: float) -> None:
+    """Run one job to completion in this process and record its outcome."""
+    from sqlalchemy.orm import sessionmaker
+
+    from server.db.engine import make_engine
+    from server.db.models import Job
+    from server.jobs.handlers import HANDLERS
+    from server.jobs.queue import JobQueue
+
+    engine = make_engine(url)
+    sessions = sessionmaker(engine, expire_on_commit=False)
+    queue = JobQueue(sessions, lease_s)
+    try:
+        with sessions() as session:
+            job = session.get(Job, job_id)
+            assert job is not None
+            handler = HANDLERS[job.kind]
+            params = dict(job.params)
+
+            def progress(fraction: float, message: str) -> None:
+                queue.heartbeat(job_id, worker, attempt, fraction, message)
+
+            store = handler(session, params, progress, job_id)
+        queue.finish(job_id, worker, attempt, status="succeeded", also=store)
+    except Exception as exc:  # a failed job is a status with its reason, not a crash
+        log.warning("job %s failed: %s", job_id, exc)
+        queue.finish(
+            job_id,
+            worker,
+            attempt,
+            status="failed",
+            error=f"{type(exc).__name__}: {exc}",
+            result={"traceback": traceback.format_exc(limit=5)},
+        )
+    finally:
+        engine.dispose()
 
 
 if __name__ == "__main__":

@@ -14,7 +14,6 @@ import socket
 import sys
 import threading
 import time
-import traceback
 from dataclasses import dataclass, field
 from subprocess import Popen
 from typing import Any, Protocol
@@ -24,51 +23,18 @@ from sqlalchemy.orm import sessionmaker
 from server.db.engine import make_engine
 from server.db.models import Job
 from server.jobs.child import ENV_URL
-from server.jobs.handlers import HANDLERS
-from server.jobs.lifetime import stop_group
 from server.jobs.queue import JobQueue
+from server.lifetime import stop_group
 
 __all__ = [
     "Attempt",
     "DaskLauncher",
     "LocalRunner",
     "ProcessLauncher",
-    "execute",
     "execute_isolated",
 ]
 
 log = logging.getLogger(__name__)
-
-
-def execute(url: str, job_id: int, worker: str, attempt: int, lease_s: float) -> None:
-    """Run one job to completion in this process and record its outcome."""
-    engine = make_engine(url)
-    sessions = sessionmaker(engine, expire_on_commit=False)
-    queue = JobQueue(sessions, lease_s)
-    try:
-        with sessions() as session:
-            job = session.get(Job, job_id)
-            assert job is not None
-            handler = HANDLERS[job.kind]
-            params = dict(job.params)
-
-            def progress(fraction: float, message: str) -> None:
-                queue.heartbeat(job_id, worker, attempt, fraction, message)
-
-            store = handler(session, params, progress, job_id)
-        queue.finish(job_id, worker, attempt, status="succeeded", also=store)
-    except Exception as exc:  # a failed job is a status with its reason, not a crash
-        log.warning("job %s failed: %s", job_id, exc)
-        queue.finish(
-            job_id,
-            worker,
-            attempt,
-            status="failed",
-            error=f"{type(exc).__name__}: {exc}",
-            result={"traceback": traceback.format_exc(limit=5)},
-        )
-    finally:
-        engine.dispose()
 
 
 class Execution(Protocol):
@@ -103,7 +69,7 @@ class Launcher(Protocol):
 
 def spawn_job(a: Attempt) -> Popen[bytes]:
     """A fresh interpreter for one job (no state leaks between jobs), leading its own process
-    group and dying with its parent (`server.jobs.lifetime`)."""
+    group and dying with its parent (`server.lifetime`)."""
     return Popen(
         [
             sys.executable,

@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 
 from onboard.autonomy import Command, LocalAutonomy
+from onboard.perception.sonar import SonarSweep
 from onboard.planning.lateral_bit import LateralBITParameters
 from onboard.sim.scenarios import SCENARIOS, run_scenario, summarise
-from onboard.sim.sensors import CameraModel, SonarSweep, depth_under
+from onboard.sim.sensors import CameraModel, depth_under
 from onboard.sim.world import Obstacle
 
 

@@ -10,8 +10,8 @@ import httpx
 import pytest
 from sqlalchemy.orm import sessionmaker
 
-from server.api.routes.live import store_states
 from server.db.engine import make_engine
+from server.live.states import store_states
 from shared.messages import ExecutionState
 from tests.web.conftest import click_lonlat, screenshot, sign_in
 

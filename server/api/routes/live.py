@@ -16,8 +16,7 @@ from fastapi import APIRouter, HTTPException, Query, Request, WebSocket, WebSock
 from fastapi.concurrency import run_in_threadpool
 from pydantic import BaseModel, ConfigDict, Field
 from sqlalchemy import select
-from sqlalchemy.exc import IntegrityError
-from sqlalchemy.orm import Session, sessionmaker
+from sqlalchemy.orm import Session
 
 from server.api.checks import ERROR_RESPONSES, CheckedRoute
 from server.api.deps import (
@@ -43,6 +42,8 @@ from server.db.models import (
     Token,
     utcnow,
 )
+from server.live.hub import LiveHub
+from server.live.states import read_states, store_states
 from shared.messages import (
     CommandName,
     EdgePath,
@@ -56,34 +57,11 @@ from shared.planning.policy import Policy as PcctpPolicy
 from shared.planning.policy import policy_sha256
 from shared.signing import CommandSigner
 
-__all__ = ["LiveHub", "router", "store_states"]
+__all__ = ["router"]
 
 router = APIRouter(prefix="/v1", route_class=CheckedRoute, responses=ERROR_RESPONSES)
 POLL_S = 1.0
 AUTH_TIMEOUT_S = 5.0
-
-
-class LiveHub:
-    """Wakes the streams of an execution when a state for it arrives in this process."""
-
-    def __init__(self) -> None:
-        self._events: dict[int, set[asyncio.Event]] = {}
-
-    def subscribe(self, execution_id: int) -> asyncio.Event:
-        event = asyncio.Event()
-        self._events.setdefault(execution_id, set()).add(event)
-        return event
-
-    def unsubscribe(self, execution_id: int, event: asyncio.Event) -> None:
-        self._events.get(execution_id, set()).discard(event)
-
-    @property
-    def streams(self) -> int:
-        return sum(len(events) for events in self._events.values())
-
-    def publish(self, execution_id: int) -> None:
-        for event in self._events.get(execution_id, set()):
-            event.set()
 
 
 class BoatIn(BaseModel):
@@ -217,43 +195,6 @@ async def get_package(
     return await run_in_threadpool(load)
 
 
-def store_states(
-    sessions: sessionmaker[Session],
-    execution_id: int,
-    boat_of_token: str | None,
-    states: list[ExecutionState],
-) -> dict[str, int]:
-    """Store new states of an execution; those already stored (same seq) are ignored."""
-    with session_scope(sessions) as session:
-        execution = session.get(Execution, execution_id)
-        if execution is None:
-            raise HTTPException(404, f"execution {execution_id} does not exist")
-        boat = session.get(Boat, execution.boat_id)
-        if boat_of_token is not None and (boat is None or boat.name != boat_of_token):
-            raise HTTPException(403, f"this boat token may only post for {boat_of_token!r}")
-        known = set(
-            session.scalars(
-                select(ExecutionStateRecord.seq).where(
-                    ExecutionStateRecord.execution_id == execution_id,
-                    ExecutionStateRecord.seq.in_([s.seq for s in states]),
-                )
-            )
-        )
-        fresh = {s.seq: s for s in states if s.seq not in known}
-        for state in fresh.values():
-            session.add(
-                ExecutionStateRecord(
-                    execution_id=execution_id, seq=state.seq, state=state.model_dump(mode="json")
-                )
-            )
-        try:
-            session.flush()
-        except IntegrityError:  # a concurrent resend of the same seq: already stored
-            session.rollback()
-            return {"stored": 0, "duplicates": len(states)}
-    return {"stored": len(fresh), "duplicates": len(states) - len(fresh)}
-
-
 @router.post("/executions/{execution_id}/states")
 async def post_states(
     execution_id: RowId, body: StatesIn, request: Request, credentials: Credentials
@@ -269,23 +210,9 @@ async def post_states(
     return result
 
 
-def _read_states(
-    session: Session, execution_id: int, after_seq: int, limit: int = 1000
-) -> list[dict[str, Any]]:
-    rows = session.scalars(
-        select(ExecutionStateRecord)
-        .where(
-            ExecutionStateRecord.execution_id == execution_id, ExecutionStateRecord.seq > after_seq
-        )
-        .order_by(ExecutionStateRecord.seq)
-        .limit(limit)
-    )
-    return [r.state for r in rows]
-
-
 def _states_after(request: Any, execution_id: int, after_seq: int) -> list[dict[str, Any]]:
     with session_scope(request.app.state.sessions) as session:
-        return _read_states(session, execution_id, after_seq)
+        return read_states(session, execution_id, after_seq)
 
 
 @router.get("/executions/{execution_id}/states")
@@ -299,7 +226,7 @@ def get_states(
     """The history after `after_seq`, oldest first: what a client missed while away."""
     if session.get(Execution, execution_id) is None:
         raise HTTPException(404, f"execution {execution_id} does not exist")
-    return _read_states(session, execution_id, after_seq, limit)
+    return read_states(session, execution_id, after_seq, limit)
 
 
 class LiveAuth(BaseModel):

@@ -18,7 +18,9 @@ import zenoh
 from pydantic import ValidationError
 from sqlalchemy.orm import Session, sessionmaker
 
-from server.api.routes.live import LiveHub, store_states
+from server.errors import Forbidden, NotFound
+from server.live.hub import LiveHub
+from server.live.states import store_states
 from server.settings import Settings
 from shared.messages import (
     EXECUTION_HISTORY_KEY,
@@ -67,13 +69,14 @@ class ZenohBridge:
             boat, execution_id = parts[2], int(parts[4])
             state = ExecutionState.model_validate_json(sample.payload.to_bytes())
             result = store_states(self.sessions, execution_id, boat, [state])
-        except (IndexError, ValueError, ValidationError) as exc:
+        except (IndexError, ValueError, ValidationError, NotFound, Forbidden) as exc:
+            # A malformed key or state, no such execution, or another boat's execution.
             self.rejected += 1
             log.warning("rejected a state on %s: %s", key, exc)
             return
-        except Exception as exc:  # e.g. the execution does not exist, or another boat's
+        except Exception:  # the database, say: this state is lost here, the next ones are not
             self.rejected += 1
-            log.warning("rejected a state on %s: %s", key, getattr(exc, "detail", exc))
+            log.exception("could not store a state on %s", key)
             return
         self.received += 1
         if result["stored"]:
@@ -101,7 +104,7 @@ class ZenohBridge:
             if states and store_states(self.sessions, execution_id, boat, states)["stored"]:
                 self.loop.call_soon_threadsafe(self.hub.publish, execution_id)
         except Exception as exc:  # the boat went away again: the next gap asks again
-            log.warning("history of %s/%s: %s", boat, execution_id, getattr(exc, "detail", exc))
+            log.warning("history of %s/%s: %s", boat, execution_id, exc)
 
     def send_command(self, boat: str, command: OperatorCommand) -> None:
         """Publish an operator command on the boat's command key."""
