@@ -1,10 +1,31 @@
-"""A synthetic lake, written once per test session (real GeoTIFFs, a static STAC catalogue)."""
+"""What every test may ask for: a synthetic lake written once per session (real GeoTIFFs, a
+static STAC catalogue), and a real database (SQLite; both kinds under `databases`)."""
 
 from __future__ import annotations
+
+from collections.abc import Iterator
 
 import pytest
 
 from server.imagery.synthetic import SyntheticLake, write_synthetic_lake
+from tests.fixtures.databases import DATABASES, database
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line(
+        "markers", "databases: run on SQLite and PostgreSQL (database_url is both)"
+    )
+
+
+def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:
+    if "database_url" in metafunc.fixturenames:
+        kinds = DATABASES if metafunc.definition.get_closest_marker("databases") else ("sqlite",)
+        metafunc.parametrize("database_url", kinds, indirect=True, scope="module")
+
+
+@pytest.fixture(scope="module")
+def database_url(request: pytest.FixtureRequest, tmp_path_factory) -> Iterator[str]:
+    yield from database(request.param, tmp_path_factory)
 
 
 @pytest.fixture(scope="session")

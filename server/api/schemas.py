@@ -5,9 +5,10 @@ from __future__ import annotations
 import datetime as dt
 from typing import Annotated, Any
 
-from pydantic import BaseModel, ConfigDict, Field, StrictInt
+from pydantic import BaseModel, ConfigDict, Field
 
 from server.graph.build import GraphParameters
+from server.jobs.params import SceneSearch
 from server.studies import StudySpec
 from shared.planning.solve import SolverParameters
 
@@ -107,23 +108,10 @@ class StudyOut(BaseModel):
     summary: dict[str, Any]
 
 
-class ImageryQueryIn(BaseModel):
+class ImageryQueryIn(SceneSearch):
     """Which scenes to fetch: seasonal windows over years, cloud limits, a source."""
 
-    model_config = ConfigDict(extra="forbid")
-
-    years: list[StrictInt] = Field(
-        default_factory=lambda: [2018, 2019, 2020, 2021, 2022], min_length=1, max_length=30
-    )
-    month: int = Field(strict=True, default=6, ge=1, le=12)
-    day: int = Field(strict=True, default=1, ge=1, le=28)
-    days: int = Field(strict=True, default=30, ge=1, le=366)
-    max_cloud_cover: float = Field(default=30.0, ge=0, le=100)
-    min_valid_fraction: float = Field(default=0.5, ge=0, le=1)
-    catalog: str | None = Field(
-        default=None, description="a static STAC catalogue on the server, under an allowed root"
-    )
-    stac_url: str | None = Field(default=None, max_length=500)
+    model_config = ConfigDict(extra="forbid", frozen=False)
 
 
 class LakeJobIn(ImageryQueryIn):

@@ -33,6 +33,7 @@ def execute(url: str, job_id: int, worker: str, attempt: int, lease_s: float) ->
     from server.db.engine import make_engine
     from server.db.models import Job
     from server.jobs.handlers import HANDLERS
+    from server.jobs.params import job_params
     from server.jobs.queue import JobQueue
 
     engine = make_engine(url)
@@ -43,7 +44,7 @@ def execute(url: str, job_id: int, worker: str, attempt: int, lease_s: float) ->
             job = session.get(Job, job_id)
             assert job is not None
             handler = HANDLERS[job.kind]
-            params = dict(job.params)
+            params = job_params(job.kind, job.params)  # checked again: the row may be old
 
             def progress(fraction: float, message: str) -> None:
                 queue.heartbeat(job_id, worker, attempt, fraction, message)

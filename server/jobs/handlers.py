@@ -1,20 +1,30 @@
-"""What each kind of job does. A handler computes (no database writes) and returns a
-function that stores its products, which the queue runs inside the completing transaction."""
+"""What each kind of job does. A handler takes its kind's parameters (`server.jobs.params`),
+computes (no database writes) and returns a function that stores its products, which the
+queue runs inside the completing transaction."""
 
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Generic, TypeVar
 
 from sqlalchemy.orm import Session
 
 from server.db.models import ImageryRun, Instance, LakeGraphRecord, Mission, Policy, Study
-from server.imagery.stac import SceneQuery, seasonal_windows
+from server.jobs.params import (
+    CompareParams,
+    ImageryParams,
+    JobParams,
+    LakeParams,
+    MissionParams,
+    PlanParams,
+    SceneSearch,
+    StudyParams,
+)
 from server.pipeline import build_lake_graph, fetch_water
-from server.studies import StudySpec, run_study, suite_documents
+from server.studies import run_study, suite_documents
 from shared.planning.evaluate import compare, study_summary
 from shared.planning.instance import Instance as PcctpInstance
 from shared.planning.solve import SolveResult, SolveStatus, solve
@@ -23,7 +33,21 @@ __all__ = ["HANDLERS", "Handler", "Progress"]
 
 Progress = Callable[[float, str], None]
 Store = Callable[[Session], dict[str, Any]]
-Handler = Callable[[Session, dict[str, Any], Progress, int], Store]
+P = TypeVar("P", bound=JobParams)
+
+
+@dataclass(frozen=True)
+class Handler(Generic[P]):
+    """A kind of job: its parameters' model and what runs it."""
+
+    params: type[P]
+    run: Callable[[Session, P, Progress, int], Store]
+
+    def __call__(
+        self, session: Session, params: JobParams, progress: Progress, job_id: int
+    ) -> Store:
+        assert isinstance(params, self.params)
+        return self.run(session, params, progress, job_id)
 
 
 @dataclass
@@ -57,16 +81,16 @@ class _Solved:
         return policy
 
 
-def plan(session: Session, params: dict[str, Any], progress: Progress, job_id: int) -> Store:
+def plan(session: Session, params: PlanParams, progress: Progress, job_id: int) -> Store:
     """Solve a stored instance with PCCTP-AO*; store the policy."""
-    instance_id = int(params["instance_id"])
+    instance_id = params.instance_id
     instance = session.get(Instance, instance_id)
     if instance is None:
         raise LookupError(f"instance {instance_id} does not exist")
     document = dict(instance.document)
     session.close()  # nothing to hold open while solving
     progress(0.05, "solving")
-    solved = _Solved.solve(document, params.get("parameters"))
+    solved = _Solved.solve(document, params.parameters)
 
     def store(s: Session) -> dict[str, Any]:
         return {"policy_id": solved.store(s, instance_id, job_id).id, **solved.summary}
@@ -74,16 +98,16 @@ def plan(session: Session, params: dict[str, Any], progress: Progress, job_id: i
     return store
 
 
-def study(session: Session, params: dict[str, Any], progress: Progress, job_id: int) -> Store:
+def study(session: Session, params: StudyParams, progress: Progress, job_id: int) -> Store:
     """Every method on a generated suite, in parallel local processes; store the table."""
-    spec = StudySpec.model_validate(params["suite"])
+    spec = params.suite
     session.close()
     documents = suite_documents(spec)
     progress(0.01, f"comparing {len(documents)} instances")
     rows = run_study(
         documents,
-        processes=int(params.get("processes", 2)),
-        time_limit_s=params.get("time_limit_s"),
+        processes=params.processes,
+        time_limit_s=params.time_limit_s,
         progress=lambda done, total: progress(done / total, f"{done} of {total} instances"),
     )
     summary = study_summary(rows)
@@ -100,21 +124,13 @@ def study(session: Session, params: dict[str, Any], progress: Progress, job_id: 
     return store
 
 
-def _query(params: dict[str, Any]) -> SceneQuery:
-    return SceneQuery(
-        aoi=params["area"],
-        windows=seasonal_windows(params["years"], params["month"], params["day"], params["days"]),
-        max_cloud_cover=params["max_cloud_cover"],
-    )
-
-
-def _fetch(params: dict[str, Any], folder: Path, progress: Progress) -> dict[str, Any]:
+def _fetch(search: SceneSearch, area: Any, folder: Path, progress: Progress) -> dict[str, Any]:
     return fetch_water(
-        _query(params),
+        search.scene_query(area),
         folder,
-        catalog=params.get("catalog"),
-        stac_url=params.get("stac_url"),
-        min_valid_fraction=params["min_valid_fraction"],
+        catalog=search.catalog,
+        stac_url=search.stac_url,
+        min_valid_fraction=search.min_valid_fraction,
         progress=progress,
     )
 
@@ -140,8 +156,8 @@ class _BuiltGraph:
         cls,
         water_folder: Path,
         out: Path,
-        start: list[float],
-        targets: list[list[float]],
+        start: Sequence[float],
+        targets: Sequence[Sequence[float]],
         options: dict[str, Any] | None,
     ) -> _BuiltGraph:
         built = build_lake_graph(
@@ -183,18 +199,18 @@ class _BuiltGraph:
         return record
 
 
-def imagery(session: Session, params: dict[str, Any], progress: Progress, job_id: int) -> Store:
+def imagery(session: Session, params: ImageryParams, progress: Progress, job_id: int) -> Store:
     """Fetch an area's scenes; store its water probability and map overlays as a run."""
     session.close()
-    folder = Path(params["folder"])
-    fetched = _fetch(params, folder, progress)
+    folder = params.folder
+    fetched = _fetch(params, params.area, folder, progress)
     summary = {k: fetched[k] for k in ("scenes_found", "scenes_used", "dropped", "seconds")}
 
     def store(s: Session) -> dict[str, Any]:
         run = ImageryRun(
-            area_id=int(params["area_id"]),
+            area_id=params.area_id,
             job_id=job_id,
-            query={k: v for k, v in params.items() if k not in {"folder", "area", "area_id"}},
+            query=params.model_dump(mode="json", include=set(SceneSearch.model_fields)),
             folder=str(folder),
             overlays=fetched["overlays"],
             summary={**summary, "scenes": fetched["scenes"], "grid": fetched["grid"]},
@@ -206,15 +222,13 @@ def imagery(session: Session, params: dict[str, Any], progress: Progress, job_id
     return store
 
 
-def lake(session: Session, params: dict[str, Any], progress: Progress, job_id: int) -> Store:
+def lake(session: Session, params: LakeParams, progress: Progress, job_id: int) -> Store:
     """Fetch scenes for an area, mask water, build the lake graph; store instance and graph."""
     session.close()
-    folder = Path(params["folder"])
-    fetched = _fetch(params, folder, lambda f, m: progress(0.8 * f, m))
+    folder = params.folder
+    fetched = _fetch(params, params.area, folder, lambda f, m: progress(0.8 * f, m))
     progress(0.85, "building the lake graph")
-    graph = _BuiltGraph.build(
-        folder, folder, params["start"], params["targets"], params.get("graph")
-    )
+    graph = _BuiltGraph.build(folder, folder, params.start, params.targets, params.graph)
     summary = {
         "scenes_used": fetched["scenes_used"],
         "dropped": len(fetched["dropped"]),
@@ -222,17 +236,17 @@ def lake(session: Session, params: dict[str, Any], progress: Progress, job_id: i
     }
 
     def store(s: Session) -> dict[str, Any]:
-        name = str(params.get("name") or f"lake job {job_id}")
+        name = params.name or f"lake job {job_id}"
         record = graph.store(s, job_id, name, fetched["overlays"]["water"]["bounds"])
         return {"graph_id": record.id, "instance_id": record.instance_id, **summary}
 
     return store
 
 
-def mission(session: Session, params: dict[str, Any], progress: Progress, job_id: int) -> Store:
+def mission(session: Session, params: MissionParams, progress: Progress, job_id: int) -> Store:
     """A mission on an imagery run: build its lake graph, solve it; store graph and policy."""
-    row = session.get(Mission, int(params["mission_id"]))
-    run = session.get(ImageryRun, int(params["imagery_run_id"]))
+    row = session.get(Mission, params.mission_id)
+    run = session.get(ImageryRun, params.imagery_run_id)
     if row is None or run is None:
         raise LookupError("the mission or its imagery run no longer exists")
     name = row.name or f"mission {row.id}"
@@ -252,8 +266,8 @@ def mission(session: Session, params: dict[str, Any], progress: Progress, job_id
             job_id,
             name,
             bounds,
-            imagery_run_id=int(params["imagery_run_id"]),
-            mission_id=int(params["mission_id"]),
+            imagery_run_id=params.imagery_run_id,
+            mission_id=params.mission_id,
         )
         policy = solved.store(s, record.instance_id, job_id)
         return {
@@ -268,26 +282,24 @@ def mission(session: Session, params: dict[str, Any], progress: Progress, job_id
 
 
 def compare_methods(
-    session: Session, params: dict[str, Any], progress: Progress, job_id: int
+    session: Session, params: CompareParams, progress: Progress, job_id: int
 ) -> Store:
     """Every method on one stored instance; the comparison is the job's result."""
-    instance = session.get(Instance, int(params["instance_id"]))
+    instance = session.get(Instance, params.instance_id)
     if instance is None:
-        raise LookupError(f"instance {params['instance_id']} does not exist")
+        raise LookupError(f"instance {params.instance_id} does not exist")
     document = dict(instance.document)
     session.close()
     progress(0.05, "comparing")
-    summary = compare(
-        PcctpInstance.parse(document), time_limit_s=params.get("time_limit_s")
-    ).summary()
+    summary = compare(PcctpInstance.parse(document), time_limit_s=params.time_limit_s).summary()
     return lambda s: summary
 
 
-HANDLERS: dict[str, Handler] = {
-    "plan": plan,
-    "study": study,
-    "lake": lake,
-    "imagery": imagery,
-    "mission": mission,
-    "compare": compare_methods,
+HANDLERS: dict[str, Handler[Any]] = {
+    "plan": Handler(PlanParams, plan),
+    "study": Handler(StudyParams, study),
+    "lake": Handler(LakeParams, lake),
+    "imagery": Handler(ImageryParams, imagery),
+    "mission": Handler(MissionParams, mission),
+    "compare": Handler(CompareParams, compare_methods),
 }

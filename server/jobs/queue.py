@@ -19,6 +19,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from server.db.engine import session_scope
 from server.db.models import Job, JobLog, utcnow
+from server.jobs.params import JobParams, kind_of
 
 __all__ = ["TERMINAL", "JobQueue"]
 
@@ -48,17 +49,18 @@ class JobQueue:
 
     def enqueue(
         self,
-        kind: str,
-        params: dict[str, Any],
+        params: JobParams,
         *,
         time_limit_s: float | None = None,
         session: Session | None = None,
     ) -> int:
+        """Queue a job of the kind its parameters' model names; its id."""
+        kind = kind_of(params)
         if self.max_time_limit_s is not None:  # no job runs unbounded
             time_limit_s = min(time_limit_s or self.max_time_limit_s, self.max_time_limit_s)
         job = Job(
             kind=kind,
-            params=params,
+            params=params.model_dump(mode="json"),
             time_limit_s=time_limit_s,
             status="queued",
             progress=0.0,
@@ -198,13 +200,14 @@ class JobQueue:
                 s.add(JobLog(job_id=job_id, message=f"requeued: {why}"))
         return released is not None
 
-    def requeue_expired(self) -> list[int]:
-        """Jobs whose worker stopped renewing its lease go back to the queue."""
+    def requeue_expired(self, now: dt.datetime | None = None) -> list[int]:
+        """Jobs whose worker stopped renewing its lease go back to the queue; `now` (default
+        the clock's) is the moment the leases are judged at."""
         with session_scope(self.sessions) as s:
             ids = list(
                 s.scalars(
                     update(Job)
-                    .where(Job.status == "running", Job.lease_until < utcnow())
+                    .where(Job.status == "running", Job.lease_until < (now or utcnow()))
                     .values(status="queued", worker=None, message="requeued: its worker stopped")
                     .returning(Job.id)
                 )

@@ -2,15 +2,17 @@
 
 from __future__ import annotations
 
+import pytest
 from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
 
 from server.db.engine import make_engine, migrate
 from server.db.models import Base
-from tests.fixtures.databases import database_url  # noqa: F401  (fixture)
+
+pytestmark = pytest.mark.databases  # what differs between the two: on both
 
 
-def test_migrating_to_head_gives_the_models_schema(database_url):  # noqa: F811
+def test_migrating_to_head_gives_the_models_schema(database_url):
     migrate(database_url)
     engine = make_engine(database_url)
     with engine.connect() as connection:
@@ -31,10 +33,10 @@ def test_processes_migrating_a_fresh_database_at_once_all_succeed(tmp_path, requ
     """`voyageur server serve --processes 2` on a fresh database: each worker migrates at start."""
     import multiprocessing as mp
 
-    from tests.fixtures.databases import _pg_database
+    from tests.fixtures.databases import pg_database
 
     urls = [f"sqlite:///{tmp_path / 'fresh.db'}"]
-    pg = _pg_database()
+    pg = pg_database()
     urls.append(next(pg))
     request.addfinalizer(lambda: next(pg, None))
     with mp.get_context("spawn").Pool(4) as pool:

@@ -40,6 +40,7 @@ from server.graph.build import snap_points
 from server.imagery.grid import Grid, aoi_geometry
 from server.imagery.overlay import read_overlays
 from server.imagery.rasters import read_probability
+from server.jobs.params import ImageryParams, MissionParams
 from server.settings import Settings
 from shared.errors import VoyageurError
 
@@ -241,13 +242,8 @@ def create_imagery_job(
     area = _area(session, area_id)
     check_source(body, settings)
     folder = settings.resolved_data_dir / "areas" / f"area-{area.id}" / uuid.uuid4().hex
-    params = {
-        **body.model_dump(mode="json"),
-        "area_id": area.id,
-        "area": area.geometry,
-        "folder": str(folder),
-    }
-    return enqueued(session, q.enqueue("imagery", params, session=session))
+    params = ImageryParams(**body.model_dump(), area_id=area.id, area=area.geometry, folder=folder)
+    return enqueued(session, q.enqueue(params, session=session))
 
 
 @router.get("/areas/{area_id}/imagery-runs", response_model=list[ImageryRunOut])
@@ -431,8 +427,8 @@ def create_mission_plan_job(
                 f"area {mission.area_id} has no imagery yet; start an imagery job for it first",
             )
     at_most(body.time_limit_s, settings, "max_job_seconds", "time_limit_s")
-    params = {"mission_id": mission.id, "imagery_run_id": run.id}
-    job_id = q.enqueue("mission", params, time_limit_s=body.time_limit_s, session=session)
+    params = MissionParams(mission_id=mission.id, imagery_run_id=run.id)
+    job_id = q.enqueue(params, time_limit_s=body.time_limit_s, session=session)
     return enqueued(session, job_id)
 
 

@@ -14,6 +14,7 @@ from server.api.routes.planning import enqueued
 from server.api.schemas import GraphOut, JobOut, LakeJobIn
 from server.db.models import ImageryRun, LakeGraphRecord
 from server.imagery.grid import Grid
+from server.jobs.params import LakeParams
 from shared.errors import VoyageurError
 
 __all__ = ["router"]
@@ -32,10 +33,12 @@ def create_lake_job(
     except VoyageurError as exc:
         raise unprocessable("area" if body.area else "bbox", str(exc)) from None
     check_source(body, settings)
-    params = body.model_dump(mode="json", exclude={"bbox"})
-    params["area"] = list(body.bbox) if body.bbox else body.area
-    params["folder"] = str(settings.resolved_data_dir / "areas" / "lake-jobs" / uuid.uuid4().hex)
-    return enqueued(session, q.enqueue("lake", params, session=session))
+    params = LakeParams(
+        **body.model_dump(mode="json", exclude={"bbox", "area"}),
+        area=list(body.bbox) if body.bbox else body.area,
+        folder=settings.resolved_data_dir / "areas" / "lake-jobs" / uuid.uuid4().hex,
+    )
+    return enqueued(session, q.enqueue(params, session=session))
 
 
 def _graph(session: Session, graph_id: int) -> LakeGraphRecord:

@@ -30,6 +30,7 @@ from server.branches import BranchRoute, branch_routes, branches_geojson
 from server.db.engine import session_scope
 from server.db.models import Instance, Job, JobLog, LakeGraphRecord, Policy, Token
 from server.exports import qgc_plan
+from server.jobs.params import CompareParams, PlanParams
 from shared.planning.geometry import cost_warnings
 from shared.planning.instance import Instance as PcctpInstance
 from shared.planning.policy import Policy as Policy_
@@ -137,11 +138,10 @@ def create_plan_job(
         raise unprocessable("instance_id", f"instance {body.instance_id} does not exist")
     at_most(body.time_limit_s, settings, "max_job_seconds", "time_limit_s")
     at_most(body.parameters.time_limit_s, settings, "max_job_seconds", "parameters.time_limit_s")
-    params = {
-        "instance_id": body.instance_id,
-        "parameters": body.parameters.model_dump(exclude_none=True),
-    }
-    job_id = q.enqueue("plan", params, time_limit_s=body.time_limit_s, session=session)
+    params = PlanParams(
+        instance_id=body.instance_id, parameters=body.parameters.model_dump(exclude_none=True)
+    )
+    job_id = q.enqueue(params, time_limit_s=body.time_limit_s, session=session)
     return enqueued(session, job_id)
 
 
@@ -183,7 +183,9 @@ def create_comparison_job(
     if session.get(Instance, body.instance_id) is None:
         raise unprocessable("instance_id", f"instance {body.instance_id} does not exist")
     at_most(body.time_limit_s, settings, "max_job_seconds", "time_limit_s")
-    job_id = q.enqueue("compare", body.model_dump(exclude_none=True), session=session)
+    job_id = q.enqueue(
+        CompareParams(instance_id=body.instance_id, time_limit_s=body.time_limit_s), session=session
+    )
     return enqueued(session, job_id)
 
 

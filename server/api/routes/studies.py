@@ -13,6 +13,7 @@ from server.api.limits import at_most
 from server.api.routes.planning import enqueued
 from server.api.schemas import JobOut, StudyIn, StudyOut
 from server.db.models import Study
+from server.jobs.params import StudyParams
 from server.studies import regret_csv, regret_plot
 
 __all__ = ["router"]
@@ -38,7 +39,7 @@ def create_study(
         raise unprocessable("suite", "the suite is empty: check the min/max ranges")
     at_most(body.processes, settings, "max_job_processes", "processes")
     at_most(body.time_limit_s, settings, "max_instance_seconds", "time_limit_s")
-    job_id = q.enqueue("study", body.model_dump(exclude_none=True), session=session)
+    job_id = q.enqueue(StudyParams(**body.model_dump(exclude_none=True)), session=session)
     return enqueued(session, job_id)
 
 

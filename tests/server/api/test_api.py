@@ -10,19 +10,19 @@ from fastapi.testclient import TestClient
 
 from server.api.app import create_app
 from server.settings import Settings
-from tests.fixtures.databases import database_url, issue_tokens  # noqa: F401  (fixture)
+from tests.fixtures.databases import issue_tokens
 from tests.fixtures.instances import reference_cases
 
 CASES = dict(reference_cases())
 
 
 @pytest.fixture(scope="module")
-def tokens(database_url):  # noqa: F811
+def tokens(database_url):
     return issue_tokens(database_url, "viewer", "planner", "admin", boat="ASV-1")
 
 
 @pytest.fixture(scope="module")
-def client(database_url, tokens):  # noqa: F811
+def client(database_url, tokens):
     settings = Settings(
         database_url=database_url, workers=1, job_poll_s=0.1, max_request_bytes=200_000
     )
@@ -44,7 +44,8 @@ def wait_job(client, tokens, job_id, timeout=90):
     raise AssertionError(state)
 
 
-def test_health_names_the_database(client, database_url):  # noqa: F811
+@pytest.mark.databases
+def test_health_names_the_database(client, database_url):
     body = client.get("/healthz").json()
     assert body["database"] == ("sqlite" if database_url.startswith("sqlite") else "postgresql")
 

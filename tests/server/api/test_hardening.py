@@ -18,7 +18,7 @@ from server.api.security import create_token
 from server.db.engine import make_engine, session_scope
 from server.db.models import utcnow
 from server.settings import Settings
-from tests.fixtures.databases import database_url, issue_tokens  # noqa: F401  (fixture)
+from tests.fixtures.databases import issue_tokens
 from tests.fixtures.waiting import wait_until
 
 
@@ -33,7 +33,7 @@ def listener() -> Iterator[socket.socket]:
 
 
 @pytest.fixture(scope="module")
-def tokens(database_url):  # noqa: F811
+def tokens(database_url):
     return issue_tokens(database_url, "viewer", "planner", "admin")
 
 
@@ -43,7 +43,7 @@ def data_dir(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def client(database_url, tokens, data_dir) -> Iterator[TestClient]:  # noqa: F811
+def client(database_url, tokens, data_dir) -> Iterator[TestClient]:
     settings = Settings(
         database_url=database_url,
         data_dir=data_dir,
@@ -138,7 +138,8 @@ def test_checking_points_on_water_needs_a_planner(client, tokens):
     assert client.post(url, json=body, headers=auth(tokens, "planner")).status_code == 404
 
 
-def test_tokens_may_expire_and_expired_tokens_get_401(client, database_url):  # noqa: F811
+@pytest.mark.databases
+def test_tokens_may_expire_and_expired_tokens_get_401(client, database_url):
     engine = make_engine(database_url)
     with session_scope(sessionmaker(engine)) as s:
         gone = create_token(s, "last-season", "viewer", expires_at=utcnow() - dt.timedelta(1))
@@ -154,6 +155,7 @@ def test_tokens_may_expire_and_expired_tokens_get_401(client, database_url):  # 
         assert late.status_code == 401 and "expired" in late.json()["detail"], late.text
 
 
+@pytest.mark.databases
 def test_timestamps_carry_their_time_zone_on_both_databases(client, tokens, area):
     job = client.post(
         f"/v1/areas/{area}/imagery-jobs", json={"years": [2020]}, headers=auth(tokens, "planner")
@@ -222,6 +224,7 @@ def test_large_invalid_input_is_not_echoed(client, tokens):
     assert refused.status_code == 422 and len(refused.content) < 2000, len(refused.content)
 
 
+@pytest.mark.databases
 def test_concurrent_registrations_of_one_name_get_409_not_500(client, tokens):
     from concurrent.futures import ThreadPoolExecutor
 

@@ -13,12 +13,11 @@ from server.api.security import create_token
 from server.db.engine import make_engine, migrate, session_scope
 from server.settings import Settings
 from shared.planning.solve import solve
-from tests.fixtures.databases import database_url  # noqa: F401  (fixture)
 from tests.fixtures.instances import reference_cases
 
 
 @pytest.fixture(scope="module")
-def setup(database_url):  # noqa: F811
+def setup(database_url):
     migrate(database_url)
     engine = make_engine(database_url)
     with session_scope(sessionmaker(engine)) as s:
@@ -85,6 +84,7 @@ def execution(setup):
     return made.json()["id"]
 
 
+@pytest.mark.databases
 def test_boat_posts_are_idempotent_and_limited_to_its_boat(setup, execution):
     client, tokens = setup
     url = f"/v1/executions/{execution}/states"

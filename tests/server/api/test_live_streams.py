@@ -19,14 +19,14 @@ from websockets.sync.client import ClientConnection, connect
 
 from server.api.security import create_token
 from server.db.engine import make_engine, session_scope
-from tests.fixtures.databases import database_url, issue_tokens  # noqa: F401  (fixture)
+from tests.fixtures.databases import issue_tokens
 from tests.fixtures.instances import reference_cases
 from tests.fixtures.servers import Server
 from tests.fixtures.waiting import wait_until
 
 
 @pytest.fixture(scope="module")
-def server(tmp_path_factory, database_url) -> Iterator[Server]:  # noqa: F811
+def server(tmp_path_factory, database_url) -> Iterator[Server]:
     data_dir = tmp_path_factory.mktemp("live-server")
     server = Server(
         data_dir, data_dir, database_url=database_url, env={"VOYAGEUR_MAX_REQUEST_BYTES": "200000"}

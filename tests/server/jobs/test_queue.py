@@ -2,20 +2,23 @@
 
 from __future__ import annotations
 
-import time
+import datetime as dt
 
 import pytest
 from sqlalchemy import select
 from sqlalchemy.orm import sessionmaker
 
 from server.db.engine import make_engine, migrate
-from server.db.models import Job
+from server.db.models import Job, utcnow
+from server.jobs.child import execute
+from server.jobs.params import PlanParams, job_params
 from server.jobs.queue import JobQueue
-from tests.fixtures.databases import database_url  # noqa: F401  (fixture)
+
+pytestmark = pytest.mark.databases  # what differs between the two: on both
 
 
 @pytest.fixture
-def queue(database_url):  # noqa: F811
+def queue(database_url):
     migrate(database_url)
     engine = make_engine(database_url)
     sessions = sessionmaker(engine, expire_on_commit=False)
@@ -27,18 +30,19 @@ def queue(database_url):  # noqa: F811
 
 
 def test_each_job_is_claimed_once(queue):
-    ids = [queue.enqueue("plan", {"n": i}) for i in range(3)]
+    ids = [queue.enqueue(PlanParams(instance_id=i)) for i in range(3)]
     claims = [queue.claim(f"w{i}") for i in range(4)]
     assert [c[0] for c in claims if c] == ids  # oldest first, each once
     assert claims[3] is None
 
 
 def test_only_the_owner_of_the_current_attempt_can_finish(queue):
-    job = queue.enqueue("plan", {})
+    job = queue.enqueue(PlanParams(instance_id=1))
     claimed = queue.claim("first")
     assert claimed == (job, 1)
-    time.sleep(0.7)  # the first worker stops renewing its lease
-    assert queue.requeue_expired() == [job]
+    assert queue.requeue_expired() == []  # its lease holds
+    # The first worker stops renewing its lease: judged a second later, it has expired.
+    assert queue.requeue_expired(utcnow() + dt.timedelta(seconds=1)) == [job]
     assert queue.claim("second") == (job, 2)
     # The presumed-dead first worker comes back: it can neither renew nor complete.
     assert not queue.heartbeat(job, "first", 1)
@@ -51,7 +55,7 @@ def test_only_the_owner_of_the_current_attempt_can_finish(queue):
 
 
 def test_products_and_status_commit_together(queue):
-    job = queue.enqueue("plan", {})
+    job = queue.enqueue(PlanParams(instance_id=1))
     _, attempt = queue.claim("w")
 
     def store(session):
@@ -64,10 +68,33 @@ def test_products_and_status_commit_together(queue):
 
 
 def test_cancel_queued_and_running(queue):
-    queued = queue.enqueue("plan", {})
+    queued = queue.enqueue(PlanParams(instance_id=1))
     assert queue.cancel(queued) == "cancelled"
-    running = queue.enqueue("plan", {})
+    running = queue.enqueue(PlanParams(instance_id=1))
     _, attempt = queue.claim("w")
     assert queue.cancel(running) == "running"
     assert queue.heartbeat(running, "w", attempt) is False  # the runner stops it
     assert queue.cancel(10_000) is None
+
+
+def test_a_job_is_queued_with_its_kinds_parameters_and_checked_again_when_run(queue, database_url):
+    job = queue.enqueue(PlanParams(instance_id=7, parameters={"time_limit_s": 5}))
+    with queue.sessions() as s:
+        row = s.get(Job, job)
+        assert row.kind == "plan"
+        assert row.params == {"instance_id": 7, "parameters": {"time_limit_s": 5}}
+    with pytest.raises(ValueError, match=r"this plan job do not fit its kind(.|\n)*instance_id"):
+        job_params("plan", {"instance_id": "seven"})
+    with pytest.raises(ValueError, match="no such kind of job: 'paint'"):
+        job_params("paint", {})
+    # A row written by an older server, whose parameters no longer fit: the job fails with
+    # the reason, it does not crash the worker.
+    with queue.sessions() as s:
+        s.get(Job, job).params = {"instance": 7}
+        s.commit()
+    _, attempt = queue.claim("w")
+    execute(database_url, job, "w", attempt, lease_s=5)
+    with queue.sessions() as s:
+        row = s.get(Job, job)
+        assert row.status == "failed" and "do not fit its kind" in row.error
+        assert "instance_id" in row.error
