@@ -30,6 +30,7 @@ from onboard.recorder import Recorder
 from onboard.topics import TOPICS
 from onboard.uplink import RestUplink
 from shared.geo import LocalFrame
+from shared.logs import LineHandler
 from shared.messages import (
     ExecutionState,
     ExecutorEvent,
@@ -117,6 +118,9 @@ class BoatLink:
         self.recorder = (
             Recorder(options.log_dir, extra=record) if options.log_dir is not None else None
         )
+        self._log_lines = LineHandler(self.recorder.write_line) if self.recorder else None
+        if self._log_lines is not None:
+            logging.getLogger().addHandler(self._log_lines)  # the log, beside what it explains
         self.uplink = (
             RestUplink(options.server_url, options.token or "", execution_id)
             if options.server_url
@@ -237,6 +241,8 @@ class BoatLink:
     def close(self) -> None:
         if self.uplink is not None:
             self.uplink.close()
+        if self._log_lines is not None:
+            logging.getLogger().removeHandler(self._log_lines)
         if self.recorder is not None:
             self.recorder.close()
         for entity in self._entities:

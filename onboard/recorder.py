@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import struct
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,6 +37,7 @@ from shared.messages import (
     ExecutorEvent,
     ExecutorParameters,
     GpsFix,
+    LogLine,
     OperatorCommand,
 )
 
@@ -46,6 +48,7 @@ SCHEMAS: dict[str, type[BaseModel]] = {
     "state": ExecutionState,
     "command": OperatorCommand,
     "event": ExecutorEvent,
+    "log": LogLine,
 }
 
 
@@ -71,6 +74,8 @@ class Recorder:
         self._channels: dict[str, int] = {}
         self._opened = 0.0
         self._sequence = 0
+        self._last_time_s = 0.0
+        self._lock = threading.Lock()  # the main loop, Zenoh's callbacks and log lines write
 
     def _open(self) -> Writer:
         name = f"mission-{time.strftime('%Y%m%d-%H%M%S')}-{len(self.files):03d}.mcap"
@@ -98,6 +103,17 @@ class Recorder:
         return writer
 
     def write(self, topic: str, message: BaseModel, log_time_s: float) -> None:
+        with self._lock:
+            self._write(topic, message, log_time_s)
+
+    def write_line(self, line: LogLine) -> None:
+        """A log line on the `log` topic, at the time of the last message written (the
+        boat's clock, which log records do not know)."""
+        with self._lock:
+            self._write("log", line, self._last_time_s)
+
+    def _write(self, topic: str, message: BaseModel, log_time_s: float) -> None:
+        self._last_time_s = max(self._last_time_s, log_time_s)
         writer = self._writer or self._open()
         assert self._file is not None
         if self._file.tell() > self.max_bytes or time.monotonic() - self._opened > self.max_seconds:
@@ -126,7 +142,8 @@ class Recorder:
         self._writer, self._file = None, None
 
     def close(self) -> None:
-        self._close_file()
+        with self._lock:
+            self._close_file()
 
     @property
     def bytes_written(self) -> int:

@@ -43,6 +43,7 @@ __all__ = [
     "ExecutorParameters",
     "GlobalPath",
     "GpsFix",
+    "LogLine",
     "MissionFrame",
     "OperatorCommand",
     "PackageExecution",
@@ -176,6 +177,20 @@ class ExecutorEvent(BaseModel):
     schema_version: int = Field(default=1, ge=1)
     time_s: float = Field(description="the boat's monotonic clock")
     kind: Literal["stuck"]
+
+
+class LogLine(BaseModel):
+    """One line of a process's log, as JSON lines on its stderr and the `log` topic of its
+    MCAP recording."""
+
+    model_config = ConfigDict(extra="ignore")
+
+    schema_version: int = Field(default=1, ge=1)
+    time: str = Field(description="UTC, ISO 8601 with milliseconds")
+    level: Literal["DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL"]
+    logger: str = Field(description="the module that logged it")
+    message: str
+    error: str | None = Field(default=None, description="the exception and its traceback")
 
 
 class WaterlineScan(BaseModel):

@@ -12,7 +12,7 @@ from __future__ import annotations
 import sys
 from dataclasses import dataclass
 from importlib import import_module
-from typing import Any
+from typing import Annotated, Any
 
 import typer
 from typer.core import TyperGroup
@@ -115,8 +115,23 @@ app = typer.Typer(
 
 
 @app.callback()
-def _root() -> None:
+def _root(
+    log_level: Annotated[
+        str,
+        typer.Option(
+            help="Log this and above to stderr: debug, info, warning or error "
+            "(the boat's processes write JSON lines).",
+            envvar="VOYAGEUR_LOG_LEVEL",
+        ),
+    ] = "info",
+) -> None:
     """Mission planning for lake-sampling robot boats."""
+    from shared.logs import configure
+
+    try:
+        configure(log_level)
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--log-level") from None
 
 
 def every_command() -> LazyGroups:

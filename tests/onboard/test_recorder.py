@@ -104,3 +104,33 @@ def test_a_kill_9_loses_at_most_the_last_second_of_log_and_replay_says_so(tmp_pa
     assert result["fixes"] > 10 and result["logged"] is not None
     assert "recovered" in result["notes"][0] and "recovered" in replayed.stderr
     assert result["matches_log"], result  # the same decisions up to the last logged state
+
+
+def test_log_lines_are_recorded_beside_the_messages_they_explain(tmp_path):
+    """What a process logs while recording lands on the `log` topic, at the boat's time of
+    the message before it, with its exception."""
+    import logging
+
+    from shared.logs import LineHandler
+
+    recorder = Recorder(tmp_path)
+    handler = LineHandler(recorder.write_line)
+    logger = logging.getLogger("onboard.test")
+    logger.addHandler(handler)
+    try:
+        fix = GpsFix(time_s=12.5, x_m=1, y_m=0, quality=1, hdop=1, heading_rad=0, speed_mps=1)
+        recorder.write("gps", fix, 12.5)
+        logger.warning("the GPS went quiet for %d s", 3)
+        try:
+            raise TimeoutError("no fix")
+        except TimeoutError:
+            logger.exception("gave up waiting")
+    finally:
+        logger.removeHandler(handler)
+        recorder.close()
+    lines = [(t, m) for topic, t, m in read_log(recorder.files).messages if topic == "log"]
+    assert [(t, m.level, m.message) for t, m in lines] == [
+        (12.5, "WARNING", "the GPS went quiet for 3 s"),
+        (12.5, "ERROR", "gave up waiting"),
+    ]
+    assert lines[0][1].logger == "onboard.test" and "TimeoutError: no fix" in lines[1][1].error

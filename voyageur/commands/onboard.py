@@ -23,6 +23,14 @@ app = command_group(
 )
 
 
+@app.callback()
+def _boat_logs(ctx: typer.Context) -> None:
+    """The boat's processes log JSON lines (`LogLine`), at the level the root was given."""
+    from shared.logs import configure
+
+    configure(ctx.find_root().params.get("log_level", "info"), json_lines=True)
+
+
 def executor_overrides(pairs: list[str], hold_s: float | None) -> dict[str, object]:
     """`--executor KEY=VALUE` (and `--hold-s`) as overrides of the package's executor
     parameters; the names are `ExecutorParameters`' fields."""

@@ -132,6 +132,7 @@ def token_revoke(
 
 @app.command("serve")
 def serve(
+    ctx: typer.Context,
     host: Annotated[str, typer.Option(help="Interface to listen on.")] = "127.0.0.1",
     port: Annotated[int, typer.Option(min=1, max=65535)] = 8000,
     jobs: Annotated[
@@ -160,8 +161,9 @@ def serve(
     if dask_scheduler:
         overrides["dask_scheduler"] = dask_scheduler
     settings = Settings(**overrides)  # type: ignore[arg-type]
+    log_level = ctx.find_root().params.get("log_level", "info")
     if api_processes == 1:
-        uvicorn.run(create_app(settings), host=host, port=port, log_level="info")
+        uvicorn.run(create_app(settings), host=host, port=port, log_level=log_level)
         return
     # Migrate once, here, before the workers start (each then finds the schema at head).
     from server.db.engine import migrate
@@ -176,5 +178,5 @@ def serve(
         host=host,
         port=port,
         workers=api_processes,
-        log_level="info",
+        log_level=log_level,
     )

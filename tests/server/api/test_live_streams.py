@@ -133,7 +133,8 @@ def test_no_token_reaches_the_server_log(server, execution):
         assert _close_code(old) == 4401
     time.sleep(0.5)
     log = server.log
-    assert "/map/?token=[redacted]" in log
+    # The access log shows the path without its query string; other lines redact secrets.
+    assert '"GET /map/ HTTP/1.1" 200' in log
     assert secret not in log and secret[3:20] not in log
 
 
