@@ -167,7 +167,10 @@ class Simulation:
     def _blockage_ahead(self, b: Boat) -> bool:
         """What closes a blocked passage, within `STOP_SHORT_M` of the bow: the follower
         stands for a local stack that sees it (rocks the satellite missed it does not)."""
-        blockages = self._blockages
+        reach = STOP_SHORT_M + b.hull.radius_m  # nothing farther can touch the hull ahead
+        blockages = [
+            o for o in self._blockages if math.hypot(o.x - b.x, o.y - b.y) - o.radius_m <= reach
+        ]
         if not blockages:
             return False
         c, s = math.cos(b.heading), math.sin(b.heading)
