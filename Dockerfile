@@ -1,20 +1,32 @@
-FROM python:3.11-slim
-# Node for the web map's packages (Leaflet, Chart.js: `npm ci`, no CDN at run time).
-RUN apt-get update \
- && apt-get install -y --no-install-recommends nodejs npm \
- && rm -rf /var/lib/apt/lists/* \
- && useradd --create-home --uid 10001 voyageur \
+# Two images from one tree (Docker does not run on the development machines;
+# tests/test_compose.py checks this file against pyproject's extras):
+#   docker build --target server -t voyageur:server .   the mission server: no torch, no OpenCV
+#   docker build --target boat -t voyageur:boat .       a boat computer: no FastAPI, no Dask
+FROM python:3.11-slim AS base
+RUN useradd --create-home --uid 10001 voyageur \
  && mkdir /data && chown voyageur /data
 WORKDIR /app
 COPY . /app
-# torch from PyTorch's CPU index, explicitly: the default index resolves a multi-GB CUDA
-# build. Editable install: the server runs its Alembic migrations from /app/migrations.
-RUN pip install --no-cache-dir --index-url https://download.pytorch.org/whl/cpu torch==2.13.0 \
- && pip install --no-cache-dir -e . \
+ENV VOYAGEUR_DATA_DIR=/data
+
+FROM base AS boat
+# The Jetson's and the Atom's processes: executor, local stack, perception on onnxruntime.
+RUN pip install --no-cache-dir -e '.[boat]'
+USER voyageur
+EXPOSE 7447
+ENTRYPOINT ["voyageur", "onboard"]
+CMD ["--help"]
+
+FROM base AS server
+# Node for the web map's packages (Leaflet, Chart.js: `npm ci`, no CDN at run time).
+# Editable install: the server runs its Alembic migrations from /app/migrations.
+RUN apt-get update \
+ && apt-get install -y --no-install-recommends nodejs npm \
+ && rm -rf /var/lib/apt/lists/* \
+ && pip install --no-cache-dir -e '.[server]' \
  && npm --prefix web ci --no-audit --no-fund \
  && chown -R voyageur /app/web
 USER voyageur
-ENV VOYAGEUR_DATA_DIR=/data
 EXPOSE 8000 7447
 ENTRYPOINT ["voyageur"]
-CMD ["serve", "--host", "0.0.0.0"]
+CMD ["server", "serve", "--host", "0.0.0.0"]

@@ -32,8 +32,9 @@ browser:
 	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
 	  $$SUDO apt-get update -qq && $$SUDO apt-get install -y -qq chromium >/dev/null; }
 
+# Both cores: tests are spread over two workers, each taking the next test as it finishes.
 test: lint browser
-	$(BIN)/pytest
+	$(BIN)/pytest -n 2 --dist worksteal --durations=15
 
 bench: install
 	$(BIN)/voyageur bench planner

@@ -9,7 +9,7 @@
 # Docker does not run on the development machines; tests/test_compose.py checks this file
 # (settings the server reads, health checks, secrets, TLS, non-root images).
 x-voyageur: &voyageur
-  build: .
+  build: {context: ., target: server}
   image: voyageur:local
   restart: unless-stopped
   volumes:

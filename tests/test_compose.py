@@ -67,17 +67,54 @@ def test_services_are_health_checked_restarted_and_started_in_order():
     assert "pg_isready" in probes["postgres"]
 
 
-def test_our_services_build_one_image_that_runs_as_a_user_with_the_web_map():
+def _stages() -> dict[str, str]:
+    """The Dockerfile's build stages by name: their text."""
+    parts = re.split(r"^FROM \S+ AS (\S+)$", DOCKERFILE, flags=re.MULTILINE)
+    return dict(zip(parts[1::2], parts[2::2], strict=True))
+
+
+def _extra(name: str) -> set[str]:
+    """The distributions an extra of pyproject.toml names, with those of the extras it names."""
+    import tomllib
+
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    found = set()
+    for requirement in project["optional-dependencies"][name]:
+        distribution = re.split(r"[\[<>=~ ]", requirement, maxsplit=1)[0]
+        if distribution == "voyageur":
+            for inner in re.findall(r"\[(.*)\]", requirement)[0].split(","):
+                found |= _extra(inner.strip())
+        else:
+            found.add(distribution.lower())
+    return found
+
+
+def test_our_services_build_the_server_image_that_runs_as_a_user_with_the_web_map():
     images = {SERVICES[n]["image"] for n in OURS}
     assert len(images) == 1 and images != {"voyageur:latest"}  # built here, never pulled
-    assert all(SERVICES[n]["build"] == "." for n in OURS)
-    users = re.findall(r"^USER\s+(\S+)", DOCKERFILE, re.MULTILINE)
-    assert users and users[-1] not in {"root", "0"}
-    assert "npm --prefix web ci" in DOCKERFILE  # /map/ needs web/node_modules
-    # torch from the CPU index, pinned: the default index resolves a CUDA build.
-    assert re.search(
-        r"--index-url https://download.pytorch.org/whl/cpu torch==2\.13\.0", DOCKERFILE
-    )
+    assert all(SERVICES[n]["build"] == {"context": ".", "target": "server"} for n in OURS)
+    stages = _stages()
+    for stage in ("server", "boat"):
+        users = re.findall(r"^USER\s+(\S+)", stages[stage], re.MULTILINE)
+        assert users and users[-1] not in {"root", "0"}, stage
+    assert "npm --prefix web ci" in stages["server"]  # /map/ needs web/node_modules
+
+
+def test_the_server_image_carries_no_torch_and_the_boat_image_no_fastapi():
+    stages = _stages()
+    assert "pip install --no-cache-dir -e '.[server]'" in stages["server"]
+    assert "pip install --no-cache-dir -e '.[boat]'" in stages["boat"]
+    assert "torch" not in stages["server"] and "torch" not in stages["boat"]
+    server, boat = _extra("server"), _extra("boat")
+    assert not {"torch", "opencv-python-headless", "onnxruntime", "osqp"} & server
+    assert not {"fastapi", "uvicorn", "sqlalchemy", "distributed", "torch"} & boat
+    assert "torch" in _extra("train") and server | boat | _extra("train") <= _extra("dev")
+    import tomllib
+
+    core = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["dependencies"]
+    assert not {"torch", "fastapi", "sqlalchemy", "opencv-python-headless"} & {
+        re.split(r"[\[<>=~ ]", r, maxsplit=1)[0] for r in core
+    }
 
 
 def test_no_password_is_written_in_the_compose_file():

@@ -24,14 +24,24 @@ __all__ = ["GROUPS", "Group", "app", "every_command", "main"]
 
 @dataclass(frozen=True)
 class Group:
-    """One command group: its module (which defines `app`) and its one-line help."""
+    """One command group: its module (which defines `app`), its one-line help, and the extra
+    its commands need beyond the core install (`pip install 'voyageur[server]'`)."""
 
     module: str
     help: str
+    extra: str | None = None
 
     def load(self) -> typer.Typer:
         app: typer.Typer = import_module(self.module).app
         return app
+
+    def missing(self, name: str, exc: ModuleNotFoundError) -> VoyageurError:
+        """What to say when a command of the group needs a library this install lacks."""
+        extra = self.extra or "dev"
+        return VoyageurError(
+            f"`voyageur {name}` needs {exc.name}, which is not installed: "
+            f"pip install 'voyageur[{extra}]'"
+        )
 
 
 GROUPS: dict[str, Group] = {
@@ -39,6 +49,7 @@ GROUPS: dict[str, Group] = {
         "voyageur.commands.demo",
         "The whole product on a synthetic lake: scenes to a policy, and with --serve a boat "
         "sailing it live.",
+        "dev",
     ),
     "plan": Group(
         "voyageur.commands.plan",
@@ -47,27 +58,37 @@ GROUPS: dict[str, Group] = {
     "lake": Group(
         "voyageur.commands.lake",
         "From satellite scenes to a lake graph: synthetic areas, fetch, water mask, graph.",
+        "server",
     ),
     "server": Group(
-        "voyageur.commands.server", "The mission server: serve the API and web map, API tokens."
+        "voyageur.commands.server",
+        "The mission server: serve the API and web map, API tokens.",
+        "server",
     ),
     "onboard": Group(
         "voyageur.commands.onboard",
         "The boat's processes over Eclipse Zenoh: Atom, Jetson, field laptop, simulated boat.",
+        "boat",
     ),
     "sim": Group(
         "voyageur.commands.sim",
         "The simulator: sail policies in sampled worlds, scenario suites, camera frames.",
+        "boat",
     ),
     "perception": Group(
         "voyageur.commands.perception",
         "Camera water segmentation: auto-labels, training, evaluation, the waterline.",
+        "train",
     ),
     "bench": Group(
         "voyageur.commands.bench",
         "Benchmarks: planner, lake pipeline, API, simulator, local stack, perception.",
+        "dev",
     ),
 }
+
+
+_OURS = {"voyageur", "shared", "server", "onboard"}  # a missing one of these is a bug
 
 
 class _Listed(typer.core.TyperCommand):
@@ -91,7 +112,13 @@ class LazyGroups(TyperGroup):
     def load(self, name: str) -> Any:
         """The group `name`, imported now."""
         if name not in self.commands:
-            command = typer.main.get_command(GROUPS[name].load())
+            try:
+                group = GROUPS[name].load()
+            except ModuleNotFoundError as exc:
+                if exc.name is None or exc.name.split(".")[0] in _OURS:
+                    raise
+                raise GROUPS[name].missing(name, exc) from None
+            command = typer.main.get_command(group)
             command.name = name
             self.commands[name] = command
         return self.commands[name]
@@ -145,8 +172,15 @@ def every_command() -> LazyGroups:
 
 def main(argv: list[str] | None = None) -> None:
     """Entry point: user errors become one clear line on stderr and exit status 2."""
+    args = sys.argv[1:] if argv is None else argv
     try:
-        app(args=argv, prog_name="voyageur")
+        try:
+            app(args=args, prog_name="voyageur")
+        except ModuleNotFoundError as exc:  # a command needing an extra this install lacks
+            group = next((a for a in args if a in GROUPS), None)
+            if group is None or exc.name is None or exc.name.split(".")[0] in _OURS:
+                raise
+            raise GROUPS[group].missing(group, exc) from None
     except VoyageurError as exc:
         from rich.markup import escape
 

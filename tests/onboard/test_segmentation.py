@@ -18,7 +18,7 @@ import torch
 from onboard.perception.segmentation.autolabel import auto_label, sam_labels, water_score
 from onboard.perception.segmentation.model import ModelConfig, WaterSegNet
 from onboard.perception.segmentation.refine import RefineParameters, refine
-from onboard.perception.segmentation.runtime import DEFAULT_MODEL, WaterSegmenter, export_onnx
+from onboard.perception.segmentation.runtime import DEFAULT_MODEL, WaterSegmenter
 from onboard.perception.segmentation.scales import averaged, check_scales
 from onboard.perception.segmentation.train import (
     Example,
@@ -28,6 +28,7 @@ from onboard.perception.segmentation.train import (
     consistent_auto_labels,
     cutmix,
     evaluate,
+    export_onnx,
     iou,
     leave_one_out,
     load_examples,

@@ -204,3 +204,22 @@ def test_each_boat_process_takes_only_its_own_options():
         assert options <= shown[role], role
         for other, theirs in own.items():
             assert other == role or not theirs & shown[role], (role, theirs & shown[role])
+
+
+def test_a_command_whose_extra_is_not_installed_names_the_extra(monkeypatch):
+    """A boat installed with `[boat]` has no FastAPI: `voyageur server serve` says which
+    extra to install instead of a traceback."""
+    import builtins
+
+    real_import = builtins.__import__
+
+    def without_fastapi(name, *args, **kwargs):
+        if name.split(".")[0] in {"fastapi", "uvicorn"}:
+            raise ModuleNotFoundError(f"No module named {name!r}", name=name.split(".")[0])
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", without_fastapi)
+    run = voyageur("server", "serve", "--port", "1")
+    assert run.returncode == 2, run.stderr
+    assert "`voyageur server` needs uvicorn, which is not installed" in run.stderr
+    assert "pip install 'voyageur[server]'" in run.stderr

@@ -176,11 +176,11 @@ def train_command(
     import torch
 
     from onboard.perception.segmentation.model import ModelConfig
-    from onboard.perception.segmentation.runtime import export_onnx
     from onboard.perception.segmentation.scales import DEFAULT_SCALES
     from onboard.perception.segmentation.train import (
         TrainConfig,
         evaluate,
+        export_onnx,
         plot_history,
         split_hardest,
         train,

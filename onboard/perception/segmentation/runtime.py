@@ -23,46 +23,13 @@ from typing import Any
 import cv2
 import numpy as np
 import numpy.typing as npt
-import torch
 
-from onboard.perception.segmentation.model import WaterSegNet
 from onboard.perception.segmentation.refine import refine
 from onboard.perception.segmentation.scales import averaged, check_scales
 
-__all__ = ["DEFAULT_MODEL", "WaterSegmenter", "export_onnx", "model_info"]
+__all__ = ["DEFAULT_MODEL", "WaterSegmenter", "model_info"]
 
 DEFAULT_MODEL = Path(str(resources.files("onboard.perception.segmentation") / "default_model.onnx"))
-
-
-def export_onnx(
-    model: WaterSegNet,
-    path: Path,
-    size: tuple[int, int] = (320, 240),
-    info: dict[str, Any] | None = None,
-) -> Path:
-    """Write the model as ONNX (input "image": N x 3 x H x W RGB in [0, 1]; output "logits"),
-    with `info` beside it as JSON."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    width, height = size
-    dummy = torch.rand(1, 3, height, width)
-    tmp = path.with_name(f".{path.name}.tmp")
-    torch.onnx.export(
-        model.eval(),
-        (dummy,),
-        str(tmp),
-        input_names=["image"],
-        output_names=["logits"],
-        dynamic_axes={
-            "image": {0: "batch", 2: "height", 3: "width"},
-            "logits": {0: "batch", 2: "height", 3: "width"},
-        },
-        opset_version=17,
-        dynamo=False,
-    )
-    tmp.replace(path)
-    meta = {"input_size": [width, height], "classes": ["non-water", "water"], **(info or {})}
-    path.with_suffix(".json").write_text(json.dumps(meta, indent=1) + "\n", encoding="utf-8")
-    return path
 
 
 def model_info(path: Path = DEFAULT_MODEL) -> dict[str, Any]:

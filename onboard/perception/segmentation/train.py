@@ -41,6 +41,7 @@ __all__ = [
     "consistent_auto_labels",
     "cutmix",
     "evaluate",
+    "export_onnx",
     "held_out",
     "iou",
     "leave_one_out",
@@ -604,3 +605,34 @@ def leave_one_out(
             except queue.Empty:
                 continue
         return [f.result() for f in futures]
+
+
+def export_onnx(
+    model: WaterSegNet,
+    path: Path,
+    size: tuple[int, int] = (320, 240),
+    info: dict[str, Any] | None = None,
+) -> Path:
+    """Write the model as ONNX (input "image": N x 3 x H x W RGB in [0, 1]; output "logits"),
+    with `info` beside it as JSON."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    width, height = size
+    dummy = torch.rand(1, 3, height, width)
+    tmp = path.with_name(f".{path.name}.tmp")
+    torch.onnx.export(
+        model.eval(),
+        (dummy,),
+        str(tmp),
+        input_names=["image"],
+        output_names=["logits"],
+        dynamic_axes={
+            "image": {0: "batch", 2: "height", 3: "width"},
+            "logits": {0: "batch", 2: "height", 3: "width"},
+        },
+        opset_version=17,
+        dynamo=False,
+    )
+    tmp.replace(path)
+    meta = {"input_size": [width, height], "classes": ["non-water", "water"], **(info or {})}
+    path.with_suffix(".json").write_text(json.dumps(meta, indent=1) + "\n", encoding="utf-8")
+    return path
