@@ -13,8 +13,10 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Coroutine
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import httpx
 from sqlalchemy.orm import sessionmaker
@@ -27,6 +29,15 @@ from shared.planning.instance import Instance as PcctpInstance
 from shared.planning.solve import solve
 
 __all__ = ["bench_policy_reads"]
+
+T = TypeVar("T")
+
+
+def _run_apart(work: Coroutine[Any, Any, T]) -> T:
+    """`asyncio.run(work)` on a thread of its own: the caller may already run an event loop
+    (a notebook, or a test process that drives a browser with Playwright)."""
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        return pool.submit(asyncio.run, work).result()
 
 
 def _seed(url: str, instance: PcctpInstance) -> tuple[str, int]:
@@ -171,7 +182,7 @@ def bench_policy_reads(
             except httpx.HTTPError:
                 time.sleep(0.2)
         path = f"/v1/policies/{policy_id}"
-        asyncio.run(_clients(base, path, token, clients, 2))  # warm up
+        _run_apart(_clients(base, path, token, clients, 2))  # warm up
         if use_wrk and shutil.which("wrk"):
             return {
                 "tool": "wrk",
@@ -180,7 +191,7 @@ def bench_policy_reads(
                 **_wrk(base + path, token, clients, duration_s),
             }
         began = time.perf_counter()
-        latencies = asyncio.run(_clients(base, path, token, clients, requests_per_client))
+        latencies = _run_apart(_clients(base, path, token, clients, requests_per_client))
         elapsed = time.perf_counter() - began
     finally:
         server.terminate()

@@ -26,6 +26,7 @@ import pynmea2
 import zenoh
 from pydantic import ValidationError
 
+from onboard.comms.topics import TOPICS
 from onboard.executor.arrival import Fix
 from onboard.executor.mission import MissionMap
 from onboard.perception.sonar import SonarSweep, SonarTracker
@@ -33,7 +34,6 @@ from onboard.rate import RateLoop
 from onboard.sim.sensors import SONAR_KINDS, CameraModel, depth_under
 from onboard.sim.sonar import ping360_scan
 from onboard.sim.world import Boat, Obstacle, World
-from onboard.topics import TOPICS
 from shared.errors import PolicyError
 from shared.geo import LocalFrame
 from shared.messages import (

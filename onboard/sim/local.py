@@ -15,11 +15,11 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from onboard.autonomy import LocalAutonomy
 from onboard.executor.core import Guidance
-from onboard.legs import LegAutonomy
+from onboard.local.autonomy import LocalAutonomy
+from onboard.local.legs import LegAutonomy
+from onboard.local.pose import SimulatedNavigation
 from onboard.perception.sonar import SonarSweep
-from onboard.pose import SimulatedNavigation
 from onboard.sim.sensors import SONAR_KINDS, CameraModel, depth_under
 from onboard.sim.sonar import ping360_scan
 from onboard.sim.world import Boat, Obstacle, World

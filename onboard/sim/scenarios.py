@@ -30,11 +30,11 @@ from typing import Any
 
 import numpy as np
 
-from onboard.autonomy import AutonomyParameters, LocalAutonomy
-from onboard.hull import Hull
+from onboard.local.autonomy import AutonomyParameters, LocalAutonomy
+from onboard.local.hull import Hull
+from onboard.local.pose import SimulatedNavigation
 from onboard.perception.sonar import SonarSweep
 from onboard.planning.lateral_bit import LateralBITParameters
-from onboard.pose import SimulatedNavigation
 from onboard.sim.local import sense
 from onboard.sim.sensors import SONAR_KINDS, CameraModel
 from onboard.sim.world import Boat, Obstacle, solid_at

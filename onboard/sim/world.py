@@ -17,7 +17,7 @@ import numpy as np
 
 from onboard.executor.arrival import Fix
 from onboard.executor.mission import MissionMap, Point, polyline_length
-from onboard.hull import Hull
+from onboard.local.hull import Hull
 
 __all__ = ["Boat", "Obstacle", "World", "point_along", "solid_at"]
 

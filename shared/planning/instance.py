@@ -33,6 +33,7 @@ __all__ = [
     "format_validation_error",
     "json_syntax_error",
     "load_instance",
+    "scaled",
 ]
 
 NodeId = StrictInt | StrictStr
@@ -187,3 +188,16 @@ def load_instance(path: str | Path) -> Instance:
         return Instance.parse(text)
     except InstanceError as exc:
         raise InstanceError(f"{path}: {exc}") from None
+
+
+def scaled(document: dict[str, Any], factor: float) -> dict[str, Any]:
+    """An instance document with every coordinate (x, y) and every cost times `factor`: the
+    same lake, larger or smaller, with the same optimal policy."""
+    out: dict[str, Any] = json.loads(json.dumps(document))
+    for node in out["nodes"]:
+        for axis in ("x", "y"):
+            if node.get(axis) is not None:
+                node[axis] *= factor
+    for edge in out["edges"]:
+        edge["cost"] *= factor
+    return out

@@ -23,13 +23,13 @@ def _restore_logging():
 
 def test_the_boat_logs_json_lines_and_the_desk_readable_ones(capsys):
     configure("info", json_lines=True)
-    logging.getLogger("onboard.atom").info("sailing leg %s", "0-1")
-    logging.getLogger("onboard.atom").debug("not at info")
+    logging.getLogger("onboard.nodes.atom").info("sailing leg %s", "0-1")
+    logging.getLogger("onboard.nodes.atom").debug("not at info")
     (line,) = capsys.readouterr().err.splitlines()
     parsed = LogLine.model_validate(json.loads(line))
     assert (parsed.level, parsed.logger, parsed.message) == (
         "INFO",
-        "onboard.atom",
+        "onboard.nodes.atom",
         "sailing leg 0-1",
     )
     configure("debug")  # again: replaces the handler, never adds a second

@@ -13,6 +13,7 @@ from sqlalchemy.orm import sessionmaker
 
 from server.api.security import create_token
 from server.db.engine import make_engine, migrate, session_scope
+from tests.fixtures.browser import screenshot
 from tests.fixtures.servers import Server
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
@@ -24,7 +25,6 @@ FLAGS = [
     "--disable-component-update",
     "--disable-sync",
 ]
-SCREENSHOTS = Path(__file__).resolve().parents[2] / "artifacts" / "screenshots"
 
 
 @pytest.fixture(scope="session")
@@ -88,32 +88,3 @@ def page(request, browser, web_server):
         path = screenshot(page, f"FAILED-{request.node.name}")
         print(f"screenshot of the failure: {path}; page errors: {errors}")
     context.close()
-
-
-def sign_in(page, server, role: str) -> None:
-    page.goto(f"{server.url}/map/")
-    # The page fills the token field and wires the form once the server's config is in: a
-    # token typed before then is overwritten (seen on a loaded machine).
-    page.wait_for_selector("body[data-ready=true]")
-    page.fill("#token", server.tokens[role])
-    page.click("#login button")
-    page.wait_for_selector(f"#role:text('{role}')")
-
-
-def screenshot(page, name: str) -> Path:
-    SCREENSHOTS.mkdir(parents=True, exist_ok=True)
-    path = SCREENSHOTS / f"{name}.png"
-    page.screenshot(path=str(path), full_page=False)
-    return path
-
-
-def click_lonlat(page, lon: float, lat: float) -> None:
-    """Click the map where (lon, lat) is, as a person would."""
-    point = page.evaluate(
-        "([lon, lat]) => { const m = window.voyageur.lakeMap.map;"
-        " const p = m.latLngToContainerPoint([lat, lon]);"
-        " const r = m.getContainer().getBoundingClientRect();"
-        " return [r.left + p.x, r.top + p.y]; }",
-        [lon, lat],
-    )
-    page.mouse.click(point[0], point[1])

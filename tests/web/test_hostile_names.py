@@ -10,8 +10,7 @@ from __future__ import annotations
 import httpx
 import pytest
 
-from tests.web.conftest import screenshot, sign_in
-from tests.web.test_web_map import _wait
+from tests.fixtures.browser import screenshot, sign_in, wait_job
 
 # Each payload, were it parsed as HTML, would leave a `.hostile` element and set window.__xss.
 HOSTILE = '<img class=hostile src=x onerror="window.__xss=(window.__xss||0)+1">'
@@ -46,7 +45,7 @@ def _hostile_policy(server, synthetic_lake) -> tuple[int, int]:
         made = c.post("/v1/instances", json=instance)
         assert made.status_code == 201, made.text
         job = c.post("/v1/plan-jobs", json={"instance_id": made.json()["id"]}).json()
-        policy_id = _wait(c, job["id"])["result"]["policy_id"]
+        policy_id = wait_job(c, job["id"])["result"]["policy_id"]
     return area.json()["id"], policy_id
 
 

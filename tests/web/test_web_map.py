@@ -13,7 +13,7 @@ from sqlalchemy.orm import sessionmaker
 from server.db.engine import make_engine
 from server.live.states import store_states
 from shared.messages import ExecutionState
-from tests.web.conftest import click_lonlat, screenshot, sign_in
+from tests.fixtures.browser import click_lonlat, screenshot, sign_in, wait_job
 
 
 def test_plan_a_mission_by_clicking_and_inspect_every_branch(page, web_server, synthetic_lake):
@@ -107,28 +107,15 @@ def _policy(server, synthetic_lake, name="Live lake"):
             json=body | {"catalog": str(synthetic_lake.catalog)},
         )
         assert job.status_code == 202, job.text
-        _wait(c, job.json()["id"])
+        wait_job(c, job.json()["id"])
         mission = c.post(
             "/v1/missions",
             json={"area_id": area["id"], "start": truth["start"], "targets": truth["targets"]},
         ).json()
         job = c.post(f"/v1/missions/{mission['id']}/plan-jobs", json={}).json()
-        policy_id = _wait(c, job["id"])["result"]["policy_id"]
+        policy_id = wait_job(c, job["id"])["result"]["policy_id"]
         branches = c.get(f"/v1/policies/{policy_id}/branches.geojson").json()
     return policy_id, branches
-
-
-def _wait(client, job_id):
-    import time
-
-    for _ in range(600):
-        job = client.get(f"/v1/jobs/{job_id}").json()
-        assert "status" in job, job
-        if job["status"] in {"succeeded", "failed", "cancelled"}:
-            assert job["status"] == "succeeded", job
-            return job
-        time.sleep(0.2)
-    raise AssertionError(job)
 
 
 def _execution(server, policy_id: int) -> int:

@@ -218,10 +218,9 @@ def sim_bench(
     from onboard.executor.mission import MissionMap
     from onboard.sim.run import Simulation
     from onboard.sim.world import World
-    from shared.planning.instance import Instance
+    from shared.planning.instance import Instance, scaled
     from shared.planning.policy import Policy
     from shared.planning.solve import solve
-    from voyageur.commands.sim import scaled
 
     base = json.loads(example_instance_path().read_text(encoding="utf-8"))
     first = solve(base)

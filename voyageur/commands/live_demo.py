@@ -43,9 +43,9 @@ def _wait_job(client: httpx.Client, job_id: int, what: str) -> dict[str, Any]:
 def live_demo(
     out_dir: Path, port: int = 8000, speedup: float = 20.0, exit_when_done: bool = False
 ) -> dict[str, Any]:
-    from onboard.link import LinkOptions
-    from onboard.package import fetch_package
-    from onboard.runtime import BoatRuntime, RuntimeOptions
+    from onboard.comms.link import LinkOptions
+    from onboard.comms.package import fetch_package
+    from onboard.nodes.simulated import BoatRuntime, RuntimeOptions
     from server.api.app import create_app
     from server.api.security import create_token
     from server.db.engine import make_engine, migrate, session_scope

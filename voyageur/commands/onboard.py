@@ -14,7 +14,7 @@ from shared.errors import VoyageurError
 from voyageur.console import command_group, err, lonlat, print_json
 
 if TYPE_CHECKING:
-    from onboard.link import LinkOptions
+    from onboard.comms.link import LinkOptions
 
 __all__ = ["app", "executor_overrides"]
 
@@ -59,7 +59,7 @@ def fetch(
     out: Annotated[Path, typer.Option(help="The package file to write, e.g. package.json.")],
 ) -> None:
     """Download an execution's policy, instance and graph; check the policy's sha256."""
-    from onboard.package import fetch_package
+    from onboard.comms.package import fetch_package
 
     package = fetch_package(server, token, execution, out)
     print_json({"package": str(out), "policy_sha256": package.policy_sha256})
@@ -130,7 +130,7 @@ def _link(
     log_dir: Path | None,
     tls_dir: Path | None,
 ) -> LinkOptions:
-    from onboard.link import LinkOptions
+    from onboard.comms.link import LinkOptions
 
     return LinkOptions(
         state_dir=state_dir,
@@ -171,8 +171,8 @@ def atom(
     max_wall_s: MaxWall = None,
 ) -> None:
     """The Atom PC: the executor and the local stack on the real GPS, the boat's Zenoh hub."""
-    from onboard.atom import AtomNode, AtomOptions
-    from onboard.package import load_package
+    from onboard.comms.package import load_package
+    from onboard.nodes.atom import AtomNode, AtomOptions
 
     options = AtomOptions(
         gps=gps,
@@ -211,8 +211,8 @@ def sim(
     max_wall_s: MaxWall = None,
 ) -> None:
     """The executor on a simulated boat and lake, over Zenoh as on the water."""
-    from onboard.package import load_package
-    from onboard.runtime import BoatRuntime, RuntimeOptions
+    from onboard.comms.package import load_package
+    from onboard.nodes.simulated import BoatRuntime, RuntimeOptions
 
     options = RuntimeOptions(
         _link(state_dir, listen, connect, mode, command_key, server, token, log_dir, tls_dir),
@@ -265,7 +265,7 @@ def jetson(
     max_wall_s: MaxWall = None,
 ) -> None:
     """The Jetson: camera segmentation and sonar, published to the Atom."""
-    from onboard.perception.node import PerceptionNode, PerceptionOptions
+    from onboard.nodes.jetson import PerceptionNode, PerceptionOptions
 
     try:
         node = PerceptionNode(
@@ -299,7 +299,7 @@ def laptop(
     tls_dir: TlsDir = None,
 ) -> None:
     """The field laptop: every state of one execution, in order, as JSON lines, until done."""
-    from onboard.monitor import Monitor
+    from onboard.nodes.laptop import Monitor
     from shared.zenoh_link import ZenohTls
 
     if not connect:
@@ -326,8 +326,8 @@ def replay_command(
     ] = [],  # noqa: B006
 ) -> None:
     """Feed a log's GPS fixes and commands into a fresh executor; do its decisions match?"""
-    from onboard.package import load_package
-    from onboard.recorder import replay
+    from onboard.comms.package import load_package
+    from onboard.comms.recorder import replay
 
     missing = [str(p) for p in logs if not p.exists()]
     if missing:
@@ -394,7 +394,7 @@ def params() -> None:
 @app.command("topics")
 def topics() -> None:
     """Every topic: key expression, rate and schema."""
-    from onboard.topics import TOPICS
+    from onboard.comms.topics import TOPICS
 
     print_json(
         [

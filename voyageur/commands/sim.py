@@ -29,7 +29,7 @@ from voyageur.console import (
     write_json,
 )
 
-__all__ = ["app", "scaled"]
+__all__ = ["app"]
 
 app = command_group(
     "The simulator: sail policies in sampled worlds, scenario suites, camera frames."
@@ -204,18 +204,6 @@ def sim_table(
     )
 
 
-def scaled(document: dict[str, Any], factor: float) -> dict[str, Any]:
-    """An instance document with every coordinate and cost times `factor`."""
-    out: dict[str, Any] = json.loads(json.dumps(document))
-    for node in out["nodes"]:
-        for axis in ("x", "y"):
-            if node.get(axis) is not None:
-                node[axis] *= factor
-    for edge in out["edges"]:
-        edge["cost"] *= factor
-    return out
-
-
 @app.command("scenarios")
 def sim_scenarios(
     names: Annotated[
@@ -365,7 +353,7 @@ def sim_hardware(
     Zenoh."""
     import signal
 
-    from onboard.package import load_package
+    from onboard.comms.package import load_package
     from onboard.sim.hardware import HardwareOptions, SimulatedHardware
 
     document = load_package(package)

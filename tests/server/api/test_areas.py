@@ -8,8 +8,7 @@ import math
 import matplotlib.image as mpimg
 import pytest
 
-from tests.server.api.test_lake_jobs import lake_client  # noqa: F401  (fixture)
-from tests.server.jobs.test_runners import wait
+from tests.fixtures.jobs import wait
 
 IMAGERY = {"years": [2019, 2020, 2021, 2022], "max_cloud_cover": 90}
 
@@ -31,7 +30,7 @@ def overlay_pixel(image, bounds, lon, lat):
 
 
 @pytest.fixture
-def area_with_run(lake_client, synthetic_lake):  # noqa: F811
+def area_with_run(lake_client, synthetic_lake):
     client, headers = lake_client
     with client:
         area = client.post(
@@ -179,7 +178,7 @@ def test_mission_and_area_mistakes_are_named(area_with_run, synthetic_lake):
     assert no_imagery.status_code == 422 and "has no imagery yet" in no_imagery.text
 
 
-def test_areas_are_found_by_name_and_by_overlap(lake_client):  # noqa: F811
+def test_areas_are_found_by_name_and_by_overlap(lake_client):
     client, headers = lake_client
     with client:
         for name, bbox in [

@@ -5,16 +5,7 @@ from __future__ import annotations
 import pytest
 
 from server.settings import Settings
-from tests.server.jobs.test_runners import planner_client, wait
-
-
-@pytest.fixture
-def lake_client(tmp_path, synthetic_lake):
-    root = synthetic_lake.catalog.parent.parent
-    client, headers = planner_client(
-        tmp_path, workers=1, data_dir=tmp_path / "data", catalog_roots=[root]
-    )
-    return client, headers
+from tests.fixtures.jobs import wait
 
 
 def lake_body(lake, **changes):

@@ -5,10 +5,7 @@ from __future__ import annotations
 import json
 import os
 import signal
-import subprocess
-import sys
 import time
-from pathlib import Path
 
 import httpx
 from sqlalchemy import func, select
@@ -19,32 +16,7 @@ from server.db.engine import make_engine, migrate, session_scope
 from server.db.models import Policy
 from shared.net import free_port
 from shared.planning.generator import generate_instance
-
-
-def start_server(data_dir: Path, port: int) -> subprocess.Popen[bytes]:
-    env = {
-        **os.environ,
-        "VOYAGEUR_DATA_DIR": str(data_dir),
-        "VOYAGEUR_WORKERS": "1",
-        "VOYAGEUR_JOB_LEASE_S": "2",
-        "VOYAGEUR_JOB_POLL_S": "0.2",
-    }
-    process = subprocess.Popen(
-        [sys.executable, "-m", "voyageur", "server", "serve", "--port", str(port)],
-        env=env,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        start_new_session=True,
-    )
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline:
-        try:
-            if httpx.get(f"http://127.0.0.1:{port}/healthz", timeout=1).status_code == 200:
-                return process
-        except httpx.HTTPError:
-            time.sleep(0.2)
-    process.kill()
-    raise RuntimeError("server did not start")
+from tests.fixtures.servers import start_server
 
 
 def test_job_survives_kill_minus_nine(tmp_path):

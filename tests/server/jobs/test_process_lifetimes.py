@@ -22,9 +22,9 @@ from shared.net import free_port
 from shared.planning.generator import generate_instance
 from tests.fixtures.databases import issue_tokens
 from tests.fixtures.instances import reference_cases
+from tests.fixtures.jobs import planner_client, submit, wait
+from tests.fixtures.servers import start_server
 from tests.fixtures.waiting import wait_until
-from tests.server.jobs.test_durability import start_server
-from tests.server.jobs.test_runners import planner_client, submit, wait
 
 HARD = json.loads(generate_instance(4, 8, 14).to_json())
 

@@ -3,49 +3,15 @@
 from __future__ import annotations
 
 import json
-import time
 
 import pytest
 from distributed import LocalCluster
-from fastapi.testclient import TestClient
-from sqlalchemy.orm import sessionmaker
 
-from server.api.app import create_app
-from server.api.security import create_token
-from server.db.engine import make_engine, migrate, session_scope
-from server.settings import Settings
 from shared.planning.generator import generate_instance
 from tests.fixtures.instances import reference_cases
+from tests.fixtures.jobs import planner_client, submit, wait
 
 CASE = dict(reference_cases())["lake_4"]
-
-
-def planner_client(tmp_path, **settings):
-    url = f"sqlite:///{tmp_path / 'voyageur.db'}"
-    migrate(url)
-    engine = make_engine(url)
-    with session_scope(sessionmaker(engine)) as s:
-        token = create_token(s, "t", "planner")
-    engine.dispose()
-    app = create_app(Settings(database_url=url, job_poll_s=0.1, **settings))
-    return TestClient(app), {"Authorization": f"Bearer {token}"}
-
-
-def wait(client, headers, job_id, statuses=("succeeded", "failed", "cancelled"), timeout=90):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        job = client.get(f"/v1/jobs/{job_id}", headers=headers).json()
-        if job["status"] in statuses:
-            return job
-        time.sleep(0.2)
-    raise AssertionError(f"job {job_id} still {job['status']}")
-
-
-def submit(client, headers, document, **body):
-    instance = client.post("/v1/instances", json=document, headers=headers).json()
-    return client.post(
-        "/v1/plan-jobs", json={"instance_id": instance["id"], **body}, headers=headers
-    ).json()
 
 
 @pytest.fixture(scope="module")

@@ -1,0 +1,152 @@
+"""The local stack in closed loop on the simulator: each scenario's hazard is passed with no
+collision, and the stack holds station rather than guess when the way is shut."""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+import pytest
+
+from onboard.local.autonomy import Command, LocalAutonomy
+from onboard.perception.sonar import SonarSweep
+from onboard.planning.lateral_bit import LateralBITParameters
+from onboard.sim.scenarios import SCENARIOS, ScenarioOutcome, run_scenario, summarise
+from onboard.sim.sensors import CameraModel, depth_under
+from onboard.sim.world import Obstacle
+
+HAZARDS = [
+    ("rock_on_path", 3),
+    ("rock_field", 1),
+    ("floating_log", 2),
+    ("shallow_rock", 5),
+    ("weeds_near_shore", 4),
+    ("snag", 6),
+]
+
+
+@functools.cache
+def _sailed(name: str, seed: int) -> tuple[ScenarioOutcome, tuple[float, ...]]:
+    """A hazard's scenario sailed once (each is seeded, so once is enough for every test
+    here), and for the shallow rock what the sonar and camera layers held at the rock when
+    the boat came within 10 m: (sonar, camera)."""
+    seen: list[float] = []
+    if name != "shallow_rock":
+        return run_scenario(name, seed), ()
+    rock = SCENARIOS[name](seed).obstacles[0]
+
+    def watch(stack, boat, t):
+        if math.dist((boat.x, boat.y), (rock.x, rock.y)) < 10 and not seen:
+            g = stack.grid
+            cells = [
+                g.index(rock.x + dx, rock.y + dy)
+                for dx in np.arange(-rock.radius_m - 1, rock.radius_m + 1, 0.25)
+                for dy in np.arange(-rock.radius_m - 1, rock.radius_m + 1, 0.25)
+            ]
+            seen.append(max(g.layers["sonar"][r, c] for r, c in cells))
+            seen.append(max(g.layers["camera"][r, c] for r, c in cells))
+
+    return run_scenario(name, seed, on_step=watch), tuple(seen)
+
+
+@pytest.mark.parametrize(("name", "seed"), HAZARDS)
+def test_each_hazard_is_passed_without_a_collision(name, seed):
+    outcome, _ = _sailed(name, seed)
+    assert outcome.arrived, outcome.as_dict()
+    assert outcome.collisions == 0, outcome.as_dict()
+    # No drunken sailor: barely any going backwards along the path outside evasions; at a
+    # rock wall the boat explores along it and turns back from a dead end, but not for long;
+    # past a snag it has marked just ahead, the way round may begin a few metres back.
+    allowed = {"rock_field": 15.0, "snag": 6.0}.get(name, 2.0)
+    assert outcome.regress_m < allowed, outcome.as_dict()
+    # The hull (1.3 x 0.9 m, steered on the GPS and compass's estimate, set by a current)
+    # never touched anything; the snag is the one thing it is meant to meet.
+    assert outcome.min_clearance_m > 0.0, outcome.as_dict()
+    assert math.hypot(*outcome.drift_mps) >= 0.05
+    if name == "snag":
+        assert outcome.evasions >= 1 and outcome.snag_stops >= 1
+    if name == "shallow_rock":  # avoided only because the sonar saw it
+        assert outcome.success
+        sonar, camera = _sailed(name, seed)[1]
+        assert sonar > 0, "the sonar layer held no evidence at the rock"
+        assert camera <= 0, "the camera cannot see a rock under the surface"
+
+
+def _walled_off(
+    params: LateralBITParameters, steps: int
+) -> tuple[LocalAutonomy, list[Command], list[bool]]:
+    """The boat before a wall across the whole window; the commands, and after each step
+    whether a search was still going on."""
+    path = [(0.0, 0.0), (100.0, 0.0)]
+    stack = LocalAutonomy(path, planner_params=params)
+    wall = [Obstacle(12.0, float(y), 1.2) for y in np.arange(-20, 20.5, 1.0)]
+    camera = CameraModel(fov_rad=math.radians(170), columns=120)
+    rng = np.random.default_rng(0)
+    commands, searching = [], []
+    for k in range(steps):
+        hits, misses = camera.scan(0.0, 0.0, 0.0, wall, rng)
+        stack.observe_camera((0.0, 0.0), hits, misses)
+        commands.append(stack.step((0.0, 0.0, 0.0), k * 0.1, 1.0))
+        searching.append(stack.planner.searching)
+        if stack.q_centre != 0.0:
+            break
+    return stack, commands, searching
+
+
+def test_the_stack_holds_station_when_the_way_ahead_is_walled_off():
+    stack, commands, _ = _walled_off(LateralBITParameters(deadline_s=math.inf), 15)
+    # No way through for the first second: hold station, thrusters at zero.
+    assert [c.mode for c in commands[:10]] == ["hold"] * 10
+    assert all(c.speed_mps == 0.0 and c.turn_rps == 0.0 for c in commands[:10])
+    # Then it looks sideways for a way round the end of what it has seen.
+    assert stack.q_centre != 0.0
+
+
+def test_searches_cut_short_by_a_slow_computer_hold_until_one_ends():
+    """Every call runs out of time after a few expansions: the stack holds while the search
+    goes on, however long that takes, and explores only once it has ended empty."""
+    small = LateralBITParameters(deadline_s=0.0, first_batch=120, batch=60, max_batches=2)
+    stack, commands, searching = _walled_off(small, 2000)
+    assert stack.q_centre != 0.0, "the search ended, found nothing, and the boat explores"
+    assert all(searching), "each step's search was cut short and went on at the next"
+    assert len(commands) > 15, "holding on past the second a finished search would wait"
+    assert {c.mode for c in commands[:-1]} == {"hold"}
+
+
+def test_the_end_of_a_leg_is_the_goal_even_after_exploring_sideways():
+    """Exploring moves the window off the path; near the leg's end the goal is the end
+    itself, where the executor waits, not a point 20 m beside it."""
+    stack = LocalAutonomy([(0.0, 0.0), (40.0, 0.0)], seed=1)
+    stack.side, stack.q_centre = -1.0, -20.0  # as after a sideways move to the right
+    command = stack.step((15.0, -12.0, 0.0), 0.0, 1.0)
+    assert command.mode == "track"
+    assert stack.planner.goal == pytest.approx((40.0, 0.0))
+    assert stack.path[-1] == pytest.approx((40.0, 0.0))
+    window = stack.planner.window
+    assert window is not None and window.q_min <= -12.0 and window.q_max >= 0.0
+
+
+def test_the_suite_summary_reports_rates_and_failures():
+    outcomes = [_sailed("rock_on_path", 3)[0], _sailed("snag", 6)[0]]
+    table = summarise(outcomes)
+    assert table["rock_on_path"]["success_rate"] == 1.0
+    assert table["snag"]["evasions"] >= 1
+    assert table["rock_on_path"]["failed_seeds"] == []
+
+
+def test_simulated_sensors_see_what_they_should():
+    rng = np.random.default_rng(0)
+    log = Obstacle(10.0, 0.0, 0.5, "log")
+    shallow = Obstacle(10.0, 0.0, 1.0, "shallow")
+    hits, _misses = CameraModel().scan(0, 0, 0, [log], rng)
+    assert len(hits) >= 1 and np.allclose(hits[:, 0], 9.5, atol=0.6)
+    hits, _ = CameraModel().scan(0, 0, 0, [shallow], rng)
+    assert len(hits) == 0  # under the surface: the camera sees water
+    assert depth_under(8.5, 0.0, [shallow]) < 1.5 < depth_under(30.0, 0.0, [shallow])
+    sweep = SonarSweep()
+    angles = [sweep.next_angle() for _ in range(200)]
+    assert max(angles) <= sweep.sector_rad / 2 + 1e-9
+    assert min(angles) >= -sweep.sector_rad / 2 - 1e-9
+    with pytest.raises(ValueError, match="unknown scenario"):
+        run_scenario("whirlpool", 0)

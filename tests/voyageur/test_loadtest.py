@@ -1,0 +1,27 @@
+"""The API load benchmark runs against a real server process and reports its percentiles."""
+
+from __future__ import annotations
+
+import asyncio
+
+from shared.planning.instance import Instance
+from tests.fixtures.instances import reference_cases
+from voyageur.loadtest import bench_policy_reads
+
+
+async def _from_a_running_loop(instance):
+    return bench_policy_reads(
+        instance, clients=4, requests_per_client=5, use_wrk=False, server_workers=1
+    )
+
+
+def test_policy_read_benchmark_reports_latencies():
+    """Called where an event loop already runs (a notebook; a test process driving a browser
+    with Playwright), its own asyncio clients once failed: asyncio.run() cannot be called
+    from a running event loop."""
+    instance = Instance.parse(dict(reference_cases())["toy_one_shortcut"])
+    result = asyncio.run(_from_a_running_loop(instance))
+    assert result["requests"] == 20
+    latency = result["latency_ms"]
+    assert 0 < latency["median"] <= latency["p90"] <= latency["p99"] <= latency["max"]
+    assert result["requests_per_s"] > 0
