@@ -409,6 +409,86 @@ def _pinch_candidates(
     return found
 
 
+@dataclass
+class _Nodes:
+    """The graph's nodes as they are found: one per pixel, each with its role (start, target,
+    pinch, waypoint); asking again for a pixel gives the node already there."""
+
+    pixels: list[Pixel] = field(default_factory=list)
+    roles: list[str] = field(default_factory=list)
+
+    def at(self, px: Pixel, role: str) -> int:
+        if px in self.pixels:
+            i = self.pixels.index(px)
+            if self.roles[i] == "waypoint":
+                self.roles[i] = role
+            return i
+        self.pixels.append(px)
+        self.roles.append(role)
+        return len(self.pixels) - 1
+
+    def split(
+        self, u: int, v: int, route: list[Pixel], kind: str, p_block: float, res: float
+    ) -> tuple[GraphEdge, GraphEdge]:
+        """`route` from u to v as two edges through a waypoint at its middle, so that another
+        edge between u and v can keep the pair (an instance has one edge per pair)."""
+        mid = len(route) // 2
+        w = self.at(route[mid], "waypoint")
+        first, second = route[: mid + 1], route[mid:]
+        return (
+            GraphEdge(u, w, _length_m(first, res), kind, p_block, first),
+            GraphEdge(w, v, _length_m(second, res), kind, p_block, second),
+        )
+
+    def rows(self, grid: Grid) -> list[dict[str, Any]]:
+        """The nodes as the instance and the GeoJSON carry them: pixel, metres, degrees."""
+        rows_, cols = [q[0] for q in self.pixels], [q[1] for q in self.pixels]
+        xs, ys = grid.to_xy(rows_, cols)
+        lons, lats = grid.to_lonlat(rows_, cols)
+        return [
+            {
+                "id": i,
+                "row": px[0],
+                "col": px[1],
+                "x": round(xs[i], 2),
+                "y": round(ys[i], 2),
+                "lon": round(lons[i], 7),
+                "lat": round(lats[i], 7),
+                "role": self.roles[i],
+            }
+            for i, px in enumerate(self.pixels)
+        ]
+
+
+@dataclass
+class _Water:
+    """The raster read once for every phase: sure water and its bodies, uncertain water, the
+    windy area and what is sheltered from it."""
+
+    p: npt.NDArray[Any]
+    det: npt.NDArray[np.bool_]
+    stoch: npt.NDArray[np.bool_]
+    bodies: npt.NDArray[Any]
+    windy: npt.NDArray[np.bool_]
+    res: float
+
+    @classmethod
+    def read(cls, prob: npt.NDArray[np.float32], grid: Grid, params: GraphParameters) -> _Water:
+        p = np.nan_to_num(prob, nan=0.0)
+        det = _sure_water(p, params)
+        bodies, _ = ndimage.label(det, structure=EIGHT)
+        res = grid.resolution_m
+        dist_to_shore = ndimage.distance_transform_edt(det) * res
+        return cls(
+            p=p,
+            det=det,
+            stoch=(p >= params.stochastic_threshold) & ~det,
+            bodies=bodies,
+            windy=dist_to_shore >= params.windy_distance_m,
+            res=res,
+        )
+
+
 def build_graph(
     prob: npt.NDArray[np.float32],
     grid: Grid,
@@ -416,7 +496,11 @@ def build_graph(
     targets: list[tuple[float, float]],
     parameters: GraphParameters | dict[str, Any] | None = None,
 ) -> LakeGraph:
-    """Build the stochastic lake graph for a start and targets given as (lon, lat)."""
+    """Build the stochastic lake graph for a start and targets given as (lon, lat).
+
+    In phases: the nodes (start, targets, the ends of pinch points), the shortest ways over
+    sure water between them, the windy crossings worth a stochastic edge, then the pinch
+    points that shorten some way between nodes."""
     params = GraphParameters.model_validate(parameters or {})
     if params.stochastic_threshold >= params.deterministic_threshold:
         raise GraphError(
@@ -424,168 +508,167 @@ def build_graph(
         )
     if prob.shape != (grid.height, grid.width):
         raise GraphError(f"water raster is {prob.shape}, grid is {(grid.height, grid.width)}")
-    res = grid.resolution_m
     rng = np.random.default_rng(params.seed)
-    p = np.nan_to_num(prob, nan=0.0)
-    det = _sure_water(p, params)
-    bodies, _ = ndimage.label(det, structure=EIGHT)
-    stoch = (p >= params.stochastic_threshold) & ~det
-    _, nearest = ndimage.distance_transform_edt(~det, return_indices=True)
-
+    water = _Water.read(prob, grid, params)
+    _, nearest = ndimage.distance_transform_edt(~water.det, return_indices=True)
     start_px = _snap(start, "start", grid, nearest, params)
     target_px = [_snap(t, f"target {i + 1}", grid, nearest, params) for i, t in enumerate(targets)]
+    candidates = _pinch_candidates(water.p, water.det, water.stoch, water.bodies, params, water.res)
+    pinches = _cluster_pinches(candidates, params, water.res)
 
-    # Pinch points, clustered; the shortest of each cluster is kept.
-    candidates = _pinch_candidates(p, det, stoch, bodies, params, res)
-    pinches: list[tuple[list[Pixel], float, str]] = []
-    if candidates:
-        mids = np.array([c[0][len(c[0]) // 2] for c in candidates], dtype=float) * res
-        clusters = DBSCAN(eps=params.pinch_cluster_m, min_samples=1).fit_predict(mids)
-        for k in range(clusters.max() + 1):
-            members = [candidates[i] for i in np.flatnonzero(clusters == k)]
-            pinches.append(min(members, key=lambda c: _length_m(c[0], res)))
-
-    # Nodes: start, targets, pinch endpoints; one node per pixel.
-    node_px: list[Pixel] = []
-    roles: list[str] = []
-
-    def node_at(px: Pixel, role: str) -> int:
-        if px in node_px:
-            i = node_px.index(px)
-            if roles[i] == "waypoint":
-                roles[i] = role
-            return i
-        node_px.append(px)
-        roles.append(role)
-        return len(node_px) - 1
-
-    start_id = node_at(start_px, "start")
+    nodes = _Nodes()
+    start_id = nodes.at(start_px, "start")
     target_ids: list[int] = []
     for i, px in enumerate(target_px):
-        tid = node_at(px, "target")
+        tid = nodes.at(px, "target")
         if tid == start_id:
             raise GraphError(f"target {i + 1} snaps onto the start; move it further away")
         if tid not in target_ids:
             target_ids.append(tid)
-    pinch_ends = [(node_at(c[0][0], "pinch"), node_at(c[0][-1], "pinch")) for c in pinches]
+    pinch_ends = [(nodes.at(c[0][0], "pinch"), nodes.at(c[0][-1], "pinch")) for c in pinches]
 
-    # Deterministic edges: shortest paths over sure water between every pair of nodes.
-    det_paths = _Paths(det, res)
-    dist_to_shore = ndimage.distance_transform_edt(det) * res
-    windy_area = dist_to_shore >= params.windy_distance_m
-    sheltered = det & ~windy_area
+    edges, crossings = _sure_water_edges(nodes, water, params, rng)
+    edges += _windy_edges(crossings, nodes, water, params, rng)
+    notes = _add_pinch_edges(pinches, pinch_ends, nodes, edges, water, params, rng)
+
+    rows = nodes.rows(grid)
+    used = {e.u for e in edges} | {e.v for e in edges} | {start_id, *target_ids}
+    if len(used) < len(rows):
+        notes.append(f"{len(rows) - len(used)} pinch endpoints left unconnected")
+    return LakeGraph(
+        grid,
+        rows,
+        edges,
+        start_id,
+        target_ids,
+        water.det,
+        water.windy,
+        pinch_candidates=len(candidates),
+        notes=notes,
+    )
+
+
+def _cluster_pinches(
+    candidates: list[tuple[list[Pixel], float, str]], params: GraphParameters, res: float
+) -> list[tuple[list[Pixel], float, str]]:
+    """Pinch candidates clustered by their middles (DBSCAN); the shortest of each is kept."""
+    if not candidates:
+        return []
+    mids = np.array([c[0][len(c[0]) // 2] for c in candidates], dtype=float) * res
+    clusters = DBSCAN(eps=params.pinch_cluster_m, min_samples=1).fit_predict(mids)
+    return [
+        min(
+            (candidates[i] for i in np.flatnonzero(clusters == k)),
+            key=lambda c: _length_m(c[0], res),
+        )
+        for k in range(clusters.max() + 1)
+    ]
+
+
+def _sure_water_edges(
+    nodes: _Nodes, water: _Water, params: GraphParameters, rng: np.random.Generator
+) -> tuple[list[GraphEdge], list[GraphEdge]]:
+    """Shortest paths over sure water between every pair of nodes in one water body: the
+    deterministic edges, and apart from them the ones that cross the windy area (when windy
+    edges are asked for), for `_windy_edges` to weigh."""
+    det_paths = _Paths(water.det, water.res)
     edges: list[GraphEdge] = []
-    windy_pairs: list[tuple[float, GraphEdge, list[Pixel] | None]] = []
-    for i in range(len(node_px)):
-        ends = [
-            node_px[j]
-            for j in range(i + 1, len(node_px))
-            if bodies[node_px[j]] == bodies[node_px[i]]
-        ]
+    crossings: list[GraphEdge] = []
+    px = nodes.pixels
+    for i in range(len(px)):
+        ends = [px[j] for j in range(i + 1, len(px)) if water.bodies[px[j]] == water.bodies[px[i]]]
         if not ends:
             continue
-        _, mcp = det_paths.from_source([node_px[i]], ends)
+        _, mcp = det_paths.from_source([px[i]], ends)
         for end in ends:
-            j = node_px.index(end)
             raw = [_px(q) for q in mcp.traceback(end)]
-            path = smooth_path(raw, det, rng, params.smoothing_iterations)
-            edge = GraphEdge(i, j, _length_m(path, res), "deterministic", 0.0, path)
-            crosses = any(windy_area[q] for q in _densify(path))
+            path = smooth_path(raw, water.det, rng, params.smoothing_iterations)
+            edge = GraphEdge(
+                i, px.index(end), _length_m(path, water.res), "deterministic", 0.0, path
+            )
+            crosses = any(water.windy[q] for q in _densify(path))
             if crosses and params.windy_p_block > 0 and params.max_windy_edges > 0:
-                windy_pairs.append((0.0, edge, None))
+                crossings.append(edge)
             else:
                 edges.append(edge)
+    return edges, crossings
 
-    # Windy edges: keep the crossings that save most over the sheltered way round. The way
-    # round avoids open water as far as it can (open water costs WINDY_PENALTY times more),
-    # so that nodes out in the open still have one.
-    if windy_pairs:
-        shelter = _Paths(det, res, np.where(det, np.where(windy_area, WINDY_PENALTY, 1.0), np.inf))
-        scored: list[tuple[float, GraphEdge, list[Pixel] | None]] = []
-        for _, edge, _ in windy_pairs:
-            a, b = node_px[edge.u], node_px[edge.v]
-            _, mcp = shelter.from_source([a], [b])
-            raw = [_px(q) for q in mcp.traceback(b)]
-            around = smooth_path(
-                raw,
-                sheltered | _near(raw, det),
-                rng,
-                params.smoothing_iterations,
-            )
-            exposed_direct = _windy_length(edge.pixels, windy_area, res)
-            exposed_around = _windy_length(around, windy_area, res)
-            if exposed_direct - exposed_around < params.windy_distance_m:
-                scored.append((-math.inf, edge, None))  # no real shelter to be had
-                continue
-            scored.append((_length_m(around, res) - edge.cost, edge, around))
-        scored.sort(key=lambda s: -s[0])
-        for rank, (saving, edge, way_round) in enumerate(scored):
-            if way_round is None or rank >= params.max_windy_edges or saving <= 0:
-                # Not worth a stochastic edge (or no way round): use the crossing as it is.
-                edges.append(edge)
-                continue
-            edge.kind, edge.p_block = "windy", params.windy_p_block
+
+def _windy_edges(
+    crossings: list[GraphEdge],
+    nodes: _Nodes,
+    water: _Water,
+    params: GraphParameters,
+    rng: np.random.Generator,
+) -> list[GraphEdge]:
+    """The crossings that save most over the sheltered way round become windy edges, each
+    with its way round beside it; the rest stay deterministic. The way round avoids open
+    water as far as it can (open water costs WINDY_PENALTY times more), so that nodes out in
+    the open still have one."""
+    if not crossings:
+        return []
+    res = water.res
+    sheltered = water.det & ~water.windy
+    shelter = _Paths(
+        water.det, res, np.where(water.det, np.where(water.windy, WINDY_PENALTY, 1.0), np.inf)
+    )
+    scored: list[tuple[float, GraphEdge, list[Pixel] | None]] = []
+    for edge in crossings:
+        a, b = nodes.pixels[edge.u], nodes.pixels[edge.v]
+        _, mcp = shelter.from_source([a], [b])
+        raw = [_px(q) for q in mcp.traceback(b)]
+        around = smooth_path(
+            raw, sheltered | _near(raw, water.det), rng, params.smoothing_iterations
+        )
+        exposed_direct = _windy_length(edge.pixels, water.windy, res)
+        exposed_around = _windy_length(around, water.windy, res)
+        if exposed_direct - exposed_around < params.windy_distance_m:
+            scored.append((-math.inf, edge, None))  # no real shelter to be had
+            continue
+        scored.append((_length_m(around, res) - edge.cost, edge, around))
+    scored.sort(key=lambda s: -s[0])
+    edges: list[GraphEdge] = []
+    for rank, (saving, edge, way_round) in enumerate(scored):
+        if way_round is None or rank >= params.max_windy_edges or saving <= 0:
+            # Not worth a stochastic edge (or no way round): use the crossing as it is.
             edges.append(edge)
-            # The way round, split at a waypoint so that the pair keeps one edge.
-            mid = len(way_round) // 2
-            w = node_at(way_round[mid], "waypoint")
-            first, second = way_round[: mid + 1], way_round[mid:]
-            edges.append(GraphEdge(edge.u, w, _length_m(first, res), "deterministic", 0.0, first))
-            edges.append(GraphEdge(w, edge.v, _length_m(second, res), "deterministic", 0.0, second))
-    # Pinch edges, unless they shorten no distance between nodes.
-    det_dist = _node_distances(len(node_px), edges)
+            continue
+        edge.kind, edge.p_block = "windy", params.windy_p_block
+        edges.append(edge)
+        edges.extend(nodes.split(edge.u, edge.v, way_round, "deterministic", 0.0, res))
+    return edges
+
+
+def _add_pinch_edges(
+    pinches: list[tuple[list[Pixel], float, str]],
+    ends: list[tuple[int, int]],
+    nodes: _Nodes,
+    edges: list[GraphEdge],
+    water: _Water,
+    params: GraphParameters,
+    rng: np.random.Generator,
+) -> list[str]:
+    """Add each pinch point that shortens some way between nodes to `edges` (an edge already
+    between its ends goes through a waypoint instead); the notes on those dropped."""
+    det_dist = _node_distances(len(nodes.pixels), edges)
     notes = []
-    for (u, v), (path, p_block, kind) in zip(pinch_ends, pinches, strict=True):
-        smooth = smooth_path(path, det | stoch, rng, params.smoothing_iterations)
-        cost = _length_m(smooth, res)
+    for (u, v), (path, p_block, kind) in zip(ends, pinches, strict=True):
+        smooth = smooth_path(path, water.det | water.stoch, rng, params.smoothing_iterations)
+        cost = _length_m(smooth, water.res)
         if u == v or det_dist[u, v] <= cost:
             notes.append(f"dropped a {kind} pinch point ({cost:.0f} m) that shortens nothing")
             continue
         for k, other in enumerate(edges):
             if {other.u, other.v} == {u, v}:
-                # The pair keeps one edge: the way round goes through a waypoint.
                 route = other.pixels if len(other.pixels) >= 3 else _densify(other.pixels)
-                mid = len(route) // 2
-                w = node_at(route[mid], "waypoint")
-                first, second = route[: mid + 1], route[mid:]
-                edges[k] = GraphEdge(
-                    other.u, w, _length_m(first, res), other.kind, other.p_block, first
+                first, second = nodes.split(
+                    other.u, other.v, route, other.kind, other.p_block, water.res
                 )
-                edges.append(
-                    GraphEdge(w, other.v, _length_m(second, res), other.kind, other.p_block, second)
-                )
+                edges[k] = first
+                edges.append(second)
                 break
         edges.append(GraphEdge(u, v, cost, "pinch", min(max(p_block, 1e-3), 0.999), smooth))
-
-    xs, ys = grid.to_xy([q[0] for q in node_px], [q[1] for q in node_px])
-    lons, lats = grid.to_lonlat([q[0] for q in node_px], [q[1] for q in node_px])
-    nodes = [
-        {
-            "id": i,
-            "row": node_px[i][0],
-            "col": node_px[i][1],
-            "x": round(xs[i], 2),
-            "y": round(ys[i], 2),
-            "lon": round(lons[i], 7),
-            "lat": round(lats[i], 7),
-            "role": roles[i],
-        }
-        for i in range(len(node_px))
-    ]
-    used = {e.u for e in edges} | {e.v for e in edges} | {start_id, *target_ids}
-    if len(used) < len(nodes):
-        notes.append(f"{len(nodes) - len(used)} pinch endpoints left unconnected")
-    return LakeGraph(
-        grid,
-        nodes,
-        edges,
-        start_id,
-        target_ids,
-        det,
-        windy_area,
-        pinch_candidates=len(candidates),
-        notes=notes,
-    )
+    return notes
 
 
 def _windy_length(path: list[Pixel], windy: npt.NDArray[np.bool_], res: float) -> float:
