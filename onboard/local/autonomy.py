@@ -40,7 +40,13 @@ from onboard.control.mpc import MPC, MPCParameters
 from onboard.local.hull import Hull
 from onboard.mapping.grid import GridParameters, OccupancyGrid
 from onboard.perception.sonar import SonarTracker
-from onboard.planning.lateral_bit import LateralBIT, LateralBITParameters, PlanResult, Window
+from onboard.planning.lateral_bit import (
+    LateralBIT,
+    LateralBITParameters,
+    PlanResult,
+    PlanStatus,
+    Window,
+)
 
 __all__ = ["AutonomyParameters", "Command", "LocalAutonomy"]
 
@@ -342,10 +348,10 @@ class LocalAutonomy:
         self._last_plan_t = t
         if improve:
             self._last_improve_t = t
-        if result is None:
+        if not result.solved:
             # A search still going on (cut by its deadline) says nothing yet: follow the old
             # path where it is still clear, rather than stop the boat for every replan.
-            self.path = self._clear_part() if self.planner.searching else []
+            self.path = self._clear_part() if result.status is PlanStatus.SEARCHING else []
             if not self.path:
                 self.plan_result = None
             return

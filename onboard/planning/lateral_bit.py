@@ -26,6 +26,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from enum import StrEnum
 
 import numpy as np
 import numpy.typing as npt
@@ -33,7 +34,7 @@ from scipy.spatial import cKDTree
 
 from onboard.planning.curvilinear import Curvilinear
 
-__all__ = ["LateralBIT", "LateralBITParameters", "PlanResult", "Window"]
+__all__ = ["LateralBIT", "LateralBITParameters", "PlanResult", "PlanStatus", "Window"]
 
 Array = npt.NDArray[np.float64]
 Blocked = Callable[[Array], npt.NDArray[np.bool_]]  # plane points (n, 2) -> in collision
@@ -71,17 +72,33 @@ class Window:
         return (self.p_max - self.p_min) * (self.q_max - self.q_min)
 
 
+class PlanStatus(StrEnum):
+    """How a call to `LateralBIT.plan` ended."""
+
+    SOLVED = "solved"  # a collision-free path to the goal
+    SEARCHING = "searching"  # out of time before a first solution: the next call goes on
+    NO_PATH = "no_path"  # none in this window within the budget
+
+
 @dataclass
 class PlanResult:
-    path_pq: list[tuple[float, float]]
-    path_xy: list[tuple[float, float]]
-    cost: float
-    batches: int
-    samples: int
-    checks: int
-    seconds: float
-    first_solution_s: float
+    """What a call to `LateralBIT.plan` found: its status, and when solved the path (in the
+    curvilinear frame and in the plane) and its cost."""
+
+    status: PlanStatus
+    path_pq: list[tuple[float, float]] = field(default_factory=list)
+    path_xy: list[tuple[float, float]] = field(default_factory=list)
+    cost: float = math.inf
+    batches: int = 0
+    samples: int = 0
+    checks: int = 0
+    seconds: float = 0.0
+    first_solution_s: float = math.nan
     repaired: bool = False
+
+    @property
+    def solved(self) -> bool:
+        return self.status is PlanStatus.SOLVED
 
 
 @dataclass
@@ -278,16 +295,17 @@ class LateralBIT:
 
     def plan(
         self, start_xy: tuple[float, float], blocked: Blocked, improve: bool = True
-    ) -> PlanResult | None:
+    ) -> PlanResult:
         """The cheapest collision-free path from the boat to the goal found within the
-        budget, or None. The tree (and what it learnt) is kept for the next call.
+        budget (`SOLVED`), or why there is none yet (`SEARCHING`, `NO_PATH`). The tree (and
+        what it learnt) is kept for the next call.
 
         With `improve=False` an intact tree is only reconnected to the boat (the cheapest
         collision-free edge from a vertex near it), which is all a boat that moved a little
         needs; the full search runs when that fails or the tree was cut.
 
         A search that runs out of `deadline_s` before any solution is not thrown away: it
-        stops where it is (`searching` is then True) and the next call goes on from there,
+        stops where it is (`SEARCHING`) and the next call goes on from there,
         even if a new obstacle cut the tree meanwhile, unless the boat moved more than
         `resume_within_m`. Each call does at least `min_expansions` vertex expansions
         first, so a slow computer still finishes every search, only over more calls."""
@@ -377,8 +395,7 @@ class LateralBIT:
                 heapq.heappush(qv, (g_new + float(h[x]), x))
             found = math.isfinite(search.c_best)
             if cut_short and not found:  # go on from here next call
-                self._suspend(search, began)
-                return None
+                return self._suspend(search, began)
             search.qv = None
             search.batches += 1
             if cut_short or search.batches >= self.p.max_batches:
@@ -402,10 +419,9 @@ class LateralBIT:
                 }
             self._sample(self.p.batch, search.c_best, start)
             if not found and out_of_time():  # the next batch at the next call
-                self._suspend(search, began)
-                return None
+                return self._suspend(search, began)
         if search.best_parent < 0:
-            return None
+            return self._unsolved(PlanStatus.NO_PATH, began)
         return self._result(
             search.best_parent,
             search.c_best,
@@ -417,12 +433,22 @@ class LateralBIT:
             search.repaired,
         )
 
-    def _suspend(self, search: _Search, began: float) -> None:
+    def _suspend(self, search: _Search, began: float) -> PlanResult:
         """Keep a search that ran out of time before any solution, for the next call."""
         search.checks = self._checks
         search.spent_s += time.perf_counter() - began
         self._pending = search
         self.out_of_time = True
+        return self._unsolved(PlanStatus.SEARCHING, began)
+
+    def _unsolved(self, status: PlanStatus, began: float) -> PlanResult:
+        tree = self.tree
+        return PlanResult(
+            status,
+            samples=tree.n if tree is not None else 0,
+            checks=self._checks,
+            seconds=time.perf_counter() - began,
+        )
 
     @property
     def searching(self) -> bool:
@@ -473,6 +499,7 @@ class LateralBIT:
             (float(tree.xy[i, 0]), float(tree.xy[i, 1])) for i in chain
         ]
         return PlanResult(
+            status=PlanStatus.SOLVED,
             path_pq=path_pq,
             path_xy=path_xy,
             cost=c_best,

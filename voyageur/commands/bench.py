@@ -299,7 +299,7 @@ def sim_local_bench(
         planner = LateralBIT([(0.0, 0.0), (100.0, 0.0)], seed=len(firsts))
         planner.reset((30.0, 0.0), Window(-5.0, 35.0, -15.0, 15.0))
         result = planner.plan((0.0, 0.0), blocked)
-        assert result is not None
+        assert result.solved, result.status
         firsts.append(result.first_solution_s * 1e3)
 
     with progress_bar() as bar:

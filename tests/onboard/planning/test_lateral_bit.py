@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from onboard.planning.curvilinear import Curvilinear
-from onboard.planning.lateral_bit import LateralBIT, LateralBITParameters, Window
+from onboard.planning.lateral_bit import LateralBIT, LateralBITParameters, PlanStatus, Window
 
 STRAIGHT = [(0.0, 0.0), (100.0, 0.0)]
 
@@ -51,7 +51,7 @@ def test_in_open_water_the_local_path_is_the_global_path():
     planner = LateralBIT(STRAIGHT, seed=1)
     planner.reset((30.0, 0.0), Window(-5, 35, -15, 15))
     result = planner.plan((0.0, 0.0), _circles())
-    assert result is not None
+    assert result.status is PlanStatus.SOLVED
     assert result.cost == pytest.approx(30.0, rel=1e-6)  # the seeds along the path
     assert max(abs(q) for _, q in result.path_pq) < 1e-9
     assert result.path_xy[0] == (0.0, 0.0) and result.path_xy[-1] == pytest.approx((30.0, 0.0))
@@ -63,7 +63,7 @@ def test_a_rock_on_the_path_is_passed_with_a_short_detour(seed):
     planner = LateralBIT(STRAIGHT, seed=seed)
     planner.reset((30.0, 0.0), Window(-5, 35, -15, 15))
     result = planner.plan((0.0, 0.0), rock)
-    assert result is not None
+    assert result.solved
     assert _clear_of(result.path_xy, rock)
     assert 30.0 < result.cost < 30.0 * 1.8
     assert max(abs(q) for _, q in result.path_pq) < 9.0  # hugs the rock, not the window edge
@@ -74,10 +74,10 @@ def test_a_new_obstacle_prunes_the_tree_and_the_repair_goes_around_it():
     planner = LateralBIT(STRAIGHT, seed=3)
     planner.reset((30.0, 0.0), Window(-5, 35, -15, 15))
     first = planner.plan((0.0, 0.0), _circles())
-    assert first is not None and not first.repaired
+    assert first.solved and not first.repaired
     log = _circles((20.0, 0.0, 2.5))
     second = planner.plan((2.0, 0.0), log)
-    assert second is not None and second.repaired
+    assert second.solved and second.repaired
     assert _clear_of(second.path_xy, log)
     # The goal side of the tree survived the cut: far fewer vertices than a fresh start.
     assert planner.tree is not None and (planner.tree.parent >= 0).sum() > 5
@@ -87,9 +87,9 @@ def test_a_boat_that_moved_reconnects_to_the_tree_without_a_new_search():
     planner = LateralBIT(STRAIGHT, seed=4)
     planner.reset((30.0, 0.0), Window(-5, 35, -15, 15))
     rock = _circles((15.0, 0.0, 3.0))
-    assert planner.plan((0.0, 0.0), rock) is not None
+    assert planner.plan((0.0, 0.0), rock).solved
     moved = planner.plan((1.5, 0.4), rock, improve=False)
-    assert moved is not None and moved.batches == 0
+    assert moved.solved and moved.batches == 0
     assert moved.path_xy[0] == (1.5, 0.4) and _clear_of(moved.path_xy, rock)
 
 
@@ -98,25 +98,26 @@ def test_a_wall_across_the_window_gives_no_path_within_the_deadline():
     params = LateralBITParameters(max_batches=3, deadline_s=1.0)
     planner = LateralBIT(STRAIGHT, params, seed=0)
     planner.reset((30.0, 0.0), Window(-5, 35, -15, 15))
-    assert planner.plan((0.0, 0.0), wall) is None
+    assert not planner.plan((0.0, 0.0), wall).solved  # none, or none yet
 
 
 def test_a_boat_inside_an_obstacle_margin_can_still_leave():
     margin = _circles((1.0, 0.0, 1.0))  # the boat sits in an inflated margin
     planner = LateralBIT(STRAIGHT, seed=2)
     planner.reset((30.0, 0.0), Window(-5, 35, -15, 15))
-    assert planner.plan((0.5, 0.0), margin) is not None
+    assert planner.plan((0.5, 0.0), margin).solved
 
 
 def test_a_search_cut_short_by_its_deadline_says_so_and_a_finished_one_does_not():
     wall = _circles(*[(20.0, float(y), 1.5) for y in range(-16, 17, 2)])  # the whole window
     slow = LateralBIT(STRAIGHT, LateralBITParameters(deadline_s=0.0), seed=1)
     slow.reset((30.0, 0.0), Window(-5, 35, -15, 15))
-    assert slow.plan((0.0, 0.0), wall) is None and slow.out_of_time
+    assert slow.plan((0.0, 0.0), wall).status is PlanStatus.SEARCHING and slow.out_of_time
     patient = LateralBIT(STRAIGHT, LateralBITParameters(deadline_s=math.inf), seed=1)
     patient.reset((30.0, 0.0), Window(-5, 35, -15, 15))
-    assert patient.plan((0.0, 0.0), wall) is None and not patient.out_of_time
-    assert patient.plan((0.0, 0.0), _circles()) is not None and not patient.out_of_time
+    assert patient.plan((0.0, 0.0), wall).status is PlanStatus.NO_PATH
+    assert not patient.out_of_time
+    assert patient.plan((0.0, 0.0), _circles()).solved and not patient.out_of_time
 
 
 def test_a_search_cut_short_goes_on_at_the_next_call_until_it_finds_the_way():
@@ -127,12 +128,13 @@ def test_a_search_cut_short_goes_on_at_the_next_call_until_it_finds_the_way():
     planner = LateralBIT(STRAIGHT, LateralBITParameters(deadline_s=0.0), seed=2)
     planner.reset((30.0, 0.0), Window(-5, 35, -15, 15))
     calls, result = 0, None
-    while result is None and calls < 500:
+    while (result is None or not result.solved) and calls < 500:
         calls += 1
         blocked = rock if calls < 5 else _circles((15.0, 0.3, 4.0), (25.0, -6.0, 2.0))
         result = planner.plan((0.0, 0.0), blocked)
-        assert result is not None or planner.searching, "an unfinished search is kept"
-    assert result is not None and calls > 5, "it took many calls, and it finished"
+        assert result.status is not PlanStatus.NO_PATH, "an unfinished search is kept"
+        assert (result.status is PlanStatus.SEARCHING) == planner.searching
+    assert result is not None and result.solved and calls > 5, "it took many calls, and it finished"
     assert not planner.searching and result.batches >= 1
     assert _clear_of(result.path_xy, _circles((15.0, 0.3, 4.0), (25.0, -6.0, 2.0)))
     assert 30.0 < result.cost < 30.0 * 1.8
@@ -142,11 +144,11 @@ def test_a_search_left_behind_by_the_boat_starts_again_from_where_it_is():
     wall = _circles(*[(20.0, float(y), 1.5) for y in range(-16, 17, 2)])
     planner = LateralBIT(STRAIGHT, LateralBITParameters(deadline_s=0.0), seed=1)
     planner.reset((30.0, 0.0), Window(-5, 35, -15, 15))
-    assert planner.plan((0.0, 0.0), wall) is None and planner.searching
+    assert planner.plan((0.0, 0.0), wall).status is PlanStatus.SEARCHING and planner.searching
     result = planner.plan((5.0, 0.0), _circles())  # moved 5 m: a search from here
-    while result is None and planner.searching:
+    while result.status is PlanStatus.SEARCHING:
         result = planner.plan((5.0, 0.0), _circles())
-    assert result is not None and result.path_xy[0] == (5.0, 0.0)
+    assert result.solved and result.path_xy[0] == (5.0, 0.0)
 
 
 def test_searches_resumed_over_a_changing_map_stay_sound():
@@ -159,7 +161,7 @@ def test_searches_resumed_over_a_changing_map_stay_sound():
     for _ in range(400):
         rocks = _circles((15.0, rng.uniform(-1, 1), rng.uniform(2.5, 4.5)), (22.0, -5.0, 1.5))
         result = planner.plan((0.0, 0.0), rocks)
-        if result is not None:
+        if result.solved:
             found += 1
             assert _clear_of(result.path_xy, rocks)
             assert result.path_xy[-1] == pytest.approx((30.0, 0.0))
