@@ -32,6 +32,7 @@ import itertools
 import math
 from collections import deque
 from dataclasses import dataclass, field, replace
+from enum import StrEnum
 
 import numpy as np
 import numpy.typing as npt
@@ -48,7 +49,7 @@ from onboard.planning.lateral_bit import (
     Window,
 )
 
-__all__ = ["AutonomyParameters", "Command", "LocalAutonomy"]
+__all__ = ["AutonomyParameters", "Command", "LocalAutonomy", "Mode"]
 
 Array = npt.NDArray[np.float64]
 Point = tuple[float, float]
@@ -84,11 +85,22 @@ class AutonomyParameters:
     clearance_m: float = 0.5  # kept between the hull and what the sensors saw
 
 
+class Mode(StrEnum):
+    """What the local stack is doing this step."""
+
+    TRACK = "track"  # following its local path
+    HOLD = "hold"  # stopped: no clear way yet, or a search still going on
+    EVADE = "evade"  # backing away from something it ran into
+    STUCK = "stuck"  # gave up on this leg (after `max_evasions`, or walled off)
+    ARRIVED = "arrived"  # at the end of the leg
+    STOP = "stop"  # the mission is over (the Atom's node, with nothing left to steer)
+
+
 @dataclass(frozen=True)
 class Command:
     speed_mps: float
     turn_rps: float
-    mode: str  # track, hold, evade, stuck, arrived
+    mode: Mode
 
 
 @dataclass
@@ -379,15 +391,15 @@ class LocalAutonomy:
         p_boat, q_boat = self.frame.to_pq(x, y)
         end = self.global_path[-1]
         if math.dist((x, y), end) < a.arrive_m:
-            return Command(0.0, 0.0, "arrived")
+            return Command(0.0, 0.0, Mode.ARRIVED)
 
         if t < self._backup_until:
-            return Command(a.backup_mps, 0.0, "evade")
+            return Command(a.backup_mps, 0.0, Mode.EVADE)
         if self.evasions > a.max_evasions:
-            return Command(0.0, 0.0, "stuck")
+            return Command(0.0, 0.0, Mode.STUCK)
 
         if self.sweeps >= a.max_sweeps:
-            return Command(0.0, 0.0, "stuck")
+            return Command(0.0, 0.0, Mode.STUCK)
 
         if (
             self.side != 0.0
@@ -433,7 +445,7 @@ class LocalAutonomy:
             if not self.path:
                 self.holds += 1
                 self.mpc.last_u = np.zeros(2)
-                return Command(0.0, 0.0, "hold")
+                return Command(0.0, 0.0, Mode.HOLD)
 
         if self._stalled(x, y, t):
             # Circling in front of something the path keeps finding a way through: take
@@ -443,7 +455,7 @@ class LocalAutonomy:
             self._plan((x, y), t)
             if not self.path:
                 self.mpc.last_u = np.zeros(2)
-                return Command(0.0, 0.0, "hold")
+                return Command(0.0, 0.0, Mode.HOLD)
         speed, turn = self.mpc.command(self.path, pose, speed_mps)
         if speed > 0.0 and not self._bow_clear(x, y, heading, max(speed, self._speed_estimate)):
             speed = 0.0  # turn where it is rather than run into what is ahead
@@ -455,8 +467,8 @@ class LocalAutonomy:
             self._progress.clear()
             self.path = []
             self._last_plan_t = -math.inf
-            return Command(a.backup_mps, 0.0, "evade")
-        return Command(speed, turn, "track")
+            return Command(a.backup_mps, 0.0, Mode.EVADE)
+        return Command(speed, turn, Mode.TRACK)
 
     def _stalled(self, x: float, y: float, t: float) -> bool:
         """No metre gained towards the planner's goal for `stall_s` while tracking a path:

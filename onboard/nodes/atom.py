@@ -42,7 +42,7 @@ from onboard.executor.mission import MissionMap
 from onboard.executor.state import StateStore
 from onboard.hardware.gps import GpsPort
 from onboard.hardware.nmea import NmeaGps
-from onboard.local.autonomy import Command, LocalAutonomy
+from onboard.local.autonomy import Command, LocalAutonomy, Mode
 from onboard.local.legs import LegAutonomy
 from onboard.local.pose import PoseFilter
 from onboard.rate import RateLoop
@@ -125,7 +125,7 @@ class AtomNode:
         self.last_fix: Fix | None = None
         self.last_fix_t = -math.inf
         self.guidance = Guidance("hold", [(0.0, 0.0)])
-        self.command = Command(0.0, 0.0, "hold")
+        self.command = Command(0.0, 0.0, Mode.HOLD)
         self.fixes = 0
         self.thrusts = 0
 
@@ -208,8 +208,7 @@ class AtomNode:
             for topic, _ in self._drain():  # nothing to map it into yet; heard all the same
                 self.heard.last[topic] = now
         if now - self.last_fix_t > self.options.gps_timeout_s or stack is None:
-            mode = "stop" if self.executor.done else "hold"
-            self.command = Command(0.0, 0.0, mode)
+            self.command = Command(0.0, 0.0, Mode.STOP if self.executor.done else Mode.HOLD)
         else:
             pose = (self.pose.x, self.pose.y, self.pose.heading)
             self.command = stack.step(pose, now, self.guidance.speed_mps)
