@@ -157,7 +157,7 @@ def bench_policy_reads(
             sys.executable,
             "-m",
             "uvicorn",
-            "server.api.app:create_app",
+            "server.app:create_app",
             "--factory",
             "--host",
             "127.0.0.1",

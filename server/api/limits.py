@@ -8,14 +8,18 @@ a client sees the server's limits before it is refused by them.
 
 from __future__ import annotations
 
-from typing import Any
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from fastapi import FastAPI
 
 from server.api.deps import unprocessable
 from server.settings import Settings
 
-__all__ = ["at_most", "state_limits_in_openapi"]
+if TYPE_CHECKING:
+    from server.jobs.params import SceneSearch
+
+__all__ = ["at_most", "check_source", "state_limits_in_openapi"]
 
 
 def _setting(settings: Settings, name: str) -> tuple[float, str]:
@@ -68,3 +72,25 @@ def state_limits_in_openapi(app: FastAPI, settings: Settings) -> None:
         return app.openapi_schema
 
     app.openapi = openapi  # type: ignore[method-assign]
+
+
+def check_source(body: SceneSearch, settings: Settings) -> None:
+    """Where a request's scenes come from must be an admin's choice: a STAC API from the
+    allow-list (`VOYAGEUR_STAC_URLS`), or a static catalogue under an allowed root."""
+    if body.stac_url is not None:
+        allowed = [u.rstrip("/") for u in settings.stac_urls]
+        if body.stac_url.rstrip("/") not in allowed:
+            raise unprocessable(
+                "stac_url",
+                "this server searches only "
+                + (", ".join(allowed) or "no STAC API")
+                + "; an admin adds others to VOYAGEUR_STAC_URLS",
+            )
+    if body.catalog is None:
+        return
+    where = Path(body.catalog).expanduser().resolve()
+    roots = settings.allowed_catalog_roots
+    if not any(where.is_relative_to(r.resolve()) for r in roots):
+        raise unprocessable(
+            "catalog", "catalogues must lie under " + ", ".join(str(r) for r in roots)
+        )

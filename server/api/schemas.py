@@ -1,4 +1,5 @@
-"""Request and response bodies of the API."""
+"""Request and response bodies the API shares (ids, jobs) and those of planning; each domain
+package keeps its own beside its routes (`server.areas.schemas`, `server.live.schemas`)."""
 
 from __future__ import annotations
 
@@ -13,23 +14,15 @@ from server.studies import StudySpec
 from shared.planning.solve import SolverParameters
 
 __all__ = [
-    "AreaIn",
-    "AreaOut",
     "BodyId",
     "ComparisonJobIn",
     "GraphOut",
     "ImageryQueryIn",
-    "ImageryRunOut",
     "InstanceOut",
     "JobOut",
     "LakeJobIn",
-    "MissionIn",
-    "MissionOut",
-    "MissionPlanIn",
-    "MissionPlanOut",
     "PlanJobIn",
     "PolicyOut",
-    "SnapIn",
     "StudyIn",
     "StudyOut",
 ]
@@ -125,95 +118,6 @@ class LakeJobIn(ImageryQueryIn):
     start: tuple[float, float]
     targets: list[tuple[float, float]] = Field(min_length=1, max_length=12)
     graph: GraphParameters = Field(default_factory=GraphParameters)
-
-
-class AreaIn(BaseModel):
-    """A named area: give its outline as bbox or as a GeoJSON polygon."""
-
-    model_config = ConfigDict(extra="forbid")
-
-    name: str = Field(min_length=1, max_length=200)
-    description: str = Field(default="", max_length=5000)
-    bbox: tuple[float, float, float, float] | None = Field(
-        default=None, description="west, south, east, north in degrees"
-    )
-    geometry: dict[str, Any] | None = Field(default=None, description="a GeoJSON polygon")
-
-
-class AreaOut(BaseModel):
-    id: int
-    name: str
-    description: str
-    geometry: dict[str, Any]
-    bbox: list[float]
-    created_at: dt.datetime
-
-
-class ImageryRunOut(BaseModel):
-    id: int
-    area_id: int
-    job_id: int | None
-    query: dict[str, Any]
-    overlays: dict[str, Any] = Field(
-        description="layer -> {url, bounds (west, south, east, north), title}"
-    )
-    summary: dict[str, Any]
-    created_at: dt.datetime
-
-
-class SnapIn(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-    points: list[tuple[float, float]] = Field(min_length=1, max_length=100)
-    graph: GraphParameters = Field(default_factory=GraphParameters)
-
-
-class MissionIn(BaseModel):
-    """A start and targets in an area, with the options to build the graph and solve."""
-
-    model_config = ConfigDict(extra="forbid")
-
-    area_id: BodyId
-    name: str = Field(default="", max_length=200)
-    start: tuple[float, float] = Field(description="lon, lat")
-    targets: list[tuple[float, float]] = Field(min_length=1, description="lon, lat each")
-    graph: GraphParameters = Field(default_factory=GraphParameters)
-    solver: SolverParameters = Field(default_factory=SolverParameters)
-
-
-class MissionOut(BaseModel):
-    id: int
-    area_id: int
-    name: str
-    start: list[float]
-    targets: list[list[float]]
-    graph: dict[str, Any]
-    solver: dict[str, Any]
-    created_at: dt.datetime
-    updated_at: dt.datetime
-
-
-class MissionPlanIn(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-    imagery_run_id: BodyId | None = Field(
-        default=None, description="default: the area's newest run"
-    )
-    time_limit_s: float | None = Field(
-        default=None, gt=0, description="the job is stopped (failed) after this long"
-    )
-
-
-class MissionPlanOut(BaseModel):
-    graph_id: int
-    instance_id: int
-    imagery_run_id: int | None
-    job_id: int | None
-    policy_id: int | None
-    status: str | None
-    expected_cost: float | None
-    lower_bound: float | None
-    created_at: dt.datetime
 
 
 class GraphOut(BaseModel):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+from concurrent.futures import ThreadPoolExecutor
 
 from shared.planning.instance import Instance
 from tests.fixtures.instances import reference_cases
@@ -20,7 +21,8 @@ def test_policy_read_benchmark_reports_latencies():
     with Playwright), its own asyncio clients once failed: asyncio.run() cannot be called
     from a running event loop."""
     instance = Instance.parse(dict(reference_cases())["toy_one_shortcut"])
-    result = asyncio.run(_from_a_running_loop(instance))
+    with ThreadPoolExecutor(max_workers=1) as pool:  # a thread whose event loop is running
+        result = pool.submit(asyncio.run, _from_a_running_loop(instance)).result()
     assert result["requests"] == 20
     latency = result["latency_ms"]
     assert 0 < latency["median"] <= latency["p90"] <= latency["p99"] <= latency["max"]

@@ -46,8 +46,8 @@ def live_demo(
     from onboard.comms.link import LinkOptions
     from onboard.comms.package import fetch_package
     from onboard.nodes.simulated import BoatRuntime, RuntimeOptions
-    from server.api.app import create_app
     from server.api.security import create_token
+    from server.app import create_app
     from server.db.engine import make_engine, migrate, session_scope
     from server.imagery.synthetic import write_synthetic_lake
     from server.settings import Settings

@@ -150,7 +150,7 @@ def serve(
     """Run the mission-planning server (API, job workers) on the embedded default database."""
     import uvicorn
 
-    from server.api.app import create_app
+    from server.app import create_app
     from server.settings import Settings
 
     overrides: dict[str, object] = {}
@@ -173,7 +173,7 @@ def serve(
     for key, value in overrides.items():
         os.environ[f"VOYAGEUR_{key.upper()}"] = str(value)
     uvicorn.run(
-        "server.api.app:create_app",
+        "server.app:create_app",
         factory=True,
         host=host,
         port=port,

@@ -8,7 +8,7 @@ import time
 import pytest
 from fastapi.testclient import TestClient
 
-from server.api.app import create_app
+from server.app import create_app
 from server.settings import Settings
 from tests.fixtures.databases import issue_tokens
 from tests.fixtures.instances import reference_cases

@@ -13,8 +13,8 @@ import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy.orm import sessionmaker
 
-from server.api.app import create_app
 from server.api.security import create_token
+from server.app import create_app
 from server.db.engine import make_engine, session_scope
 from server.db.models import utcnow
 from server.settings import Settings

@@ -8,8 +8,8 @@ import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy.orm import sessionmaker
 
-from server.api.app import create_app
 from server.api.security import create_token
+from server.app import create_app
 from server.db.engine import make_engine, migrate, session_scope
 from server.settings import Settings
 from shared.planning.solve import solve

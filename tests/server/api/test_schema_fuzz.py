@@ -16,8 +16,8 @@ from hypothesis import HealthCheck, settings
 from schemathesis.specs.openapi.checks import positive_data_acceptance
 from sqlalchemy.orm import sessionmaker
 
-from server.api.app import create_app
 from server.api.security import create_token
+from server.app import create_app
 from server.db.engine import make_engine, migrate, session_scope
 from server.settings import Settings
 

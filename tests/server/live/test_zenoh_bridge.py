@@ -11,8 +11,8 @@ import zenoh
 from fastapi.testclient import TestClient
 from sqlalchemy.orm import sessionmaker
 
-from server.api.app import create_app
 from server.api.security import create_token
+from server.app import create_app
 from server.db.engine import make_engine, migrate, session_scope
 from server.db.models import Boat, Execution, Instance, Policy
 from server.settings import Settings

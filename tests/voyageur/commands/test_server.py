@@ -12,7 +12,7 @@ import time
 import httpx
 from fastapi.testclient import TestClient
 
-from server.api.app import create_app
+from server.app import create_app
 from server.settings import Settings
 from shared.net import free_port
 from tests.fixtures.cli import PROGRAM, voyageur

@@ -9,8 +9,9 @@ from sqlalchemy.orm import Session
 
 from server.api.checks import ERROR_RESPONSES, CheckedRoute
 from server.api.deps import Planner, QueueDep, RowId, SessionDep, SettingsDep, Viewer, unprocessable
-from server.api.routes.areas import check_source, overlay_png
-from server.api.routes.planning import enqueued
+from server.api.files import overlay_png
+from server.api.jobs import enqueued
+from server.api.limits import check_source
 from server.api.schemas import GraphOut, JobOut, LakeJobIn
 from server.db.models import ImageryRun, LakeGraphRecord
 from server.imagery.grid import Grid

@@ -10,6 +10,7 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import sessionmaker
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
+from server.api import jobs, web
 from server.api.checks import (
     BodyLimit,
     conflict,
@@ -20,12 +21,15 @@ from server.api.checks import (
 from server.api.deps import SessionDep, TokenCache
 from server.api.limits import state_limits_in_openapi
 from server.api.redact import install_redaction
-from server.api.routes import areas, lakes, live, planning, studies, web
+from server.areas import routes as areas
 from server.db.engine import make_engine, migrate
 from server.errors import Forbidden, NotFound
 from server.jobs.queue import JobQueue
 from server.jobs.runner import DaskLauncher, LocalRunner, ProcessLauncher
+from server.live import routes as live
 from server.live.hub import LiveHub
+from server.planning import lakes, studies
+from server.planning import routes as planning
 from server.settings import Settings
 from shared.signing import CommandSigner
 
@@ -95,7 +99,7 @@ def create_app(settings: Settings | None = None, *, run_jobs: bool = True) -> Fa
             "live_streams": request.app.state.live.streams,
         }
 
-    for module in (planning, areas, studies, lakes, live, web):
+    for module in (planning, jobs, areas, studies, lakes, live, web):
         app.include_router(module.router)
     web.mount_web(app, settings.web_dir)
     state_limits_in_openapi(app, settings)

@@ -1,7 +1,6 @@
-"""Instances, plan jobs, jobs and policies."""
+"""Instances, plan and comparison jobs, policies and their branches: the HTTP routes."""
 
 import json
-import re
 from typing import Annotated, Any
 
 from fastapi import APIRouter, HTTPException, Query, Request
@@ -23,63 +22,22 @@ from server.api.deps import (
     authorize,
     unprocessable,
 )
+from server.api.jobs import enqueued
 from server.api.limits import at_most
 from server.api.schemas import ComparisonJobIn, InstanceOut, JobOut, PlanJobIn, PolicyOut
-from server.api.security import role_allows
 from server.branches import BranchRoute, branch_routes, branches_geojson
 from server.db.engine import session_scope
-from server.db.models import Instance, Job, JobLog, LakeGraphRecord, Policy, Token
+from server.db.models import Instance, LakeGraphRecord, Policy
 from server.exports import qgc_plan
 from server.jobs.params import CompareParams, PlanParams
 from shared.planning.geometry import cost_warnings
 from shared.planning.instance import Instance as PcctpInstance
 from shared.planning.policy import Policy as Policy_
 
-__all__ = ["enqueued", "job_out", "public_error", "router"]
+__all__ = ["router"]
 
 router = APIRouter(prefix="/v1", route_class=CheckedRoute, responses=ERROR_RESPONSES)
 MAX_NAME = 200  # the names' column width
-
-
-# An absolute POSIX path (not the path part of a URL): /srv/voyageur/areas/a-1/catalog.json
-_PATH = re.compile(r"(?<![\w.:/])/(?:[^\s/:'\"]+/)+([^\s/:'\",;)]+)")
-# What a job records for its operators only: where its files are, how it failed inside.
-_ADMIN_PARAMS = ("folder",)
-
-
-def public_error(text: str) -> str:
-    """An error as anyone but an admin sees it: its first line, server paths cut to names."""
-    first = (text.strip().splitlines() or [""])[0]
-    return _PATH.sub(r"\1", first)[:500]
-
-
-def _sees_all(who: Token | None) -> bool:
-    return who is not None and role_allows(who.role, "admin")
-
-
-def job_out(job: Job, who: Token | None = None) -> JobOut:
-    """A job as the caller may see it: admins get the traceback and server paths."""
-    out = JobOut.model_validate(job, from_attributes=True)
-    if _sees_all(who):
-        return out
-    result = out.result
-    if result is not None and "traceback" in result:
-        result = {k: v for k, v in result.items() if k != "traceback"}
-    return out.model_copy(
-        update={
-            "params": {k: v for k, v in out.params.items() if k not in _ADMIN_PARAMS},
-            "result": result,
-            "error": None if out.error is None else public_error(out.error),
-            "message": public_error(out.message),
-        }
-    )
-
-
-def enqueued(session: Session, job_id: int) -> JobOut:
-    """The job just queued in this request's session."""
-    job = session.get(Job, job_id)
-    assert job is not None
-    return job_out(job)
 
 
 @router.post("/instances", status_code=201, response_model=InstanceOut)
@@ -145,36 +103,6 @@ def create_plan_job(
     return enqueued(session, job_id)
 
 
-@router.get("/jobs", response_model=list[JobOut])
-def list_jobs(
-    session: SessionDep, who: Viewer, limit: Annotated[int, Query(ge=1, le=500)] = 50
-) -> list[JobOut]:
-    """The newest jobs; errors in one line without server paths unless the caller is admin."""
-    jobs = session.scalars(select(Job).order_by(Job.id.desc()).limit(limit))
-    return [job_out(j, who) for j in jobs]
-
-
-@router.get("/jobs/{job_id}", response_model=JobOut)
-def get_job(job_id: RowId, session: SessionDep, who: Viewer) -> JobOut:
-    job = session.get(Job, job_id)
-    if job is None:
-        raise HTTPException(404, f"job {job_id} does not exist")
-    return job_out(job, who)
-
-
-@router.get("/jobs/{job_id}/logs")
-def get_job_logs(job_id: RowId, session: SessionDep, who: Viewer) -> list[dict[str, str]]:
-    """What happened to a job: claims, attempts, requeues, its end."""
-    if session.get(Job, job_id) is None:
-        raise HTTPException(404, f"job {job_id} does not exist")
-    logs = session.scalars(select(JobLog).where(JobLog.job_id == job_id).order_by(JobLog.id))
-    admin = _sees_all(who)
-    return [
-        {"at": log.at.isoformat(), "message": log.message if admin else public_error(log.message)}
-        for log in logs
-    ]
-
-
 @router.post("/comparison-jobs", status_code=202, response_model=JobOut)
 def create_comparison_job(
     body: ComparisonJobIn, session: SessionDep, q: QueueDep, settings: SettingsDep, _: Planner
@@ -187,16 +115,6 @@ def create_comparison_job(
         CompareParams(instance_id=body.instance_id, time_limit_s=body.time_limit_s), session=session
     )
     return enqueued(session, job_id)
-
-
-@router.post("/jobs/{job_id}/cancel", response_model=JobOut)
-def cancel_job(job_id: RowId, session: SessionDep, q: QueueDep, who: Planner) -> JobOut:
-    if q.cancel(job_id) is None:
-        raise HTTPException(404, f"job {job_id} does not exist")
-    session.expire_all()
-    job = session.get(Job, job_id)
-    assert job is not None
-    return job_out(job, who)
 
 
 def _routes(session: Session, policy_id: int) -> tuple[PcctpInstance, list[BranchRoute]]:

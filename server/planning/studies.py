@@ -9,8 +9,8 @@ from sqlalchemy.orm import Session
 
 from server.api.checks import ERROR_RESPONSES, CheckedRoute
 from server.api.deps import Planner, QueueDep, RowId, SessionDep, SettingsDep, Viewer, unprocessable
+from server.api.jobs import enqueued
 from server.api.limits import at_most
-from server.api.routes.planning import enqueued
 from server.api.schemas import JobOut, StudyIn, StudyOut
 from server.db.models import Study
 from server.jobs.params import StudyParams

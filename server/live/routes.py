@@ -14,7 +14,6 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, HTTPException, Query, Request, WebSocket, WebSocketDisconnect
 from fastapi.concurrency import run_in_threadpool
-from pydantic import BaseModel, ConfigDict, Field
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
@@ -29,7 +28,6 @@ from server.api.deps import (
     authorize,
     unprocessable,
 )
-from server.api.schemas import BodyId
 from server.db.engine import session_scope
 from server.db.models import (
     Boat,
@@ -43,12 +41,19 @@ from server.db.models import (
     utcnow,
 )
 from server.live.hub import LiveHub
+from server.live.schemas import (
+    BoatIn,
+    BoatOut,
+    CommandIn,
+    ExecutionIn,
+    ExecutionOut,
+    LiveAuth,
+    StatesIn,
+)
 from server.live.states import read_states, store_states
 from shared.messages import (
-    CommandName,
     EdgePath,
     ExecutionPackage,
-    ExecutionState,
     OperatorCommand,
     PackageExecution,
 )
@@ -62,36 +67,6 @@ __all__ = ["router"]
 router = APIRouter(prefix="/v1", route_class=CheckedRoute, responses=ERROR_RESPONSES)
 POLL_S = 1.0
 AUTH_TIMEOUT_S = 5.0
-
-
-class BoatIn(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-    name: str = Field(min_length=1, max_length=200, pattern=r"^[A-Za-z0-9_.\-]+$")
-
-
-class BoatOut(BaseModel):
-    id: int
-    name: str
-
-
-class ExecutionIn(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-    boat: str = Field(min_length=1, max_length=200)
-    policy_id: BodyId
-
-
-class ExecutionOut(BaseModel):
-    id: int
-    boat: str
-    policy_id: int
-    policy_sha256: str = Field(description="what the boat checks the policy against")
-    status: str
-    last_seq: int | None = None
-
-
-class StatesIn(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-    states: list[ExecutionState] = Field(min_length=1, max_length=1000)
 
 
 @router.post("/boats", status_code=201, response_model=BoatOut)
@@ -229,13 +204,6 @@ def get_states(
     return read_states(session, execution_id, after_seq, limit)
 
 
-class LiveAuth(BaseModel):
-    """The first message of a live stream: the caller's token (null on a public-read server)."""
-
-    model_config = ConfigDict(extra="forbid")
-    token: str | None = Field(default=None, max_length=500)
-
-
 async def _socket_token(websocket: WebSocket) -> str | None:
     """The stream's token: the Authorization header (scripts) or the first message (browsers,
     which cannot set headers on a WebSocket). Never the URL, which access logs keep."""
@@ -327,17 +295,6 @@ async def _stream(
     finally:
         gone.cancel()
         hub.unsubscribe(execution_id, event)
-
-
-class CommandIn(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-    command: CommandName
-    edge: str | None = Field(
-        default=None,
-        max_length=100,
-        pattern=r"^[^-]+-[^-]+$",
-        description="'u-v' for mark_blocked; the edge being tried when none",
-    )
 
 
 def _command_out(row: ExecutionCommand) -> OperatorCommand:

@@ -1,4 +1,5 @@
-"""Areas (named lakes), their imagery runs and map overlays, and missions planned on them."""
+"""Areas (named lakes), their imagery runs and map overlays, and missions planned on them:
+the HTTP routes."""
 
 import uuid
 from pathlib import Path
@@ -21,14 +22,14 @@ from server.api.deps import (
     Viewer,
     unprocessable,
 )
-from server.api.limits import at_most
-from server.api.routes.planning import enqueued
-from server.api.schemas import (
+from server.api.files import overlay_png
+from server.api.jobs import enqueued
+from server.api.limits import at_most, check_source
+from server.api.schemas import ImageryQueryIn, JobOut
+from server.areas.schemas import (
     AreaIn,
     AreaOut,
-    ImageryQueryIn,
     ImageryRunOut,
-    JobOut,
     MissionIn,
     MissionOut,
     MissionPlanIn,
@@ -38,52 +39,16 @@ from server.api.schemas import (
 from server.db.models import Area, Base, ImageryRun, LakeGraphRecord, Mission, Policy
 from server.graph.build import snap_points
 from server.imagery.grid import Grid, aoi_geometry
-from server.imagery.overlay import read_overlays
 from server.imagery.rasters import read_probability
 from server.jobs.params import ImageryParams, MissionParams
 from server.settings import Settings
 from shared.errors import VoyageurError
 
-__all__ = ["check_source", "overlay_png", "router"]
+__all__ = ["router"]
 
 router = APIRouter(prefix="/v1", route_class=CheckedRoute, responses=ERROR_RESPONSES)
 
 LAYERS = ("water", "truecolour")
-
-
-def check_source(body: ImageryQueryIn, settings: Settings) -> None:
-    """Where a request's scenes come from must be an admin's choice: a STAC API from the
-    allow-list (`VOYAGEUR_STAC_URLS`), or a static catalogue under an allowed root."""
-    if body.stac_url is not None:
-        allowed = [u.rstrip("/") for u in settings.stac_urls]
-        if body.stac_url.rstrip("/") not in allowed:
-            raise unprocessable(
-                "stac_url",
-                "this server searches only "
-                + (", ".join(allowed) or "no STAC API")
-                + "; an admin adds others to VOYAGEUR_STAC_URLS",
-            )
-    if body.catalog is None:
-        return
-    where = Path(body.catalog).expanduser().resolve()
-    roots = settings.allowed_catalog_roots
-    if not any(where.is_relative_to(r.resolve()) for r in roots):
-        raise unprocessable(
-            "catalog", "catalogues must lie under " + ", ".join(str(r) for r in roots)
-        )
-
-
-def overlay_png(folder: Path, layer: str, what: str) -> Response:
-    """A layer's PNG from a run's folder, or 404 naming what has none."""
-    entry = read_overlays(folder).get(layer)
-    if entry is None or not (folder / entry["file"]).exists():
-        raise HTTPException(404, f"{what} has no {layer} overlay on this server")
-    # Immutable once written: let browsers and the field laptop keep it.
-    return FileResponse(
-        folder / entry["file"],
-        media_type="image/png",
-        headers={"Cache-Control": "private, max-age=86400, immutable"},
-    )
 
 
 M = TypeVar("M", bound=Base)

@@ -1,0 +1,1 @@
+"""Areas (named lakes) with their imagery runs, overlays and missions."""

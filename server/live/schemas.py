@@ -1,0 +1,58 @@
+"""Request and response bodies of boats, executions, their states and operator commands."""
+
+from __future__ import annotations
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from server.api.schemas import BodyId
+from shared.messages import CommandName, ExecutionState
+
+__all__ = ["BoatIn", "BoatOut", "CommandIn", "ExecutionIn", "ExecutionOut", "LiveAuth", "StatesIn"]
+
+
+class BoatIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    name: str = Field(min_length=1, max_length=200, pattern=r"^[A-Za-z0-9_.\-]+$")
+
+
+class BoatOut(BaseModel):
+    id: int
+    name: str
+
+
+class ExecutionIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    boat: str = Field(min_length=1, max_length=200)
+    policy_id: BodyId
+
+
+class ExecutionOut(BaseModel):
+    id: int
+    boat: str
+    policy_id: int
+    policy_sha256: str = Field(description="what the boat checks the policy against")
+    status: str
+    last_seq: int | None = None
+
+
+class StatesIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    states: list[ExecutionState] = Field(min_length=1, max_length=1000)
+
+
+class LiveAuth(BaseModel):
+    """The first message of a live stream: the caller's token (null on a public-read server)."""
+
+    model_config = ConfigDict(extra="forbid")
+    token: str | None = Field(default=None, max_length=500)
+
+
+class CommandIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    command: CommandName
+    edge: str | None = Field(
+        default=None,
+        max_length=100,
+        pattern=r"^[^-]+-[^-]+$",
+        description="'u-v' for mark_blocked; the edge being tried when none",
+    )
