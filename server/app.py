@@ -23,7 +23,7 @@ from server.api.limits import state_limits_in_openapi
 from server.api.redact import install_redaction
 from server.areas import routes as areas
 from server.db.engine import make_engine, migrate
-from server.errors import Forbidden, NotFound
+from server.errors import Conflict, Forbidden, NotFound
 from server.jobs.queue import JobQueue
 from server.jobs.runner import DaskLauncher, LocalRunner, ProcessLauncher
 from server.live import routes as live
@@ -89,6 +89,7 @@ def create_app(settings: Settings | None = None, *, run_jobs: bool = True) -> Fa
     app.add_exception_handler(StarletteHTTPException, method_not_allowed)
     app.add_exception_handler(NotFound, refused)
     app.add_exception_handler(Forbidden, refused)
+    app.add_exception_handler(Conflict, refused)
 
     @app.get("/healthz")
     def health(request: Request, session: SessionDep) -> dict[str, str | int]:

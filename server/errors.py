@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from shared.errors import VoyageurError
 
-__all__ = ["Forbidden", "GraphError", "ImageryError", "NotFound", "RasterError"]
+__all__ = ["Conflict", "Forbidden", "GraphError", "ImageryError", "NotFound", "RasterError"]
 
 
 class ImageryError(VoyageurError, ValueError):
@@ -25,3 +25,7 @@ class NotFound(VoyageurError, LookupError):
 
 class Forbidden(VoyageurError, PermissionError):
     """The caller may not do this to that thing (the API answers 403)."""
+
+
+class Conflict(VoyageurError):
+    """The request conflicts with what is stored: a name taken, a row still in use (409)."""

@@ -29,7 +29,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import compile_path
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from server.errors import Forbidden, NotFound
+from server.errors import Conflict, Forbidden, NotFound
 
 __all__ = [
     "ERROR_RESPONSES",
@@ -224,11 +224,11 @@ async def conflict(request: Request, exc: Exception) -> JSONResponse:
 
 
 async def refused(request: Request, exc: Exception) -> JSONResponse:
-    """A service's `NotFound` (404) or `Forbidden` (403), in FastAPI's shape."""
-    assert isinstance(exc, NotFound | Forbidden)
-    return JSONResponse(
-        status_code=404 if isinstance(exc, NotFound) else 403, content={"detail": str(exc)}
-    )
+    """A service's `NotFound` (404), `Forbidden` (403) or `Conflict` (409), in FastAPI's
+    shape."""
+    statuses: dict[type[Exception], int] = {NotFound: 404, Forbidden: 403, Conflict: 409}
+    status = statuses[type(exc)]
+    return JSONResponse(status_code=status, content={"detail": str(exc)})
 
 
 def _path_methods(app: Any) -> list[tuple[Any, set[str]]]:

@@ -3,13 +3,11 @@ the HTTP routes."""
 
 import uuid
 from pathlib import Path
-from typing import Annotated, Any, TypeVar
+from typing import Annotated, Any
 
 from fastapi import APIRouter, HTTPException, Query, Request
 from fastapi.responses import FileResponse, Response
-from shapely.geometry import Point, mapping
-from sqlalchemy import func, select
-from sqlalchemy.exc import IntegrityError
+from shapely.geometry import Point
 from sqlalchemy.orm import Session
 
 from server.api.checks import ERROR_RESPONSES, CheckedRoute
@@ -26,6 +24,7 @@ from server.api.files import overlay_png
 from server.api.jobs import enqueued
 from server.api.limits import at_most, check_source
 from server.api.schemas import ImageryQueryIn, JobOut
+from server.areas import service
 from server.areas.schemas import (
     AreaIn,
     AreaOut,
@@ -36,7 +35,7 @@ from server.areas.schemas import (
     MissionPlanOut,
     SnapIn,
 )
-from server.db.models import Area, Base, ImageryRun, LakeGraphRecord, Mission, Policy
+from server.db.models import Area, ImageryRun, Mission
 from server.graph.build import snap_points
 from server.imagery.grid import Grid, aoi_geometry
 from server.imagery.rasters import read_probability
@@ -49,16 +48,6 @@ __all__ = ["router"]
 router = APIRouter(prefix="/v1", route_class=CheckedRoute, responses=ERROR_RESPONSES)
 
 LAYERS = ("water", "truecolour")
-
-
-M = TypeVar("M", bound=Base)
-
-
-def _found(session: Session, model: type[M], row_id: int, what: str) -> M:
-    row = session.get(model, row_id)
-    if row is None:
-        raise HTTPException(404, f"{what} {row_id} does not exist")
-    return row
 
 
 # Areas
@@ -76,7 +65,7 @@ def _area_out(area: Area) -> AreaOut:
 
 
 def _area(session: Session, area_id: int) -> Area:
-    return _found(session, Area, area_id, "area")
+    return service.found(session, Area, area_id, "area")
 
 
 @router.post("/areas", status_code=201, response_model=AreaOut)
@@ -94,25 +83,7 @@ def create_area(body: AreaIn, session: SessionDep, _: Planner) -> AreaOut:
         Grid.for_area(geom)  # the size limit
     except VoyageurError as exc:
         raise unprocessable(field, str(exc)) from None
-    taken = HTTPException(409, f"an area named {body.name!r} exists; choose another name")
-    if session.scalar(select(Area.id).where(Area.name == body.name)) is not None:
-        raise taken
-    west, south, east, north = geom.bounds
-    area = Area(
-        name=body.name,
-        description=body.description,
-        geometry=dict(mapping(geom)),
-        west=west,
-        south=south,
-        east=east,
-        north=north,
-    )
-    session.add(area)
-    try:
-        session.flush()
-    except IntegrityError:  # a concurrent request took the name
-        raise taken from None
-    return _area_out(area)
+    return _area_out(service.add_area(session, body.name, body.description, geom))
 
 
 def _bbox_query(text: str | None) -> tuple[float, float, float, float] | None:
@@ -137,16 +108,7 @@ def list_areas(
     ] = None,
     limit: Annotated[int, Query(ge=1, le=500)] = 100,
 ) -> list[AreaOut]:
-    query = select(Area).order_by(Area.name).limit(limit)
-    if q:
-        query = query.where(func.lower(Area.name).contains(q.lower(), autoescape=True))
-    box = _bbox_query(bbox)
-    if box is not None:
-        west, south, east, north = box
-        query = query.where(
-            Area.west <= east, Area.east >= west, Area.south <= north, Area.north >= south
-        )
-    return [_area_out(a) for a in session.scalars(query)]
+    return [_area_out(a) for a in service.find_areas(session, q, _bbox_query(bbox), limit)]
 
 
 @router.get("/areas/{area_id}", response_model=AreaOut)
@@ -156,14 +118,7 @@ def get_area(area_id: RowId, session: SessionDep, _: Viewer) -> AreaOut:
 
 @router.delete("/areas/{area_id}", status_code=204)
 def delete_area(area_id: RowId, session: SessionDep, _: Planner) -> Response:
-    area = _area(session, area_id)
-    used = session.scalar(select(func.count()).where(ImageryRun.area_id == area_id)) or 0
-    used += session.scalar(select(func.count()).where(Mission.area_id == area_id)) or 0
-    if used:
-        raise HTTPException(
-            409, f"area {area_id} has imagery runs or missions; it is kept for their sake"
-        )
-    session.delete(area)
+    service.delete_area(session, area_id)
     return Response(status_code=204)
 
 
@@ -191,7 +146,7 @@ def _run_out(run: ImageryRun, request: Request) -> ImageryRunOut:
 
 
 def _run(session: Session, run_id: int) -> ImageryRun:
-    return _found(session, ImageryRun, run_id, "imagery run")
+    return service.found(session, ImageryRun, run_id, "imagery run")
 
 
 @router.post("/areas/{area_id}/imagery-jobs", status_code=202, response_model=JobOut)
@@ -215,11 +170,7 @@ def create_imagery_job(
 def list_imagery_runs(
     area_id: RowId, request: Request, session: SessionDep, _: Viewer
 ) -> list[ImageryRunOut]:
-    _area(session, area_id)
-    runs = session.scalars(
-        select(ImageryRun).where(ImageryRun.area_id == area_id).order_by(ImageryRun.id.desc())
-    )
-    return [_run_out(r, request) for r in runs]
+    return [_run_out(r, request) for r in service.imagery_runs(session, area_id)]
 
 
 @router.get("/imagery-runs/{run_id}", response_model=ImageryRunOut)
@@ -280,7 +231,7 @@ def _mission_out(m: Mission) -> MissionOut:
 
 
 def _mission(session: Session, mission_id: int) -> Mission:
-    return _found(session, Mission, mission_id, "mission")
+    return service.found(session, Mission, mission_id, "mission")
 
 
 def _check_mission(body: MissionIn, session: Session, settings: Settings) -> Area:
@@ -350,10 +301,7 @@ def list_missions(
     area_id: Annotated[int | None, Query(ge=1, le=2**63 - 1)] = None,
     limit: Annotated[int, Query(ge=1, le=500)] = 100,
 ) -> list[MissionOut]:
-    query = select(Mission).order_by(Mission.id.desc()).limit(limit)
-    if area_id is not None:
-        query = query.where(Mission.area_id == area_id)
-    return [_mission_out(m) for m in session.scalars(query)]
+    return [_mission_out(m) for m in service.missions(session, area_id, limit)]
 
 
 @router.get("/missions/{mission_id}", response_model=MissionOut)
@@ -380,12 +328,7 @@ def create_mission_plan_job(
                 f"imagery run {body.imagery_run_id} is not a run of area {mission.area_id}",
             )
     else:
-        run = session.scalars(
-            select(ImageryRun)
-            .where(ImageryRun.area_id == mission.area_id)
-            .order_by(ImageryRun.id.desc())
-            .limit(1)
-        ).first()
+        run = service.newest_run(session, mission.area_id)
         if run is None:
             raise unprocessable(
                 "imagery_run_id",
@@ -400,13 +343,6 @@ def create_mission_plan_job(
 @router.get("/missions/{mission_id}/plans", response_model=list[MissionPlanOut])
 def list_mission_plans(mission_id: RowId, session: SessionDep, _: Viewer) -> list[MissionPlanOut]:
     """Every graph built for the mission, newest first, with the policy solved on it."""
-    _mission(session, mission_id)
-    rows = session.execute(
-        select(LakeGraphRecord, Policy)
-        .outerjoin(Policy, Policy.instance_id == LakeGraphRecord.instance_id)
-        .where(LakeGraphRecord.mission_id == mission_id)
-        .order_by(LakeGraphRecord.id.desc())
-    )
     return [
         MissionPlanOut(
             graph_id=graph.id,
@@ -419,5 +355,5 @@ def list_mission_plans(mission_id: RowId, session: SessionDep, _: Viewer) -> lis
             lower_bound=policy.lower_bound if policy else None,
             created_at=graph.created_at,
         )
-        for graph, policy in rows
+        for graph, policy in service.mission_plans(session, mission_id)
     ]
