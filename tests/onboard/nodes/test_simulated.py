@@ -24,7 +24,7 @@ from shared.planning.instance import Instance
 from shared.signing import CommandSigner
 from shared.zenoh_link import zenoh_config
 from tests.fixtures import FIXTURES
-from tests.fixtures.waiting import wait_until
+from tests.fixtures.waiting import matching, wait_until
 
 LAKE = FIXTURES / "pcctp" / "lake_3.json"
 SEED = 4
@@ -65,12 +65,13 @@ def test_a_mission_over_zenoh_survives_a_kill_a_forgery_and_a_wifi_drop(tmp_path
         assert first.mode == "paused", "the boat must wait for the operator's go"
         operator = zenoh.open(zenoh_config([], [endpoint]))
         key = command_key("ASV-1", 1)
-        time.sleep(0.5)  # the operator's session joins the boat's hub
-        operator.put(key, _command(impostor, 1, "resume"))
+        commands = operator.declare_publisher(key)  # the boat's subscriber is reached
+        wait_until(lambda: matching(commands), 10, "the boat's command key")
+        commands.put(_command(impostor, 1, "resume"))
         wait_until(lambda: "1 rejected" in _now(monitor).health["commands"], 10, "the refusal")
         time.sleep(1.0)
         assert _now(monitor).mode == "paused", "a forged resume moved the boat"
-        operator.put(key, _command(server_key, 1, "resume"))
+        commands.put(_command(server_key, 1, "resume"))
         wait_until(lambda: _now(monitor).mode != "paused", 10, "the go")
 
         # kill -9 halfway along an uncertain passage.
@@ -104,12 +105,12 @@ def test_a_mission_over_zenoh_survives_a_kill_a_forgery_and_a_wifi_drop(tmp_path
         finally:
             late.close()
 
-        operator.put(key, _command(server_key, 2, "pause"))
+        commands.put(_command(server_key, 2, "pause"))
         wait_until(lambda: _now(monitor).mode == "paused", 10, "the pause")
-        operator.put(key, _command(server_key, 1, "resume"))  # a replay: ignored
+        commands.put(_command(server_key, 1, "resume"))  # a replay: ignored
         time.sleep(1.0)
         assert _now(monitor).mode == "paused", "a replayed command was applied twice"
-        operator.put(key, _command(server_key, 3, "resume"))
+        commands.put(_command(server_key, 3, "resume"))
         wait_until(lambda: _now(monitor).mode != "paused", 10, "the resume")
 
         # The laptop loses Wi-Fi for a while; on its return the history fills the gap.

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import datetime as dt
 import json
-import time
 
 import pytest
 import zenoh
@@ -19,6 +18,7 @@ from server.settings import Settings
 from shared.messages import execution_state_key
 from shared.net import free_port
 from shared.zenoh_link import zenoh_config
+from tests.fixtures.waiting import matching, wait_until
 
 
 @pytest.fixture
@@ -72,23 +72,22 @@ def publish(session, boat, execution_id, seq):
 def test_states_published_over_zenoh_are_stored_and_streamed(server_and_boat):
     client, token, boat, execution_id = server_and_boat
     headers = {"Authorization": f"Bearer {token}"}
-    time.sleep(0.5)  # let the boat's session join the server's
+    # The server's subscription has reached the boat's session: puts now find it.
+    probe = boat.declare_publisher(execution_state_key("ASV-1", execution_id))
+    wait_until(lambda: matching(probe), 10, "the server's subscriber")
+    probe.undeclare()
     for seq in range(3):
         publish(boat, "ASV-1", execution_id, seq)
     publish(boat, "ASV-2", execution_id, 9)  # not this execution's boat: refused
-    deadline = time.monotonic() + 10
-    seen: list[int] = []
-    while time.monotonic() < deadline and len(seen) < 3:
-        seen = [
-            s["seq"]
-            for s in client.get(f"/v1/executions/{execution_id}/states", headers=headers).json()
-        ]
-        time.sleep(0.1)
-    assert seen == [0, 1, 2]
+
+    def seen() -> list[int]:
+        states = client.get(f"/v1/executions/{execution_id}/states", headers=headers).json()
+        return [s["seq"] for s in states]
+
+    wait_until(lambda: len(seen()) >= 3, 10, "three states stored")
+    assert seen() == [0, 1, 2]
     bridge = client.app.state.zenoh
-    deadline = time.monotonic() + 5
-    while bridge.rejected < 1 and time.monotonic() < deadline:
-        time.sleep(0.05)
+    wait_until(lambda: bridge.rejected >= 1, 5, "the other boat's state refused")
     assert bridge.rejected == 1 and bridge.received == 3
     with client.websocket_connect(f"/v1/executions/{execution_id}/live?after_seq=2") as ws:
         ws.send_json({"token": token})
