@@ -14,7 +14,6 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, HTTPException, Query, Request, WebSocket, WebSocketDisconnect
 from fastapi.concurrency import run_in_threadpool
-from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from server.api.checks import ERROR_RESPONSES, CheckedRoute
@@ -30,16 +29,13 @@ from server.api.deps import (
 )
 from server.db.engine import session_scope
 from server.db.models import (
-    Boat,
     Execution,
     ExecutionCommand,
-    ExecutionStateRecord,
-    Instance,
-    LakeGraphRecord,
     Policy,
     Token,
-    utcnow,
 )
+from server.errors import NotFound
+from server.live import service
 from server.live.hub import LiveHub
 from server.live.schemas import (
     BoatIn,
@@ -50,7 +46,7 @@ from server.live.schemas import (
     LiveAuth,
     StatesIn,
 )
-from server.live.states import read_states, store_states
+from server.live.service import read_states, store_states
 from shared.messages import (
     EdgePath,
     ExecutionPackage,
@@ -71,61 +67,38 @@ AUTH_TIMEOUT_S = 5.0
 
 @router.post("/boats", status_code=201, response_model=BoatOut)
 def create_boat(body: BoatIn, session: SessionDep, _: Admin) -> BoatOut:
-    if session.scalar(select(Boat).where(Boat.name == body.name)) is not None:
-        raise HTTPException(409, f"boat {body.name!r} exists already")
-    boat = Boat(name=body.name)
-    session.add(boat)
-    session.flush()
+    boat = service.add_boat(session, body.name)
     return BoatOut(id=boat.id, name=boat.name)
 
 
 def _execution_out(session: Session, execution: Execution) -> ExecutionOut:
-    boat = session.get(Boat, execution.boat_id)
-    last = session.scalar(
-        select(ExecutionStateRecord.seq)
-        .where(ExecutionStateRecord.execution_id == execution.id)
-        .order_by(ExecutionStateRecord.seq.desc())
-        .limit(1)
-    )
-    policy = session.get(Policy, execution.policy_id)
-    assert policy is not None
+    policy, _, _ = service.package_documents(session, execution)
     return ExecutionOut(
         id=execution.id,
-        boat=boat.name if boat else "",
+        boat=service.boat_name(session, execution),
         policy_id=execution.policy_id,
-        policy_sha256=policy_sha256(PcctpPolicy.model_validate(policy.document)),
+        policy_sha256=policy_sha256(PcctpPolicy.model_validate(policy)),
         status=execution.status,
-        last_seq=last,
+        last_seq=service.last_seq(session, execution.id),
     )
 
 
 @router.post("/executions", status_code=201, response_model=ExecutionOut)
 def create_execution(body: ExecutionIn, session: SessionDep, _: Operator) -> ExecutionOut:
-    boat = session.scalar(select(Boat).where(Boat.name == body.boat))
+    boat = service.boat_named(session, body.boat)
     if boat is None:
         raise unprocessable("boat", f"boat {body.boat!r} does not exist; register it first")
     if session.get(Policy, body.policy_id) is None:
         raise unprocessable("policy_id", f"policy {body.policy_id} does not exist")
-    execution = Execution(
-        boat_id=boat.id, policy_id=body.policy_id, status="active", started_at=utcnow()
-    )
-    session.add(execution)
-    session.flush()
-    return _execution_out(session, execution)
+    return _execution_out(session, service.add_execution(session, boat, body.policy_id))
 
 
 def _readable_execution(
     session: Session, execution_id: int, found: tuple[str, str | None] | None
 ) -> Execution:
     """The execution, if the caller may read it: anyone with read access, or its own boat."""
-    execution = session.get(Execution, execution_id)
-    if execution is None:
-        raise HTTPException(404, f"execution {execution_id} does not exist")
-    if found is not None and found[0] == "boat":
-        boat = session.get(Boat, execution.boat_id)
-        if boat is None or boat.name != found[1]:
-            raise HTTPException(403, f"this boat token is for {found[1]!r}")
-    return execution
+    boat_of_token = found[1] if found is not None and found[0] == "boat" else None
+    return service.readable_execution(session, execution_id, boat_of_token)
 
 
 @router.get("/executions/{execution_id}", response_model=ExecutionOut)
@@ -152,19 +125,13 @@ async def get_package(
     def load() -> ExecutionPackage:
         with session_scope(request.app.state.sessions) as session:
             execution = _readable_execution(session, execution_id, found)
-            policy = session.get(Policy, execution.policy_id)
-            assert policy is not None
-            instance = session.get(Instance, policy.instance_id)
-            assert instance is not None
-            graph = session.scalar(
-                select(LakeGraphRecord).where(LakeGraphRecord.instance_id == policy.instance_id)
-            )
+            policy, instance, graph = service.package_documents(session, execution)
             out = _execution_out(session, execution)
             return ExecutionPackage.build(
                 PackageExecution.model_validate(out.model_dump()),
-                PcctpPolicy.model_validate(policy.document),
-                PcctpInstance.model_validate(instance.document),
-                paths=EdgePath.from_graph_geojson(graph.geojson if graph is not None else None),
+                PcctpPolicy.model_validate(policy),
+                PcctpInstance.model_validate(instance),
+                paths=EdgePath.from_graph_geojson(graph),
             )
 
     return await run_in_threadpool(load)
@@ -199,8 +166,8 @@ def get_states(
     limit: Annotated[int, Query(ge=1, le=1000)] = 1000,
 ) -> list[dict[str, Any]]:
     """The history after `after_seq`, oldest first: what a client missed while away."""
-    if session.get(Execution, execution_id) is None:
-        raise HTTPException(404, f"execution {execution_id} does not exist")
+    if not service.execution_exists(session, execution_id):
+        raise NotFound(f"execution {execution_id} does not exist")
     return read_states(session, execution_id, after_seq, limit)
 
 
@@ -250,7 +217,7 @@ async def live_states(websocket: WebSocket, execution_id: int, after_seq: int = 
 
         def exists() -> bool:
             with session_scope(websocket.app.state.sessions) as session:
-                return session.get(Execution, execution_id) is not None
+                return service.execution_exists(session, execution_id)
 
         if not await run_in_threadpool(exists):
             raise HTTPException(404, f"execution {execution_id} does not exist")
@@ -314,25 +281,13 @@ def send_command(
 ) -> OperatorCommand:
     """Pause, resume, return home or mark an edge blocked: stored, and sent over Zenoh when the
     server has a Zenoh link; a boat without one fetches it with GET."""
-    execution = session.get(Execution, execution_id)
-    if execution is None:
-        raise HTTPException(404, f"execution {execution_id} does not exist")
-    if execution.status != "active":
-        raise HTTPException(409, f"execution {execution_id} is {execution.status}")
-    row = ExecutionCommand(
-        execution_id=execution_id,
-        command=body.command,
-        edge=body.edge,
-        issued_by=who.name if isinstance(who, Token) else "",
-    )
-    session.add(row)
-    session.flush()
+    issued_by = who.name if isinstance(who, Token) else ""
+    row, boat = service.add_command(session, execution_id, body.command, body.edge, issued_by)
     signer: CommandSigner = request.app.state.signer
     command = signer.sign(_command_out(row))
     bridge = request.app.state.zenoh
-    boat = session.get(Boat, execution.boat_id)
     if bridge is not None and boat is not None:
-        bridge.send_command(boat.name, command)
+        bridge.send_command(boat, command)
     return command
 
 
@@ -350,13 +305,7 @@ async def get_commands(
     def load() -> list[OperatorCommand]:
         with session_scope(request.app.state.sessions) as session:
             _readable_execution(session, execution_id, found)
-            rows = session.scalars(
-                select(ExecutionCommand)
-                .where(
-                    ExecutionCommand.execution_id == execution_id, ExecutionCommand.id > after_id
-                )
-                .order_by(ExecutionCommand.id)
-            )
+            rows = service.commands_after(session, execution_id, after_id)
             return [signer.sign(_command_out(r)) for r in rows]
 
     signer = request.app.state.signer

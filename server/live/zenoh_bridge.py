@@ -20,7 +20,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from server.errors import Forbidden, NotFound
 from server.live.hub import LiveHub
-from server.live.states import store_states
+from server.live.service import store_states
 from server.settings import Settings
 from shared.messages import (
     EXECUTION_HISTORY_KEY,

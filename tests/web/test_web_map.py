@@ -11,7 +11,7 @@ import pytest
 from sqlalchemy.orm import sessionmaker
 
 from server.db.engine import make_engine
-from server.live.states import store_states
+from server.live.service import store_states
 from shared.messages import ExecutionState
 from tests.fixtures.browser import click_lonlat, screenshot, sign_in, wait_job
 

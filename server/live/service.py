@@ -1,0 +1,201 @@
+"""Boats, executions, their states and operator commands in the database: what the live
+routes and the Zenoh bridge ask of it. Nothing here knows HTTP: it raises the server's
+domain errors (`NotFound`, `Forbidden`, `Conflict`), which the API answers as 404, 403, 409.
+
+A boat resends states after a Wi-Fi drop, over REST and over Zenoh, so storing them is
+idempotent: a `seq` already held is counted as a duplicate and left as it was.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+from sqlalchemy import select
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session, sessionmaker
+
+from server.db.engine import session_scope
+from server.db.models import (
+    Boat,
+    Execution,
+    ExecutionCommand,
+    ExecutionStateRecord,
+    Instance,
+    LakeGraphRecord,
+    Policy,
+    utcnow,
+)
+from server.errors import Conflict, Forbidden, NotFound
+from shared.messages import ExecutionState
+
+__all__ = [
+    "add_boat",
+    "add_command",
+    "add_execution",
+    "boat_name",
+    "boat_named",
+    "commands_after",
+    "execution_exists",
+    "last_seq",
+    "package_documents",
+    "read_states",
+    "readable_execution",
+    "store_states",
+]
+
+
+def add_boat(session: Session, name: str) -> Boat:
+    """Register a boat; `Conflict` if one has the name."""
+    if boat_named(session, name) is not None:
+        raise Conflict(f"boat {name!r} exists already")
+    boat = Boat(name=name)
+    session.add(boat)
+    session.flush()
+    return boat
+
+
+def boat_named(session: Session, name: str) -> Boat | None:
+    return session.scalar(select(Boat).where(Boat.name == name))
+
+
+def add_execution(session: Session, boat: Boat, policy_id: int) -> Execution:
+    """An active execution of a stored policy by a registered boat."""
+    execution = Execution(
+        boat_id=boat.id, policy_id=policy_id, status="active", started_at=utcnow()
+    )
+    session.add(execution)
+    session.flush()
+    return execution
+
+
+def boat_name(session: Session, execution: Execution) -> str:
+    """The name of the boat an execution is for ("" if the boat is gone)."""
+    boat = session.get(Boat, execution.boat_id)
+    return boat.name if boat is not None else ""
+
+
+def execution_exists(session: Session, execution_id: int) -> bool:
+    return session.get(Execution, execution_id) is not None
+
+
+def readable_execution(session: Session, execution_id: int, boat_of_token: str | None) -> Execution:
+    """The execution, if the caller may read it: anyone with read access (`boat_of_token`
+    None), or its own boat (`Forbidden` for another's)."""
+    execution = session.get(Execution, execution_id)
+    if execution is None:
+        raise NotFound(f"execution {execution_id} does not exist")
+    if boat_of_token is not None:
+        boat = session.get(Boat, execution.boat_id)
+        if boat is None or boat.name != boat_of_token:
+            raise Forbidden(f"this boat token is for {boat_of_token!r}")
+    return execution
+
+
+def last_seq(session: Session, execution_id: int) -> int | None:
+    """The newest state's `seq` of an execution, if it has any."""
+    return session.scalar(
+        select(ExecutionStateRecord.seq)
+        .where(ExecutionStateRecord.execution_id == execution_id)
+        .order_by(ExecutionStateRecord.seq.desc())
+        .limit(1)
+    )
+
+
+def package_documents(
+    session: Session, execution: Execution
+) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any] | None]:
+    """What an execution's package is made of: its policy's and instance's documents, and the
+    lake graph's GeoJSON when the instance came from one."""
+    policy = session.get(Policy, execution.policy_id)
+    assert policy is not None
+    instance = session.get(Instance, policy.instance_id)
+    assert instance is not None
+    graph = session.scalar(
+        select(LakeGraphRecord).where(LakeGraphRecord.instance_id == policy.instance_id)
+    )
+    return policy.document, instance.document, graph.geojson if graph is not None else None
+
+
+def add_command(
+    session: Session, execution_id: int, command: str, edge: str | None, issued_by: str
+) -> tuple[ExecutionCommand, str | None]:
+    """Store an operator command for an active execution: the row and the boat's name.
+    `NotFound` for no such execution, `Conflict` for one that is over."""
+    execution = session.get(Execution, execution_id)
+    if execution is None:
+        raise NotFound(f"execution {execution_id} does not exist")
+    if execution.status != "active":
+        raise Conflict(f"execution {execution_id} is {execution.status}")
+    row = ExecutionCommand(
+        execution_id=execution_id, command=command, edge=edge, issued_by=issued_by
+    )
+    session.add(row)
+    session.flush()
+    boat = session.get(Boat, execution.boat_id)
+    return row, boat.name if boat is not None else None
+
+
+def commands_after(
+    session: Session, execution_id: int, after_id: int
+) -> Sequence[ExecutionCommand]:
+    """An execution's commands after `after_id`, oldest first."""
+    return session.scalars(
+        select(ExecutionCommand)
+        .where(ExecutionCommand.execution_id == execution_id, ExecutionCommand.id > after_id)
+        .order_by(ExecutionCommand.id)
+    ).all()
+
+
+def store_states(
+    sessions: sessionmaker[Session],
+    execution_id: int,
+    boat_of_token: str | None,
+    states: list[ExecutionState],
+) -> dict[str, int]:
+    """Store new states of an execution; those already stored (same seq) are ignored.
+
+    `boat_of_token`, when given, must be the execution's boat (`Forbidden` otherwise)."""
+    with session_scope(sessions) as session:
+        execution = session.get(Execution, execution_id)
+        if execution is None:
+            raise NotFound(f"execution {execution_id} does not exist")
+        boat = session.get(Boat, execution.boat_id)
+        if boat_of_token is not None and (boat is None or boat.name != boat_of_token):
+            raise Forbidden(f"this boat token may only post for {boat_of_token!r}")
+        known = set(
+            session.scalars(
+                select(ExecutionStateRecord.seq).where(
+                    ExecutionStateRecord.execution_id == execution_id,
+                    ExecutionStateRecord.seq.in_([s.seq for s in states]),
+                )
+            )
+        )
+        fresh = {s.seq: s for s in states if s.seq not in known}
+        for state in fresh.values():
+            session.add(
+                ExecutionStateRecord(
+                    execution_id=execution_id, seq=state.seq, state=state.model_dump(mode="json")
+                )
+            )
+        try:
+            session.flush()
+        except IntegrityError:  # a concurrent resend of the same seq: already stored
+            session.rollback()
+            return {"stored": 0, "duplicates": len(states)}
+    return {"stored": len(fresh), "duplicates": len(states) - len(fresh)}
+
+
+def read_states(
+    session: Session, execution_id: int, after_seq: int, limit: int = 1000
+) -> list[dict[str, Any]]:
+    """The states after `after_seq`, oldest first, at most `limit`."""
+    rows = session.scalars(
+        select(ExecutionStateRecord)
+        .where(
+            ExecutionStateRecord.execution_id == execution_id, ExecutionStateRecord.seq > after_seq
+        )
+        .order_by(ExecutionStateRecord.seq)
+        .limit(limit)
+    )
+    return [r.state for r in rows]
