@@ -7,7 +7,6 @@ from fastapi import APIRouter, HTTPException, Query, Request
 from fastapi import Path as PathParam
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import Response
-from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from server.api.checks import ERROR_RESPONSES, CheckedRoute
@@ -27,9 +26,9 @@ from server.api.limits import at_most
 from server.api.schemas import ComparisonJobIn, InstanceOut, JobOut, PlanJobIn, PolicyOut
 from server.branches import BranchRoute, branch_routes, branches_geojson
 from server.db.engine import session_scope
-from server.db.models import Instance, LakeGraphRecord, Policy
 from server.exports import qgc_plan
 from server.jobs.params import CompareParams, PlanParams
+from server.planning import service
 from shared.planning.geometry import cost_warnings
 from shared.planning.instance import Instance as PcctpInstance
 from shared.planning.policy import Policy as Policy_
@@ -54,14 +53,8 @@ def create_instance(
     name = getattr(body, "name", "") or ""
     if not isinstance(name, str) or len(name) > MAX_NAME:
         raise unprocessable("name", f"give the instance a name of at most {MAX_NAME} characters")
-    row = Instance(
-        name=name,
-        document=body.model_dump(mode="json", exclude_none=True),
-        targets=targets,
-        stochastic_edges=edges,
-    )
-    session.add(row)
-    session.flush()
+    document = body.model_dump(mode="json", exclude_none=True)
+    row = service.add_instance(session, name, document, targets, edges)
     return InstanceOut(
         id=row.id,
         name=row.name,
@@ -74,9 +67,7 @@ def create_instance(
 
 @router.get("/instances/{instance_id}", response_model=InstanceOut)
 def get_instance(instance_id: RowId, session: SessionDep, _: Viewer) -> InstanceOut:
-    row = session.get(Instance, instance_id)
-    if row is None:
-        raise HTTPException(404, f"instance {instance_id} does not exist")
+    row = service.instance(session, instance_id)
     return InstanceOut(
         id=row.id,
         name=row.name,
@@ -92,7 +83,7 @@ def get_instance(instance_id: RowId, session: SessionDep, _: Viewer) -> Instance
 def create_plan_job(
     body: PlanJobIn, session: SessionDep, q: QueueDep, settings: SettingsDep, _: Planner
 ) -> JobOut:
-    if session.get(Instance, body.instance_id) is None:
+    if not service.instance_exists(session, body.instance_id):
         raise unprocessable("instance_id", f"instance {body.instance_id} does not exist")
     at_most(body.time_limit_s, settings, "max_job_seconds", "time_limit_s")
     at_most(body.parameters.time_limit_s, settings, "max_job_seconds", "parameters.time_limit_s")
@@ -108,7 +99,7 @@ def create_comparison_job(
     body: ComparisonJobIn, session: SessionDep, q: QueueDep, settings: SettingsDep, _: Planner
 ) -> JobOut:
     """PCCTP against greedy, TSP and cyclic routing on one instance, evaluated exactly."""
-    if session.get(Instance, body.instance_id) is None:
+    if not service.instance_exists(session, body.instance_id):
         raise unprocessable("instance_id", f"instance {body.instance_id} does not exist")
     at_most(body.time_limit_s, settings, "max_job_seconds", "time_limit_s")
     job_id = q.enqueue(
@@ -118,14 +109,7 @@ def create_comparison_job(
 
 
 def _routes(session: Session, policy_id: int) -> tuple[PcctpInstance, list[BranchRoute]]:
-    policy = session.get(Policy, policy_id)
-    if policy is None:
-        raise HTTPException(404, f"policy {policy_id} does not exist")
-    instance = session.get(Instance, policy.instance_id)
-    assert instance is not None
-    graph = session.scalar(
-        select(LakeGraphRecord).where(LakeGraphRecord.instance_id == policy.instance_id)
-    )
+    policy, instance, graph = service.policy_sources(session, policy_id)
     parsed = PcctpInstance.parse(instance.document)
     try:
         routes = branch_routes(
@@ -179,22 +163,15 @@ async def get_policy(policy_id: RowId, request: Request, credentials: Credential
     if body is None:
         sessions = request.app.state.sessions
 
-        def load() -> bytes | None:
+        def load() -> bytes:
             with session_scope(sessions) as session:
-                policy = session.get(Policy, policy_id)
-                if policy is None:
-                    return None
+                policy = service.policy(session, policy_id)  # NotFound: 404
                 out = PolicyOut.model_validate(policy, from_attributes=True)
-                out.graph_id = session.scalar(
-                    select(LakeGraphRecord.id).where(
-                        LakeGraphRecord.instance_id == policy.instance_id
-                    )
-                )
+                graph = service.graph_of(session, policy.instance_id)
+                out.graph_id = graph.id if graph is not None else None
                 return out.model_dump_json().encode()
 
         body = await run_in_threadpool(load)
-        if body is None:
-            raise HTTPException(404, f"policy {policy_id} does not exist")
         if len(cache) >= 512:
             cache.pop(next(iter(cache)))
         cache[policy_id] = body
