@@ -89,7 +89,6 @@ def write_synthetic_lake(
     west, north = round(cx - size * res / 2, -1), round(cy + size * res / 2, -1)
     transform = Affine(res, 0, west, 0, -res, north)
     parts = _layout(size)
-    permanent = parts["main"] | parts["second"]
     bounds = (west, north - size * res, west + size * res, north)
     wgs_bounds = transform_bounds(crs, "EPSG:4326", *bounds)
 
@@ -103,85 +102,19 @@ def write_synthetic_lake(
         dt.datetime(2019 + i % 4, 6, 1, 10, 30, tzinfo=dt.UTC) + dt.timedelta(days=(i // 4) % 29)
         for i in range(scenes)
     ]
-    rr, cc = np.mgrid[0:size, 0:size]
     for i in range(scenes):
-        water = permanent.copy()
+        water = parts["main"] | parts["second"]
         water |= parts["strait"] & strait_wet[i]
         water |= parts["bay"] & bay_wet[i]
-        green = np.where(water, 0.07, 0.09) + rng.normal(0, 0.006, (size, size))
-        nir = np.where(water, 0.02, 0.28) + rng.normal(0, 0.012, (size, size))
-        # Dark blue-green water, vegetated shores: only for the true-colour picture.
-        red = np.where(water, 0.03, 0.06) + tint.normal(0, 0.004, (size, size))
-        blue = np.where(water, 0.06, 0.04) + tint.normal(0, 0.004, (size, size))
-        scl = np.where(water, 6, 4).astype(np.uint8)
-        cloudy = i % 4 == 1 or i == scenes - 1
-        if cloudy:
-            # A cloud away from the strait, its shadow beside it.
-            r0, c0 = rng.uniform(60, 120) * size / 400, rng.uniform(60, 160) * size / 400
-            radius = size * 0.45 if i == scenes - 1 else size * 0.08
-            cloud = (rr - r0) ** 2 + (cc - c0) ** 2 <= radius**2
-            shadow = (
-                (rr - r0 - radius * 0.6) ** 2 + (cc - c0 - radius * 0.6) ** 2 <= (radius * 0.8) ** 2
-            ) & ~cloud
-            green = np.where(cloud, 0.45, np.where(shadow, green * 0.4, green))
-            nir = np.where(cloud, 0.48, np.where(shadow, nir * 0.4, nir))
-            red = np.where(cloud, 0.44, np.where(shadow, red * 0.4, red))
-            blue = np.where(cloud, 0.47, np.where(shadow, blue * 0.4, blue))
-            scl = np.where(cloud, 9, np.where(shadow, 3, scl)).astype(np.uint8)
-        new_baseline = i % 2 == 0
-        offset = 0.1 if new_baseline else 0.0
+        cloud = None
+        if i % 4 == 1 or i == scenes - 1:
+            cloud = size * 0.45 if i == scenes - 1 else size * 0.08  # the last: mostly cloud
+        bands = _scene_bands(water, rng, tint, cloud)
         item_id = f"S2X_SYN_{dates[i]:%Y%m%d}_{i}_L2A"
-        hrefs = {}
-        for key, values in (("green", green), ("nir", nir), ("red", red), ("blue", blue)):
-            dn = np.clip(np.round((values + offset) / SCALE), 1, 65535).astype(np.uint16)
-            path = out / "assets" / f"{item_id}_{key}.tif"
-            _write(path, dn, transform, crs)
-            hrefs[key] = path
-        # SCL at 20 m like the real product.
-        scl20 = scl[::2, ::2]
-        path = out / "assets" / f"{item_id}_scl.tif"
-        _write(path, scl20, transform @ Affine.scale(2), crs)
-        hrefs["scl"] = path
-        cloud_cover = float(np.isin(scl, [8, 9, 10]).mean() * 100)
-        item = pystac.Item(
-            id=item_id,
-            geometry={
-                "type": "Polygon",
-                "coordinates": [
-                    [
-                        [wgs_bounds[0], wgs_bounds[1]],
-                        [wgs_bounds[2], wgs_bounds[1]],
-                        [wgs_bounds[2], wgs_bounds[3]],
-                        [wgs_bounds[0], wgs_bounds[3]],
-                        [wgs_bounds[0], wgs_bounds[1]],
-                    ]
-                ],
-            },
-            bbox=list(wgs_bounds),
-            datetime=dates[i],
-            properties={
-                "eo:cloud_cover": round(cloud_cover, 2),
-                "s2:processing_baseline": "05.00" if new_baseline else "03.00",
-                "proj:epsg": 32632,
-            },
-            collection="sentinel-2-l2a",
-        )
-        for key, path in hrefs.items():
-            bands: list[dict[str, Any]] = [
-                {"nodata": 0, "data_type": "uint8" if key == "scl" else "uint16"}
-            ]
-            if key != "scl":
-                # Old-baseline items wrongly state the new offset, as real items sometimes do.
-                bands[0].update({"scale": SCALE, "offset": -0.1})
-            item.add_asset(
-                key,
-                pystac.Asset(
-                    href=str(path.resolve()),
-                    media_type=pystac.MediaType.COG,
-                    roles=["data"],
-                    extra_fields={"raster:bands": bands},
-                ),
-            )
+        item, files = _scene_item(out, item_id, dates[i], bands, i % 2 == 0)
+        item.geometry, item.bbox = _footprint(wgs_bounds), list(wgs_bounds)
+        for key, (path, dn) in files.items():
+            _write(path, dn, transform @ Affine.scale(2) if key == "scl" else transform, crs)
         catalog.add_item(item)
     catalog.normalize_hrefs(str(out / "catalog"))
     catalog.save(catalog_type=pystac.CatalogType.SELF_CONTAINED)
@@ -213,6 +146,89 @@ def write_synthetic_lake(
     }
     (out / "truth.json").write_text(json.dumps(truth, indent=1), encoding="utf-8")
     return SyntheticLake(out / "catalog" / "catalog.json", truth)
+
+
+def _scene_bands(
+    water: npt.NDArray[np.bool_],
+    rng: np.random.Generator,
+    tint: np.random.Generator,
+    cloud_radius: float | None,
+) -> dict[str, Any]:
+    """One scene's reflectances (green, nir; red and blue for the true-colour picture) and
+    its SCL classes, with a cloud and its shadow when `cloud_radius` is given."""
+    size = water.shape[0]
+    green = np.where(water, 0.07, 0.09) + rng.normal(0, 0.006, (size, size))
+    nir = np.where(water, 0.02, 0.28) + rng.normal(0, 0.012, (size, size))
+    # Dark blue-green water, vegetated shores: only for the true-colour picture.
+    red = np.where(water, 0.03, 0.06) + tint.normal(0, 0.004, (size, size))
+    blue = np.where(water, 0.06, 0.04) + tint.normal(0, 0.004, (size, size))
+    scl = np.where(water, 6, 4).astype(np.uint8)
+    if cloud_radius is not None:
+        # A cloud away from the strait, its shadow beside it.
+        rr, cc = np.mgrid[0:size, 0:size]
+        r0, c0 = rng.uniform(60, 120) * size / 400, rng.uniform(60, 160) * size / 400
+        radius = cloud_radius
+        cloud = (rr - r0) ** 2 + (cc - c0) ** 2 <= radius**2
+        shadow = (
+            (rr - r0 - radius * 0.6) ** 2 + (cc - c0 - radius * 0.6) ** 2 <= (radius * 0.8) ** 2
+        ) & ~cloud
+        green = np.where(cloud, 0.45, np.where(shadow, green * 0.4, green))
+        nir = np.where(cloud, 0.48, np.where(shadow, nir * 0.4, nir))
+        red = np.where(cloud, 0.44, np.where(shadow, red * 0.4, red))
+        blue = np.where(cloud, 0.47, np.where(shadow, blue * 0.4, blue))
+        scl = np.where(cloud, 9, np.where(shadow, 3, scl)).astype(np.uint8)
+    return {"green": green, "nir": nir, "red": red, "blue": blue, "scl": scl}
+
+
+def _scene_item(
+    out: Path, item_id: str, date: dt.datetime, bands: dict[str, Any], new_baseline: bool
+) -> tuple[pystac.Item, dict[str, tuple[Path, npt.NDArray[Any]]]]:
+    """The scene's STAC item with one asset per band, and each asset's file with what it is to
+    hold: digital numbers under the processing baseline's offset, SCL at 20 m like the real
+    product."""
+    offset = 0.1 if new_baseline else 0.0
+    dn = {
+        key: np.clip(np.round((bands[key] + offset) / SCALE), 1, 65535).astype(np.uint16)
+        for key in ("green", "nir", "red", "blue")
+    }
+    dn["scl"] = bands["scl"][::2, ::2]
+    cloud_cover = float(np.isin(bands["scl"], [8, 9, 10]).mean() * 100)
+    item = pystac.Item(
+        id=item_id,
+        geometry=None,
+        bbox=None,
+        datetime=date,
+        properties={
+            "eo:cloud_cover": round(cloud_cover, 2),
+            "s2:processing_baseline": "05.00" if new_baseline else "03.00",
+            "proj:epsg": 32632,
+        },
+        collection="sentinel-2-l2a",
+    )
+    files = {key: (out / "assets" / f"{item_id}_{key}.tif", dn[key]) for key in dn}
+    for key, (path, _) in files.items():
+        raster: list[dict[str, Any]] = [
+            {"nodata": 0, "data_type": "uint8" if key == "scl" else "uint16"}
+        ]
+        if key != "scl":
+            # Old-baseline items wrongly state the new offset, as real items sometimes do.
+            raster[0].update({"scale": SCALE, "offset": -0.1})
+        item.add_asset(
+            key,
+            pystac.Asset(
+                href=str(path.resolve()),
+                media_type=pystac.MediaType.COG,
+                roles=["data"],
+                extra_fields={"raster:bands": raster},
+            ),
+        )
+    return item, files
+
+
+def _footprint(bounds: tuple[float, float, float, float]) -> dict[str, Any]:
+    west, south, east, north = bounds
+    ring = [[west, south], [east, south], [east, north], [west, north], [west, south]]
+    return {"type": "Polygon", "coordinates": [ring]}
 
 
 def _write(path: Path, data: npt.NDArray[Any], transform: Affine, crs: CRS) -> None:
