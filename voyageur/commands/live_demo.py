@@ -10,8 +10,10 @@ commands from the page reach the boat signed.
 
 from __future__ import annotations
 
+import socket
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +21,7 @@ import httpx
 import uvicorn
 from sqlalchemy.orm import sessionmaker
 
+from shared.errors import VoyageurError
 from shared.net import free_port
 from voyageur.console import err, progress_bar
 
@@ -36,8 +39,18 @@ def _wait_job(client: httpx.Client, job_id: int, what: str) -> dict[str, Any]:
                 break
             time.sleep(0.3)
     if job["status"] != "succeeded":
-        raise RuntimeError(f"{what} {job['status']}: {job['error']}")
+        raise VoyageurError(f"the demo's {what} job {job['status']}: {job['error']}")
     return dict(job["result"])
+
+
+@dataclass(frozen=True)
+class _Planned:
+    """What the scientist's clicks made: a mission, its policy, an execution for the boat."""
+
+    mission_id: int
+    policy_id: int
+    execution_id: int
+    command_key: str
 
 
 def live_demo(
@@ -46,12 +59,10 @@ def live_demo(
     from onboard.comms.link import LinkOptions
     from onboard.comms.package import fetch_package
     from onboard.nodes.simulated import BoatRuntime, RuntimeOptions
-    from server.api.security import create_token
-    from server.app import create_app
-    from server.db.engine import make_engine, migrate, session_scope
     from server.imagery.synthetic import write_synthetic_lake
     from server.settings import Settings
 
+    _check_port_free(port)  # before minutes of work, not after
     out_dir.mkdir(parents=True, exist_ok=True)
     lake = write_synthetic_lake(out_dir / "lake", size=300, scenes=12, seed=3)
     boat_endpoint = f"tcp/127.0.0.1:{free_port()}"
@@ -62,77 +73,33 @@ def live_demo(
         workers=1,
         job_poll_s=0.2,
     )
-    migrate(settings.resolved_database_url)
-    engine = make_engine(settings.resolved_database_url)
-    with session_scope(sessionmaker(engine)) as s:
-        stamp = time.strftime("%Y%m%d-%H%M%S")
-        operator = create_token(s, f"demo operator {stamp}", "operator")
-        admin = create_token(s, f"demo admin {stamp}", "admin")
-        boat_token = create_token(s, f"demo boat {stamp}", "boat", boat="demo-boat")
-    engine.dispose()
-
-    server = uvicorn.Server(
-        uvicorn.Config(create_app(settings), host="127.0.0.1", port=port, log_level="warning")
-    )
-    thread = threading.Thread(target=server.run, name="voyageur-serve", daemon=True)
-    thread.start()
-    url = f"http://127.0.0.1:{port}"
-    while not server.started:
-        if not thread.is_alive():
-            raise RuntimeError(f"the server could not start on port {port}; try --port")
-        time.sleep(0.1)
-
-    truth = lake.truth
-    with httpx.Client(
-        base_url=url, headers={"Authorization": f"Bearer {operator}"}, timeout=30
-    ) as c:
-        name = f"Synthetic lake {stamp}"
-        area = c.post("/v1/areas", json={"name": name, "bbox": truth["bbox"]}).json()
-        imagery = c.post(
-            f"/v1/areas/{area['id']}/imagery-jobs",
-            json={
-                "years": [2019, 2020, 2021, 2022],
-                "max_cloud_cover": 90,
-                "catalog": str(lake.catalog),
-            },
-        ).json()
-        _wait_job(c, imagery["id"], "imagery")
-        mission = c.post(
-            "/v1/missions",
-            json={
-                "area_id": area["id"],
-                "name": "Demo survey",
-                "start": truth["start"],
-                "targets": truth["targets"],
-            },
-        ).json()
-        plan = c.post(f"/v1/missions/{mission['id']}/plan-jobs", json={}).json()
-        planned = _wait_job(c, plan["id"], "planning")
-        c.post(
-            "/v1/boats", json={"name": "demo-boat"}, headers={"Authorization": f"Bearer {admin}"}
-        )
-        execution = c.post(
-            "/v1/executions", json={"boat": "demo-boat", "policy_id": planned["policy_id"]}
-        ).json()
-        command_key = c.get("/v1/command-key").json()["public_key"]
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    tokens = _tokens(settings, stamp)
+    server, thread, url = _serve(settings, port)
+    planned = _plan(url, tokens, lake.catalog, lake.truth, stamp)
     package_file = out_dir / "boat" / "package.json"
-    package = fetch_package(url, boat_token, execution["id"], package_file)
+    package = fetch_package(url, tokens["boat"], planned.execution_id, package_file)
 
-    live = f"{url}/map/?token={operator}#/executions/{execution['id']}"
+    live = f"{url}/map/?token={tokens['operator']}#/executions/{planned.execution_id}"
+    # One line each, whatever the terminal's width: a link cut in two does not open.
     err.print(
-        "\n[bold]The boat is sailing.[/] Open the live page (the link signs you in as an "
-        f"operator):\n  {live}\n"
-        f"The policy: {url}/map/#/missions/{mission['id']}/policies/{planned['policy_id']}\n"
-        f"Simulated time runs {speedup:g}x faster than yours. Ctrl-C stops the demo.\n"
+        "\n[bold]The boat is sailing.[/] Open the live page (the link signs you in as an operator):"
     )
+    err.print(f"  {live}", soft_wrap=True, highlight=False)
+    err.print(
+        f"The policy: {url}/map/#/missions/{planned.mission_id}/policies/{planned.policy_id}",
+        soft_wrap=True,
+        highlight=False,
+    )
+    err.print(f"Simulated time runs {speedup:g}x faster than yours. Ctrl-C stops the demo.\n")
     options = RuntimeOptions(
         LinkOptions(
-            state_dir=out_dir / "boat" / f"execution-{execution['id']}",
+            state_dir=out_dir / "boat" / f"execution-{planned.execution_id}",
             listen=(boat_endpoint,),
             mode="router",
-            command_key=command_key,
+            command_key=planned.command_key,
         ),
-        seed=int(execution["id"]),
+        seed=planned.execution_id,
         speedup=speedup,
     )
     outcome = BoatRuntime(package, options).run()
@@ -151,8 +118,94 @@ def live_demo(
     server.should_exit = True
     thread.join(timeout=10)
     return {
-        "execution_id": execution["id"],
+        "execution_id": planned.execution_id,
         "live_page": live,
-        "area_bbox": truth["bbox"],
+        "area_bbox": lake.truth["bbox"],
         **outcome,
     }
+
+
+def _check_port_free(port: int) -> None:
+    with socket.socket() as probe:
+        try:
+            probe.bind(("127.0.0.1", port))
+        except OSError:
+            raise VoyageurError(
+                f"port {port} on 127.0.0.1 is in use (another server?); choose one with --port"
+            ) from None
+
+
+def _tokens(settings: Any, stamp: str) -> dict[str, str]:
+    """An operator's, an admin's and the boat's tokens, on the demo's migrated database."""
+    from server.api.security import create_token
+    from server.db.engine import make_engine, migrate, session_scope
+
+    migrate(settings.resolved_database_url)
+    engine = make_engine(settings.resolved_database_url)
+    try:
+        with session_scope(sessionmaker(engine)) as s:
+            return {
+                "operator": create_token(s, f"demo operator {stamp}", "operator"),
+                "admin": create_token(s, f"demo admin {stamp}", "admin"),
+                "boat": create_token(s, f"demo boat {stamp}", "boat", boat="demo-boat"),
+            }
+    finally:
+        engine.dispose()
+
+
+def _serve(settings: Any, port: int) -> tuple[uvicorn.Server, threading.Thread, str]:
+    """The server on loopback in a thread of this process, once it answers."""
+    from server.app import create_app
+
+    server = uvicorn.Server(
+        uvicorn.Config(create_app(settings), host="127.0.0.1", port=port, log_level="warning")
+    )
+    thread = threading.Thread(target=server.run, name="voyageur-serve", daemon=True)
+    thread.start()
+    while not server.started:
+        if not thread.is_alive():
+            raise VoyageurError(f"the server could not start on port {port}; try --port")
+        time.sleep(0.1)
+    return server, thread, f"http://127.0.0.1:{port}"
+
+
+def _plan(
+    url: str, tokens: dict[str, str], catalog: Path, truth: dict[str, Any], stamp: str
+) -> _Planned:
+    """Through the REST API, as a scientist's clicks would: an area, its imagery, a mission
+    planned on it; then, as an admin and an operator, the boat and its execution."""
+    operator = {"Authorization": f"Bearer {tokens['operator']}"}
+    with httpx.Client(base_url=url, headers=operator, timeout=30) as c:
+        area = c.post("/v1/areas", json={"name": f"Synthetic lake {stamp}", "bbox": truth["bbox"]})
+        area_id = area.json()["id"]
+        imagery = c.post(
+            f"/v1/areas/{area_id}/imagery-jobs",
+            json={
+                "years": [2019, 2020, 2021, 2022],
+                "max_cloud_cover": 90,
+                "catalog": str(catalog),
+            },
+        ).json()
+        _wait_job(c, imagery["id"], "imagery")
+        mission = c.post(
+            "/v1/missions",
+            json={
+                "area_id": area_id,
+                "name": "Demo survey",
+                "start": truth["start"],
+                "targets": truth["targets"],
+            },
+        ).json()
+        plan = c.post(f"/v1/missions/{mission['id']}/plan-jobs", json={}).json()
+        planned = _wait_job(c, plan["id"], "planning")
+        admin = {"Authorization": f"Bearer {tokens['admin']}"}
+        c.post("/v1/boats", json={"name": "demo-boat"}, headers=admin)
+        execution = c.post(
+            "/v1/executions", json={"boat": "demo-boat", "policy_id": planned["policy_id"]}
+        ).json()
+        return _Planned(
+            mission_id=mission["id"],
+            policy_id=planned["policy_id"],
+            execution_id=int(execution["id"]),
+            command_key=c.get("/v1/command-key").json()["public_key"],
+        )

@@ -5,19 +5,23 @@ every one of them puts the boat on the lake, on the graph's water paths."""
 from __future__ import annotations
 
 import json
+import socket
 import sqlite3
 
 from shared.net import free_port
-from tests.fixtures.cli import voyageur_process
+from tests.fixtures.cli import voyageur, voyageur_process
 
 
 def test_the_live_demo_sails_a_planned_mission_into_the_server(tmp_path):
     result = voyageur_process(
         *("demo", "--serve", "--out-dir", str(tmp_path), "--port", str(free_port())),
         *("--speedup", "400", "--exit-when-done"),
+        env={"COLUMNS": "80"},  # not a terminal: Rich's default width
     )
     assert result.returncode == 0, result.stderr
     outcome = json.loads(result.stdout)
+    # The printed link is whole on its line (it was once cut at 80 columns: it did not open).
+    assert f"  {outcome['live_page']}\n" in result.stderr
     assert outcome["status"] == "done" and outcome["findings_correct"]
     assert outcome["targets_visited"] == outcome["targets_reachable"] >= 2
     assert "/map/?token=" in outcome["live_page"] and "#/executions/" in outcome["live_page"]
@@ -38,3 +42,16 @@ def test_the_live_demo_sails_a_planned_mission_into_the_server(tmp_path):
     ]
     assert not outside, outside[:5]
     assert 0 < outcome["max_off_path_m"] <= 15.0, outcome["max_off_path_m"]
+
+
+def test_a_busy_port_is_named_at_once(tmp_path):
+    """Another server on the port: one line saying so, before minutes of work (it was a
+    traceback once the synthetic lake had been written)."""
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        run = voyageur("demo", "--serve", "--out-dir", str(tmp_path), "--port", str(port))
+    assert run.returncode == 2, run.stderr
+    assert f"port {port} on 127.0.0.1 is in use" in run.stderr and "--port" in run.stderr
+    assert not (tmp_path / "lake").exists()
