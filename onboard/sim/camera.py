@@ -170,6 +170,24 @@ class Look:
 
 
 @dataclass(frozen=True)
+class _Scene:
+    """A frame's geometry: what each pixel shows (`kind`) and how far it is (`depth`), the
+    horizon and waterline rows, and the obstacles the columns see."""
+
+    fy: float
+    u: Array  # column indices
+    rows: Array  # row indices, as a column vector
+    bearings: Array  # of each column
+    horizon: float
+    kind: npt.NDArray[np.int8]
+    depth: npt.NDArray[np.float32]
+    waterline: Array  # of each column: where the water meets what stands above it
+    closer: npt.NDArray[np.bool_]  # columns where an obstacle stands before the far shore
+    index: npt.NDArray[np.intp]  # of each column's obstacle in `visible` (-1: none)
+    visible: list[Obstacle]
+
+
+@dataclass(frozen=True)
 class RenderedCamera:
     width: int = 640
     height: int = 480
@@ -189,7 +207,31 @@ class RenderedCamera:
         rng: np.random.Generator,
         land: Land | None = None,
     ) -> Frame:
-        """The frame the camera sees from the boat's pose (x, y, heading)."""
+        """The frame the camera sees from the boat's pose (x, y, heading): what each pixel
+        shows, then the colours above the water, then the water mirroring them."""
+        scene = self._geometry(pose, obstacles, look, rng, land)
+        colour, texture = self._above_water(scene, look, rng)
+        colour = self._water(scene, look, colour, texture)
+        f32 = np.float32
+        colour *= (look.exposure * 255.0 * np.asarray(look.cast)).astype(f32)
+        colour += rng.standard_normal(colour.shape, dtype=f32) * f32(look.noise * 255.0)
+        rgb = np.clip(colour, 0, 255).astype(np.uint8)
+        h, w = scene.kind.shape
+        water = scene.kind == WATER
+        z_water = self.height_m * scene.fy / np.maximum(scene.rows - scene.horizon, 1e-6)
+        depth = np.where(water, np.broadcast_to(z_water, (h, w)), scene.depth).astype(np.float32)
+        depth[(depth > self.max_depth_m) | (scene.kind == SKY)] = 0.0
+        return Frame(rgb, water, depth, float(scene.horizon))
+
+    def _geometry(
+        self,
+        pose: tuple[float, float, float],
+        obstacles: Sequence[Obstacle],
+        look: Look,
+        rng: np.random.Generator,
+        land: Land | None,
+    ) -> _Scene:
+        """What each pixel shows (sky, water, land, an obstacle) and how far it is."""
         x, y, heading = pose
         k = self.intrinsics
         w, h = self.width, self.height
@@ -241,11 +283,30 @@ class RenderedCamera:
             waterline = np.where(closer, bottom, waterline)
         else:
             closer = hit
+        return _Scene(
+            fy=k.fy,
+            u=u,
+            rows=rows,
+            bearings=bearings,
+            horizon=horizon,
+            kind=kind,
+            depth=depth,
+            waterline=waterline,
+            closer=closer,
+            index=index,
+            visible=visible,
+        )
 
-        # Colours above the water: sky, the tree line, obstacles (float32 throughout).
+    def _above_water(
+        self, scene: _Scene, look: Look, rng: np.random.Generator
+    ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]:
+        """Colours above the water (sky, the tree line, obstacles; float32 throughout), and
+        the texture the water reuses."""
         f32 = np.float32
-        sun_off = np.angle(np.exp(1j * (bearings - look.sun_bearing_rad))).astype(f32)
-        elevation = np.arctan((horizon - rows) / k.fy).astype(f32)  # of each row, up
+        h, w = scene.kind.shape
+        rows = scene.rows
+        sun_off = np.angle(np.exp(1j * (scene.bearings - look.sun_bearing_rad))).astype(f32)
+        elevation = np.arctan((scene.horizon - rows) / scene.fy).astype(f32)  # of each row, up
         t = np.clip(elevation / 0.6, 0.0, 1.0)
         sky_h, sky_t = np.asarray(look.sky_horizon, f32), np.asarray(look.sky_top, f32)
         glow = np.exp(-(sun_off[None, :] ** 2 + (elevation - look.sun_elevation_rad) ** 2) / 0.05)
@@ -253,22 +314,37 @@ class RenderedCamera:
         if look.clouds > 0:
             colour = self._clouds(colour, look.clouds, elevation, sky_h, rng)
         texture = self._texture(rng, h, w)
-        is_land, is_obstacle, water = kind == LAND, kind == OBSTACLE, kind == WATER
+        is_land, is_obstacle = scene.kind == LAND, scene.kind == OBSTACLE
         trees = np.asarray(look.trees, f32) * (0.55 + 0.6 * texture)[..., None]
-        haze = 1.0 - np.exp(-depth / f32(400.0 * (1.0 - look.haze)))
+        haze = 1.0 - np.exp(-scene.depth / f32(400.0 * (1.0 - look.haze)))
         # Far land fades towards the sky at the horizon (a distant coast: to a veil a little
         # darker, and never wholly).
         veil = f32(look.haze_tone) * sky_h
         trees += np.minimum(haze, f32(look.haze_max))[..., None] * (veil - trees)
         colour = np.where(is_land[..., None], trees, colour)
-        if closer.any():
-            by_kind = np.array([_COLOURS[o.kind] for o in visible], f32)[np.maximum(index, 0)]
-            obstacle = by_kind[None, :, :] * (0.6 + 0.5 * texture)[..., None]
+        if scene.closer.any():
+            by_kind = np.array([_COLOURS[o.kind] for o in scene.visible], f32)
+            obstacle = (
+                by_kind[np.maximum(scene.index, 0)][None, :, :] * (0.6 + 0.5 * texture)[..., None]
+            )
             colour = np.where(is_obstacle[..., None], obstacle, colour)
+        return colour, texture
 
-        # The water: its own colour, reflections of what stands above it, the sun's glare.
+    def _water(
+        self,
+        scene: _Scene,
+        look: Look,
+        colour: npt.NDArray[np.float32],
+        texture: npt.NDArray[np.float32],
+    ) -> npt.NDArray[np.float32]:
+        """The water: its own colour, reflections of what stands above it, the sun's glare."""
+        f32 = np.float32
+        h, w = scene.kind.shape
+        rows, u, horizon = scene.rows, scene.u, scene.horizon
+        sun_off = np.angle(np.exp(1j * (scene.bearings - look.sun_bearing_rad))).astype(f32)
+        sky_h = np.asarray(look.sky_horizon, f32)
         ripple = look.ripple_px * np.sin(rows * 0.9 + 7.0 * texture[:, :1] + u[None, :] * 0.05)
-        mirror_r = (2 * waterline[None, :] - rows).clip(0, h - 1).astype(f32)
+        mirror_r = (2 * scene.waterline[None, :] - rows).clip(0, h - 1).astype(f32)
         mirror_c = (u[None, :] + ripple).clip(0, w - 1).astype(f32)
         reflected = np.asarray(cv2.remap(colour, mirror_c, mirror_r, cv2.INTER_NEAREST), f32)
         if look.rough > 0:  # each wavelet mirrors a patch of sky, and together the sky's glow
@@ -281,18 +357,11 @@ class RenderedCamera:
         sparkle = streak * look.glare * (0.3 + 1.5 * (texture > 0.75))
         sea += sparkle[..., None]
         if look.mirror > 0:  # Schlick's Fresnel term: all mirror at the horizon, little below
-            grazing = np.clip((rows - horizon) / k.fy, 0.0, 1.0).astype(f32)  # cos incidence
+            grazing = np.clip((rows - horizon) / scene.fy, 0.0, 1.0).astype(f32)  # cos incidence
             schlick = 0.02 + 0.98 * (1.0 - grazing) ** 5
             sea += (f32(look.mirror) * schlick)[..., None] * (reflected - sea)
-        colour = np.where(water[..., None], sea, colour)
-
-        colour *= (look.exposure * 255.0 * np.asarray(look.cast)).astype(f32)
-        colour += rng.standard_normal(colour.shape, dtype=f32) * f32(look.noise * 255.0)
-        rgb = np.clip(colour, 0, 255).astype(np.uint8)
-        z_water = self.height_m * k.fy / np.maximum(rows - horizon, 1e-6)
-        depth = np.where(water, np.broadcast_to(z_water, (h, w)), depth).astype(np.float32)
-        depth[(depth > self.max_depth_m) | (kind == SKY)] = 0.0
-        return Frame(rgb, water, depth, float(horizon))
+        water: npt.NDArray[np.float32] = np.where((scene.kind == WATER)[..., None], sea, colour)
+        return water
 
     @staticmethod
     def _march(x: float, y: float, bearings: Array, land: Land, max_m: float) -> Array:
