@@ -401,39 +401,7 @@ class LocalAutonomy:
         if self.sweeps >= a.max_sweeps:
             return Command(0.0, 0.0, Mode.STUCK)
 
-        if (
-            self.side != 0.0
-            and self.lateral_goal is None
-            and p_boat > self._slid_at_p + a.horizon_m
-        ):
-            # Past whatever shut the way: back to the global path, a step at a time.
-            self.q_centre, self.side, self.sweeps = self._toward_path(q_boat), 0.0, 0
-            self._reset_tree(p_boat, q_boat)
-            self._plan((x, y), t)
-        elif (
-            self.lateral_goal is not None
-            and math.dist(
-                (x, y), tuple(self.frame.to_xy([self.lateral_goal[0]], [self.lateral_goal[1]])[0])
-            )
-            < a.lateral_reached_m
-        ):
-            self._forward_from_here(p_boat, q_boat)
-            self._plan((x, y), t)
-        elif (
-            self.lateral_goal is None
-            and p_boat + a.advance_within_m > self._goal_p
-            and self._goal_p < self.frame.length
-        ):
-            if self.side == 0.0:
-                self.q_centre = self._toward_path(q_boat)
-            self._reset_tree(p_boat, q_boat)
-            self._plan((x, y), t)
-        elif (
-            (self.path and self._path_blocked())
-            or self.planner.searching
-            or t - self._last_plan_t >= a.replan_s
-        ):
-            self._plan((x, y), t)  # cut, unfinished, or due; a failed search is retried when due
+        self._replan_when_due(x, y, p_boat, q_boat, t)
         if not self.path:
             since = t - max(self._last_valid_t, self._last_slide_t)
             # A search cut short by its deadline proves nothing: hold while it goes on (it
@@ -469,6 +437,45 @@ class LocalAutonomy:
             self._last_plan_t = -math.inf
             return Command(a.backup_mps, 0.0, Mode.EVADE)
         return Command(speed, turn, Mode.TRACK)
+
+    def _replan_when_due(self, x: float, y: float, p_boat: float, q_boat: float, t: float) -> None:
+        """Plan again when the leg calls for it: past what shut the way (back to the global
+        path), at a lateral goal (forward from there), near the goal ahead (the next stretch),
+        or when the path is cut, a search is unfinished or a replan is due."""
+        a = self.params
+        if (
+            self.side != 0.0
+            and self.lateral_goal is None
+            and p_boat > self._slid_at_p + a.horizon_m
+        ):
+            # Past whatever shut the way: back to the global path, a step at a time.
+            self.q_centre, self.side, self.sweeps = self._toward_path(q_boat), 0.0, 0
+            self._reset_tree(p_boat, q_boat)
+            self._plan((x, y), t)
+        elif (
+            self.lateral_goal is not None
+            and math.dist(
+                (x, y), tuple(self.frame.to_xy([self.lateral_goal[0]], [self.lateral_goal[1]])[0])
+            )
+            < a.lateral_reached_m
+        ):
+            self._forward_from_here(p_boat, q_boat)
+            self._plan((x, y), t)
+        elif (
+            self.lateral_goal is None
+            and p_boat + a.advance_within_m > self._goal_p
+            and self._goal_p < self.frame.length
+        ):
+            if self.side == 0.0:
+                self.q_centre = self._toward_path(q_boat)
+            self._reset_tree(p_boat, q_boat)
+            self._plan((x, y), t)
+        elif (
+            (self.path and self._path_blocked())
+            or self.planner.searching
+            or t - self._last_plan_t >= a.replan_s
+        ):
+            self._plan((x, y), t)  # cut, unfinished, or due; a failed search is retried when due
 
     def _stalled(self, x: float, y: float, t: float) -> bool:
         """No metre gained towards the planner's goal for `stall_s` while tracking a path:
