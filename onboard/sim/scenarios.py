@@ -223,15 +223,8 @@ def run_scenario(
     drift = (speed * math.cos(towards), speed * math.sin(towards))
     water = _Water(scenario, drift)
     navigation = SimulatedNavigation()
-    last_speed = 0.0
-    clearance = math.inf
-    t, steps, distance, regress = 0.0, 0, 0.0, 0.0
-    collisions = snag_stops = 0
-    touching = False
-    max_plan_ms = 0.0
-    p_last = stack.frame.to_pq(boat.x, boat.y)[0]
-    trajectory = [(boat.x, boat.y)]
-    arrived = False
+    tally = _Tally(p_last=stack.frame.to_pq(boat.x, boat.y)[0], trajectory=[(boat.x, boat.y)])
+    last_speed, t, steps, arrived = 0.0, 0.0, 0, False
     while t < scenario.time_limit_s:
         here = (boat.x, boat.y)
         truth = (boat.x, boat.y, boat.heading, boat.speed)
@@ -243,59 +236,84 @@ def run_scenario(
         command = stack.step(estimate, t, 1.0)
         last_speed = command.speed_mps
         if stack.replans != replans:
-            max_plan_ms = max(max_plan_ms, (time.perf_counter() - tic) * 1e3)
+            tally.max_plan_ms = max(tally.max_plan_ms, (time.perf_counter() - tic) * 1e3)
         if command.mode in {"arrived", "stuck"}:
             arrived = command.mode == "arrived"
             break
         moved = boat.step(command.speed_mps, command.turn_rps, STEP_S, water)  # type: ignore[arg-type]
-        clearance = min(
-            clearance, boat.hull.nearest_m(boat.x, boat.y, boat.heading, scenario.obstacles)
-        )
-        if not moved:
-            # What stopped the hull is what lies nearest it: an obstacle (a collision) or a
-            # snag (what the scenario is about).
-            hull, pose = boat.hull, (boat.x, boat.y, boat.heading)
-            hit_obstacle = hull.nearest_m(*pose, scenario.obstacles) <= hull.nearest_m(
-                *pose, scenario.snags
-            )
-            if not touching:
-                if hit_obstacle:
-                    collisions += 1
-                else:
-                    snag_stops += 1
-            touching = True
-        else:
-            touching = False
-        distance += math.dist(here, (boat.x, boat.y))
-        p_now = stack.frame.to_pq(boat.x, boat.y)[0]
-        if command.mode not in ("evade", "hold"):  # backing off, or set back by the current
-            regress += max(0.0, p_last - p_now)
-        p_last = p_now
+        tally.after_step(boat, stack, scenario, command.mode, here, moved)
         if on_step is not None:
             on_step(stack, boat, t)
         t += STEP_S
         steps += 1
         if steps % 10 == 0:
-            trajectory.append((boat.x, boat.y))
-    trajectory.append((boat.x, boat.y))
+            tally.trajectory.append((boat.x, boat.y))
+    tally.trajectory.append((boat.x, boat.y))
     return ScenarioOutcome(
         name=name,
         seed=seed,
         arrived=arrived,
-        collisions=collisions,
-        snag_stops=snag_stops,
+        collisions=tally.collisions,
+        snag_stops=tally.snag_stops,
         time_s=t,
-        distance_m=distance,
-        regress_m=regress,
+        distance_m=tally.distance,
+        regress_m=tally.regress,
         evasions=stack.evasions,
         holds=stack.holds,
         replans=stack.replans,
-        max_plan_ms=max_plan_ms,
+        max_plan_ms=tally.max_plan_ms,
         wall_s=time.perf_counter() - began,
-        min_clearance_m=clearance,
+        min_clearance_m=tally.clearance,
         drift_mps=drift,
-        trajectory=trajectory,
+        trajectory=tally.trajectory,
     )
+
+
+@dataclass
+class _Tally:
+    """What a scenario's run counts, step by step: contacts (a collision with an obstacle,
+    a stop at a snag), the least clearance, the distance sailed and sailed backwards."""
+
+    p_last: float
+    trajectory: list[Point]
+    collisions: int = 0
+    snag_stops: int = 0
+    touching: bool = False
+    clearance: float = math.inf
+    distance: float = 0.0
+    regress: float = 0.0
+    max_plan_ms: float = 0.0
+
+    def after_step(
+        self,
+        boat: Boat,
+        stack: LocalAutonomy,
+        scenario: Scenario,
+        mode: str,
+        here: Point,
+        moved: bool,
+    ) -> None:
+        hull, pose = boat.hull, (boat.x, boat.y, boat.heading)
+        self.clearance = min(self.clearance, hull.nearest_m(*pose, scenario.obstacles))
+        if not moved:
+            # What stopped the hull is what lies nearest it: an obstacle (a collision) or a
+            # snag (what the scenario is about).
+            hit_obstacle = hull.nearest_m(*pose, scenario.obstacles) <= hull.nearest_m(
+                *pose, scenario.snags
+            )
+            if not self.touching:
+                if hit_obstacle:
+                    self.collisions += 1
+                else:
+                    self.snag_stops += 1
+            self.touching = True
+        else:
+            self.touching = False
+        self.distance += math.dist(here, (boat.x, boat.y))
+        p_now = stack.frame.to_pq(boat.x, boat.y)[0]
+        if mode not in ("evade", "hold"):  # backing off, or set back by the current
+            self.regress += max(0.0, self.p_last - p_now)
+        self.p_last = p_now
 
 
 def summarise(outcomes: list[ScenarioOutcome]) -> dict[str, Any]:
