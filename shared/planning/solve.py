@@ -252,20 +252,7 @@ def solve(
             seconds=time.perf_counter() - began,
         )
 
-    # The search stops early enough to leave time for writing the policy out, so the whole
-    # solve keeps within its limit; the TSP-rule alternative is built only while time remains.
-    limit = params.time_limit_s
-    deadline = None if limit is None else began + limit
-    search_deadline = None if limit is None else began + SEARCH_SHARE * limit
-    search, exact = _search(problem, root, params, search_deadline)
-
-    fallback = tsp_rule(problem)
-    tree, cost = TreeBuilder(problem, search.choose(fallback)).build(root)
-    if not exact:
-        with contextlib.suppress(TreeTimeout):
-            alt_tree, alt_cost = TreeBuilder(problem, fallback, deadline).build(root)
-            if alt_cost < cost:
-                tree, cost = alt_tree, alt_cost
+    search, exact, tree, cost = _best_policy(problem, root, params, began)
     lower = cost if exact else min(search.lower_bound, cost)
     policy_doc = {"expected_cost": cost, "root": tree}
     message = ""
@@ -286,3 +273,26 @@ def solve(
         search=search.stats,
         seconds=time.perf_counter() - began,
     )
+
+
+def _best_policy(
+    problem: Problem, root: State, params: SolverParameters, began: float
+) -> tuple[AOStar, bool, dict[str, Any], float]:
+    """Search, then write the policy out: (the search, whether it is exact, the policy tree,
+    its expected cost).
+
+    The search stops early enough to leave time for writing the policy out, so the whole
+    solve keeps within its limit; when it is not exact, the optimistic-TSP rule's policy is
+    built too while time remains, and the cheaper one kept."""
+    limit = params.time_limit_s
+    deadline = None if limit is None else began + limit
+    search_deadline = None if limit is None else began + SEARCH_SHARE * limit
+    search, exact = _search(problem, root, params, search_deadline)
+    fallback = tsp_rule(problem)
+    tree, cost = TreeBuilder(problem, search.choose(fallback)).build(root)
+    if not exact:
+        with contextlib.suppress(TreeTimeout):
+            alt_tree, alt_cost = TreeBuilder(problem, fallback, deadline).build(root)
+            if alt_cost < cost:
+                tree, cost = alt_tree, alt_cost
+    return search, exact, tree, cost
