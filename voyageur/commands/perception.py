@@ -5,7 +5,7 @@ from __future__ import annotations
 import statistics
 import time
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -182,7 +182,6 @@ def train_command(
         evaluate,
         export_onnx,
         plot_history,
-        split_hardest,
         train,
     )
 
@@ -192,16 +191,7 @@ def train_command(
     examples, dropped = _training_examples(
         folders, (w, h), out_dir / "labels", drop_inconsistent, sam
     )
-    known = {e.name for e in examples}
-    missing = sorted(set(holdout or []) - known)
-    if missing:
-        raise VoyageurError(
-            f"--holdout {', '.join(missing)}: no such image; names look like "
-            f"{next(iter(sorted(known)))}"
-        )
-    training, validation = split_hardest(examples, holdout_share, set(holdout or []))
-    if not training:
-        raise VoyageurError("every image is held out; lower --holdout-share")
+    training, validation = _held_out(examples, holdout_share, holdout or [])
     config = TrainConfig(
         epochs=epochs,
         batch=batch,
@@ -242,6 +232,26 @@ def train_command(
     onnx = export_onnx(model, out_dir / "model.onnx", (w, h), info)
     write_json(out_dir / "report.json", info)
     print_json({**info, "onnx": str(onnx), "plot": str(figure)})
+
+
+def _held_out(  # type: ignore[no-untyped-def]
+    examples, share: float, names: list[str]
+):
+    """(training, validation): the hardest `share` of the images and those `names`d held
+    out; a name that is no image, or nothing left to train on, is one clear line."""
+    from onboard.perception.segmentation.train import split_hardest
+
+    known = {e.name for e in examples}
+    missing = sorted(set(names) - known)
+    if missing:
+        raise VoyageurError(
+            f"--holdout {', '.join(missing)}: no such image; names look like "
+            f"{next(iter(sorted(known)))}"
+        )
+    training, validation = split_hardest(examples, share, set(names))
+    if not training:
+        raise VoyageurError("every image is held out; lower --holdout-share")
+    return training, validation
 
 
 @app.command("eval")
@@ -456,10 +466,27 @@ def leave_one_out_command(
         folds = leave_one_out(
             examples, config, out_dir, jobs, threads, report, only=[e.name for e in labelled]
         )
+    settings = {
+        "epochs": epochs,
+        "width": width,
+        "labelled_weight": labelled_weight,
+        "seed": seed,
+        "max_steps": max_steps,
+        "scales": list(config.scales),
+    }
+    report_json = _loo_report(folds, labelled, len(examples) - 1, dropped, settings, out_dir)
+    write_json(out_dir / "loo.json", report_json)
+    print_json(report_json)
+
+
+def _loo_report(  # type: ignore[no-untyped-def]
+    folds, labelled, trained_on: int, dropped: Any, settings: dict[str, Any], out_dir: Path
+) -> dict[str, object]:
+    """Each fold's water IoU on its held-out image, network and refined, with a contact
+    sheet of the masks (first row the network's, second refined to the images' edges)."""
     scores = {f.name: round(f.iou, 4) for f in folds}
     refined = {f.name: round(f.refined_iou, 4) for f in folds}
     held = {e.name: e for e in labelled}
-    # First row: the network's masks; second row: refined to the images' edges.
     shown = [held[f.name] for f in folds]
     sheet = _contact_sheet(
         shown + shown,
@@ -467,7 +494,7 @@ def leave_one_out_command(
         [f.predicted for f in folds] + [f.refined for f in folds],
         columns=len(folds),
     )
-    report_json = {
+    return {
         "folds": scores,
         "mean_iou": round(statistics.fmean(scores.values()), 4),
         "min_iou": min(scores.values()),
@@ -476,17 +503,8 @@ def leave_one_out_command(
             "mean_iou": round(statistics.fmean(refined.values()), 4),
             "min_iou": min(refined.values()),
         },
-        "trained_on_per_fold": len(examples) - 1,
+        "trained_on_per_fold": trained_on,
         "labels_left_out": dropped,
-        "config": {
-            "epochs": epochs,
-            "width": width,
-            "labelled_weight": labelled_weight,
-            "seed": seed,
-            "max_steps": max_steps,
-            "scales": list(config.scales),
-        },
+        "config": settings,
         "sheet": str(sheet),
     }
-    write_json(out_dir / "loo.json", report_json)
-    print_json(report_json)

@@ -461,3 +461,28 @@ def test_refinement_adds_no_water_to_a_segment_the_network_only_partly_calls_wat
     assert filled[51:54].all()
     with pytest.raises(ValueError, match="vote <= fill"):
         RefineParameters(vote=0.6, fill=0.5)
+
+
+def test_train_writes_a_model_the_segmenter_loads_and_names_a_bad_holdout(tmp_path):
+    """`voyageur perception train` as a user runs it: a tiny run ends in an ONNX model with
+    its report, and an image to hold out that is not there is named, with what names look
+    like."""
+    from tests.fixtures.cli import voyageur
+
+    small = ("--epochs", "1", "--max-steps", "2", "--size", "64x48", "--threads", "1")
+    done = voyageur("perception", "train", str(WASR), "--out-dir", str(tmp_path), *small)
+    assert done.returncode == 0, done.stderr
+    report = json.loads(done.stdout)
+    assert report["trained_on"] + len(report["validation"]) == 3  # the three WaSR images
+    assert report["config"]["size"] == [64, 48]
+    segmenter = WaterSegmenter(Path(report["onnx"]))
+    frame = np.zeros((48, 64, 3), np.uint8)
+    assert segmenter.predict(frame).shape == (48, 64)
+    assert json.loads((tmp_path / "report.json").read_text())["epochs"] == 1
+    refused = voyageur(
+        "perception", "train", str(WASR), "--out-dir", str(tmp_path / "b"), *small,
+        "--holdout", "wasr_examples/image_9",
+    )  # fmt: skip
+    assert refused.returncode == 2
+    assert "--holdout wasr_examples/image_9: no such image" in refused.stderr
+    assert "wasr_examples/image_" in refused.stderr.split("names look like")[1]
