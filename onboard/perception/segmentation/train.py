@@ -423,24 +423,16 @@ def train(
         model.train()
         order = np.repeat(np.arange(len(examples)), per_image)
         rng.shuffle(order)
-        losses = []
         began = time.perf_counter()
+        losses: list[float] = []
         for k in range(0, len(order), config.batch):
             if step >= total:
                 break
-            batch = [_sample(examples, int(i), rng) for i in order[k : k + config.batch]]
-            images = _to_tensor([b[0] for b in batch])
-            target = torch.from_numpy(np.stack([b[1] for b in batch]).astype(np.int64))
-            loss = segmentation_loss(model(images), target)
-            optimiser.zero_grad()
-            loss.backward()  # type: ignore[no-untyped-call]
-            optimiser.step()
+            losses.append(_step(model, examples, order[k : k + config.batch], rng, optimiser))
             schedule.step()
             step += 1
-            value = loss.item()
-            losses.append(value)
             if progress is not None:
-                progress(step, total, value)
+                progress(step, total, losses[-1])
         scores = evaluate(model, validation, config.scales) if validation else {}
         record = {
             "epoch": epoch + 1,
@@ -472,6 +464,24 @@ def train(
     best_state = torch.load(out_dir / "model.pt", weights_only=False)
     model.load_state_dict(best_state["model"])
     return model, history
+
+
+def _step(
+    model: WaterSegNet,
+    examples: list[Example],
+    indices: npt.NDArray[np.intp],
+    rng: np.random.Generator,
+    optimiser: torch.optim.Optimizer,
+) -> float:
+    """One optimiser step on a batch of augmented samples of `examples`: its loss."""
+    batch = [_sample(examples, int(i), rng) for i in indices]
+    images = _to_tensor([b[0] for b in batch])
+    target = torch.from_numpy(np.stack([b[1] for b in batch]).astype(np.int64))
+    loss = segmentation_loss(model(images), target)
+    optimiser.zero_grad()
+    loss.backward()  # type: ignore[no-untyped-call]
+    optimiser.step()
+    return float(loss.item())
 
 
 def plot_history(history: list[dict[str, float]], out: Path) -> Path:
