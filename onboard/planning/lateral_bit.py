@@ -171,6 +171,7 @@ class LateralBIT:
         # way may be open and the computer merely slow (the tree keeps growing next call).
         self.out_of_time = False
         self._pending: _Search | None = None
+        self._expansions = 0  # in the current call
 
     # Costs
 
@@ -315,35 +316,18 @@ class LateralBIT:
         self.out_of_time = False
         sxy = np.asarray(start_xy, dtype=float)
         repaired = self._repair(sxy, blocked)
-        search, self._pending = self._pending, None
-        if search is not None and math.dist(search.start_xy, start_xy) > self.p.resume_within_m:
-            search = None  # it connects to where the boat was: start over (the tree is kept)
-        elif search is not None and repaired:
-            # Go on: what the cut detached has no cost now and leads nowhere, which the
-            # queues see as they pop it. (Starting over instead would redo the same first
-            # expansions, along the straight line through the new obstacle, at every call
-            # while a camera keeps refining its edge: a search that never ends.)
-            search.cache.clear()
-            search.repaired = True
-        if search is None:
-            start = np.asarray(self.frame.to_pq(*start_xy))
-            if not improve and not repaired:
-                best_parent, c_best = self._reconnect(start, sxy, blocked)
-                if best_parent >= 0:
-                    self._checks = 0
-                    first_s = time.perf_counter() - began
-                    return self._result(
-                        best_parent, c_best, start, start_xy, 0, began, first_s, False
-                    )
-            search = _Search(start, (float(sxy[0]), float(sxy[1])), repaired=repaired)
+        begun = self._begin(start_xy, sxy, blocked, improve, repaired, began)
+        if isinstance(begun, PlanResult):
+            return begun
+        search = begun
         self._cache = search.cache
         self._checks = search.checks
         start, sxy = search.start, np.asarray(search.start_xy)
-        expansions = 0
+        self._expansions = 0  # at least min_expansions in each call before the deadline counts
 
         def out_of_time() -> bool:
             return (
-                expansions >= self.p.min_expansions
+                self._expansions >= self.p.min_expansions
                 and time.perf_counter() - began > self.p.deadline_s
             )
 
@@ -360,39 +344,7 @@ class LateralBIT:
                 search.qv.append((float(h[0]), 0))
                 heapq.heapify(search.qv)
                 search.qe, search.expanded = [], set()
-            qv, qe, expanded, h = search.qv, search.qe, search.expanded, search.h
-            cut_short = False
-            while qv or qe:
-                if out_of_time():
-                    cut_short = True
-                    break
-                while qv and (not qe or qv[0][0] <= qe[0][0]):
-                    key, v = heapq.heappop(qv)
-                    if v in expanded or key > tree.g[v] + h[v] + 1e-9 or key >= search.c_best:
-                        continue
-                    expanded.add(v)
-                    expansions += 1
-                    self._expand(v, start, sxy, h, search.c_best, qe, blocked)
-                if not qe:
-                    break
-                value, v, x = heapq.heappop(qe)
-                if value >= search.c_best:
-                    break
-                if x < 0:  # v to the boat (checked when queued)
-                    # Queued before a cut (in an earlier call), v may lead nowhere now.
-                    value = float(tree.g[v] + self._cost(tree.pq[v], start))
-                    if value >= search.c_best:
-                        continue
-                    search.c_best, search.best_parent = value, v
-                    if search.first_s is None:
-                        search.first_s = search.spent_s + time.perf_counter() - began
-                    continue
-                g_new = float(tree.g[v] + self._cost(tree.pq[v], tree.pq[x]))
-                if g_new + h[x] >= search.c_best or g_new >= tree.g[x] - 1e-9:
-                    continue
-                self._set_parent(x, v, g_new)
-                expanded.discard(x)
-                heapq.heappush(qv, (g_new + float(h[x]), x))
+            cut_short = self._run_queues(search, start, sxy, blocked, out_of_time, began)
             found = math.isfinite(search.c_best)
             if cut_short and not found:  # go on from here next call
                 return self._suspend(search, began)
@@ -432,6 +384,87 @@ class LateralBIT:
             search.first_s,
             search.repaired,
         )
+
+    def _begin(
+        self,
+        start_xy: tuple[float, float],
+        sxy: Array,
+        blocked: Blocked,
+        improve: bool,
+        repaired: bool,
+        began: float,
+    ) -> _Search | PlanResult:
+        """The search this call goes on with: the one left unfinished, when the boat is still
+        near where it started; else a new one. Or, for a boat that only moved (`improve`
+        off, the tree intact), its reconnection to the tree, which is the result."""
+        search, self._pending = self._pending, None
+        if search is not None and math.dist(search.start_xy, start_xy) > self.p.resume_within_m:
+            search = None  # it connects to where the boat was: start over (the tree is kept)
+        elif search is not None and repaired:
+            # Go on: what the cut detached has no cost now and leads nowhere, which the
+            # queues see as they pop it. (Starting over instead would redo the same first
+            # expansions, along the straight line through the new obstacle, at every call
+            # while a camera keeps refining its edge: a search that never ends.)
+            search.cache.clear()
+            search.repaired = True
+        if search is not None:
+            return search
+        start = np.asarray(self.frame.to_pq(*start_xy))
+        if not improve and not repaired:
+            best_parent, c_best = self._reconnect(start, sxy, blocked)
+            if best_parent >= 0:
+                self._checks = 0
+                first_s = time.perf_counter() - began
+                return self._result(best_parent, c_best, start, start_xy, 0, began, first_s, False)
+        return _Search(start, (float(sxy[0]), float(sxy[1])), repaired=repaired)
+
+    def _run_queues(
+        self,
+        search: _Search,
+        start: Array,
+        sxy: Array,
+        blocked: Blocked,
+        out_of_time: Callable[[], bool],
+        began: float,
+    ) -> bool:
+        """Work through one batch's vertex and edge queues until they are spent, the best
+        path can no longer improve, or time is up (then True: cut short)."""
+        tree = self.tree
+        assert tree is not None and search.qv is not None
+        qv, qe, expanded, h = search.qv, search.qe, search.expanded, search.h
+        cut_short = False
+        while qv or qe:
+            if out_of_time():
+                cut_short = True
+                break
+            while qv and (not qe or qv[0][0] <= qe[0][0]):
+                key, v = heapq.heappop(qv)
+                if v in expanded or key > tree.g[v] + h[v] + 1e-9 or key >= search.c_best:
+                    continue
+                expanded.add(v)
+                self._expansions += 1
+                self._expand(v, start, sxy, h, search.c_best, qe, blocked)
+            if not qe:
+                break
+            value, v, x = heapq.heappop(qe)
+            if value >= search.c_best:
+                break
+            if x < 0:  # v to the boat (checked when queued)
+                # Queued before a cut (in an earlier call), v may lead nowhere now.
+                value = float(tree.g[v] + self._cost(tree.pq[v], start))
+                if value >= search.c_best:
+                    continue
+                search.c_best, search.best_parent = value, v
+                if search.first_s is None:
+                    search.first_s = search.spent_s + time.perf_counter() - began
+                continue
+            g_new = float(tree.g[v] + self._cost(tree.pq[v], tree.pq[x]))
+            if g_new + h[x] >= search.c_best or g_new >= tree.g[x] - 1e-9:
+                continue
+            self._set_parent(x, v, g_new)
+            expanded.discard(x)
+            heapq.heappush(qv, (g_new + float(h[x]), x))
+        return cut_short
 
     def _suspend(self, search: _Search, began: float) -> PlanResult:
         """Keep a search that ran out of time before any solution, for the next call."""
