@@ -110,15 +110,10 @@ class LazyGroups(TyperGroup):
         return _Listed(name=cmd_name, help=group.help, callback=None)
 
     def load(self, name: str) -> Any:
-        """The group `name`, imported now."""
+        """The group `name`, imported now (a library an extra brings that is missing is
+        named by `main`)."""
         if name not in self.commands:
-            try:
-                group = GROUPS[name].load()
-            except ModuleNotFoundError as exc:
-                if exc.name is None or exc.name.split(".")[0] in _OURS:
-                    raise
-                raise GROUPS[name].missing(name, exc) from None
-            command = typer.main.get_command(group)
+            command = typer.main.get_command(GROUPS[name].load())
             command.name = name
             self.commands[name] = command
         return self.commands[name]

@@ -226,8 +226,8 @@ async def conflict(request: Request, exc: Exception) -> JSONResponse:
 async def refused(request: Request, exc: Exception) -> JSONResponse:
     """A service's `NotFound` (404), `Forbidden` (403) or `Conflict` (409), in FastAPI's
     shape."""
-    statuses: dict[type[Exception], int] = {NotFound: 404, Forbidden: 403, Conflict: 409}
-    status = statuses[type(exc)]
+    status = 404 if isinstance(exc, NotFound) else 403 if isinstance(exc, Forbidden) else 409
+    assert isinstance(exc, NotFound | Forbidden | Conflict)
     return JSONResponse(status_code=status, content={"detail": str(exc)})
 
 

@@ -72,7 +72,7 @@ def create_boat(body: BoatIn, session: SessionDep, _: Admin) -> BoatOut:
 
 
 def _execution_out(session: Session, execution: Execution) -> ExecutionOut:
-    policy, _, _ = service.package_documents(session, execution)
+    policy = service.policy_document(session, execution)
     return ExecutionOut(
         id=execution.id,
         boat=service.boat_name(session, execution),

@@ -39,6 +39,7 @@ __all__ = [
     "execution_exists",
     "last_seq",
     "package_documents",
+    "policy_document",
     "read_states",
     "readable_execution",
     "store_states",
@@ -100,6 +101,13 @@ def last_seq(session: Session, execution_id: int) -> int | None:
         .order_by(ExecutionStateRecord.seq.desc())
         .limit(1)
     )
+
+
+def policy_document(session: Session, execution: Execution) -> dict[str, Any]:
+    """The document of the policy an execution runs."""
+    policy = session.get(Policy, execution.policy_id)
+    assert policy is not None
+    return policy.document
 
 
 def package_documents(
