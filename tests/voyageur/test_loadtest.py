@@ -27,3 +27,21 @@ def test_policy_read_benchmark_reports_latencies():
     latency = result["latency_ms"]
     assert 0 < latency["median"] <= latency["p90"] <= latency["p99"] <= latency["max"]
     assert result["requests_per_s"] > 0
+
+
+def test_bench_api_hands_its_options_to_the_load_test(monkeypatch):
+    """`voyageur bench api --duration-s` was once accepted and dropped: the load ran its
+    default 10 s whatever was asked."""
+    from tests.fixtures.cli import voyageur
+    from voyageur import loadtest
+
+    asked = {}
+
+    def record(instance, **options):
+        asked.update(options)
+        return {"requests": 0}
+
+    monkeypatch.setattr(loadtest, "bench_policy_reads", record)
+    run = voyageur("bench", "api", "--duration-s", "3", "--clients", "7", "--api-processes", "1")
+    assert run.returncode == 0, run.stderr
+    assert asked["duration_s"] == 3 and asked["clients"] == 7 and asked["server_workers"] == 1
