@@ -96,6 +96,13 @@ class ExecutionState(BaseModel):
     timer_remaining_s: float | None = Field(default=None, ge=0)
     visited_targets: list[str] = Field(default_factory=list, max_length=64)
     mode: str = Field(default="running", max_length=40)
+    time_scale: float = Field(
+        default=1.0,
+        gt=0,
+        le=100_000,
+        description="the boat's seconds per wall-clock second: 1 on a real boat, the speed-up "
+        "of a simulated one (its timer runs that much faster than a watch)",
+    )
     health: dict[str, str] = Field(default_factory=dict, max_length=32)
     undecided_edges: list[str] = Field(
         default_factory=list,

@@ -332,9 +332,14 @@ class Executor:
             self.store.save(self.memory)
 
     def state(
-        self, fix: Fix, time_utc: Any, health: dict[str, str] | None = None
+        self,
+        fix: Fix,
+        time_utc: Any,
+        health: dict[str, str] | None = None,
+        time_scale: float = 1.0,
     ) -> ExecutionState:
-        """The execution state to stream (the next seq), with the position in WGS84."""
+        """The execution state to stream (the next seq), with the position in WGS84;
+        `time_scale` is how much faster than a wall clock the boat's time runs (simulated)."""
         mem = self.memory
         mem.seq += 1
         frame = self.mission.frame
@@ -364,6 +369,7 @@ class Executor:
             timer_remaining_s=remaining,
             visited_targets=list(mem.visited),
             mode="paused" if mem.paused else mem.phase,
+            time_scale=time_scale,
             health={**self.health(), **(health or {})},
             undecided_edges=list(mem.undecided),
         )

@@ -114,7 +114,9 @@ class BoatRuntime:
             "gps": f"quality {self.sim.last_fix.quality}",
             "commands": f"{self.link.rejected} rejected",
         }
-        state = self.sim.executor.state(self.sim.last_fix, sim_clock_utc(self.sim.t), health)
+        state = self.sim.executor.state(
+            self.sim.last_fix, sim_clock_utc(self.sim.t), health, self.options.speedup
+        )
         self.link.publish(state, self.sim.guidance, self.sim.mission.frame, self.sim.t)
         self._save_pose()
 

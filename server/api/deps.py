@@ -30,6 +30,7 @@ __all__ = [
     "TokenCache",
     "Viewer",
     "authorize",
+    "bbox_query",
     "unprocessable",
 ]
 
@@ -169,6 +170,26 @@ async def authorize(
     if found[0] not in allow_roles:
         _check_role(found[0], needed)
     return found
+
+
+def bbox_query(text: str | None) -> tuple[float, float, float, float] | None:
+    """A `bbox` query parameter, "west,south,east,north" in degrees, or a 422 naming it."""
+    if text is None:
+        return None
+
+    def refuse(message: str) -> HTTPException:
+        return HTTPException(
+            status.HTTP_422_UNPROCESSABLE_CONTENT,
+            [{"loc": ["query", "bbox"], "msg": message, "type": "value_error"}],
+        )
+
+    try:
+        west, south, east, north = (float(v) for v in text.split(","))
+    except ValueError:
+        raise refuse("give bbox as west,south,east,north in degrees") from None
+    if not (-180 <= west < east <= 180 and -90 <= south < north <= 90):
+        raise refuse("bbox needs -180 <= west < east <= 180 and -90 <= south < north <= 90")
+    return west, south, east, north
 
 
 def unprocessable(field: str, message: str) -> HTTPException:

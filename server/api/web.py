@@ -3,22 +3,28 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Annotated, Any
 from urllib.parse import urlsplit
 
-from fastapi import APIRouter, FastAPI, Request
+from fastapi import APIRouter, FastAPI, Query, Request
 from fastapi.responses import HTMLResponse, PlainTextResponse, RedirectResponse, Response
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel
 
 from server.api.checks import ERROR_RESPONSES, CheckedRoute
-from server.api.deps import Credentials, authorize
+from server.api.deps import Credentials, authorize, bbox_query
+from server.basemap import lakes_in
 from server.settings import Settings
 
 __all__ = ["content_security_policy", "mount_web", "router"]
 
 router = APIRouter(route_class=CheckedRoute, responses=ERROR_RESPONSES)
 
-VENDOR = {"leaflet": "leaflet/dist", "chart.js": "chart.js/dist"}
+VENDOR = {
+    "leaflet": "leaflet/dist",
+    "leaflet-polylinedecorator": "leaflet-polylinedecorator/dist",
+    "chart.js": "chart.js/dist",
+}
 
 
 class ConfigOut(BaseModel):
@@ -41,6 +47,17 @@ def get_config(request: Request) -> ConfigOut:
         tile_url=settings.tile_url,
         tile_attribution=settings.tile_attribution,
     )
+
+
+@router.get("/v1/basemap/lakes")
+def get_basemap_lakes(
+    bbox: Annotated[str, Query(description="west,south,east,north in degrees: the view")],
+) -> dict[str, Any]:
+    """Bundled lake outlines (Natural Earth, public domain) that meet the view: the map's
+    offline base. Public reference data, so no token is needed."""
+    view = bbox_query(bbox)
+    assert view is not None
+    return lakes_in(view)
 
 
 @router.get("/v1/me", response_model=MeOut)

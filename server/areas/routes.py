@@ -18,6 +18,7 @@ from server.api.deps import (
     SessionDep,
     SettingsDep,
     Viewer,
+    bbox_query,
     unprocessable,
 )
 from server.api.files import overlay_png
@@ -86,18 +87,6 @@ def create_area(body: AreaIn, session: SessionDep, _: Planner) -> AreaOut:
     return _area_out(service.add_area(session, body.name, body.description, geom))
 
 
-def _bbox_query(text: str | None) -> tuple[float, float, float, float] | None:
-    if text is None:
-        return None
-    try:
-        west, south, east, north = (float(v) for v in text.split(","))
-    except ValueError:
-        raise unprocessable("bbox", "give bbox as west,south,east,north in degrees") from None
-    if not (west < east and south < north):
-        raise unprocessable("bbox", "bbox needs west < east and south < north")
-    return west, south, east, north
-
-
 @router.get("/areas", response_model=list[AreaOut])
 def list_areas(
     session: SessionDep,
@@ -108,7 +97,7 @@ def list_areas(
     ] = None,
     limit: Annotated[int, Query(ge=1, le=500)] = 100,
 ) -> list[AreaOut]:
-    return [_area_out(a) for a in service.find_areas(session, q, _bbox_query(bbox), limit)]
+    return [_area_out(a) for a in service.find_areas(session, q, bbox_query(bbox), limit)]
 
 
 @router.get("/areas/{area_id}", response_model=AreaOut)

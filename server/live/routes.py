@@ -73,13 +73,16 @@ def create_boat(body: BoatIn, session: SessionDep, _: Admin) -> BoatOut:
 
 def _execution_out(session: Session, execution: Execution) -> ExecutionOut:
     policy = service.policy_document(session, execution)
+    last = service.last_state(session, execution.id)
     return ExecutionOut(
         id=execution.id,
         boat=service.boat_name(session, execution),
         policy_id=execution.policy_id,
         policy_sha256=policy_sha256(PcctpPolicy.model_validate(policy)),
         status=execution.status,
-        last_seq=service.last_seq(session, execution.id),
+        started_at=execution.started_at,
+        last_seq=last["seq"] if last else None,
+        mode=last.get("mode") if last else None,
     )
 
 
@@ -91,6 +94,17 @@ def create_execution(body: ExecutionIn, session: SessionDep, _: Operator) -> Exe
     if session.get(Policy, body.policy_id) is None:
         raise unprocessable("policy_id", f"policy {body.policy_id} does not exist")
     return _execution_out(session, service.add_execution(session, boat, body.policy_id))
+
+
+@router.get("/executions", response_model=list[ExecutionOut])
+def list_executions(
+    session: SessionDep,
+    _: Viewer,
+    policy_id: Annotated[int | None, Query(ge=1, le=2**63 - 1)] = None,
+    limit: Annotated[int, Query(ge=1, le=500)] = 50,
+) -> list[ExecutionOut]:
+    """Executions, newest first; `policy_id` keeps those of one policy."""
+    return [_execution_out(session, e) for e in service.executions(session, policy_id, limit)]
 
 
 def _readable_execution(

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import datetime as dt
+
 from pydantic import BaseModel, ConfigDict, Field
 
 from server.api.schemas import BodyId
@@ -32,7 +34,11 @@ class ExecutionOut(BaseModel):
     policy_id: int
     policy_sha256: str = Field(description="what the boat checks the policy against")
     status: str
+    started_at: dt.datetime | None = None
     last_seq: int | None = None
+    mode: str | None = Field(
+        default=None, description="the mode of the newest state: running, attempt, done..."
+    )
 
 
 class StatesIn(BaseModel):

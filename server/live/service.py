@@ -37,7 +37,8 @@ __all__ = [
     "boat_named",
     "commands_after",
     "execution_exists",
-    "last_seq",
+    "executions",
+    "last_state",
     "package_documents",
     "policy_document",
     "read_states",
@@ -93,14 +94,22 @@ def readable_execution(session: Session, execution_id: int, boat_of_token: str |
     return execution
 
 
-def last_seq(session: Session, execution_id: int) -> int | None:
-    """The newest state's `seq` of an execution, if it has any."""
+def last_state(session: Session, execution_id: int) -> dict[str, Any] | None:
+    """The newest state an execution sent, if any."""
     return session.scalar(
-        select(ExecutionStateRecord.seq)
+        select(ExecutionStateRecord.state)
         .where(ExecutionStateRecord.execution_id == execution_id)
         .order_by(ExecutionStateRecord.seq.desc())
         .limit(1)
     )
+
+
+def executions(session: Session, policy_id: int | None, limit: int) -> Sequence[Execution]:
+    """Executions, newest first; of one policy when `policy_id` is given."""
+    query = select(Execution).order_by(Execution.id.desc()).limit(limit)
+    if policy_id is not None:
+        query = query.where(Execution.policy_id == policy_id)
+    return session.scalars(query).all()
 
 
 def policy_document(session: Session, execution: Execution) -> dict[str, Any]:
