@@ -92,7 +92,7 @@ def test_hostile_names_are_shown_as_text_and_never_run(page, web_server, hostile
     page.goto(f"{web_server.url}/map/#/policies/{policy_id}")
     page.wait_for_selector("#tree .node")
     markers = page.locator(".marker[data-node]").all_inner_texts()
-    assert sorted(markers) == sorted(["S", f"a{HOSTILE}", f"b{HOSTILE}"])
+    assert sorted(markers) == sorted([f"start{HOSTILE}", f"a{HOSTILE}", f"b{HOSTILE}"])
     assert HOSTILE in page.inner_text("#tree")
     screenshot(page, "hostile-names-policy")
     assert _ran(page) == {"ran": 0, "elements": 0}

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import datetime as dt
 import json
+import re
 
 import httpx
 import pytest
@@ -13,7 +14,14 @@ from sqlalchemy.orm import sessionmaker
 from server.db.engine import make_engine
 from server.live.service import store_states
 from shared.messages import ExecutionState
-from tests.fixtures.browser import click_lonlat, screenshot, sign_in, wait_job
+from tests.fixtures.browser import (
+    click_lonlat,
+    colour_name,
+    passage_pixels,
+    screenshot,
+    sign_in,
+    wait_job,
+)
 
 
 def test_plan_a_mission_by_clicking_and_inspect_every_branch(page, web_server, synthetic_lake):
@@ -64,25 +72,43 @@ def test_plan_a_mission_by_clicking_and_inspect_every_branch(page, web_server, s
     worlds = page.locator("#worlds li")
     contingencies = int(stats.split("Contingencies")[1].split()[0])
     assert worlds.count() == contingencies >= 2
-    # The most probable branch is drawn; a leaf of the tree draws exactly its own branch.
+    # The most probable branch is drawn as a route; a leaf of the tree draws its own branch,
+    # with arrows for its direction and its targets numbered in the order it samples them.
+    layers = "window.voyageur.lakeMap.groups.{}?.getLayers().length || 0"
     page.locator("#tree .node").last.click()
-    assert page.evaluate("window.voyageur.lakeMap.groups.branches.getLayers().length") == 1
     assert page.locator("#worlds li.selected").count() == 1
-    page.locator("#tree .node").first.click()  # the root: every branch
-    assert page.evaluate("window.voyageur.lakeMap.groups.branches.getLayers().length") == (
-        contingencies
-    )
+    assert page.evaluate(layers.format("halo")) == 0
+    page.wait_for_selector(".route-arrow")
+    assert page.locator(".route-arrow").count() >= 3
+    order = page.locator(".order").all_inner_texts()
+    assert order == [f"#{i}" for i in range(1, len(order) + 1)] and order
+    page.locator("#tree .node").first.click()  # the root: every branch, as a halo
+    assert page.evaluate(layers.format("halo")) == contingencies
+    assert page.locator(".route-arrow").count() == 0
     tooltip_edges = page.evaluate(
-        "window.voyageur.lakeMap.groups.graph.getLayers()[0].getLayers()"
-        ".filter(l => l.feature.properties.p_block > 0).length"
+        "window.voyageur.lakeMap.groups.passages.getLayers()"
+        ".filter(g => g.getLayers && g.getLayers()[0].options.edgeKey).length"
     )
     assert tooltip_edges >= 2  # the strait's pinch point and a windy crossing
+    # Every node the decisions name is labelled on the map with that id.
+    tree = page.inner_text("#tree")
+    named = set(re.findall(r"try (\w+)–(\w+)", tree))
+    labels = set(page.locator(".marker[data-node]").all_inner_texts())
+    assert named and {n for pair in named for n in pair} <= labels
+    assert "sampling" in tree  # a decision says which targets it samples on the way
+    legend = page.inner_text("#legend")
+    for what in ("windy", "selected branch", "water probability", "start", "target"):
+        assert what in legend, what
+    assert "clairvoyant" in page.inner_text("#regret-help")
+    assert "No boat has run this policy yet" in page.inner_text("#executions")
     screenshot(page, "policy")
 
     page.click("#compare-button")
     page.wait_for_selector("#comparison tbody tr", timeout=120_000)
     rows = page.locator("#comparison tbody tr")
     assert rows.count() == 5 and "PCCTP" in rows.first.inner_text()
+    verdict = page.inner_text("#verdict")
+    assert "less than the best baseline" in verdict or "Every method ties" in verdict
     page.wait_for_selector("#comparison-chart")
     screenshot(page, "comparison")
 
@@ -131,7 +157,7 @@ def _execution(server, policy_id: int) -> int:
     return int(started.json()["id"])
 
 
-def _states(branch, first, count, known):
+def _states(branch, first, count, known, time_scale=1.0):
     """States along a branch: position, heading, the edge being tried with its timer."""
     line = branch["geometry"]["coordinates"]
     outcome = branch["properties"]["outcomes"][0]
@@ -153,20 +179,18 @@ def _states(branch, first, count, known):
                 timer_remaining_s=300.0 if known == "ambiguous" else None,
                 visited_targets=[],
                 health={"executor": "ok", "gps": "fix"},
+                time_scale=time_scale,
             )
         )
     return out
 
 
-def _edge_colours(page, branch):
-    """The colours the map draws the branch's first uncertain passage in."""
+def _seen(page, branch) -> list[str]:
+    """What a person sees along the branch's first uncertain passage: a colour name at each of
+    five points of its stroke, whatever is drawn over it."""
     u, v = branch["properties"]["outcomes"][0]["edge"]
-    return page.evaluate(
-        "([u, v]) => window.voyageur.lakeMap.groups.graph.getLayers()[0].getLayers()"
-        ".filter(l => [l.feature.properties.u, l.feature.properties.v].sort().join() =="
-        " [u, v].sort().join()).map(l => l.options.color)",
-        [u, v],
-    )
+    key = "-".join(sorted([str(u), str(v)]))
+    return [colour_name(p) for p in passage_pixels(page, key)]
 
 
 def test_the_live_page_follows_a_boat_and_catches_up_after_the_link_drops(
@@ -191,7 +215,11 @@ def test_the_live_page_follows_a_boat_and_catches_up_after_the_link_drops(
     assert page.get_attribute("#panel", "data-trail-points") == "20"
     assert "left" in page.inner_text("#timer")
     assert page.locator("#edges .tag.ambiguous").count() == 1
-    assert _edge_colours(page, branch) == ["#e6a700"]  # not yet known: yellow
+    # Not yet known: the passage's own yellow shows, not the purple of the branch drawn with it
+    # (once every matching branch was stacked over the passages in solid purple).
+    assert page.get_attribute("#panel", "data-branch") != ""
+    assert _seen(page, branch) == ["yellow"] * 5
+    assert page.is_hidden("#time-scale")  # a real boat's clock is the operator's
     screenshot(page, "live")
 
     # The server dies; while the laptop is cut off the boat's states reach the history.
@@ -205,7 +233,7 @@ def test_the_live_page_follows_a_boat_and_catches_up_after_the_link_drops(
     assert page.get_attribute("#panel", "data-trail-points") == "40"
     assert page.locator("#edges .tag.traversable").count() == 1
     assert page.inner_text("#timer") == "no timer running"
-    assert _edge_colours(page, branch) == ["#1a9c4a"]  # the passage found open: green
+    assert _seen(page, branch) == ["green"] * 5  # the passage found open
     screenshot(page, "live-after-reconnect")
 
     page.click("#operator button:text('Pause')")
@@ -227,12 +255,52 @@ def test_the_live_page_follows_a_boat_and_catches_up_after_the_link_drops(
     page.wait_for_selector("#seq:text('40')")
     assert page.locator("#edges .tag.blocked").count() == 1
     assert page.locator("#edges .tag.undecided").count() == 1
-    assert _edge_colours(page, branch) == ["#d33a2c"]  # taken as blocked: red
+    assert _seen(page, branch) == ["red"] * 5  # taken as blocked
     assert page.errors == [] or all("WebSocket" in e for e in page.errors)
+
+    # A simulated boat at 20x: the timer says whose clock it counts on.
+    trying = _states(branch, 41, 1, "ambiguous", time_scale=20.0)[0]
+    httpx.post(
+        f"{web_server.url}/v1/executions/{execution}/states",
+        json={"states": [trying.model_dump(mode="json")]},
+        headers=boat,
+    )
+    page.wait_for_selector("#seq:text('41')")
+    assert "20× faster than real time" in page.inner_text("#time-scale")
+    assert "20× real time" in page.inner_text("#timer-note")
+
+    # The mission ends: a summary, no speed, no operator buttons to press.
+    done = trying.model_copy(
+        update={
+            "seq": 42,
+            "mode": "done",
+            "timer_edge": None,
+            "timer_remaining_s": None,
+            "visited_targets": ["1"],
+            "speed_mps": 0.0,
+        }
+    )
+    httpx.post(
+        f"{web_server.url}/v1/executions/{execution}/states",
+        json={"states": [done.model_dump(mode="json")]},
+        headers=boat,
+    )
+    page.wait_for_selector("#summary:has-text('Mission over')")
+    summary = page.inner_text("#summary")
+    assert "Targets sampled" in summary and "1 of " in summary and "Sailed" in summary
+    assert page.is_hidden("#speed")
+    assert all(b.is_disabled() for b in page.locator("#operator button").all())
+    assert page.get_attribute("#panel", "data-branch") == ""
+    screenshot(page, "live-done")
+
+    # The policy's page lists the boats that ran it: the way to this page without a link.
+    page.goto(f"{web_server.url}/map/#/policies/{policy_id}")
+    page.wait_for_selector(f"#executions a:text('Execution {execution}')")
+    assert "ASV-1" in page.inner_text("#executions") and "done" in page.inner_text("#executions")
 
     sign_in(page, web_server, "viewer")
     page.goto(f"{web_server.url}/map/#/executions/{execution}")
-    page.wait_for_selector("#seq:text('40')")
+    page.wait_for_selector("#seq:text('42')")
     assert page.locator("#operator").count() == 0
 
 
@@ -309,3 +377,51 @@ def test_a_boat_sailing_the_servers_package_is_drawn_on_the_lake(
         assert west <= where["lon"] <= east and south <= where["lat"] <= north, where
         assert where["visible"], "the boat's icon is off the map"
     assert page.errors == [], page.errors
+
+
+def test_an_area_drawn_over_another_and_points_typed_as_coordinates(
+    page, web_server, synthetic_lake
+):
+    """Drawing a new area where one exists places corners (a click once opened the old area);
+    a search that finds nothing says so; points can be typed as lon, lat."""
+    truth = synthetic_lake.truth
+    headers = {"Authorization": f"Bearer {web_server.tokens['planner']}"}
+    with httpx.Client(base_url=web_server.url, headers=headers, timeout=30) as c:
+        area = c.post("/v1/areas", json={"name": "Under the pen", "bbox": truth["bbox"]}).json()
+        body = {
+            "years": [2019, 2020],
+            "max_cloud_cover": 90,
+            "catalog": str(synthetic_lake.catalog),
+        }
+        wait_job(c, c.post(f"/v1/areas/{area['id']}/imagery-jobs", json=body).json()["id"])
+    try:
+        sign_in(page, web_server, "planner")
+        page.wait_for_selector("#areas li a:text('Under the pen')")
+        west, south, east, north = truth["bbox"]
+        inner = [west + (east - west) * 0.3, south + (north - south) * 0.3]
+        outer = [west + (east - west) * 0.6, south + (north - south) * 0.7]
+        page.click("text=Draw on map")
+        click_lonlat(page, *inner)
+        click_lonlat(page, *outer)
+        assert page.evaluate("location.hash") in ("", "#/")  # still drawing here
+        drawn = [float(v) for v in page.input_value("#new-area input[name=bbox]").split(",")]
+        assert drawn == pytest.approx([inner[0], inner[1], outer[0], outer[1]], abs=5e-4)
+        page.fill("input[type=search]", "no such lake")
+        page.wait_for_selector("#areas li:has-text('No area')")
+        assert "no such lake" in page.inner_text("#areas")
+
+        page.goto(f"{web_server.url}/map/#/areas/{area['id']}/new-mission")
+        page.wait_for_selector("#counts:text('click the map to place the start')")
+        page.fill("#typed-point input", f"{truth['start'][0]}, {truth['start'][1]}")
+        page.press("#typed-point input", "Enter")
+        page.wait_for_selector("#counts:text('start placed · 0 targets')")
+        target = truth["targets"][0]
+        page.fill("#typed-point input", f"{target[0]} {target[1]}")
+        page.click("#typed-point button")
+        page.wait_for_selector("#counts:text('start placed · 1 targets')")
+        page.fill("#typed-point input", "north of the island")
+        page.click("#typed-point button")
+        page.wait_for_selector("#panel .error:has-text('lon, lat in degrees')")
+        assert page.errors == [], page.errors
+    finally:
+        httpx.delete(f"{web_server.url}/v1/areas/{area['id']}", headers=headers)

@@ -1,19 +1,16 @@
-// The Leaflet map: optional online base layer, imagery overlays, and named layer groups.
+// The Leaflet map: an offline base (the bundled Natural Earth lakes, then each page's imagery),
+// optional online tiles, panes that keep the drawing order, named layer groups and a legend
+// that says what the current page draws.
 
 import * as L from "/map/vendor/leaflet/leaflet-src.esm.js";
 import { api } from "./api.js";
+import { h, show } from "./dom.js";
 
 export { L };
 
-// Blocking probability to colour: deterministic blue, then yellow through red.
-export function edgeColour(kind, pBlock) {
-  if (!pBlock) return "#1f5fa8";
-  const t = Math.min(1, pBlock / 0.6);
-  const hue = 50 - 50 * t;
-  return `hsl(${hue}, 90%, ${kind === "windy" ? 40 : 45}%)`;
-}
-
-export const STATE_COLOUR = { traversable: "#1a9c4a", blocked: "#d33a2c", ambiguous: "#e6a700" };
+// Drawing order, bottom to top: imagery, base outlines, the branch's halo, the lake graph
+// (passage colours stay readable over the halo), the selected route, nodes, the boat.
+const PANES = { imagery: 250, basemap: 300, halo: 410, graph: 420, route: 430, nodes: 620, boat: 640 };
 
 class LakeMap {
   constructor() {
@@ -21,33 +18,66 @@ class LakeMap {
     this.groups = {};
     this.overlays = {};
     this.control = null;
+    this.legend = null;
+    this.legendBox = h("div", { class: "legend", id: "legend" });
   }
 
   init(element, config) {
-    this.map = L.map(element, { zoomControl: true, preferCanvas: false }).setView([46.2, 7.05], 13);
-    this.control = L.control.layers({}, {}, { collapsed: false }).addTo(this.map);
+    this.map = L.map(element, { zoomControl: true }).setView([46.2, 7.05], 13);
+    for (const [name, z] of Object.entries(PANES)) this.map.createPane(name).style.zIndex = String(z);
+    this.control = L.control.layers({}, {}, { collapsed: false });
     if (config.tile_url) {
-      L.tileLayer(config.tile_url, { maxZoom: 19, attribution: config.tile_attribution }).addTo(this.map);
+      const tiles = L.tileLayer(config.tile_url, { maxZoom: 19, attribution: config.tile_attribution });
+      this.control.addBaseLayer(tiles, "online map");
     }
     L.control.scale({ imperial: false }).addTo(this.map);
     this.legend = L.control({ position: "bottomright" });
-    this.legend.onAdd = () => {
-      const div = L.DomUtil.create("div", "legend");
-      div.innerHTML =
-        '<i style="background:#1f5fa8"></i>deterministic<br>' +
-        '<i style="background:hsl(50,90%,45%)"></i>low blocking probability<br>' +
-        '<i style="background:hsl(0,90%,45%)"></i>high blocking probability<br>' +
-        '<i style="background:rgba(230,167,0,.25)"></i>windy open water';
-      return div;
-    };
+    this.legend.onAdd = () => this.legendBox;
+    this.basemap = L.layerGroup([], { pane: "basemap" }).addTo(this.map);
+    this.control.addOverlay(this.basemap, "lakes (Natural Earth)");
+    this._syncControl();
+    this.map.on("moveend", () => this.refreshBasemap());
     return this.map;
   }
 
+  // The bundled lake outlines of what is in view: a base that needs no internet.
+  async refreshBasemap() {
+    if (!this.map.hasLayer(this.basemap)) return;
+    const b = this.map.getBounds();
+    const bbox = [b.getWest(), b.getSouth(), b.getEast(), b.getNorth()].map((v) => v.toFixed(4)).join(",");
+    if (bbox === this.basemapBbox) return;
+    this.basemapBbox = bbox;
+    let lakes;
+    try {
+      lakes = await api.get(`/v1/basemap/lakes?bbox=${bbox}`);
+    } catch {
+      return; // an offline base is a help, not a reason to fail the page
+    }
+    if (bbox !== this.basemapBbox) return;
+    this.basemap.clearLayers();
+    L.geoJSON(lakes, {
+      pane: "basemap",
+      interactive: false,
+      style: { color: "#5d8fb8", weight: 1, fillColor: "#a9c8e0", fillOpacity: 0.6 },
+    }).addTo(this.basemap);
+  }
+
+  // The layer control only when it has something to switch.
+  _syncControl() {
+    const count = this.control._layers.length;
+    if (count > 1 && !this.control._map) this.control.addTo(this.map);
+    if (count <= 1 && this.control._map) this.control.remove();
+  }
+
   // A named layer group, created on first use and emptied on request.
-  group(name, { inControl = false } = {}) {
+  group(name, { pane = undefined, inControl = false, shown = true } = {}) {
     if (!this.groups[name]) {
-      this.groups[name] = L.layerGroup().addTo(this.map);
-      if (inControl) this.control.addOverlay(this.groups[name], name);
+      this.groups[name] = L.layerGroup([], pane ? { pane } : {});
+      if (shown) this.groups[name].addTo(this.map);
+      if (inControl) {
+        this.control.addOverlay(this.groups[name], inControl === true ? name : inControl);
+        this._syncControl();
+      }
     }
     return this.groups[name];
   }
@@ -57,41 +87,52 @@ class LakeMap {
   }
 
   clearAll() {
-    for (const name of Object.keys(this.groups)) this.groups[name].clearLayers();
+    for (const [name, group] of Object.entries(this.groups)) {
+      group.clearLayers();
+      this.control.removeLayer(group);
+      group.remove();
+      delete this.groups[name];
+    }
+    this.removeRun();
     this.map.off("click");
-    this.showLegend(false);
+    this.setLegend([]);
   }
 
-  showLegend(shown) {
-    if (shown) this.legend.addTo(this.map);
+  // The legend: rows of [swatch element, text]; none hides it.
+  setLegend(rows) {
+    show(this.legendBox, rows.map(([swatch, text]) => h("div", { class: "legend-row" }, swatch, h("span", {}, text))));
+    if (rows.length) this.legend.addTo(this.map);
     else this.legend.remove();
   }
 
-  // The run's overlays (true colour under water probability), fitted into view.
-  async showRun(run) {
+  removeRun() {
     for (const layer of Object.values(this.overlays)) {
       this.control.removeLayer(layer);
       layer.remove();
     }
     this.overlays = {};
-    const order = ["truecolour", "water"];
-    for (const name of order) {
+    this._syncControl();
+  }
+
+  // The run's overlays (true colour under water probability), fitted into view.
+  async showRun(run, { fit = true } = {}) {
+    this.removeRun();
+    for (const name of ["truecolour", "water"]) {
       const entry = run.overlays[name];
       if (!entry) continue;
       const [west, south, east, north] = entry.bounds;
       const url = await api.blobUrl(new URL(entry.url).pathname);
       const layer = L.imageOverlay(url, [[south, west], [north, east]], {
+        pane: "imagery",
         opacity: name === "water" ? 0.55 : 1,
         className: `overlay-${name}`,
       }).addTo(this.map);
       this.control.addOverlay(layer, entry.title);
       this.overlays[name] = layer;
     }
+    this._syncControl();
     const water = run.overlays.water || run.overlays.truecolour;
-    if (water) {
-      const [west, south, east, north] = water.bounds;
-      this.map.fitBounds([[south, west], [north, east]]);
-    }
+    if (water && fit) this.fitBbox(water.bounds);
   }
 
   fitBbox([west, south, east, north]) {
@@ -100,3 +141,19 @@ class LakeMap {
 }
 
 export const lakeMap = new LakeMap();
+
+// Plugins written for a global `L` (Leaflet's UMD build) get a mutable copy of the module.
+let decorator = null;
+export function polylineDecorator() {
+  if (!decorator) {
+    window.L = { ...L };
+    decorator = new Promise((resolve, reject) => {
+      const script = document.createElement("script");
+      script.src = "/map/vendor/leaflet-polylinedecorator/leaflet.polylineDecorator.js";
+      script.onload = () => resolve(window.L);
+      script.onerror = () => reject(new Error("the map's arrow plugin did not load"));
+      document.head.append(script);
+    });
+  }
+  return decorator;
+}

@@ -12,30 +12,48 @@ export async function areasView() {
   const list = h("ul", { class: "list", id: "areas" });
   const search = h("input", { type: "search", placeholder: "search by name", "aria-label": "search areas" });
   const outlines = lakeMap.group("areas");
+  const drawing = { on: false }; // while a new area is drawn, a click on an outline is a corner
 
   async function refresh() {
     const q = search.value.trim();
     const areas = await api.get(`/v1/areas${q ? `?q=${encodeURIComponent(q)}` : ""}`);
     outlines.clearLayers();
-    show(list, areas.length ? [] : h("li", { class: "muted" }, "No areas yet: draw one below."));
+    const none = q ? `No area's name contains “${q}”.` : "No areas yet: draw one below.";
+    show(list, areas.length ? [] : h("li", { class: "muted" }, none));
     for (const area of areas) {
       list.append(h("li", {}, h("a", { href: `#/areas/${area.id}` }, area.name), " ",
         h("span", { class: "muted" }, area.bbox.map((v) => v.toFixed(3)).join(", "))));
       L.geoJSON(area.geometry, { style: { color: "#0b6e99", weight: 2, fillOpacity: 0.05 } })
-        .bindTooltip(h("span", {}, area.name)).on("click", () => { location.hash = `#/areas/${area.id}`; })
+        .bindTooltip(h("span", {}, area.name)).on("click", () => { if (!drawing.on) location.hash = `#/areas/${area.id}`; })
         .addTo(outlines);
     }
+    showImagery(areas.slice(0, 20)).catch((e) => toast(e.message));
     if (areas.length) lakeMap.map.fitBounds(L.geoJSON(areas.map((a) => a.geometry)).getBounds(), { maxZoom: 14 });
   }
   search.addEventListener("input", () => refresh().catch((e) => toast(e.message)));
 
   const children = [h("h2", {}, "Areas"), search, list];
-  if (canPlan()) children.push(newAreaForm());
+  if (canPlan()) children.push(newAreaForm(drawing));
   show(panel(), children);
   await refresh();
 }
 
-function newAreaForm() {
+// Each area's newest true-colour composite under its outline: the base a field laptop has
+// without internet.
+async function showImagery(areas) {
+  const group = lakeMap.group("area-imagery", { pane: "imagery" });
+  group.clearLayers();
+  await Promise.all(areas.map(async (area) => {
+    const [run] = await api.get(`/v1/areas/${area.id}/imagery-runs`);
+    const entry = run?.overlays?.truecolour;
+    if (!entry) return;
+    const [west, south, east, north] = entry.bounds;
+    const url = await api.blobUrl(new URL(entry.url).pathname);
+    L.imageOverlay(url, [[south, west], [north, east]], { pane: "imagery", className: "overlay-truecolour" }).addTo(group);
+  }));
+}
+
+function newAreaForm(drawing) {
   const name = h("input", { name: "name", required: true, placeholder: "Lake Example, north basin" });
   const bbox = h("input", { name: "bbox", placeholder: "west, south, east, north" });
   const message = h("div");
@@ -46,6 +64,7 @@ function newAreaForm() {
     toast("click two opposite corners of the area on the map");
     drawn.clearLayers();
     corner = null;
+    drawing.on = true;
     lakeMap.map.off("click");
     lakeMap.map.on("click", (event) => {
       if (!corner) {
@@ -59,6 +78,7 @@ function newAreaForm() {
       bbox.value = [bounds.getWest(), bounds.getSouth(), bounds.getEast(), bounds.getNorth()]
         .map((v) => v.toFixed(5)).join(", ");
       lakeMap.map.off("click");
+      drawing.on = false;
     });
   }
 

@@ -1,33 +1,76 @@
-// The live page of an execution: boat, heading and trail; the branch being followed; each
-// uncertain passage coloured by what the boat knows; the timer; the link, which reconnects by
-// itself after a Wi-Fi drop and catches up from the server's history.
+// The live page of an execution: boat, heading and trail; the branch it is following; each
+// uncertain passage coloured by what the boat knows, the one being tried marked; the timer on
+// the boat's clock; a summary when the mission is over. The link reconnects by itself after a
+// Wi-Fi drop and catches up from the server's history.
 
 import { api } from "../api.js";
 import { h, metres, show } from "../dom.js";
+import {
+  COLOURS, drawGraph, drawHalo, drawNodes, fitLake, instanceGeojson, loadPolicy, pairKey,
+  showGraphImagery, swatch,
+} from "../lake.js";
 import { L, lakeMap } from "../map.js";
 import { canOperate, crumbs } from "../state.js";
-import { drawGraph, drawNodes, loadPolicy, pairKey, showGraphImagery } from "./policy.js";
 
 const panel = () => document.getElementById("panel");
 
+const MODES = {
+  travel: "sailing to the next node",
+  attempt: "trying an uncertain passage",
+  hold: "sampling",
+  return: "turning back from a blocked passage",
+  homing: "returning home",
+  paused: "paused by the operator",
+  done: "mission over",
+};
+
+const LIVE_LEGEND = [
+  [swatch.boat(), "the boat and its heading; orange line: its track"],
+  [swatch.line(COLOURS.route, { width: 9, halo: true }), "the branch it expects to sail"],
+  [swatch.ramp(), "uncertain passage, not yet tried: yellow rarely blocked, orange often"],
+  [swatch.line(COLOURS.open), "passage found open"],
+  [swatch.line(COLOURS.blocked), "passage found blocked"],
+  [swatch.line("#fff", { width: 8, backdrop: true }), "white edging: the passage being tried"],
+  [swatch.line(COLOURS.windy, { dashed: true }), "dashed: windy open-water crossing"],
+  [swatch.marker("target", "1"), "target to sample"],
+  [swatch.marker("visited", "1"), "target sampled"],
+  [swatch.marker("start", "0"), "start; node ids as the policy names them"],
+];
+
 function boatIcon(headingRad) {
   const degrees = (headingRad * 180) / Math.PI;
+  // Half-filled: a node marker under the boat (the start, at first) stays readable.
   return L.divIcon({
     className: "",
-    html: `<svg class="boat-icon" width="28" height="28" viewBox="-14 -14 28 28" style="transform: rotate(${degrees}deg)"><path d="M0,-12 L8,10 L0,5 L-8,10 Z" fill="#d35400" stroke="#fff" stroke-width="2"/></svg>`,
-    iconSize: [28, 28],
-    iconAnchor: [14, 14],
+    html: `<svg class="boat-icon" width="30" height="30" viewBox="-15 -15 30 30" style="transform: rotate(${degrees}deg)"><path d="M0,-13 L9,11 L0,6 L-9,11 Z" fill="${COLOURS.boat}" fill-opacity="0.55" stroke="${COLOURS.boat}" stroke-width="2.5" stroke-linejoin="round"/></svg>`,
+    iconSize: [30, 30],
+    iconAnchor: [15, 15],
   });
+}
+
+function haversine([lat1, lon1], [lat2, lon2]) {
+  const r = 6_371_000;
+  const rad = Math.PI / 180;
+  const a = Math.sin(((lat2 - lat1) * rad) / 2) ** 2
+    + Math.cos(lat1 * rad) * Math.cos(lat2 * rad) * Math.sin(((lon2 - lon1) * rad) / 2) ** 2;
+  return 2 * r * Math.asin(Math.sqrt(a));
+}
+
+function clock(seconds) {
+  const s = Math.max(0, Math.round(seconds));
+  const hours = Math.floor(s / 3600);
+  const mm = String(Math.floor((s % 3600) / 60)).padStart(hours ? 2 : 1, "0");
+  return `${hours ? `${hours}:` : ""}${mm}:${String(s % 60).padStart(2, "0")}`;
 }
 
 export async function liveView(executionId) {
   const execution = await api.get(`/v1/executions/${executionId}`);
   const { policy, instance, graph, branches } = await loadPolicy(execution.policy_id);
   crumbs(["Areas", "#/"], [`Policy ${policy.id}`, `#/policies/${policy.id}`], [`Execution ${executionId}`, location.hash]);
-  if (graph) {
-    await showGraphImagery(graph);
-    lakeMap.fitBbox(graph.bounds);
-  }
+  fitLake(graph, instance);
+  if (graph) await showGraphImagery(graph);
+  const geojson = graph ? graph.geojson : instanceGeojson(instance);
+  lakeMap.setLegend(LIVE_LEGEND);
 
   const link = document.getElementById("link");
   const fields = {
@@ -35,84 +78,142 @@ export async function liveView(executionId) {
     position: h("dd", { id: "position" }, "–"),
     speed: h("dd", { id: "speed" }, "–"),
     node: h("dd", { id: "node" }, "–"),
-    seq: h("dd", { id: "seq" }, "–"),
     visited: h("dd", { id: "visited" }, "–"),
+    sailed: h("dd", { id: "sailed" }, "–"),
+    elapsed: h("dd", { id: "elapsed" }, "–"),
+    seq: h("dd", { id: "seq" }, "–"),
   };
+  const speedRow = [h("dt", {}, "Speed"), fields.speed];
+  const scaleNote = h("div", { class: "warn", id: "time-scale", hidden: true });
   const timer = h("div", { class: "timer", id: "timer" }, "no timer running");
+  const timerNote = h("div", { class: "muted", id: "timer-note" });
+  const summary = h("div", { id: "summary" });
   const health = h("ul", { class: "list", id: "health" });
   const edges = h("ul", { class: "list", id: "edges" });
   const commandBox = h("div", { id: "commands" });
+  const buttons = [
+    h("button", { onclick: () => command("pause") }, "Pause"),
+    h("button", { onclick: () => command("resume") }, "Resume"),
+    h("button", { onclick: () => command("return_home") }, "Return home"),
+    h("button", { class: "danger", onclick: () => command("mark_blocked") }, "Mark edge blocked"),
+  ];
 
+  let first = null;
   let last = null;
   let lastSeq = -1;
   let socket = null;
   let retry = 0;
   let stopped = false;
   let timerDeadline = null;
+  let sailed = 0;
   const trail = [];
+
+  // The branch the boat expects to sail: of those that agree with what it has learnt, the most
+  // probable (drawing all of them stacks into a purple that hides the passages).
+  function expectedBranch() {
+    if (!branches) return null;
+    const normal = (edge, state) => `${pairKey(...edge)}:${state}`;
+    const taken = (last.decision_path || []).map((t) => {
+      const [edge, state] = t.split(":");
+      return normal(edge.split("-"), state);
+    });
+    const matches = branches.features.filter((f) => {
+      const keys = f.properties.outcomes.map((o) => normal(o.edge, o.state));
+      return taken.every((t, i) => keys[i] === t);
+    });
+    return matches.reduce((best, f) => (!best || f.properties.probability > best.properties.probability ? f : best), null);
+  }
 
   function render() {
     if (!last) return;
-    lakeMap.clear("graph", "nodes", "boat", "branches");
+    lakeMap.clear("passages", "waterways", "nodes", "boat", "halo");
     const states = {};
     for (const [key, value] of Object.entries(last.edge_states || {})) {
       const [u, v] = key.split("-");
       states[pairKey(u, v)] = value;
     }
-    if (graph) drawGraph(graph.geojson, lakeMap.group("graph"), { states });
-    drawNodes(instance, lakeMap.group("nodes"), new Set(last.visited_targets || []));
-    if (branches) {
-      const normal = (edge, state) => `${pairKey(...edge)}:${state}`;
-      const taken = (last.decision_path || []).map((t) => {
-        const [edge, state] = t.split(":");
-        return normal(edge.split("-"), state);
-      });
-      const matches = branches.features.filter((f) => {
-        const keys = f.properties.outcomes.map((o) => normal(o.edge, o.state));
-        return taken.every((t, i) => keys[i] === t);
-      });
-      for (const f of matches) {
-        // A wide, faint halo: the passages' colours stay readable through it.
-        L.geoJSON(f, { style: { color: "#6b2fb3", weight: 10, opacity: 0.2 }, interactive: false }).addTo(lakeMap.group("branches"));
-      }
-    }
-    const boat = lakeMap.group("boat");
-    L.polyline(trail, { color: "#d35400", weight: 2, opacity: 0.8 }).addTo(boat);
-    L.marker([last.lat, last.lon], { icon: boatIcon(last.heading_rad), title: "boat" }).addTo(boat);
+    const trying = last.timer_edge ? pairKey(...last.timer_edge.split("-")) : null;
+    drawGraph(geojson, { states, trying, waterways: false });
+    drawNodes(instance, { visited: new Set((last.visited_targets || []).map(String)) });
+    const branch = last.mode === "done" ? null : expectedBranch();
+    if (branch) drawHalo([branch]);
+    const boat = lakeMap.group("boat", { pane: "boat" });
+    L.polyline(trail, { pane: "boat", color: COLOURS.boat, weight: 2, opacity: 0.85, interactive: false }).addTo(boat);
+    L.marker([last.lat, last.lon], { pane: "boat", icon: boatIcon(last.heading_rad), title: "boat", keyboard: false }).addTo(boat);
+    panel().dataset.branch = branch ? String(branch.properties.index) : "";
 
-    fields.mode.textContent = last.mode;
+    const done = last.mode === "done";
+    fields.mode.textContent = MODES[last.mode] || last.mode;
     fields.position.textContent = `${last.lat.toFixed(6)}, ${last.lon.toFixed(6)}`;
     fields.speed.textContent = `${last.speed_mps.toFixed(2)} m/s`;
+    for (const element of speedRow) element.hidden = done;
     fields.node.textContent = last.node ?? "–";
-    fields.seq.textContent = String(last.seq);
     fields.visited.textContent = `${(last.visited_targets || []).length} of ${instance.targets.length}`;
+    fields.sailed.textContent = metres(sailed);
+    fields.seq.textContent = String(last.seq);
+    const elapsed = (Date.parse(last.time_utc) - Date.parse(first.time_utc)) / 1000;
+    fields.elapsed.textContent = clock(elapsed);
+    const scale = last.time_scale || 1;
+    scaleNote.hidden = scale === 1;
+    scaleNote.textContent = `Simulated boat: its clock runs ${scale}× faster than real time. Times here are the boat's.`;
     show(health, Object.entries(last.health || {}).map(([node, value]) => h("li", {}, `${node}: `, h("b", {}, value))));
     // A passage the watchdog ended with no fix to time it by is taken as blocked: say so, so
     // the operator can check it.
     const undecided = new Set(last.undecided_edges || []);
-    show(edges, Object.entries(last.edge_states || {}).map(([edge, state]) => h("li", {}, h("span", { class: `tag ${state}` }, state), ` ${edge}`,
+    show(edges, Object.entries(last.edge_states || {}).map(([edge, state]) => h("li", { class: edge === last.timer_edge ? "trying" : "" },
+      h("span", { class: `tag ${state}` }, state === "ambiguous" ? (edge === last.timer_edge ? "trying now" : "not yet known") : state === "traversable" ? "open" : state),
+      ` ${edge}`,
       undecided.has(edge) ? h("span", { class: "tag undecided", title: "no good GPS fix to time the attempt: taken as blocked" }, "undecided") : null)));
+    for (const button of buttons) button.disabled = done;
+    show(summary, done ? summaryBox(elapsed) : null);
     timerDeadline = last.timer_edge && last.timer_remaining_s !== null && last.timer_remaining_s !== undefined
-      ? { edge: last.timer_edge, at: performance.now() + 1000 * last.timer_remaining_s }
+      ? { edge: last.timer_edge, left: last.timer_remaining_s, at: performance.now(), scale }
       : null;
     tick();
+  }
+
+  // The policy visits every target this world lets it reach: those left lie beyond blockages.
+  function sampledText() {
+    const sampled = (last.visited_targets || []).map(String);
+    const left = instance.targets.map(String).filter((t) => !sampled.includes(t));
+    const list = sampled.length ? `: ${sampled.join(", ")}` : "";
+    const why = left.length ? `; ${left.join(", ")} beyond blocked passages, out of reach` : "";
+    return `${sampled.length} of ${instance.targets.length}${list}${why}`;
+  }
+
+  function summaryBox(elapsed) {
+    const found = Object.entries(last.edge_states || {}).filter(([, s]) => s !== "ambiguous");
+    return h("div", { class: "summary" },
+      h("h3", {}, "Mission over"),
+      h("dl", { class: "stats" },
+        h("dt", {}, "Sailed"), h("dd", {}, `${metres(sailed)} (expected ${metres(policy.expected_cost)})`),
+        h("dt", {}, "Time"), h("dd", {}, `${clock(elapsed)} on the boat's clock`),
+        h("dt", {}, "Targets sampled"), h("dd", {}, sampledText()),
+        h("dt", {}, "Passages found"), h("dd", {}, found.length ? found.map(([e, s]) => `${e} ${s === "traversable" ? "open" : s}`).join(", ") : "none tried")));
   }
 
   function tick() {
     if (!timerDeadline) {
       timer.textContent = "no timer running";
+      timerNote.textContent = "";
       return;
     }
-    const left = Math.max(0, (timerDeadline.at - performance.now()) / 1000);
-    timer.textContent = `${timerDeadline.edge}: ${Math.floor(left / 60)}:${String(Math.floor(left % 60)).padStart(2, "0")} left`;
+    const boatSeconds = ((performance.now() - timerDeadline.at) / 1000) * timerDeadline.scale;
+    timer.textContent = `${timerDeadline.edge}: ${clock(timerDeadline.left - boatSeconds)} left`;
+    timerNote.textContent = timerDeadline.scale === 1
+      ? "If the boat has not crossed when it runs out, the passage counts as blocked."
+      : `On the boat's clock, ${timerDeadline.scale}× real time. If the boat has not crossed when it runs out, the passage counts as blocked.`;
   }
   const ticker = setInterval(tick, 250);
 
   function receive(state) {
     if (state.seq <= lastSeq) return; // a replay of what we have
     lastSeq = state.seq;
+    if (!first) first = state;
     last = state;
-    trail.push([state.lat, state.lon]);
+    const here = [state.lat, state.lon];
+    if (trail.length) sailed += haversine(trail.at(-1), here);
+    trail.push(here);
     if (trail.length > 5000) trail.shift();
     panel().dataset.trailPoints = String(trail.length);
   }
@@ -167,21 +268,19 @@ export async function liveView(executionId) {
 
   show(panel(),
     h("h2", {}, `Execution ${executionId} · ${execution.boat}`),
+    scaleNote,
     h("dl", { class: "stats" },
-      h("dt", {}, "Mode"), fields.mode, h("dt", {}, "Position"), fields.position,
-      h("dt", {}, "Speed"), fields.speed, h("dt", {}, "Last node"), fields.node,
-      h("dt", {}, "Targets visited"), fields.visited, h("dt", {}, "State #"), fields.seq,
-      h("dt", {}, "Expected travel"), h("dd", {}, metres(policy.expected_cost))),
-    h("h3", {}, "Timer"), timer,
+      h("dt", {}, "Doing"), fields.mode, h("dt", {}, "Position"), fields.position,
+      ...speedRow, h("dt", {}, "Last node"), fields.node,
+      h("dt", {}, "Targets sampled"), fields.visited,
+      h("dt", {}, "Sailed"), fields.sailed, h("dt", {}, "Mission time"), fields.elapsed,
+      h("dt", {}, "Expected travel"), h("dd", {}, metres(policy.expected_cost)),
+      h("dt", {}, "State #"), fields.seq),
+    summary,
+    h("h3", {}, "Timer"), timer, timerNote,
     h("h3", {}, "Uncertain passages"), edges,
     h("h3", {}, "Health"), health,
-    canOperate() ? [h("h3", {}, "Operator"),
-      h("div", { class: "row", id: "operator" },
-        h("button", { onclick: () => command("pause") }, "Pause"),
-        h("button", { onclick: () => command("resume") }, "Resume"),
-        h("button", { onclick: () => command("return_home") }, "Return home"),
-        h("button", { class: "danger", onclick: () => command("mark_blocked") }, "Mark edge blocked")),
-      commandBox] : null);
+    canOperate() ? [h("h3", {}, "Operator"), h("div", { class: "row", id: "operator" }, buttons), commandBox] : null);
   setLink(false, "connecting");
   connect();
   return () => {

@@ -118,14 +118,28 @@ async function editor(area, mission) {
   }
 
   const counts = h("p", { class: "muted", id: "counts" });
-  if (editable) {
-    lakeMap.map.on("click", (event) => {
-      const point = [event.latlng.lng, event.latlng.lat];
-      if (!points.start) points.start = point;
-      else points.targets.push(point);
-      update();
-    });
+  function place(point) {
+    if (!points.start) points.start = point;
+    else points.targets.push(point);
+    update();
   }
+  if (editable) lakeMap.map.on("click", (event) => place([event.latlng.lng, event.latlng.lat]));
+
+  // A point typed as coordinates (from a field sheet, a GPS), as a click would place it.
+  const typed = h("input", { name: "lonlat", placeholder: "lon, lat  e.g. 7.0412, 46.2003", "aria-label": "point as lon, lat" });
+  const typedError = h("div");
+  function addTyped(event) {
+    event.preventDefault();
+    const parts = typed.value.split(/[\s,;]+/).filter(Boolean).map(Number);
+    if (parts.length !== 2 || parts.some((v) => !Number.isFinite(v)) || Math.abs(parts[0]) > 180 || Math.abs(parts[1]) > 90) {
+      show(typedError, h("div", { class: "error" }, "give the point as lon, lat in degrees, e.g. 7.0412, 46.2003"));
+      return;
+    }
+    show(typedError);
+    typed.value = "";
+    place(parts);
+  }
+  const typedForm = h("form", { class: "row", id: "typed-point", onsubmit: addTyped }, typed, h("button", { type: "submit", class: "quiet" }, "Add point"));
 
   async function save() {
     if (!points.start || !points.targets.length) throw new Error("place the start and at least one target");
@@ -167,7 +181,7 @@ async function editor(area, mission) {
     h("h2", {}, mission.id ? mission.name || `Mission ${mission.id}` : "New mission"),
     editable ? h("p", { class: "muted" }, "Click the map to place the start, then each target. Drag to move; click a marker to delete it.") : null,
     h("label", {}, "Name", name),
-    counts, warnings,
+    counts, editable ? [typedForm, typedError] : null, warnings,
     editable ? h("div", { class: "row" },
       h("button", { class: "quiet", id: "save", onclick: () => save().then(() => toast("mission saved")).catch((e) => show(status, h("div", { class: "error" }, e.message))) }, "Save"),
       h("button", { id: "plan", onclick: plan }, "Plan")) : null,

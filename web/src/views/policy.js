@@ -1,60 +1,17 @@
-// A solved policy: the lake graph coloured by blocking probability, the statistics, the
-// decision tree (click a decision to draw its branches), the worlds, the baselines, exports.
+// A solved policy: the uncertain passages coloured by blocking probability, the selected
+// branch's route (order and direction), the decision tree (click a decision to draw the worlds
+// it still allows), the worlds, the baselines, the boats that ran it, exports.
 
 import { api } from "../api.js";
 import { h, metres, percent, progressBar, show } from "../dom.js";
-import { L, edgeColour, lakeMap } from "../map.js";
+import {
+  COLOURS, drawGraph, drawHalo, drawNodes, drawRoute, fitLake, instanceGeojson, loadPolicy,
+  outcomeKey, pairKey, showGraphImagery, swatch, visitOrder,
+} from "../lake.js";
+import { lakeMap } from "../map.js";
 import { canOperate, crumbs } from "../state.js";
 
 const panel = () => document.getElementById("panel");
-
-export function pairKey(a, b) {
-  return [String(a), String(b)].sort().join("-");
-}
-
-function outcomeKey(outcomes) {
-  return outcomes.map((o) => `${pairKey(o.edge[0], o.edge[1])}:${o.state}`).join("|");
-}
-
-export function drawGraph(geojson, group, { states = {} } = {}) {
-  return L.geoJSON(geojson, {
-    filter: (f) => f.geometry.type !== "Point",
-    style: (f) => {
-      const p = f.properties;
-      if (p.kind === "windy_area") return { color: "#e6a700", weight: 0, fillOpacity: 0.18, interactive: false };
-      const state = states[pairKey(p.u, p.v)];
-      const stateColour = { traversable: "#1a9c4a", blocked: "#d33a2c", ambiguous: "#e6a700" }[state];
-      return {
-        color: stateColour || edgeColour(p.kind, p.p_block),
-        weight: p.p_block > 0 ? 5 : 3,
-        opacity: 0.9,
-        dashArray: p.kind === "windy" ? "8 6" : null,
-        className: `edge edge-${p.kind}`,
-      };
-    },
-    onEachFeature: (f, layer) => {
-      const p = f.properties;
-      if (p.kind === "windy_area") return;
-      const what = p.kind === "deterministic" ? "deterministic" : `${p.kind} · blocked with p = ${percent(p.p_block)}`;
-      layer.bindTooltip(h("span", {}, `${p.u}–${p.v} · ${metres(p.cost_m)} · ${what}`), { sticky: true });
-    },
-  }).addTo(group);
-}
-
-export function drawNodes(instance, group, visited = new Set()) {
-  const targets = new Set(instance.targets.map(String));
-  for (const node of instance.nodes) {
-    if (node.lon === undefined) continue;
-    const id = String(node.id);
-    const kind = id === String(instance.start) ? "start" : targets.has(id) ? (visited.has(id) ? "visited" : "target") : null;
-    if (!kind) continue;
-    L.marker([node.lat, node.lon], {
-      // An element, not an HTML string: node ids come from whoever wrote the instance.
-      icon: L.divIcon({ className: "", html: h("div", { class: `marker ${kind}`, dataset: { node: id } }, kind === "start" ? "S" : id), iconSize: [22, 22], iconAnchor: [11, 11] }),
-      title: kind === "start" ? "start" : `target ${id}`,
-    }).addTo(group);
-  }
-}
 
 function pathCost(path, costs) {
   let total = 0;
@@ -62,71 +19,85 @@ function pathCost(path, costs) {
   return total;
 }
 
-// The overlays of the imagery run a graph was built on, when it was built on one.
-export async function showGraphImagery(graph) {
-  if (graph.imagery_run_id) await lakeMap.showRun(await api.get(`/v1/imagery-runs/${graph.imagery_run_id}`));
+function names(ids) {
+  return ids.length <= 2 ? ids.join(" and ") : `${ids.slice(0, -1).join(", ")} and ${ids.at(-1)}`;
 }
 
-export async function loadPolicy(policyId) {
-  const policy = await api.get(`/v1/policies/${policyId}`);
-  const instance = (await api.get(`/v1/instances/${policy.instance_id}`)).document;
-  const graph = policy.graph_id ? await api.get(`/v1/graphs/${policy.graph_id}`) : null;
-  let branches = null;
-  try {
-    branches = await api.get(`/v1/policies/${policyId}/branches.geojson`);
-  } catch (error) {
-    if (error.status !== 409) throw error; // 409: an instance without coordinates
-  }
-  return { policy, instance, graph, branches };
-}
+export const POLICY_LEGEND = [
+  [swatch.ramp(), "uncertain passage: yellow rarely blocked, orange often"],
+  [swatch.line(COLOURS.windy, { dashed: true }), "dashed: windy open-water crossing"],
+  [swatch.area(), "open water that wind can close"],
+  [swatch.line(COLOURS.waterway, { width: 2, backdrop: true }), "sure waterway (all graph edges: layer switch)"],
+  [swatch.line(COLOURS.route), "selected branch, arrows the way; #n the order of sampling"],
+  [swatch.line(COLOURS.route, { width: 9, halo: true }), "every branch a decision still allows"],
+  [swatch.marker("start", "0"), "start; node ids as the decisions name them"],
+  [swatch.marker("target", "1"), "target to sample"],
+  [swatch.marker("junction", "4"), "end of an uncertain passage"],
+  [swatch.water(), "water probability from the imagery, 0 to 1"],
+];
 
 export async function policyView(policyId, missionId) {
   const { policy, instance, graph, branches } = await loadPolicy(policyId);
   const mission = missionId ? await api.get(`/v1/missions/${missionId}`) : null;
   const area = mission ? await api.get(`/v1/areas/${mission.area_id}`) : null;
   crumbs(["Areas", "#/"], ...(area ? [[area.name, `#/areas/${area.id}`], [mission.name || `Mission ${mission.id}`, `#/missions/${mission.id}`]] : []), [`Policy ${policyId}`, location.hash]);
-  if (graph) {
-    await showGraphImagery(graph);
-    drawGraph(graph.geojson, lakeMap.group("graph", { inControl: true }));
-    lakeMap.showLegend(true);
-  }
-  drawNodes(instance, lakeMap.group("nodes"));
+  fitLake(graph, instance);
+  if (graph) await showGraphImagery(graph);
+  const geojson = graph ? graph.geojson : instanceGeojson(instance);
+  const sureEdges = geojson.features.filter((f) => f.geometry.type === "LineString" && !(f.properties.p_block > 0)).length;
+  drawGraph(geojson, { waterways: sureEdges <= 30 }); // a hundred sure edges are a hairball
+  lakeMap.setLegend(POLICY_LEGEND);
 
   const costs = new Map(instance.edges.map((e) => [pairKey(e.u, e.v), e.cost]));
   const pBlock = new Map(instance.edges.map((e) => [pairKey(e.u, e.v), e.p_block || 0]));
+  const targets = new Set(instance.targets.map(String));
   const features = branches ? branches.features : [];
-  const routes = lakeMap.group("branches");
   let selected = null;
 
   function drawBranches(prefix) {
-    routes.clearLayers();
+    lakeMap.clear("halo", "route", "nodes");
     const chosen = features.filter((f) => outcomeKey(f.properties.outcomes).startsWith(prefix));
-    for (const f of chosen) {
-      L.geoJSON(f, { style: { color: "#6b2fb3", weight: chosen.length === 1 ? 5 : 3, opacity: chosen.length === 1 ? 0.95 : 0.5 }, interactive: false }).addTo(routes);
+    selected = chosen.length === 1 ? chosen[0].properties.index : null;
+    if (chosen.length === 1) {
+      drawRoute(chosen[0]);
+      drawNodes(instance, { order: visitOrder(chosen[0], instance) });
+    } else {
+      drawHalo(chosen);
+      drawNodes(instance);
     }
-    if (chosen.length === 1) selected = chosen[0].properties.index;
-    for (const li of document.querySelectorAll(".worlds li")) li.classList.toggle("selected", chosen.length === 1 && Number(li.dataset.index) === selected);
+    for (const li of document.querySelectorAll(".worlds li")) li.classList.toggle("selected", Number(li.dataset.index) === selected);
+    panel().dataset.selected = selected === null ? "" : String(selected);
     return chosen;
   }
 
-  // The decision tree, each decision a list item; children: one per outcome.
-  function decisionItem(decision, prefix, probability) {
+  // A decision: where it sails and what it samples on the way, then the passage it tries.
+  function describe(decision, visited) {
+    const path = decision.path.map(String);
+    const sampled = [...new Set(path.filter((n) => targets.has(n) && !visited.has(n)))];
+    sampled.forEach((n) => visited.add(n));
     const length = pathCost(decision.path, costs);
+    const sail = length > 0 ? `sail ${metres(length)}${sampled.length ? `, sampling ${names(sampled)}` : ""}` : "";
+    return { sail, sampled };
+  }
+
+  // The decision tree, each decision a list item; children: one per outcome.
+  function decisionItem(decision, prefix, probability, visited) {
+    const { sail } = describe(decision, visited);
     const item = h("li", {});
     const node = h("span", { class: "node", dataset: { prefix } });
     if (decision.attempt) {
       const [a, b] = decision.attempt;
       const p = pBlock.get(pairKey(a, b)) || 0;
-      node.append(`travel ${metres(length)}, then try ${a}–${b} `, h("span", { class: "tag ambiguous" }, `blocked ${percent(p)}`));
+      node.append(sail ? `${sail}, then try ${a}–${b} ` : `try ${a}–${b} `, h("span", { class: "tag ambiguous" }, `blocked ${percent(p)}`));
       const toggle = h("span", { class: "toggle", onclick: () => item.classList.toggle("collapsed") }, "▾");
       const key = pairKey(a, b);
       const yes = prefix + (prefix ? "|" : "") + `${key}:traversable`;
       const no = prefix + (prefix ? "|" : "") + `${key}:blocked`;
       item.append(toggle, node, h("ul", {},
-        h("li", {}, h("span", { class: "tag traversable" }, `open ${percent(1 - p)}`), h("ul", {}, decisionItem(decision.if_traversable, yes, probability * (1 - p)))),
-        h("li", {}, h("span", { class: "tag blocked" }, `blocked ${percent(p)}`), h("ul", {}, decisionItem(decision.if_blocked, no, probability * p)))));
+        h("li", {}, h("span", { class: "tag traversable" }, `open ${percent(1 - p)}`), h("ul", {}, decisionItem(decision.if_traversable, yes, probability * (1 - p), new Set(visited)))),
+        h("li", {}, h("span", { class: "tag blocked" }, `blocked ${percent(p)}`), h("ul", {}, decisionItem(decision.if_blocked, no, probability * p, new Set(visited))))));
     } else {
-      node.append(`travel ${metres(length)} and finish at the start (${percent(probability)} of worlds)`);
+      node.append(`${sail ? `${sail} and` : ""} finish at the start (${percent(probability)} of worlds)`);
       item.append(h("span", { class: "toggle" }, "•"), node);
     }
     node.addEventListener("click", (event) => {
@@ -144,8 +115,10 @@ export async function policyView(policyId, missionId) {
       dataset: { index: f.properties.index },
       onclick: () => drawBranches(outcomeKey(f.properties.outcomes)),
     },
-    h("div", {}, h("b", {}, percent(f.properties.probability)), ` · ${metres(f.properties.cost)}`),
-    h("div", {}, f.properties.outcomes.length ? f.properties.outcomes.map((o) => h("span", { class: `tag ${o.state}` }, `${o.edge[0]}–${o.edge[1]}`)) : h("span", { class: "muted" }, "no uncertain passage tried")))));
+    h("div", {}, h("b", {}, percent(f.properties.probability)), ` · ${metres(f.properties.cost)} · samples ${names([...visitOrder(f, instance).keys()]) || "nothing"}`),
+    h("div", { class: "chips" }, f.properties.outcomes.length
+      ? f.properties.outcomes.map((o) => h("span", { class: `tag ${o.state}` }, `${o.edge[0]}–${o.edge[1]} ${o.state === "blocked" ? "blocked" : "open"}`))
+      : h("span", { class: "muted" }, "no uncertain passage tried")))));
 
   const compareBox = h("div", { id: "compare" });
   async function compareBaselines() {
@@ -169,6 +142,13 @@ export async function policyView(policyId, missionId) {
       api.download(`/v1/policies/${policyId}/branches/${index}/qgc.plan`, `policy-${policyId}-branch-${index}.plan`);
     } }, "QGC .plan (selected branch)") : null);
 
+  const runs = await api.get(`/v1/executions?policy_id=${policyId}&limit=20`);
+  const runList = runs.length
+    ? h("ul", { class: "list", id: "executions" }, runs.map((e) => h("li", {},
+      h("a", { href: `#/executions/${e.id}` }, `Execution ${e.id}`), ` · ${e.boat} · `,
+      h("span", { class: "muted" }, `${e.mode || "no state yet"} · started ${new Date(e.started_at).toLocaleString()}`))))
+    : h("p", { class: "muted", id: "executions" }, "No boat has run this policy yet.");
+
   show(panel(),
     h("h2", {}, `Policy ${policyId}`),
     h("dl", { class: "stats", id: "stats" },
@@ -179,14 +159,18 @@ export async function policyView(policyId, missionId) {
       h("dt", {}, "Depth"), h("dd", {}, stats.depth),
       h("dt", {}, "Solved in"), h("dd", {}, stats.seconds !== undefined ? `${stats.seconds.toFixed(2)} s` : "–")),
     h("h3", {}, "Decisions"),
-    h("ul", { class: "tree", id: "tree" }, decisionItem(policy.document.root, "", 1)),
+    h("p", { class: "muted" }, "Click a decision to draw the worlds it still allows; a leaf draws its route."),
+    h("ul", { class: "tree", id: "tree" }, decisionItem(policy.document.root, "", 1, new Set([String(instance.start)]))),
     h("h3", {}, "Worlds"), worlds,
     h("h3", {}, "Against the baselines"),
+    h("p", { class: "muted", id: "regret-help" }, "Regret: how much farther a method sails, on average over the worlds, than a clairvoyant planner that knows every passage before it leaves. 0 % is the least any planner can do."),
     h("button", { class: "quiet", id: "compare-button", onclick: compareBaselines }, "Compare with greedy, TSP and cyclic routing"),
     compareBox,
+    h("h3", {}, "Boats"), runList,
     h("h3", {}, "Export"), exportRow,
     canOperate() ? executionForm(policyId) : null);
   if (features.length) drawBranches(outcomeKey(features[mostProbable(features)].properties.outcomes));
+  else drawNodes(instance);
 }
 
 function mostProbable(features) {
@@ -203,13 +187,22 @@ function showComparison(box, result) {
     h("thead", {}, h("tr", {}, h("th", {}, "Method"), h("th", { class: "num" }, "Expected"), h("th", { class: "num" }, "Regret"))),
     h("tbody", {}, rows.map(([label, r]) => h("tr", {}, h("td", {}, label), h("td", { class: "num" }, metres(r.expected_cost)),
       h("td", { class: "num" }, r.relative_regret === undefined ? "–" : percent(r.relative_regret))))));
+  const baselines = ["greedy", "tsp", "cr"].filter((k) => result[k]).map((k) => [METHODS[k], result[k].expected_cost]);
+  const verdict = h("p", { id: "verdict" });
+  if (result.pcctp && baselines.length) {
+    const [name, best] = baselines.reduce((a, b) => (b[1] < a[1] ? b : a));
+    const gain = best - result.pcctp.expected_cost;
+    verdict.textContent = gain > 0.5
+      ? `This policy sails ${metres(gain)} less than the best baseline (${name}), ${percent(gain / best)} of its expected travel.`
+      : "Every method ties here: on this lake the uncertain passages do not change the best order of visits.";
+  }
   const canvas = h("canvas", { class: "chart", id: "comparison-chart" });
-  show(box, table, canvas);
+  show(box, verdict, table, canvas);
   // eslint-disable-next-line no-undef
   new Chart(canvas, {
     type: "bar",
-    data: { labels: rows.map(([l]) => l), datasets: [{ label: "expected travel (m)", data: rows.map(([, r]) => r.expected_cost), backgroundColor: ["#6b2fb3", "#8aa1b4", "#8aa1b4", "#8aa1b4", "#c9d3dc"] }] },
-    options: { animation: false, plugins: { legend: { display: false } }, scales: { y: { beginAtZero: true, title: { display: true, text: "m" } } } },
+    data: { labels: rows.map(([l]) => l), datasets: [{ label: "expected travel (m)", data: rows.map(([, r]) => r.expected_cost), backgroundColor: [COLOURS.route, "#8aa1b4", "#8aa1b4", "#8aa1b4", "#c9d3dc"] }] },
+    options: { animation: false, plugins: { legend: { display: false } }, scales: { y: { beginAtZero: true, title: { display: true, text: "expected travel (m)" } } } },
   });
 }
 
@@ -228,4 +221,3 @@ function executionForm(policyId) {
   return h("form", { onsubmit: startExecution }, h("h3", {}, "Run on a boat"), h("label", {}, "Boat", boat),
     h("button", { type: "submit" }, "Start execution"), message);
 }
-
