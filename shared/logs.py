@@ -23,6 +23,7 @@ LEVELS = ("debug", "info", "warning", "error")
 Level = Literal["DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL"]
 _NAMES: tuple[Level, ...] = ("DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL")
 _HANDLER = "voyageur-stderr"
+CHATTY = ("alembic", "httpx", "httpcore", "matplotlib", "urllib3")
 
 
 def log_line(record: logging.LogRecord) -> LogLine:
@@ -92,3 +93,7 @@ def configure(level: str = "info", *, json_lines: bool = False) -> None:
     )
     root.addHandler(handler)
     root.setLevel(level.upper())
+    # Libraries that narrate every request or migration step speak only of trouble, unless
+    # debugging.
+    for name in CHATTY:
+        logging.getLogger(name).setLevel(logging.NOTSET if level == "debug" else logging.WARNING)

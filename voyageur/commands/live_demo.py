@@ -76,7 +76,7 @@ def live_demo(
     stamp = time.strftime("%Y%m%d-%H%M%S")
     tokens = _tokens(settings, stamp)
     server, thread, url = _serve(settings, port)
-    planned = _plan(url, tokens, lake.catalog, lake.truth, stamp)
+    planned = _plan(url, tokens, lake.catalog, lake.truth)
     package_file = out_dir / "boat" / "package.json"
     package = fetch_package(url, tokens["boat"], planned.execution_id, package_file)
 
@@ -86,11 +86,11 @@ def live_demo(
         "\n[bold]The boat is sailing.[/] Open the live page (the link signs you in as an operator):"
     )
     err.print(f"  {live}", soft_wrap=True, highlight=False)
-    err.print(
-        f"The policy: {url}/map/#/missions/{planned.mission_id}/policies/{planned.policy_id}",
-        soft_wrap=True,
-        highlight=False,
+    policy_page = (
+        f"{url}/map/?token={tokens['operator']}"
+        f"#/missions/{planned.mission_id}/policies/{planned.policy_id}"
     )
+    err.print(f"The policy:\n  {policy_page}", soft_wrap=True, highlight=False)
     err.print(f"Simulated time runs {speedup:g}x faster than yours. Ctrl-C stops the demo.\n")
     options = RuntimeOptions(
         LinkOptions(
@@ -169,33 +169,44 @@ def _serve(settings: Any, port: int) -> tuple[uvicorn.Server, threading.Thread, 
     return server, thread, f"http://127.0.0.1:{port}"
 
 
-def _plan(
-    url: str, tokens: dict[str, str], catalog: Path, truth: dict[str, Any], stamp: str
-) -> _Planned:
+AREA = "Demo lake (synthetic)"
+
+
+def _plan(url: str, tokens: dict[str, str], catalog: Path, truth: dict[str, Any]) -> _Planned:
     """Through the REST API, as a scientist's clicks would: an area, its imagery, a mission
-    planned on it; then, as an admin and an operator, the boat and its execution."""
+    planned on it; then, as an admin and an operator, the boat and its execution. A demo run
+    again on the same folder reuses its area and imagery instead of adding copies."""
     operator = {"Authorization": f"Bearer {tokens['operator']}"}
     with httpx.Client(base_url=url, headers=operator, timeout=30) as c:
-        area = c.post("/v1/areas", json={"name": f"Synthetic lake {stamp}", "bbox": truth["bbox"]})
-        area_id = area.json()["id"]
-        imagery = c.post(
-            f"/v1/areas/{area_id}/imagery-jobs",
-            json={
-                "years": [2019, 2020, 2021, 2022],
-                "max_cloud_cover": 90,
-                "catalog": str(catalog),
-            },
-        ).json()
-        _wait_job(c, imagery["id"], "imagery")
-        mission = c.post(
-            "/v1/missions",
-            json={
-                "area_id": area_id,
-                "name": "Demo survey",
-                "start": truth["start"],
-                "targets": truth["targets"],
-            },
-        ).json()
+        known = [a for a in c.get("/v1/areas", params={"q": AREA}).json() if a["name"] == AREA]
+        if known:
+            area_id = known[0]["id"]
+        else:
+            area = c.post("/v1/areas", json={"name": AREA, "bbox": truth["bbox"]})
+            area_id = area.json()["id"]
+        if not c.get(f"/v1/areas/{area_id}/imagery-runs").json():
+            imagery = c.post(
+                f"/v1/areas/{area_id}/imagery-jobs",
+                json={
+                    "years": [2019, 2020, 2021, 2022],
+                    "max_cloud_cover": 90,
+                    "catalog": str(catalog),
+                },
+            ).json()
+            _wait_job(c, imagery["id"], "imagery")
+        missions = c.get("/v1/missions", params={"area_id": area_id}).json()
+        mission = (
+            next((m for m in missions if m["name"] == "Demo survey"), None)
+            or c.post(
+                "/v1/missions",
+                json={
+                    "area_id": area_id,
+                    "name": "Demo survey",
+                    "start": truth["start"],
+                    "targets": truth["targets"],
+                },
+            ).json()
+        )
         plan = c.post(f"/v1/missions/{mission['id']}/plan-jobs", json={}).json()
         planned = _wait_job(c, plan["id"], "planning")
         admin = {"Authorization": f"Bearer {tokens['admin']}"}

@@ -11,17 +11,28 @@ import sqlite3
 from shared.net import free_port
 from tests.fixtures.cli import voyageur, voyageur_process
 
+TABLES = ("areas", "imagery_runs", "missions", "executions")
 
-def test_the_live_demo_sails_a_planned_mission_into_the_server(tmp_path):
-    result = voyageur_process(
-        *("demo", "--serve", "--out-dir", str(tmp_path), "--port", str(free_port())),
+
+def _demo(out_dir):
+    return voyageur_process(
+        *("demo", "--serve", "--out-dir", str(out_dir), "--port", str(free_port())),
         *("--speedup", "400", "--exit-when-done"),
         env={"COLUMNS": "80"},  # not a terminal: Rich's default width
     )
+
+
+def test_the_live_demo_sails_a_planned_mission_into_the_server(tmp_path):
+    result = _demo(tmp_path)
     assert result.returncode == 0, result.stderr
     outcome = json.loads(result.stdout)
-    # The printed link is whole on its line (it was once cut at 80 columns: it did not open).
+    # The printed links are whole on their lines (one was once cut at 80 columns: it did not
+    # open), both signed in (the policy's once carried no token).
     assert f"  {outcome['live_page']}\n" in result.stderr
+    policy_link = result.stderr.split("The policy:\n  ")[1].splitlines()[0]
+    assert "/map/?token=" in policy_link and "/policies/" in policy_link
+    # Libraries' narration (every HTTP request, every migration step) is not the demo's output.
+    assert "httpx" not in result.stderr and "alembic" not in result.stderr
     assert outcome["status"] == "done" and outcome["findings_correct"]
     assert outcome["targets_visited"] == outcome["targets_reachable"] >= 2
     assert "/map/?token=" in outcome["live_page"] and "#/executions/" in outcome["live_page"]
@@ -42,6 +53,13 @@ def test_the_live_demo_sails_a_planned_mission_into_the_server(tmp_path):
     ]
     assert not outside, outside[:5]
     assert 0 < outcome["max_off_path_m"] <= 15.0, outcome["max_off_path_m"]
+
+    # Run again on the same folder: the area and its imagery are reused, not copied.
+    again = _demo(tmp_path)
+    assert again.returncode == 0, again.stderr
+    with sqlite3.connect(tmp_path / "server" / "voyageur.db") as db:
+        count = {t: db.execute(f"select count(*) from {t}").fetchone()[0] for t in TABLES}
+    assert count == {"areas": 1, "imagery_runs": 1, "missions": 1, "executions": 2}, count
 
 
 def test_a_busy_port_is_named_at_once(tmp_path):
