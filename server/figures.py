@@ -14,7 +14,7 @@ import matplotlib.pyplot as plt
 import networkx as nx
 import numpy as np
 
-from server.graph.figure import save_figure
+from server.graph.figure import passage_colour, save_figure
 from shared.planning.bench import BenchRecord
 from shared.planning.instance import Instance, NodeId
 from shared.planning.policy import Policy, branches
@@ -58,11 +58,17 @@ def plot_policy(instance: Instance, policy: Policy, out: Path, *, title: str = "
     """The lake graph with every branch of the policy, line width by branch probability."""
     xy = _layout(instance)
     fig, ax = plt.subplots(figsize=(8, 6.5), dpi=110)
-    cmap = plt.get_cmap("RdYlGn_r")
     for e in instance.edges:
         (x0, y0), (x1, y1) = xy[e.u], xy[e.v]
         if e.stochastic:
-            ax.plot([x0, x1], [y0, y1], ls=(0, (4, 2)), lw=2.6, color=cmap(e.p_block), zorder=6)
+            ax.plot(
+                [x0, x1],
+                [y0, y1],
+                ls=(0, (4, 2)),
+                lw=2.6,
+                color=passage_colour(e.p_block),
+                zorder=6,
+            )
             ax.annotate(
                 f"p={e.p_block:.2f}",
                 ((x0 + x1) / 2, (y0 + y1) / 2),
@@ -102,7 +108,8 @@ def plot_policy(instance: Instance, policy: Policy, out: Path, *, title: str = "
     ax.scatter([sx], [sy], marker="*", s=260, color="gold", edgecolor="k", zorder=5, label="start")
     for node_id, (x, y) in xy.items():
         ax.annotate(str(node_id), (x, y), fontsize=7, xytext=(3, 3), textcoords="offset points")
-    mappable = plt.cm.ScalarMappable(cmap=cmap, norm=matplotlib.colors.Normalize(0, 1))
+    ramp = matplotlib.colors.ListedColormap([passage_colour(0.6 * i / 255) for i in range(256)])
+    mappable = plt.cm.ScalarMappable(cmap=ramp, norm=matplotlib.colors.Normalize(0, 0.6))
     fig.colorbar(mappable, ax=ax, shrink=0.6, label="blocking probability (dashed edges)")
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_title(title or f"policy: expected cost {policy.expected_cost:,.1f}")

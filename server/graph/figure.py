@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import colorsys
 from pathlib import Path
 
 import matplotlib
@@ -15,9 +16,16 @@ from matplotlib.figure import Figure
 
 from server.graph.build import LakeGraph
 
-__all__ = ["plot_graph", "plot_probability", "save_figure"]
+__all__ = ["passage_colour", "plot_graph", "plot_probability", "save_figure"]
 
 COLOURS = {"deterministic": "white", "pinch": "orangered", "windy": "gold"}
+
+
+def passage_colour(p_block: float) -> tuple[float, float, float]:
+    """An uncertain passage's colour, the web map's: yellow when rarely blocked through deep
+    orange at p >= 0.6 (green and red mean a passage found open or blocked, never a chance)."""
+    t = min(1.0, p_block / 0.6)
+    return colorsys.hls_to_rgb((55 - 30 * t) / 360, 0.50 - 0.10 * t, 0.95)
 
 
 def save_figure(fig: Figure, out: Path) -> Path:
@@ -51,7 +59,7 @@ def plot_graph(graph: LakeGraph, probability: npt.NDArray[np.float32], out: Path
         ax.plot(
             cols,
             rows,
-            color=COLOURS[e.kind],
+            color=COLOURS["deterministic"] if e.p_block == 0 else passage_colour(e.p_block),
             lw=1.0 if e.kind == "deterministic" else 2.4,
             alpha=0.85,
             ls="-" if e.kind == "deterministic" else "--",
