@@ -378,13 +378,25 @@ class Executor:
 
 
 def _from_nearest(leg: list[Point], here: Point) -> list[Point]:
-    """The leg from the point nearest the boat onwards (the part still to sail)."""
+    """The leg from the boat's foot on it onwards (the part still to sail): the nearest point
+    of its nearest segment, then the vertices after it. (The nearest *vertex* once: midway
+    along a long segment, the vertex after the next corner could be nearer, and the boat cut
+    the corner, 135 m across the shore of the demo lake.)"""
     if len(leg) < 2:
         return leg
-    best, best_d = 0, math.inf
-    for i, p in enumerate(leg[:-1]):
-        d = math.dist(p, here)
+    best, best_d, foot = 0, math.inf, leg[0]
+    for i in range(len(leg) - 1):
+        (ax, ay), (bx, by) = leg[i], leg[i + 1]
+        dx, dy = bx - ax, by - ay
+        span = dx * dx + dy * dy
+        t = (
+            0.0
+            if span == 0
+            else max(0.0, min(1.0, ((here[0] - ax) * dx + (here[1] - ay) * dy) / span))
+        )
+        point = (ax + t * dx, ay + t * dy)
+        d = math.dist(point, here)
         if d < best_d:
-            best, best_d = i, d
-    rest = leg[best:]
+            best, best_d, foot = i, d, point
+    rest = [foot, *leg[best + 1 :]]
     return rest if polyline_length(rest) > 0 else leg[-1:]
