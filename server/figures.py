@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import itertools
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 import matplotlib.colors
@@ -13,14 +17,19 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import networkx as nx
 import numpy as np
+import numpy.typing as npt
+from matplotlib.lines import Line2D
 
-from server.graph.figure import passage_colour, save_figure
+from server.branches import branch_routes
+from server.graph.figure import ROUTE, passage_colour, save_figure, scale_bar
 from shared.planning.bench import BenchRecord
 from shared.planning.instance import Instance, NodeId
 from shared.planning.policy import Policy, branches
 from shared.planning.routes import branch_legs
 
 __all__ = ["plot_bench", "plot_comparison", "plot_policy"]
+
+BLOCKED = "#d33a2c"  # a passage found blocked, as on the web map
 
 
 def _layout(instance: Instance) -> dict[NodeId, tuple[float, float]]:
@@ -54,70 +63,199 @@ def _routes(
     return tracks
 
 
-def plot_policy(instance: Instance, policy: Policy, out: Path, *, title: str = "") -> Path:
-    """The lake graph with every branch of the policy, line width by branch probability."""
-    xy = _layout(instance)
-    fig, ax = plt.subplots(figsize=(8, 6.5), dpi=110)
-    for e in instance.edges:
-        (x0, y0), (x1, y1) = xy[e.u], xy[e.v]
-        if e.stochastic:
-            ax.plot(
-                [x0, x1],
-                [y0, y1],
-                ls=(0, (4, 2)),
-                lw=2.6,
-                color=passage_colour(e.p_block),
-                zorder=6,
-            )
-            ax.annotate(
-                f"p={e.p_block:.2f}",
-                ((x0 + x1) / 2, (y0 + y1) / 2),
-                fontsize=7,
-                zorder=7,
-                ha="center",
-                bbox={"boxstyle": "round,pad=0.15", "fc": "white", "alpha": 0.8},
-            )
-        else:
-            ax.plot([x0, x1], [y0, y1], lw=0.6, color="0.82", zorder=1)
-    routes = _routes(instance, policy, xy)
-    colours = plt.get_cmap("tab10")
-    for i, (track, prob) in enumerate(sorted(routes, key=lambda r: -r[1])):
-        pts = np.array(track)
-        offset = (i - len(routes) / 2) * 0.002 * float(np.ptp(pts[:, 0]) + 1)
-        ax.plot(
-            pts[:, 0] + offset,
-            pts[:, 1] + offset,
-            lw=1 + 4 * prob,
-            alpha=0.55,
-            color=colours(i % 10),
-            zorder=3,
-            label=f"branch {i + 1}: p = {prob:.3f}",
+@dataclass
+class _Panel:
+    """One branch drawn: its track, the points where it turns back, what it found."""
+
+    track: list[tuple[float, float]]
+    turn_backs: list[tuple[float, float]]
+    probability: float
+    cost: float
+    outcomes: str
+
+
+def _panels(
+    instance: Instance, policy: Policy, graph_geojson: dict[str, Any] | None
+) -> tuple[list[_Panel], dict[NodeId, tuple[float, float]], str]:
+    """Each branch's track, the nodes' places and the unit: km from the start on the graph's
+    water paths when the nodes have lon/lat, else the instance's own coordinates."""
+    placed = all(n.lon is not None and n.lat is not None for n in instance.nodes)
+    routes = branch_routes(instance, policy, graph_geojson) if placed else None
+    if routes is None:
+        xy = _layout(instance)
+        tracks = [t for t, _ in _routes(instance, policy, xy)]
+        found = [b for b in branches(instance, policy)]
+        return (
+            [
+                _Panel(t, [], b.probability, b.cost, _outcomes(b.outcomes))
+                for t, b in zip(tracks, found, strict=True)
+            ],
+            xy,
+            "",
         )
-    tx = [xy[t] for t in instance.targets]
-    ax.scatter(
-        [p[0] for p in tx],
-        [p[1] for p in tx],
-        marker="^",
-        s=90,
-        color="tab:blue",
-        edgecolor="k",
-        zorder=4,
-        label="target",
+    origin = next(n for n in instance.nodes if n.id == instance.start)
+    km = _to_km(float(origin.lon or 0), float(origin.lat or 0))
+    xy = {n.id: km(float(n.lon or 0), float(n.lat or 0)) for n in instance.nodes}
+    panels = []
+    for route in routes:
+        track = [km(lon, lat) for lon, lat in route.coordinates]
+        turns = [
+            km(*line[len(line) // 2])
+            for leg, line in zip(route.legs, route.polylines, strict=True)
+            if leg.blocked
+        ]
+        b = route.branch
+        panels.append(_Panel(track, turns, b.probability, b.cost, _outcomes(b.outcomes)))
+    return panels, xy, "km"
+
+
+def _to_km(lon0: float, lat0: float) -> Callable[[float, float], tuple[float, float]]:
+    """lon, lat to km east and north of (lon0, lat0), locally flat (lakes are small)."""
+    kx = 111.32 * math.cos(math.radians(lat0))
+
+    def km(lon: float, lat: float) -> tuple[float, float]:
+        return ((lon - lon0) * kx, (lat - lat0) * 110.54)
+
+    return km
+
+
+def _outcomes(outcomes: Sequence[tuple[Any, Any, bool]]) -> str:
+    return ", ".join(f"{u}–{v} {'open' if ok else 'blocked'}" for u, v, ok in outcomes) or (
+        "no passage tried"
     )
-    sx, sy = xy[instance.start]
-    ax.scatter([sx], [sy], marker="*", s=260, color="gold", edgecolor="k", zorder=5, label="start")
-    for node_id, (x, y) in xy.items():
-        ax.annotate(str(node_id), (x, y), fontsize=7, xytext=(3, 3), textcoords="offset points")
-    ramp = matplotlib.colors.ListedColormap([passage_colour(0.6 * i / 255) for i in range(256)])
-    mappable = plt.cm.ScalarMappable(cmap=ramp, norm=matplotlib.colors.Normalize(0, 0.6))
-    fig.colorbar(mappable, ax=ax, shrink=0.6, label="blocking probability (dashed edges)")
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.set_title(title or f"policy: expected cost {policy.expected_cost:,.1f}")
-    ax.legend(fontsize=7, loc="best", framealpha=0.85)
-    ax.ticklabel_format(useOffset=False, style="plain")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    return save_figure(fig, out)
+
+
+def _arrows(ax: Any, track: list[tuple[float, float]], every_km: float) -> None:
+    """Arrowheads along a track, about one per `every_km`, pointing the way it is sailed."""
+    since = every_km / 2
+    for (x0, y0), (x1, y1) in itertools.pairwise(track):
+        step = math.hypot(x1 - x0, y1 - y0)
+        since += step
+        if since >= every_km and step > 0:
+            since = 0.0
+            mx, my = (x0 + x1) / 2, (y0 + y1) / 2
+            dx, dy = (x1 - x0) / step * every_km * 0.02, (y1 - y0) / step * every_km * 0.02
+            ax.annotate(
+                "",
+                xy=(mx + dx, my + dy),
+                xytext=(mx - dx, my - dy),
+                arrowprops={"arrowstyle": "-|>", "color": ROUTE, "lw": 0, "mutation_scale": 13},
+                zorder=7,
+            )
+
+
+def plot_policy(
+    instance: Instance,
+    policy: Policy,
+    out: Path,
+    *,
+    title: str = "",
+    water: tuple[npt.NDArray[np.float32], tuple[float, float, float, float]] | None = None,
+    graph_geojson: dict[str, Any] | None = None,
+    max_panels: int = 8,
+) -> Path:
+    """Every branch of the policy as its own small map, most probable first: the lake (the
+    water probability, when given with its WGS84 bounds) under the uncertain passages in the
+    web map's colours, the branch's route in purple with arrows for its direction, a red cross
+    where a blocked attempt turns back. Axes in km from the start when the nodes have lon/lat."""
+    panels, xy, unit = _panels(instance, policy, graph_geojson)
+    panels = sorted(panels, key=lambda p: -p.probability)[:max_panels]
+    cols = min(4, len(panels))
+    rows = math.ceil(len(panels) / cols)
+    fig, axes = plt.subplots(
+        rows,
+        cols,
+        figsize=(3.5 * cols, 3.3 * rows + 1.0),
+        dpi=110,
+        squeeze=False,
+        sharex=True,
+        sharey=True,
+    )
+    xs = [p[0] for p in xy.values()]
+    ys = [p[1] for p in xy.values()]
+    span = max(max(xs) - min(xs), max(ys) - min(ys)) or 1.0
+    origin = next(n for n in instance.nodes if n.id == instance.start)
+    for ax, panel in zip(axes.flat, panels, strict=False):
+        if water is not None and unit == "km":
+            probability, (west, south, east, north) = water
+            km = _to_km(float(origin.lon or 0), float(origin.lat or 0))
+            (x0, y0), (x1, y1) = km(west, south), km(east, north)
+            ax.imshow(probability, cmap="Blues", vmin=0, vmax=1, extent=(x0, x1, y0, y1))
+        for e in instance.edges:
+            if e.stochastic:
+                (a, b), (c, d) = xy[e.u], xy[e.v]
+                windy = getattr(e, "kind", None) == "windy"
+                ax.plot(
+                    [a, c],
+                    [b, d],
+                    color=passage_colour(e.p_block),
+                    lw=2,
+                    ls="--" if windy else "-",
+                    zorder=3,
+                )
+        track = np.array(panel.track)
+        ax.plot(track[:, 0], track[:, 1], color=ROUTE, lw=2.2, zorder=6)
+        _arrows(ax, panel.track, span / 5)
+        for tx, ty in panel.turn_backs:
+            ax.scatter([tx], [ty], marker="X", s=70, c=BLOCKED, edgecolors="white", zorder=8)
+        targets = [xy[t] for t in instance.targets]
+        ax.scatter(
+            [p[0] for p in targets],
+            [p[1] for p in targets],
+            s=45,
+            c=ROUTE,
+            edgecolors="white",
+            zorder=9,
+        )
+        for t in instance.targets:
+            ax.annotate(
+                str(t), xy[t], xytext=(4, 4), textcoords="offset points", fontsize=7, zorder=10
+            )
+        sx, sy = xy[instance.start]
+        ax.scatter([sx], [sy], marker="s", s=55, c="black", edgecolors="white", zorder=9)
+        ax.set_title(
+            f"p = {panel.probability:.3f} · {panel.cost / 1000:,.2f} km\n{panel.outcomes}",
+            fontsize=8,
+        )
+        ax.set_aspect("equal")
+        ax.margins(0.08)
+    for ax in list(axes.flat)[len(panels) :]:
+        ax.set_visible(False)
+    if unit == "km":
+        scale_bar(axes.flat[0], span)
+        fig.supxlabel("km east of the start", fontsize=9, y=0.05)
+        fig.supylabel("km north of the start", fontsize=9)
+    fig.legend(
+        handles=[
+            Line2D([], [], color=ROUTE, lw=2.2, label="route; arrows: the way"),
+            Line2D([], [], color=passage_colour(0.1), lw=2, label="passage rarely blocked"),
+            Line2D([], [], color=passage_colour(0.6), lw=2, label="often (dashed: windy)"),
+            Line2D([], [], marker="X", color=BLOCKED, ls="", label="turns back: blocked"),
+            Line2D([], [], marker="s", color="black", ls="", label="start"),
+            Line2D([], [], marker="o", color=ROUTE, ls="", label="target"),
+        ],
+        loc="lower center",
+        ncol=6,
+        fontsize=7,
+        frameon=False,
+        bbox_to_anchor=(0.5, 0.0),
+    )
+    more = (
+        f" (the {max_panels} likeliest of {len(branches(instance, policy))})"
+        if len(branches(instance, policy)) > max_panels
+        else ""
+    )
+    fig.suptitle(
+        (title or f"policy: expected cost {policy.expected_cost:,.1f}")
+        + more
+        + " — one map per world",
+        fontsize=10,
+    )
+    fig.tight_layout(rect=(0, 0.06, 1, 0.95))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out)
+    plt.close(fig)
+    return out
 
 
 def plot_bench(records: Sequence[BenchRecord], out: Path) -> Path:

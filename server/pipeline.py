@@ -84,7 +84,10 @@ def fetch_water(
     probability, count = water_probability(masks)
     write_probability(out / "water_probability.tif", probability, grid, count)
     plot_probability(
-        probability, out / "water_probability.png", f"water probability from {len(scenes)} scenes"
+        probability,
+        out / "water_probability.png",
+        f"water probability from {len(scenes)} scenes",
+        grid.resolution_m,
     )
     progress(0.95, "drawing the map overlays")
     overlays = write_overlays(out, probability, grid, scenes)

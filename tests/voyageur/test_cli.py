@@ -73,6 +73,11 @@ def test_demo_runs_satellite_scenes_to_policy(tmp_path):
     result = json.loads(run.stdout)
     assert result["expected_cost"] > 0 and result["contingencies"] >= 2
     assert result["comparison"]["status"] == "exact"
+    # The demo lake shows why PCCTP exists (every method once tied on it): whether the strait
+    # is dry decides the order, and the policy sails several percent less than any baseline.
+    pcctp = result["comparison"]["pcctp"]["expected_cost"]
+    for baseline in ("greedy", "tsp", "cr"):
+        assert pcctp < 0.97 * result["comparison"][baseline]["expected_cost"], baseline
     for name in ("water_probability.tif", "instance.json", "graph.geojson", "policy.json"):
         assert (tmp_path / name).exists(), name
     for name in ("water_probability.png", "graph.png", "policy.png"):

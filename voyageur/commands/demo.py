@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
@@ -73,11 +74,21 @@ def demo(
         )
         err.print(f"  p = {branch.probability:.3f}  cost {branch.cost:10,.1f}  ({outcome})")
     write_json(out_dir / "policy.json", {**best.policy, "statistics": stats.as_dict()})
+    water = None
+    graph_geojson = None
+    if not example:
+        from server.imagery.rasters import read_probability
+
+        probability, grid = read_probability(out_dir / "water_probability.tif")
+        water = (probability, grid.wgs84_bounds())
+        graph_geojson = json.loads((out_dir / "graph.geojson").read_text(encoding="utf-8"))
     picture = plot_policy(
         instance,
         policy,
         out_dir / "policy.png",
         title=f"PCCTP-AO* policy, expected cost {best.expected_cost:,.0f} m",
+        water=water,
+        graph_geojson=graph_geojson,
     )
     err.print(f"policy and map written to {out_dir / 'policy.json'} and {picture}")
     for name, result in comparison.methods.items():
@@ -102,7 +113,7 @@ def _demo_lake(out_dir: Path) -> Instance:
     from server.pipeline import build_lake_graph, fetch_water
     from shared.planning.instance import Instance, load_instance
 
-    lake = write_synthetic_lake(out_dir / "lake", size=400, scenes=12)
+    lake = write_synthetic_lake(out_dir / "lake", size=400, scenes=12, canal=True)
     truth = lake.truth
     err.print(f"synthetic lake: 12 Sentinel-2-like scenes in {lake.catalog}")
     query = SceneQuery(

@@ -64,7 +64,7 @@ def live_demo(
 
     _check_port_free(port)  # before minutes of work, not after
     out_dir.mkdir(parents=True, exist_ok=True)
-    lake = write_synthetic_lake(out_dir / "lake", size=300, scenes=12, seed=3)
+    lake = write_synthetic_lake(out_dir / "lake", size=300, scenes=12, seed=3, canal=True)
     boat_endpoint = f"tcp/127.0.0.1:{free_port()}"
     settings = Settings(
         data_dir=out_dir / "server",
