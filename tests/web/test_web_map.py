@@ -24,6 +24,11 @@ from tests.fixtures.browser import (
 )
 
 
+def _answers_or_shows_progress(page, answer: str) -> None:
+    """Within a second of a click the page shows the answer or a progress bar."""
+    page.wait_for_selector(f"{answer}, .progress", timeout=1000)
+
+
 def test_plan_a_mission_by_clicking_and_inspect_every_branch(page, web_server, synthetic_lake):
     truth = synthetic_lake.truth
     sign_in(page, web_server, "planner")
@@ -43,6 +48,7 @@ def test_plan_a_mission_by_clicking_and_inspect_every_branch(page, web_server, s
     page.fill("#imagery input[name=max_cloud_cover]", "90")
     page.fill("#imagery input[name=catalog]", str(synthetic_lake.catalog))
     page.click("#imagery button[type=submit]")
+    _answers_or_shows_progress(page, "#runs li")
     page.wait_for_selector("#runs li", timeout=120_000)
     assert "11 of" in page.inner_text("#runs li")
     page.wait_for_selector("img.overlay-water")
@@ -65,6 +71,7 @@ def test_plan_a_mission_by_clicking_and_inspect_every_branch(page, web_server, s
 
     page.fill("input[name=name]", "June survey")
     page.click("#plan")
+    _answers_or_shows_progress(page, "#stats")
     page.wait_for_selector("#stats", timeout=120_000)
     assert "/policies/" in page.url
     stats = page.inner_text("#stats")
@@ -104,6 +111,7 @@ def test_plan_a_mission_by_clicking_and_inspect_every_branch(page, web_server, s
     screenshot(page, "policy")
 
     page.click("#compare-button")
+    _answers_or_shows_progress(page, "#comparison")
     page.wait_for_selector("#comparison tbody tr", timeout=120_000)
     rows = page.locator("#comparison tbody tr")
     assert rows.count() == 5 and "PCCTP" in rows.first.inner_text()
@@ -113,11 +121,43 @@ def test_plan_a_mission_by_clicking_and_inspect_every_branch(page, web_server, s
     screenshot(page, "comparison")
 
     page.locator("#worlds li").first.click()
-    with page.expect_download() as download:
-        page.click("#export-qgc")
-    plan = json.loads(download.value.path().read_text())
-    assert plan["fileType"] == "Plan" and plan["mission"]["items"]
-    assert download.value.suggested_filename.endswith("-branch-0.plan")
+    files = {}
+    for button in ("Policy JSON", "GeoJSON", "QGC .plan (selected branch)"):
+        with page.expect_download() as download:
+            page.click(f"#exports button:text('{button}')")
+        files[download.value.suggested_filename] = json.loads(download.value.path().read_text())
+    policy = next(v for k, v in files.items() if k.endswith(".json") and "branches" not in k)
+    branches = next(v for k, v in files.items() if k.endswith("-branches.geojson"))
+    plan = next(v for k, v in files.items() if k.endswith("-branch-0.plan"))
+    assert policy["expected_cost"] > 0 and "root" in policy["document"]
+    assert len(branches["features"]) == contingencies
+    # The .plan by QGroundControl's rules: home at the start, numbered waypoint items, and a
+    # sampling hold exactly at the targets this branch reaches, once each, in its order.
+    mission = plan["mission"]
+    assert plan["fileType"] == "Plan" and mission["version"] == 2
+    assert mission["plannedHomePosition"][:2] == pytest.approx(truth["start"][::-1], abs=2e-3)
+    items = mission["items"]
+    assert [i["doJumpId"] for i in items] == list(range(1, len(items) + 1))
+    holds = [c for i in items if i["params"][0] > 0 for c in (i["params"][5], i["params"][4])]
+    instance = page.evaluate(f"window.voyageur.api.get('/v1/instances/{policy['instance_id']}')")
+    document = instance["document"]
+    feature = branches["features"][0]["properties"]
+    reached = [n for n in dict.fromkeys(feature["route"]) if n in document["targets"]]
+    where = {n["id"]: (n["lon"], n["lat"]) for n in document["nodes"]}
+    assert holds == pytest.approx([c for n in reached for c in where[n]], abs=1e-5)
+
+    # An operator starts the policy on a boat from the page.
+    sign_in(page, web_server, "operator")
+    httpx.post(
+        f"{web_server.url}/v1/boats",
+        json={"name": "ASV-1"},
+        headers={"Authorization": f"Bearer {web_server.tokens['admin']}"},
+    )  # 409 when another test registered it first
+    page.goto(f"{web_server.url}/map/#/policies/{policy['id']}")
+    page.fill("input[name=boat]", "ASV-1")
+    page.click("button:text('Start execution')")
+    page.wait_for_selector("#link[data-state=up]")
+    assert "/executions/" in page.url
     assert page.errors == []
 
 
@@ -419,6 +459,20 @@ def test_an_area_drawn_over_another_and_points_typed_as_coordinates(
         page.fill("#typed-point input", f"{target[0]} {target[1]}")
         page.click("#typed-point button")
         page.wait_for_selector("#counts:text('start placed · 1 targets')")
+        # Drag the target a little east, as a person would; saved, the mission has it there.
+        marker = page.locator(".marker[data-kind=target]").bounding_box()
+        x, y = marker["x"] + marker["width"] / 2, marker["y"] + marker["height"] / 2
+        page.mouse.move(x, y)
+        page.mouse.down()
+        page.mouse.move(x + 15, y, steps=5)
+        page.mouse.move(x + 30, y, steps=5)
+        page.mouse.up()
+        page.fill("input[name=name]", "Dragged")
+        page.click("#save")
+        page.wait_for_selector("#toast:text('mission saved')")
+        saved = httpx.get(f"{web_server.url}/v1/missions?area_id={area['id']}", headers=headers)
+        moved = saved.json()[0]["targets"][0]
+        assert moved[0] > target[0] + 1e-4 and moved[1] == pytest.approx(target[1], abs=1e-4)
         page.fill("#typed-point input", "north of the island")
         page.click("#typed-point button")
         page.wait_for_selector("#panel .error:has-text('lon, lat in degrees')")

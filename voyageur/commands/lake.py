@@ -111,11 +111,18 @@ def lake_synthetic_command(
     size: Annotated[int, typer.Option(min=100, max=4000, help="Pixels per side (10 m).")] = 400,
     scenes: Annotated[int, typer.Option(min=1, max=200)] = 12,
     seed: int = 0,
+    canal: Annotated[
+        bool,
+        typer.Option(
+            help="A sure canal round the north: the demo's lake, the long way when "
+            "the strait is dry (its truth.json then holds the demo's four targets)."
+        ),
+    ] = False,
 ) -> None:
     """Write a synthetic lake: Sentinel-2-like GeoTIFF scenes in a static STAC catalogue."""
     from server.imagery.synthetic import write_synthetic_lake
 
-    lake = write_synthetic_lake(out_dir, size=size, scenes=scenes, seed=seed)
+    lake = write_synthetic_lake(out_dir, size=size, scenes=scenes, seed=seed, canal=canal)
     print_json({"catalog": str(lake.catalog), "truth": lake.truth})
 
 

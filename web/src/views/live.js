@@ -25,7 +25,8 @@ const MODES = {
 };
 
 const LIVE_LEGEND = [
-  [swatch.boat(), "the boat and its heading; orange line: its track"],
+  [swatch.boat(), "the boat and its heading"],
+  [swatch.line(COLOURS.boat, { dashed: true, width: 3 }), "its track, dotted"],
   [swatch.line(COLOURS.route, { width: 9, halo: true }), "the branch it expects to sail"],
   [swatch.ramp(), "uncertain passage, not yet tried: yellow rarely blocked, orange often"],
   [swatch.line(COLOURS.open), "passage found open"],
@@ -138,7 +139,8 @@ export async function liveView(executionId) {
     const branch = last.mode === "done" ? null : expectedBranch();
     if (branch) drawHalo([branch]);
     const boat = lakeMap.group("boat", { pane: "boat" });
-    L.polyline(trail, { pane: "boat", color: COLOURS.boat, weight: 2, opacity: 0.85, interactive: false }).addTo(boat);
+    // Dotted, so the track never reads as a passage found blocked (solid red).
+    L.polyline(trail, { pane: "boat", color: COLOURS.boat, weight: 3, opacity: 0.9, dashArray: "1 6", lineCap: "round", interactive: false }).addTo(boat);
     L.marker([last.lat, last.lon], { pane: "boat", icon: boatIcon(last.heading_rad), title: "boat", keyboard: false }).addTo(boat);
     panel().dataset.branch = branch ? String(branch.properties.index) : "";
 
