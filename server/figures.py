@@ -84,11 +84,10 @@ def _panels(
     if routes is None:
         xy = _layout(instance)
         tracks = [t for t, _ in _routes(instance, policy, xy)]
-        found = [b for b in branches(instance, policy)]
         return (
             [
                 _Panel(t, [], b.probability, b.cost, _outcomes(b.outcomes))
-                for t, b in zip(tracks, found, strict=True)
+                for t, b in zip(tracks, branches(instance, policy), strict=True)
             ],
             xy,
             "",
@@ -159,6 +158,7 @@ def plot_policy(
     web map's colours, the branch's route in purple with arrows for its direction, a red cross
     where a blocked attempt turns back. Axes in km from the start when the nodes have lon/lat."""
     panels, xy, unit = _panels(instance, policy, graph_geojson)
+    worlds = len(panels)
     panels = sorted(panels, key=lambda p: -p.probability)[:max_panels]
     cols = min(4, len(panels))
     rows = math.ceil(len(panels) / cols)
@@ -240,11 +240,7 @@ def plot_policy(
         frameon=False,
         bbox_to_anchor=(0.5, 0.0),
     )
-    more = (
-        f" (the {max_panels} likeliest of {len(branches(instance, policy))})"
-        if len(branches(instance, policy)) > max_panels
-        else ""
-    )
+    more = f" (the {max_panels} likeliest of {worlds})" if worlds > max_panels else ""
     fig.suptitle(
         (title or f"policy: expected cost {policy.expected_cost:,.1f}")
         + more
