@@ -130,6 +130,17 @@ def _cpu_percent(pid: int, interval: float = 1.5) -> float:
     return total
 
 
+def _job_processes(pid: int, job_id: int) -> list[psutil.Process]:
+    """The processes under `pid` that run job `job_id` (`python -m server.jobs.child ID ...`)."""
+    found = []
+    for p in psutil.Process(pid).children(recursive=True):
+        with contextlib.suppress(psutil.NoSuchProcess):
+            args = p.cmdline()
+            if args[2:4] == ["server.jobs.child", str(job_id)]:
+                found.append(p)
+    return found
+
+
 def test_a_dask_job_over_its_time_limit_stops_on_the_worker(tmp_path):
     case = dict(reference_cases())["lake_4"]
     with LocalCluster(
@@ -140,11 +151,22 @@ def test_a_dask_job_over_its_time_limit_stops_on_the_worker(tmp_path):
             tmp_path, workers=2, dask_scheduler=cluster.scheduler_address
         )
         with client:
-            limited = submit(client, headers, HARD, time_limit_s=2, parameters={"time_limit_s": 60})
+            # A first job warms the worker: its imports are not the solver's CPU. (On a busy
+            # machine they took 8 s, and the check below saw them instead of the solver.)
+            first = wait(client, headers, submit(client, headers, case)["id"], timeout=90)
+            assert first["status"] == "succeeded", first
+            limited = submit(client, headers, HARD, time_limit_s=4, parameters={"time_limit_s": 60})
+            solvers = wait_until(
+                lambda: _job_processes(worker.process.pid, limited["id"]),
+                30,
+                "the job's process to start on the worker",
+                0.1,
+            )
             failed = wait(client, headers, limited["id"])
             assert failed["status"] == "failed" and "time limit" in failed["error"]
             # Before the fix the task kept solving on the worker: a whole core, for a minute.
-            # Now it goes quiet within a few of the task's looks at the job.
+            # Now its process ends within one of the task's looks at the job.
+            assert _alive_after(solvers, timeout=15) == []
             samples = []
             for _ in range(8):
                 samples.append(_cpu_percent(worker.process.pid, interval=1.0))
