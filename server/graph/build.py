@@ -612,11 +612,15 @@ def _windy_edges(
     shelter = _Paths(
         water.det, res, np.where(water.det, np.where(water.windy, WINDY_PENALTY, 1.0), np.inf)
     )
+    # One search per node the crossings leave from, to all their other ends: Dijkstra's tree
+    # from a source is the same whichever ends it is asked for, so the paths are too.
+    trees: dict[int, MCP_Geometric] = {}
+    for u in dict.fromkeys(e.u for e in crossings):
+        ends = [nodes.pixels[e.v] for e in crossings if e.u == u]
+        _, trees[u] = shelter.from_source([nodes.pixels[u]], ends)
     scored: list[tuple[float, GraphEdge, list[Pixel] | None]] = []
     for edge in crossings:
-        a, b = nodes.pixels[edge.u], nodes.pixels[edge.v]
-        _, mcp = shelter.from_source([a], [b])
-        raw = [_px(q) for q in mcp.traceback(b)]
+        raw = [_px(q) for q in trees[edge.u].traceback(nodes.pixels[edge.v])]
         around = smooth_path(
             raw, sheltered | _near(raw, water.det), rng, params.smoothing_iterations
         )
