@@ -168,8 +168,12 @@ def build_lake_graph(
     targets: list[tuple[float, float]],
     out_dir: str | Path,
     parameters: GraphParameters | dict[str, Any] | None = None,
+    *,
+    figure: bool = True,
 ) -> dict[str, Any]:
-    """`voyageur lake graph`: instance.json, graph.geojson and graph.png in `out_dir`."""
+    """`voyageur lake graph`: instance.json, graph.geojson and (with `figure`) graph.png in
+    `out_dir`. The server's jobs leave the figure out: the web map draws the graph itself,
+    and the figure costs a planning click 0.6 s."""
     probability, grid = read_probability(water)
     began = time.perf_counter()
     graph = build_graph(probability, grid, start, targets, parameters)
@@ -179,7 +183,10 @@ def build_lake_graph(
     instance = graph.instance()
     _write_json(out / "instance.json", instance)
     _write_json(out / "graph.geojson", graph.geojson())
-    plot_graph(graph, probability, out / "graph.png")
+    names = ["instance.json", "graph.geojson"]
+    if figure:
+        plot_graph(graph, probability, out / "graph.png")
+        names.append("graph.png")
     kinds = [e.kind for e in graph.edges]
     return {
         "nodes": len(graph.nodes),
@@ -189,5 +196,5 @@ def build_lake_graph(
         "pinch_candidates": graph.pinch_candidates,
         "notes": graph.notes,
         "seconds": round(seconds, 3),
-        "files": [str(out / n) for n in ("instance.json", "graph.geojson", "graph.png")],
+        "files": [str(out / n) for n in names],
     }

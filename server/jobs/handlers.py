@@ -166,6 +166,7 @@ class _BuiltGraph:
             [(t[0], t[1]) for t in targets],
             out,
             options,
+            figure=False,
         )
         return cls(
             document=json.loads((out / "instance.json").read_text(encoding="utf-8")),
