@@ -58,7 +58,7 @@ def create_app(settings: Settings | None = None, *, run_jobs: bool = True) -> Fa
             launcher = (
                 DaskLauncher(settings.dask_scheduler)
                 if settings.dask_scheduler
-                else ProcessLauncher()
+                else ProcessLauncher(spare=settings.warm_job_process)
             )
             runner = LocalRunner(
                 url, app.state.queue, settings.workers, settings.job_poll_s, launcher

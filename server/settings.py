@@ -34,6 +34,11 @@ class Settings(BaseSettings):
     public_read: bool = Field(default=False, description="reads need no token")
     workers: int = Field(default=2, ge=0, description="local job processes; 0 runs none")
     dask_scheduler: str | None = Field(default=None, description="tcp://HOST:PORT")
+    warm_job_process: bool = Field(
+        default=True,
+        description="keep one local job process started, its imports done, for the next job: "
+        "a planning click starts in milliseconds instead of about 2 s",
+    )
     job_lease_s: float = Field(default=20.0, gt=0, description="a running job's lease")
     job_poll_s: float = Field(default=0.5, gt=0)
     max_request_bytes: int = Field(default=5_000_000, gt=0)

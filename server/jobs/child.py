@@ -2,10 +2,18 @@
 
 The database URL comes in the environment (`VOYAGEUR_JOB_DATABASE_URL`), not the command
 line, where `ps` would show its password.
+
+`python -m server.jobs.child --spare PARENT_PID` is the same process started ahead of its job:
+it does its imports (about 2 s of a job's start), then waits for one line of JSON on stdin
+naming the job (`url`, `job_id`, `worker`, `attempt`, `lease_s`) and runs it. The runner keeps
+one such spare ready, so a click on *Plan* does not wait for Python to import scikit-learn.
+It is still one fresh process per job: nothing a job leaves in memory reaches the next.
 """
 
 from __future__ import annotations
 
+import importlib
+import json
 import logging
 import os
 import sys
@@ -16,13 +24,38 @@ from server.lifetime import die_with_parent
 __all__ = ["ENV_URL", "execute", "main"]
 
 ENV_URL = "VOYAGEUR_JOB_DATABASE_URL"
+WARM = ("server.jobs.handlers", "server.jobs.params", "server.jobs.queue", "server.db.engine")
+"""What a spare imports ahead: every handler and what they import (NumPy, SciPy,
+scikit-image, scikit-learn, rasterio, Shapely, SQLAlchemy, the solver)."""
 log = logging.getLogger(__name__)
 
 
 def main(argv: list[str]) -> int:
+    if argv[:1] == ["--spare"]:
+        return spare(int(argv[1]))
     job_id, worker, attempt, lease_s, parent = argv
     die_with_parent(int(parent))  # first: before the imports that take a while
     execute(os.environ[ENV_URL], int(job_id), worker, int(attempt), float(lease_s))
+    return 0
+
+
+def spare(parent: int) -> int:
+    """Import what jobs use, then run the job named on stdin; nothing if stdin just closes."""
+    die_with_parent(parent)
+    for module in WARM:  # the slow imports, done before a job waits for them
+        importlib.import_module(module)
+
+    line = sys.stdin.readline()
+    if not line.strip():
+        return 0  # the runner stopped, or replaced this spare
+    order = json.loads(line)
+    execute(
+        order["url"],
+        int(order["job_id"]),
+        str(order["worker"]),
+        int(order["attempt"]),
+        float(order["lease_s"]),
+    )
     return 0
 
 

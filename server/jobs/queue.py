@@ -14,7 +14,7 @@ import datetime as dt
 from collections.abc import Callable
 from typing import Any
 
-from sqlalchemy import select, update
+from sqlalchemy import event, select, update
 from sqlalchemy.orm import Session, sessionmaker
 
 from server.db.engine import session_scope
@@ -46,6 +46,16 @@ class JobQueue:
         self.sessions = sessions
         self.lease_s = lease_s
         self.max_time_limit_s = max_time_limit_s
+        self._listeners: list[Callable[[], None]] = []
+
+    def on_enqueue(self, listener: Callable[[], None]) -> None:
+        """Call `listener` once a job queued through this queue is committed (a runner in
+        the same process starts it then, not at its next poll)."""
+        self._listeners.append(listener)
+
+    def _queued(self, *_: Any) -> None:
+        for listener in self._listeners:
+            listener()
 
     def enqueue(
         self,
@@ -71,11 +81,15 @@ class JobQueue:
         if session is not None:
             session.add(job)
             session.flush()
+            if self._listeners:
+                event.listen(session, "after_commit", self._queued, once=True)
             return job.id
         with session_scope(self.sessions) as s:
             s.add(job)
             s.flush()
-            return job.id
+            job_id = job.id
+        self._queued()
+        return job_id
 
     def claim(self, worker: str) -> tuple[int, int] | None:
         """The oldest queued job, now running under `worker`: (job id, attempt)."""

@@ -8,6 +8,7 @@ the lease: the job is requeued when it expires and runs again to completion, onc
 
 from __future__ import annotations
 
+import json
 import logging
 import os
 import socket
@@ -15,7 +16,7 @@ import sys
 import threading
 import time
 from dataclasses import dataclass, field
-from subprocess import Popen
+from subprocess import PIPE, Popen
 from typing import Any, Protocol
 
 from sqlalchemy.orm import sessionmaker
@@ -62,6 +63,10 @@ class Attempt:
 
 
 class Launcher(Protocol):
+    def prepare(self) -> None:
+        """Get ready for the first job (the runner calls it once, on start)."""
+        ...
+
     def launch(self, attempt: Attempt) -> Execution: ...
 
     def close(self) -> None: ...
@@ -102,14 +107,73 @@ class _ProcessExecution:
         stop_group(self.process)
 
 
+def spawn_spare() -> Popen[bytes]:
+    """A job process started before its job (`server.jobs.child --spare`): it imports, then
+    waits for the job on stdin. Like `spawn_job`, it leads its own group and dies with us."""
+    return Popen(
+        [sys.executable, "-m", "server.jobs.child", "--spare", str(os.getpid())],
+        stdin=PIPE,
+        start_new_session=True,
+    )
+
+
+def _hand_over(spare: Popen[bytes], a: Attempt) -> bool:
+    """Give the job to a waiting spare; False when the spare is gone (it crashed, was
+    killed) and the job needs a process of its own."""
+    if spare.poll() is not None or spare.stdin is None:
+        return False
+    order = {
+        "url": a.url,
+        "job_id": a.job_id,
+        "worker": a.worker,
+        "attempt": a.attempt,
+        "lease_s": a.lease_s,
+    }
+    try:
+        spare.stdin.write(json.dumps(order).encode() + b"\n")
+        spare.stdin.close()
+    except (BrokenPipeError, ValueError):
+        return False
+    return True
+
+
 class ProcessLauncher:
-    """Each job in a fresh local process; the runner watches its time limit."""
+    """Each job in a fresh local process; the runner watches its time limit.
+
+    With `spare` (the default), one process waits with its imports done, takes the next job
+    and is replaced at once: a job starts in milliseconds instead of the 2 s of importing
+    numpy, scikit-learn and rasterio that a cold `python -m` costs on a small machine."""
+
+    def __init__(self, spare: bool = True) -> None:
+        self.keep_spare = spare
+        self._spare: Popen[bytes] | None = None
+
+    @property
+    def waiting_pid(self) -> int | None:
+        """The process waiting for the next job, if one is."""
+        return self._spare.pid if self._spare is not None else None
+
+    def prepare(self) -> None:
+        if self.keep_spare and self._spare is None:
+            self._spare = spawn_spare()
 
     def launch(self, attempt: Attempt) -> Execution:
-        return _ProcessExecution(spawn_job(attempt))
+        spare, self._spare = self._spare, None
+        if spare is not None and _hand_over(spare, attempt):
+            process = spare
+        else:
+            if spare is not None:
+                stop_group(spare, grace_s=0.5)
+            process = spawn_job(attempt)
+        self.prepare()
+        return _ProcessExecution(process)
 
     def close(self) -> None:
-        return None
+        spare, self._spare = self._spare, None
+        if spare is not None:
+            if spare.stdin is not None:
+                spare.stdin.close()  # a spare told nothing exits by itself
+            stop_group(spare, grace_s=2.0)
 
 
 def execute_isolated(a: Attempt, poll_s: float = 0.5) -> None:
@@ -173,6 +237,9 @@ class DaskLauncher:
         )
         return _DaskExecution(future)
 
+    def prepare(self) -> None:
+        return None
+
     def close(self) -> None:
         self.client.close()  # type: ignore[no-untyped-call]
 
@@ -200,15 +267,19 @@ class LocalRunner:
     def __post_init__(self) -> None:
         self._running: dict[int, _Running] = {}
         self._stop = threading.Event()
+        self._wake = threading.Event()
         self._thread: threading.Thread | None = None
 
     def start(self) -> None:
         self.queue.requeue_expired()
+        self.launcher.prepare()
+        self.queue.on_enqueue(self._wake.set)
         self._thread = threading.Thread(target=self._loop, name="voyageur-jobs", daemon=True)
         self._thread.start()
 
     def stop(self, timeout: float = 10.0) -> None:
         self._stop.set()
+        self._wake.set()
         if self._thread is not None:
             self._thread.join(timeout)
         self.launcher.close()
@@ -216,6 +287,7 @@ class LocalRunner:
     def _loop(self) -> None:
         last_sweep = 0.0
         while not self._stop.is_set():
+            self._wake.clear()  # before claiming: a job queued from here on wakes the wait
             try:
                 if time.monotonic() - last_sweep > self.queue.lease_s / 2:
                     self.queue.requeue_expired()
@@ -228,7 +300,7 @@ class LocalRunner:
                     self._launch(*claimed)
             except Exception:  # keep serving; the database may be briefly unavailable
                 log.exception("job loop")
-            self._stop.wait(self.poll_s)
+            self._wake.wait(self.poll_s)  # a job queued here sets it: no poll to wait for
         # Shutting down: stop what runs and put it back in the queue, as a crash would (but
         # without waiting for the lease), so the next server start runs it again.
         for run in self._running.values():

@@ -75,6 +75,8 @@ def test_killing_the_server_kills_its_job_processes(served):
     _job_when(base, headers, job["id"], {"running"}, 60)
     children = _descendants(server.pid)
     assert children, "the job runs in a process of its own"
+    # The process waiting for the next job is among them, and dies with the server too.
+    assert any("--spare" in p.cmdline() for p in children), [p.cmdline() for p in children]
     os.kill(server.pid, signal.SIGKILL)  # the server alone, not its group
     server.wait()
     # Before the fix the job process kept solving, and ran again after a restart.

@@ -1,15 +1,27 @@
-"""Jobs run to completion on local processes and on a real Dask cluster; limits hold."""
+"""Jobs run to completion on local processes and on a real Dask cluster; limits hold; a
+local job starts in a process that waited for it, and at once."""
 
 from __future__ import annotations
 
 import json
+import os
+import signal
+import time
 
+import psutil
 import pytest
 from distributed import LocalCluster
+from sqlalchemy.orm import sessionmaker
 
+from server.db.engine import make_engine
+from server.db.models import Job
+from server.jobs.params import PlanParams
+from server.jobs.queue import JobQueue
+from server.jobs.runner import Attempt, ProcessLauncher
 from shared.planning.generator import generate_instance
 from tests.fixtures.instances import reference_cases
 from tests.fixtures.jobs import planner_client, submit, wait
+from tests.fixtures.waiting import wait_until
 
 CASE = dict(reference_cases())["lake_4"]
 
@@ -50,3 +62,71 @@ def test_time_limit_and_cancellation_on_local_processes(tmp_path):
         client.post(f"/v1/jobs/{running['id']}/cancel", headers=headers)
         assert wait(client, headers, running["id"])["status"] == "cancelled"
         assert client.get(f"/v1/jobs/{queued['id']}", headers=headers).json()["attempts"] == 0
+
+
+def _queued_plan(tmp_path) -> tuple[str, JobQueue, int, int]:
+    """A plan job claimed by worker "w" on a fresh database: (url, queue, job, attempt)."""
+    client, headers = planner_client(tmp_path, workers=0)
+    with client:
+        instance = client.post("/v1/instances", json=CASE, headers=headers).json()
+    url = f"sqlite:///{tmp_path / 'voyageur.db'}"
+    queue = JobQueue(sessionmaker(make_engine(url)), lease_s=20)
+    queue.enqueue(PlanParams(instance_id=instance["id"]))
+    claimed = queue.claim("w")
+    assert claimed is not None
+    return url, queue, *claimed
+
+
+def _status(queue: JobQueue, job_id: int) -> str:
+    with queue.sessions() as s:
+        job = s.get(Job, job_id)
+        assert job is not None
+        return job.status
+
+
+def test_a_job_runs_in_the_process_that_waited_for_it(tmp_path):
+    url, queue, job_id, attempt = _queued_plan(tmp_path)
+    launcher = ProcessLauncher()
+    launcher.prepare()
+    waiting = launcher.waiting_pid
+    assert waiting is not None and psutil.pid_exists(waiting)
+    try:
+        execution = launcher.launch(Attempt(url, job_id, "w", attempt, 20, None))
+        # The job went to the process started before it (its imports done), and a fresh one
+        # waits for the next: still one process per job.
+        assert execution.process.pid == waiting  # type: ignore[attr-defined]
+        assert launcher.waiting_pid not in (None, waiting)
+        wait_until(lambda: not execution.running(), 60, "the job's process to end")
+        assert execution.failure() is None
+        assert _status(queue, job_id) == "succeeded"
+        spare = psutil.Process(launcher.waiting_pid)
+    finally:
+        launcher.close()
+    assert not spare.is_running() or spare.status() == psutil.STATUS_ZOMBIE
+
+
+def test_a_waiting_process_that_died_is_replaced_and_the_job_still_runs(tmp_path):
+    url, queue, job_id, attempt = _queued_plan(tmp_path)
+    launcher = ProcessLauncher()
+    launcher.prepare()
+    dead = launcher.waiting_pid
+    assert dead is not None
+    os.kill(dead, signal.SIGKILL)  # the OOM killer, an operator's kill -9
+    wait_until(lambda: launcher._spare.poll() is not None, 10, "the kill")  # type: ignore[union-attr]
+    try:
+        execution = launcher.launch(Attempt(url, job_id, "w", attempt, 20, None))
+        assert execution.process.pid != dead  # type: ignore[attr-defined]
+        wait_until(lambda: not execution.running(), 60, "the job's process to end")
+        assert _status(queue, job_id) == "succeeded"
+    finally:
+        launcher.close()
+
+
+def test_a_job_queued_through_the_server_starts_without_waiting_for_the_poll(tmp_path):
+    # The runner looks for queued jobs every 5 minutes here; a job queued through the API
+    # wakes it. Before, the job waited for the next look (0.5 s by default).
+    client, headers = planner_client(tmp_path, workers=1, job_poll_s=300)
+    with client:
+        time.sleep(0.5)  # the runner's first look is over: it now sleeps
+        done = wait(client, headers, submit(client, headers, CASE)["id"], timeout=60)
+    assert done["status"] == "succeeded", done
