@@ -79,13 +79,16 @@ export class Api {
     setTimeout(() => URL.revokeObjectURL(url), 10_000);
   }
 
-  // Poll a job until it ends; `onProgress(job)` sees every state on the way.
+  // Poll a job until it ends; `onProgress(job)` sees every state on the way. Polls every
+  // 100 ms for the first 2 s (a plan is often done in one), then every `intervalMs`.
   async waitJob(id, onProgress = () => {}, intervalMs = 500) {
+    const began = performance.now();
     for (;;) {
       const job = await this.get(`/v1/jobs/${id}`);
       onProgress(job);
       if (["succeeded", "failed", "cancelled"].includes(job.status)) return job;
-      await new Promise((resolve) => setTimeout(resolve, intervalMs));
+      const delay = performance.now() - began < 2000 ? 100 : intervalMs;
+      await new Promise((resolve) => setTimeout(resolve, delay));
     }
   }
 }

@@ -163,14 +163,15 @@ export async function showGraphImagery(graph) {
 
 export async function loadPolicy(policyId) {
   const policy = await api.get(`/v1/policies/${policyId}`);
-  const instance = (await api.get(`/v1/instances/${policy.instance_id}`)).document;
-  const graph = policy.graph_id ? await api.get(`/v1/graphs/${policy.graph_id}`) : null;
-  let branches = null;
-  try {
-    branches = await api.get(`/v1/policies/${policyId}/branches.geojson`);
-  } catch (error) {
-    if (error.status !== 409) throw error; // 409: an instance without coordinates
-  }
+  // What the policy names, fetched together: one round trip's wait instead of three.
+  const [instance, graph, branches] = await Promise.all([
+    api.get(`/v1/instances/${policy.instance_id}`).then((row) => row.document),
+    policy.graph_id ? api.get(`/v1/graphs/${policy.graph_id}`) : null,
+    api.get(`/v1/policies/${policyId}/branches.geojson`).catch((error) => {
+      if (error.status !== 409) throw error; // 409: an instance without coordinates
+      return null;
+    }),
+  ]);
   return { policy, instance, graph, branches };
 }
 

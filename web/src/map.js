@@ -117,11 +117,12 @@ class LakeMap {
   // The run's overlays (true colour under water probability), fitted into view.
   async showRun(run, { fit = true } = {}) {
     this.removeRun();
-    for (const name of ["truecolour", "water"]) {
+    const names = ["truecolour", "water"].filter((name) => run.overlays[name]);
+    const urls = await Promise.all(names.map((name) => api.blobUrl(new URL(run.overlays[name].url).pathname)));
+    for (const [i, name] of names.entries()) {
       const entry = run.overlays[name];
-      if (!entry) continue;
       const [west, south, east, north] = entry.bounds;
-      const url = await api.blobUrl(new URL(entry.url).pathname);
+      const url = urls[i];
       const layer = L.imageOverlay(url, [[south, west], [north, east]], {
         pane: "imagery",
         opacity: name === "water" ? 0.55 : 1,

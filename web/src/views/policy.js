@@ -37,12 +37,16 @@ export const POLICY_LEGEND = [
 ];
 
 export async function policyView(policyId, missionId) {
-  const { policy, instance, graph, branches } = await loadPolicy(policyId);
-  const mission = missionId ? await api.get(`/v1/missions/${missionId}`) : null;
+  // Everything the page needs, asked for at once; the imagery is drawn when it comes.
+  const [{ policy, instance, graph, branches }, mission, runs] = await Promise.all([
+    loadPolicy(policyId),
+    missionId ? api.get(`/v1/missions/${missionId}`) : null,
+    api.get(`/v1/executions?policy_id=${policyId}&limit=20`),
+  ]);
   const area = mission ? await api.get(`/v1/areas/${mission.area_id}`) : null;
   crumbs(["Areas", "#/"], ...(area ? [[area.name, `#/areas/${area.id}`], [mission.name || `Mission ${mission.id}`, `#/missions/${mission.id}`]] : []), [`Policy ${policyId}`, location.hash]);
   fitLake(graph, instance);
-  if (graph) await showGraphImagery(graph);
+  const imagery = graph ? showGraphImagery(graph) : Promise.resolve();
   const geojson = graph ? graph.geojson : instanceGeojson(instance);
   const sureEdges = geojson.features.filter((f) => f.geometry.type === "LineString" && !(f.properties.p_block > 0)).length;
   drawGraph(geojson, { waterways: sureEdges <= 30 }); // a hundred sure edges are a hairball
@@ -142,7 +146,6 @@ export async function policyView(policyId, missionId) {
       api.download(`/v1/policies/${policyId}/branches/${index}/qgc.plan`, `policy-${policyId}-branch-${index}.plan`);
     } }, "QGC .plan (selected branch)") : null);
 
-  const runs = await api.get(`/v1/executions?policy_id=${policyId}&limit=20`);
   const runList = runs.length
     ? h("ul", { class: "list", id: "executions" }, runs.map((e) => h("li", {},
       h("a", { href: `#/executions/${e.id}` }, `Execution ${e.id}`), ` · ${e.boat} · `,
@@ -171,6 +174,7 @@ export async function policyView(policyId, missionId) {
     canOperate() ? executionForm(policyId) : null);
   if (features.length) drawBranches(outcomeKey(features[mostProbable(features)].properties.outcomes));
   else drawNodes(instance);
+  await imagery;
 }
 
 function mostProbable(features) {
