@@ -209,6 +209,28 @@ def api_bench(
     print_json(result)
 
 
+@app.command("plan-latency")
+def plan_latency_bench(
+    targets: Annotated[
+        list[int] | None, typer.Option(min=1, max=12, help="Targets per mission (repeat).")
+    ] = None,
+    runs: Annotated[int, typer.Option(min=1, max=200, help="Plans timed per mission.")] = 10,
+    cold: Annotated[
+        bool, typer.Option(help="No warm job process: each job imports from scratch.")
+    ] = False,
+) -> None:
+    """Seconds from *Plan* to the policy in hand, on the demo lake with a real server."""
+    from voyageur.plan_latency import bench_plan_latency
+
+    result = bench_plan_latency(
+        targets or [3, 12],
+        runs,
+        warm_job_process=not cold,
+        progress=lambda message: err.print(message, highlight=False),
+    )
+    print_json(result)
+
+
 @app.command("sim")
 def sim_bench(
     length_m: Annotated[float, typer.Option(help="Expected mission length to scale to.")] = 3000.0,
