@@ -17,6 +17,7 @@ import numpy as np
 
 from server.errors import ImageryError, RasterError
 from server.graph.build import GraphParameters, build_graph
+from server.graph.cache import PathCache
 from server.graph.figure import plot_graph, plot_probability
 from server.imagery.grid import Grid
 from server.imagery.overlay import write_overlays
@@ -170,13 +171,21 @@ def build_lake_graph(
     parameters: GraphParameters | dict[str, Any] | None = None,
     *,
     figure: bool = True,
+    cache_dir: str | Path | None = None,
 ) -> dict[str, Any]:
     """`voyageur lake graph`: instance.json, graph.geojson and (with `figure`) graph.png in
-    `out_dir`. The server's jobs leave the figure out: the web map draws the graph itself,
-    and the figure costs a planning click 0.6 s."""
+    `out_dir`. The server's jobs leave the figure out (the web map draws the graph itself,
+    and the figure cost a planning click 0.6 s) and keep the paths they find in `cache_dir`
+    for the next plan on the same raster (`server.graph.cache`)."""
     probability, grid = read_probability(water)
     began = time.perf_counter()
-    graph = build_graph(probability, grid, start, targets, parameters)
+    params = GraphParameters.model_validate(parameters or {})
+    cache = None
+    if cache_dir is not None:
+        cache = PathCache.open(cache_dir, probability, params.model_dump_json())
+    graph = build_graph(probability, grid, start, targets, params, cache)
+    if cache is not None:
+        cache.save()
     seconds = time.perf_counter() - began
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -196,5 +205,10 @@ def build_lake_graph(
         "pinch_candidates": graph.pinch_candidates,
         "notes": graph.notes,
         "seconds": round(seconds, 3),
+        **(
+            {"paths_reused": cache.reused, "paths_searched": cache.searched}
+            if cache is not None
+            else {}
+        ),
         "files": [str(out / n) for n in names],
     }

@@ -37,6 +37,7 @@ from skimage.graph import MCP_Geometric
 from sklearn.cluster import DBSCAN
 
 from server.errors import GraphError
+from server.graph.cache import PathCache
 from server.imagery.grid import Grid
 
 __all__ = ["GraphParameters", "LakeGraph", "build_graph", "snap_points"]
@@ -495,12 +496,14 @@ def build_graph(
     start: tuple[float, float],
     targets: list[tuple[float, float]],
     parameters: GraphParameters | dict[str, Any] | None = None,
+    cache: PathCache | None = None,
 ) -> LakeGraph:
     """Build the stochastic lake graph for a start and targets given as (lon, lat).
 
     In phases: the nodes (start, targets, the ends of pinch points), the shortest ways over
     sure water between them, the windy crossings worth a stochastic edge, then the pinch
-    points that shorten some way between nodes."""
+    points that shorten some way between nodes. `cache` (`PathCache.open` on this raster
+    and parameters) holds what an earlier build found; it is updated, not saved."""
     params = GraphParameters.model_validate(parameters or {})
     if params.stochastic_threshold >= params.deterministic_threshold:
         raise GraphError(
@@ -508,13 +511,17 @@ def build_graph(
         )
     if prob.shape != (grid.height, grid.width):
         raise GraphError(f"water raster is {prob.shape}, grid is {(grid.height, grid.width)}")
-    rng = np.random.default_rng(params.seed)
+    cache = PathCache() if cache is None else cache
     water = _Water.read(prob, grid, params)
     _, nearest = ndimage.distance_transform_edt(~water.det, return_indices=True)
     start_px = _snap(start, "start", grid, nearest, params)
     target_px = [_snap(t, f"target {i + 1}", grid, nearest, params) for i, t in enumerate(targets)]
-    candidates = _pinch_candidates(water.p, water.det, water.stoch, water.bodies, params, water.res)
-    pinches = _cluster_pinches(candidates, params, water.res)
+    if cache.pinches is None:  # they depend on the raster alone
+        candidates = _pinch_candidates(
+            water.p, water.det, water.stoch, water.bodies, params, water.res
+        )
+        cache.pinches = (_cluster_pinches(candidates, params, water.res), len(candidates))
+    pinches, n_candidates = cache.pinches
 
     nodes = _Nodes()
     start_id = nodes.at(start_px, "start")
@@ -527,9 +534,9 @@ def build_graph(
             target_ids.append(tid)
     pinch_ends = [(nodes.at(c[0][0], "pinch"), nodes.at(c[0][-1], "pinch")) for c in pinches]
 
-    edges, crossings = _sure_water_edges(nodes, water, params, rng)
-    edges += _windy_edges(crossings, nodes, water, params, rng)
-    notes = _add_pinch_edges(pinches, pinch_ends, nodes, edges, water, params, rng)
+    edges, crossings = _sure_water_edges(nodes, water, params, cache)
+    edges += _windy_edges(crossings, nodes, water, params, cache)
+    notes = _add_pinch_edges(pinches, pinch_ends, nodes, edges, water, params)
 
     rows = nodes.rows(grid)
     used = {e.u for e in edges} | {e.v for e in edges} | {start_id, *target_ids}
@@ -543,7 +550,7 @@ def build_graph(
         target_ids,
         water.det,
         water.windy,
-        pinch_candidates=len(candidates),
+        pinch_candidates=n_candidates,
         notes=notes,
     )
 
@@ -565,32 +572,51 @@ def _cluster_pinches(
     ]
 
 
+def _pair_rng(seed: int, a: Pixel, b: Pixel, salt: int = 0) -> np.random.Generator:
+    """The smoothing's random numbers for the path between a and b: its own, so that a path
+    is the same whichever other paths a build makes (and a cached one is what it would be)."""
+    return np.random.default_rng([seed, salt, *a, *b])
+
+
 def _sure_water_edges(
-    nodes: _Nodes, water: _Water, params: GraphParameters, rng: np.random.Generator
+    nodes: _Nodes, water: _Water, params: GraphParameters, cache: PathCache
 ) -> tuple[list[GraphEdge], list[GraphEdge]]:
     """Shortest paths over sure water between every pair of nodes in one water body: the
     deterministic edges, and apart from them the ones that cross the windy area (when windy
-    edges are asked for), for `_windy_edges` to weigh."""
+    edges are asked for), for `_windy_edges` to weigh. A pair's path is searched from its
+    smaller pixel, one search per pixel for the pairs `cache` does not hold."""
     det_paths = _Paths(water.det, water.res)
-    edges: list[GraphEdge] = []
-    crossings: list[GraphEdge] = []
     px = nodes.pixels
-    for i in range(len(px)):
-        ends = [px[j] for j in range(i + 1, len(px)) if water.bodies[px[j]] == water.bodies[px[i]]]
+    body = [water.bodies[q] for q in px]
+    fresh = 0
+    for i, a in enumerate(px):
+        ends = [
+            b for j, b in enumerate(px) if b > a and body[j] == body[i] and (a, b) not in cache.sure
+        ]
         if not ends:
             continue
-        _, mcp = det_paths.from_source([px[i]], ends)
-        for end in ends:
-            raw = [_px(q) for q in mcp.traceback(end)]
-            path = smooth_path(raw, water.det, rng, params.smoothing_iterations)
-            edge = GraphEdge(
-                i, px.index(end), _length_m(path, water.res), "deterministic", 0.0, path
+        fresh += len(ends)
+        _, mcp = det_paths.from_source([a], ends)
+        for b in ends:
+            raw = [_px(q) for q in mcp.traceback(b)]
+            cache.sure[(a, b)] = smooth_path(
+                raw, water.det, _pair_rng(params.seed, a, b), params.smoothing_iterations
             )
-            crosses = any(water.windy[q] for q in _densify(path))
-            if crosses and params.windy_p_block > 0 and params.max_windy_edges > 0:
+    edges: list[GraphEdge] = []
+    crossings: list[GraphEdge] = []
+    windy_wanted = params.windy_p_block > 0 and params.max_windy_edges > 0
+    for i in range(len(px)):
+        for j in range(i + 1, len(px)):
+            if body[j] != body[i]:
+                continue
+            path = PathCache.oriented(cache.sure, px[i], px[j])
+            edge = GraphEdge(i, j, _length_m(path, water.res), "deterministic", 0.0, path)
+            if windy_wanted and any(water.windy[q] for q in _densify(path)):
                 crossings.append(edge)
             else:
                 edges.append(edge)
+    cache.searched += fresh
+    cache.reused += len(edges) + len(crossings) - fresh
     return edges, crossings
 
 
@@ -599,7 +625,7 @@ def _windy_edges(
     nodes: _Nodes,
     water: _Water,
     params: GraphParameters,
-    rng: np.random.Generator,
+    cache: PathCache,
 ) -> list[GraphEdge]:
     """The crossings that save most over the sheltered way round become windy edges, each
     with its way round beside it; the rest stay deterministic. The way round avoids open
@@ -612,18 +638,24 @@ def _windy_edges(
     shelter = _Paths(
         water.det, res, np.where(water.det, np.where(water.windy, WINDY_PENALTY, 1.0), np.inf)
     )
-    # One search per node the crossings leave from, to all their other ends: Dijkstra's tree
-    # from a source is the same whichever ends it is asked for, so the paths are too.
-    trees: dict[int, MCP_Geometric] = {}
-    for u in dict.fromkeys(e.u for e in crossings):
-        ends = [nodes.pixels[e.v] for e in crossings if e.u == u]
-        _, trees[u] = shelter.from_source([nodes.pixels[u]], ends)
+    # One search per smaller pixel, to all the crossings' other ends that the cache lacks:
+    # Dijkstra's tree from a source is the same whichever ends it is asked for.
+    pairs = [sorted((nodes.pixels[e.u], nodes.pixels[e.v])) for e in crossings]
+    missing = [(a, b) for a, b in pairs if (a, b) not in cache.around]
+    for a in dict.fromkeys(a for a, _ in missing):
+        ends = [b for x, b in missing if x == a]
+        _, tree = shelter.from_source([a], ends)
+        for b in ends:
+            raw = [_px(q) for q in tree.traceback(b)]
+            cache.around[(a, b)] = smooth_path(
+                raw,
+                sheltered | _near(raw, water.det),
+                _pair_rng(params.seed, a, b, salt=1),
+                params.smoothing_iterations,
+            )
     scored: list[tuple[float, GraphEdge, list[Pixel] | None]] = []
     for edge in crossings:
-        raw = [_px(q) for q in trees[edge.u].traceback(nodes.pixels[edge.v])]
-        around = smooth_path(
-            raw, sheltered | _near(raw, water.det), rng, params.smoothing_iterations
-        )
+        around = PathCache.oriented(cache.around, nodes.pixels[edge.u], nodes.pixels[edge.v])
         exposed_direct = _windy_length(edge.pixels, water.windy, res)
         exposed_around = _windy_length(around, water.windy, res)
         if exposed_direct - exposed_around < params.windy_distance_m:
@@ -650,13 +682,13 @@ def _add_pinch_edges(
     edges: list[GraphEdge],
     water: _Water,
     params: GraphParameters,
-    rng: np.random.Generator,
 ) -> list[str]:
     """Add each pinch point that shortens some way between nodes to `edges` (an edge already
     between its ends goes through a waypoint instead); the notes on those dropped."""
     det_dist = _node_distances(len(nodes.pixels), edges)
     notes = []
     for (u, v), (path, p_block, kind) in zip(ends, pinches, strict=True):
+        rng = _pair_rng(params.seed, path[0], path[-1], salt=2)
         smooth = smooth_path(path, water.det | water.stoch, rng, params.smoothing_iterations)
         cost = _length_m(smooth, water.res)
         if u == v or det_dist[u, v] <= cost:

@@ -167,6 +167,7 @@ class _BuiltGraph:
             out,
             options,
             figure=False,
+            cache_dir=water_folder / "graph-cache",
         )
         return cls(
             document=json.loads((out / "instance.json").read_text(encoding="utf-8")),
