@@ -431,14 +431,35 @@ class _Nodes:
     def split(
         self, u: int, v: int, route: list[Pixel], kind: str, p_block: float, res: float
     ) -> tuple[GraphEdge, GraphEdge]:
-        """`route` from u to v as two edges through a waypoint at its middle, so that another
-        edge between u and v can keep the pair (an instance has one edge per pair)."""
-        mid = len(route) // 2
+        """`route` from u to v as two edges through a new waypoint near its middle, so that
+        another edge between u and v can keep the pair (an instance has one edge per pair)."""
+        route, mid = self._free_vertex(route)
         w = self.at(route[mid], "waypoint")
         first, second = route[: mid + 1], route[mid:]
         return (
             GraphEdge(u, w, _length_m(first, res), kind, p_block, first),
             GraphEdge(w, v, _length_m(second, res), kind, p_block, second),
+        )
+
+    def _free_vertex(self, route: list[Pixel]) -> tuple[list[Pixel], int]:
+        """The route and the index of an inner vertex of it that is no node yet, the nearest
+        to its middle. A node's pixel would not split the pair: two ways round from one node
+        often turn at the same corner, and would give that node and the corner two edges.
+        When every inner vertex is taken, a pixel on the longest segment is added."""
+        taken = set(self.pixels)
+        inner = sorted(range(1, len(route) - 1), key=lambda i: abs(i - len(route) // 2))
+        for i in inner:
+            if route[i] not in taken:
+                return route, i
+        segments = sorted(range(len(route) - 1), key=lambda k: -math.dist(route[k], route[k + 1]))
+        for k in segments:
+            rr, cc = _line(route[k], route[k + 1])
+            on = [(int(r), int(c)) for r, c in zip(rr[1:-1], cc[1:-1], strict=True)]
+            for j in sorted(range(len(on)), key=lambda j: abs(j - len(on) // 2)):
+                if on[j] not in taken:
+                    return [*route[: k + 1], on[j], *route[k + 1 :]], k + 1
+        raise GraphError(
+            f"no pixel is free to split the way between nodes at {route[0]} and {route[-1]}"
         )
 
     def rows(self, grid: Grid) -> list[dict[str, Any]]:

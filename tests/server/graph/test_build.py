@@ -147,3 +147,33 @@ def test_thresholds_are_checked():
         build_graph(prob, grid, (0, 0), [], {"stochastic_threshold": 0.95})
     with pytest.raises(GraphError, match="no water is sure"):
         build_graph(np.zeros_like(prob), grid, (0, 0), [])
+
+
+@pytest.fixture(scope="module")
+def canal_water(tmp_path_factory):
+    """The live demo's lake (a canal round the north), its scenes averaged as a run does."""
+    from server.imagery.synthetic import write_synthetic_lake
+    from server.jobs.params import SceneSearch
+    from server.pipeline import fetch_water
+
+    folder = tmp_path_factory.mktemp("canal")
+    lake = write_synthetic_lake(folder / "lake", size=300, scenes=12, seed=3, canal=True)
+    query = SceneSearch(years=[2019, 2020, 2021, 2022], max_cloud_cover=90)
+    fetch_water(query.scene_query(lake.truth["bbox"]), folder / "run", catalog=lake.catalog)
+    return lake.truth, folder / "run" / "water_probability.tif"
+
+
+def test_twelve_targets_give_one_edge_per_pair_of_nodes(canal_water):
+    # Two ways round windy water from one node turned at the same corner; both were split
+    # there, so that node and the corner had two edges and the solver refused the instance
+    # ("duplicate edge between 9 and 17"). Each split now takes a pixel no node holds.
+    from server.imagery.rasters import read_probability
+    from voyageur.plan_latency import spread_targets
+
+    truth, water = canal_water
+    prob, grid = read_probability(water)
+    graph = build_graph(prob, grid, truth["start"], spread_targets(water, truth["start"], 12))
+    pairs = [frozenset((e.u, e.v)) for e in graph.edges]
+    assert len(pairs) == len(set(pairs)) and all(len(p) == 2 for p in pairs)
+    assert sum(e.kind == "windy" for e in graph.edges) >= 2  # the case that split twice
+    Instance.parse(graph.instance())
