@@ -18,9 +18,7 @@ import numpy as np
 from server.errors import ImageryError, RasterError
 from server.graph.build import GraphParameters, build_graph
 from server.graph.cache import PathCache
-from server.graph.figure import plot_graph, plot_probability
 from server.imagery.grid import Grid
-from server.imagery.overlay import write_overlays
 from server.imagery.rasters import read_bands, read_probability, write_probability
 from server.imagery.scenes import SceneCache, read_scenes
 from server.imagery.stac import SceneQuery, search_api, search_catalog
@@ -84,6 +82,8 @@ def fetch_water(
     masks = [water_mask(ndwi(s.green, s.nir), s.valid) for s in scenes]
     probability, count = water_probability(masks)
     write_probability(out / "water_probability.tif", probability, grid, count)
+    from server.graph.figure import plot_probability  # Matplotlib: not for a plan's graph
+
     plot_probability(
         probability,
         out / "water_probability.png",
@@ -91,6 +91,8 @@ def fetch_water(
         grid.resolution_m,
     )
     progress(0.95, "drawing the map overlays")
+    from server.imagery.overlay import write_overlays  # Matplotlib's colour maps
+
     overlays = write_overlays(out, probability, grid, scenes)
     summary = {
         "scenes_found": len(items),
@@ -194,6 +196,8 @@ def build_lake_graph(
     _write_json(out / "graph.geojson", graph.geojson())
     names = ["instance.json", "graph.geojson"]
     if figure:
+        from server.graph.figure import plot_graph
+
         plot_graph(graph, probability, out / "graph.png")
         names.append("graph.png")
     kinds = [e.kind for e in graph.edges]

@@ -13,7 +13,6 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from server.figures import plot_comparison
 from server.lifetime import die_with_parent
 from shared.planning.evaluate import METHODS, study_row
 from shared.planning.generator import SuiteSpec, generate_suite
@@ -80,6 +79,8 @@ def regret_csv(rows: list[dict[str, Any]]) -> str:
 
 def regret_plot(rows: list[dict[str, Any]], out: Path) -> Path:
     """The seed paper's Fig. 8 view: average expected regret by number of targets."""
+    from server.figures import plot_comparison  # Matplotlib, for this figure only
+
     return plot_comparison(
         {m: [(int(r["targets"]), float(r[f"{m}_regret"])) for r in rows] for m in METHODS}, out
     )

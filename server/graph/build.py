@@ -7,7 +7,8 @@ Arrays and a grid in, a PCCTP instance and geotagged paths out; no files here.
 2. *Pinch points* are the shortest paths through uncertain water between two stretches of
    shore: they join separate water bodies, or they short-cut a long way round (metrically close,
    topologically far). Their blocking probability is one minus the least water probability on
-   the path. Candidates are clustered with DBSCAN and the shortest of each cluster is kept.
+   the path. Candidates closer than `pinch_cluster_m` are one cluster (single linkage, what
+   DBSCAN does with one sample per core) and the shortest of each cluster is kept.
 3. Water at least `windy_distance_m` from any shore is the windy area; an edge across it is a
    windy edge that may be impassable in wind (a small blocking probability), with the sheltered
    way round kept as a deterministic alternative.
@@ -30,11 +31,13 @@ import rasterio.features
 from pydantic import BaseModel, ConfigDict, Field
 from rasterio.warp import transform_geom
 from scipy import ndimage
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
 from shapely.geometry import mapping, shape
 from shapely.ops import unary_union
 from skimage.draw import line as draw_line
 from skimage.graph import MCP_Geometric
-from sklearn.cluster import DBSCAN
 
 from server.errors import GraphError
 from server.graph.cache import PathCache
@@ -61,7 +64,9 @@ class GraphParameters(BaseModel):
     snap_radius_m: float = Field(150.0, gt=0, description="how far a point may be off water")
     shortcut_ratio: float = Field(2.0, gt=1, description="way round / through, at least")
     shortcut_saving_m: float = Field(200.0, ge=0)
-    pinch_cluster_m: float = Field(60.0, gt=0, description="DBSCAN eps for pinch points")
+    pinch_cluster_m: float = Field(
+        60.0, gt=0, description="pinch points closer than this are one (single linkage)"
+    )
     min_body_pixels: int = Field(
         9, ge=1, strict=True, description="smaller water bodies are ignored"
     )
@@ -379,7 +384,7 @@ def _pinch_candidates(
         if len(contacts) < 2:
             continue
         # Stretches of shore the region touches: contacts close together are one stretch.
-        groups = DBSCAN(eps=2.5, min_samples=1).fit_predict(contacts)
+        groups = _clusters(contacts, 2.5)
         if groups.max() < 1:
             continue
         stretches = [contacts[groups == g] for g in range(groups.max() + 1)]
@@ -576,14 +581,25 @@ def build_graph(
     )
 
 
+def _clusters(points: npt.NDArray[Any], eps: float) -> npt.NDArray[np.int32]:
+    """Labels 0, 1, ... of the groups of points linked by steps of at most `eps`, numbered in
+    the order of their first point (the labels of DBSCAN with min_samples=1)."""
+    pairs = cKDTree(points).query_pairs(eps, output_type="ndarray")
+    n = len(points)
+    links = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    _, labels = connected_components(links, directed=False)
+    found: npt.NDArray[np.int32] = np.asarray(labels, dtype=np.int32)
+    return found
+
+
 def _cluster_pinches(
     candidates: list[tuple[list[Pixel], float, str]], params: GraphParameters, res: float
 ) -> list[tuple[list[Pixel], float, str]]:
-    """Pinch candidates clustered by their middles (DBSCAN); the shortest of each is kept."""
+    """Pinch candidates clustered by their middles; the shortest of each is kept."""
     if not candidates:
         return []
     mids = np.array([c[0][len(c[0]) // 2] for c in candidates], dtype=float) * res
-    clusters = DBSCAN(eps=params.pinch_cluster_m, min_samples=1).fit_predict(mids)
+    clusters = _clusters(mids, params.pinch_cluster_m)
     return [
         min(
             (candidates[i] for i in np.flatnonzero(clusters == k)),

@@ -7,12 +7,15 @@ infrared) and a validity mask (clouds, shadows, snow and no-data already removed
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
-from sklearn.mixture import GaussianMixture
 
 from server.errors import RasterError
+
+if TYPE_CHECKING:  # scikit-learn costs a second to import: only jobs that mask load it
+    from sklearn.mixture import GaussianMixture
 
 __all__ = ["WaterMask", "ndwi", "water_mask", "water_probability"]
 
@@ -59,6 +62,8 @@ def water_mask(index: FloatArray, valid: BoolArray | None = None, *, seed: int =
     water, all land, or means too close) or a degenerate fit falls back to NDWI > 0, so a scene
     where water is a sliver, or absent, still gives a sensible mask.
     """
+    from sklearn.mixture import GaussianMixture
+
     ok = np.isfinite(index) if valid is None else (valid & np.isfinite(index))
     values = index[ok]
     if values.size == 0:

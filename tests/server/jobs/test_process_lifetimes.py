@@ -69,6 +69,17 @@ def _alive_after(processes: list[psutil.Process], timeout: float = 10.0) -> list
     return [p.pid for p in alive]
 
 
+def _job_with_pool(server_pid: int) -> list[psutil.Process]:
+    """The study's job process and its two pool workers (not the spare beside them, which
+    waits for the next job), once all three are there."""
+    for job in psutil.Process(server_pid).children():
+        with contextlib.suppress(psutil.NoSuchProcess):
+            workers = job.children(recursive=True)
+            if len(workers) >= 2:
+                return [job, *workers]
+    return []
+
+
 def test_killing_the_server_kills_its_job_processes(served):
     server, headers, base, _ = served
     job = _plan(base, headers, HARD, parameters={"time_limit_s": 60})
@@ -91,9 +102,7 @@ def test_cancelling_a_study_ends_its_pool(served):
         headers=headers,
     ).json()
     _job_when(base, headers, study["id"], {"running"}, 60)
-    deadline = time.monotonic() + 60
-    while len(pool := _descendants(server.pid, settle_s=0.5)) < 3:
-        assert time.monotonic() < deadline, pool  # the job process and its two pool workers
+    pool = wait_until(lambda: _job_with_pool(server.pid), 60, "the study's pool", 0.5)
     httpx.post(f"{base}/v1/jobs/{study['id']}/cancel", headers=headers)
     assert _job_when(base, headers, study["id"], {"cancelled"})["status"] == "cancelled"
     assert _alive_after(pool) == []  # before the fix 2 pool processes stayed
