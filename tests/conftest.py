@@ -17,6 +17,22 @@ def pytest_configure(config: pytest.Config) -> None:
     )
 
 
+def pytest_terminal_summary(terminalreporter: pytest.TerminalReporter) -> None:
+    """The waits a user would notice, as tests recorded them (`record_property` with a name
+    that starts "seconds: "): figures to read, never limits a test asserts."""
+    found = [
+        (name.removeprefix("seconds: "), float(value), report.nodeid)
+        for report in terminalreporter.stats.get("passed", [])
+        if report.when == "call"
+        for name, value in report.user_properties
+        if name.startswith("seconds: ")
+    ]
+    if found:
+        terminalreporter.section("what users wait for")
+        for name, value, nodeid in found:
+            terminalreporter.write_line(f"{value:7.2f} s  {name}  ({nodeid.split('::')[-1]})")
+
+
 def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:
     if "database_url" in metafunc.fixturenames:
         kinds = DATABASES if metafunc.definition.get_closest_marker("databases") else ("sqlite",)

@@ -1,12 +1,13 @@
 """How long a scientist waits between clicking *Plan* and seeing the policy.
 
 A real `voyageur server serve` (embedded SQLite, local job workers) in a child process on
-loopback, the demo's synthetic lake fetched into an imagery run, and a mission that is
-planned again and again as the web map does it: save the mission (one target dragged a few
-tens of metres each time, so no plan is a repeat of the last), start the plan job, poll it every
-100 ms, then fetch what the policy page draws (policy, instance, graph, branches). Each plan's
-time is split by the job's own timestamps into waiting for a worker, the work, and getting
-the answer back.
+loopback, the demo's synthetic lake fetched into an imagery run, and a mission planned as the
+web map does it: save the mission, start the plan job, poll it every 100 ms, then fetch what
+the policy page draws (policy, instance, graph, branches). The first plan of new points is
+reported apart. The timed ones follow a scientist editing: `think_s` (2 s by default) after
+each answer, one target dragged about 15 m and *Plan* again, so no plan repeats the last.
+Each plan's time is split by the job's own timestamps into waiting for a worker, the work
+(graph, solve), and getting the answer back.
 """
 
 from __future__ import annotations
@@ -126,14 +127,14 @@ class _Site:
         self.process.wait(30)
         self.log.close()
 
-    def wait(self, job_id: int, poll_s: float = POLL_S) -> dict[str, Any]:
+    def wait(self, job_id: int, poll_s: float | None = None) -> dict[str, Any]:
         while True:
             job: dict[str, Any] = self.client.get(f"/v1/jobs/{job_id}").json()
             if job["status"] in {"succeeded", "failed", "cancelled"}:
                 if job["status"] != "succeeded":
                     raise VoyageurError(f"job {job_id} {job['status']}: {job['error']}")
                 return job
-            time.sleep(poll_s)
+            time.sleep(POLL_S if poll_s is None else poll_s)
 
     def imagery(self) -> tuple[int, int, Path]:
         """An area over the lake and its imagery run: (area, run, water probability file)."""
@@ -190,14 +191,21 @@ def bench_plan_latency(
     target_counts: Sequence[int] = (3, 12),
     runs: int = 10,
     *,
+    think_s: float = 2.0,
     warm_job_process: bool = True,
     progress: Callable[[str], None] = lambda message: None,
 ) -> dict[str, Any]:
-    """Seconds from *Plan* to the policy's data in hand, per number of targets."""
+    """Seconds from *Plan* to the policy's data in hand, per number of targets; `think_s`
+    between an answer and the next click (a scientist dragging a marker)."""
     folder = Path(tempfile.mkdtemp(prefix="voyageur-plan-latency-"))
     progress("starting the server and fetching the lake's imagery")
     site = _Site(folder, warm_job_process)
-    out: dict[str, Any] = {"runs": runs, "warm_job_process": warm_job_process, "targets": {}}
+    out: dict[str, Any] = {
+        "runs": runs,
+        "think_s": think_s,
+        "warm_job_process": warm_job_process,
+        "targets": {},
+    }
     try:
         area_id, run_id, water = site.imagery()
         truth = site.lake.truth
@@ -213,16 +221,19 @@ def bench_plan_latency(
             made = site.client.post("/v1/missions", json=mission)
             made.raise_for_status()
             mission["id"] = made.json()["id"]
+            first = _plan_once(site, mission, run_id)  # new points: no path is known yet
+            progress(f"{n} targets: first plan {first['total']:.2f} s")
             samples = []
-            for i in range(runs + 1):  # the first warms the server's caches; not counted
+            for i in range(runs):  # then as a scientist edits: one target dragged ~15 m
+                time.sleep(think_s)
                 moved = [list(t) for t in targets]
                 k = i % n
-                moved[k] = [moved[k][0] + rng.uniform(-2e-4, 2e-4), moved[k][1]]  # ~15 m
+                moved[k] = [moved[k][0] + rng.uniform(-2e-4, 2e-4), moved[k][1]]
                 plan = _plan_once(site, {**mission, "targets": moved}, run_id)
-                if i:
-                    samples.append(plan)
-                    progress(f"{n} targets: plan {i} of {runs}, {plan['total']:.2f} s")
+                samples.append(plan)
+                progress(f"{n} targets: plan {i + 1} of {runs}, {plan['total']:.2f} s")
             out["targets"][str(n)] = {
+                "first_plan_s": round(first["total"], 3),
                 **_spread([s["total"] for s in samples]),
                 "parts_median_s": {
                     part: round(statistics.median(s[part] for s in samples), 3)

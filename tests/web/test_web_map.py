@@ -6,6 +6,7 @@ from __future__ import annotations
 import datetime as dt
 import json
 import re
+import time
 
 import httpx
 import pytest
@@ -29,7 +30,9 @@ def _answers_or_shows_progress(page, answer: str) -> None:
     page.wait_for_selector(f"{answer}, .progress", timeout=1000)
 
 
-def test_plan_a_mission_by_clicking_and_inspect_every_branch(page, web_server, synthetic_lake):
+def test_plan_a_mission_by_clicking_and_inspect_every_branch(
+    page, web_server, synthetic_lake, record_property
+):
     truth = synthetic_lake.truth
     sign_in(page, web_server, "planner")
     page.wait_for_selector("#new-area")
@@ -70,9 +73,14 @@ def test_plan_a_mission_by_clicking_and_inspect_every_branch(page, web_server, s
     assert page.inner_text("#warnings") == ""
 
     page.fill("input[name=name]", "June survey")
+    clicked = time.perf_counter()
     page.click("#plan")
     _answers_or_shows_progress(page, "#stats")
     page.wait_for_selector("#stats", timeout=120_000)
+    page.wait_for_selector(".route-arrow")  # the most probable branch, drawn
+    # What a scientist waits for, in the suite's timings (a figure, not a pass/fail limit).
+    waited = time.perf_counter() - clicked
+    record_property("seconds: Plan click to policy drawn (3 targets)", waited)
     assert "/policies/" in page.url
     stats = page.inner_text("#stats")
     assert "exact" in stats

@@ -215,6 +215,9 @@ def plan_latency_bench(
         list[int] | None, typer.Option(min=1, max=12, help="Targets per mission (repeat).")
     ] = None,
     runs: Annotated[int, typer.Option(min=1, max=200, help="Plans timed per mission.")] = 10,
+    think_s: Annotated[
+        float, typer.Option(min=0, max=60, help="Seconds between an answer and the next click.")
+    ] = 2.0,
     cold: Annotated[
         bool, typer.Option(help="No warm job process: each job imports from scratch.")
     ] = False,
@@ -225,6 +228,7 @@ def plan_latency_bench(
     result = bench_plan_latency(
         targets or [3, 12],
         runs,
+        think_s=think_s,
         warm_job_process=not cold,
         progress=lambda message: err.print(message, highlight=False),
     )
