@@ -71,14 +71,22 @@ def create_boat(body: BoatIn, session: SessionDep, _: Admin) -> BoatOut:
     return BoatOut(id=boat.id, name=boat.name)
 
 
-def _execution_out(session: Session, execution: Execution) -> ExecutionOut:
-    policy = service.policy_document(session, execution)
+def _execution_out(
+    session: Session, execution: Execution, digests: dict[int, str] | None = None
+) -> ExecutionOut:
+    """The execution as the API shows it; `digests` remembers each policy's hash across a
+    list (twenty executions of one policy hash it once)."""
+    digests = {} if digests is None else digests
+    digest = digests.get(execution.policy_id)
+    if digest is None:
+        policy = PcctpPolicy.model_validate(service.policy_document(session, execution))
+        digest = digests[execution.policy_id] = policy_sha256(policy)
     last = service.last_state(session, execution.id)
     return ExecutionOut(
         id=execution.id,
         boat=service.boat_name(session, execution),
         policy_id=execution.policy_id,
-        policy_sha256=policy_sha256(PcctpPolicy.model_validate(policy)),
+        policy_sha256=digest,
         status=execution.status,
         started_at=execution.started_at,
         last_seq=last["seq"] if last else None,
@@ -104,7 +112,9 @@ def list_executions(
     limit: Annotated[int, Query(ge=1, le=500)] = 50,
 ) -> list[ExecutionOut]:
     """Executions, newest first; `policy_id` keeps those of one policy."""
-    return [_execution_out(session, e) for e in service.executions(session, policy_id, limit)]
+    digests: dict[int, str] = {}
+    rows = service.executions(session, policy_id, limit)
+    return [_execution_out(session, e, digests) for e in rows]
 
 
 def _readable_execution(

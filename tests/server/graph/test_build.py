@@ -172,7 +172,8 @@ def test_twelve_targets_give_one_edge_per_pair_of_nodes(canal_water):
 
     truth, water = canal_water
     prob, grid = read_probability(water)
-    graph = build_graph(prob, grid, truth["start"], spread_targets(water, truth["start"], 12))
+    targets = [(lon, lat) for lon, lat in spread_targets(water, truth["start"], 12)]
+    graph = build_graph(prob, grid, truth["start"], targets)
     pairs = [frozenset((e.u, e.v)) for e in graph.edges]
     assert len(pairs) == len(set(pairs)) and all(len(p) == 2 for p in pairs)
     assert sum(e.kind == "windy" for e in graph.edges) >= 2  # the case that split twice
