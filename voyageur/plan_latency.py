@@ -27,7 +27,6 @@ from typing import Any
 
 import httpx
 import numpy as np
-from sqlalchemy.orm import sessionmaker
 
 from shared.errors import VoyageurError
 from shared.net import free_port
@@ -63,13 +62,11 @@ def _seconds(a: str, b: str) -> float:
 
 
 def _spread(values: list[float]) -> dict[str, float]:
-    ordered = sorted(values)
-    p95 = ordered[min(len(ordered) - 1, round(0.95 * (len(ordered) - 1)))]
     return {
-        "median_s": round(statistics.median(ordered), 3),
-        "p95_s": round(p95, 3),
-        "min_s": round(ordered[0], 3),
-        "max_s": round(ordered[-1], 3),
+        "median_s": round(statistics.median(values), 3),
+        "p95_s": round(float(np.percentile(values, 95, method="nearest")), 3),
+        "min_s": round(min(values), 3),
+        "max_s": round(max(values), 3),
     }
 
 
@@ -77,8 +74,7 @@ class _Site:
     """The server and the lake the plans are made on."""
 
     def __init__(self, folder: Path, warm_job_process: bool) -> None:
-        from server.api.security import create_token
-        from server.db.engine import make_engine, migrate, session_scope
+        from server.api.security import TokenSpec, issue_tokens
         from server.imagery.synthetic import write_synthetic_lake
 
         self.lake = write_synthetic_lake(folder / "lake", size=300, scenes=12, seed=3, canal=True)
@@ -86,11 +82,7 @@ class _Site:
         data.mkdir()
         self.data = data
         url = f"sqlite:///{data / 'voyageur.db'}"
-        migrate(url)
-        engine = make_engine(url)
-        with session_scope(sessionmaker(engine)) as s:
-            token = create_token(s, "plan latency", "planner")
-        engine.dispose()
+        token = issue_tokens(url, {"planner": TokenSpec("plan latency", "planner")})["planner"]
         port = free_port()
         env = {
             **os.environ,

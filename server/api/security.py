@@ -6,21 +6,25 @@ import datetime as dt
 import hashlib
 import re
 import secrets
-from typing import Literal
+from collections.abc import Mapping
+from typing import Literal, NamedTuple
 
 from pydantic import TypeAdapter, ValidationError
 from sqlalchemy import select
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, sessionmaker
 
+from server.db.engine import make_engine, migrate, session_scope
 from server.db.models import Token, utcnow
 
 __all__ = [
     "ROLES",
     "Role",
     "TokenRefused",
+    "TokenSpec",
     "create_token",
     "find_token",
     "hash_token",
+    "issue_tokens",
     "parse_lifetime",
     "role_allows",
 ]
@@ -100,3 +104,23 @@ def role_allows(role: str, needed: str) -> bool:
     if role == "boat" or needed == "boat":
         return role == needed
     return _RANK[role] >= _RANK[needed]
+
+
+class TokenSpec(NamedTuple):
+    """A token to issue: its name, its role, and for a boat token its boat."""
+
+    name: str
+    role: str
+    boat: str | None = None
+
+
+def issue_tokens(url: str, wanted: Mapping[str, TokenSpec]) -> dict[str, str]:
+    """Migrate the database at `url` and create each wanted token in one transaction; the
+    tokens under the same keys (shown this once: only their hashes are stored)."""
+    migrate(url)
+    engine = make_engine(url)
+    try:
+        with session_scope(sessionmaker(engine)) as s:
+            return {key: create_token(s, *spec) for key, spec in wanted.items()}
+    finally:
+        engine.dispose()

@@ -63,6 +63,13 @@ class PathCache:
     pinches: tuple[list[Pinch], int] | None = None  # the kept ones, and candidates seen
     reused: int = 0
     searched: int = 0
+    _loaded: tuple[int, int, bool] = field(init=False)
+
+    def __post_init__(self) -> None:
+        self._loaded = self._size()
+
+    def _size(self) -> tuple[int, int, bool]:
+        return len(self.sure), len(self.around), self.pinches is None
 
     @classmethod
     def open(cls, folder: str | Path, probability: npt.NDArray[Any], parameters: str) -> PathCache:
@@ -93,8 +100,9 @@ class PathCache:
             return cls(file)
 
     def save(self) -> None:
-        """Write the file in one step (a crash leaves the old one or none, never half)."""
-        if self.file is None:
+        """Write the file in one step (a crash leaves the old one or none, never half), when
+        the build added to it: a re-plan that found everything here writes nothing."""
+        if self.file is None or self._size() == self._loaded:
             return
         data = {
             "version": VERSION,
@@ -108,6 +116,7 @@ class PathCache:
         tmp = self.file.with_name(f".{self.file.name}.{os.getpid()}.tmp")
         tmp.write_text(json.dumps(data, separators=(",", ":")), encoding="utf-8")
         os.replace(tmp, self.file)
+        self._loaded = self._size()
 
     @staticmethod
     def oriented(paths: dict[Pair, list[Pixel]], a: Pixel, b: Pixel) -> list[Pixel]:

@@ -6,7 +6,7 @@ line, where `ps` would show its password.
 `python -m server.jobs.child --spare PARENT_PID` is the same process started ahead of its job:
 it does its imports (about 2 s of a job's start), then waits for one line of JSON on stdin
 naming the job (`url`, `job_id`, `worker`, `attempt`, `lease_s`) and runs it. The runner keeps
-one such spare ready, so a click on *Plan* does not wait for Python to import scikit-learn.
+one such spare ready, so a click on *Plan* does not wait for Python's imports.
 It is still one fresh process per job: nothing a job leaves in memory reaches the next.
 """
 
@@ -25,8 +25,9 @@ __all__ = ["ENV_URL", "execute", "main"]
 
 ENV_URL = "VOYAGEUR_JOB_DATABASE_URL"
 WARM = ("server.jobs.handlers", "server.jobs.params", "server.jobs.queue", "server.db.engine")
-"""What a spare imports ahead: every handler and what they import (NumPy, SciPy,
-scikit-image, scikit-learn, rasterio, Shapely, SQLAlchemy, the solver)."""
+"""What a spare imports ahead: every handler and what a plan needs (NumPy, SciPy,
+scikit-image, rasterio, Shapely, SQLAlchemy, the solver). scikit-learn and Matplotlib load in
+the jobs that use them (imagery, studies)."""
 log = logging.getLogger(__name__)
 
 

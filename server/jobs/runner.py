@@ -142,7 +142,7 @@ class ProcessLauncher:
 
     With `spare` (the default), one process waits with its imports done, takes the next job
     and is replaced at once: a job starts in milliseconds instead of the 2 s of importing
-    numpy, scikit-learn and rasterio that a cold `python -m` costs on a small machine."""
+    NumPy, SciPy, scikit-image and rasterio that a cold `python -m` costs on a small machine."""
 
     def __init__(self, spare: bool = True) -> None:
         self.keep_spare = spare
@@ -171,8 +171,6 @@ class ProcessLauncher:
     def close(self) -> None:
         spare, self._spare = self._spare, None
         if spare is not None:
-            if spare.stdin is not None:
-                spare.stdin.close()  # a spare told nothing exits by itself
             stop_group(spare, grace_s=2.0)
 
 

@@ -19,7 +19,6 @@ from typing import Any
 
 import httpx
 import uvicorn
-from sqlalchemy.orm import sessionmaker
 
 from shared.errors import VoyageurError
 from shared.net import free_port
@@ -137,20 +136,16 @@ def _check_port_free(port: int) -> None:
 
 def _tokens(settings: Any, stamp: str) -> dict[str, str]:
     """An operator's, an admin's and the boat's tokens, on the demo's migrated database."""
-    from server.api.security import create_token
-    from server.db.engine import make_engine, migrate, session_scope
+    from server.api.security import TokenSpec, issue_tokens
 
-    migrate(settings.resolved_database_url)
-    engine = make_engine(settings.resolved_database_url)
-    try:
-        with session_scope(sessionmaker(engine)) as s:
-            return {
-                "operator": create_token(s, f"demo operator {stamp}", "operator"),
-                "admin": create_token(s, f"demo admin {stamp}", "admin"),
-                "boat": create_token(s, f"demo boat {stamp}", "boat", boat="demo-boat"),
-            }
-    finally:
-        engine.dispose()
+    return issue_tokens(
+        settings.resolved_database_url,
+        {
+            "operator": TokenSpec(f"demo operator {stamp}", "operator"),
+            "admin": TokenSpec(f"demo admin {stamp}", "admin"),
+            "boat": TokenSpec(f"demo boat {stamp}", "boat", "demo-boat"),
+        },
+    )
 
 
 def _serve(settings: Any, port: int) -> tuple[uvicorn.Server, threading.Thread, str]:
