@@ -22,7 +22,7 @@ from server.imagery.grid import Grid
 from server.imagery.rasters import read_bands, read_probability, write_probability
 from server.imagery.scenes import SceneCache, read_scenes
 from server.imagery.stac import SceneQuery, search_api, search_catalog
-from server.water import ndwi, water_mask, water_probability
+from server.water import WaterMask, iou, ndwi, scene_water, water_probability
 
 __all__ = ["build_lake_graph", "fetch_water", "mask_files"]
 
@@ -79,7 +79,7 @@ def fetch_water(
             f"all {len(items)} scenes are mostly cloud or no-data over the area; add years or "
             "lower --min-valid"
         )
-    masks = [water_mask(ndwi(s.green, s.nir), s.valid) for s in scenes]
+    masks = [scene_water(s.green, s.nir, s.valid, swir=s.swir) for s in scenes]
     probability, count = water_probability(masks)
     write_probability(out / "water_probability.tif", probability, grid, count)
     from server.graph.figure import plot_probability  # Matplotlib: not for a plan's graph
@@ -103,6 +103,12 @@ def fetch_water(
                 **s.provenance,
                 "threshold": round(m.threshold, 4),
                 "method": m.method,
+                **(
+                    {"mndwi_threshold": round(m.mndwi_threshold, 4)}
+                    if m.mndwi_threshold is not None
+                    else {}
+                ),
+                **_agreement(m, s.green, s.nir, s.scl_water),
                 "valid_fraction": round(s.valid_fraction, 4),
             }
             for s, m in zip(scenes, masks, strict=True)
@@ -117,21 +123,34 @@ def fetch_water(
     return summary
 
 
+def _agreement(mask: WaterMask, green: Any, nir: Any, scl_water: Any | None) -> dict[str, float]:
+    """How a scene's mask agrees with NDWI > 0 and with SCL's water class (water IoU over
+    the valid pixels): a check for whoever reads `scenes.json`, not a truth."""
+    scores = {"iou_ndwi_gt_0": round(iou(mask.water, ndwi(green, nir) > 0, mask.valid), 4)}
+    if scl_water is not None:
+        scores["iou_scl_water"] = round(iou(mask.water, scl_water, mask.valid), 4)
+    return scores
+
+
 def mask_files(
     scenes: list[str | Path],
     green_band: int,
     nir_band: int,
     out: str | Path,
     *,
+    swir_band: int | None = None,
     valid_band: int | None = None,
 ) -> dict[str, Any]:
-    """`voyageur lake mask`: multi-band scene files to one water-probability GeoTIFF."""
+    """`voyageur lake mask`: multi-band scene files to one water-probability GeoTIFF (with
+    `swir_band`, the joint NDWI and MNDWI mask of `server.water.scene_water`)."""
     if not scenes:
         raise RasterError("no scene files given")
     masks = []
     grid0: Grid | None = None
     for path in scenes:
         wanted = {"green": green_band, "nir": nir_band}
+        if swir_band is not None:
+            wanted["swir"] = swir_band
         if valid_band is not None:
             wanted["valid"] = valid_band
         bands, valid, grid = read_bands(path, wanted)
@@ -152,7 +171,7 @@ def mask_files(
             valid &= bands["valid"] > 0
         if not valid.any():
             raise RasterError(f"{path}: no valid pixels (all no-data or masked)")
-        masks.append(water_mask(ndwi(bands["green"], bands["nir"]), valid))
+        masks.append(scene_water(bands["green"], bands["nir"], valid, swir=bands.get("swir")))
     assert grid0 is not None
     probability, count = water_probability(masks)
     written = write_probability(out, probability, grid0, count)
@@ -161,7 +180,13 @@ def mask_files(
         "scenes": len(masks),
         "water_fraction": float(np.nanmean(probability)),
         "thresholds": [round(m.threshold, 4) for m in masks],
+        **(
+            {"mndwi_thresholds": [round(m.mndwi_threshold or 0.0, 4) for m in masks]}
+            if swir_band is not None
+            else {}
+        ),
         "methods": [m.method for m in masks],
+        "water_pixels": [int(np.count_nonzero(m.water)) for m in masks],
     }
 
 

@@ -60,11 +60,18 @@ def web_mercator(
     return out, [west, south, east, north]
 
 
+COMPOSITE_SCENES = 9
+"""Scenes in the true-colour composite: the clearest ones. A median of nine is a clean picture;
+of forty it took 14 s of a 1000 x 1000 px fetch for the same look."""
+
+
 def true_colour(scenes: Sequence[Scene]) -> npt.NDArray[np.float32] | None:
-    """Per-pixel median of the clear observations, red-green-blue; None without colour bands."""
+    """Per-pixel median of the clear observations of the clearest `COMPOSITE_SCENES` scenes,
+    red-green-blue; None without colour bands."""
     coloured = [s for s in scenes if {"red", "blue"} <= s.colour.keys()]
     if not coloured:
         return None
+    coloured = sorted(coloured, key=lambda s: -s.valid_fraction)[:COMPOSITE_SCENES]
     stack = np.stack(
         [np.stack([s.colour["red"], s.green, s.colour["blue"]]) for s in coloured]
     ).astype(np.float32)

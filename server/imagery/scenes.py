@@ -33,6 +33,8 @@ from server.imagery.rasters import write_bands
 __all__ = [
     "COLOUR_BANDS",
     "INVALID_SCL",
+    "SCL_WATER",
+    "SWIR_BAND",
     "Scene",
     "SceneCache",
     "read_scene",
@@ -43,6 +45,12 @@ log = logging.getLogger(__name__)
 
 COLOUR_BANDS = ("red", "blue")
 """Read when an item has them, for the true-colour composite of the map (green is read anyway)."""
+
+SWIR_BAND = "swir16"
+"""Earth Search's asset for B11 (1.6 um, 20 m): read when an item has it, for MNDWI."""
+
+SCL_WATER = 6
+"""SCL's water class: kept beside the mask as the processor's own opinion, to score ours."""
 
 INVALID_SCL = frozenset({0, 1, 2, 3, 8, 9, 10, 11})
 """SCL classes that hide the surface: no data, saturated, dark/shadow, cloud shadow, clouds
@@ -63,6 +71,10 @@ class Scene:
     provenance: dict[str, Any]
     colour: dict[str, FloatArray] = field(default_factory=dict)
     """Red and blue reflectances, when the item has them."""
+    swir: FloatArray | None = None
+    """SWIR B11 reflectance, when the item has it."""
+    scl_water: npt.NDArray[np.bool_] | None = None
+    """Where SCL says water (class 6)."""
 
     @property
     def valid_fraction(self) -> float:
@@ -134,11 +146,13 @@ def _read(href: str, grid: Grid, resampling: Resampling) -> npt.NDArray[Any]:
 
 
 def read_scene(item: pystac.Item, grid: Grid) -> Scene:
-    """Read green, NIR, SCL (and red and blue when present) onto the grid, masked and scaled."""
+    """Read green, NIR, SCL (and SWIR, red and blue when present) onto the grid, masked and
+    scaled."""
     began = time.perf_counter()
     bands: dict[str, FloatArray] = {}
     offsets: dict[str, float] = {}
-    keys = ["green", "nir", *(k for k in COLOUR_BANDS if k in item.assets)]
+    optional = (SWIR_BAND, *COLOUR_BANDS)
+    keys = ["green", "nir", *(k for k in optional if k in item.assets)]
     for key in keys:
         dn = _read(_href(item, key), grid, Resampling.bilinear).astype(np.float32)
         scale = float(_band_info(item, key).get("scale", 1.0))
@@ -157,6 +171,8 @@ def read_scene(item: pystac.Item, grid: Grid) -> Scene:
         nir=bands["nir"],
         valid=valid,
         colour={k: bands[k] for k in COLOUR_BANDS if k in bands},
+        swir=bands.get(SWIR_BAND),
+        scl_water=scl == SCL_WATER,
         provenance={
             "item": item.id,
             "collection": item.collection_id,
@@ -205,12 +221,18 @@ class SceneCache:
             bands["valid"].astype(bool),
             provenance,
             colour={k: bands[k] for k in COLOUR_BANDS if k in bands},
+            swir=bands.get(SWIR_BAND),
+            scl_water=bands["scl_water"].astype(bool) if "scl_water" in bands else None,
         )
 
     def put(self, scene: Scene, grid: Grid) -> None:
         tif, meta = self._paths(scene.id, grid)
         named = {"green": scene.green, "nir": scene.nir, "valid": scene.valid, **scene.colour}
-        write_bands(tif, grid, named)
+        if scene.swir is not None:
+            named[SWIR_BAND] = scene.swir
+        if scene.scl_water is not None:
+            named["scl_water"] = scene.scl_water
+        write_bands(tif, grid, named, compress="zstd")
         meta_tmp = meta.with_suffix(".tmp")
         meta_tmp.write_text(json.dumps(scene.provenance, indent=1), encoding="utf-8")
         os.replace(meta_tmp, meta)

@@ -139,7 +139,8 @@ def write_synthetic_lake(
         item, files = _scene_item(out, item_id, dates[i], bands, i % 2 == 0)
         item.geometry, item.bbox = _footprint(wgs_bounds), list(wgs_bounds)
         for key, (path, dn) in files.items():
-            _write(path, dn, transform @ Affine.scale(2) if key == "scl" else transform, crs)
+            coarse = key in ("scl", "swir16")  # 20 m bands
+            _write(path, dn, transform @ Affine.scale(2) if coarse else transform, crs)
         catalog.add_item(item)
     catalog.normalize_hrefs(str(out / "catalog"))
     catalog.save(catalog_type=pystac.CatalogType.SELF_CONTAINED)
@@ -180,14 +181,18 @@ def _scene_bands(
     tint: np.random.Generator,
     cloud_radius: float | None,
 ) -> dict[str, Any]:
-    """One scene's reflectances (green, nir; red and blue for the true-colour picture) and
-    its SCL classes, with a cloud and its shadow when `cloud_radius` is given."""
+    """One scene's reflectances (green, nir, swir16 for MNDWI; red and blue for the
+    true-colour picture) and its SCL classes, with a cloud and its shadow when `cloud_radius`
+    is given."""
     size = water.shape[0]
     green = np.where(water, 0.07, 0.09) + rng.normal(0, 0.006, (size, size))
     nir = np.where(water, 0.02, 0.28) + rng.normal(0, 0.012, (size, size))
     # Dark blue-green water, vegetated shores: only for the true-colour picture.
     red = np.where(water, 0.03, 0.06) + tint.normal(0, 0.004, (size, size))
     blue = np.where(water, 0.06, 0.04) + tint.normal(0, 0.004, (size, size))
+    # SWIR B11: black over water, bright over vegetation; drawn from `tint` too, so adding it
+    # left every scene's green and NIR as they were.
+    swir = np.where(water, 0.01, 0.2) + tint.normal(0, 0.01, (size, size))
     scl = np.where(water, 6, 4).astype(np.uint8)
     if cloud_radius is not None:
         # A cloud away from the strait, its shadow beside it.
@@ -202,21 +207,26 @@ def _scene_bands(
         nir = np.where(cloud, 0.48, np.where(shadow, nir * 0.4, nir))
         red = np.where(cloud, 0.44, np.where(shadow, red * 0.4, red))
         blue = np.where(cloud, 0.47, np.where(shadow, blue * 0.4, blue))
+        swir = np.where(cloud, 0.35, np.where(shadow, swir * 0.4, swir))
         scl = np.where(cloud, 9, np.where(shadow, 3, scl)).astype(np.uint8)
-    return {"green": green, "nir": nir, "red": red, "blue": blue, "scl": scl}
+    return {"green": green, "nir": nir, "red": red, "blue": blue, "swir16": swir, "scl": scl}
 
 
 def _scene_item(
     out: Path, item_id: str, date: dt.datetime, bands: dict[str, Any], new_baseline: bool
 ) -> tuple[pystac.Item, dict[str, tuple[Path, npt.NDArray[Any]]]]:
     """The scene's STAC item with one asset per band, and each asset's file with what it is to
-    hold: digital numbers under the processing baseline's offset, SCL at 20 m like the real
-    product."""
+    hold: digital numbers under the processing baseline's offset, SWIR (the mean of each 2 x 2
+    block) and SCL at 20 m like the real product."""
     offset = 0.1 if new_baseline else 0.0
     dn = {
         key: np.clip(np.round((bands[key] + offset) / SCALE), 1, 65535).astype(np.uint16)
         for key in ("green", "nir", "red", "blue")
     }
+    swir = bands["swir16"]
+    size = swir.shape[0] // 2 * 2
+    swir20 = swir[:size, :size].reshape(size // 2, 2, size // 2, 2).mean(axis=(1, 3))
+    dn["swir16"] = np.clip(np.round((swir20 + offset) / SCALE), 1, 65535).astype(np.uint16)
     dn["scl"] = bands["scl"][::2, ::2]
     cloud_cover = float(np.isin(bands["scl"], [8, 9, 10]).mean() * 100)
     item = pystac.Item(

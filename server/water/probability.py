@@ -1,7 +1,14 @@
-"""NDWI, per-scene water masks from a Gaussian mixture, and their average over time.
+"""Water indices, per-scene water masks from Gaussian mixtures, and their average over time.
 
-Arrays in, arrays out: no files here. A scene is a pair of reflectance arrays (green, near
-infrared) and a validity mask (clouds, shadows, snow and no-data already removed).
+Arrays in, arrays out: no files here. A scene is its reflectance arrays (green and near
+infrared, shortwave infrared B11 where the scene has it) and a validity mask (clouds, shadows,
+snow and no-data already removed).
+
+With two bands the mask is the mixture's split of NDWI. With SWIR it is joint: NDWI's water
+seeds it, and any pixel that NDWI's or MNDWI's mixture (or NDWI > 0) takes for water joins it
+when it touches a seed (hysteresis). MNDWI sees coastal, turbid and shallow water that NDWI's
+threshold misses; NDWI keeps the narrow channels that a 20 m SWIR band blurs; the contact rule
+drops the isolated roofs and roads MNDWI confuses with water.
 """
 
 from __future__ import annotations
@@ -17,7 +24,7 @@ from server.errors import RasterError
 if TYPE_CHECKING:  # scikit-learn costs a second to import: only jobs that mask load it
     from sklearn.mixture import GaussianMixture
 
-__all__ = ["WaterMask", "ndwi", "water_mask", "water_probability"]
+__all__ = ["WaterMask", "iou", "mndwi", "ndwi", "scene_water", "water_mask", "water_probability"]
 
 FloatArray = npt.NDArray[np.float32]
 BoolArray = npt.NDArray[np.bool_]
@@ -44,6 +51,21 @@ def ndwi(green: npt.ArrayLike, nir: npt.ArrayLike) -> FloatArray:
     return index.astype(np.float32)
 
 
+def mndwi(green: npt.ArrayLike, swir: npt.ArrayLike) -> FloatArray:
+    """Xu's modified NDWI, (green - swir) / (green + swir), with SWIR B11 (Earth Search
+    `swir16`); NaN where the sum is not positive."""
+    return ndwi(green, swir)
+
+
+def iou(a: BoolArray, b: BoolArray, where: BoolArray | None = None) -> float:
+    """Intersection over union of two masks (over `where` only, when given); 1 when both
+    are empty."""
+    if where is not None:
+        a, b = a & where, b & where
+    union = int(np.count_nonzero(a | b))
+    return 1.0 if union == 0 else int(np.count_nonzero(a & b)) / union
+
+
 @dataclass(frozen=True)
 class WaterMask:
     """One scene's water mask and how it was decided."""
@@ -51,8 +73,11 @@ class WaterMask:
     water: BoolArray
     valid: BoolArray
     threshold: float
-    method: str  # "mixture" or "fallback"
+    """NDWI threshold (of the mask's index when it was made from one index)."""
+    method: str  # "mixture" or "fallback"; with SWIR, "joint"
     means: tuple[float, float] | None = None
+    mndwi_threshold: float | None = None
+    """MNDWI's mixture threshold when the scene had SWIR."""
 
 
 def water_mask(index: FloatArray, valid: BoolArray | None = None, *, seed: int = 0) -> WaterMask:
@@ -89,6 +114,55 @@ def water_mask(index: FloatArray, valid: BoolArray | None = None, *, seed: int =
         break
     water = ok & (index > threshold)
     return WaterMask(water=water, valid=ok, threshold=threshold, method=method, means=means)
+
+
+def scene_water(
+    green: npt.ArrayLike,
+    nir: npt.ArrayLike,
+    valid: BoolArray | None = None,
+    *,
+    swir: npt.ArrayLike | None = None,
+    seed: int = 0,
+) -> WaterMask:
+    """One scene's water: NDWI's mixture, joined by MNDWI's where the scene has SWIR.
+
+    Without SWIR this is `water_mask(ndwi(green, nir), valid)`. With it, the water is every
+    connected region (8-neighbours) of pixels that either index's mixture, or NDWI > 0,
+    calls water and that holds at least one pixel NDWI's mixture calls water. No threshold
+    here is fitted to a scene by hand: the mixtures' come from the scene itself.
+    """
+    by_ndwi = water_mask(ndwi(green, nir), valid, seed=seed)
+    if swir is None:
+        return by_ndwi
+    index = mndwi(green, swir)
+    ok = by_ndwi.valid & np.isfinite(index)
+    if not ok.any():
+        return by_ndwi
+    by_mndwi = water_mask(index, ok, seed=seed)
+    # McFeeters' sign rule counts too: greener than near-infrared is water-like.
+    signed = by_ndwi.valid & (ndwi(green, nir) > FALLBACK_THRESHOLD)
+    candidates = by_ndwi.water | by_mndwi.water | signed
+    water = _touching(candidates, by_ndwi.water)
+    return WaterMask(
+        water=water,
+        valid=by_ndwi.valid,
+        threshold=by_ndwi.threshold,
+        method="joint",
+        means=by_ndwi.means,
+        mndwi_threshold=by_mndwi.threshold,
+    )
+
+
+def _touching(candidates: BoolArray, seeds: BoolArray) -> BoolArray:
+    """The connected regions of `candidates` (8-neighbours) that hold a seed."""
+    from scipy import ndimage
+
+    labels, count = ndimage.label(candidates | seeds, structure=np.ones((3, 3), bool))
+    keep = np.zeros(count + 1, bool)
+    keep[np.unique(labels[seeds])] = True
+    keep[0] = False
+    touching: BoolArray = keep[labels]
+    return touching
 
 
 def _boundary(gmm: GaussianMixture, lo: float, hi: float) -> float | None:

@@ -170,11 +170,20 @@ def lake_bench_command(
             f"{pairs_s[-1]:.1f} s"
         )
 
+    # The last run's masks against SCL's water class and NDWI > 0, per scene (valid pixels).
+    used = json.loads((root / f"run{repeats - 1}" / "scenes.json").read_text(encoding="utf-8"))
+    water_iou = {
+        key: spread([s[key] for s in used["scenes"] if key in s], 4)
+        for key in ("iou_scl_water", "iou_ndwi_gt_0")
+        if any(key in s for s in used["scenes"])
+    }
     print_json(
         {
             "size_px": size,
             "scenes": scenes,
             "repeats": repeats,
+            "methods": sorted({s["method"] for s in used["scenes"]}),
+            "water_iou": water_iou,
             "fetch_and_mask_s": spread(mask_s),
             "graph_s": spread(graph_s),
             "mask_plus_graph_s": spread([a + b for a, b in zip(mask_s, graph_s, strict=True)]),
@@ -182,6 +191,66 @@ def lake_bench_command(
             "nodes": nodes,
         }
     )
+
+
+@app.command("water")
+def water_bench_command(
+    scene: Annotated[Path, typer.Argument(help="A multi-band scene GeoTIFF.")],
+    green_band: Annotated[int, typer.Option(help="1-based band number of green (B03).")],
+    nir_band: Annotated[int, typer.Option(help="1-based band number of near infrared (B08).")],
+    swir_band: Annotated[
+        int | None, typer.Option(help="1-based band number of shortwave infrared (B11).")
+    ] = None,
+    scl_band: Annotated[
+        int | None, typer.Option(help="1-based band number of the SCL classes, if it has one.")
+    ] = None,
+    reference: Annotated[
+        Path | None,
+        typer.Option(help="Reference water: a raster (any grid) or a GeoJSON of polygons."),
+    ] = None,
+    reference_water: Annotated[
+        int | None,
+        typer.Option(help="The reference raster's water class (default: any non-zero value)."),
+    ] = None,
+    out_dir: Annotated[Path, typer.Option(help="Where scores.json and the map go.")] = Path(
+        "artifacts/bench-water"
+    ),
+) -> None:
+    """Score every water mask of a scene: water IoU against NDWI > 0, SCL and a reference."""
+    from rich.table import Table
+
+    from server.water.score import plot_scores, score_scene
+
+    scores = score_scene(
+        scene,
+        green_band,
+        nir_band,
+        swir_band=swir_band,
+        scl_band=scl_band,
+        reference=reference,
+        reference_water=reference_water,
+    )
+    table = Table(title=f"water IoU, {scene.name} ({scores.valid_px:,} valid px)")
+    table.add_column("mask")
+    table.add_column("water px", justify="right")
+    for name, count in scores.references.items():
+        table.add_column(f"vs {name} ({count:,} px)", justify="right")
+    for score in scores.scores:
+        table.add_row(
+            score.name,
+            f"{score.water_px:,}",
+            *(
+                f"{score.iou[r]:.3f} (-{score.missed_px[r]:,} +{score.false_px[r]:,})"
+                for r in scores.references
+            ),
+        )
+    err.print(table)
+    err.print("(-missed +invented water pixels)")
+    summary = scores.summary()
+    write_json(out_dir / "scores.json", summary)
+    picture = plot_scores(scores, out_dir / "water_masks.png")
+    err.print(f"scores and {picture} written to {out_dir}")
+    print_json(summary)
 
 
 @app.command("api")

@@ -64,14 +64,24 @@ def water_mask_command(
     green_band: Annotated[int, typer.Option(help="1-based band number of green (B03).")],
     nir_band: Annotated[int, typer.Option(help="1-based band number of near infrared (B08).")],
     out: Annotated[Path, typer.Option(help="Water-probability GeoTIFF to write.")],
+    swir_band: Annotated[
+        int | None,
+        typer.Option(help="1-based band number of shortwave infrared (B11), for MNDWI."),
+    ] = None,
     valid_band: Annotated[
         int | None, typer.Option(help="Band that is 0 where a pixel is masked (optional).")
     ] = None,
 ) -> None:
-    """NDWI and a per-scene mixture, averaged: float32 water probability on the first grid."""
+    """Per-scene water masks, averaged: float32 water probability on the first grid.
+
+    NDWI's mixture; with --swir-band, joined by MNDWI's where it touches NDWI's water."""
     from server.pipeline import mask_files
 
-    print_json(mask_files(list(scenes), green_band, nir_band, out, valid_band=valid_band))
+    print_json(
+        mask_files(
+            list(scenes), green_band, nir_band, out, swir_band=swir_band, valid_band=valid_band
+        )
+    )
 
 
 @app.command("graph")

@@ -46,6 +46,20 @@ def test_mostly_cloudy_scene_is_dropped_and_offsets_follow_baseline(synthetic_la
         assert np.median(water) == pytest.approx(0.07, abs=0.01)
 
 
+def test_swir16_is_read_at_20_m_onto_the_grid_for_mndwi(synthetic_lake, tmp_path):
+    items = search_catalog(query(synthetic_lake), synthetic_lake.catalog)
+    assert all("swir16" in item.assets for item in items)
+    grid = Grid.for_area(synthetic_lake.truth["bbox"])
+    scene, _ = SceneCache(tmp_path).read(items[0], grid)
+    assert scene.swir is not None and scene.scl_water is not None
+    open_water = scene.valid & scene.scl_water & (scene.nir < 0.1)
+    land = scene.valid & ~scene.scl_water & (scene.nir > 0.2)
+    # Black over water, bright over vegetation, after scale and the baseline's offset.
+    assert np.median(scene.swir[open_water]) == pytest.approx(0.01, abs=0.01)
+    assert np.median(scene.swir[land]) == pytest.approx(0.2, abs=0.02)
+    assert scene.provenance["assets"]["swir16"].endswith("_swir16.tif")
+
+
 def test_cache_returns_what_was_read(synthetic_lake, tmp_path):
     items = search_catalog(query(synthetic_lake), synthetic_lake.catalog)[:2]
     grid = Grid.for_area(synthetic_lake.truth["bbox"])
@@ -56,5 +70,9 @@ def test_cache_returns_what_was_read(synthetic_lake, tmp_path):
     assert from_cache
     np.testing.assert_array_equal(first.valid, again.valid)
     np.testing.assert_allclose(first.green, again.green, equal_nan=True)
+    assert first.swir is not None and again.swir is not None
+    np.testing.assert_allclose(first.swir, again.swir, equal_nan=True)
+    assert first.scl_water is not None and again.scl_water is not None
+    np.testing.assert_array_equal(first.scl_water, again.scl_water)
     assert again.provenance["item"] == items[0].id
     assert not list(tmp_path.glob("*.tmp*"))

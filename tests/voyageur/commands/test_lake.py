@@ -28,6 +28,20 @@ def test_water_mask_on_a_real_scene(tmp_path):
     assert set(np.unique(prob[np.isfinite(prob)])) <= {0.0, 1.0}  # one scene: its 0/1 mask
 
 
+def test_swir_band_makes_the_joint_mask(tmp_path):
+    args = ["lake", "mask", str(ABERYSTWYTH), "--green-band", "2", "--nir-band", "7"]
+    plain = json.loads(voyageur(*args, "--out", str(tmp_path / "a.tif")).stdout)
+    run = voyageur(*args, "--swir-band", "9", "--out", str(tmp_path / "b.tif"))
+    assert run.returncode == 0, run.stderr
+    joint = json.loads(run.stdout)
+    assert (plain["methods"], joint["methods"]) == (["mixture"], ["joint"])
+    assert joint["water_pixels"][0] > plain["water_pixels"][0] + 1000  # the coast NDWI misses
+    assert len(joint["mndwi_thresholds"]) == 1
+    bad = voyageur(*args, "--swir-band", "11", "--out", str(tmp_path / "c.tif"))
+    assert bad.returncode == 2
+    assert "--swir-band 11 does not exist (bands are numbered from 1)" in bad.stderr
+
+
 def test_water_mask_errors_name_the_problem(tmp_path):
     run = voyageur(
         "lake",
