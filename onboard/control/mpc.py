@@ -21,7 +21,7 @@ import numpy.typing as npt
 import osqp
 from scipy import sparse
 
-__all__ = ["MPC", "MPCParameters"]
+__all__ = ["MPC", "MPCParameters", "speed_profile"]
 
 Point = tuple[float, float]
 
@@ -39,13 +39,46 @@ class MPCParameters:
     r_speed: float = 1.0
     r_turn: float = 0.5
     r_rate: float = 5.0  # on the change of commands from step to step
+    turn_within_m: float = 1.0  # a bend's heading change is made within this much path
+
+
+def speed_profile(
+    s_nodes: npt.NDArray[np.float64],
+    headings: npt.NDArray[np.float64],
+    speed: float,
+    params: MPCParameters,
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """The fastest speed at each point of the path (sampled every 0.25 m) that the boat can
+    make its bends at: a bend's heading change, over `turn_within_m`, at no more than the
+    turn-rate limit; and slowing into each bend at no more than the acceleration limit.
+
+    At a constant speed the reference asks for a bend's whole turn at once; the limit on
+    the turn rate then cuts its corner, and the corner of a path round an obstacle is the
+    side the obstacle is on."""
+    step = 0.25
+    s = np.arange(0.0, s_nodes[-1] + step, step)
+    idx = np.clip(np.searchsorted(s_nodes, s, side="right") - 1, 0, len(headings) - 1)
+    psi = np.unwrap(headings[idx])
+    ahead = max(1, round(params.turn_within_m / step))
+    turn = np.abs(np.concatenate([psi[ahead:], np.repeat(psi[-1], ahead)]) - psi)
+    with np.errstate(divide="ignore"):
+        limit = np.minimum(speed, params.w_max_rps * params.turn_within_m / turn)
+    # Slow down in time: v(s)^2 <= v(s + ds)^2 + 2 a ds, from the end backwards.
+    for k in range(len(limit) - 2, -1, -1):
+        limit[k] = min(limit[k], math.sqrt(limit[k + 1] ** 2 + 2 * params.a_max_mps2 * step))
+    return s, limit
 
 
 def _reference(
-    path: list[Point], start: Point, speed: float, n: int, dt: float
+    path: list[Point],
+    start: Point,
+    speed: float,
+    n: int,
+    dt: float,
+    params: MPCParameters | None = None,
 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     """n + 1 reference states (x, y, heading) along the path from the point nearest `start`,
-    and n reference inputs (speed, turn rate)."""
+    and n reference inputs (speed, turn rate); with `params`, at speeds the bends allow."""
     pts = np.asarray(path, dtype=float)
     seg = np.diff(pts, axis=0)
     lengths = np.hypot(seg[:, 0], seg[:, 1])
@@ -62,10 +95,18 @@ def _reference(
     nearest = pts[:-1] + seg * t[:, None]
     k = int(np.argmin(np.hypot(*(nearest - np.asarray(start)).T)))
     s0 = s_nodes[k] + t[k] * lengths[k]
-    s = np.minimum(s0 + speed * dt * np.arange(n + 1), s_nodes[-1])
+    headings = np.arctan2(seg[:, 1], seg[:, 0])
+    if params is None:
+        s = np.minimum(s0 + speed * dt * np.arange(n + 1), s_nodes[-1])
+    else:
+        along, allowed = speed_profile(s_nodes, headings, speed, params)
+        s = np.empty(n + 1)
+        s[0] = s0
+        for i in range(n):
+            v = max(float(np.interp(s[i], along, allowed)), 0.05)
+            s[i + 1] = min(s[i] + v * dt, s_nodes[-1])
     x = np.interp(s, s_nodes, pts[:, 0])
     y = np.interp(s, s_nodes, pts[:, 1])
-    headings = np.arctan2(seg[:, 1], seg[:, 0])
     idx = np.clip(np.searchsorted(s_nodes, s, side="right") - 1, 0, len(seg) - 1)
     psi = np.unwrap(headings[idx])
     v = np.diff(s) / dt
@@ -150,7 +191,7 @@ class MPC:
             self.last_u = np.zeros(2)
             self._previous = None
             return 0.0, 0.0
-        zr, ur = _reference(path, pose[:2], min(speed_mps, p.v_max_mps), n, p.dt_s)
+        zr, ur = _reference(path, pose[:2], min(speed_mps, p.v_max_mps), n, p.dt_s, p)
         # Heading of the reference, unwrapped to be near the boat's.
         zr[:, 2] += 2 * math.pi * round((pose[2] - zr[0, 2]) / (2 * math.pi))
         nz, nu = self._nz, self._nu

@@ -83,6 +83,8 @@ class AutonomyParameters:
     arrive_m: float = 2.0
     hull: Hull = field(default_factory=Hull)
     clearance_m: float = 0.5  # kept between the hull and what the sensors saw
+    hold_deadband_m: float = 0.3  # holding: set this far off the spot, make back for it
+    hold_speed_mps: float = 0.3  # ... at most this fast
 
 
 class Mode(StrEnum):
@@ -148,6 +150,12 @@ class LocalAutonomy:
         self.replans = 0
         self.holds = 0
         self._obstacles: npt.NDArray[np.bool_] | None = None
+        self._hold_xy: Point | None = None  # where the boat keeps station while holding
+
+    @property
+    def position(self) -> Point | None:
+        """The pose estimate's position at the last step (None before the first)."""
+        return self._last_xy
 
     # Perception in
 
@@ -186,6 +194,18 @@ class LocalAutonomy:
             end = (origin[0] + clear_to_m * c, origin[1] + clear_to_m * s)
             self.grid.integrate("sonar", origin, misses=[end])
         self._obstacles = None
+
+    def estimate_pulled(self, dx: float, dy: float) -> None:
+        """The pose filter pulled the estimate (dx, dy) towards GPS fixes. What the sensors
+        mapped was placed from the estimate before the pull, so it moves with it: the grid
+        stays in the boat's odometry frame, obstacles keep their place relative to the boat,
+        and only the global path (in the lake's frame) sees the GPS's noise. Call it with
+        `PoseFilter.take_pull()` before each step."""
+        if dx or dy:
+            self.grid.shift(dx, dy)
+            self._obstacles = None
+            if self._hold_xy is not None:  # a spot in the grid's frame moves with it
+                self._hold_xy = (self._hold_xy[0] + dx, self._hold_xy[1] + dy)
 
     def observe_depth(self, depth_m: float) -> None:
         self.depth_m = depth_m
@@ -412,8 +432,7 @@ class LocalAutonomy:
                 self._plan((x, y), t)
             if not self.path:
                 self.holds += 1
-                self.mpc.last_u = np.zeros(2)
-                return Command(0.0, 0.0, Mode.HOLD)
+                return self._hold(x, y, heading)
 
         if self._stalled(x, y, t):
             # Circling in front of something the path keeps finding a way through: take
@@ -422,8 +441,8 @@ class LocalAutonomy:
             self._explore(p_boat, q_boat)
             self._plan((x, y), t)
             if not self.path:
-                self.mpc.last_u = np.zeros(2)
-                return Command(0.0, 0.0, Mode.HOLD)
+                return self._hold(x, y, heading)
+        self._hold_xy = None
         speed, turn = self.mpc.command(self.path, pose, speed_mps)
         if speed > 0.0 and not self._bow_clear(x, y, heading, max(speed, self._speed_estimate)):
             speed = 0.0  # turn where it is rather than run into what is ahead
@@ -437,6 +456,30 @@ class LocalAutonomy:
             self._last_plan_t = -math.inf
             return Command(a.backup_mps, 0.0, Mode.EVADE)
         return Command(speed, turn, Mode.TRACK)
+
+    def _hold(self, x: float, y: float, heading: float) -> Command:
+        """Keep station where the hold began: a current sets a boat with no thrust onto
+        whatever it stopped short of. Once `hold_deadband_m` off, it turns towards the
+        spot and makes for it slowly (astern when the spot is behind), the bow and stern
+        checked first."""
+        a = self.params
+        self.mpc.last_u = np.zeros(2)
+        if self._hold_xy is None:
+            self._hold_xy = (x, y)
+        dx, dy = self._hold_xy[0] - x, self._hold_xy[1] - y
+        off = math.hypot(dx, dy)
+        if off < a.hold_deadband_m:
+            return Command(0.0, 0.0, Mode.HOLD)
+        error = math.remainder(math.atan2(dy, dx) - heading, math.tau)
+        astern = abs(error) > math.pi / 2
+        if astern:
+            error = math.remainder(error + math.pi, math.tau)
+        turn = float(np.clip(2.0 * error, -self.mpc.p.w_max_rps, self.mpc.p.w_max_rps))
+        speed = min(a.hold_speed_mps, 0.5 * off) if abs(error) < 0.6 else 0.0
+        facing = heading + math.pi if astern else heading
+        if speed > 0.0 and not self._bow_clear(x, y, facing, speed):
+            speed = 0.0
+        return Command(-speed if astern else speed, turn, Mode.HOLD)
 
     def _replan_when_due(self, x: float, y: float, p_boat: float, q_boat: float, t: float) -> None:
         """Plan again when the leg calls for it: past what shut the way (back to the global

@@ -19,7 +19,11 @@ from onboard.executor.core import Guidance
 from onboard.local.autonomy import AutonomyParameters, LocalAutonomy
 from onboard.planning.lateral_bit import LateralBITParameters
 
-__all__ = ["STRAIT", "LegAutonomy"]
+__all__ = ["ATOM_DEADLINE_S", "STRAIT", "LegAutonomy"]
+
+ATOM_DEADLINE_S = 0.3
+"""Wall-clock seconds a search may take per control step on the Atom PC (of its 0.1 s
+period, for the rare long search); the simulator keeps it too."""
 
 # A strait: a narrow window, no exploring sideways, and a shut way searched again every 5 s.
 STRAIT = AutonomyParameters(half_width_m=4.0, max_lateral_m=0.0, hold_after_s=5.0, replan_s=5.0)

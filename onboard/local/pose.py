@@ -31,6 +31,7 @@ class PoseFilter:
     speed: float = 0.0
     turn_rps: float = 0.0
     course: float | None = None  # over ground, from the last fix that had one and way on
+    pulled: tuple[float, float] = (0.0, 0.0)  # towards fixes since `take_pull`, metres
     _compass: tuple[float, float] | None = None  # (when, heading) of the last reading
 
     @property
@@ -51,8 +52,17 @@ class PoseFilter:
         if not self.ready:
             self.x, self.y = fix.x, fix.y
         elif good:
-            self.x += self.gain * (fix.x - self.x)
-            self.y += self.gain * (fix.y - self.y)
+            dx, dy = self.gain * (fix.x - self.x), self.gain * (fix.y - self.y)
+            self.x += dx
+            self.y += dy
+            self.pulled = (self.pulled[0] + dx, self.pulled[1] + dy)
+
+    def take_pull(self) -> tuple[float, float]:
+        """How far fixes have pulled the estimate since the last call: what the local
+        stack's grid must move by (`LocalAutonomy.estimate_pulled`) to stay in the
+        odometry frame."""
+        pulled, self.pulled = self.pulled, (0.0, 0.0)
+        return pulled
 
     def compass(self, heading: float, now: float) -> None:
         """A compass reading (HDT) heard at `now`: the bow's heading, at most one GPS epoch

@@ -1,7 +1,10 @@
 """A boat-centred occupancy grid fused from the camera and the sonar (seed paper Section V-C).
 
 The grid (40 x 40 m of 0.5 m cells by default) stays centred on the boat and scrolls by whole
-cells as it moves, so obstacles keep their place in the world. Each sensor has its own
+cells as it moves, so obstacles keep their place in the world. Its frame is the boat's
+odometry: when the pose filter pulls the estimate towards a GPS fix, `shift` moves everything
+mapped by the same amount (it was placed from the estimate before the pull), so obstacles
+keep their place relative to the boat instead of jumping by the GPS's noise. Each sensor has its own
 log-odds layer; the layers are summed. A layer's free evidence is clamped lower than its
 occupied evidence, so that a camera seeing clear water over a shallow rock cannot outvote the
 sonar's confirmed echo of it. A ray lowers the log-odds of the cells it crosses and
@@ -32,6 +35,7 @@ class GridParameters:
     cell_m: float = 0.5
     max_range_m: float = 20.0
     hit: float = 0.85
+    hit_depth_m: float = 1.0  # a hit is the near face of an obstacle at least this deep
     miss: float = 0.4
     clamp: float = 4.0
     free_clamp: float = 1.0  # one sensor's "free" never outvotes another's confirmed hit
@@ -47,6 +51,7 @@ class OccupancyGrid:
     params: GridParameters = field(default_factory=GridParameters)
     sensors: tuple[str, ...] = ("camera", "sonar")
     centre: tuple[int, int] = (0, 0)  # world cell at the grid's centre
+    offset: tuple[float, float] = (0.0, 0.0)  # where cell (0, 0)'s corner is, world metres
 
     def __post_init__(self) -> None:
         self.n = round(self.params.size_m / self.params.cell_m)
@@ -56,7 +61,12 @@ class OccupancyGrid:
 
     def _cell(self, x: float, y: float) -> tuple[int, int]:
         c = self.params.cell_m
-        return math.floor(x / c), math.floor(y / c)
+        return math.floor((x - self.offset[0]) / c), math.floor((y - self.offset[1]) / c)
+
+    def shift(self, dx: float, dy: float) -> None:
+        """Move everything mapped by (dx, dy) metres: the pose estimate it was placed from
+        has just been pulled that far. Exact (no resampling): the cells' corner moves."""
+        self.offset = (self.offset[0] + dx, self.offset[1] + dy)
 
     def index(self, x: float, y: float) -> tuple[int, int]:
         """(row, col) of a world point; may lie outside the grid."""
@@ -115,6 +125,14 @@ class OccupancyGrid:
                 free_cells[rr[path], cc[path]] = True
                 if hit_here and self._inside(r1, c1):
                     hit_cells[max(0, r1 - 1) : r1 + 2, max(0, c1 - 1) : c1 + 2] = True
+                    if p.hit_depth_m > 0:
+                        # What echoed is the near face of something solid: it goes on
+                        # behind, out of the sensor's sight.
+                        far = d + p.hit_depth_m
+                        r2, c2 = self.index(origin[0] + dx / d * far, origin[1] + dy / d * far)
+                        br, bc = line(r1, c1, r2, c2)  # type: ignore[no-untyped-call]
+                        inside = (br >= 0) & (br < self.n) & (bc >= 0) & (bc < self.n)
+                        hit_cells[br[inside], bc[inside]] = True
         free_cells &= ~hit_cells
         layer[free_cells] -= p.miss
         layer[hit_cells] += p.hit
@@ -154,8 +172,8 @@ class OccupancyGrid:
         """`mask` (a grid-shaped layer) at world points (N x 2); False off the grid."""
         pts = np.asarray(xy, dtype=float).reshape(-1, 2)
         c, half = self.params.cell_m, self.n // 2
-        cols = np.floor(pts[:, 0] / c).astype(np.intp) - self.centre[0] + half
-        rows = np.floor(pts[:, 1] / c).astype(np.intp) - self.centre[1] + half
+        cols = np.floor((pts[:, 0] - self.offset[0]) / c).astype(np.intp) - self.centre[0] + half
+        rows = np.floor((pts[:, 1] - self.offset[1]) / c).astype(np.intp) - self.centre[1] + half
         inside = (rows >= 0) & (rows < self.n) & (cols >= 0) & (cols < self.n)
         out = np.zeros(len(pts), dtype=bool)
         out[inside] = mask[rows[inside], cols[inside]]

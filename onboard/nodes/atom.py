@@ -43,7 +43,7 @@ from onboard.executor.state import StateStore
 from onboard.hardware.gps import GpsPort
 from onboard.hardware.nmea import NmeaGps
 from onboard.local.autonomy import Command, LocalAutonomy, Mode
-from onboard.local.legs import LegAutonomy
+from onboard.local.legs import ATOM_DEADLINE_S, LegAutonomy
 from onboard.local.pose import PoseFilter
 from onboard.rate import RateLoop
 from shared.errors import PolicyError
@@ -76,7 +76,7 @@ class AtomOptions:
     publish_hz: float = 2.0
     gps_timeout_s: float = 2.0
     silent_after_s: float = 2.0  # a perception stream unheard this long is reported silent
-    planner_deadline_s: float = 0.3  # of the control period's 0.1 s, the rare long search
+    planner_deadline_s: float = ATOM_DEADLINE_S  # of the 0.1 s period, the rare long search
     start_paused: bool = False
     linger_s: float = 2.0
     seed: int = 0
@@ -203,6 +203,7 @@ class AtomNode:
         stack = self.legs.for_guidance(self.guidance, phase)
         grid_owner = stack or self.legs.stack
         if grid_owner is not None and self.pose.ready:
+            grid_owner.estimate_pulled(*self.pose.take_pull())
             self._perceive(grid_owner, now)
         else:
             for topic, _ in self._drain():  # nothing to map it into yet; heard all the same

@@ -17,7 +17,7 @@ import numpy.typing as npt
 
 from onboard.executor.core import Guidance
 from onboard.local.autonomy import LocalAutonomy
-from onboard.local.legs import LegAutonomy
+from onboard.local.legs import ATOM_DEADLINE_S, LegAutonomy
 from onboard.local.pose import SimulatedNavigation
 from onboard.perception.sonar import SonarSweep
 from onboard.sim.sensors import SONAR_KINDS, CameraModel, depth_under
@@ -40,7 +40,7 @@ class LocalDriver:
     def __post_init__(self) -> None:
         # The Atom's wall-clock deadline on each search: a busy computer sails as the boat's
         # would (a seed's run may differ between machines).
-        self.legs = LegAutonomy(self.seed)
+        self.legs = LegAutonomy(self.seed, deadline_s=ATOM_DEADLINE_S)
         self.navigation = SimulatedNavigation()
 
     @property
@@ -65,6 +65,7 @@ class LocalDriver:
         if stack is None:
             self.last_mode, self.last_speed = "hold", 0.0
             return 0.0, 0.0
+        stack.estimate_pulled(*self.navigation.filter.take_pull())
         self._sense(stack, boat, estimate, world, rng)
         command = stack.step(estimate, t, guidance.speed_mps)
         self.last_speed = command.speed_mps

@@ -32,6 +32,7 @@ import numpy as np
 
 from onboard.local.autonomy import AutonomyParameters, LocalAutonomy
 from onboard.local.hull import Hull
+from onboard.local.legs import ATOM_DEADLINE_S
 from onboard.local.pose import SimulatedNavigation
 from onboard.perception.sonar import SonarSweep
 from onboard.planning.lateral_bit import LateralBITParameters
@@ -158,6 +159,9 @@ class ScenarioOutcome:
     wall_s: float
     min_clearance_m: float = math.inf  # hull to the nearest obstacle's surface, over the run
     drift_mps: Point = (0.0, 0.0)
+    closest: dict[str, Any] = field(default_factory=dict)
+    """What the stack was doing at the least clearance: time, mode, speed through the water,
+    the pose estimate's error: where to look when a run comes close."""
     trajectory: list[Point] = field(repr=False, default_factory=list)
 
     @property
@@ -182,6 +186,7 @@ class ScenarioOutcome:
             "wall_s": round(self.wall_s, 2),
             "min_clearance_m": _metres(self.min_clearance_m),
             "drift_mps": [round(v, 3) for v in self.drift_mps],
+            "closest": self.closest,
         }
 
 
@@ -214,7 +219,10 @@ def run_scenario(
     # The Atom's wall-clock deadline (LateralBITParameters' default): a search cut short
     # goes on over the next steps, as on the boat; a busy machine may sail a seed otherwise.
     stack = LocalAutonomy(
-        scenario.path, params, planner_params=planner or LateralBITParameters(), seed=seed
+        scenario.path,
+        params,
+        planner_params=planner or LateralBITParameters(deadline_s=ATOM_DEADLINE_S),
+        seed=seed,
     )
     camera, sweep = CameraModel(), SonarSweep()
     sonar_seen = [o for o in scenario.obstacles if o.kind in SONAR_KINDS]
@@ -229,6 +237,7 @@ def run_scenario(
         here = (boat.x, boat.y)
         truth = (boat.x, boat.y, boat.heading, boat.speed)
         estimate = navigation.step(truth, t, STEP_S, rng, reversing=last_speed < 0)
+        stack.estimate_pulled(*navigation.filter.take_pull())
         due = steps % 2 == 0
         sense(stack, boat, estimate, scenario.obstacles, sonar_seen, camera, sweep, rng, due)
         replans = stack.replans
@@ -240,8 +249,8 @@ def run_scenario(
         if command.mode in {"arrived", "stuck"}:
             arrived = command.mode == "arrived"
             break
-        moved = boat.step(command.speed_mps, command.turn_rps, STEP_S, water)  # type: ignore[arg-type]
-        tally.after_step(boat, stack, scenario, command.mode, here, moved)
+        moved = boat.step(command.speed_mps, command.turn_rps, STEP_S, water)
+        tally.after_step(boat, stack, scenario, command.mode, here, moved, t)
         if on_step is not None:
             on_step(stack, boat, t)
         t += STEP_S
@@ -265,6 +274,7 @@ def run_scenario(
         wall_s=time.perf_counter() - began,
         min_clearance_m=tally.clearance,
         drift_mps=drift,
+        closest=tally.closest,
         trajectory=tally.trajectory,
     )
 
@@ -283,6 +293,7 @@ class _Tally:
     distance: float = 0.0
     regress: float = 0.0
     max_plan_ms: float = 0.0
+    closest: dict[str, Any] = field(default_factory=dict)
 
     def after_step(
         self,
@@ -292,9 +303,20 @@ class _Tally:
         mode: str,
         here: Point,
         moved: bool,
+        t: float,
     ) -> None:
         hull, pose = boat.hull, (boat.x, boat.y, boat.heading)
-        self.clearance = min(self.clearance, hull.nearest_m(*pose, scenario.obstacles))
+        clearance = hull.nearest_m(*pose, scenario.obstacles)
+        if clearance < self.clearance:
+            self.clearance = clearance
+            estimate = stack.position or here
+            self.closest = {
+                "t_s": round(t, 1),
+                "mode": mode,
+                "speed_mps": round(boat.speed, 2),
+                "estimate_error_m": round(math.dist(estimate, (boat.x, boat.y)), 2),
+                "exploring": stack.side != 0.0,
+            }
         if not moved:
             # What stopped the hull is what lies nearest it: an obstacle (a collision) or a
             # snag (what the scenario is about).

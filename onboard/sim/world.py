@@ -12,6 +12,7 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 
@@ -187,6 +188,15 @@ def solid_at(
     return hull.nearest_m(p[0], p[1], heading, near) < 0.0
 
 
+class Water(Protocol):
+    """What a hull meets: a current, and whether anything solid lies somewhere."""
+
+    @property
+    def drift_mps(self) -> Point: ...
+
+    def blocked(self, p: Point, heading: float = 0.0, hull: Hull | None = None) -> bool: ...
+
+
 @dataclass
 class Boat:
     """Unicycle with first-order surge (thrust against quadratic drag) and a turn-rate limit."""
@@ -200,7 +210,7 @@ class Boat:
     thrust_gain: float = 0.8  # 1/s: how fast surge follows the command
     hull: Hull = field(default_factory=Hull)
 
-    def step(self, speed_cmd: float, turn_cmd: float, dt: float, world: World) -> bool:
+    def step(self, speed_cmd: float, turn_cmd: float, dt: float, world: Water) -> bool:
         """Advance `dt` seconds; False when an obstacle stopped the boat."""
         speed_cmd = min(max(speed_cmd, -0.5), self.top_speed_mps)
         # Thrust towards the commanded speed against drag that grows with the speed squared.

@@ -6,8 +6,9 @@ import math
 
 import numpy as np
 import pytest
+from shapely import LineString, Point
 
-from onboard.control.mpc import MPC, MPCParameters
+from onboard.control.mpc import MPC, MPCParameters, speed_profile
 
 
 def _sail(path, pose, steps, params=None):
@@ -45,6 +46,33 @@ def test_it_follows_a_bend_and_respects_the_limits():
     on_arc = log[200:, :2]
     radius = np.hypot(on_arc[:, 0], on_arc[:, 1] - 20.0)
     assert np.max(np.abs(radius - 20.0)) < 0.5
+
+
+def test_the_reference_slows_into_a_sharp_bend_within_the_limits():
+    params = MPCParameters()
+    s_nodes = np.array([0.0, 10.0, 20.0])
+    headings = np.array([0.0, math.pi / 2])  # 90 degrees left at 10 m
+    along, allowed = speed_profile(s_nodes, headings, 1.0, params)
+    corner = params.w_max_rps * params.turn_within_m / (math.pi / 2)  # 0.38 m/s
+    assert allowed[np.searchsorted(along, 9.5)] <= corner + 1e-9
+    assert allowed[np.searchsorted(along, 2.0)] == 1.0  # full speed well before it
+    assert allowed[-1] == 1.0  # and after it
+    # Slowing into it at no more than the acceleration limit: v^2 falls by <= 2 a ds.
+    falls = allowed[:-1] ** 2 - allowed[1:] ** 2
+    assert falls.max() <= 2 * params.a_max_mps2 * (along[1] - along[0]) + 1e-9
+
+
+def test_it_slows_into_a_sharp_bend_instead_of_cutting_its_corner():
+    # A local path round an obstacle: 90 degrees left at (10, 0). At a steady reference
+    # speed the boat took the corner at 0.35 m/s, 0.35 m off the path on its inside.
+    path = [(0.0, 0.0), (10.0, 0.0), (10.0, 10.0)]
+    log, _ = _sail(path, (0.0, 0.0, 0.0), 250)
+    at_corner = log[np.hypot(log[:, 0] - 10.0, log[:, 1]) < 1.5]
+    assert at_corner[:, 3].min() < 0.2  # it slowed for the bend ...
+    line = LineString(path)
+    assert max(line.distance(Point(p)) for p in log[:, :2]) < 0.3  # ... and kept to the path
+    assert log[:100, 3].max() > 0.9  # at full speed on the straight before it
+    assert log[-1, 1] > 5.0  # and went on up the second leg
 
 
 def test_no_path_or_no_speed_means_stop():

@@ -9,12 +9,12 @@ import math
 import numpy as np
 import pytest
 
-from onboard.local.autonomy import Command, LocalAutonomy
+from onboard.local.autonomy import AutonomyParameters, Command, LocalAutonomy
 from onboard.perception.sonar import SonarSweep
 from onboard.planning.lateral_bit import LateralBITParameters
 from onboard.sim.scenarios import SCENARIOS, ScenarioOutcome, run_scenario, summarise
 from onboard.sim.sensors import CameraModel, depth_under
-from onboard.sim.world import Obstacle
+from onboard.sim.world import Boat, Obstacle
 
 HAZARDS = [
     ("rock_on_path", 3),
@@ -114,6 +114,42 @@ def test_searches_cut_short_by_a_slow_computer_hold_until_one_ends():
     assert {c.mode for c in commands[:-1]} == {"hold"}
 
 
+class _Current:
+    """Open water that sets a hull 0.15 m/s towards a wall 12 m ahead."""
+
+    drift_mps = (0.15, 0.05)
+
+    def blocked(self, p, heading=0.0, hull=None):
+        return False
+
+
+def test_a_holding_boat_keeps_station_against_a_current():
+    # Seed 2002 of rock_field: holding with its thrusters at zero while a search went on,
+    # the boat was set 1.7 m onto the wall it had stopped short of. Here it holds for good
+    # (it never explores), before a wall no search gets through.
+    stack = LocalAutonomy(
+        [(0.0, 0.0), (100.0, 0.0)],
+        AutonomyParameters(hold_after_s=math.inf),
+        planner_params=LateralBITParameters(deadline_s=math.inf),
+    )
+    wall = [Obstacle(12.0, float(y), 1.2) for y in np.arange(-20, 20.5, 1.0)]
+    camera = CameraModel(fov_rad=math.radians(170), columns=120)
+    rng = np.random.default_rng(0)
+    boat = Boat(0.0, 0.0, heading=0.0)
+    held = []
+    for k in range(150):  # 15 s
+        hits, misses = camera.scan(boat.x, boat.y, boat.heading, wall, rng)
+        stack.observe_camera((boat.x, boat.y), hits, misses)
+        command = stack.step((boat.x, boat.y, boat.heading), k * 0.1, 1.0)
+        if command.mode != "hold":
+            break
+        held.append(math.hypot(boat.x, boat.y))
+        boat.step(command.speed_mps, command.turn_rps, 0.1, _Current())
+    assert len(held) == 150, "no way through: a hold of 15 s"
+    # Unheld, the current would have set it 2.4 m; kept, it stays within a metre of its spot.
+    assert max(held) < 1.0, max(held)
+
+
 def test_the_end_of_a_leg_is_the_goal_even_after_exploring_sideways():
     """Exploring moves the window off the path; near the leg's end the goal is the end
     itself, where the executor waits, not a point 20 m beside it."""
@@ -125,6 +161,19 @@ def test_the_end_of_a_leg_is_the_goal_even_after_exploring_sideways():
     assert stack.path[-1] == pytest.approx((40.0, 0.0))
     window = stack.planner.window
     assert window is not None and window.q_min <= -12.0 and window.q_max >= 0.0
+
+
+def test_what_was_mapped_moves_with_the_estimate_when_a_fix_pulls_it():
+    # Seed 1008's collision: a rock mapped from one estimate, the estimate then pulled
+    # 0.3-0.5 m by GPS noise, and the hull steered that much nearer the rock than it knew.
+    stack = LocalAutonomy([(0.0, 0.0), (50.0, 0.0)])
+    for _ in range(3):
+        stack.observe_camera((0.0, 0.0), hits=[(6.0, 0.0)], misses=[])
+    assert stack.blocked(np.array([[6.0, 0.0]]))[0]
+    stack.estimate_pulled(0.0, 1.5)  # the boat is now believed 1.5 m further north
+    # The rock is where the boat saw it, relative to the boat: 6 m ahead of the estimate.
+    assert stack.grid.occupied_at([(6.0, 1.5)])[0]
+    assert not stack.grid.occupied_at([(6.0, -0.5)])[0]
 
 
 def test_the_suite_summary_reports_rates_and_failures():

@@ -6,8 +6,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
-from onboard.local.pose import SimulatedNavigation
+from onboard.executor.arrival import Fix
+from onboard.local.pose import PoseFilter, SimulatedNavigation
 
 
 def _errors(navigation: SimulatedNavigation, drift=(0.0, 0.15), seconds=120.0):
@@ -34,3 +36,16 @@ def test_the_estimate_follows_a_hull_the_current_sets_sideways():
     assert bias.max() < 0.15, bias
     # A tenth of the way to each fix: a metre of GPS noise becomes about a quarter of one.
     assert rms < 0.4, rms
+
+
+def test_the_filter_says_how_far_fixes_pulled_it_for_the_grid_to_follow():
+    pose = PoseFilter()
+    pose.correct(Fix(0.0, 0.0, 1, 1.0, 0.0, 0.0), True)  # the first fix sets, pulls nothing
+    assert pose.take_pull() == (0.0, 0.0)
+    pose.correct(Fix(10.0, 0.0, 1, 1.0, 0.0, 0.0), True)
+    pose.correct(Fix(10.0, 5.0, 1, 1.0, 0.0, 0.0), True)
+    pose.correct(Fix(50.0, 50.0, 1, 1.0, 0.0, 0.0), False)  # a poor fix pulls nothing
+    dx, dy = pose.take_pull()
+    assert (dx, dy) == (pose.x, pose.y)  # every metre the estimate moved towards fixes
+    assert (dx, dy) == pytest.approx((1.0 + 0.9, 0.5))
+    assert pose.take_pull() == (0.0, 0.0)

@@ -57,6 +57,18 @@ def test_the_grid_scrolls_with_the_boat_and_obstacles_stay_put_in_the_world():
     assert not grid.log_odds().any()
 
 
+def test_a_shift_moves_everything_mapped_exactly_and_scrolling_still_works():
+    grid = OccupancyGrid()
+    grid.integrate("sonar", (0.0, 0.0), hits=[(5.0, 3.0)])
+    before = grid.log_odds().copy()
+    grid.shift(0.3, -1.1)  # the estimate the rock was placed from was pulled this far
+    assert np.array_equal(grid.log_odds(), before)  # no resampling: the cells moved
+    assert grid.occupied_at([(5.3, 1.9)])[0]
+    assert grid.log_odds()[grid.index(5.3, 1.9)] == before[OccupancyGrid().index(5.0, 3.0)]
+    grid.follow(20.0, 0.0)  # far enough to scroll 39 cells east: the rock stays put
+    assert grid.occupied_at([(5.3, 1.9)])[0] and not grid.occupied_at([(5.0, 3.6)])[0]
+
+
 def test_speckle_is_filtered_and_shallow_water_widens_the_margin():
     grid = OccupancyGrid()
     grid.layers["camera"][grid.index(5.0, 5.0)] = 3.0  # a lone cell: speckle
