@@ -100,7 +100,8 @@ def _spread(values: list[float]) -> dict[str, float]:
 
 
 def summarise(records: list[BenchRecord]) -> dict[str, Any]:
-    """Timing percentiles, expansions, exactness against DP, and per-size medians."""
+    """Timing percentiles (median, p90, p99, max), expansions and the time per expansion,
+    exactness against DP, and per-size medians."""
     checked = [r for r in records if r.matches_dp is not None]
     by_size: dict[str, list[float]] = {}
     for r in records:
@@ -111,6 +112,11 @@ def summarise(records: list[BenchRecord]) -> dict[str, Any]:
         "exact": sum(r.status == "exact" for r in records),
         "seconds": _spread([r.seconds for r in records]),
         "expanded": _spread([float(r.expanded) for r in records]),
+        # Where the time goes: search effort (expansions) or the cost of each (interpreter
+        # overhead in the heuristic tables), which a compiled core would cut.
+        "ms_per_expansion": _spread(
+            [1e3 * r.seconds / r.expanded for r in records if r.expanded > 0] or [0.0]
+        ),
         "dp_checked": len(checked),
         "dp_agree": sum(bool(r.matches_dp) for r in checked),
         "dp_seconds_median": float(np.median(dp_times)) if dp_times else None,

@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import pytest
 
-from shared.planning.generator import generate_instance
+from shared.planning.bench import run_bench, summarise
+from shared.planning.generator import SuiteSpec, generate_instance, generate_suite
 from shared.planning.solve import SolveStatus, solve
 from tests.fixtures.instances import reference_cases
 
@@ -26,3 +27,17 @@ def test_benchmark_generated_lake(benchmark, targets, edges):
     instance = generate_instance(11, targets, edges)
     result = benchmark.pedantic(solve, args=(instance,), rounds=3, iterations=1)
     assert result.status is SolveStatus.EXACT
+
+
+def test_the_bench_summary_splits_time_into_expansions_and_their_cost():
+    suite = generate_suite(SuiteSpec(max_edges=3, max_targets=3, per_cell=1, seed=7))
+    records = run_bench(suite, dp_max_edges=3)
+    summary = summarise(records)
+    assert summary["instances"] == len(suite) == summary["exact"]
+    assert summary["dp_agree"] == summary["dp_checked"] == len(suite)
+    for key in ("seconds", "expanded", "ms_per_expansion"):
+        spread = summary[key]
+        assert spread["median"] <= spread["p90"] <= spread["p99"] <= spread["max"]
+    per = [1e3 * r.seconds / r.expanded for r in records if r.expanded > 0]
+    assert summary["ms_per_expansion"]["max"] == pytest.approx(max(per))
+    assert summary["ms_per_expansion"]["median"] > 0
