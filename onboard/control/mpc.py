@@ -63,10 +63,11 @@ def speed_profile(
     turn = np.abs(np.concatenate([psi[ahead:], np.repeat(psi[-1], ahead)]) - psi)
     with np.errstate(divide="ignore"):
         limit = np.minimum(speed, params.w_max_rps * params.turn_within_m / turn)
-    # Slow down in time: v(s)^2 <= v(s + ds)^2 + 2 a ds, from the end backwards.
-    for k in range(len(limit) - 2, -1, -1):
-        limit[k] = min(limit[k], math.sqrt(limit[k + 1] ** 2 + 2 * params.a_max_mps2 * step))
-    return s, limit
+    # Slow down in time: v(s)^2 <= v(s')^2 + 2 a (s' - s) for every s' ahead, which is a
+    # running minimum from the end of v^2 + 2 a s.
+    reach = limit**2 + 2 * params.a_max_mps2 * s
+    ahead_min = np.minimum.accumulate(reach[::-1])[::-1]
+    return s, np.sqrt(np.maximum(ahead_min - 2 * params.a_max_mps2 * s, 0.0))
 
 
 def _reference(

@@ -216,8 +216,8 @@ def run_scenario(
     (x0, y0), (x1, y1) = scenario.path[0], scenario.path[1]
     params = params or AutonomyParameters()
     boat = Boat(x0, y0, heading=math.atan2(y1 - y0, x1 - x0), hull=params.hull)
-    # The Atom's wall-clock deadline (LateralBITParameters' default): a search cut short
-    # goes on over the next steps, as on the boat; a busy machine may sail a seed otherwise.
+    # The Atom's wall-clock deadline (ATOM_DEADLINE_S): a search cut short goes on over the
+    # next steps, as on the boat; a busy machine may sail a seed otherwise.
     stack = LocalAutonomy(
         scenario.path,
         params,

@@ -9,12 +9,14 @@ from typing import Any, Literal
 import numpy as np
 import numpy.typing as npt
 import rasterio
+from rasterio.enums import Resampling
 from rasterio.errors import RasterioIOError
+from rasterio.vrt import WarpedVRT
 
 from server.errors import RasterError
 from server.imagery.grid import Grid
 
-__all__ = ["read_bands", "read_probability", "write_bands", "write_probability"]
+__all__ = ["read_bands", "read_onto", "read_probability", "write_bands", "write_probability"]
 
 
 def _open(path: str | Path) -> Any:
@@ -24,6 +26,28 @@ def _open(path: str | Path) -> Any:
         if not Path(path).exists():
             raise RasterError(f"{path}: no such raster file") from None
         raise RasterError(f"{path}: not a readable raster ({exc})") from None
+
+
+def read_onto(
+    href: str | Path, grid: Grid, resampling: Resampling, nodata: float | None = None
+) -> npt.NDArray[Any]:
+    """The first band of a raster on any grid and CRS, warped onto `grid` (rasterio's
+    `WarpedVRT`: only the blocks over the grid are read, so a remote COG is fetched by its
+    window). Raises rasterio's `RasterioIOError`; callers say what the file was for."""
+    with (
+        rasterio.open(href) as src,
+        WarpedVRT(
+            src,
+            crs=grid.crs,
+            transform=grid.transform,
+            width=grid.width,
+            height=grid.height,
+            resampling=resampling,
+            nodata=nodata,
+        ) as vrt,
+    ):
+        data: npt.NDArray[Any] = vrt.read(1)
+        return data
 
 
 def read_bands(

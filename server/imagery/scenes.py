@@ -24,11 +24,10 @@ import pystac
 import rasterio
 from rasterio.enums import Resampling
 from rasterio.errors import RasterioIOError
-from rasterio.vrt import WarpedVRT
 
 from server.errors import ImageryError
 from server.imagery.grid import Grid
-from server.imagery.rasters import write_bands
+from server.imagery.rasters import read_onto, write_bands
 
 __all__ = [
     "COLOUR_BANDS",
@@ -127,20 +126,7 @@ def reflectance_offset(item: pystac.Item, key: str, dn: FloatArray, scale: float
 
 def _read(href: str, grid: Grid, resampling: Resampling) -> npt.NDArray[Any]:
     try:
-        with (
-            rasterio.open(href) as src,
-            WarpedVRT(
-                src,
-                crs=grid.crs,
-                transform=grid.transform,
-                width=grid.width,
-                height=grid.height,
-                resampling=resampling,
-                nodata=0,
-            ) as vrt,
-        ):
-            data: npt.NDArray[Any] = vrt.read(1)
-            return data
+        return read_onto(href, grid, resampling, nodata=0)
     except RasterioIOError as exc:
         raise ImageryError(f"cannot read {href} ({exc})") from None
 

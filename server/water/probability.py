@@ -131,7 +131,8 @@ def scene_water(
     calls water and that holds at least one pixel NDWI's mixture calls water. No threshold
     here is fitted to a scene by hand: the mixtures' come from the scene itself.
     """
-    by_ndwi = water_mask(ndwi(green, nir), valid, seed=seed)
+    normalised = ndwi(green, nir)
+    by_ndwi = water_mask(normalised, valid, seed=seed)
     if swir is None:
         return by_ndwi
     index = mndwi(green, swir)
@@ -140,7 +141,7 @@ def scene_water(
         return by_ndwi
     by_mndwi = water_mask(index, ok, seed=seed)
     # McFeeters' sign rule counts too: greener than near-infrared is water-like.
-    signed = by_ndwi.valid & (ndwi(green, nir) > FALLBACK_THRESHOLD)
+    signed = by_ndwi.valid & (normalised > FALLBACK_THRESHOLD)
     candidates = by_ndwi.water | by_mndwi.water | signed
     water = _touching(candidates, by_ndwi.water)
     return WaterMask(
@@ -154,14 +155,13 @@ def scene_water(
 
 
 def _touching(candidates: BoolArray, seeds: BoolArray) -> BoolArray:
-    """The connected regions of `candidates` (8-neighbours) that hold a seed."""
+    """The connected regions of `candidates` (8-neighbours) that hold a seed: SciPy's
+    binary propagation of the seeds inside the candidates."""
     from scipy import ndimage
 
-    labels, count = ndimage.label(candidates | seeds, structure=np.ones((3, 3), bool))
-    keep = np.zeros(count + 1, bool)
-    keep[np.unique(labels[seeds])] = True
-    keep[0] = False
-    touching: BoolArray = keep[labels]
+    touching: BoolArray = ndimage.binary_propagation(
+        seeds, structure=np.ones((3, 3), bool), mask=candidates | seeds
+    )
     return touching
 
 

@@ -15,14 +15,12 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-import rasterio
 from rasterio.enums import Resampling
 from rasterio.errors import RasterioIOError
-from rasterio.vrt import WarpedVRT
 
 from server.errors import RasterError
 from server.imagery.grid import Grid
-from server.imagery.rasters import read_bands
+from server.imagery.rasters import read_bands, read_onto
 from server.imagery.scenes import SCL_WATER
 from server.water.probability import iou, mndwi, ndwi, scene_water, water_mask
 
@@ -73,18 +71,7 @@ def read_reference(path: str | Path, grid: Grid, water_value: int | None = None)
     if path.suffix.lower() in {".geojson", ".json"}:
         return _rasterise(path, grid)
     try:
-        with (
-            rasterio.open(path) as src,
-            WarpedVRT(
-                src,
-                crs=grid.crs,
-                transform=grid.transform,
-                width=grid.width,
-                height=grid.height,
-                resampling=Resampling.nearest,
-            ) as vrt,
-        ):
-            values = vrt.read(1)
+        values = read_onto(path, grid, Resampling.nearest)
     except RasterioIOError as exc:
         raise RasterError(f"cannot read the reference {path} as a raster ({exc})") from None
     water: BoolArray = values == water_value if water_value is not None else values > 0
