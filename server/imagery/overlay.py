@@ -28,7 +28,14 @@ from rasterio.warp import calculate_default_transform, reproject, transform_boun
 from server.imagery.grid import Grid
 from server.imagery.scenes import Scene
 
-__all__ = ["OVERLAYS_FILE", "read_overlays", "true_colour", "web_mercator", "write_overlays"]
+__all__ = [
+    "OVERLAYS_FILE",
+    "composite_scenes",
+    "read_overlays",
+    "true_colour",
+    "web_mercator",
+    "write_overlays",
+]
 
 OVERLAYS_FILE = "overlays.json"
 WEB_MERCATOR = "EPSG:3857"
@@ -65,13 +72,19 @@ COMPOSITE_SCENES = 9
 of forty it took 14 s of a 1000 x 1000 px fetch for the same look."""
 
 
-def true_colour(scenes: Sequence[Scene]) -> npt.NDArray[np.float32] | None:
-    """Per-pixel median of the clear observations of the clearest `COMPOSITE_SCENES` scenes,
-    red-green-blue; None without colour bands."""
+def composite_scenes(scenes: Sequence[Scene]) -> list[Scene]:
+    """The scenes the true-colour composite is made of: the clearest `COMPOSITE_SCENES` of
+    those with colour bands."""
     coloured = [s for s in scenes if {"red", "blue"} <= s.colour.keys()]
+    return sorted(coloured, key=lambda s: -s.valid_fraction)[:COMPOSITE_SCENES]
+
+
+def true_colour(scenes: Sequence[Scene]) -> npt.NDArray[np.float32] | None:
+    """Per-pixel median of the clear observations of `composite_scenes`, red-green-blue;
+    None without colour bands."""
+    coloured = composite_scenes(scenes)
     if not coloured:
         return None
-    coloured = sorted(coloured, key=lambda s: -s.valid_fraction)[:COMPOSITE_SCENES]
     stack = np.stack(
         [np.stack([s.colour["red"], s.green, s.colour["blue"]]) for s in coloured]
     ).astype(np.float32)
@@ -123,7 +136,7 @@ def write_overlays(
         layers["truecolour"] = {
             "file": "truecolour.png",
             "bounds": rgb_bounds,
-            "title": f"true colour, median of {len(scenes)} clear scenes",
+            "title": f"true colour, median of {len(composite_scenes(scenes))} clear scenes",
         }
     tmp = out / f".{OVERLAYS_FILE}.tmp"
     tmp.write_text(json.dumps(layers, indent=1) + "\n", encoding="utf-8")

@@ -54,6 +54,8 @@ def test_an_imagery_run_serves_overlays_that_sit_where_the_map_puts_them(
     client, headers, area, run = area_with_run
     assert run["area_id"] == area["id"] and run["summary"]["scenes_used"] == 11
     assert set(run["overlays"]) == {"water", "truecolour"}
+    # The layer switch names what the picture is: the nine clearest of the 11 scenes.
+    assert run["overlays"]["truecolour"]["title"] == "true colour, median of 9 clear scenes"
     start = synthetic_lake.truth["start"]
     land = synthetic_lake.lonlat(8, 8)  # a corner of the picture, far from the lake
     for layer, entry in run["overlays"].items():
