@@ -26,6 +26,11 @@ HAZARDS = [
 ]
 
 
+# Each search runs to its end: a seed sails the same on a loaded CI machine as here (the
+# wall-clock deadline has its own tests below, and `voyageur sim scenarios` keeps the Atom's).
+UNHURRIED = LateralBITParameters(deadline_s=math.inf)
+
+
 @functools.cache
 def _sailed(name: str, seed: int) -> tuple[ScenarioOutcome, tuple[float, ...]]:
     """A hazard's scenario sailed once (each is seeded, so once is enough for every test
@@ -33,7 +38,7 @@ def _sailed(name: str, seed: int) -> tuple[ScenarioOutcome, tuple[float, ...]]:
     the boat came within 10 m: (sonar, camera)."""
     seen: list[float] = []
     if name != "shallow_rock":
-        return run_scenario(name, seed), ()
+        return run_scenario(name, seed, planner=UNHURRIED), ()
     rock = SCENARIOS[name](seed).obstacles[0]
 
     def watch(stack, boat, t):
@@ -47,7 +52,7 @@ def _sailed(name: str, seed: int) -> tuple[ScenarioOutcome, tuple[float, ...]]:
             seen.append(max(g.layers["sonar"][r, c] for r, c in cells))
             seen.append(max(g.layers["camera"][r, c] for r, c in cells))
 
-    return run_scenario(name, seed, on_step=watch), tuple(seen)
+    return run_scenario(name, seed, on_step=watch, planner=UNHURRIED), tuple(seen)
 
 
 @pytest.mark.parametrize(("name", "seed"), HAZARDS)
