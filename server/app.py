@@ -28,7 +28,7 @@ from server.jobs.queue import JobQueue
 from server.jobs.runner import DaskLauncher, LocalRunner, ProcessLauncher
 from server.live import routes as live
 from server.live.hub import LiveHub
-from server.planning import lakes, studies
+from server.planning import lake_studies, lakes, studies
 from server.planning import routes as planning
 from server.settings import Settings
 from shared.signing import CommandSigner
@@ -100,7 +100,7 @@ def create_app(settings: Settings | None = None, *, run_jobs: bool = True) -> Fa
             "live_streams": request.app.state.live.streams,
         }
 
-    for module in (planning, jobs, areas, studies, lakes, live, web):
+    for module in (planning, jobs, areas, studies, lakes, lake_studies, live, web):
         app.include_router(module.router)
     web.mount_web(app, settings.web_dir)
     state_limits_in_openapi(app, settings)

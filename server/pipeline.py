@@ -46,10 +46,13 @@ def fetch_water(
     catalog: str | Path | None = None,
     stac_url: str | None = None,
     min_valid_fraction: float = 0.5,
+    resolution_m: float = 10.0,
+    figures: bool = True,
     progress: Progress = _quiet,
 ) -> dict[str, Any]:
     """Search, read (cached), mask and average: writes water_probability.tif, scenes.json and
-    the map overlays (water.png, truecolour.png, overlays.json)."""
+    the map overlays (water.png, truecolour.png, overlays.json); with `figures`, also
+    water_probability.png. A lake study reads its synthetic scenes at their own 20 m."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     began = time.perf_counter()
@@ -63,7 +66,7 @@ def fetch_water(
             f"no scenes under {query.max_cloud_cover:g}% cloud in the windows searched; widen "
             "the windows, add years or raise --max-cloud"
         )
-    grid = Grid.for_area(query.aoi)
+    grid = Grid.for_area(query.aoi, resolution_m)
     cache = SceneCache(out / "scenes")
     done = [0]
 
@@ -82,14 +85,15 @@ def fetch_water(
     masks = [scene_water(s.green, s.nir, s.valid, swir=s.swir) for s in scenes]
     probability, count = water_probability(masks)
     write_probability(out / "water_probability.tif", probability, grid, count)
-    from server.graph.figure import plot_probability  # Matplotlib: not for a plan's graph
+    if figures:
+        from server.graph.figure import plot_probability  # Matplotlib: not for a plan's graph
 
-    plot_probability(
-        probability,
-        out / "water_probability.png",
-        f"water probability from {len(scenes)} scenes",
-        grid.resolution_m,
-    )
+        plot_probability(
+            probability,
+            out / "water_probability.png",
+            f"water probability from {len(scenes)} scenes",
+            grid.resolution_m,
+        )
     progress(0.95, "drawing the map overlays")
     from server.imagery.overlay import write_overlays  # Matplotlib's colour maps
 

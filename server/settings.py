@@ -67,6 +67,7 @@ class Settings(BaseSettings):
         "boat's network over TLS as `server`, watching and sending signed commands only",
     )
     max_study_instances: int = Field(default=5000, ge=1)
+    max_study_lakes: int = Field(default=2000, ge=1, description="the most lakes in a study")
     max_job_seconds: float = Field(
         default=3600.0,
         gt=0,

@@ -43,6 +43,8 @@ CEILINGS = {
     ("SolverParameters", "time_limit_s"): "max_job_seconds",
     ("StudyIn", "time_limit_s"): "max_instance_seconds",
     ("StudyIn", "processes"): "max_job_processes",
+    ("LakeStudyIn", "time_limit_s"): "max_instance_seconds",
+    ("LakeStudyIn", "processes"): "max_job_processes",
 }
 
 

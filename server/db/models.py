@@ -34,6 +34,8 @@ __all__ = [
     "Job",
     "JobLog",
     "LakeGraphRecord",
+    "LakeStudy",
+    "LakeStudyLake",
     "Mission",
     "Policy",
     "Study",
@@ -170,6 +172,43 @@ class Study(Base):
     spec: Mapped[dict[str, Any]]
     rows: Mapped[list[dict[str, Any]]] = mapped_column(JSON)
     summary: Mapped[dict[str, Any]]
+    created_at: Mapped[dt.datetime] = mapped_column(default=utcnow, server_default=func.now())
+
+
+class LakeStudy(Base):
+    """A study over real lake outlines (`server.lake_studies`); its lakes are rows of their
+    own, written as each finishes, so an interrupted study resumes where it stopped."""
+
+    __tablename__ = "lake_studies"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    job_id: Mapped[int | None] = mapped_column(ForeignKey("jobs.id"), unique=True, default=None)
+    spec: Mapped[dict[str, Any]]
+    lakes_total: Mapped[int] = mapped_column(Integer)
+    folder: Mapped[str] = mapped_column(Text)
+    summary: Mapped[dict[str, Any] | None] = mapped_column(JSON, default=None)
+    created_at: Mapped[dt.datetime] = mapped_column(default=utcnow, server_default=func.now())
+
+
+class LakeStudyLake(Base):
+    """One lake of a lake study: its outline, outcome (done or failed, and why) and the rows
+    of its target sets (each with its instance, graph and policy ids)."""
+
+    __tablename__ = "lake_study_lakes"
+    __table_args__ = (UniqueConstraint("study_id", "lake_index"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    study_id: Mapped[int] = mapped_column(
+        ForeignKey("lake_studies.id", ondelete="CASCADE"), index=True
+    )
+    lake_index: Mapped[int] = mapped_column(Integer)
+    name: Mapped[str] = mapped_column(String(200))
+    status: Mapped[str] = mapped_column(String(20))
+    reason: Mapped[str | None] = mapped_column(Text, default=None)
+    outline: Mapped[dict[str, Any]]
+    sets: Mapped[list[dict[str, Any]]] = mapped_column(JSON)
+    details: Mapped[dict[str, Any]]
+    seconds: Mapped[float] = mapped_column(Float)
     created_at: Mapped[dt.datetime] = mapped_column(default=utcnow, server_default=func.now())
 
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 import datetime as dt
 import itertools
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -23,10 +24,16 @@ import pystac
 import rasterio
 from affine import Affine
 from rasterio.crs import CRS
+from rasterio.features import rasterize
 from rasterio.warp import transform as warp_transform
-from rasterio.warp import transform_bounds
+from rasterio.warp import transform_bounds, transform_geom
+from scipy import ndimage
+from shapely.geometry import mapping, shape
+from shapely.geometry.base import BaseGeometry
 
-__all__ = ["SyntheticLake", "write_synthetic_lake"]
+from server.imagery.grid import Grid, utm_crs
+
+__all__ = ["OutlineLake", "SyntheticLake", "write_outline_lake", "write_synthetic_lake"]
 
 SCALE = 0.0001
 
@@ -175,6 +182,119 @@ def write_synthetic_lake(
     return SyntheticLake(out / "catalog" / "catalog.json", truth)
 
 
+@dataclass(frozen=True)
+class OutlineLake:
+    """Scenes rendered from a real lake outline: where the catalogue is, its grid and the
+    truth (each island's passage, how often low water closes it)."""
+
+    catalog: Path
+    grid: Grid
+    truth: dict[str, Any]
+
+
+def write_outline_lake(
+    outline: BaseGeometry,
+    out_dir: str | Path,
+    *,
+    scenes: int = 10,
+    resolution_m: float = 20.0,
+    bars: int = 2,
+    max_low_water_m: float = 50.0,
+    seed: int = 0,
+) -> OutlineLake:
+    """Sentinel-2-like scenes of a real outline (WGS84) as a static STAC catalogue.
+
+    The outline is rasterised on its UTM grid with a 300 m margin. Up to `bars` bars of land
+    (80 m wide: a spit, a beaver dam, a causeway) cross the lake, each with one narrow gap
+    50-100 m wide and, half the time, a wide way through 1 km or more along it: the long way
+    round when the narrow gap is dry. In each scene the water stands lower by a random 0 to
+    `max_low_water_m` (the shore recedes that far), so a gap of width w is dry in the scenes
+    whose low water exceeds w / 2: the seasonal change that opens and closes narrow
+    passages. Scenes are dated in June 2018-2022; every fourth carries a small cloud and
+    the last is mostly cloud, as a real search returns.
+    """
+    out = Path(out_dir)
+    (out / "assets").mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng([seed, 2])
+    tint = np.random.default_rng([seed, 3])
+    centre = outline.centroid
+    crs = utm_crs(centre.x, centre.y)
+    local = shape(transform_geom("EPSG:4326", crs, mapping(outline)))
+    r = resolution_m
+    west, south, east, north = local.buffer(300.0).bounds
+    west, south = math.floor(west / r) * r, math.floor(south / r) * r
+    east, north = math.ceil(east / r) * r, math.ceil(north / r) * r
+    grid = Grid(
+        crs, Affine(r, 0, west, 0, -r, north), round((east - west) / r), round((north - south) / r)
+    )
+    lake = rasterize(
+        [local], out_shape=(grid.height, grid.width), transform=grid.transform, dtype=np.uint8
+    ).astype(bool)
+    land_distance = ndimage.distance_transform_edt(lake) * r  # metres to the shore
+    rr, cc = np.mgrid[0 : grid.height, 0 : grid.width].astype(float)
+    passages: list[dict[str, Any]] = []
+    kept_open = np.zeros_like(lake)  # the gaps of earlier bars: no later bar crosses them
+    for _ in range(bars):
+        room = np.flatnonzero((land_distance >= 150).ravel() & ~kept_open.ravel())
+        if room.size == 0:
+            break
+        row, col = divmod(int(room[rng.integers(room.size)]), grid.width)
+        angle = rng.uniform(0, np.pi)
+        along = (rr - row) * np.cos(angle) + (cc - col) * np.sin(angle)  # px, on the bar
+        across = -(rr - row) * np.sin(angle) + (cc - col) * np.cos(angle)
+        gap = float(rng.uniform(50.0, 100.0))
+        gaps = np.abs(along) * r < gap / 2
+        wide = None
+        if rng.random() < 0.5:  # a second, wide way through, far along the bar
+            on_bar = np.flatnonzero((np.abs(across) < 1) & lake & (np.abs(along) * r > 1000))
+            if on_bar.size:
+                t = along.ravel()[on_bar[rng.integers(on_bar.size)]]
+                gaps |= np.abs(along - t) * r < 150.0
+                wide = float(t)
+        bar = lake & (np.abs(across) * r < 40.0) & ~gaps
+        if (bar & kept_open).any():
+            continue
+        lake &= ~bar
+        kept_open |= (np.abs(across) * r < 60.0) & gaps
+        land_distance = ndimage.distance_transform_edt(lake) * r
+        passage: dict[str, Any] = {"gap": grid.to_lonlat([row], [col]), "gap_m": round(gap, 1)}
+        if wide is not None:
+            passage["wide_way_m"] = 300.0
+        passages.append(passage)
+    low_water = rng.uniform(0.0, max_low_water_m, scenes)
+    for passage in passages:
+        passage["dry_fraction"] = float(np.mean(low_water[:-1] > passage["gap_m"] / 2))
+        lon, lat = passage.pop("gap")
+        passage["gap"] = [round(lon[0], 6), round(lat[0], 6)]
+
+    wgs_bounds = grid.wgs84_bounds()
+    catalog = pystac.Catalog(id="outline-lake", description="Scenes rendered from an outline")
+    epsg = int(crs.to_epsg() or 32632)
+    for i in range(scenes):
+        date = dt.datetime(2018 + i % 5, 6, 2 + 6 * (i // 5) % 28, 10, 30, tzinfo=dt.UTC)
+        cloud = None
+        if i % 4 == 1 or i == scenes - 1:
+            cloud = min(grid.height, grid.width) * (0.45 if i == scenes - 1 else 0.08)
+        bands = _scene_bands(land_distance > low_water[i], rng, tint, cloud)
+        item_id = f"S2X_LAKE_{date:%Y%m%d}_{i}_L2A"
+        item, files = _scene_item(out, item_id, date, bands, i % 2 == 0, epsg)
+        item.geometry, item.bbox = _footprint(wgs_bounds), list(wgs_bounds)
+        for key, (path, dn) in files.items():
+            coarse = key in ("scl", "swir16")
+            _write(path, dn, grid.transform @ Affine.scale(2) if coarse else grid.transform, crs)
+        catalog.add_item(item)
+    catalog.normalize_hrefs(str(out / "catalog"))
+    catalog.save(catalog_type=pystac.CatalogType.SELF_CONTAINED)
+    truth = {
+        "bbox": list(wgs_bounds),
+        "grid": {"crs": crs.to_string(), "width": grid.width, "height": grid.height},
+        "low_water_m": [round(float(v), 1) for v in low_water],
+        "passages": passages,
+    }
+    (out / "truth.json").write_text(json.dumps(truth, indent=1), encoding="utf-8")
+    return OutlineLake(out / "catalog" / "catalog.json", grid, truth)
+
+
 def _scene_bands(
     water: npt.NDArray[np.bool_],
     rng: np.random.Generator,
@@ -184,20 +304,21 @@ def _scene_bands(
     """One scene's reflectances (green, nir, swir16 for MNDWI; red and blue for the
     true-colour picture) and its SCL classes, with a cloud and its shadow when `cloud_radius`
     is given."""
-    size = water.shape[0]
-    green = np.where(water, 0.07, 0.09) + rng.normal(0, 0.006, (size, size))
-    nir = np.where(water, 0.02, 0.28) + rng.normal(0, 0.012, (size, size))
+    shape = water.shape
+    green = np.where(water, 0.07, 0.09) + rng.normal(0, 0.006, shape)
+    nir = np.where(water, 0.02, 0.28) + rng.normal(0, 0.012, shape)
     # Dark blue-green water, vegetated shores: only for the true-colour picture.
-    red = np.where(water, 0.03, 0.06) + tint.normal(0, 0.004, (size, size))
-    blue = np.where(water, 0.06, 0.04) + tint.normal(0, 0.004, (size, size))
+    red = np.where(water, 0.03, 0.06) + tint.normal(0, 0.004, shape)
+    blue = np.where(water, 0.06, 0.04) + tint.normal(0, 0.004, shape)
     # SWIR B11: black over water, bright over vegetation; drawn from `tint` too, so adding it
     # left every scene's green and NIR as they were.
-    swir = np.where(water, 0.01, 0.2) + tint.normal(0, 0.01, (size, size))
+    swir = np.where(water, 0.01, 0.2) + tint.normal(0, 0.01, shape)
     scl = np.where(water, 6, 4).astype(np.uint8)
     if cloud_radius is not None:
-        # A cloud away from the strait, its shadow beside it.
-        rr, cc = np.mgrid[0:size, 0:size]
-        r0, c0 = rng.uniform(60, 120) * size / 400, rng.uniform(60, 160) * size / 400
+        # A cloud in the north-west quarter (away from the demo lake's strait), its shadow
+        # beside it.
+        rr, cc = np.mgrid[0 : shape[0], 0 : shape[1]]
+        r0, c0 = rng.uniform(60, 120) * shape[0] / 400, rng.uniform(60, 160) * shape[1] / 400
         radius = cloud_radius
         cloud = (rr - r0) ** 2 + (cc - c0) ** 2 <= radius**2
         shadow = (
@@ -213,7 +334,12 @@ def _scene_bands(
 
 
 def _scene_item(
-    out: Path, item_id: str, date: dt.datetime, bands: dict[str, Any], new_baseline: bool
+    out: Path,
+    item_id: str,
+    date: dt.datetime,
+    bands: dict[str, Any],
+    new_baseline: bool,
+    epsg: int = 32632,
 ) -> tuple[pystac.Item, dict[str, tuple[Path, npt.NDArray[Any]]]]:
     """The scene's STAC item with one asset per band, and each asset's file with what it is to
     hold: digital numbers under the processing baseline's offset, SWIR (the mean of each 2 x 2
@@ -224,8 +350,8 @@ def _scene_item(
         for key in ("green", "nir", "red", "blue")
     }
     swir = bands["swir16"]
-    size = swir.shape[0] // 2 * 2
-    swir20 = swir[:size, :size].reshape(size // 2, 2, size // 2, 2).mean(axis=(1, 3))
+    h, w = swir.shape[0] // 2 * 2, swir.shape[1] // 2 * 2
+    swir20 = swir[:h, :w].reshape(h // 2, 2, w // 2, 2).mean(axis=(1, 3))
     dn["swir16"] = np.clip(np.round((swir20 + offset) / SCALE), 1, 65535).astype(np.uint16)
     dn["scl"] = bands["scl"][::2, ::2]
     cloud_cover = float(np.isin(bands["scl"], [8, 9, 10]).mean() * 100)
@@ -237,7 +363,7 @@ def _scene_item(
         properties={
             "eo:cloud_cover": round(cloud_cover, 2),
             "s2:processing_baseline": "05.00" if new_baseline else "03.00",
-            "proj:epsg": 32632,
+            "proj:epsg": epsg,
         },
         collection="sentinel-2-l2a",
     )

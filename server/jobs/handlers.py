@@ -10,14 +10,23 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Generic, TypeVar
 
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, sessionmaker
 
-from server.db.models import ImageryRun, Instance, LakeGraphRecord, Mission, Policy, Study
+from server.db.models import (
+    ImageryRun,
+    Instance,
+    LakeGraphRecord,
+    LakeStudy,
+    Mission,
+    Policy,
+    Study,
+)
 from server.jobs.params import (
     CompareParams,
     ImageryParams,
     JobParams,
     LakeParams,
+    LakeStudyParams,
     MissionParams,
     PlanParams,
     SceneSearch,
@@ -119,6 +128,59 @@ def study(session: Session, params: StudyParams, progress: Progress, job_id: int
         return {
             "study_id": row.id,
             **{k: v for k, v in summary.items() if k != "mean_regret_by_targets"},
+        }
+
+    return store
+
+
+def lake_study(session: Session, params: LakeStudyParams, progress: Progress, job_id: int) -> Store:
+    """The whole pipeline on every lake of a study, a task per lake (local processes, or the
+    server's Dask cluster). Unlike other jobs it writes as it goes: each finished lake is
+    committed at once (`server.lake_studies.store`), so a study that is killed resumes with
+    the lakes it had not finished."""
+    from server.lake_studies.outlines import select_lakes
+    from server.lake_studies.results import study_summary
+    from server.lake_studies.run import run_lakes
+    from server.lake_studies.spec import LakeStudySpec
+    from server.lake_studies.store import done_indices, read_lakes, record_lake
+
+    study_id = params.lake_study_id
+    study = session.get(LakeStudy, study_id)
+    if study is None:
+        raise LookupError(f"lake study {study_id} does not exist")
+    spec = LakeStudySpec.model_validate(study.spec)
+    folder, total = Path(study.folder), study.lakes_total
+    done = done_indices(session, study_id)
+    sessions = sessionmaker(session.get_bind(), expire_on_commit=False)
+    session.close()
+    todo = [lake for lake in select_lakes(spec) if lake.index not in done]
+    finished = [len(done)]
+    progress(
+        len(done) / total,
+        f"resuming: {len(done)} of {total} lakes done" if done else f"{total} lakes to study",
+    )
+
+    def on_lake(result: dict[str, Any]) -> None:
+        record_lake(sessions, study_id, result)
+        finished[0] += 1
+        progress(
+            finished[0] / total,
+            f"{finished[0]} of {total} lakes; {result['name']}: {result['status']}",
+        )
+
+    run_lakes(
+        todo, spec, folder, on_lake, processes=params.processes, scheduler=params.dask_scheduler
+    )
+
+    def store(s: Session) -> dict[str, Any]:
+        summary = study_summary(read_lakes(s, study_id), total)
+        row = s.get(LakeStudy, study_id)
+        assert row is not None
+        row.summary = summary
+        return {
+            "lake_study_id": study_id,
+            **{k: summary[k] for k in ("lakes", "lakes_done", "lakes_failed", "instances")},
+            "pcctp_lowest_everywhere": summary["pcctp_lowest_everywhere"],
         }
 
     return store
@@ -300,6 +362,7 @@ def compare_methods(
 HANDLERS: dict[str, Handler[Any]] = {
     "plan": Handler(PlanParams, plan),
     "study": Handler(StudyParams, study),
+    "lake_study": Handler(LakeStudyParams, lake_study),
     "lake": Handler(LakeParams, lake),
     "imagery": Handler(ImageryParams, imagery),
     "mission": Handler(MissionParams, mission),

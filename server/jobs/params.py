@@ -21,6 +21,7 @@ __all__ = [
     "ImageryParams",
     "JobParams",
     "LakeParams",
+    "LakeStudyParams",
     "MissionParams",
     "PlanParams",
     "SceneSearch",
@@ -77,6 +78,12 @@ class StudyParams(JobParams):
     time_limit_s: float | None = None
 
 
+class LakeStudyParams(JobParams):
+    lake_study_id: StrictInt
+    processes: StrictInt = 2
+    dask_scheduler: str | None = None  # the server's cluster, when it has one
+
+
 class ImageryParams(SceneSearch):
     area_id: StrictInt
     area: Any  # the area's GeoJSON geometry
@@ -101,6 +108,7 @@ PARAMS: dict[str, type[JobParams]] = {
     "plan": PlanParams,
     "compare": CompareParams,
     "study": StudyParams,
+    "lake_study": LakeStudyParams,
     "imagery": ImageryParams,
     "lake": LakeParams,
     "mission": MissionParams,

@@ -8,6 +8,7 @@ the lease: the job is requeued when it expires and runs again to completion, onc
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
@@ -177,7 +178,13 @@ class ProcessLauncher:
 def execute_isolated(a: Attempt, poll_s: float = 0.5) -> None:
     """A job as a Dask task: the work runs in a child process that this task kills when the
     job is cancelled, over its time limit, or no longer this attempt's. A Dask task itself
-    cannot be interrupted; this way its worker thread is free again at once."""
+    cannot be interrupted; this way its worker thread is free again at once. While it waits
+    it leaves the worker's thread pool (`secede`), so the tasks its job submits (a lake
+    study's lakes) run on that worker too instead of waiting behind it."""
+    from distributed import secede
+
+    with contextlib.suppress(ValueError):  # not on a Dask worker: a direct call
+        secede()  # type: ignore[no-untyped-call]
     process = spawn_job(a)
     engine = make_engine(a.url)
     queue = JobQueue(sessionmaker(engine), a.lease_s)

@@ -14,7 +14,7 @@ from shared.planning.baselines import BASELINES, privileged_expected_cost
 from shared.planning.instance import Instance
 from shared.planning.model import State, TreeBuilder
 from shared.planning.problem import Problem
-from shared.planning.solve import SolveStatus, solve
+from shared.planning.solve import SolveResult, SolveStatus, solve
 
 __all__ = ["METHODS", "Comparison", "MethodResult", "compare"]
 
@@ -39,6 +39,8 @@ class Comparison:
     privileged_expected_cost: float
     methods: dict[str, MethodResult]
     status: SolveStatus
+    solved: SolveResult
+    """PCCTP-AO*'s own result: its policy, lower bound and search statistics."""
 
     def summary(self) -> dict[str, Any]:
         return {
@@ -81,7 +83,7 @@ def compare(instance: Instance, *, time_limit_s: float | None = None) -> Compari
             time.perf_counter() - began,
             {"expected_cost": cost, "root": tree},
         )
-    return Comparison(privileged, results, solved.status)
+    return Comparison(privileged, results, solved.status, solved)
 
 
 def study_row(document: dict[str, Any], time_limit_s: float | None = None) -> dict[str, Any]:

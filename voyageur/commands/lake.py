@@ -236,3 +236,75 @@ def lake_build_command(
         {"windy_p_block": windy_p},
     )
     print_json({"scenes_used": fetched["scenes_used"], "dropped": len(fetched["dropped"]), **graph})
+
+
+@app.command("study")
+def lake_study_command(
+    out_dir: Annotated[Path, typer.Option(help="The study's folder; run again on it to resume.")],
+    lakes: Annotated[
+        str,
+        typer.Option(help="A GeoJSON FeatureCollection of lake outlines, or a bundled set's name."),
+    ] = "natural-earth-north-america",
+    min_km: Annotated[float, typer.Option(help="Smallest bounding-box side kept, km.")] = 1.0,
+    max_km: Annotated[float, typer.Option(help="Largest bounding-box side kept, km.")] = 10.0,
+    max_lakes: Annotated[
+        int | None, typer.Option(min=1, help="Only the first N lakes that pass.")
+    ] = None,
+    target_sets: Annotated[int, typer.Option(min=1, max=20, help="Target sets per lake.")] = 5,
+    min_targets: Annotated[int, typer.Option(min=1, max=12)] = 2,
+    max_targets: Annotated[int, typer.Option(min=1, max=12)] = 10,
+    scenes: Annotated[int, typer.Option(min=2, max=60, help="Synthetic scenes per lake.")] = 10,
+    time_limit_s: Annotated[float, typer.Option(help="PCCTP-AO* per target set, s.")] = 30.0,
+    seed: Annotated[int, typer.Option(help="The same seed, the same targets.")] = 0,
+    workers: Annotated[int, typer.Option(min=1, help="Local processes.")] = 2,
+    dask_scheduler: Annotated[
+        str | None, typer.Option(help="Run the lakes on a Dask cluster: tcp://HOST:PORT.")
+    ] = None,
+) -> None:
+    """The seed paper's batch study over real lake outlines: for each lake, synthetic
+    Sentinel-2-like scenes of its outline, the water probability, five target sets, their
+    graphs, PCCTP-AO* and the three baselines evaluated exactly. Writes study.csv,
+    study.parquet, study.png (its Fig. 8), lakes.geojson and summary.json."""
+    from pydantic import ValidationError
+
+    from server.lake_studies.folder import StudyFolder
+    from server.lake_studies.outlines import select_lakes
+    from server.lake_studies.run import run_lakes
+    from server.lake_studies.spec import LakeImagery, LakeStudySpec
+
+    source: str | dict[str, Any] = lakes
+    if Path(lakes).suffix.lower() in (".geojson", ".json"):
+        try:
+            source = json.loads(Path(lakes).read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError) as exc:
+            raise VoyageurError(f"--lakes {lakes}: cannot read GeoJSON ({exc})") from None
+    try:
+        spec = LakeStudySpec(
+            lakes=source,
+            min_km=min_km,
+            max_km=max_km,
+            max_lakes=max_lakes,
+            imagery=LakeImagery(scenes=scenes),
+            target_sets=target_sets,
+            min_targets=min_targets,
+            max_targets=max_targets,
+            time_limit_s=time_limit_s,
+            seed=seed,
+        )
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        where = ".".join(str(p) for p in first["loc"]) or "options"
+        raise VoyageurError(f"{where}: {first['msg']}") from None
+    chosen = select_lakes(spec)
+    folder = StudyFolder(out_dir, spec)
+    todo = folder.todo(chosen)
+    with progress_bar(counted=True) as bar:
+        task = bar.add_task("lakes", total=len(chosen), completed=len(chosen) - len(todo))
+
+        def on_lake(result: dict[str, Any]) -> None:
+            folder.record(result)
+            bar.update(task, advance=1, description=f"{result['name']}: {result['status']}")
+
+        run_lakes(todo, spec, out_dir, on_lake, processes=workers, scheduler=dask_scheduler)
+    summary = folder.finish(len(chosen))
+    print_json({k: v for k, v in summary.items() if k != "failures"} | {"out_dir": str(out_dir)})
