@@ -210,8 +210,9 @@ def write_outline_lake(
     round when the narrow gap is dry. In each scene the water stands lower by a random 0 to
     `max_low_water_m` (the shore recedes that far), so a gap of width w is dry in the scenes
     whose low water exceeds w / 2: the seasonal change that opens and closes narrow
-    passages. Scenes are dated in June 2018-2022; every fourth carries a small cloud and
-    the last is mostly cloud, as a real search returns.
+    passages. The truth gives each gap's state in each scene (open, dry, or hidden by a
+    cloud). Scenes are dated in June 2018-2022; every fourth carries a small cloud and the
+    last is mostly cloud, as a real search returns.
     """
     out = Path(out_dir)
     (out / "assets").mkdir(parents=True, exist_ok=True)
@@ -257,26 +258,34 @@ def write_outline_lake(
         lake &= ~bar
         kept_open |= (np.abs(across) * r < 60.0) & gaps
         land_distance = ndimage.distance_transform_edt(lake) * r
-        passage: dict[str, Any] = {"gap": grid.to_lonlat([row], [col]), "gap_m": round(gap, 1)}
+        passage: dict[str, Any] = {"pixel": (row, col), "gap_m": round(gap, 1)}
         if wide is not None:
             passage["wide_way_m"] = 300.0
         passages.append(passage)
     low_water = rng.uniform(0.0, max_low_water_m, scenes)
     for passage in passages:
-        passage["dry_fraction"] = float(np.mean(low_water[:-1] > passage["gap_m"] / 2))
-        lon, lat = passage.pop("gap")
-        passage["gap"] = [round(lon[0], 6), round(lat[0], 6)]
+        row, col = passage.pop("pixel")
+        lon, lat = grid.to_lonlat([row], [col])
+        passage["gap"] = [round(lon[0], 7), round(lat[0], 7)]
+        passage["half_width_m"] = round(float(land_distance[row, col]), 1)
+        passage["states"] = ["open" if land_distance[row, col] > w else "dry" for w in low_water]
+        passage["pixel"] = (row, col)
 
     wgs_bounds = grid.wgs84_bounds()
     catalog = pystac.Catalog(id="outline-lake", description="Scenes rendered from an outline")
     epsg = int(crs.to_epsg() or 32632)
+    scene_ids = []
     for i in range(scenes):
         date = dt.datetime(2018 + i % 5, 6, 2 + 6 * (i // 5) % 28, 10, 30, tzinfo=dt.UTC)
         cloud = None
         if i % 4 == 1 or i == scenes - 1:
             cloud = min(grid.height, grid.width) * (0.45 if i == scenes - 1 else 0.08)
         bands = _scene_bands(land_distance > low_water[i], rng, tint, cloud)
+        for passage in passages:  # a gap under a cloud or its shadow is not seen that day
+            if bands["scl"][passage["pixel"]] in (3, 9):
+                passage["states"][i] = "hidden"
         item_id = f"S2X_LAKE_{date:%Y%m%d}_{i}_L2A"
+        scene_ids.append(item_id)
         item, files = _scene_item(out, item_id, date, bands, i % 2 == 0, epsg)
         item.geometry, item.bbox = _footprint(wgs_bounds), list(wgs_bounds)
         for key, (path, dn) in files.items():
@@ -285,9 +294,12 @@ def write_outline_lake(
         catalog.add_item(item)
     catalog.normalize_hrefs(str(out / "catalog"))
     catalog.save(catalog_type=pystac.CatalogType.SELF_CONTAINED)
+    for passage in passages:
+        del passage["pixel"]
     truth = {
         "bbox": list(wgs_bounds),
         "grid": {"crs": crs.to_string(), "width": grid.width, "height": grid.height},
+        "scenes": scene_ids,
         "low_water_m": [round(float(v), 1) for v in low_water],
         "passages": passages,
     }

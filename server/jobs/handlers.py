@@ -181,6 +181,7 @@ def lake_study(session: Session, params: LakeStudyParams, progress: Progress, jo
             "lake_study_id": study_id,
             **{k: summary[k] for k in ("lakes", "lakes_done", "lakes_failed", "instances")},
             "pcctp_lowest_everywhere": summary["pcctp_lowest_everywhere"],
+            "lakes_resumed": len(done),  # finished by an earlier attempt, not redone
         }
 
     return store

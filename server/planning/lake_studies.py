@@ -1,5 +1,5 @@
 """Lake studies over HTTP (`server.lake_studies`): submit one, follow it lake by lake, download
-and the lakes as GeoJSON for the map."""
+its table and figure, and the lakes as GeoJSON for the map."""
 
 from __future__ import annotations
 
