@@ -200,7 +200,7 @@ def study_lake(lake: Lake, spec: LakeStudySpec, folder: Path) -> dict[str, Any]:
     except (ImageryError, RasterError) as exc:
         return {**result, "status": "failed", "reason": str(exc), "seconds": _since(began)}
     result["scenes_used"] = fetched["scenes_used"]
-    result["water_bounds"] = list(grid.wgs84_bounds())
+    result["water_bounds"] = fetched["overlays"]["water"]["bounds"]  # of the map's overlay
     if "truth" in fetched:
         result["passages"] = fetched["truth"]["passages"]
     threshold = GraphParameters.model_validate(spec.graph).deterministic_threshold

@@ -37,7 +37,7 @@ def _store_set(s: Session, lake: dict[str, Any], entry: dict[str, Any]) -> dict[
         instance_id=instance.id,
         geojson=stored["geojson"],
         bounds=lake.get("water_bounds") or lake["bbox"],
-        folder=f"{lake['folder']}/set-{entry['set']}",
+        folder=lake["folder"],  # the lake's water raster and overlays, as a lake job's
         summary={k: entry[k] for k in ("nodes", "edges", "pinch_edges", "windy_edges")},
     )
     policy = Policy(

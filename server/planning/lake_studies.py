@@ -3,14 +3,16 @@ its table and figure, and the lakes as GeoJSON for the map."""
 
 from __future__ import annotations
 
+import datetime as dt
 import tempfile
 import uuid
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
-from fastapi import APIRouter, HTTPException
+from fastapi import APIRouter, HTTPException, Query
 from fastapi.responses import PlainTextResponse, Response
 from pydantic import BaseModel, ConfigDict, Field
+from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from server.api.checks import ERROR_RESPONSES, CheckedRoute
@@ -18,7 +20,7 @@ from server.api.deps import Planner, QueueDep, RowId, SessionDep, SettingsDep, V
 from server.api.jobs import job_out
 from server.api.limits import at_most
 from server.api.schemas import JobOut
-from server.db.models import Job, LakeStudy
+from server.db.models import Job, LakeStudy, LakeStudyLake
 from server.jobs.params import LakeStudyParams
 from server.lake_studies.outlines import OutlineError, select_lakes
 from server.lake_studies.results import (
@@ -56,6 +58,16 @@ class LakeOut(BaseModel):
     )
     bbox: list[float]
     sets: list[dict[str, Any]]
+
+
+class LakeStudyBrief(BaseModel):
+    id: int
+    created_at: dt.datetime
+    lakes: str = Field(description="the outline set: a bundled set's name, or N features")
+    lakes_total: int
+    lakes_finished: int
+    status: str | None = Field(description="its job's status")
+    progress: float | None = None
 
 
 class LakeStudyOut(BaseModel):
@@ -109,6 +121,41 @@ def create_lake_study(
     return _out(session, study)
 
 
+@router.get("/lake-studies", response_model=list[LakeStudyBrief])
+def list_lake_studies(
+    session: SessionDep, _: Viewer, limit: Annotated[int, Query(ge=1, le=500)] = 50
+) -> list[LakeStudyBrief]:
+    """The newest lake studies first, each with how far its job has got."""
+    finished = dict(
+        session.execute(
+            select(LakeStudyLake.study_id, func.count()).group_by(LakeStudyLake.study_id)
+        ).all()
+    )
+    studies = session.scalars(select(LakeStudy).order_by(LakeStudy.id.desc()).limit(limit))
+    out = []
+    for study in studies:
+        job = session.get(Job, study.job_id) if study.job_id is not None else None
+        out.append(
+            LakeStudyBrief(
+                id=study.id,
+                created_at=study.created_at,
+                lakes=_lakes_label(study.spec),
+                lakes_total=study.lakes_total,
+                lakes_finished=finished.get(study.id, 0),
+                status=job.status if job is not None else None,
+                progress=job.progress if job is not None else None,
+            )
+        )
+    return out
+
+
+def _lakes_label(spec: dict[str, Any]) -> str:
+    lakes = spec.get("lakes")
+    if isinstance(lakes, dict):  # the caller's own outlines: not echoed back
+        return f"{len(lakes.get('features', []))} features"
+    return str(lakes)
+
+
 def _study(session: Session, study_id: int) -> LakeStudy:
     study = session.get(LakeStudy, study_id)
     if study is None:
@@ -119,9 +166,7 @@ def _study(session: Session, study_id: int) -> LakeStudy:
 def _out(session: Session, study: LakeStudy) -> LakeStudyOut:
     lakes = read_lakes(session, study.id)
     job = session.get(Job, study.job_id) if study.job_id is not None else None
-    spec = dict(study.spec)
-    if isinstance(spec.get("lakes"), dict):  # the caller's own outlines: not echoed back
-        spec["lakes"] = f"{len(spec['lakes'].get('features', []))} features"
+    spec = {**study.spec, "lakes": _lakes_label(study.spec)}
     return LakeStudyOut(
         id=study.id,
         job=job_out(job) if job is not None else None,

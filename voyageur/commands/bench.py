@@ -193,6 +193,48 @@ def lake_bench_command(
     )
 
 
+def _study_on_dask(
+    workers: int, lakes: list[Any], spec: Any, folder_path: Path
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """One timed lake study on a fresh local Dask cluster: its figures and its summary."""
+    import shutil
+
+    from distributed import Client, LocalCluster
+
+    from server.lake_studies.folder import StudyFolder
+    from server.lake_studies.run import run_lakes
+
+    shutil.rmtree(folder_path, ignore_errors=True)
+    folder = StudyFolder(folder_path, spec)
+    seconds: list[float] = []
+    with (
+        LocalCluster(  # type: ignore[no-untyped-call]
+            n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
+        ) as cluster,
+        Client(cluster) as client,  # type: ignore[no-untyped-call]
+        progress_bar(counted=True) as bar,
+    ):
+        task = bar.add_task(f"{workers} Dask worker(s)", total=len(lakes))
+
+        def on_lake(result: dict[str, Any]) -> None:
+            folder.record(result)
+            seconds.append(float(result.get("seconds", 0.0)))
+            bar.update(task, advance=1)
+
+        began = time.perf_counter()
+        run_lakes(lakes, spec, folder_path, on_lake, scheduler=client)
+        wall = time.perf_counter() - began
+    summary = folder.finish(len(lakes))
+    run = {
+        "workers": workers,
+        "wall_s": round(wall, 1),
+        "lakes_per_minute": round(len(lakes) / wall * 60, 2),
+        "lake_seconds": spread(seconds, 2),
+        "lakes_failed": summary["lakes_failed"],
+    }
+    return run, summary
+
+
 @app.command("lake-study")
 def lake_study_bench(
     out_dir: Annotated[Path, typer.Option(help="One fresh study folder per worker count.")],
@@ -206,13 +248,7 @@ def lake_study_bench(
     """The whole lake-study pipeline over the bundled outlines, five target sets each (2-10
     targets), on a local Dask cluster of each worker count (one process, one thread each):
     lakes per minute, the scaling ratio, and the study's Fig. 8 table."""
-    import shutil
-
-    from distributed import Client, LocalCluster
-
-    from server.lake_studies.folder import StudyFolder
     from server.lake_studies.outlines import select_lakes
-    from server.lake_studies.run import run_lakes
     from server.lake_studies.spec import LakeStudySpec
 
     try:
@@ -224,37 +260,8 @@ def lake_study_bench(
     report: dict[str, Any] = {"lakes": len(lakes), "runs": []}
     summary: dict[str, Any] = {}
     for n in counts:
-        folder_path = out_dir / f"workers-{n}"
-        shutil.rmtree(folder_path, ignore_errors=True)
-        folder = StudyFolder(folder_path, spec)
-        with (
-            LocalCluster(  # type: ignore[no-untyped-call]
-                n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None
-            ) as cluster,
-            Client(cluster) as client,  # type: ignore[no-untyped-call]
-            progress_bar(counted=True) as bar,
-        ):
-            task = bar.add_task(f"{n} Dask worker(s)", total=len(lakes))
-            seconds: list[float] = []
-
-            def on_lake(result: dict[str, Any], bar: Any = bar, task: Any = task) -> None:
-                folder.record(result)
-                seconds.append(float(result.get("seconds", 0.0)))
-                bar.update(task, advance=1)
-
-            began = time.perf_counter()
-            run_lakes(lakes, spec, folder_path, on_lake, scheduler=client)
-            wall = time.perf_counter() - began
-        summary = folder.finish(len(lakes))
-        report["runs"].append(
-            {
-                "workers": n,
-                "wall_s": round(wall, 1),
-                "lakes_per_minute": round(len(lakes) / wall * 60, 2),
-                "lake_seconds": spread(seconds, 2),
-                "lakes_failed": summary["lakes_failed"],
-            }
-        )
+        run, summary = _study_on_dask(n, lakes, spec, out_dir / f"workers-{n}")
+        report["runs"].append(run)
     if len(report["runs"]) > 1:
         one, most = report["runs"][0], report["runs"][-1]
         report["scaling"] = round(most["lakes_per_minute"] / one["lakes_per_minute"], 2)

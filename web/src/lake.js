@@ -157,8 +157,15 @@ export const swatch = {
 };
 
 // The overlays of the imagery run a graph was built on, when it was built on one.
+// A graph of a lake study (or a lake job) has no run: its own water overlay, on its bounds.
 export async function showGraphImagery(graph) {
-  if (graph.imagery_run_id) await lakeMap.showRun(await api.get(`/v1/imagery-runs/${graph.imagery_run_id}`), { fit: false });
+  if (graph.imagery_run_id) {
+    await lakeMap.showRun(await api.get(`/v1/imagery-runs/${graph.imagery_run_id}`), { fit: false });
+    return;
+  }
+  const url = `${location.origin}/v1/graphs/${graph.id}/water.png`;
+  const water = { file: "water.png", url, bounds: graph.bounds, title: "water probability" };
+  await lakeMap.showRun({ overlays: { water } }, { fit: false }).catch(() => {}); // none kept: no picture
 }
 
 export async function loadPolicy(policyId) {

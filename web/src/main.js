@@ -8,6 +8,7 @@ import { areasView, areaView } from "./views/areas.js";
 import { missionView, newMissionView } from "./views/mission.js";
 import { policyView } from "./views/policy.js";
 import { liveView } from "./views/live.js";
+import { studiesView, studyView } from "./views/studies.js";
 
 const ROUTES = [
   [/^#?\/?$/, () => areasView()],
@@ -17,6 +18,9 @@ const ROUTES = [
   [/^#\/missions\/(\d+)\/policies\/(\d+)$/, (m) => policyView(Number(m[2]), Number(m[1]))],
   [/^#\/policies\/(\d+)$/, (m) => policyView(Number(m[1]), null)],
   [/^#\/executions\/(\d+)$/, (m) => liveView(Number(m[1]))],
+  [/^#\/lake-studies$/, () => studiesView()],
+  [/^#\/lake-studies\/(\d+)$/, (m) => studyView(Number(m[1]))],
+  [/^#\/lake-studies\/(\d+)\/policies\/(\d+)$/, (m) => policyView(Number(m[2]), null, Number(m[1]))],
 ];
 
 let leaving = null; // what the current view must stop (timers, sockets) when we move on

@@ -43,8 +43,11 @@ class LakeMap {
   // The bundled lake outlines of what is in view: a base that needs no internet.
   async refreshBasemap() {
     if (!this.map.hasLayer(this.basemap)) return;
+    // Zoomed out, the view spans more than the world (Leaflet repeats it): ask for the world.
     const b = this.map.getBounds();
-    const bbox = [b.getWest(), b.getSouth(), b.getEast(), b.getNorth()].map((v) => v.toFixed(4)).join(",");
+    const clamp = (v, limit) => Math.min(limit, Math.max(-limit, v));
+    const bbox = [clamp(b.getWest(), 180), clamp(b.getSouth(), 90), clamp(b.getEast(), 180), clamp(b.getNorth(), 90)]
+      .map((v) => v.toFixed(4)).join(",");
     if (bbox === this.basemapBbox) return;
     this.basemapBbox = bbox;
     let lakes;

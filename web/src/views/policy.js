@@ -36,7 +36,7 @@ export const POLICY_LEGEND = [
   [swatch.water(), "water probability from the imagery, 0 to 1"],
 ];
 
-export async function policyView(policyId, missionId) {
+export async function policyView(policyId, missionId, studyId = null) {
   // Everything the page needs, asked for at once; the imagery is drawn when it comes.
   const [{ policy, instance, graph, branches }, mission, runs] = await Promise.all([
     loadPolicy(policyId),
@@ -44,7 +44,9 @@ export async function policyView(policyId, missionId) {
     api.get(`/v1/executions?policy_id=${policyId}&limit=20`),
   ]);
   const area = mission ? await api.get(`/v1/areas/${mission.area_id}`) : null;
-  crumbs(["Areas", "#/"], ...(area ? [[area.name, `#/areas/${area.id}`], [mission.name || `Mission ${mission.id}`, `#/missions/${mission.id}`]] : []), [`Policy ${policyId}`, location.hash]);
+  const from = area ? [[area.name, `#/areas/${area.id}`], [mission.name || `Mission ${mission.id}`, `#/missions/${mission.id}`]]
+    : studyId ? [["Lake studies", "#/lake-studies"], [`Lake study ${studyId}`, `#/lake-studies/${studyId}`]] : [];
+  crumbs(["Areas", "#/"], ...from, [`Policy ${policyId}`, location.hash]);
   fitLake(graph, instance);
   const imagery = graph ? showGraphImagery(graph) : Promise.resolve();
   const geojson = graph ? graph.geojson : instanceGeojson(instance);
