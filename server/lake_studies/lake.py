@@ -112,22 +112,18 @@ def sample_targets(
         if len(chosen) == count + 1:
             break
         candidate = int(open_water[rng.integers(open_water.size)])
-        r, c = divmod(candidate, grid.width)
-        if all(np.hypot(r - rr, c - cc) >= spacing_px for rr, cc in map(_rc(grid), chosen)):
+        rows, cols = np.divmod(np.array([*chosen, candidate]), grid.width)
+        if np.hypot(rows[:-1] - rows[-1], cols[:-1] - cols[-1]).min() >= spacing_px:
             chosen.append(candidate)
     if len(chosen) < count + 1:
         raise SamplingError(
             f"only {len(chosen) - 1} of {count} targets fit on the sure water "
             f"{min_spacing_m:g} m apart; lower min_spacing_m or max_targets"
         )
-    rows, cols = zip(*map(_rc(grid), chosen), strict=True)
-    lons, lats = grid.to_lonlat(rows, cols)
+    rows, cols = np.divmod(np.array(chosen), grid.width)
+    lons, lats = grid.to_lonlat(rows.tolist(), cols.tolist())
     points = [(round(lon, 7), round(lat, 7)) for lon, lat in zip(lons, lats, strict=True)]
     return points[0], points[1:]
-
-
-def _rc(grid: Grid) -> Any:
-    return lambda flat: divmod(flat, grid.width)
 
 
 def _solve_set(
