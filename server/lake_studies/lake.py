@@ -15,7 +15,6 @@ import numpy.typing as npt
 from scipy import ndimage
 
 from server.errors import GraphError, ImageryError, RasterError
-from server.graph.build import GraphParameters
 from server.imagery.grid import Grid
 from server.imagery.rasters import read_probability
 from server.imagery.stac import SceneQuery, seasonal_windows
@@ -199,7 +198,7 @@ def study_lake(lake: Lake, spec: LakeStudySpec, folder: Path) -> dict[str, Any]:
     result["water_bounds"] = fetched["overlays"]["water"]["bounds"]  # of the map's overlay
     if "truth" in fetched:
         result["passages"] = fetched["truth"]["passages"]
-    threshold = GraphParameters.model_validate(spec.graph).deterministic_threshold
+    threshold = spec.graph.deterministic_threshold
     sure = sure_water(probability, threshold)
     if not sure.any():
         reason = f"no sure water: no pixel is water in {threshold:.0%} of the scenes"

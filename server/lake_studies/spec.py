@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, StrictInt, model_validator
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from server.graph.build import GraphParameters
 
 __all__ = ["BUNDLED_SETS", "LakeImagery", "LakeStudySpec"]
 
@@ -27,8 +29,11 @@ class LakeImagery(_Closed):
 
     source: Literal["synthetic", "stac"] = "synthetic"
     stac_url: str | None = Field(default=None, max_length=500, description="for source stac")
-    years: list[StrictInt] = Field(
-        default_factory=lambda: [2018, 2019, 2020, 2021, 2022], min_length=1, max_length=30
+    years: list[Annotated[int, Field(strict=True, ge=2015, le=2100)]] = Field(
+        default_factory=lambda: [2018, 2019, 2020, 2021, 2022],
+        min_length=1,
+        max_length=30,
+        description="Sentinel-2 years (from 2015)",
     )
     month: int = Field(strict=True, default=6, ge=1, le=12)
     day: int = Field(strict=True, default=1, ge=1, le=28)
@@ -59,8 +64,8 @@ class LakeStudySpec(_Closed):
     max_targets: int = Field(10, strict=True, ge=1, le=12)
     min_spacing_m: float = Field(200.0, ge=0, description="between targets and the start")
     time_limit_s: float = Field(30.0, gt=0, le=3600, description="PCCTP-AO* per target set")
-    graph: dict[str, Any] = Field(default_factory=dict, description="GraphParameters")
-    seed: int = Field(0, strict=True, description="the same seed, the same targets")
+    graph: GraphParameters = Field(default_factory=GraphParameters)
+    seed: int = Field(0, strict=True, ge=0, description="the same seed, the same targets")
 
     @model_validator(mode="after")
     def _ranges(self) -> LakeStudySpec:

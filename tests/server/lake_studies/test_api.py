@@ -102,6 +102,10 @@ def test_a_lake_study_runs_every_lake_and_opens_each_policy(client, tokens):
         ({"processes": 9}, "processes", "over this server's ceiling of 2"),
         ({"time_limit_s": 600}, "time_limit_s", "over this server's ceiling of 60"),
         ({"imagery": {"source": "stac", "stac_url": "http://evil.test"}}, "stac_url", "only"),
+        ({"imagery": {"years": [1990]}}, "years", "greater than or equal to 2015"),
+        ({"graph": {"windy_p_block": 2}}, "windy_p_block", "less than 1"),
+        ({"graph": {"no_such": 1}}, "no_such", "Extra inputs are not permitted"),
+        ({"seed": -1}, "seed", "greater than or equal to 0"),
     ],
 )
 def test_a_bad_study_is_refused_in_words(client, tokens, body, field, words):
