@@ -17,7 +17,14 @@ BUNDLED_SETS = {
 
 
 class _Closed(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    # Strict: no true/false for a number, no "3" for a count.
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
+
+
+class StudyGraph(GraphParameters):
+    """The lake graph's parameters, strictly typed as the rest of a study."""
+
+    model_config = ConfigDict(extra="forbid", strict=True)
 
 
 class LakeImagery(_Closed):
@@ -64,7 +71,7 @@ class LakeStudySpec(_Closed):
     max_targets: int = Field(10, strict=True, ge=1, le=12)
     min_spacing_m: float = Field(200.0, ge=0, description="between targets and the start")
     time_limit_s: float = Field(30.0, gt=0, le=3600, description="PCCTP-AO* per target set")
-    graph: GraphParameters = Field(default_factory=GraphParameters)
+    graph: StudyGraph = Field(default_factory=StudyGraph)
     seed: int = Field(0, strict=True, ge=0, description="the same seed, the same targets")
 
     @model_validator(mode="after")

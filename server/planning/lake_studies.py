@@ -43,9 +43,21 @@ router = APIRouter(prefix="/v1", route_class=CheckedRoute, responses=ERROR_RESPO
 class LakeStudyIn(LakeStudySpec):
     """A lake study, and the local processes its job may use (ignored on a Dask cluster)."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
 
-    processes: int = Field(strict=True, default=2, ge=1, le=64)
+    processes: int = Field(default=2, ge=1, le=64)
+
+
+class CsvResponse(PlainTextResponse):
+    media_type = "text/csv"
+
+
+class ParquetResponse(Response):
+    media_type = "application/vnd.apache.parquet"
+
+
+class PngResponse(Response):
+    media_type = "image/png"
 
 
 class LakeOut(BaseModel):
@@ -194,21 +206,21 @@ def _rows(session: Session, study_id: int) -> list[dict[str, Any]]:
 
 
 # The file routes come first: `{study_id}` alone would take "7.csv" for an id.
-@router.get("/lake-studies/{study_id}.csv", response_class=PlainTextResponse)
-def get_lake_study_csv(study_id: RowId, session: SessionDep, _: Viewer) -> PlainTextResponse:
+@router.get("/lake-studies/{study_id}.csv", response_class=CsvResponse)
+def get_lake_study_csv(study_id: RowId, session: SessionDep, _: Viewer) -> CsvResponse:
     """One row per solved target set; costs and regrets in metres."""
-    return PlainTextResponse(study_csv(_rows(session, study_id)), media_type="text/csv")
+    return CsvResponse(study_csv(_rows(session, study_id)))
 
 
-@router.get("/lake-studies/{study_id}.parquet", response_class=Response)
+@router.get("/lake-studies/{study_id}.parquet", response_class=ParquetResponse)
 def get_lake_study_parquet(study_id: RowId, session: SessionDep, _: Viewer) -> Response:
     rows = _rows(session, study_id)
     with tempfile.TemporaryDirectory() as tmp:
         data = study_parquet(rows, Path(tmp) / "study.parquet").read_bytes()
-    return Response(data, media_type="application/vnd.apache.parquet")
+    return ParquetResponse(data)
 
 
-@router.get("/lake-studies/{study_id}.png", response_class=Response)
+@router.get("/lake-studies/{study_id}.png", response_class=PngResponse)
 def get_lake_study_png(study_id: RowId, session: SessionDep, _: Viewer) -> Response:
     """The seed paper's Fig. 8: regret by number of targets, PCCTP's solve times."""
     rows = _rows(session, study_id)
@@ -217,7 +229,7 @@ def get_lake_study_png(study_id: RowId, session: SessionDep, _: Viewer) -> Respo
     with tempfile.TemporaryDirectory() as tmp:
         title = f"lake study {study_id}: {len(rows)} target sets"
         data = study_figure(rows, Path(tmp) / "study.png", title).read_bytes()
-    return Response(data, media_type="image/png")
+    return PngResponse(data)
 
 
 @router.get("/lake-studies/{study_id}/lakes.geojson")
