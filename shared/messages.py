@@ -177,13 +177,16 @@ class GpsFix(BaseModel):
 
 class ExecutorEvent(BaseModel):
     """Something the executor was told besides fixes and commands (for logs and replay):
-    `stuck`, the local stack gave up on the leg it was sailing."""
+    `stuck`, the local stack gave up on the leg it was sailing; `pilot`, a pilot took the
+    boat with the autopilot's mode switch, and `autopilot_lost`, its heartbeat stopped (both
+    pause the mission)."""
 
     model_config = ConfigDict(extra="ignore")
 
     schema_version: int = Field(default=1, ge=1)
     time_s: float = Field(description="the boat's monotonic clock")
-    kind: Literal["stuck"]
+    kind: Literal["stuck", "pilot", "autopilot_lost"]
+    detail: str = Field(default="", max_length=200, description="e.g. the pilot's mode")
 
 
 class LogLine(BaseModel):

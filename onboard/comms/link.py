@@ -216,9 +216,12 @@ class BoatLink:
         )
         self.recorder.write("gps", message, t)
 
-    def record_event(self, kind: Literal["stuck"], t: float) -> None:
+    def record_event(
+        self, kind: Literal["stuck", "pilot", "autopilot_lost"], t: float, detail: str = ""
+    ) -> None:
         if self.recorder is not None:
-            self.recorder.write("event", ExecutorEvent(time_s=t, kind=kind), t)
+            event = ExecutorEvent(time_s=t, kind=kind, detail=detail)
+            self.recorder.write("event", event, t)
 
     def publish(
         self, state: ExecutionState, guidance: Guidance, frame: LocalFrame | None, t: float

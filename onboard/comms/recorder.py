@@ -225,6 +225,8 @@ def replay(
             executor.apply(message)
         elif topic == "event" and message.kind == "stuck":
             executor.local_stack_stuck()
+        elif topic == "event" and message.kind in ("pilot", "autopilot_lost"):
+            executor.memory.paused = True  # as the Atom paused it
         elif topic == "state":
             logged = message
     mem = executor.memory

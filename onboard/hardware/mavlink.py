@@ -94,6 +94,7 @@ class AutopilotState:
     battery_v: float | None = None
     battery_percent: int | None = None
     pilot_mode: str | None = None  # a mode the pilot chose, not the link; cleared on request
+    positions: int = 0  # GLOBAL_POSITION_INTs heard: a new one is a new fix
 
     def heartbeat_age_s(self, now: float | None = None) -> float:
         if self.heartbeat_s is None:
@@ -221,6 +222,7 @@ class AutopilotLink:
                     lon=m.lon / 1e7,
                     heading_deg=m.hdg / 100.0 if m.hdg != 65535 else s.heading_deg,
                     speed_mps=math.hypot(m.vx, m.vy) / 100.0,
+                    positions=s.positions + 1,
                 )
             elif kind == "VFR_HUD":
                 s = replace(s, speed_mps=float(m.groundspeed), heading_deg=float(m.heading))

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import logging
 import math
+import threading
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -41,12 +42,13 @@ from onboard.executor.core import Executor, Guidance
 from onboard.executor.mission import MissionMap
 from onboard.executor.state import StateStore
 from onboard.hardware.gps import GpsPort
+from onboard.hardware.mavlink import AutopilotError, AutopilotLink
 from onboard.hardware.nmea import NmeaGps
 from onboard.local.autonomy import Command, LocalAutonomy, Mode
 from onboard.local.legs import ATOM_DEADLINE_S, LegAutonomy
 from onboard.local.pose import PoseFilter
 from onboard.rate import RateLoop
-from shared.errors import PolicyError
+from shared.errors import ConfigError, PolicyError
 from shared.messages import (
     GOOD_FIX_QUALITIES,
     DepthSounding,
@@ -68,8 +70,11 @@ PERCEPTION: dict[str, type[BaseModel]] = {
 
 @dataclass(frozen=True)
 class AtomOptions:
-    gps: str  # udp:HOST:PORT to listen on, or /dev/ttyUSB0[:BAUD]
+    gps: str | None  # udp:HOST:PORT to listen on, or /dev/ttyUSB0[:BAUD]; or the autopilot's
     link: LinkOptions
+    autopilot: str | None = None  # MAVLink endpoint: the EKF's pose in, GUIDED set-points out
+    autopilot_key: bytes | None = None  # MAVLink 2 signing
+    autopilot_timeout_s: float = 3.0  # no heartbeat this long: the autopilot is lost
     executor: dict[str, Any] = field(default_factory=dict)  # overrides of the package's
     origin_lonlat: tuple[float, float] | None = None  # for instances in x, y metres
     control_hz: float = 10.0
@@ -108,7 +113,21 @@ class AtomNode:
         )
         if options.start_paused and not self.executor.resumed:
             self.executor.memory.paused = True
-        self.gps_port = GpsPort(options.gps)  # a bad address fails before the link opens
+        if (options.gps is None) == (options.autopilot is None):
+            raise ConfigError(
+                "give the boat's position source: --gps (NMEA) or --autopilot (MAVLink), one"
+            )
+        # A bad address fails before the Zenoh link opens.
+        self.gps_port = GpsPort(options.gps) if options.gps is not None else None
+        self.autopilot = (
+            AutopilotLink(options.autopilot, key=options.autopilot_key)
+            if options.autopilot is not None
+            else None
+        )
+        self._positions = 0
+        self._pilot_noted: str | None = None
+        self._engaging: threading.Thread | None = None
+        self._held = False
         self.link = BoatLink(
             self.boat,
             self.execution_id,
@@ -144,31 +163,59 @@ class AtomNode:
     # The control step
 
     def _read_gps(self, now: float) -> None:
-        headings = self.nmea.headings
-        heard = False
-        for line in self.gps_port.lines():
-            fix = self.nmea.feed(line)
-            if fix is None:
-                continue
-            heard = True
-            measured = fix.quality in GOOD_FIX_QUALITIES and not math.isnan(fix.x)
-            if not self.pose.ready and not measured:
-                continue  # no position yet since boot: nothing to steer by
-            if not measured:  # the executor hears where we reckon we are, marked no fix
-                fix = Fix(self.pose.x, self.pose.y, 0, 99.0, fix.heading_rad, fix.speed_mps)
-            self.guidance = self.executor.update(fix, now)
-            verdict = self.executor.last_verdict
-            if verdict in ("good", "poor"):  # a position, however poor (trees): steer on
-                self.last_fix_t = now
-                self.pose.correct(fix, verdict == "good", reversing=self.command.speed_mps < 0)
-            self.fixes += 1
-            self.last_fix = fix
-            self.link.record_fix(fix, now)
+        if self.autopilot is not None:
+            heard = self._read_autopilot(now)
+        else:
+            assert self.gps_port is not None
+            headings = self.nmea.headings
+            heard = False
+            for line in self.gps_port.lines():
+                fix = self.nmea.feed(line)
+                if fix is not None:
+                    heard = True
+                    self._take_fix(fix, now)
+            if self.nmea.headings != headings:
+                self.pose.compass(self.nmea.heading_rad, now)
         if not heard and self.pose.ready and now - self.last_fix_t > self.options.gps_timeout_s:
             # Silence: time passes for the executor too (its watchdog), with no fix to count.
             self.guidance = self.executor.update(None, now)
-        if self.nmea.headings != headings:
-            self.pose.compass(self.nmea.heading_rad, now)
+
+    def _read_autopilot(self, now: float) -> bool:
+        """The autopilot's EKF as the fix: its position, its heading for the compass."""
+        assert self.autopilot is not None
+        state = self.autopilot.state()
+        if state.positions == self._positions or state.lon is None or state.lat is None:
+            return False
+        self._positions = state.positions
+        x, y = self.frame.to_xy(state.lon, state.lat)
+        heading = math.radians(90.0 - (state.heading_deg or 0.0))  # compass -> the lake's
+        good = state.fix_type >= 3
+        fix = Fix(
+            x if good else math.nan,
+            y if good else math.nan,
+            1 if good else 0,
+            state.hdop if state.hdop is not None else 99.0,
+            heading,
+            state.speed_mps or 0.0,
+        )
+        self._take_fix(fix, now)
+        self.pose.compass(heading, now)
+        return True
+
+    def _take_fix(self, fix: Fix, now: float) -> None:
+        measured = fix.quality in GOOD_FIX_QUALITIES and not math.isnan(fix.x)
+        if not self.pose.ready and not measured:
+            return  # no position yet since boot: nothing to steer by
+        if not measured:  # the executor hears where we reckon we are, marked no fix
+            fix = Fix(self.pose.x, self.pose.y, 0, 99.0, fix.heading_rad, fix.speed_mps)
+        self.guidance = self.executor.update(fix, now)
+        verdict = self.executor.last_verdict
+        if verdict in ("good", "poor"):  # a position, however poor (trees): steer on
+            self.last_fix_t = now
+            self.pose.correct(fix, verdict == "good", reversing=self.command.speed_mps < 0)
+        self.fixes += 1
+        self.last_fix = fix
+        self.link.record_fix(fix, now)
 
     def _perceive(self, stack: LocalAutonomy, now: float) -> None:
         x, y, heading = self.pose.x, self.pose.y, self.pose.heading
@@ -224,11 +271,66 @@ class AtomNode:
             turn_rps=max(-3.0, min(3.0, self.command.turn_rps)),
             mode=self.command.mode,
         )
-        self.thrust_pub.put(thrust.model_dump_json().encode())
+        if self.autopilot is not None:
+            self._drive_autopilot(thrust, now)
+        else:
+            self.thrust_pub.put(thrust.model_dump_json().encode())
         if self.link.recorder is not None:
             self.link.recorder.write("thrust", thrust, now)
         self.thrusts += 1
         return thrust
+
+    def _drive_autopilot(self, thrust: ThrustCommand, now: float) -> None:
+        """The command as a GUIDED set-point. A pilot's mode switch wins: the executor pauses
+        and says so, and the boat stays the pilot's until the operator resumes the mission.
+        A silent autopilot cannot be driven: the mission pauses."""
+        assert self.autopilot is not None
+        state = self.autopilot.state()
+        memory = self.executor.memory
+        if state.pilot_mode is not None and self._pilot_noted != state.pilot_mode:
+            self._pilot_noted = state.pilot_mode
+            memory.paused = True
+            log.warning("the pilot took the boat (%s): the mission is paused", state.pilot_mode)
+            self.link.record_event("pilot", now, state.pilot_mode)
+            return
+        if state.heartbeat_s is None:
+            return  # not heard yet since start: nothing to drive, nothing lost
+        silent = state.heartbeat_age_s() > self.options.autopilot_timeout_s
+        if silent and not memory.paused:
+            memory.paused = True
+            log.warning("no heartbeat from the autopilot: the mission is paused")
+            self.link.record_event("autopilot_lost", now)
+        if self.executor.done:
+            if not self._held:
+                self._held = True
+                self._engage("HOLD")
+            return
+        if state.pilot_mode is not None and memory.paused:
+            return  # the pilot has it
+        if state.mode != "GUIDED" and not memory.paused and not silent:
+            self._pilot_noted = None
+            self._engage("GUIDED")  # started, resumed by the operator, or handed back
+            return
+        self.autopilot.drive(thrust.speed_mps, thrust.turn_rps)
+
+    def _engage(self, mode: str) -> None:
+        """Arm and change mode in the background: each waits for its ACK, and the control
+        loop must not."""
+        if self._engaging is not None and self._engaging.is_alive():
+            return
+        autopilot = self.autopilot
+        assert autopilot is not None
+
+        def engage() -> None:
+            try:
+                if mode == "GUIDED" and not autopilot.state().armed:
+                    autopilot.arm()
+                autopilot.set_mode(mode)
+            except AutopilotError as exc:
+                log.warning("autopilot: %s", exc)
+
+        self._engaging = threading.Thread(target=engage, name="autopilot-mode", daemon=True)
+        self._engaging.start()
 
     def health(self, now: float) -> dict[str, str]:
         fix = self.last_fix
@@ -245,6 +347,7 @@ class AtomNode:
         out = {
             **self.executor.health(),
             "gps": gps,
+            **({"autopilot": self._autopilot_health()} if self.autopilot is not None else {}),
             "local": self.command.mode,
             "commands": f"{self.link.rejected} rejected",
         }
@@ -258,6 +361,19 @@ class AtomNode:
                 else f"silent {now - heard:.0f} s"
             )
         return out
+
+    def _autopilot_health(self) -> str:
+        assert self.autopilot is not None
+        state = self.autopilot.state()
+        age = state.heartbeat_age_s()
+        if age > self.options.autopilot_timeout_s:
+            return "never heard" if math.isinf(age) else f"silent {age:.0f} s"
+        if state.pilot_mode is not None:
+            return f"the pilot has it ({state.pilot_mode})"
+        battery = (
+            f", battery {state.battery_percent} %" if state.battery_percent is not None else ""
+        )
+        return f"{state.mode}, {'armed' if state.armed else 'disarmed'}{battery}"
 
     def _publish(self, now: float) -> None:
         if self.last_fix is None:
@@ -312,5 +428,8 @@ class AtomNode:
         }
 
     def close(self) -> None:
-        self.gps_port.close()
+        if self.gps_port is not None:
+            self.gps_port.close()
+        if self.autopilot is not None:
+            self.autopilot.close()
         self.link.close()

@@ -149,12 +149,24 @@ def _link(
 def atom(
     package: PackageOpt,
     gps: Annotated[
-        str,
+        str | None,
         typer.Option(
             help="The GPS's NMEA: udp:HOST:PORT to listen on, or /dev/ttyUSB0[:BAUD].",
             show_default=False,
         ),
-    ],
+    ] = None,
+    autopilot: Annotated[
+        str | None,
+        typer.Option(
+            help="The autopilot over MAVLink instead (ArduPilot Rover): udpout:HOST:PORT, "
+            "udpin:0.0.0.0:14550 or /dev/ttyACM0; its EKF is the position, GUIDED drives.",
+            show_default=False,
+        ),
+    ] = None,
+    autopilot_key_file: Annotated[
+        Path | None,
+        typer.Option(help="A file holding the MAVLink 2 signing passphrase.", show_default=False),
+    ] = None,
     state_dir: StateDir = Path("artifacts/onboard"),
     listen: Listen = [],  # noqa: B006
     connect: Connect = [],  # noqa: B006
@@ -170,12 +182,24 @@ def atom(
     start_paused: StartPaused = False,
     max_wall_s: MaxWall = None,
 ) -> None:
-    """The Atom PC: the executor and the local stack on the real GPS, the boat's Zenoh hub."""
+    """The Atom PC: the executor and the local stack on the real GPS (or the autopilot's
+    EKF), the boat's Zenoh hub."""
     from onboard.comms.package import load_package
+    from onboard.hardware.mavlink import signing_key
     from onboard.nodes.atom import AtomNode, AtomOptions
 
+    key = None
+    if autopilot_key_file is not None:
+        try:
+            key = signing_key(autopilot_key_file.read_text(encoding="utf-8").strip())
+        except OSError as exc:
+            raise VoyageurError(
+                f"--autopilot-key-file {autopilot_key_file}: {exc.strerror}"
+            ) from None
     options = AtomOptions(
         gps=gps,
+        autopilot=autopilot,
+        autopilot_key=key,
         link=_link(state_dir, listen, connect, mode, command_key, server, token, log_dir, tls_dir),
         executor=executor_overrides(executor, hold_s),
         origin_lonlat=lonlat(origin, "--origin") if origin else None,

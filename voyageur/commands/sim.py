@@ -376,3 +376,45 @@ def sim_hardware(
     if figure is not None:
         outcome["figure"] = str(node.picture(figure))
     print_json(outcome)
+
+
+@app.command("autopilot")
+def sim_autopilot(
+    port: Annotated[int, typer.Option(help="The UDP port it listens on (udpin), 1-65535.")],
+    origin: Annotated[str, typer.Option(help="Where the boat starts: LON,LAT.")],
+    heading: Annotated[float, typer.Option(help="Its heading at the start, degrees.")] = 0.0,
+    key_file: Annotated[
+        Path | None, typer.Option(help="A file holding the MAVLink 2 signing passphrase.")
+    ] = None,
+    max_wall_s: Annotated[float | None, typer.Option(help="Stop after this long.")] = None,
+) -> None:
+    """A simulated ArduPilot Rover on MAVLink 2 over UDP, for `voyageur onboard atom
+    --autopilot udpout:127.0.0.1:PORT` (or MAVProxy) to drive; Ctrl-C stops it."""
+    import time
+
+    from onboard.hardware.mavlink import signing_key
+    from onboard.sim.autopilot import SimulatedAutopilot
+
+    if not 1 <= port <= 65535:
+        raise VoyageurError(f"--port {port}: give a UDP port from 1 to 65535")
+    key = signing_key(key_file.read_text(encoding="utf-8").strip()) if key_file else None
+    sim = SimulatedAutopilot(port, lonlat(origin, "--origin"), heading_deg=heading, key=key)
+    began = time.monotonic()
+    try:
+        while max_wall_s is None or time.monotonic() - began < max_wall_s:
+            time.sleep(0.2)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        sim.close()
+    lon, lat = sim.lonlat
+    print_json(
+        {
+            "lon": lon,
+            "lat": lat,
+            "mode": sim.mode,
+            "armed": sim.armed,
+            "setpoints": sim.setpoints_heard,
+            "commands": sim.commands,
+        }
+    )

@@ -1,0 +1,136 @@
+"""The Atom on an autopilot (the simulated ArduPilot Rover on MAVLink 2 over UDP): the EKF's
+pose in and GUIDED set-points out for a whole mission; a pilot's mode switch pausing it until
+the operator resumes; a silent autopilot pausing it."""
+
+from __future__ import annotations
+
+import datetime as dt
+import math
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from onboard.comms.link import LinkOptions
+from onboard.comms.package import load_package
+from onboard.nodes.atom import AtomNode, AtomOptions
+from onboard.nodes.laptop import Monitor
+from onboard.sim.autopilot import SimulatedAutopilot
+from shared.geo import LocalFrame
+from shared.messages import OperatorCommand
+from shared.net import free_port
+from tests.fixtures.packages import write_package
+from tests.fixtures.waiting import wait_until
+
+ORIGIN = (7.0, 46.0)
+LEG_M = 30.0
+
+
+@pytest.fixture
+def package(tmp_path: Path) -> Path:
+    lon, lat = LocalFrame(*ORIGIN).to_lonlat(LEG_M, 0.0)
+    instance = {
+        "nodes": [{"id": 0, "lon": ORIGIN[0], "lat": ORIGIN[1]}, {"id": 1, "lon": lon, "lat": lat}],
+        "edges": [{"u": 0, "v": 1, "cost": LEG_M}],
+        "start": 0,
+        "targets": [1],
+    }
+    return write_package(instance, tmp_path / "package.json")
+
+
+def test_a_whole_mission_in_guided_on_the_autopilots_pose(tmp_path, package):
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    sim = SimulatedAutopilot(port, ORIGIN, heading_deg=90.0)
+    command = [
+        sys.executable, "-m", "voyageur", "onboard", "atom", "--package", str(package),
+        "--autopilot", f"udpout:127.0.0.1:{port}", "--listen", endpoint, "--hold-s", "2",
+        "--state-dir", str(tmp_path / "atom"),
+    ]  # fmt: skip
+    log = open(tmp_path / "atom.log", "ab")  # noqa: SIM115 (the child keeps it)
+    atom = subprocess.Popen(command, stdout=log, stderr=log)
+    monitor = Monitor("ASV-1", 1, [endpoint])
+    try:
+        monitor.open()
+        moving = wait_until(
+            lambda: (s := monitor.latest()) is not None and s.mode == "travel" and s, 60, "away"
+        )
+        assert moving.health["autopilot"].startswith("GUIDED, armed, battery"), moving.health
+        assert moving.health["gps"] == "quality 1"
+        out = wait_until(
+            lambda: (s := monitor.latest()) is not None and s.mode == "done" and s, 180, "done"
+        )
+        assert out.visited_targets == ["1"]
+        assert atom.wait(timeout=30) == 0
+    finally:
+        monitor.close()
+        if atom.poll() is None:
+            atom.kill()
+        log.close()
+        sim.close()
+    home = math.hypot(sim.boat.x, sim.boat.y)
+    assert home < 8.0, f"the boat ended {home:.1f} m from home"
+    assert sim.setpoints_heard > 200, "driven by GUIDED set-points"
+    assert sim.mode == "HOLD", "held once the mission was done"
+    assert ("MAV_CMD_COMPONENT_ARM_DISARM", "MAV_RESULT_ACCEPTED") in sim.commands
+    assert sim.battery_wh < sim.capacity_wh
+
+
+def _resume(node: AtomNode, command_id: int) -> None:
+    node.executor.apply(
+        OperatorCommand(
+            id=command_id, execution_id=1, command="resume", issued_at=dt.datetime.now(dt.UTC)
+        )
+    )
+
+
+def test_the_pilots_switch_pauses_the_mission_until_the_operator_resumes(tmp_path, package):
+    port = free_port()
+    sim = SimulatedAutopilot(port, ORIGIN, heading_deg=90.0)
+    link = LinkOptions(state_dir=tmp_path / "atom", listen=(f"tcp/127.0.0.1:{free_port()}",))
+    node = AtomNode(
+        load_package(package),
+        AtomOptions(gps=None, autopilot=f"udpout:127.0.0.1:{port}", link=link),
+    )
+    began = time.monotonic()
+
+    def run_for(seconds: float) -> float:
+        """Step the Atom at 10 Hz for `seconds`; the boat's speed then."""
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            node.step(time.monotonic() - began, 0.1)
+            time.sleep(0.1)
+        return sim.boat.speed
+
+    def paused() -> bool:
+        return node.executor.memory.paused
+
+    try:
+        wait_until(lambda: run_for(0.5) > 0.3, 60, "under way in GUIDED")
+        sim.pilot_switch("MANUAL")
+        run_for(1.5)
+        assert paused()
+        assert node.health(time.monotonic() - began)["autopilot"] == "the pilot has it (MANUAL)"
+        heard = sim.setpoints_heard
+        run_for(1.0)
+        assert sim.setpoints_heard == heard and sim.mode == "MANUAL", "the pilot keeps it"
+        _resume(node, 1)  # the operator hands the mission back to the boat
+        run_for(3.0)
+        assert sim.mode == "GUIDED" and sim.setpoints_heard > heard + 10
+        assert not paused()
+
+        sim.go_silent(6.0)  # a loose cable: no heartbeat, no pose
+        run_for(4.5)
+        assert paused()
+        assert node.health(time.monotonic() - began)["autopilot"].startswith("silent")
+    finally:
+        node.close()
+        sim.close()
+
+
+def test_the_atom_wants_one_position_source(tmp_path, package):
+    link = LinkOptions(state_dir=tmp_path / "atom", listen=(f"tcp/127.0.0.1:{free_port()}",))
+    with pytest.raises(ValueError, match="--gps \\(NMEA\\) or --autopilot \\(MAVLink\\), one"):
+        AtomNode(load_package(package), AtomOptions(gps=None, link=link))
