@@ -217,7 +217,10 @@ class BoatLink:
         self.recorder.write("gps", message, t)
 
     def record_event(
-        self, kind: Literal["stuck", "pilot", "autopilot_lost"], t: float, detail: str = ""
+        self,
+        kind: Literal["stuck", "pilot", "autopilot_lost", "battery"],
+        t: float,
+        detail: str = "",
     ) -> None:
         if self.recorder is not None:
             event = ExecutorEvent(time_s=t, kind=kind, detail=detail)

@@ -227,6 +227,8 @@ def replay(
             executor.local_stack_stuck()
         elif topic == "event" and message.kind in ("pilot", "autopilot_lost"):
             executor.memory.paused = True  # as the Atom paused it
+        elif topic == "event" and message.kind == "battery":
+            executor.battery_low("the log's battery failsafe")
         elif topic == "state":
             logged = message
     mem = executor.memory

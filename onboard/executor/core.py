@@ -22,6 +22,8 @@ link, so the simulator, the Zenoh node and the tests drive the same code.
 
 from __future__ import annotations
 
+import itertools
+import logging
 import math
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -32,6 +34,8 @@ from onboard.executor.state import ExecutionMemory, StateStore
 from shared.errors import PolicyError
 from shared.messages import ExecutionState, ExecutorParameters, OperatorCommand
 from shared.planning.policy import Decision, Policy, policy_sha256
+
+log = logging.getLogger(__name__)
 
 __all__ = ["Executor", "Guidance"]
 
@@ -299,8 +303,9 @@ class Executor:
         self._save()
         return True
 
-    def _go_home(self) -> None:
-        """Home over edges known open: first finish (or back off) the leg being sailed."""
+    def _home_route(self) -> list[str]:
+        """The way home over edges known open: first finish (or back off) the leg being
+        sailed, then the shortest open route."""
         mem = self.memory
         head: list[str]
         if mem.phase in ("attempt", "return"):
@@ -314,9 +319,37 @@ class Executor:
         else:
             head = [mem.node or self.mission.start]
         route = self.mission.open_route(head[-1], self.mission.start, dict(mem.edge_states))
-        mem.homing_route = head[:-1] + route
+        return head[:-1] + route
+
+    def _go_home(self) -> None:
+        mem = self.memory
+        mem.homing_route = self._home_route()
         mem.phase, mem.paused, mem.timer_limit_s = "homing", False, None
         self._enter_phase()
+
+    def way_home_m(self, position: Point) -> float:
+        """How far the boat has to sail home from `position` by the way `return_home` takes:
+        straight to the first node it heads for, then along the legs."""
+        if self.memory.phase == "done":
+            return 0.0
+        route = self._home_route()
+        if len(route) < 2:
+            return math.dist(position, self.mission.nodes[self.mission.start])
+        under_way = self.memory.phase in ("travel", "attempt", "return", "homing")
+        first = route[1] if under_way else route[0]  # sailing towards it, or standing on it
+        rest = route[route.index(first) :]
+        legs = sum(self.mission.leg_length(a, b) for a, b in itertools.pairwise(rest))
+        return math.dist(position, self.mission.nodes[first]) + legs
+
+    def battery_low(self, why: str) -> bool:
+        """Go home now by the way known open, skipping the targets left; False when the boat
+        is already on its way home or done."""
+        if self.memory.phase in ("homing", "done"):
+            return False
+        log.warning("%s: returning home, the targets left are skipped", why)
+        self._go_home()
+        self._save()
+        return True
 
     def health(self) -> dict[str, str]:
         """What the executor has to say: undecided passages, fixes it refused."""

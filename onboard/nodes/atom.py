@@ -75,6 +75,10 @@ class AtomOptions:
     autopilot: str | None = None  # MAVLink endpoint: the EKF's pose in, GUIDED set-points out
     autopilot_key: bytes | None = None  # MAVLink 2 signing
     autopilot_timeout_s: float = 3.0  # no heartbeat this long: the autopilot is lost
+    battery_wh: float | None = None  # the pack's capacity: with it, the battery failsafe
+    wh_per_km: float = 15.0  # what a kilometre costs at cruise (a small ASV: 50 W at 1 m/s)
+    battery_margin: float = 1.5  # the way home's energy times this...
+    battery_floor: float = 0.15  # ...plus this share of the pack, never used
     executor: dict[str, Any] = field(default_factory=dict)  # overrides of the package's
     origin_lonlat: tuple[float, float] | None = None  # for instances in x, y metres
     control_hz: float = 10.0
@@ -300,6 +304,7 @@ class AtomNode:
             memory.paused = True
             log.warning("no heartbeat from the autopilot: the mission is paused")
             self.link.record_event("autopilot_lost", now)
+        self._check_battery(state.battery_percent, now)
         if self.executor.done:
             if not self._held:
                 self._held = True
@@ -312,6 +317,28 @@ class AtomNode:
             self._engage("GUIDED")  # started, resumed by the operator, or handed back
             return
         self.autopilot.drive(thrust.speed_mps, thrust.turn_rps)
+
+    def _check_battery(self, percent: int | None, now: float) -> None:
+        """Home by the way known open, the targets left skipped, once the battery holds less
+        than the way home needs (with its margin) on top of the floor."""
+        capacity = self.options.battery_wh
+        if capacity is None or percent is None or not self.pose.ready:
+            return
+        if self.executor.memory.phase in ("homing", "done"):
+            return
+        km = self.executor.way_home_m((self.pose.x, self.pose.y)) / 1000.0
+        needed = km * self.options.wh_per_km * self.options.battery_margin
+        needed += self.options.battery_floor * capacity
+        left = capacity * percent / 100.0
+        if left < needed:
+            why = (
+                f"battery {percent} % ({left:.0f} Wh) is below what the way home needs "
+                f"({km:.2f} km: {needed:.0f} Wh with the reserve)"
+            )
+            if self.executor.battery_low(why):
+                self.link.record_event("battery", now, f"{percent} %")
+                if self.last_fix is not None:
+                    self.guidance = self.executor.guidance(self.last_fix)
 
     def _engage(self, mode: str) -> None:
         """Arm and change mode in the background: each waits for its ACK, and the control

@@ -167,6 +167,15 @@ def atom(
         Path | None,
         typer.Option(help="A file holding the MAVLink 2 signing passphrase.", show_default=False),
     ] = None,
+    battery_wh: Annotated[
+        float | None,
+        typer.Option(
+            min=1, help="The pack's capacity: with it, home once the battery needs it (Wh)."
+        ),
+    ] = None,
+    wh_per_km: Annotated[
+        float, typer.Option(min=0.1, help="What a kilometre at cruise costs (Wh).")
+    ] = 15.0,
     state_dir: StateDir = Path("artifacts/onboard"),
     listen: Listen = [],  # noqa: B006
     connect: Connect = [],  # noqa: B006
@@ -200,6 +209,8 @@ def atom(
         gps=gps,
         autopilot=autopilot,
         autopilot_key=key,
+        battery_wh=battery_wh,
+        wh_per_km=wh_per_km,
         link=_link(state_dir, listen, connect, mode, command_key, server, token, log_dir, tls_dir),
         executor=executor_overrides(executor, hold_s),
         origin_lonlat=lonlat(origin, "--origin") if origin else None,

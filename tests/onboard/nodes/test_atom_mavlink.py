@@ -8,6 +8,7 @@ import datetime as dt
 import math
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -15,6 +16,7 @@ import pytest
 
 from onboard.comms.link import LinkOptions
 from onboard.comms.package import load_package
+from onboard.comms.recorder import replay
 from onboard.nodes.atom import AtomNode, AtomOptions
 from onboard.nodes.laptop import Monitor
 from onboard.sim.autopilot import SimulatedAutopilot
@@ -128,6 +130,66 @@ def test_the_pilots_switch_pauses_the_mission_until_the_operator_resumes(tmp_pat
     finally:
         node.close()
         sim.close()
+
+
+def test_a_low_battery_turns_the_boat_home_by_the_way_known_open(tmp_path):
+    frame = LocalFrame(*ORIGIN)
+    nodes = []
+    for i, x in enumerate((0.0, LEG_M, 2 * LEG_M)):  # 0 - 1 - 2 along a line, targets 1 and 2
+        lon, lat = frame.to_lonlat(x, 0.0)
+        nodes.append({"id": i, "lon": lon, "lat": lat})
+    instance = {
+        "nodes": nodes,
+        "edges": [{"u": 0, "v": 1, "cost": LEG_M}, {"u": 1, "v": 2, "cost": LEG_M}],
+        "start": 0,
+        "targets": [1, 2],
+    }
+    package = write_package(instance, tmp_path / "package.json")
+    port = free_port()
+    sim = SimulatedAutopilot(port, ORIGIN, heading_deg=90.0, battery_wh=100.0)
+    link = LinkOptions(
+        state_dir=tmp_path / "atom",
+        listen=(f"tcp/127.0.0.1:{free_port()}",),
+        log_dir=tmp_path / "logs",
+    )
+    options = AtomOptions(
+        gps=None, autopilot=f"udpout:127.0.0.1:{port}", link=link, battery_wh=100.0, linger_s=0
+    )
+    node = AtomNode(load_package(package), options)
+    outcome: dict[str, object] = {}
+    sailing = threading.Thread(target=lambda: outcome.update(node.run(max_wall_s=150)))
+    sailing.start()
+
+    def phase() -> str:
+        return node.executor.memory.phase
+
+    def battery() -> int | None:
+        assert node.autopilot is not None
+        return node.autopilot.state().battery_percent
+
+    try:
+        wait_until(lambda: sim.boat.x > 8.0, 60, "under way to the first target")
+        assert phase() == "travel"
+        # The way home finishes the leg out (about 50 m: 1.1 Wh with the margin): 17 Wh of
+        # 100 holds it and the 15 Wh floor; 15 Wh does not.
+        sim.set_battery(17.0)
+        wait_until(lambda: battery() == 17, 5, "the battery's word")
+        time.sleep(0.5)
+        assert phase() == "travel", "enough for the way home and the floor"
+        sim.set_battery(15.0)
+        wait_until(lambda: phase() == "homing", 5, "the turn for home")
+        sailing.join(timeout=150)
+        assert outcome["status"] == "done"
+        # The leg being sailed is finished (its end is target 1), then home: 2 is skipped.
+        assert node.executor.memory.visited == ["1"]
+        assert math.hypot(sim.boat.x, sim.boat.y) < 8.0
+    finally:
+        sim.close()
+        sailing.join(timeout=10)
+    # The log replays the same mission: the battery's turn for home is in it.
+    replayed = replay(sorted((tmp_path / "logs").glob("*.mcap")), load_package(package))
+    assert replayed["matches_log"], replayed
+    assert replayed["replayed"]["visited_targets"] == ["1"]
 
 
 def test_the_atom_wants_one_position_source(tmp_path, package):
