@@ -443,3 +443,88 @@ def topics() -> None:
             for t in TOPICS.values()
         ]
     )
+
+
+ConfigOpt = Annotated[Path, typer.Option("--config", help="The boat's YAML configuration.")]
+
+
+@app.command("check")
+def check(
+    config: ConfigOpt,
+    package: PackageOpt,
+    listen_s: Annotated[
+        float, typer.Option(min=0.5, max=60, help="How long to listen to each stream, s.")
+    ] = 3.0,
+) -> None:
+    """Preflight: the package, the position (autopilot or GPS), the battery against the
+    mission, each sensor's stream, disk and state; one table, exit status 1 when something
+    blocks a mission."""
+    from rich.table import Table
+
+    from onboard.config import load_config
+    from onboard.preflight import blocking, preflight
+
+    checks = preflight(load_config(config), package, listen_s=listen_s)
+    table = Table("check", "", "detail", title="preflight")
+    marks = {"ok": "[green]ok[/]", "warn": "[yellow]warn[/]", "fail": "[red]FAIL[/]"}
+    for c in checks:
+        table.add_row(c.name, marks[c.status], c.detail)
+    err.print(table)
+    failed = blocking(checks)
+    print_json(
+        {
+            "ready": not failed,
+            "checks": [{"name": c.name, "status": c.status, "detail": c.detail} for c in checks],
+        }
+    )
+    if failed:
+        raise typer.Exit(1)
+
+
+@app.command("run")
+def run(
+    config: ConfigOpt,
+    package: PackageOpt,
+    start_paused: StartPaused = False,
+    max_wall_s: MaxWall = None,
+) -> None:
+    """The Atom PC from the boat's configuration file: its position source (autopilot or
+    GPS), battery, Zenoh endpoints and keys, server, state and logs."""
+    from onboard.comms.link import LinkOptions
+    from onboard.comms.package import load_package
+    from onboard.config import load_config
+    from onboard.hardware.mavlink import signing_key
+    from onboard.nodes.atom import AtomNode, AtomOptions
+
+    boat = load_config(config)
+    passphrase = boat.signing_passphrase()
+    z = boat.zenoh
+    options = AtomOptions(
+        gps=boat.gps.port if boat.gps is not None else None,
+        autopilot=boat.autopilot.endpoint if boat.autopilot is not None else None,
+        autopilot_key=signing_key(passphrase) if passphrase else None,
+        autopilot_timeout_s=boat.autopilot.timeout_s if boat.autopilot is not None else 3.0,
+        battery_wh=boat.battery.capacity_wh if boat.battery is not None else None,
+        wh_per_km=boat.battery.wh_per_km if boat.battery is not None else 15.0,
+        battery_floor=boat.battery.reserve_percent / 100 if boat.battery is not None else 0.15,
+        link=LinkOptions(
+            state_dir=boat.state_dir,
+            listen=tuple(z.listen),
+            connect=tuple(z.connect),
+            mode=z.mode,
+            command_key=boat.command_key,
+            server_url=boat.server.url if boat.server is not None else None,
+            token=boat.server_token(),
+            log_dir=boat.log_dir,
+            tls_dir=z.tls_dir,
+        ),
+        executor=boat.executor,
+        origin_lonlat=boat.origin,
+        start_paused=start_paused,
+    )
+    loaded = load_package(package)
+    if loaded.execution.boat != boat.boat:
+        raise VoyageurError(
+            f"{package} is for {loaded.execution.boat}; this configuration is {boat.boat}'s"
+        )
+    print_json(AtomNode(loaded, options).run(max_wall_s))
