@@ -162,3 +162,10 @@ def test_onboard_run_sails_from_the_configuration(tmp_path, package, rover):
     assert run.returncode == 0, run.stderr
     assert ("MAV_CMD_DO_SET_MODE", "MAV_RESULT_ACCEPTED") in sim.commands
     assert sim.armed and sim.setpoints_heard > 10, "armed, GUIDED and driven from the file"
+
+
+def test_the_shipped_example_configuration_is_valid():
+    example = Path(__file__).parents[2] / "deploy" / "systemd" / "boat.yaml.example"
+    config = load_config(example)
+    assert config.autopilot is not None and config.autopilot.endpoint == "/dev/ttyACM0"
+    assert config.battery is not None and config.battery.capacity_wh == 250
