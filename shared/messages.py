@@ -179,13 +179,14 @@ class ExecutorEvent(BaseModel):
     """Something the executor was told besides fixes and commands (for logs and replay):
     `stuck`, the local stack gave up on the leg it was sailing; `pilot`, a pilot took the
     boat with the autopilot's mode switch, and `autopilot_lost`, its heartbeat stopped (both
-    pause the mission); `battery`, too little left for more than the way home."""
+    pause the mission); `battery`, too little left for more than the way home; `fence`, the
+    boat outside its fence (paused, held)."""
 
     model_config = ConfigDict(extra="ignore")
 
     schema_version: int = Field(default=1, ge=1)
     time_s: float = Field(description="the boat's monotonic clock")
-    kind: Literal["stuck", "pilot", "autopilot_lost", "battery"]
+    kind: Literal["stuck", "pilot", "autopilot_lost", "battery", "fence"]
     detail: str = Field(default="", max_length=200, description="e.g. the pilot's mode")
 
 

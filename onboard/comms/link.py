@@ -218,7 +218,7 @@ class BoatLink:
 
     def record_event(
         self,
-        kind: Literal["stuck", "pilot", "autopilot_lost", "battery"],
+        kind: Literal["stuck", "pilot", "autopilot_lost", "battery", "fence"],
         t: float,
         detail: str = "",
     ) -> None:

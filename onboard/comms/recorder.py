@@ -225,7 +225,7 @@ def replay(
             executor.apply(message)
         elif topic == "event" and message.kind == "stuck":
             executor.local_stack_stuck()
-        elif topic == "event" and message.kind in ("pilot", "autopilot_lost"):
+        elif topic == "event" and message.kind in ("pilot", "autopilot_lost", "fence"):
             executor.memory.paused = True  # as the Atom paused it
         elif topic == "event" and message.kind == "battery":
             executor.battery_low("the log's battery failsafe")

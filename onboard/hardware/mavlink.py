@@ -95,6 +95,7 @@ class AutopilotState:
     battery_percent: int | None = None
     pilot_mode: str | None = None  # a mode the pilot chose, not the link; cleared on request
     positions: int = 0  # GLOBAL_POSITION_INTs heard: a new one is a new fix
+    fence_breached: bool = False  # FENCE_STATUS: the boat is outside its fence
 
     def heartbeat_age_s(self, now: float | None = None) -> float:
         if self.heartbeat_s is None:
@@ -155,6 +156,7 @@ class AutopilotLink:
         self._lock = threading.Lock()
         self._send_lock = threading.Lock()
         self._acks: dict[int, int] = {}
+        self._mission: list[Any] = []  # the mission protocol's requests and acks, in order
         self._ack = threading.Condition(self._lock)
         self._wanted_mode: str | None = None
         self._stop = threading.Event()
@@ -246,6 +248,11 @@ class AutopilotLink:
             elif kind == "COMMAND_ACK":
                 self._acks[int(m.command)] = int(m.result)
                 self._ack.notify_all()
+            elif kind == "FENCE_STATUS":
+                s = replace(s, fence_breached=bool(m.breach_status))
+            elif kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"):
+                self._mission.append(m)
+                self._ack.notify_all()
             self._state = s
 
     # -- what the link says -----------------------------------------------------------------
@@ -333,6 +340,50 @@ class AutopilotLink:
         boot_ms = int((time.monotonic() - self._began) * 1000) & 0xFFFFFFFF
         self._send(velocity_target(speed_mps, -turn_rps, boot_ms, *self.target))
         return True
+
+    def upload_fence(self, vertices: list[tuple[float, float]], timeout_s: float = 10.0) -> None:
+        """An inclusion fence (lon, lat vertices) through MAVLink's mission protocol: the
+        count, then each vertex the autopilot asks for, then its MISSION_ACK."""
+        fence = mav.MAV_MISSION_TYPE_FENCE
+        with self._lock:
+            self._mission.clear()
+        self._send(mav.MAVLink_mission_count_message(*self.target, len(vertices), fence))
+        deadline = time.monotonic() + timeout_s
+        while True:
+            with self._ack:
+                self._ack.wait_for(
+                    lambda: bool(self._mission), timeout=max(0.0, deadline - time.monotonic())
+                )
+                message = self._mission.pop(0) if self._mission else None
+            if message is None:
+                raise AutopilotError(f"the autopilot did not take the fence in {timeout_s:g} s")
+            if message.get_type() == "MISSION_ACK":
+                if message.type != mav.MAV_MISSION_ACCEPTED:
+                    why = mav.enums["MAV_MISSION_RESULT"][message.type].name
+                    raise AutopilotError(f"the autopilot refused the fence: {why}")
+                return
+            seq = int(message.seq)
+            if not 0 <= seq < len(vertices):
+                continue
+            lon, lat = vertices[seq]
+            self._send(
+                mav.MAVLink_mission_item_int_message(
+                    *self.target,
+                    seq,
+                    mav.MAV_FRAME_GLOBAL,
+                    mav.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
+                    0,
+                    0,
+                    float(len(vertices)),
+                    0.0,
+                    0.0,
+                    0.0,
+                    round(lat * 1e7),
+                    round(lon * 1e7),
+                    0.0,
+                    fence,
+                )
+            )
 
     def hold(self) -> None:
         """Stop the boat where it is (HOLD), unless a pilot has it."""

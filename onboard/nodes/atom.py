@@ -35,10 +35,12 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from pydantic import BaseModel, ValidationError
+from shapely.geometry import Point
 
 from onboard.comms.link import BoatLink, LinkOptions
 from onboard.executor.arrival import Fix
 from onboard.executor.core import Executor, Guidance
+from onboard.executor.fence import mission_fence
 from onboard.executor.mission import MissionMap
 from onboard.executor.state import StateStore
 from onboard.hardware.gps import GpsPort
@@ -129,6 +131,9 @@ class AtomNode:
             else None
         )
         self._positions = 0
+        self.fence = mission_fence(self.mission)  # the waterways + 30 m, local metres
+        self.fence_uploaded = False
+        self._fence_noted = False
         self._pilot_noted: str | None = None
         self._engaging: threading.Thread | None = None
         self._held = False
@@ -291,6 +296,21 @@ class AtomNode:
         assert self.autopilot is not None
         state = self.autopilot.state()
         memory = self.executor.memory
+        outside = self.pose.ready and not self.fence.contains(Point(self.pose.x, self.pose.y))
+        if (state.fence_breached or outside) and not self._fence_noted:
+            # The autopilot's fence action holds the boat; the Atom's own check does too.
+            self._fence_noted = True
+            memory.paused = True
+            where = "the autopilot says" if state.fence_breached else "the Atom's pose says"
+            log.warning("outside the fence (%s): the mission is paused", where)
+            self.link.record_event("fence", now, where)
+            self._engage("HOLD")
+            return
+        if self._fence_noted:
+            if not memory.paused and not state.fence_breached and not outside:
+                self._fence_noted = False  # back inside, and the operator resumed
+            elif memory.paused:
+                return
         if state.pilot_mode is not None and self._pilot_noted != state.pilot_mode:
             self._pilot_noted = state.pilot_mode
             memory.paused = True
@@ -350,6 +370,10 @@ class AtomNode:
 
         def engage() -> None:
             try:
+                if mode == "GUIDED" and not self.fence_uploaded:
+                    lonlats = [self.frame.to_lonlat(x, y) for x, y in self.fence.exterior.coords]
+                    autopilot.upload_fence(lonlats[:-1])  # the ring's closing point once
+                    self.fence_uploaded = True
                 if mode == "GUIDED" and not autopilot.state().armed:
                     autopilot.arm()
                 autopilot.set_mode(mode)
@@ -395,6 +419,8 @@ class AtomNode:
         age = state.heartbeat_age_s()
         if age > self.options.autopilot_timeout_s:
             return "never heard" if math.isinf(age) else f"silent {age:.0f} s"
+        if self._fence_noted:
+            return "outside the fence: held"
         if state.pilot_mode is not None:
             return f"the pilot has it ({state.pilot_mode})"
         battery = (

@@ -8,7 +8,9 @@ COMPONENT_ARM_DISARM with a COMMAND_ACK each (arming is denied without a 3D fix,
 pre-arm checks do), and in GUIDED obeys body-frame velocity and yaw-rate set-points, stopping
 when none came for 3 s (GUIDED's timeout). HOLD stops the boat; MANUAL leaves it to the
 pilot's sticks (none here: it drifts to a stop). The hull is the simulator's `Boat` on open
-water. Faults for tests: the pilot's mode switch, a silent autopilot, a battery, no fix.
+water. It takes an inclusion fence by the mission protocol (MISSION_COUNT, MISSION_REQUEST_INT
+per vertex, MISSION_ACK), reports FENCE_STATUS, and on a breach does Rover's fence action:
+HOLD. Faults for tests: the pilot's mode switch, a silent autopilot, a battery, no fix.
 """
 
 from __future__ import annotations
@@ -18,6 +20,9 @@ import threading
 import time
 from dataclasses import dataclass
 from typing import Any
+
+from shapely.geometry import Point as ShapelyPoint
+from shapely.geometry import Polygon
 
 from onboard.hardware.mavlink import ROVER_MODES, mav, mavutil
 from onboard.sim.world import Boat
@@ -67,6 +72,10 @@ class SimulatedAutopilot:
         self.setpoint: tuple[float, float, float] | None = None  # (time, speed, NED yaw rate)
         self.setpoints_heard = 0
         self.yaw_rate_ned = 0.0
+        self.fence: Polygon | None = None  # lon, lat; uploaded by the mission protocol
+        self._fence_items: list[Any] = []
+        self.breached = False
+        self.breaches = 0
         self.refused_frames = 0
         self.commands: list[tuple[str, str]] = []  # (command, result), for the tests to read
         self._began = time.monotonic()
@@ -104,6 +113,7 @@ class SimulatedAutopilot:
         while not self._stop.is_set():
             self._receive()
             self._move()
+            self._check_fence()
             if time.monotonic() >= self.silent_until and self._peer:
                 self._report(step)
             step += 1
@@ -127,9 +137,44 @@ class SimulatedAutopilot:
             kind = m.get_type()
             if kind == "COMMAND_LONG":
                 self._command(m)
+            elif kind == "MISSION_COUNT" and m.mission_type == mav.MAV_MISSION_TYPE_FENCE:
+                self._fence_items = [None] * int(m.count)
+                self._request_fence_item(0)
+            elif kind == "MISSION_ITEM_INT" and m.mission_type == mav.MAV_MISSION_TYPE_FENCE:
+                self._take_fence_item(m)
             elif kind == "SET_POSITION_TARGET_LOCAL_NED" and self.mode == "GUIDED":
                 self.setpoint = (time.monotonic(), float(m.vx), float(m.yaw_rate))
                 self.setpoints_heard += 1
+
+    def _request_fence_item(self, seq: int) -> None:
+        fence = mav.MAV_MISSION_TYPE_FENCE
+        if seq < len(self._fence_items):
+            self.connection.mav.mission_request_int_send(0, 0, seq, fence)
+            return
+        self.fence = Polygon([(lon, lat) for lon, lat in self._fence_items if lon is not None])
+        self.connection.mav.mission_ack_send(0, 0, mav.MAV_MISSION_ACCEPTED, fence)
+
+    def _take_fence_item(self, m: Any) -> None:
+        seq = int(m.seq)
+        if not 0 <= seq < len(self._fence_items):
+            return
+        if m.command != mav.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION:
+            self.connection.mav.mission_ack_send(
+                0, 0, mav.MAV_MISSION_UNSUPPORTED, mav.MAV_MISSION_TYPE_FENCE
+            )
+            return
+        self._fence_items[seq] = (m.y / 1e7, m.x / 1e7)
+        self._request_fence_item(seq + 1)
+
+    def _check_fence(self) -> None:
+        """Outside the fence, Rover's fence action (FENCE_ACTION = Hold) stops the boat."""
+        if self.fence is None:
+            return
+        outside = not self.fence.contains(ShapelyPoint(*self.lonlat))
+        if outside and not self.breached:
+            self.breaches += 1
+            self.mode, self.setpoint = "HOLD", None
+        self.breached = outside
 
     def _command(self, m: Any) -> None:
         result = mav.MAV_RESULT_UNSUPPORTED
@@ -183,6 +228,10 @@ class SimulatedAutopilot:
             percent = round(100.0 * self.battery_wh / self.capacity_wh)
             volts = 12.0 + 4.8 * self.battery_wh / self.capacity_wh  # a 4S pack, 12.0-16.8 V
             send.sys_status_send(0, 0, 0, 300, int(volts * 1000), -1, percent, 0, 0, 0, 0, 0, 0)
+            if self.fence is not None:
+                send.fence_status_send(
+                    int(self.breached), self.breaches, 1 if self.breached else 0, boot_ms
+                )
             send.battery_status_send(0, 0, 0, 32767, [65535] * 10, -1, -1, -1, percent)
         if step % 4 == 0:
             lon, lat = self.lonlat

@@ -124,7 +124,8 @@ def test_the_atom_says_what_it_lacks(tmp_path, package):
     from tests.fixtures.cli import voyageur
 
     no_gps = voyageur("onboard", "atom", "--package", str(package))
-    assert no_gps.returncode == 2 and "Missing option '--gps'" in no_gps.stderr
+    assert no_gps.returncode == 2
+    assert "give the boat's position source: --gps (NMEA) or --autopilot (MAVLink)" in no_gps.stderr
     metres = json.loads(package.read_text())
     metres["instance"]["nodes"] = [{"id": 0, "x": 0, "y": 0}, {"id": 1, "x": LEG_M, "y": 0}]
     metres["frame"] = None  # nodes with no place on Earth, and no frame to put them in

@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 import pytest
+from shapely.geometry import Point as ShapelyPoint
 
 from onboard.comms.link import LinkOptions
 from onboard.comms.package import load_package
@@ -56,9 +57,17 @@ def test_a_whole_mission_in_guided_on_the_autopilots_pose(tmp_path, package):
     monitor = Monitor("ASV-1", 1, [endpoint])
     try:
         monitor.open()
+        # The fence goes up first, then arming and GUIDED; the health says so once done.
         moving = wait_until(
-            lambda: (s := monitor.latest()) is not None and s.mode == "travel" and s, 60, "away"
+            lambda: (
+                (s := monitor.latest()) is not None
+                and s.health.get("autopilot", "").startswith("GUIDED")
+                and s
+            ),
+            60,
+            "under way in GUIDED",
         )
+        assert moving.mode == "travel"
         assert moving.health["autopilot"].startswith("GUIDED, armed, battery"), moving.health
         assert moving.health["gps"] == "quality 1"
         out = wait_until(
@@ -196,3 +205,41 @@ def test_the_atom_wants_one_position_source(tmp_path, package):
     link = LinkOptions(state_dir=tmp_path / "atom", listen=(f"tcp/127.0.0.1:{free_port()}",))
     with pytest.raises(ValueError, match="--gps \\(NMEA\\) or --autopilot \\(MAVLink\\), one"):
         AtomNode(load_package(package), AtomOptions(gps=None, link=link))
+
+
+def test_the_fence_is_uploaded_and_a_breach_holds_the_boat(tmp_path, package):
+    port = free_port()
+    sim = SimulatedAutopilot(port, ORIGIN, heading_deg=90.0)
+    link = LinkOptions(state_dir=tmp_path / "atom", listen=(f"tcp/127.0.0.1:{free_port()}",))
+    node = AtomNode(
+        load_package(package),
+        AtomOptions(gps=None, autopilot=f"udpout:127.0.0.1:{port}", link=link),
+    )
+    began = time.monotonic()
+
+    def run_for(seconds: float) -> float:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            node.step(time.monotonic() - began, 0.1)
+            time.sleep(0.1)
+        return sim.boat.speed
+
+    try:
+        wait_until(lambda: run_for(0.5) > 0.3, 60, "under way in GUIDED")
+        # The autopilot holds the fence the Atom made: the leg's waterway widened by 30 m.
+        assert sim.fence is not None
+        assert len(sim.fence.exterior.coords) == len(node.fence.exterior.coords)
+        frame = LocalFrame(*ORIGIN)
+        assert sim.fence.contains(ShapelyPoint(*frame.to_lonlat(15.0, 25.0)))
+        assert not sim.fence.contains(ShapelyPoint(*frame.to_lonlat(15.0, 40.0)))
+        sim.boat.y = 45.0  # a gust, a current, a bad fix: the boat is out of the fence
+        run_for(2.5)
+        assert sim.breaches == 1 and sim.mode == "HOLD", "the autopilot's fence action"
+        assert node.executor.memory.paused
+        assert node.health(time.monotonic() - began)["autopilot"] == "outside the fence: held"
+        heard = sim.setpoints_heard
+        run_for(1.0)
+        assert sim.setpoints_heard == heard
+    finally:
+        node.close()
+        sim.close()
