@@ -124,7 +124,9 @@ def command_key(boat: str, execution_id: int) -> str:
     return COMMAND_TEMPLATE.format(boat=boat, execution=execution_id)
 
 
-CommandName = Literal["pause", "resume", "return_home", "mark_blocked"]
+CommandName = Literal["pause", "resume", "return_home", "mark_blocked", "estop"]
+"""`estop`: stop now; on an autopilot the motors are disarmed at once (the mission pauses
+until `resume`)."""
 
 
 class OperatorCommand(BaseModel):

@@ -282,7 +282,7 @@ class Executor:
         if command.id <= mem.last_command_id:
             return False
         mem.last_command_id = command.id
-        if command.command == "pause":
+        if command.command in ("pause", "estop"):  # the Atom also disarms on estop
             mem.paused = True
         elif command.command == "resume":
             mem.paused = False

@@ -330,6 +330,10 @@ class AutopilotLink:
     def disarm(self, timeout_s: float = 3.0) -> None:
         self.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, timeout_s=timeout_s)
 
+    def estop(self, timeout_s: float = 2.0) -> None:
+        """Disarm now, in any mode and moving (ArduPilot's forced disarm, 21196)."""
+        self.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196, timeout_s=timeout_s)
+
     def drive(self, speed_mps: float, turn_rps: float) -> bool:
         """One GUIDED set-point from the MPC: `speed_mps` ahead, `turn_rps` counter-clockwise
         (the local stack's convention; NED's yaw rate is its negative). Sent only while the

@@ -253,6 +253,8 @@ class AtomNode:
         self._read_gps(now)
         for command in self.link.pending_commands(now):
             self.executor.apply(command)
+            if command.command == "estop" and self.autopilot is not None:
+                self._estop()
             if self.last_fix is not None:
                 self.guidance = self.executor.guidance(self.last_fix)
         phase = self.executor.memory.phase
@@ -332,7 +334,7 @@ class AtomNode:
             return
         if state.pilot_mode is not None and memory.paused:
             return  # the pilot has it
-        if state.mode != "GUIDED" and not memory.paused and not silent:
+        if (state.mode != "GUIDED" or not state.armed) and not memory.paused and not silent:
             self._pilot_noted = None
             self._engage("GUIDED")  # started, resumed by the operator, or handed back
             return
@@ -359,6 +361,21 @@ class AtomNode:
                 self.link.record_event("battery", now, f"{percent} %")
                 if self.last_fix is not None:
                     self.guidance = self.executor.guidance(self.last_fix)
+
+    def _estop(self) -> None:
+        """The operator's emergency stop: disarm at once, on a thread of its own (it waits for
+        the ACK; the control loop must not)."""
+        autopilot = self.autopilot
+        assert autopilot is not None
+        log.warning("emergency stop: disarming the motors")
+
+        def disarm() -> None:
+            try:
+                autopilot.estop()
+            except AutopilotError as exc:
+                log.error("emergency stop: %s", exc)
+
+        threading.Thread(target=disarm, name="autopilot-estop", daemon=True).start()
 
     def _engage(self, mode: str) -> None:
         """Arm and change mode in the background: each waits for its ACK, and the control

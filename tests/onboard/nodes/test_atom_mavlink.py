@@ -243,3 +243,43 @@ def test_the_fence_is_uploaded_and_a_breach_holds_the_boat(tmp_path, package):
     finally:
         node.close()
         sim.close()
+
+
+def test_an_emergency_stop_disarms_at_once_and_resume_rearms(tmp_path, package, monkeypatch):
+    port = free_port()
+    sim = SimulatedAutopilot(port, ORIGIN, heading_deg=90.0)
+    link = LinkOptions(state_dir=tmp_path / "atom", listen=(f"tcp/127.0.0.1:{free_port()}",))
+    node = AtomNode(
+        load_package(package),
+        AtomOptions(gps=None, autopilot=f"udpout:127.0.0.1:{port}", link=link),
+    )
+    began = time.monotonic()
+
+    def run_for(seconds: float) -> float:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            node.step(time.monotonic() - began, 0.1)
+            time.sleep(0.1)
+        return sim.boat.speed
+
+    try:
+        wait_until(lambda: run_for(0.5) > 0.3, 60, "under way in GUIDED")
+        stop = OperatorCommand(
+            id=1, execution_id=1, command="estop", issued_at=dt.datetime.now(dt.UTC)
+        )
+        # As the link hands over a signed command that came over Zenoh (its verification
+        # has its own tests): once, at the next step.
+        queued = [stop]
+        monkeypatch.setattr(
+            node.link, "pending_commands", lambda t: [queued.pop()] if queued else []
+        )
+        run_for(0.3)
+        wait_until(lambda: not sim.armed, 3, "the motors disarmed")
+        assert ("MAV_CMD_COMPONENT_ARM_DISARM", "MAV_RESULT_ACCEPTED") in sim.commands[-1:]
+        assert run_for(4.0) < 0.1 and node.executor.memory.paused
+        _resume(node, 2)
+        run_for(3.0)
+        assert sim.armed and sim.mode == "GUIDED" and sim.boat.speed > 0.2, "re-armed, away"
+    finally:
+        node.close()
+        sim.close()

@@ -97,6 +97,7 @@ export async function liveView(executionId) {
     h("button", { onclick: () => command("resume") }, "Resume"),
     h("button", { onclick: () => command("return_home") }, "Return home"),
     h("button", { class: "danger", onclick: () => command("mark_blocked") }, "Mark edge blocked"),
+    h("button", { class: "danger", id: "estop", title: "disarm the motors now (on an autopilot); Resume re-arms", onclick: () => command("estop") }, "Emergency stop"),
   ];
 
   let first = null;
