@@ -47,6 +47,7 @@ from onboard.hardware.gps import GpsPort
 from onboard.hardware.mavlink import AutopilotError, AutopilotLink
 from onboard.hardware.nmea import NmeaGps
 from onboard.local.autonomy import Command, LocalAutonomy, Mode
+from onboard.local.clock import ClockOffset, PoseHistory
 from onboard.local.legs import ATOM_DEADLINE_S, LegAutonomy
 from onboard.local.pose import PoseFilter
 from onboard.rate import RateLoop
@@ -91,6 +92,14 @@ class AtomOptions:
     start_paused: bool = False
     linger_s: float = 2.0
     seed: int = 0
+
+
+def _to_lake(
+    points: list[tuple[float, float]], x: float, y: float, heading: float
+) -> list[tuple[float, float]]:
+    """Boat-frame points (x ahead, y to port) in the lake's frame at a pose."""
+    c, s = math.cos(heading), math.sin(heading)
+    return [(x + a * c - b * s, y + a * s + b * c) for a, b in points]
 
 
 @dataclass
@@ -145,6 +154,9 @@ class AtomNode:
             record={**PERCEPTION, "thrust": ThrustCommand},
         )
         self.heard = _Heard()
+        self.jetson_clock = ClockOffset()  # the Jetson's stamps on this clock
+        self.poses = PoseHistory()  # where the boat was when each was taken
+        self.perception_age_s: float | None = None
         self.channels = {topic: self.link.channel(topic, 256) for topic in PERCEPTION}
         self.thrust_pub = self.link.publisher("thrust")
         self.nmea = NmeaGps(self.frame)
@@ -227,19 +239,23 @@ class AtomNode:
         self.link.record_fix(fix, now)
 
     def _perceive(self, stack: LocalAutonomy, now: float) -> None:
-        x, y, heading = self.pose.x, self.pose.y, self.pose.heading
-        c, s = math.cos(heading), math.sin(heading)
-
-        def to_lake(points: list[tuple[float, float]]) -> list[tuple[float, float]]:
-            return [(x + a * c - b * s, y + a * s + b * c) for a, b in points]
-
+        """The Jetson's messages into the grid, each at the pose the boat had when it was
+        taken: its stamp on this clock (`onboard.local.clock`), the pose then."""
         for topic, message in self._drain():
             self.heard.last[topic] = now
             if self.link.recorder is not None:
                 self.link.recorder.write(topic, message, now)
+            assert isinstance(message, WaterlineScan | SonarReturn | DepthSounding)
+            self.jetson_clock.observe(message.time_s, now)
+            taken = self.jetson_clock.to_local(message.time_s, now)
+            self.perception_age_s = now - taken
+            x, y, heading = self.poses.at(taken) or (self.pose.x, self.pose.y, self.pose.heading)
+            pose = (x, y, heading)
             if isinstance(message, WaterlineScan):
                 stack.observe_camera(
-                    (x, y), to_lake(message.obstacle_points_m), to_lake(message.free_points_m)
+                    (x, y),
+                    _to_lake(message.obstacle_points_m, *pose),
+                    _to_lake(message.free_points_m, *pose),
                 )
             elif isinstance(message, SonarReturn):
                 stack.observe_sonar_return(
@@ -260,6 +276,8 @@ class AtomNode:
         phase = self.executor.memory.phase
         stack = self.legs.for_guidance(self.guidance, phase)
         grid_owner = stack or self.legs.stack
+        if self.pose.ready:
+            self.poses.add(now, self.pose.x, self.pose.y, self.pose.heading)
         if grid_owner is not None and self.pose.ready:
             grid_owner.estimate_pulled(*self.pose.take_pull())
             self._perceive(grid_owner, now)
@@ -417,6 +435,11 @@ class AtomNode:
             "gps": gps,
             **({"autopilot": self._autopilot_health()} if self.autopilot is not None else {}),
             "local": self.command.mode,
+            **(
+                {"perception_age": f"{self.perception_age_s * 1000:.0f} ms"}
+                if self.perception_age_s is not None
+                else {}
+            ),
             "commands": f"{self.link.rejected} rejected",
         }
         for topic in PERCEPTION:

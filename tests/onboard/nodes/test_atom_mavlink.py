@@ -283,3 +283,82 @@ def test_an_emergency_stop_disarms_at_once_and_resume_rearms(tmp_path, package, 
     finally:
         node.close()
         sim.close()
+
+
+def test_a_late_camera_frame_lands_where_the_boat_was_when_it_was_taken(
+    tmp_path, package, monkeypatch
+):
+    from shared.messages import WaterlineScan
+
+    port = free_port()
+    sim = SimulatedAutopilot(port, ORIGIN, heading_deg=90.0)
+    link = LinkOptions(state_dir=tmp_path / "atom", listen=(f"tcp/127.0.0.1:{free_port()}",))
+    node = AtomNode(
+        load_package(package),
+        AtomOptions(gps=None, autopilot=f"udpout:127.0.0.1:{port}", link=link),
+    )
+    began = time.monotonic()
+    jetson_behind_s = 1000.0  # the Jetson's monotonic clock: another epoch altogether
+    frames: list[WaterlineScan] = []
+    monkeypatch.setattr(node, "_drain", lambda: [("waterline", f) for f in frames[:1]])
+    seen: list[tuple[tuple[float, float], list[tuple[float, float]]]] = []
+
+    def frame(stamp_s: float) -> WaterlineScan:
+        """A camera frame seeing an obstacle 5 m ahead, stamped on the Jetson's clock."""
+        return WaterlineScan(
+            time_s=stamp_s,
+            frame_index=0,
+            obstacle_points_m=[(5.0, 0.0)],
+            water_fraction=0.5,
+            segment_ms=20.0,
+            track_ms=2.0,
+        )
+
+    def capture(
+        at: tuple[float, float], obstacles: list[tuple[float, float]], free: object
+    ) -> None:
+        seen.append((at, obstacles))
+
+    try:
+
+        def step() -> float:
+            now = time.monotonic() - began
+            stack = node.legs.stack
+            if stack is not None and not seen and frames:
+                monkeypatch.setattr(
+                    stack,
+                    "observe_camera",
+                    lambda at, obstacles, free: seen.append((at, obstacles)),
+                )
+            node.step(now, 0.1)
+            return now
+
+        def sail(seconds: float) -> float:
+            end = time.monotonic() + seconds
+            while time.monotonic() < end:
+                step()
+                time.sleep(0.1)
+            return sim.boat.x
+
+        wait_until(lambda: sail(0.5) > 5.0, 60, "under way")
+        # A frame that flew 1 ms, so the Atom learns the offset; then one taken 1 s ago.
+        now = time.monotonic() - began
+        frames[:] = [frame(now - jetson_behind_s - 0.001)]
+        step()
+        frames.clear()
+        back = node.poses.at(time.monotonic() - began - 1.0)
+        assert back is not None
+        now = step()
+        frames[:] = [frame(now - 1.0 - jetson_behind_s)]
+        seen.clear()
+        step()
+        frames.clear()
+        (at, obstacles) = seen[-1]
+        # Placed 5 m ahead of where the boat was a second ago, not of where it is.
+        assert at[0] == pytest.approx(back[0], abs=0.3)
+        assert at[0] < node.pose.x - 0.5, "the boat has moved on since"
+        assert obstacles[0][0] == pytest.approx(at[0] + 5.0 * math.cos(back[2]), abs=0.3)
+        assert node.health(time.monotonic() - began)["perception_age"].endswith(" ms")
+    finally:
+        node.close()
+        sim.close()
