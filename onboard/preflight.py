@@ -4,18 +4,20 @@ everything that must hold before a boat leaves the shore, in one table.
 Each check is `ok`, `warn` (sail, but know it) or `fail` (a mission would not work): the
 package (its format and hash), the position (the autopilot's heartbeat, mode and GPS fix and
 HDOP; or the NMEA GPS's), the battery against the policy's expected travel with the reserve,
-each configured sensor's stream rate (heard on the boat's Zenoh endpoints for a few seconds),
-and the free disk for logs and a writable state folder.
+each configured sensor's stream rate (heard on the boat's Zenoh endpoints for a few seconds)
+and how steadily the Jetson's stamps arrive (its clock against this one), and the free disk
+for logs and a writable state folder.
 """
 
 from __future__ import annotations
 
+import json
 import math
 import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 from onboard.config import BoatConfig
 from shared.errors import VoyageurError
@@ -171,12 +173,18 @@ def _streams(config: BoatConfig, listen_s: float) -> list[Check]:
     tls = ZenohTls(z.tls_dir, "atom") if z.tls_dir is not None else None
     session = zenoh.open(zenoh_config(list(z.listen), list(z.connect), z.mode, tls))
     counts = dict.fromkeys(wanted, 0)
+    delays: list[float] = []  # arrival on this clock minus the Jetson's stamp
     subscribers = []
     try:
         for topic in wanted:
 
-            def heard(_: object, topic: str = topic) -> None:
+            def heard(sample: Any, topic: str = topic) -> None:
                 counts[topic] += 1
+                try:
+                    stamp = json.loads(sample.payload.to_bytes())["time_s"]
+                    delays.append(time.monotonic() - float(stamp))
+                except (ValueError, KeyError, TypeError):
+                    pass
 
             subscribers.append(session.declare_subscriber(TOPICS[topic].expr(config.boat), heard))
         time.sleep(listen_s)
@@ -189,7 +197,23 @@ def _streams(config: BoatConfig, listen_s: float) -> list[Check]:
         rate = counts[topic] / listen_s
         status: Status = "ok" if rate >= least else "fail"
         checks.append(Check(sensor, status, f"{topic} at {rate:.1f} Hz (at least {least:g} Hz)"))
+    checks.append(_clock(delays))
     return checks
+
+
+def _clock(delays: list[float]) -> Check:
+    """The Jetson's clock against this one: the offset is the least delay; the spread above
+    it is how stale a message may be when its stamp is mapped (`onboard.local.clock`)."""
+    if len(delays) < 5:
+        return Check("clock", "warn", "too few stamped messages to learn the Jetson's clock")
+    spread_ms = (sorted(delays)[int(0.95 * (len(delays) - 1))] - min(delays)) * 1000
+    status: Status = "ok" if spread_ms <= 100 else "warn"
+    return Check(
+        "clock",
+        status,
+        f"Jetson offset learnt from {len(delays)} messages; 95 % arrive within "
+        f"{spread_ms:.0f} ms of the fastest",
+    )
 
 
 def _disk(config: BoatConfig) -> list[Check]:

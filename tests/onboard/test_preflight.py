@@ -71,8 +71,9 @@ def _camera(endpoint: str, stop: threading.Event) -> None:
     """The Jetson's waterline stream at 10 Hz, connected to the boat's endpoint."""
     session = zenoh.open(zenoh_config([], [endpoint], "peer"))
     publisher = session.declare_publisher(TOPICS["waterline"].expr("ASV-1"))
+    behind = 1000.0  # the Jetson's monotonic clock has its own epoch
     while not stop.is_set():
-        publisher.put(b"{}")
+        publisher.put(json.dumps({"time_s": time.monotonic() - behind}).encode())
         time.sleep(0.1)
     session.close()
 
@@ -100,6 +101,8 @@ def test_a_ready_boat_passes_and_a_missing_fix_blocks(tmp_path, package, rover):
         assert checks["gps"]["status"] == "ok" and "HDOP 0.9" in checks["gps"]["detail"]
         assert checks["battery"]["status"] == "ok"
         assert checks["camera"]["status"] == "ok", checks["camera"]
+        assert checks["clock"]["status"] == "ok", checks["clock"]
+        assert "Jetson offset learnt from" in checks["clock"]["detail"]
         assert checks["state"]["status"] == "ok" and checks["logs"]["status"] == "ok"
         assert "preflight" in run.stderr  # the table, for the person at the shore
 
