@@ -95,7 +95,7 @@ def _autopilot(config: BoatConfig, package: ExecutionPackage | None) -> list[Che
             Check(
                 "gps",
                 "ok" if hdop <= max_hdop else "warn",
-                f"3D fix, HDOP {hdop:.1f} (at most {max_hdop:g} counts), "
+                f"3D fix, HDOP {hdop:.1f} (fixes count up to {max_hdop:g}), "
                 f"{state.satellites} satellites",
             )
         )
