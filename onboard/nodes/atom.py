@@ -524,5 +524,10 @@ class AtomNode:
         if self.gps_port is not None:
             self.gps_port.close()
         if self.autopilot is not None:
+            if self.autopilot.state().heartbeat_age_s() < self.options.autopilot_timeout_s:
+                try:
+                    self.autopilot.hold()  # leaving the boat: it holds, unless a pilot has it
+                except AutopilotError as exc:
+                    log.warning("autopilot: %s", exc)
             self.autopilot.close()
         self.link.close()

@@ -362,3 +362,18 @@ def test_a_late_camera_frame_lands_where_the_boat_was_when_it_was_taken(
     finally:
         node.close()
         sim.close()
+
+
+def test_an_atom_that_stops_leaves_the_boat_holding(tmp_path, package):
+    port = free_port()
+    sim = SimulatedAutopilot(port, ORIGIN, heading_deg=90.0)
+    link = LinkOptions(state_dir=tmp_path / "atom", listen=(f"tcp/127.0.0.1:{free_port()}",))
+    node = AtomNode(
+        load_package(package),
+        AtomOptions(gps=None, autopilot=f"udpout:127.0.0.1:{port}", link=link),
+    )
+    try:
+        node.run(max_wall_s=8.0)  # Ctrl-C, a stop of the service: the same way out
+        assert sim.mode == "HOLD", "not left in GUIDED to coast on its timeout"
+    finally:
+        sim.close()
