@@ -78,12 +78,16 @@ def _autopilot(config: BoatConfig, package: ExecutionPackage | None) -> list[Che
         state = link.state()
     finally:
         link.close()
+    armable = {True: ", armable", False: ", NOT armable", None: ""}[state.prearm_ok]
+    prearm = [t for t in state.messages if t.startswith("PreArm")]
+    status: Status = "fail" if state.prearm_ok is False else "warn" if state.armed else "ok"
     checks = [
         Check(
             "autopilot",
-            "ok" if not state.armed else "warn",
-            f"heartbeat, mode {state.mode}, {'ARMED' if state.armed else 'disarmed'}"
-            + (" (armed before the mission: check who armed it)" if state.armed else ""),
+            status,
+            f"heartbeat, mode {state.mode}, {'ARMED' if state.armed else 'disarmed'}{armable}"
+            + (" (armed before the mission: check who armed it)" if state.armed else "")
+            + (f": {prearm[-1]}" if state.prearm_ok is False and prearm else ""),
         )
     ]
     max_hdop = package.executor.max_hdop if package is not None else 5.0

@@ -96,6 +96,8 @@ class AutopilotState:
     pilot_mode: str | None = None  # a mode the pilot chose, not the link; cleared on request
     positions: int = 0  # GLOBAL_POSITION_INTs heard: a new one is a new fix
     fence_breached: bool = False  # FENCE_STATUS: the boat is outside its fence
+    prearm_ok: bool | None = None  # SYS_STATUS' pre-arm check bit, where the autopilot sets it
+    messages: tuple[str, ...] = ()  # its last STATUSTEXTs ("PreArm: GPS 1: Bad fix")
 
     def heartbeat_age_s(self, now: float | None = None) -> float:
         if self.heartbeat_s is None:
@@ -237,9 +239,18 @@ class AutopilotLink:
                     hdop=m.eph / 100.0 if m.eph != 65535 else None,
                     satellites=m.satellites_visible if m.satellites_visible != 255 else None,
                 )
+            elif kind == "STATUSTEXT":
+                text = m.text if isinstance(m.text, str) else m.text.decode(errors="replace")
+                s = replace(s, messages=(*s.messages[-9:], text.rstrip("\x00")))
             elif kind == "SYS_STATUS":
+                prearm = mav.MAV_SYS_STATUS_PREARM_CHECK
                 s = replace(
                     s,
+                    prearm_ok=(
+                        bool(m.onboard_control_sensors_health & prearm)
+                        if m.onboard_control_sensors_present & prearm
+                        else s.prearm_ok
+                    ),
                     battery_v=m.voltage_battery / 1000.0 if m.voltage_battery != 65535 else None,
                     battery_percent=m.battery_remaining if m.battery_remaining >= 0 else None,
                 )

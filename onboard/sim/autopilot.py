@@ -227,7 +227,13 @@ class SimulatedAutopilot:
             )
             percent = round(100.0 * self.battery_wh / self.capacity_wh)
             volts = 12.0 + 4.8 * self.battery_wh / self.capacity_wh  # a 4S pack, 12.0-16.8 V
-            send.sys_status_send(0, 0, 0, 300, int(volts * 1000), -1, percent, 0, 0, 0, 0, 0, 0)
+            prearm = mav.MAV_SYS_STATUS_PREARM_CHECK
+            healthy = prearm if self.fix_type >= 3 else 0
+            send.sys_status_send(
+                prearm, prearm, healthy, 300, int(volts * 1000), -1, percent, 0, 0, 0, 0, 0, 0
+            )
+            if not healthy:
+                send.statustext_send(mav.MAV_SEVERITY_CRITICAL, b"PreArm: GPS 1: Bad fix")
             if self.fence is not None:
                 send.fence_status_send(
                     int(self.breached), self.breaches, 1 if self.breached else 0, boot_ms

@@ -97,7 +97,7 @@ def test_a_ready_boat_passes_and_a_missing_fix_blocks(tmp_path, package, rover):
         assert (
             checks["package"]["status"] == "ok" and "hash verified" in checks["package"]["detail"]
         )
-        assert checks["autopilot"]["detail"].startswith("heartbeat, mode HOLD, disarmed")
+        assert checks["autopilot"]["detail"] == "heartbeat, mode HOLD, disarmed, armable"
         assert checks["gps"]["status"] == "ok" and "HDOP 0.9" in checks["gps"]["detail"]
         assert checks["battery"]["status"] == "ok"
         assert checks["camera"]["status"] == "ok", checks["camera"]
@@ -113,6 +113,8 @@ def test_a_ready_boat_passes_and_a_missing_fix_blocks(tmp_path, package, rover):
         run = voyageur("onboard", "check", "--config", str(config), "--package", str(package))
         assert run.returncode == 1
         checks = _checks(run)
+        assert checks["autopilot"]["status"] == "fail"
+        assert checks["autopilot"]["detail"].endswith("NOT armable: PreArm: GPS 1: Bad fix")
         assert checks["gps"] == {
             "name": "gps",
             "status": "fail",
