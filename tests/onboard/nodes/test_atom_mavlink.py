@@ -70,6 +70,14 @@ def test_a_whole_mission_in_guided_on_the_autopilots_pose(tmp_path, package):
         assert moving.mode == "travel"
         assert moving.health["autopilot"].startswith("GUIDED, armed, battery"), moving.health
         assert moving.health["gps"] == "quality 1"
+        # The laptop's link drops for 10 s: the boat sails on (it is autonomous), and the
+        # laptop catches up from the boat's history when it is back.
+        monitor.close()
+        time.sleep(10.0)
+        away = math.hypot(sim.boat.x, sim.boat.y)
+        assert away > 5.0, "still under way with no laptop"
+        monitor = Monitor("ASV-1", 1, [endpoint])
+        monitor.open()
         out = wait_until(
             lambda: (s := monitor.latest()) is not None and s.mode == "done" and s, 180, "done"
         )
