@@ -146,6 +146,7 @@ class AtomNode:
         self._pilot_noted: str | None = None
         self._engaging: threading.Thread | None = None
         self._held = False
+        self._battery_checked_t = -math.inf
         self.link = BoatLink(
             self.boat,
             self.execution_id,
@@ -364,6 +365,9 @@ class AtomNode:
         capacity = self.options.battery_wh
         if capacity is None or percent is None or not self.pose.ready:
             return
+        if now - self._battery_checked_t < 1.0:
+            return  # the battery is reported once a second; the way home changes slowly
+        self._battery_checked_t = now
         if self.executor.memory.phase in ("homing", "done"):
             return
         km = self.executor.way_home_m((self.pose.x, self.pose.y)) / 1000.0

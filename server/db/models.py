@@ -106,6 +106,17 @@ class Instance(Base):
     document: Mapped[dict[str, Any]]
     targets: Mapped[int] = mapped_column(Integer)
     stochastic_edges: Mapped[int] = mapped_column(Integer)
+
+    @classmethod
+    def of_document(cls, document: dict[str, Any], name: str) -> Instance:
+        """A row for a built instance document, its counts taken from it."""
+        return cls(
+            name=name,
+            document=document,
+            targets=len(document["targets"]),
+            stochastic_edges=sum(1 for e in document["edges"] if e.get("p_block", 0) > 0),
+        )
+
     created_at: Mapped[dt.datetime] = mapped_column(default=utcnow, server_default=func.now())
 
 

@@ -198,15 +198,6 @@ def _fetch(search: SceneSearch, area: Any, folder: Path, progress: Progress) -> 
     )
 
 
-def _instance_row(document: dict[str, Any], name: str) -> Instance:
-    return Instance(
-        name=name,
-        document=document,
-        targets=len(document["targets"]),
-        stochastic_edges=sum(1 for e in document["edges"] if e.get("p_block", 0) > 0),
-    )
-
-
 @dataclass
 class _BuiltGraph:
     document: dict[str, Any]
@@ -247,7 +238,7 @@ class _BuiltGraph:
         bounds: list[float],
         **links: int,
     ) -> LakeGraphRecord:
-        instance = _instance_row(self.document, name)
+        instance = Instance.of_document(self.document, name)
         s.add(instance)
         s.flush()
         record = LakeGraphRecord(

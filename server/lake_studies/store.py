@@ -25,11 +25,8 @@ def done_indices(session: Session, study_id: int) -> set[int]:
 def _store_set(s: Session, lake: dict[str, Any], entry: dict[str, Any]) -> dict[str, Any]:
     stored = entry.pop("stored")
     document = stored["document"]
-    instance = Instance(
-        name=f"{lake['name']}, set {entry['set'] + 1} ({entry['targets']} targets)",
-        document=document,
-        targets=len(document["targets"]),
-        stochastic_edges=sum(1 for e in document["edges"] if e.get("p_block", 0) > 0),
+    instance = Instance.of_document(
+        document, f"{lake['name']}, set {entry['set'] + 1} ({entry['targets']} targets)"
     )
     s.add(instance)
     s.flush()

@@ -14,6 +14,11 @@ from tests.fixtures.browser import screenshot, sign_in
 BINS = [(1000, "#00441b"), (300, "#238b45"), (100, "#74c476"), (1, "#c7e9c0"), (-1e18, "#9aa5b1")]
 
 
+def _metres(m: float) -> str:
+    """A distance as the page writes it (`metres` in web/src/dom.js)."""
+    return f"{m / 1000:.2f} km" if m >= 1000 else f"{m:.0f} m"
+
+
 def _colour(gain: float) -> str:
     return next(colour for low, colour in BINS if gain >= low)
 
@@ -36,9 +41,10 @@ def test_a_lake_study_from_the_form_to_a_lakes_policy(page, web_server):
     # The table says what the API says: a row per number of targets, PCCTP's regret first.
     rows = page.locator("#fig8 tr").all_inner_texts()[1:]
     assert [r.split()[0] for r in rows] == ["2", "4"]
-    for text, expected in zip(rows, study["summary"]["by_targets"], strict=True):
-        assert f"({expected['instances']})" in text
-        assert f"{expected['pcctp_mean_regret_m']:.0f} m" in text or " km" in text
+    for i, expected in enumerate(study["summary"]["by_targets"]):
+        assert f"({expected['instances']})" in rows[i]
+        cell = page.locator("#fig8 tr").nth(i + 1).locator("td").nth(1)
+        assert cell.inner_text() == _metres(expected["pcctp_mean_regret_m"])
     assert page.locator("#study-chart").bounding_box()["height"] > 100
 
     # Each lake is a dot in the colour of its gain; a person sees that colour on the map.

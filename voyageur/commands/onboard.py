@@ -16,7 +16,7 @@ from voyageur.console import command_group, err, lonlat, print_json
 if TYPE_CHECKING:
     from onboard.comms.link import LinkOptions
 
-__all__ = ["app", "executor_overrides"]
+__all__ = ["app", "executor_overrides", "signing_key_file"]
 
 app = command_group(
     "The boat's processes over Eclipse Zenoh: Atom, Jetson, field laptop, simulated boat."
@@ -49,6 +49,18 @@ def executor_overrides(pairs: list[str], hold_s: float | None) -> dict[str, obje
     if hold_s is not None:
         out["sample_hold_s"] = hold_s
     return out
+
+
+def signing_key_file(path: Path | None, option: str) -> bytes | None:
+    """The MAVLink 2 signing key from a file holding its passphrase, or a clear error."""
+    if path is None:
+        return None
+    from onboard.hardware.mavlink import signing_key
+
+    try:
+        return signing_key(path.read_text(encoding="utf-8").strip())
+    except OSError as exc:
+        raise VoyageurError(f"{option} {path}: {exc.strerror}") from None
 
 
 @app.command("fetch")
@@ -194,17 +206,9 @@ def atom(
     """The Atom PC: the executor and the local stack on the real GPS (or the autopilot's
     EKF), the boat's Zenoh hub."""
     from onboard.comms.package import load_package
-    from onboard.hardware.mavlink import signing_key
     from onboard.nodes.atom import AtomNode, AtomOptions
 
-    key = None
-    if autopilot_key_file is not None:
-        try:
-            key = signing_key(autopilot_key_file.read_text(encoding="utf-8").strip())
-        except OSError as exc:
-            raise VoyageurError(
-                f"--autopilot-key-file {autopilot_key_file}: {exc.strerror}"
-            ) from None
+    key = signing_key_file(autopilot_key_file, "--autopilot-key-file")
     options = AtomOptions(
         gps=gps,
         autopilot=autopilot,
@@ -490,7 +494,6 @@ def run(
 ) -> None:
     """The Atom PC from the boat's configuration file: its position source (autopilot or
     GPS), battery, Zenoh endpoints and keys, server, state and logs."""
-    from onboard.comms.link import LinkOptions
     from onboard.comms.package import load_package
     from onboard.config import load_config
     from onboard.hardware.mavlink import signing_key
@@ -507,16 +510,16 @@ def run(
         battery_wh=boat.battery.capacity_wh if boat.battery is not None else None,
         wh_per_km=boat.battery.wh_per_km if boat.battery is not None else 15.0,
         battery_floor=boat.battery.reserve_percent / 100 if boat.battery is not None else 0.15,
-        link=LinkOptions(
-            state_dir=boat.state_dir,
-            listen=tuple(z.listen),
-            connect=tuple(z.connect),
-            mode=z.mode,
-            command_key=boat.command_key,
-            server_url=boat.server.url if boat.server is not None else None,
-            token=boat.server_token(),
-            log_dir=boat.log_dir,
-            tls_dir=z.tls_dir,
+        link=_link(
+            boat.state_dir,
+            z.listen,
+            z.connect,
+            z.mode,
+            boat.command_key,
+            boat.server.url if boat.server is not None else None,
+            boat.server_token(),
+            boat.log_dir,
+            z.tls_dir,
         ),
         executor=boat.executor,
         origin_lonlat=boat.origin,

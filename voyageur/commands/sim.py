@@ -392,12 +392,12 @@ def sim_autopilot(
     --autopilot udpout:127.0.0.1:PORT` (or MAVProxy) to drive; Ctrl-C stops it."""
     import time
 
-    from onboard.hardware.mavlink import signing_key
     from onboard.sim.autopilot import SimulatedAutopilot
+    from voyageur.commands.onboard import signing_key_file
 
     if not 1 <= port <= 65535:
         raise VoyageurError(f"--port {port}: give a UDP port from 1 to 65535")
-    key = signing_key(key_file.read_text(encoding="utf-8").strip()) if key_file else None
+    key = signing_key_file(key_file, "--key-file")
     sim = SimulatedAutopilot(port, lonlat(origin, "--origin"), heading_deg=heading, key=key)
     began = time.monotonic()
     try:

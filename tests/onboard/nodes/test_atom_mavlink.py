@@ -43,6 +43,31 @@ def package(tmp_path: Path) -> Path:
     return write_package(instance, tmp_path / "package.json")
 
 
+@pytest.fixture
+def afloat(tmp_path, package):
+    """The Atom in this process on the simulated Rover: the autopilot, the node, the clock's
+    zero and a function stepping the node at 10 Hz for some seconds (the boat's speed then)."""
+    port = free_port()
+    sim = SimulatedAutopilot(port, ORIGIN, heading_deg=90.0)
+    link = LinkOptions(state_dir=tmp_path / "atom", listen=(f"tcp/127.0.0.1:{free_port()}",))
+    node = AtomNode(
+        load_package(package),
+        AtomOptions(gps=None, autopilot=f"udpout:127.0.0.1:{port}", link=link),
+    )
+    began = time.monotonic()
+
+    def run_for(seconds: float) -> float:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            node.step(time.monotonic() - began, 0.1)
+            time.sleep(0.1)
+        return sim.boat.speed
+
+    yield sim, node, began, run_for
+    node.close()
+    sim.close()
+
+
 def test_a_whole_mission_in_guided_on_the_autopilots_pose(tmp_path, package):
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{free_port()}"
@@ -105,48 +130,29 @@ def _resume(node: AtomNode, command_id: int) -> None:
     )
 
 
-def test_the_pilots_switch_pauses_the_mission_until_the_operator_resumes(tmp_path, package):
-    port = free_port()
-    sim = SimulatedAutopilot(port, ORIGIN, heading_deg=90.0)
-    link = LinkOptions(state_dir=tmp_path / "atom", listen=(f"tcp/127.0.0.1:{free_port()}",))
-    node = AtomNode(
-        load_package(package),
-        AtomOptions(gps=None, autopilot=f"udpout:127.0.0.1:{port}", link=link),
-    )
-    began = time.monotonic()
-
-    def run_for(seconds: float) -> float:
-        """Step the Atom at 10 Hz for `seconds`; the boat's speed then."""
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            node.step(time.monotonic() - began, 0.1)
-            time.sleep(0.1)
-        return sim.boat.speed
+def test_the_pilots_switch_pauses_the_mission_until_the_operator_resumes(afloat):
+    sim, node, began, run_for = afloat
 
     def paused() -> bool:
         return node.executor.memory.paused
 
-    try:
-        wait_until(lambda: run_for(0.5) > 0.3, 60, "under way in GUIDED")
-        sim.pilot_switch("MANUAL")
-        run_for(1.5)
-        assert paused()
-        assert node.health(time.monotonic() - began)["autopilot"] == "the pilot has it (MANUAL)"
-        heard = sim.setpoints_heard
-        run_for(1.0)
-        assert sim.setpoints_heard == heard and sim.mode == "MANUAL", "the pilot keeps it"
-        _resume(node, 1)  # the operator hands the mission back to the boat
-        run_for(3.0)
-        assert sim.mode == "GUIDED" and sim.setpoints_heard > heard + 10
-        assert not paused()
+    wait_until(lambda: run_for(0.5) > 0.3, 60, "under way in GUIDED")
+    sim.pilot_switch("MANUAL")
+    run_for(1.5)
+    assert paused()
+    assert node.health(time.monotonic() - began)["autopilot"] == "the pilot has it (MANUAL)"
+    heard = sim.setpoints_heard
+    run_for(1.0)
+    assert sim.setpoints_heard == heard and sim.mode == "MANUAL", "the pilot keeps it"
+    _resume(node, 1)  # the operator hands the mission back to the boat
+    run_for(3.0)
+    assert sim.mode == "GUIDED" and sim.setpoints_heard > heard + 10
+    assert not paused()
 
-        sim.go_silent(6.0)  # a loose cable: no heartbeat, no pose
-        run_for(4.5)
-        assert paused()
-        assert node.health(time.monotonic() - began)["autopilot"].startswith("silent")
-    finally:
-        node.close()
-        sim.close()
+    sim.go_silent(6.0)  # a loose cable: no heartbeat, no pose
+    run_for(4.5)
+    assert paused()
+    assert node.health(time.monotonic() - began)["autopilot"].startswith("silent")
 
 
 def test_a_low_battery_turns_the_boat_home_by_the_way_known_open(tmp_path):
@@ -215,97 +221,48 @@ def test_the_atom_wants_one_position_source(tmp_path, package):
         AtomNode(load_package(package), AtomOptions(gps=None, link=link))
 
 
-def test_the_fence_is_uploaded_and_a_breach_holds_the_boat(tmp_path, package):
-    port = free_port()
-    sim = SimulatedAutopilot(port, ORIGIN, heading_deg=90.0)
-    link = LinkOptions(state_dir=tmp_path / "atom", listen=(f"tcp/127.0.0.1:{free_port()}",))
-    node = AtomNode(
-        load_package(package),
-        AtomOptions(gps=None, autopilot=f"udpout:127.0.0.1:{port}", link=link),
-    )
-    began = time.monotonic()
+def test_the_fence_is_uploaded_and_a_breach_holds_the_boat(afloat):
+    sim, node, began, run_for = afloat
 
-    def run_for(seconds: float) -> float:
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            node.step(time.monotonic() - began, 0.1)
-            time.sleep(0.1)
-        return sim.boat.speed
-
-    try:
-        wait_until(lambda: run_for(0.5) > 0.3, 60, "under way in GUIDED")
-        # The autopilot holds the fence the Atom made: the leg's waterway widened by 30 m.
-        assert sim.fence is not None
-        assert len(sim.fence.exterior.coords) == len(node.fence.exterior.coords)
-        frame = LocalFrame(*ORIGIN)
-        assert sim.fence.contains(ShapelyPoint(*frame.to_lonlat(15.0, 25.0)))
-        assert not sim.fence.contains(ShapelyPoint(*frame.to_lonlat(15.0, 40.0)))
-        sim.boat.y = 45.0  # a gust, a current, a bad fix: the boat is out of the fence
-        run_for(2.5)
-        assert sim.breaches == 1 and sim.mode == "HOLD", "the autopilot's fence action"
-        assert node.executor.memory.paused
-        assert node.health(time.monotonic() - began)["autopilot"] == "outside the fence: held"
-        heard = sim.setpoints_heard
-        run_for(1.0)
-        assert sim.setpoints_heard == heard
-    finally:
-        node.close()
-        sim.close()
+    wait_until(lambda: run_for(0.5) > 0.3, 60, "under way in GUIDED")
+    # The autopilot holds the fence the Atom made: the leg's waterway widened by 30 m.
+    assert sim.fence is not None
+    assert len(sim.fence.exterior.coords) == len(node.fence.exterior.coords)
+    frame = LocalFrame(*ORIGIN)
+    assert sim.fence.contains(ShapelyPoint(*frame.to_lonlat(15.0, 25.0)))
+    assert not sim.fence.contains(ShapelyPoint(*frame.to_lonlat(15.0, 40.0)))
+    sim.boat.y = 45.0  # a gust, a current, a bad fix: the boat is out of the fence
+    run_for(2.5)
+    assert sim.breaches == 1 and sim.mode == "HOLD", "the autopilot's fence action"
+    assert node.executor.memory.paused
+    assert node.health(time.monotonic() - began)["autopilot"] == "outside the fence: held"
+    heard = sim.setpoints_heard
+    run_for(1.0)
+    assert sim.setpoints_heard == heard
 
 
-def test_an_emergency_stop_disarms_at_once_and_resume_rearms(tmp_path, package, monkeypatch):
-    port = free_port()
-    sim = SimulatedAutopilot(port, ORIGIN, heading_deg=90.0)
-    link = LinkOptions(state_dir=tmp_path / "atom", listen=(f"tcp/127.0.0.1:{free_port()}",))
-    node = AtomNode(
-        load_package(package),
-        AtomOptions(gps=None, autopilot=f"udpout:127.0.0.1:{port}", link=link),
-    )
-    began = time.monotonic()
+def test_an_emergency_stop_disarms_at_once_and_resume_rearms(afloat, monkeypatch):
+    sim, node, _, run_for = afloat
 
-    def run_for(seconds: float) -> float:
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            node.step(time.monotonic() - began, 0.1)
-            time.sleep(0.1)
-        return sim.boat.speed
-
-    try:
-        wait_until(lambda: run_for(0.5) > 0.3, 60, "under way in GUIDED")
-        stop = OperatorCommand(
-            id=1, execution_id=1, command="estop", issued_at=dt.datetime.now(dt.UTC)
-        )
-        # As the link hands over a signed command that came over Zenoh (its verification
-        # has its own tests): once, at the next step.
-        queued = [stop]
-        monkeypatch.setattr(
-            node.link, "pending_commands", lambda t: [queued.pop()] if queued else []
-        )
-        run_for(0.3)
-        wait_until(lambda: not sim.armed, 3, "the motors disarmed")
-        assert ("MAV_CMD_COMPONENT_ARM_DISARM", "MAV_RESULT_ACCEPTED") in sim.commands[-1:]
-        assert run_for(4.0) < 0.1 and node.executor.memory.paused
-        _resume(node, 2)
-        run_for(3.0)
-        assert sim.armed and sim.mode == "GUIDED" and sim.boat.speed > 0.2, "re-armed, away"
-    finally:
-        node.close()
-        sim.close()
+    wait_until(lambda: run_for(0.5) > 0.3, 60, "under way in GUIDED")
+    stop = OperatorCommand(id=1, execution_id=1, command="estop", issued_at=dt.datetime.now(dt.UTC))
+    # As the link hands over a signed command that came over Zenoh (its verification
+    # has its own tests): once, at the next step.
+    queued = [stop]
+    monkeypatch.setattr(node.link, "pending_commands", lambda t: [queued.pop()] if queued else [])
+    run_for(0.3)
+    wait_until(lambda: not sim.armed, 3, "the motors disarmed")
+    assert ("MAV_CMD_COMPONENT_ARM_DISARM", "MAV_RESULT_ACCEPTED") in sim.commands[-1:]
+    assert run_for(4.0) < 0.1 and node.executor.memory.paused
+    _resume(node, 2)
+    run_for(3.0)
+    assert sim.armed and sim.mode == "GUIDED" and sim.boat.speed > 0.2, "re-armed, away"
 
 
-def test_a_late_camera_frame_lands_where_the_boat_was_when_it_was_taken(
-    tmp_path, package, monkeypatch
-):
+def test_a_late_camera_frame_lands_where_the_boat_was_when_it_was_taken(afloat, monkeypatch):
     from shared.messages import WaterlineScan
 
-    port = free_port()
-    sim = SimulatedAutopilot(port, ORIGIN, heading_deg=90.0)
-    link = LinkOptions(state_dir=tmp_path / "atom", listen=(f"tcp/127.0.0.1:{free_port()}",))
-    node = AtomNode(
-        load_package(package),
-        AtomOptions(gps=None, autopilot=f"udpout:127.0.0.1:{port}", link=link),
-    )
-    began = time.monotonic()
+    sim, node, began, _ = afloat
     jetson_behind_s = 1000.0  # the Jetson's monotonic clock: another epoch altogether
     frames: list[WaterlineScan] = []
     monkeypatch.setattr(node, "_drain", lambda: [("waterline", f) for f in frames[:1]])
@@ -327,49 +284,44 @@ def test_a_late_camera_frame_lands_where_the_boat_was_when_it_was_taken(
     ) -> None:
         seen.append((at, obstacles))
 
-    try:
-
-        def step() -> float:
-            now = time.monotonic() - began
-            stack = node.legs.stack
-            if stack is not None and not seen and frames:
-                monkeypatch.setattr(
-                    stack,
-                    "observe_camera",
-                    lambda at, obstacles, free: seen.append((at, obstacles)),
-                )
-            node.step(now, 0.1)
-            return now
-
-        def sail(seconds: float) -> float:
-            end = time.monotonic() + seconds
-            while time.monotonic() < end:
-                step()
-                time.sleep(0.1)
-            return sim.boat.x
-
-        wait_until(lambda: sail(0.5) > 5.0, 60, "under way")
-        # A frame that flew 1 ms, so the Atom learns the offset; then one taken 1 s ago.
+    def step() -> float:
         now = time.monotonic() - began
-        frames[:] = [frame(now - jetson_behind_s - 0.001)]
-        step()
-        frames.clear()
-        back = node.poses.at(time.monotonic() - began - 1.0)
-        assert back is not None
-        now = step()
-        frames[:] = [frame(now - 1.0 - jetson_behind_s)]
-        seen.clear()
-        step()
-        frames.clear()
-        (at, obstacles) = seen[-1]
-        # Placed 5 m ahead of where the boat was a second ago, not of where it is.
-        assert at[0] == pytest.approx(back[0], abs=0.3)
-        assert at[0] < node.pose.x - 0.5, "the boat has moved on since"
-        assert obstacles[0][0] == pytest.approx(at[0] + 5.0 * math.cos(back[2]), abs=0.3)
-        assert node.health(time.monotonic() - began)["perception_age"].endswith(" ms")
-    finally:
-        node.close()
-        sim.close()
+        stack = node.legs.stack
+        if stack is not None and not seen and frames:
+            monkeypatch.setattr(
+                stack,
+                "observe_camera",
+                lambda at, obstacles, free: seen.append((at, obstacles)),
+            )
+        node.step(now, 0.1)
+        return now
+
+    def sail(seconds: float) -> float:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            step()
+            time.sleep(0.1)
+        return sim.boat.x
+
+    wait_until(lambda: sail(0.5) > 5.0, 60, "under way")
+    # A frame that flew 1 ms, so the Atom learns the offset; then one taken 1 s ago.
+    now = time.monotonic() - began
+    frames[:] = [frame(now - jetson_behind_s - 0.001)]
+    step()
+    frames.clear()
+    back = node.poses.at(time.monotonic() - began - 1.0)
+    assert back is not None
+    now = step()
+    frames[:] = [frame(now - 1.0 - jetson_behind_s)]
+    seen.clear()
+    step()
+    frames.clear()
+    (at, obstacles) = seen[-1]
+    # Placed 5 m ahead of where the boat was a second ago, not of where it is.
+    assert at[0] == pytest.approx(back[0], abs=0.3)
+    assert at[0] < node.pose.x - 0.5, "the boat has moved on since"
+    assert obstacles[0][0] == pytest.approx(at[0] + 5.0 * math.cos(back[2]), abs=0.3)
+    assert node.health(time.monotonic() - began)["perception_age"].endswith(" ms")
 
 
 def test_an_atom_that_stops_leaves_the_boat_holding(tmp_path, package):
