@@ -99,6 +99,8 @@ class SearchStats:
     seconds: float = 0.0
     restarts: int = 0
     conditioned_edges: int = 0
+    engine: str = "python"
+    """Which search core ran: `compiled` or `python`."""
 
 
 class AOStar:

@@ -29,11 +29,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import numpy.typing as npt
 from scipy.sparse.csgraph import connected_components, csgraph_from_dense
 
+from shared.planning.native import core
 from shared.planning.problem import Problem
 from shared.planning.tsp import held_karp_table, masks_by_popcount
 
@@ -49,14 +51,28 @@ IntArray = npt.NDArray[np.int64]
 
 
 def insert_edges(
-    dist: FloatArray, ends: IntArray, costs: FloatArray, active: npt.NDArray[np.bool_]
+    dist: FloatArray,
+    ends: IntArray,
+    costs: FloatArray,
+    active: npt.NDArray[np.bool_],
+    *,
+    compiled: bool = True,
 ) -> FloatArray:
     """Add undirected edges to metric closures, one edge at a time, in every world at once.
 
     `dist` is (W, P, P); edge `j` joins positions `ends[j]` with cost `costs[j]` and exists in
     world `w` when `active[w, j]`. Inserting an edge into a closed metric and relaxing every pair
-    through it keeps the metric closed, so the result is exact.
+    through it keeps the metric closed, so the result is exact. The compiled core does it when
+    it can (the same sums); `compiled=False` runs this NumPy reference.
     """
+    if compiled and core is not None:
+        inserted: FloatArray = core.insert_edges(
+            np.ascontiguousarray(dist, dtype=np.float64),
+            np.ascontiguousarray(ends, dtype=np.int64).reshape(-1, 2),
+            np.ascontiguousarray(costs, dtype=np.float64),
+            np.ascontiguousarray(active, dtype=np.uint8).reshape(len(dist), len(ends)),
+        )
+        return inserted
     d = dist.copy()
     for j in range(len(ends)):
         a, b = int(ends[j, 0]), int(ends[j, 1])
@@ -152,10 +168,6 @@ class ClairvoyantBound:
         self._columns: dict[int, tuple[FloatArray, FloatArray]] = {}
         self._uses: dict[int, int] = {}
         self._j_of_edge = {int(e): j for j, e in enumerate(self.conditioned)}
-        # (plain/tolled, stop, world, mask): each stop's column contiguous.
-        self._by_stop = np.ascontiguousarray(
-            np.stack([self.table, self.proof_table]).transpose(0, 3, 1, 2)
-        )
         n_worlds, n_masks, _ = self.table.shape
         # Small problems keep every position's column in one array, for one-gather lookups.
         self._stacked = p.P * n_worlds * n_masks <= STACK_BUDGET
@@ -164,6 +176,12 @@ class ClairvoyantBound:
             self._filled = np.zeros(p.P, dtype=bool)
         self._border_regions(open_in, conditioned)
         self._has_regions = bool(self.region_border.any())
+
+    @cached_property
+    def _by_stop(self) -> FloatArray:
+        """(plain/tolled, stop, world, mask): each stop's column contiguous, for the Python
+        search's lookups (the compiled one reads the tables as they are)."""
+        return np.ascontiguousarray(np.stack([self.table, self.proof_table]).transpose(0, 3, 1, 2))
 
     def _impact(self) -> FloatArray:
         """How much knowing each edge moves the clairvoyant tour: p (1 - p) |tour change|.
@@ -453,12 +471,20 @@ class ClairvoyantBound:
         return float(value[0])
 
 
-def _toll_table(table: FloatArray, leg: FloatArray, via: FloatArray) -> FloatArray:
+def _toll_table(
+    table: FloatArray, leg: FloatArray, via: FloatArray, *, compiled: bool = True
+) -> FloatArray:
     """Held-Karp over stops (0 = home, 1.. = targets) with one toll stop on one of the legs.
 
     `table` is the plain (W, 2**T, S) table over `leg` (W, S, S); `via` (W, S, S) is the leg
-    with the cheapest toll stop inserted.
+    with the cheapest toll stop inserted. The compiled core builds it when it can (the same
+    sums and minima); `compiled=False` runs this NumPy reference.
     """
+    if compiled and core is not None:
+        built: FloatArray = core.toll_table(
+            *(np.ascontiguousarray(a, dtype=np.float64) for a in (table, leg, via))
+        )
+        return built
     n_targets = table.shape[2] - 1
     out = np.empty_like(table)
     out[:, 0, :] = via[:, :, 0]

@@ -33,9 +33,9 @@ __all__ = [
     "bits",
 ]
 
-MAX_STOCHASTIC_EDGES = 16
+MAX_STOCHASTIC_EDGES = 20
 """Solver limit: stochastic edges are bits of the information vector (3**k states)."""
-MAX_TARGETS = 12
+MAX_TARGETS = 15
 """Solver limit: Held-Karp tables grow as 2**targets."""
 
 FloatArray = npt.NDArray[np.float64]

@@ -16,6 +16,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from shared.errors import InstanceError, StartStateError
 from shared.planning.aostar import AOStar, SearchStats
 from shared.planning.baselines import tsp_rule
+from shared.planning.compiled import CompiledAOStar, unavailable_reason
 from shared.planning.heuristic import DEFAULT_TABLE_BUDGET, ClairvoyantBound
 from shared.planning.instance import Instance, NodeId, format_validation_error
 from shared.planning.model import State, TreeBuilder, TreeTimeout
@@ -49,6 +50,11 @@ class SolverParameters(BaseModel):
         ge=1,
         description="work units for the heuristic's tables; by default the solver starts "
         "small and rebuilds a stronger heuristic when the search runs long",
+    )
+    engine: Literal["auto", "compiled", "python"] = Field(
+        default="auto",
+        description="the search core: `compiled` (C++, the default where it applies), or "
+        "`python`, the readable reference; `auto` takes the compiled one when it can",
     )
 
 
@@ -106,6 +112,7 @@ class SolveResult:
             "expanded": self.search.expanded,
             "conditioned_edges": self.search.conditioned_edges,
             "restarts": self.search.restarts,
+            "engine": self.search.engine,
             "seconds": round(self.seconds, 6),
         }
 
@@ -139,19 +146,27 @@ def _root_state(problem: Problem, start: StartState | None) -> State:
     return State(pos, visited, open_mask, blocked_mask)
 
 
-BUDGET_SCHEDULE = (1 << 20, 1 << 23, DEFAULT_TABLE_BUDGET << 2)
-"""Heuristic table budgets tried in turn (work units, see `ClairvoyantBound`)."""
+BUDGET_SCHEDULE = {
+    "compiled": (1 << 20, 1 << 22, DEFAULT_TABLE_BUDGET),
+    "python": (1 << 20, 1 << 23, DEFAULT_TABLE_BUDGET << 2),
+}
+"""Heuristic table budgets tried in turn (work units, see `ClairvoyantBound`), per engine.
+
+The compiled search expands states so fast that a bound over more partial worlds costs more
+per state (a lookup in each world, memory-bound) than it saves in states: on the hardest
+suite instances and on 8 targets x 14 edges it stops paying beyond 2**24 work units."""
 SEARCH_SHARE = 0.75
 """Of a time limit, the search's share; the rest is for writing the policy tree out."""
 BUILD_MARGIN = 3.0
 """A stronger bound is built only when the time left exceeds this many times its estimate."""
-SECONDS_PER_WORK_UNIT = 2e-8
-"""Rough cost of building tables, to decide when a stronger heuristic pays for itself."""
+SECONDS_PER_WORK_UNIT = {"compiled": 3e-9, "python": 2e-8}
+"""Rough cost of building tables, to decide when a stronger heuristic pays for itself (the
+compiled core builds the Held-Karp tables in C++, the Python engine in NumPy)."""
 
 
 def _search(
     problem: Problem, root: State, params: SolverParameters, deadline: float | None
-) -> tuple[AOStar, bool]:
+) -> tuple[AOStar | CompiledAOStar, bool]:
     """Run PCCTP-AO*, strengthening the heuristic while the search runs long.
 
     A weak bound is cheap to build but lets the search wander; a strong one costs seconds to
@@ -159,13 +174,15 @@ def _search(
     build; if it has not finished by then, the stronger bound is built and the search starts
     again. The work thrown away is at most a constant factor of the final search.
     """
-    budgets = BUDGET_SCHEDULE if params.table_budget is None else (params.table_budget,)
+    compiled = params.engine != "python" and not unavailable_reason(problem)
+    engine = "compiled" if compiled else "python"
+    budgets = BUDGET_SCHEDULE[engine] if params.table_budget is None else (params.table_budget,)
     # Only levels that condition on more edges than the one before are worth building.
     counts = [ClairvoyantBound.conditioned_count(problem, b) for b in budgets]
     levels = [i for i, c in enumerate(counts) if i == 0 or c > counts[i - 1]]
-    total = SearchStats()
+    total = SearchStats(engine=engine)
     # Seconds per work unit, as measured on this instance's own tables (at least the prior).
-    rate = SECONDS_PER_WORK_UNIT
+    rate = SECONDS_PER_WORK_UNIT[engine]
 
     def fits(level_index: int) -> bool:
         """Whether the tables of `levels[level_index]` can be built before the deadline."""
@@ -177,7 +194,9 @@ def _search(
         bound = ClairvoyantBound(problem, table_budget=budgets[level])
         rate = max(rate, (time.perf_counter() - building) / budgets[level])
         conditioned = len(bound.conditioned)
-        search = AOStar(problem, root, bound)
+        search: AOStar | CompiledAOStar = (
+            CompiledAOStar(problem, root, bound) if compiled else AOStar(problem, root, bound)
+        )
         final = n == len(levels) - 1 or not fits(n + 1)
         limit = deadline
         if not final:
@@ -242,6 +261,12 @@ def solve(
             seconds=time.perf_counter() - began,
         )
 
+    if params.engine == "compiled" and unavailable_reason(problem):
+        return SolveResult(
+            SolveStatus.INVALID_INPUT,
+            f"parameters.engine: {unavailable_reason(problem)}; use engine 'auto' or 'python'",
+            seconds=time.perf_counter() - began,
+        )
     dropped = list(problem.dropped_targets)
     home = problem.pos_of[problem.start]
     if not np.isfinite(problem.known(root.open).pos_dist[root.pos, home]):
@@ -277,7 +302,7 @@ def solve(
 
 def _best_policy(
     problem: Problem, root: State, params: SolverParameters, began: float
-) -> tuple[AOStar, bool, dict[str, Any], float]:
+) -> tuple[AOStar | CompiledAOStar, bool, dict[str, Any], float]:
     """Search, then write the policy out: (the search, whether it is exact, the policy tree,
     its expected cost).
 

@@ -9,6 +9,8 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
+from shared.planning.native import core
+
 __all__ = ["held_karp_table", "masks_by_popcount", "tour_cost", "tour_order"]
 
 FloatArray = npt.NDArray[np.float64]
@@ -28,15 +30,26 @@ def masks_by_popcount(n_targets: int) -> list[IntArray]:
     return _MASK_CACHE[n_targets]
 
 
-def held_karp_table(dist: FloatArray, target_pos: IntArray, home_pos: int) -> FloatArray:
+def held_karp_table(
+    dist: FloatArray, target_pos: IntArray, home_pos: int, *, compiled: bool = True
+) -> FloatArray:
     """Cheapest walk from each position through every target of each mask, ending at home.
 
     `dist` has shape (W, P, P) (or (P, P) for one world) and must be a metric closure (shortest
     path distances, `inf` where unreachable). Returns `F` with shape (W, 2**T, P) (or
     (2**T, P)) where `F[w, mask, p]` is the cost of the best such walk in world `w`.
+    The compiled core builds it when it can; `compiled=False` runs this NumPy reference.
     """
     single = dist.ndim == 2
     d = dist[None] if single else dist
+    if compiled and core is not None:
+        # The same sums and minima in C++ (`_core.held_karp`), so the same table.
+        table: FloatArray = core.held_karp(
+            np.ascontiguousarray(d, dtype=np.float64),
+            np.ascontiguousarray(target_pos, dtype=np.int64),
+            int(home_pos),
+        )
+        return table[0] if single else table
     n_worlds, n_pos, _ = d.shape
     n_targets = len(target_pos)
     table = np.full((n_worlds, 1 << n_targets, n_pos), np.inf)

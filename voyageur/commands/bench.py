@@ -57,8 +57,8 @@ def timed_ms(fn: Callable[[], Any], runs: int, digits: int = 3) -> dict[str, flo
 @app.command("planner")
 def plan_bench(
     per_cell: Annotated[int, typer.Option(min=1, help="Instances per (targets, edges) size.")] = 3,
-    max_edges: Annotated[int, typer.Option(min=1, max=16)] = 10,
-    max_targets: Annotated[int, typer.Option(min=2, max=12)] = 10,
+    max_edges: Annotated[int, typer.Option(min=1, max=20)] = 10,
+    max_targets: Annotated[int, typer.Option(min=2, max=15)] = 10,
     seed: Annotated[int, typer.Option(help="Suite seed: the same seed, the same suite.")] = 2023,
     dp_max_edges: Annotated[
         int, typer.Option(help="Cross-check with DP up to this many stochastic edges.")

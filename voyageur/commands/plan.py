@@ -154,8 +154,8 @@ def plan_example(
 @app.command("study")
 def plan_study(
     per_cell: Annotated[int, typer.Option(min=1, help="Instances per (targets, edges) size.")] = 2,
-    max_edges: Annotated[int, typer.Option(min=1, max=16)] = 8,
-    max_targets: Annotated[int, typer.Option(min=2, max=12)] = 8,
+    max_edges: Annotated[int, typer.Option(min=1, max=20)] = 8,
+    max_targets: Annotated[int, typer.Option(min=2, max=15)] = 8,
     seed: Annotated[int, typer.Option(help="Suite seed: the same seed, the same suite.")] = 7,
     time_limit: TimeLimit = None,
     jobs: Annotated[int, typer.Option(min=1, help="Local processes to use.")] = 2,

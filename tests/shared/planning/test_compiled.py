@@ -1,0 +1,175 @@
+"""The compiled search core against its Python reference and the exhaustive DP.
+
+compiled == Python == DP on random small lakes, the compiled bound equal to `ClairvoyantBound`
+on every state the Python search visits, policies walked in every world, and the compiled
+tables equal to their NumPy references to the last bit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from shared.planning import compiled
+from shared.planning.aostar import AOStar
+from shared.planning.dp import ExhaustiveDP
+from shared.planning.generator import generate_instance
+from shared.planning.heuristic import ClairvoyantBound, _toll_table, insert_edges
+from shared.planning.instance import Instance
+from shared.planning.model import State
+from shared.planning.policy import Policy, world_outcomes
+from shared.planning.problem import IndependentBlocking, Problem
+from shared.planning.solve import SolveStatus, solve
+from shared.planning.tsp import held_karp_table
+from tests.fixtures.instances import small_instances
+
+PROPERTY = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+
+def walked_cost(instance: Instance, tree: dict) -> float:
+    policy = Policy.model_validate({"expected_cost": 0, "root": tree})
+    return sum(o.probability * o.cost for o in world_outcomes(instance, policy))
+
+
+def test_the_installed_package_has_the_compiled_core():
+    """`pip install -e .` builds it; a silent fall-back to Python would hide a broken build."""
+    assert compiled.AVAILABLE, compiled.unavailable_reason(Problem(generate_instance(0, 2, 1)))
+    assert solve(generate_instance(0, 4, 3)).search.engine == "compiled"
+
+
+@PROPERTY
+@given(small_instances(max_nodes=8, max_stochastic=5, max_targets=5))
+def test_compiled_equals_python_equals_dp_and_walks_at_its_cost(instance):
+    fast = solve(instance, parameters={"engine": "compiled"})
+    slow = solve(instance, parameters={"engine": "python"})
+    assert fast.status is slow.status is SolveStatus.EXACT
+    assert (fast.search.engine, slow.search.engine) == ("compiled", "python")
+    optimum = ExhaustiveDP(instance).value()
+    assert fast.expected_cost == pytest.approx(optimum, rel=1e-9, abs=1e-9)
+    assert slow.expected_cost == pytest.approx(optimum, rel=1e-9, abs=1e-9)
+    assert fast.policy is not None
+    assert walked_cost(instance, fast.policy["root"]) == pytest.approx(
+        fast.expected_cost, rel=1e-9, abs=1e-9
+    )
+
+
+@PROPERTY
+@given(small_instances(max_nodes=8, max_stochastic=5, max_targets=5), st.sampled_from([1, 1 << 24]))
+def test_compiled_bound_equals_the_python_bound_on_every_searched_state(instance, budget):
+    """Same tables, same lookups: the bound of every state of the Python search graph, and
+    the two searches expand the same number of states."""
+    problem = Problem(instance)
+    root = State(problem.pos_of[problem.start], 0, 0, 0)
+    bound = ClairvoyantBound(problem, table_budget=budget)
+    python = AOStar(problem, root, bound)
+    python.run()
+    fast = compiled.CompiledAOStar(problem, root, bound)
+    assert fast.run()
+    assert fast.lower_bound == pytest.approx(python.lower_bound, rel=1e-9, abs=1e-9)
+    assert fast.stats.expanded == python.stats.expanded
+    for state, node in python.nodes.items():
+        if node.expanded and node.solved and node.f == 0.0:
+            continue  # terminal: no bound is asked for
+        assert fast.heuristic(state) == pytest.approx(node.h, rel=1e-9, abs=1e-9), state
+
+
+@pytest.mark.parametrize(("seed", "targets", "edges"), [(3, 8, 8), (7, 10, 6), (2, 6, 10)])
+def test_lake_sized_instances_agree_with_the_python_search(seed, targets, edges):
+    instance = generate_instance(seed, targets, edges)
+    fast = solve(instance, parameters={"engine": "compiled"})
+    slow = solve(instance, parameters={"engine": "python"})
+    assert fast.status is slow.status is SolveStatus.EXACT
+    assert fast.expected_cost == pytest.approx(slow.expected_cost, rel=1e-9)
+    assert fast.policy is not None
+    assert walked_cost(instance, fast.policy["root"]) == pytest.approx(fast.expected_cost, rel=1e-9)
+
+
+def test_mid_mission_start_agrees_with_the_python_search():
+    instance = generate_instance(5, 6, 5)
+    first = solve(instance)
+    assert first.policy is not None
+    root = first.policy["root"]
+    u, v = root["attempt"]
+    start = {
+        "current": u,
+        "visited": [t for t in instance.targets if t in root["path"]],
+        "edge_states": [{"u": u, "v": v, "state": "blocked"}],
+    }
+    fast = solve(instance, start_state=start, parameters={"engine": "compiled"})
+    slow = solve(instance, start_state=start, parameters={"engine": "python"})
+    assert fast.status is SolveStatus.EXACT
+    assert fast.search.engine == "compiled"
+    assert fast.expected_cost == pytest.approx(slow.expected_cost, rel=1e-9)
+
+
+class _Correlated(IndependentBlocking):
+    """Any model but the independent one is searched by the Python engine."""
+
+
+def test_other_blocking_models_fall_back_to_python_and_say_why():
+    instance = generate_instance(1, 4, 3)
+    model = _Correlated(tuple(e.p_block for e in instance.edges if e.stochastic))
+    auto = solve(instance, blocking=model)
+    assert auto.status is SolveStatus.EXACT
+    assert auto.search.engine == "python"
+    forced = solve(instance, blocking=model, parameters={"engine": "compiled"})
+    assert forced.status is SolveStatus.INVALID_INPUT
+    assert "parameters.engine" in forced.message
+    assert "independent blocking model" in forced.message
+
+
+def test_an_unknown_engine_is_refused_with_the_choices():
+    bad = solve(generate_instance(1, 3, 2), parameters={"engine": "gpu"})
+    assert bad.status is SolveStatus.INVALID_INPUT
+    assert "engine" in bad.message
+    assert "compiled" in bad.message
+
+
+def _metric(rng: np.random.Generator, worlds: int, size: int) -> np.ndarray:
+    d = rng.integers(0, 30, (worlds, size, size)).astype(float)
+    d = np.minimum(d, d.transpose(0, 2, 1))
+    d[:, 1, :] = d[:, :, 1] = np.inf  # an unreachable position
+    d[:, np.arange(size), np.arange(size)] = 0.0
+    for m in range(size):
+        d = np.minimum(d, d[:, :, m, None] + d[:, None, m, :])
+    return d
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_compiled_tables_equal_the_numpy_references_bit_for_bit(seed):
+    rng = np.random.default_rng(seed)
+    worlds, size, n_targets = 3, 9, 5
+    d = _metric(rng, worlds, size)
+    targets = np.array([1, 2, 4, 6, 7], dtype=np.int64)[:n_targets]
+    assert np.array_equal(
+        held_karp_table(d, targets, 0), held_karp_table(d, targets, 0, compiled=False)
+    )
+    stops = np.array([0, *targets])
+    leg = np.ascontiguousarray(d[:, stops][:, :, stops])
+    via = leg + rng.integers(0, 5, leg.shape).astype(float)
+    table = held_karp_table(leg, np.arange(1, len(stops)), 0)
+    reference = _toll_table(table, leg, via, compiled=False)
+    assert np.array_equal(_toll_table(table, leg, via), reference)
+    ends = rng.integers(0, size, (4, 2))
+    costs = rng.integers(0, 10, 4).astype(float)
+    active = rng.random((worlds, 4)) < 0.6
+    assert np.array_equal(
+        insert_edges(d, ends, costs, active), insert_edges(d, ends, costs, active, compiled=False)
+    )
+
+
+def test_the_lifted_limits_take_fifteen_targets_and_twenty_edges():
+    """Within the limits a solve gives a policy and its bound; a time limit gives an anytime
+    answer. One target more is refused, naming the limit."""
+    instance = generate_instance(0, 15, 20)
+    result = solve(instance, time_limit_s=3)
+    assert result.status in (SolveStatus.EXACT, SolveStatus.APPROXIMATE)
+    assert result.search.engine == "compiled"
+    assert result.lower_bound is not None and result.expected_cost is not None
+    assert result.lower_bound <= result.expected_cost + 1e-6
+    over = generate_instance(0, 16, 4)
+    refused = solve(over)
+    assert refused.status is SolveStatus.INVALID_INPUT
+    assert "limit of 15" in refused.message
