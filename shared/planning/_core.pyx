@@ -391,7 +391,7 @@ cdef class Search:
         cdef size_t WM = <size_t> self.W * self.M
         # A column costs a first-leg lookup per (world, mask); it pays once about as many
         # lookups were made there. At most 2**25 entries (256 MiB) in all.
-        if 4 * self.column_uses[pos] < <int64_t> WM or self.column_entries + 2 * WM > (1 << 25):
+        if 16 * self.column_uses[pos] < <int64_t> WM or self.column_entries + 2 * WM > (1 << 25):
             return NULL
         self.column[pos].resize(2 * WM)
         self.column_entries += 2 * WM
@@ -872,3 +872,71 @@ def insert_edges(const double[:, :, ::1] dist, const int64_t[:, ::1] ends,
                             d[w, x, y], min(col_a[x] + c + row_b[y], col_b[x] + c + row_a[y])
                         )
     return out
+
+
+cdef void _spread(int seed, const int64_t[::1] ends_a, const int64_t[::1] ends_b,
+                  vector[char]& usable, vector[char]& reached) noexcept nogil:
+    """Mark every component joined to `seed` over the usable edges (undirected)."""
+    cdef int e
+    cdef bint grew = True
+    reached[seed] = 1
+    while grew:
+        grew = False
+        for e in range(<int> usable.size()):
+            if usable[e] and reached[ends_a[e]] != reached[ends_b[e]]:
+                reached[ends_a[e]] = reached[ends_b[e]] = 1
+                grew = True
+
+
+def border_regions(int n_comp, const int64_t[::1] ends_a, const int64_t[::1] ends_b, int home,
+                   const int64_t[::1] target_comp, const unsigned char[:, ::1] open_in,
+                   const unsigned char[::1] conditioned, int max_regions):
+    """`ClairvoyantBound._border_regions`' per-world loop: (region_targets, region_border),
+    each (W, max_regions), over deterministic components joined by stochastic edges."""
+    cdef int W = open_in.shape[0], K = ends_a.shape[0], T = target_comp.shape[0]
+    targets_out = np.zeros((W, max_regions), dtype=np.int64)
+    border_out = np.zeros((W, max_regions), dtype=np.int64)
+    cdef int64_t[:, ::1] region_targets = targets_out
+    cdef int64_t[:, ::1] region_border = border_out
+    cdef vector[char] usable, hopeful, sure, region
+    usable.resize(K)
+    cdef vector[int] region_of
+    cdef int w, e, c, r, i, a, b
+    cdef int64_t tmask, border
+    with nogil:
+        for w in range(W):
+            hopeful.assign(n_comp, 0)
+            sure.assign(n_comp, 0)
+            for e in range(K):
+                usable[e] = open_in[w, e]
+            _spread(home, ends_a, ends_b, usable, hopeful)
+            for e in range(K):
+                usable[e] = open_in[w, e] and conditioned[e]
+            _spread(home, ends_a, ends_b, usable, sure)
+            # Edges with neither end in hopeful water join the regions beyond it.
+            for e in range(K):
+                usable[e] = not hopeful[ends_a[e]] and not hopeful[ends_b[e]]
+            region_of.assign(n_comp, -1)
+            r = 0
+            for c in range(n_comp):
+                if hopeful[c] or region_of[c] >= 0:
+                    continue
+                region.assign(n_comp, 0)
+                _spread(c, ends_a, ends_b, usable, region)
+                for i in range(n_comp):
+                    if region[i]:
+                        region_of[i] = r
+                if r < max_regions:
+                    tmask = 0
+                    for i in range(T):
+                        if region[target_comp[i]]:
+                            tmask |= (<int64_t> 1) << i
+                    border = 0
+                    for e in range(K):
+                        a, b = ends_a[e], ends_b[e]
+                        if (region[a] and sure[b]) or (region[b] and sure[a]):
+                            border |= (<int64_t> 1) << e
+                    region_targets[w, r] = tmask
+                    region_border[w, r] = border
+                r += 1
+    return targets_out, border_out

@@ -14,7 +14,7 @@ from shared.planning.dp import exhaustive_expected_cost
 from shared.planning.instance import Instance
 from shared.planning.solve import solve
 
-__all__ = ["BenchRecord", "run_bench", "summarise"]
+__all__ = ["BenchRecord", "compare_engines", "run_bench", "summarise"]
 
 
 @dataclass(frozen=True)
@@ -31,6 +31,9 @@ class BenchRecord:
     nodes: int
     dp_expected_cost: float | None
     dp_seconds: float | None
+    engine: str = "compiled"
+    search_seconds: float = 0.0
+    """Of `seconds`, the search itself (tables, problem and policy writing excluded)."""
 
     @property
     def matches_dp(self) -> bool | None:
@@ -48,6 +51,8 @@ def run_bench(
     dp_max_edges: int = 5,
     dp_max_targets: int = 6,
     repeats: int = 1,
+    engine: str = "auto",
+    dp: bool = True,
     progress: Callable[[BenchRecord], None] | None = None,
 ) -> list[BenchRecord]:
     """Solve every instance (single thread); cross-check small ones with exhaustive DP.
@@ -58,12 +63,15 @@ def run_bench(
     """
     records = []
     for instance in suite:
-        runs = [solve(instance, time_limit_s=time_limit_s) for _ in range(repeats)]
+        runs = [
+            solve(instance, time_limit_s=time_limit_s, parameters={"engine": engine})
+            for _ in range(repeats)
+        ]
         result = min(runs, key=lambda r: r.seconds)
         assert result.expected_cost is not None and result.lower_bound is not None
         k, t = len(instance.stochastic_edges), len(instance.targets)
         dp_cost = dp_seconds = None
-        if k <= dp_max_edges and t <= dp_max_targets:
+        if dp and k <= dp_max_edges and t <= dp_max_targets:
             began = time.perf_counter()
             dp_cost = exhaustive_expected_cost(instance)
             dp_seconds = time.perf_counter() - began
@@ -80,6 +88,8 @@ def run_bench(
             nodes=result.search.nodes,
             dp_expected_cost=dp_cost,
             dp_seconds=dp_seconds,
+            engine=result.search.engine,
+            search_seconds=result.search.seconds,
         )
         records.append(record)
         if progress is not None:
@@ -112,11 +122,11 @@ def summarise(records: list[BenchRecord]) -> dict[str, Any]:
         "exact": sum(r.status == "exact" for r in records),
         "seconds": _spread([r.seconds for r in records]),
         "expanded": _spread([float(r.expanded) for r in records]),
-        # Where the time goes: search effort (expansions) or the cost of each (interpreter
-        # overhead in the heuristic tables), which a compiled core would cut.
-        "ms_per_expansion": _spread(
-            [1e3 * r.seconds / r.expanded for r in records if r.expanded > 0] or [0.0]
+        # Where the time goes: search effort (expansions) or the cost of each.
+        "us_per_expansion": _spread(
+            [1e6 * r.search_seconds / r.expanded for r in records if r.expanded > 0] or [0.0]
         ),
+        "search_share": _spread([r.search_seconds / r.seconds for r in records if r.seconds]),
         "dp_checked": len(checked),
         "dp_agree": sum(bool(r.matches_dp) for r in checked),
         "dp_seconds_median": float(np.median(dp_times)) if dp_times else None,
@@ -125,4 +135,27 @@ def summarise(records: list[BenchRecord]) -> dict[str, Any]:
         ),
         "worst": [asdict(r) for r in sorted(records, key=lambda r: -r.seconds)[:5]],
         "median_seconds_by_size": {k: float(np.median(v)) for k, v in sorted(by_size.items())},
+    }
+
+
+def compare_engines(fast: list[BenchRecord], reference: list[BenchRecord]) -> dict[str, Any]:
+    """The compiled search against the Python reference on the same suite: speed-up per
+    instance (geometric mean, median, least) and whether the expected costs agree."""
+    pairs = [(f, r) for f, r in zip(fast, reference, strict=True) if f.seconds > 0]
+    ratios = np.array([r.seconds / f.seconds for f, r in pairs])
+    both_exact = [(f, r) for f, r in pairs if f.status == r.status == "exact"]
+    agree = sum(
+        abs(f.expected_cost - r.expected_cost) <= 1e-6 * max(1.0, r.expected_cost)
+        for f, r in both_exact
+    )
+    return {
+        "reference": summarise(reference)["seconds"],
+        "speedup": {
+            "geometric_mean": float(np.exp(np.log(ratios).mean())),
+            "median": float(np.median(ratios)),
+            "min": float(ratios.min()),
+            "max": float(ratios.max()),
+        },
+        "both_exact": len(both_exact),
+        "expected_costs_agree": agree,
     }

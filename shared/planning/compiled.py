@@ -16,7 +16,6 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from scipy.sparse.csgraph import connected_components, csgraph_from_dense
 
 from shared.planning.aostar import TIPS_PER_ITERATION, SearchStats
 from shared.planning.heuristic import ClairvoyantBound
@@ -55,9 +54,7 @@ def applies(problem: Problem) -> bool:
 def _problem_arrays(problem: Problem) -> dict[str, Any]:
     p = problem
     det = p.metric(0)
-    n_comp, labels = connected_components(
-        csgraph_from_dense(p.det_dense, null_value=np.inf), directed=False
-    )
+    labels = p.component
     return {
         "n": p.n,
         "P": p.P,
@@ -77,11 +74,11 @@ def _problem_arrays(problem: Problem) -> dict[str, Any]:
         "det_full": det.full,
         "det_hop": det.hop,
         "node_target_bit": p.target_bit.tolist(),
-        "n_comp": int(n_comp),
-        "home_comp": int(labels[p.start]),
-        "comp_of_target": [int(labels[t]) for t in p.targets],
-        "edge_comp_a": [int(labels[e.u]) for e in p.stochastic],
-        "edge_comp_b": [int(labels[e.v]) for e in p.stochastic],
+        "n_comp": p.n_components,
+        "home_comp": labels[p.start],
+        "comp_of_target": [labels[t] for t in p.targets],
+        "edge_comp_a": [labels[e.u] for e in p.stochastic],
+        "edge_comp_b": [labels[e.v] for e in p.stochastic],
     }
 
 

@@ -33,7 +33,6 @@ from functools import cached_property
 
 import numpy as np
 import numpy.typing as npt
-from scipy.sparse.csgraph import connected_components, csgraph_from_dense
 
 from shared.planning.native import core
 from shared.planning.problem import Problem
@@ -213,7 +212,11 @@ class ClairvoyantBound:
         return impact
 
     def _border_regions(
-        self, open_in: npt.NDArray[np.bool_], conditioned: npt.NDArray[np.bool_]
+        self,
+        open_in: npt.NDArray[np.bool_],
+        conditioned: npt.NDArray[np.bool_],
+        *,
+        compiled: bool = True,
     ) -> None:
         """Per partial world: the cut-off regions and the border edges that must all be tried.
 
@@ -221,16 +224,28 @@ class ClairvoyantBound:
         regions. The robot never stands in one, so it cannot try any edge inside it: to learn
         that a region's targets are out of reach it must try every border edge whose near end
         lies in water it surely reaches. Regions and borders are found on the graph of
-        deterministic components joined by stochastic edges.
+        deterministic components joined by stochastic edges. The compiled core runs the loop
+        over worlds when it can; `compiled=False` runs this Python reference.
         """
         p = self.problem
-        n_comp, label = connected_components(
-            csgraph_from_dense(p.det_dense, null_value=np.inf), directed=False
-        )
-        ends = [(int(label[e.u]), int(label[e.v])) for e in p.stochastic]
-        home = int(label[p.start])
-        target_comp = [int(label[t]) for t in p.targets]
+        n_comp, label = p.n_components, p.component
+        ends = [(label[e.u], label[e.v]) for e in p.stochastic]
+        home = label[p.start]
+        target_comp = [label[t] for t in p.targets]
         max_regions = max(1, p.k)
+        self._blocked_cost_tables()
+        if compiled and core is not None:
+            self.region_targets, self.region_border = core.border_regions(
+                n_comp,
+                np.array([a for a, _ in ends], dtype=np.int64),
+                np.array([b for _, b in ends], dtype=np.int64),
+                home,
+                np.array(target_comp, dtype=np.int64),
+                np.ascontiguousarray(open_in, dtype=np.uint8).reshape(len(open_in), p.k),
+                np.ascontiguousarray(conditioned, dtype=np.uint8),
+                max_regions,
+            )
+            return
         self.region_targets = np.zeros((len(open_in), max_regions), dtype=np.int64)
         self.region_border = np.zeros((len(open_in), max_regions), dtype=np.int64)
 
@@ -264,7 +279,10 @@ class ClairvoyantBound:
                         border |= 1 << e
                 self.region_targets[w, r] = tmask
                 self.region_border[w, r] = border
-        # Sums and maxima of blocked costs over edge masks, by bytes of the mask.
+
+    def _blocked_cost_tables(self) -> None:
+        """Sums and maxima of blocked costs over edge masks, by bytes of the mask."""
+        p = self.problem
         n_bytes = max(1, -(-p.k // 8))
         blocked = [e.blocked_cost for e in p.stochastic] + [0.0] * (8 * n_bytes - p.k)
         byte = np.arange(256)

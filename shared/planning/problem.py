@@ -275,10 +275,14 @@ class Problem:
         ).reshape(self.k, 2)
         self._metrics: dict[int, Metric] = {}
         self._hopeful: dict[int, int] = {}
-        _, labels = connected_components(csgraph_from_dense(det, null_value=np.inf), directed=False)
-        self._component = [int(c) for c in labels]
+        n_comp, labels = connected_components(
+            csgraph_from_dense(det, null_value=np.inf), directed=False
+        )
+        self.n_components = int(n_comp)
+        """Connected components of the deterministic graph; `component[node]` labels them."""
+        self.component = [int(c) for c in labels]
         self._edge_components = [
-            (self._component[e.u], self._component[e.v]) for e in self.stochastic
+            (self.component[e.u], self.component[e.v]) for e in self.stochastic
         ]
 
     # -- graphs -------------------------------------------------------------------------------
@@ -342,7 +346,7 @@ class Problem:
 
     def _reachable_targets(self, included: int) -> int:
         """Targets reachable from the start over deterministic and `included` edges."""
-        reached = {self._component[self.start]}
+        reached = {self.component[self.start]}
         grew = True
         while grew:
             grew = False
@@ -353,7 +357,7 @@ class Problem:
                     grew = True
         mask = 0
         for i, t in enumerate(self.targets):
-            if self._component[t] in reached:
+            if self.component[t] in reached:
                 mask |= 1 << i
         return mask
 

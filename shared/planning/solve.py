@@ -159,6 +159,10 @@ SEARCH_SHARE = 0.75
 """Of a time limit, the search's share; the rest is for writing the policy tree out."""
 BUILD_MARGIN = 3.0
 """A stronger bound is built only when the time left exceeds this many times its estimate."""
+WORK_UNITS_PER_EXPANSION = 5000
+"""What one compiled expansion costs in table-building work units (about 15 us against
+3 ns): the compiled search at one level expands about as many states as the next level's
+tables would cost to build, before it builds them."""
 SECONDS_PER_WORK_UNIT = {"compiled": 3e-9, "python": 2e-8}
 """Rough cost of building tables, to decide when a stronger heuristic pays for itself (the
 compiled core builds the Held-Karp tables in C++, the Python engine in NumPy)."""
@@ -198,12 +202,18 @@ def _search(
             CompiledAOStar(problem, root, bound) if compiled else AOStar(problem, root, bound)
         )
         final = n == len(levels) - 1 or not fits(n + 1)
-        limit = deadline
+        limit, expansions = deadline, params.max_expansions
         if not final:
             stronger = budgets[levels[n + 1]]
-            patience = time.perf_counter() + stronger * rate
-            limit = patience if deadline is None else min(deadline, patience)
-        exact = search.run(deadline=limit, max_expansions=params.max_expansions)
+            if compiled:
+                # Patience counted in expansions, so that a solve does the same on a busy
+                # machine as on an idle one.
+                patience = max(1, stronger // WORK_UNITS_PER_EXPANSION)
+                expansions = patience if expansions is None else min(expansions, patience)
+            else:
+                patience_s = time.perf_counter() + stronger * rate
+                limit = patience_s if deadline is None else min(deadline, patience_s)
+        exact = search.run(deadline=limit, max_expansions=expansions)
         if not exact and not final and not fits(n + 1):
             # No time left to build the stronger bound: this one searches on to the deadline.
             exact = search.run(deadline=deadline, max_expansions=params.max_expansions)

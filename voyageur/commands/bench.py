@@ -70,14 +70,35 @@ def plan_bench(
     out_dir: Annotated[Path, typer.Option(help="Where records, summary and plot go.")] = Path(
         "artifacts/bench"
     ),
+    instances: Annotated[
+        Path | None,
+        typer.Option(
+            help="Solve these instead of the generated suite: a folder (every *.json under "
+            "it that is an instance, e.g. a lake study's folder) or one instance file.",
+            exists=True,
+        ),
+    ] = None,
+    reference: Annotated[
+        bool,
+        typer.Option(
+            help="Also solve the suite with the Python reference search and report the "
+            "speed-up and agreement (slower: about a minute for the default suite)."
+        ),
+    ] = True,
 ) -> None:
-    """Benchmark PCCTP-AO* on a seeded suite of lake instances (single thread)."""
+    """Benchmark PCCTP-AO* on a seeded suite of lake instances (single thread).
+
+    Reports median, p90, p99 and max seconds, expansions and the time per expansion, first
+    for the compiled core, then, in the same run, for the Python reference search."""
     from server.figures import plot_bench
-    from shared.planning.bench import run_bench, summarise
+    from shared.planning.bench import compare_engines, run_bench, summarise
     from shared.planning.generator import SuiteSpec, generate_suite
 
-    spec = SuiteSpec(max_edges=max_edges, max_targets=max_targets, per_cell=per_cell, seed=seed)
-    suite = generate_suite(spec)
+    if instances is None:
+        spec = SuiteSpec(max_edges=max_edges, max_targets=max_targets, per_cell=per_cell, seed=seed)
+        suite = generate_suite(spec)
+    else:
+        suite = _instances_under(instances)
     with progress_bar(counted=True) as bar:
         task = bar.add_task("solving", total=len(suite))
         records = run_bench(
@@ -87,7 +108,23 @@ def plan_bench(
             repeats=repeats,
             progress=lambda r: bar.update(task, advance=1, description=f"solving {r.name}"),
         )
+        reference_records = []
+        if reference:
+            again = bar.add_task("python reference", total=len(suite))
+            reference_records = run_bench(
+                suite,
+                time_limit_s=time_limit,
+                repeats=repeats,
+                engine="python",
+                dp=False,
+                progress=lambda r: bar.update(
+                    again, advance=1, description=f"python reference {r.name}"
+                ),
+            )
     summary = summarise(records)
+    summary["engine"] = records[0].engine if records else None
+    if reference_records:
+        summary["python_reference"] = compare_engines(records, reference_records)
     summary["repeats"] = repeats
     if time_limit is not None:
         # How well the solver keeps its limit: whole solves, the policy written out included.
@@ -98,14 +135,15 @@ def plan_bench(
             "worst_s": max((r.seconds_max for r in records), default=0.0),
             "median_stopped_s": statistics.median(stopped) if stopped else None,
         }
-    summary["suite"] = {
-        "seed": seed,
-        "per_cell": per_cell,
-        "max_edges": max_edges,
-        "max_targets": max_targets,
-    }
+    summary["suite"] = (
+        {"seed": seed, "per_cell": per_cell, "max_edges": max_edges, "max_targets": max_targets}
+        if instances is None
+        else {"instances": str(instances)}
+    )
     out_dir.mkdir(parents=True, exist_ok=True)
     write_json(out_dir / "records.json", [r.__dict__ for r in records])
+    if reference_records:
+        write_json(out_dir / "python_records.json", [r.__dict__ for r in reference_records])
     write_json(out_dir / "summary.json", summary)
     plot = plot_bench(records, out_dir / "solve_times.png")
     err.print(f"records, summary and {plot} written to {out_dir}")
@@ -114,6 +152,33 @@ def plan_bench(
     if mismatches:
         err.print(f"[red]{mismatches} instances disagree with exhaustive DP[/]")
         raise typer.Exit(1)
+
+
+def _instances_under(where: Path) -> list[Any]:
+    """Every instance file at or under `where`, named by its path; other JSON is skipped."""
+    from shared.errors import InstanceError
+    from shared.planning.instance import Instance
+
+    files = [where] if where.is_file() else sorted(where.rglob("*.json"))
+    found = []
+    for path in files:
+        try:
+            document = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            continue
+        if not isinstance(document, dict) or not {"nodes", "edges", "start"} <= document.keys():
+            continue
+        name = str(path.relative_to(where)) if where.is_dir() else path.name
+        try:
+            found.append(Instance.parse({**document, "name": name}))
+        except InstanceError as exc:
+            raise VoyageurError(f"{path}: {exc}") from exc
+    if not found:
+        raise VoyageurError(
+            f"{where}: no PCCTP instance files (JSON with nodes, edges and start) found; "
+            "give a folder of instances or one instance file"
+        )
+    return found
 
 
 @app.command("lake")

@@ -173,3 +173,30 @@ def test_the_lifted_limits_take_fifteen_targets_and_twenty_edges():
     refused = solve(over)
     assert refused.status is SolveStatus.INVALID_INPUT
     assert "limit of 15" in refused.message
+
+
+@PROPERTY
+@given(small_instances(max_nodes=8, max_stochastic=5, max_targets=5), st.sampled_from([1, 1 << 24]))
+def test_compiled_border_regions_equal_the_python_reference(instance, budget):
+    problem = Problem(instance)
+    bound = ClairvoyantBound(problem, table_budget=budget)
+    worlds = 1 << len(bound.conditioned)
+    open_in = np.ones((worlds, problem.k), dtype=bool)
+    for j, edge in enumerate(bound.conditioned):
+        open_in[:, edge] = ((np.arange(worlds) >> j) & 1).astype(bool)
+    conditioned = np.zeros(problem.k, dtype=bool)
+    conditioned[bound.conditioned] = True
+    fast = (bound.region_targets.copy(), bound.region_border.copy())
+    bound._border_regions(open_in, conditioned, compiled=False)
+    assert np.array_equal(fast[0], bound.region_targets)
+    assert np.array_equal(fast[1], bound.region_border)
+
+
+def test_a_compiled_solve_does_the_same_work_however_busy_the_machine():
+    """The stronger-bound schedule counts expansions, not seconds: the same instance gives
+    the same search (levels, expansions, policy) on every run."""
+    instance = generate_instance(202316439, 9, 10)  # needs two stronger bounds
+    runs = [solve(instance) for _ in range(3)]
+    assert runs[0].search.restarts > 0
+    assert len({(r.search.restarts, r.search.expanded, r.search.nodes) for r in runs}) == 1
+    assert len({repr(r.policy) for r in runs}) == 1
