@@ -7,7 +7,9 @@ STAMP := $(VENV)/.installed
 
 .PHONY: install demo test lint bench browser clean
 
-$(STAMP): pyproject.toml web/package-lock.json
+$(STAMP): pyproject.toml setup.py shared/planning/_core.pyx web/package-lock.json
+	@command -v c++ >/dev/null || { echo "the planner's search core is C++: install a compiler" \
+	  "(Debian: apt-get install g++) and run make again"; exit 1; }
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[dev]'

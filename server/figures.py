@@ -254,9 +254,13 @@ def plot_policy(
     return out
 
 
-def plot_bench(records: Sequence[BenchRecord], out: Path) -> Path:
-    """Solve time by number of targets and by number of stochastic edges (log scale)."""
+def plot_bench(
+    records: Sequence[BenchRecord], out: Path, reference: Sequence[BenchRecord] = ()
+) -> Path:
+    """Solve time by number of targets and by number of stochastic edges (log scale), and
+    the distribution of solve times, beside the Python reference's when it ran too."""
     fig, axes = plt.subplots(1, 3, figsize=(14, 4.2), dpi=110)
+    engine = records[0].engine if records else "compiled"
     for ax, key, label in (
         (axes[0], "targets", "targets"),
         (axes[1], "stochastic_edges", "stochastic edges"),
@@ -268,14 +272,17 @@ def plot_bench(records: Sequence[BenchRecord], out: Path) -> Path:
         ax.boxplot([groups[k] for k in keys], tick_labels=[str(k) for k in keys])
         ax.set_yscale("log")
         ax.set_xlabel(label)
-        ax.set_ylabel("solve time (ms)")
+        ax.set_ylabel(f"solve time, {engine} engine (ms)")
         ax.grid(alpha=0.3)
-    times = np.sort([r.seconds * 1000 for r in records])
-    axes[2].plot(times, np.arange(1, len(times) + 1) / len(times))
+    for runs, name in ((records, engine), (reference, "python reference")):
+        if runs:
+            times = np.sort([r.seconds * 1000 for r in runs])
+            axes[2].plot(times, np.arange(1, len(times) + 1) / len(times), label=name)
     axes[2].set_xscale("log")
     axes[2].set_xlabel("solve time (ms)")
-    axes[2].set_ylabel("fraction of instances")
+    axes[2].set_ylabel("fraction of instances solved within")
     axes[2].grid(alpha=0.3)
+    axes[2].legend(loc="lower right")
     fig.suptitle(f"PCCTP-AO* on {len(records)} lake instances (single thread)")
     return save_figure(fig, out)
 

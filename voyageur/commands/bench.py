@@ -145,7 +145,7 @@ def plan_bench(
     if reference_records:
         write_json(out_dir / "python_records.json", [r.__dict__ for r in reference_records])
     write_json(out_dir / "summary.json", summary)
-    plot = plot_bench(records, out_dir / "solve_times.png")
+    plot = plot_bench(records, out_dir / "solve_times.png", reference_records)
     err.print(f"records, summary and {plot} written to {out_dir}")
     mismatches = summary["dp_checked"] - summary["dp_agree"]
     print_json({k: v for k, v in summary.items() if k not in {"worst", "median_seconds_by_size"}})
