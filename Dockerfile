@@ -3,7 +3,11 @@
 #   docker build --target server -t voyageur:server .   the mission server: no torch, no OpenCV
 #   docker build --target boat -t voyageur:boat .       a boat computer: no FastAPI, no Dask
 FROM python:3.11-slim AS base
-RUN useradd --create-home --uid 10001 voyageur \
+# The planner's search core (shared/planning/_core.pyx) is compiled at install: a C++ compiler.
+RUN apt-get update \
+ && apt-get install -y --no-install-recommends g++ \
+ && rm -rf /var/lib/apt/lists/* \
+ && useradd --create-home --uid 10001 voyageur \
  && mkdir /data && chown voyageur /data
 WORKDIR /app
 COPY . /app

@@ -100,6 +100,14 @@ def test_our_services_build_the_server_image_that_runs_as_a_user_with_the_web_ma
     assert "npm --prefix web ci" in stages["server"]  # /map/ needs web/node_modules
 
 
+def test_both_images_can_compile_the_search_core_they_install():
+    """`pip install -e .` builds `shared/planning/_core.pyx`; python:3.11-slim has no compiler."""
+    stages = _stages()
+    assert re.search(r"apt-get install[^\n]*\bg\+\+", stages["base"])
+    for stage in ("server", "boat"):
+        assert "pip install" in stages[stage], stage
+
+
 def test_the_server_image_carries_no_torch_and_the_boat_image_no_fastapi():
     stages = _stages()
     assert "pip install --no-cache-dir -e '.[server]'" in stages["server"]
