@@ -1,9 +1,9 @@
 """Exhaustive dynamic programming over every information state: the reference for small cases.
 
-It shares nothing with the search but the instance: the robot moves node by node (over the
-metric closure of what it knows), attempts edges at their endpoints, and the value of every
-(information vector, visited set, node) is computed bottom-up. Its cost grows as
-3**k * 2**T * n**2, so it is meant for instances with a handful of stochastic edges.
+It shares nothing with the search but the instance and its blocking model: the robot moves
+node by node (over the metric closure of what it knows), attempts edges at their endpoints,
+and the value of every (information vector, visited set, node) is computed bottom-up. Its
+cost grows as 3**k * 2**T * n**2, so it is meant for instances with a handful of stochastic edges.
 """
 
 from __future__ import annotations
@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
+from shared.planning.blocking import BlockingModel, blocking_model
 from shared.planning.instance import Instance, NodeId
 
 __all__ = ["ExhaustiveDP", "exhaustive_expected_cost"]
@@ -21,7 +22,7 @@ FloatArray = npt.NDArray[np.float64]
 class ExhaustiveDP:
     """Values of every information state of one instance, computed layer by layer on demand."""
 
-    def __init__(self, instance: Instance) -> None:
+    def __init__(self, instance: Instance, blocking: BlockingModel | None = None) -> None:
         self.ids = [node.id for node in instance.nodes]
         index = {node_id: i for i, node_id in enumerate(self.ids)}
         self.n = n = len(self.ids)
@@ -40,6 +41,8 @@ class ExhaustiveDP:
         self.bit = {t: i for i, t in enumerate(self.targets)}
         self.T = len(self.targets)
         self.layers: dict[tuple[int, int], FloatArray] = {}
+        # The instance's own model (its scenarios, if any); edges indexed in the same order.
+        self.blocking = blocking or blocking_model(instance)
 
     def closure(self, included: int) -> FloatArray:
         d = self.det.copy()
@@ -82,7 +85,8 @@ class ExhaustiveDP:
             done = (reachable & ~group) == 0
             exits[done, self.start] = 0.0
             for i in ambiguous:
-                u, v, cost, blocked_cost, p = self.edges[i]
+                u, v, cost, blocked_cost, _ = self.edges[i]
+                p = self.blocking.p_blocked(i, open_mask, blocked_mask)
                 opened, closed = children[i]
                 for here, there in ((u, v), (v, u)):
                     arrive = group | self.target_mask(there)
@@ -127,6 +131,7 @@ def exhaustive_expected_cost(
     current: NodeId | None = None,
     visited: list[NodeId] | None = None,
     known: dict[frozenset[NodeId], bool] | None = None,
+    blocking: BlockingModel | None = None,
 ) -> float:
     """Optimal expected cost-to-go by exhaustive DP, from the start or a mid-mission state."""
-    return ExhaustiveDP(instance).value(current, visited, known)
+    return ExhaustiveDP(instance, blocking).value(current, visited, known)

@@ -34,6 +34,7 @@ from functools import cached_property
 import numpy as np
 import numpy.typing as npt
 
+from shared.planning.blocking import IndependentBlocking
 from shared.planning.native import core
 from shared.planning.problem import Problem
 from shared.planning.tsp import held_karp_table, masks_by_popcount
@@ -167,6 +168,7 @@ class ClairvoyantBound:
         self._columns: dict[int, tuple[FloatArray, FloatArray]] = {}
         self._uses: dict[int, int] = {}
         self._j_of_edge = {int(e): j for j, e in enumerate(self.conditioned)}
+        self._independent = type(p.blocking) is IndependentBlocking
         n_worlds, n_masks, _ = self.table.shape
         # Small problems keep every position's column in one array, for one-gather lookups.
         self._stacked = p.P * n_worlds * n_masks <= STACK_BUDGET
@@ -319,7 +321,10 @@ class ClairvoyantBound:
         return total - biggest
 
     def _bundle(self, open_mask: int, blocked_mask: int) -> _Worlds:
-        key = (open_mask & self._cond_mask, blocked_mask & self._cond_mask)
+        # With independent edges only what is known of the conditioned ones matters; with
+        # correlated ones every observation moves their distribution.
+        mask = self._cond_mask if self._independent else self.problem.all_edges
+        key = (open_mask & mask, blocked_mask & mask)
         found = self._worlds.get(key)
         if found is None:
             worlds, probs = self.problem.blocking.world_distribution(self.conditioned, *key)
@@ -415,10 +420,20 @@ class ClairvoyantBound:
     ) -> FloatArray:
         """The bound for the children of one state, in one vectorised evaluation.
 
-        Each child knows at most one edge more than the parent (open, blocked), so its
-        distribution over partial worlds is the parent's restricted to the worlds that agree
-        and renormalised: exact for any blocking model.
+        Each child knows at most one edge more than the parent (open, blocked). With
+        independent edges its distribution over partial worlds is the parent's restricted to
+        the worlds that agree, renormalised. With correlated ones (scenarios) an edge outside
+        the partial worlds moves their distribution too, so each child is evaluated on its own.
         """
+        if not self._independent and len(pos) > 1:
+            return np.array(
+                [
+                    self.family(o, b, [q], [v], [o], [b], [r])[0]
+                    for q, v, o, b, r in zip(
+                        pos, visited, child_open, child_blocked, required, strict=True
+                    )
+                ]
+            )
         bundle = self._bundle(open_mask, blocked_mask)
         worlds, probs = bundle.worlds, bundle.probs
         m = len(pos)

@@ -30,6 +30,8 @@ __all__ = [
     "Instance",
     "Node",
     "NodeId",
+    "Scenario",
+    "ScenarioEdge",
     "format_validation_error",
     "json_syntax_error",
     "load_instance",
@@ -73,8 +75,36 @@ class Edge(BaseModel):
         return self.cost if self.blocked_cost is None else self.blocked_cost
 
 
+class ScenarioEdge(BaseModel):
+    """A stochastic edge's blocking probability within one scenario."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    u: NodeId
+    v: NodeId
+    p_block: float = Field(
+        gt=0, lt=1, allow_inf_nan=False, description="strictly between 0 and 1: 0.01, 0.99"
+    )
+
+
+class Scenario(BaseModel):
+    """A latent environment state (low water, a strong wind): its prior weight, and the
+    edges whose blocking probability differs from their own `p_block` in it."""
+
+    model_config = ConfigDict(extra="allow", frozen=True)
+
+    name: StrictStr
+    weight: float = Field(gt=0, le=1, allow_inf_nan=False)
+    p_block: list[ScenarioEdge] = Field(default_factory=list)
+
+
 class Instance(BaseModel):
-    """A PCCTP instance: graph, start and targets, validated as a whole."""
+    """A PCCTP instance: graph, start and targets, validated as a whole.
+
+    `scenarios` (optional, a key this project adds to the exchange format) correlates the
+    edges: a mixture of scenarios, edges independent within each. A reader that ignores it
+    sees each edge independent with its own `p_block`.
+    """
 
     model_config = ConfigDict(extra="allow", frozen=True)
 
@@ -82,6 +112,7 @@ class Instance(BaseModel):
     edges: list[Edge]
     start: NodeId
     targets: list[NodeId]
+    scenarios: list[Scenario] | None = Field(default=None, min_length=1)
 
     @model_validator(mode="after")
     def _check_graph(self) -> Self:
@@ -132,9 +163,45 @@ class Instance(BaseModel):
             if target in seen_targets:
                 problems.append(f"targets[{i}]: {target!r} is listed twice")
             seen_targets.add(target)
+        problems += self._check_scenarios(pairs)
         if problems:
             raise ValueError("; ".join(problems))
         return self
+
+    def _check_scenarios(self, pairs: dict[frozenset[NodeId], int]) -> list[str]:
+        if not self.scenarios:
+            return []
+        problems = []
+        total = sum(s.weight for s in self.scenarios)
+        if abs(total - 1.0) > 1e-6:
+            problems.append(
+                f"scenarios: the weights sum to {total:g}; make them sum to 1 (they are the "
+                "scenarios' prior probabilities)"
+            )
+        names: set[str] = set()
+        for i, scenario in enumerate(self.scenarios):
+            if scenario.name in names:
+                problems.append(f"scenarios[{i}].name: {scenario.name!r} is used twice")
+            names.add(scenario.name)
+            listed: set[frozenset[NodeId]] = set()
+            for j, entry in enumerate(scenario.p_block):
+                pair = frozenset((entry.u, entry.v))
+                where = f"scenarios[{i}].p_block[{j}]"
+                edge = pairs.get(pair)
+                if edge is None:
+                    problems.append(
+                        f"{where}: there is no edge between {entry.u!r} and {entry.v!r}; name "
+                        "a stochastic edge of edges"
+                    )
+                elif not self.edges[edge].stochastic:
+                    problems.append(
+                        f"{where}: edges[{edge}] ({entry.u!r}-{entry.v!r}) is deterministic; "
+                        "give it a p_block or leave it out of the scenario"
+                    )
+                if pair in listed:
+                    problems.append(f"{where}: {entry.u!r}-{entry.v!r} is listed twice")
+                listed.add(pair)
+        return problems
 
     @property
     def stochastic_edges(self) -> list[Edge]:

@@ -15,9 +15,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Self
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from shared.errors import PolicyError
+from shared.planning.blocking import BlockingModel, blocking_model
 from shared.planning.instance import Edge, Instance, NodeId, format_validation_error
 
 __all__ = [
@@ -280,19 +282,37 @@ class WorldOutcome:
     cost: float
 
 
-def world_outcomes(instance: Instance, policy: Policy, **walk_args: Any) -> Iterator[WorldOutcome]:
-    """Walk the policy in each of the 2**k worlds (edges already known keep their state)."""
+def world_outcomes(
+    instance: Instance,
+    policy: Policy,
+    *,
+    blocking: BlockingModel | None = None,
+    **walk_args: Any,
+) -> Iterator[WorldOutcome]:
+    """Walk the policy in each of the 2**k worlds (edges already known keep their state),
+    each with its probability under `blocking` (the instance's own model by default: its
+    scenarios, if any, conditioned on what is known)."""
     known: Mapping[frozenset[NodeId], bool] = walk_args.get("known") or {}
-    stochastic = [e for e in instance.edges if e.stochastic]
-    free = [e for e in stochastic if frozenset((e.u, e.v)) not in known]
+    model = blocking or blocking_model(instance)
+    stochastic = [frozenset((e.u, e.v)) for e in instance.edges if e.stochastic]
+    open_mask = blocked_mask = 0
+    for i, pair in enumerate(stochastic):
+        if known.get(pair) is True:
+            open_mask |= 1 << i
+        elif known.get(pair) is False:
+            blocked_mask |= 1 << i
+    free = [i for i, pair in enumerate(stochastic) if pair not in known]
     fixed_open = {pair for pair, ok in known.items() if ok}
-    for outcome in itertools.product((True, False), repeat=len(free)):
-        open_edges = set(fixed_open)
-        prob = 1.0
-        for edge, is_open in zip(free, outcome, strict=True):
-            prob *= (1 - edge.p_block) if is_open else edge.p_block
-            if is_open:
-                open_edges.add(frozenset((edge.u, edge.v)))
+    worlds, probs = model.world_distribution(
+        np.array(free, dtype=np.int64), open_mask, blocked_mask
+    )
+    # In the order of itertools.product((True, False), ...) over the free edges, as always:
+    # every edge open first.
+    n = len(free)
+    rank = [sum((1 - (w >> j & 1)) << (n - 1 - j) for j in range(n)) for w in worlds.tolist()]
+    order = sorted(range(len(rank)), key=rank.__getitem__)
+    for world, prob in ((int(worlds[i]), float(probs[i])) for i in order):
+        open_edges = fixed_open | {stochastic[i] for j, i in enumerate(free) if world >> j & 1}
         yield WorldOutcome(
             frozenset(open_edges), prob, walk(instance, policy, open_edges, **walk_args)
         )

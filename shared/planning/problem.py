@@ -12,13 +12,13 @@ from __future__ import annotations
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Protocol
 
 import numpy as np
 import numpy.typing as npt
 from scipy.sparse.csgraph import connected_components, csgraph_from_dense, dijkstra
 
 from shared.errors import LimitError
+from shared.planning.blocking import BlockingModel, IndependentBlocking, blocking_model
 from shared.planning.instance import Instance, NodeId
 from shared.planning.tsp import held_karp_table, tour_cost, tour_order
 
@@ -59,54 +59,6 @@ class StochasticEdge:
     cost: float
     blocked_cost: float
     p_block: float
-
-
-class BlockingModel(Protocol):
-    """How likely each edge is blocked, given what is known.
-
-    The search asks only through this interface, so that correlated blocking (wind or water
-    level shared by several edges) can replace the independent model without changing it.
-    """
-
-    def p_blocked(self, edge: int, open_mask: int, blocked_mask: int) -> float:
-        """Probability that ambiguous `edge` is blocked given the information vector."""
-        ...
-
-    def world_distribution(
-        self, edges: IntArray, open_mask: int, blocked_mask: int
-    ) -> tuple[IntArray, FloatArray]:
-        """Joint outcomes of `edges` consistent with the information vector.
-
-        Returns (world indices, probabilities): world index bit `j` set means `edges[j]` open.
-        """
-        ...
-
-
-@dataclass(frozen=True)
-class IndependentBlocking:
-    """Every stochastic edge is blocked independently with its own `p_block`."""
-
-    p_block: tuple[float, ...]
-
-    def p_blocked(self, edge: int, open_mask: int, blocked_mask: int) -> float:
-        return self.p_block[edge]
-
-    def world_distribution(
-        self, edges: IntArray, open_mask: int, blocked_mask: int
-    ) -> tuple[IntArray, FloatArray]:
-        worlds = np.arange(1 << len(edges), dtype=np.int64)
-        probs = np.ones(len(worlds))
-        keep = np.ones(len(worlds), dtype=bool)
-        for j, edge in enumerate(edges):
-            is_open = ((worlds >> j) & 1).astype(bool)
-            if open_mask >> int(edge) & 1:
-                keep &= is_open
-            elif blocked_mask >> int(edge) & 1:
-                keep &= ~is_open
-            else:
-                p = self.p_block[int(edge)]
-                probs *= np.where(is_open, 1.0 - p, p)
-        return worlds[keep], probs[keep]
 
 
 @dataclass
@@ -232,9 +184,7 @@ class Problem:
         self.det_dense = det
         self.k = len(self.stochastic)
         self.all_edges = (1 << self.k) - 1
-        self.blocking: BlockingModel = blocking or IndependentBlocking(
-            tuple(e.p_block for e in self.stochastic)
-        )
+        self.blocking: BlockingModel = blocking or blocking_model(instance)
 
         # Targets no world can reach are dropped at the outset (reported by the caller).
         everything = self._graph_dist([self.start], self.all_edges)[0]
