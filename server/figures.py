@@ -15,6 +15,7 @@ import matplotlib.colors
 matplotlib.use("Agg")
 
 import matplotlib.pyplot as plt
+import matplotlib.ticker as mticker
 import networkx as nx
 import numpy as np
 import numpy.typing as npt
@@ -295,9 +296,17 @@ def plot_comparison(regrets: dict[str, list[tuple[int, float]]], out: Path) -> P
         for t, regret in pairs:
             by_t.setdefault(t, []).append(regret * 100)
         ts = sorted(by_t)
-        ax.plot(ts, [float(np.mean(by_t[t])) for t in ts], marker="o", label=method)
+        dashed = method.endswith("_independent")  # drawn over the line it shadows
+        ax.plot(
+            ts,
+            [float(np.mean(by_t[t])) for t in ts],
+            marker="x" if dashed else "o",
+            linestyle="--" if dashed else "-",
+            label=method.replace("_", " ", 1).replace("_", " "),
+        )
+    ax.xaxis.set_major_locator(mticker.MaxNLocator(integer=True))
     ax.set_xlabel("targets")
     ax.set_ylabel("average expected regret (%)")
     ax.grid(alpha=0.3)
-    ax.legend()
+    ax.legend(loc="best", fontsize="small")
     return save_figure(fig, out)

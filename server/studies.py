@@ -9,13 +9,13 @@ import os
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
 from server.lifetime import die_with_parent
-from shared.planning.evaluate import METHODS, study_row
-from shared.planning.generator import SuiteSpec, generate_suite
+from shared.planning.evaluate import INDEPENDENT, METHODS, study_row
+from shared.planning.generator import SuiteSpec, generate_suite, water_level_scenarios
 
 __all__ = ["StudySpec", "regret_csv", "regret_plot", "run_study", "suite_documents"]
 
@@ -25,16 +25,23 @@ class StudySpec(BaseModel):
 
     model_config = ConfigDict(extra="forbid", strict=True)  # no true/false for a count
 
-    min_edges: int = Field(1, ge=0, le=16)
-    max_edges: int = Field(8, ge=1, le=16)
-    min_targets: int = Field(2, ge=1, le=12)
-    max_targets: int = Field(8, ge=1, le=12)
+    min_edges: int = Field(1, ge=0, le=20)
+    max_edges: int = Field(8, ge=1, le=20)
+    min_targets: int = Field(2, ge=1, le=15)
+    max_targets: int = Field(8, ge=1, le=15)
     per_cell: int = Field(2, ge=1, le=1000)
     seed: int = Field(7, description="the suite's seed: the same seed, the same suite")
+    scenarios: Literal["none", "water-level"] = Field(
+        "none",
+        description="`water-level`: the straits of each lake correlated by its water level "
+        "(low, normal, high), and the independent planner judged under that truth too",
+    )
 
 
 def suite_documents(spec: StudySpec) -> list[dict[str, Any]]:
-    suite = generate_suite(SuiteSpec(**spec.model_dump()))
+    suite = generate_suite(SuiteSpec(**spec.model_dump(exclude={"scenarios"})))
+    if spec.scenarios == "water-level":
+        suite = [water_level_scenarios(instance) for instance in suite]
     return [instance.model_dump(mode="json", exclude_none=True) for instance in suite]
 
 
@@ -81,6 +88,7 @@ def regret_plot(rows: list[dict[str, Any]], out: Path) -> Path:
     """The seed paper's Fig. 8 view: average expected regret by number of targets."""
     from server.figures import plot_comparison  # Matplotlib, for this figure only
 
+    methods = [*METHODS, *([INDEPENDENT] if rows and f"{INDEPENDENT}_regret" in rows[0] else [])]
     return plot_comparison(
-        {m: [(int(r["targets"]), float(r[f"{m}_regret"])) for r in rows] for m in METHODS}, out
+        {m: [(int(r["targets"]), float(r[f"{m}_regret"])) for r in rows] for m in methods}, out
     )

@@ -11,8 +11,10 @@ from dataclasses import dataclass
 from typing import Any
 
 from shared.planning.baselines import BASELINES, privileged_expected_cost
+from shared.planning.blocking import ScenarioBlocking, blocking_model
 from shared.planning.instance import Instance
 from shared.planning.model import State, TreeBuilder
+from shared.planning.policy import Policy, world_outcomes
 from shared.planning.problem import Problem
 from shared.planning.solve import SolveResult, SolveStatus, solve
 
@@ -83,7 +85,47 @@ def compare(instance: Instance, *, time_limit_s: float | None = None) -> Compari
             time.perf_counter() - began,
             {"expected_cost": cost, "root": tree},
         )
+    if instance.scenarios:
+        results[INDEPENDENT] = _independent_planner(instance, privileged, time_limit_s)
     return Comparison(privileged, results, solved.status, solved)
+
+
+INDEPENDENT = "pcctp_independent"
+"""PCCTP-AO* planning as if the edges were independent (with the scenarios' marginals),
+judged under the scenarios: what ignoring the correlation costs."""
+
+
+def independent_instance(instance: Instance) -> Instance:
+    """The instance as an independent-edge planner sees it: each edge with its marginal."""
+    model = blocking_model(instance)
+    marginal = model.marginal if isinstance(model, ScenarioBlocking) else None
+    edges, k = [], 0
+    for edge in instance.edges:
+        document = edge.model_dump(mode="json", exclude_none=True)
+        if edge.stochastic and marginal is not None:
+            document["p_block"] = float(marginal[k])
+        k += edge.stochastic
+        edges.append(document)
+    plain = instance.model_dump(mode="json", exclude_none=True)
+    plain.pop("scenarios", None)
+    return Instance.parse({**plain, "edges": edges})
+
+
+def expected_cost_under(instance: Instance, policy: dict[str, Any]) -> float:
+    """A policy's expected cost under the instance's own model, walked in every world."""
+    tree = Policy.model_validate(policy)
+    return sum(o.probability * o.cost for o in world_outcomes(instance, tree))
+
+
+def _independent_planner(
+    instance: Instance, privileged: float, time_limit_s: float | None
+) -> MethodResult:
+    began = time.perf_counter()
+    solved = solve(independent_instance(instance), time_limit_s=time_limit_s)
+    if solved.policy is None:
+        raise RuntimeError(f"the independent planner returned {solved.status.value}")
+    cost = expected_cost_under(instance, solved.policy)
+    return MethodResult(cost, cost - privileged, time.perf_counter() - began, solved.policy)
 
 
 def study_row(document: dict[str, Any], time_limit_s: float | None = None) -> dict[str, Any]:
@@ -97,7 +139,9 @@ def study_row(document: dict[str, Any], time_limit_s: float | None = None) -> di
         "status": result.status.value,
         "privileged": result.privileged_expected_cost,
     }
-    for method in METHODS:
+    for method in (*METHODS, INDEPENDENT):
+        if method not in result.methods:
+            continue
         r = result.methods[method]
         row[f"{method}_cost"] = r.expected_cost
         row[f"{method}_regret"] = r.relative_regret
@@ -115,7 +159,8 @@ def study_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
         "exact": sum(r["status"] == "exact" for r in rows),
         **{
             f"{m}_mean_regret": sum(r[f"{m}_regret"] for r in rows) / max(1, len(rows))
-            for m in METHODS
+            for m in (*METHODS, INDEPENDENT)
+            if all(f"{m}_regret" in r for r in rows) and rows
         },
         "mean_regret_by_targets": {
             str(t): {m: sum(r[f"{m}_regret"] for r in group) / len(group) for m in METHODS}
@@ -125,4 +170,10 @@ def study_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
-__all__ += ["study_row", "study_summary"]
+__all__ += [
+    "INDEPENDENT",
+    "expected_cost_under",
+    "independent_instance",
+    "study_row",
+    "study_summary",
+]

@@ -19,7 +19,13 @@ import numpy as np
 
 from shared.planning.instance import Instance
 
-__all__ = ["SuiteSpec", "generate_instance", "generate_suite"]
+__all__ = [
+    "WATER_LEVELS",
+    "SuiteSpec",
+    "generate_instance",
+    "generate_suite",
+    "water_level_scenarios",
+]
 
 
 @dataclass(frozen=True)
@@ -196,3 +202,39 @@ def generate_suite(spec: SuiteSpec = SuiteSpec()) -> list[Instance]:
             for r in range(spec.per_cell):
                 suite.append(generate_instance(spec.seed * 100_003 + k * 1009 + t * 31 + r, t, k))
     return suite
+
+
+WATER_LEVELS = (("low water", 0.3), ("normal water", 0.5), ("high water", 0.2))
+"""Scenario names and prior weights of `water_level_scenarios`."""
+
+
+def water_level_scenarios(instance: Instance) -> Instance:
+    """The instance with its straits correlated by the lake's water level.
+
+    Each stochastic edge with probability p is blocked with 1 - (1 - p)**3 at low water, p at
+    normal and p / 4 at high water (all within 0.01-0.99); its own `p_block` becomes the
+    mixture's marginal, so a reader that ignores the scenarios plans for the same odds per
+    edge, independent.
+    """
+    weights = np.array([w for _, w in WATER_LEVELS])
+    rows = []
+    edges = []
+    for edge in instance.edges:
+        if not edge.stochastic:
+            edges.append(edge.model_dump(mode="json", exclude_none=True))
+            continue
+        p = edge.p_block
+        levels = np.clip([1 - (1 - p) ** 3, p, p / 4], 0.01, 0.99)
+        rows.append((edge, levels))
+        marginal = float(np.clip(weights @ levels, 0.01, 0.99))
+        edges.append({**edge.model_dump(mode="json", exclude_none=True), "p_block": marginal})
+    scenarios = [
+        {
+            "name": name,
+            "weight": weight,
+            "p_block": [{"u": e.u, "v": e.v, "p_block": float(lv[s])} for e, lv in rows],
+        }
+        for s, (name, weight) in enumerate(WATER_LEVELS)
+    ]
+    document = instance.model_dump(mode="json", exclude_none=True)
+    return Instance.parse({**document, "edges": edges, "scenarios": scenarios})

@@ -162,13 +162,30 @@ def plan_study(
     out_dir: Annotated[Path, typer.Option(help="Where the table and plot go.")] = Path(
         "artifacts/study"
     ),
+    scenarios: Annotated[
+        str,
+        typer.Option(
+            help="none, or water-level: each lake's straits correlated by its water level, "
+            "and PCCTP planning as if they were independent judged under that truth too."
+        ),
+    ] = "none",
 ) -> None:
     """Expected regret of PCCTP and the baselines over a suite (the seed paper's Fig. 8)."""
     from server.studies import StudySpec, regret_csv, regret_plot, run_study, suite_documents
     from shared.planning.evaluate import study_summary
 
+    if scenarios not in ("none", "water-level"):
+        raise typer.BadParameter(
+            f"{scenarios!r}; choose none or water-level", param_hint="--scenarios"
+        )
     documents = suite_documents(
-        StudySpec(max_edges=max_edges, max_targets=max_targets, per_cell=per_cell, seed=seed)
+        StudySpec(
+            max_edges=max_edges,
+            max_targets=max_targets,
+            per_cell=per_cell,
+            seed=seed,
+            scenarios="water-level" if scenarios == "water-level" else "none",
+        )
     )
     with progress_bar(counted=True) as bar:
         task = bar.add_task("comparing", total=len(documents))

@@ -205,3 +205,29 @@ def test_the_bound_weighs_its_partial_worlds_by_everything_observed():
     open_after = bound._bundle(1 << seen, 0)
     p_open = dict(zip(open_after.worlds.tolist(), open_after.probs.tolist(), strict=True))
     assert p_open[0] / sum(p_open.values()) == pytest.approx(0.095)
+
+
+def test_water_level_scenarios_keep_each_edge_marginal_and_order_the_levels():
+    from shared.planning.generator import generate_instance, water_level_scenarios
+
+    plain = generate_instance(4, 5, 4)
+    wet = water_level_scenarios(plain)
+    model = blocking_model(wet)
+    assert isinstance(model, ScenarioBlocking)
+    assert model.names == ("low water", "normal water", "high water")
+    assert np.all(model.p_block[0] >= model.p_block[1])
+    assert np.all(model.p_block[1] >= model.p_block[2])
+    stated = np.array([e.p_block for e in wet.stochastic_edges])
+    assert stated == pytest.approx(model.marginal)
+    assert solve(wet).status is SolveStatus.EXACT
+
+
+def test_compare_judges_the_independent_planner_under_the_scenarios():
+    from shared.planning.evaluate import INDEPENDENT, compare
+
+    truth = _straits()
+    result = compare(truth)
+    independent = result.methods[INDEPENDENT]
+    assert independent.expected_cost == pytest.approx(180.0)
+    assert result.methods["pcctp"].expected_cost == pytest.approx(166.65)
+    assert independent.expected_regret > result.methods["pcctp"].expected_regret
