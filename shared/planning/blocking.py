@@ -51,17 +51,24 @@ class BlockingModel(Protocol):
         ...
 
 
-def _outcomes(edges: IntArray, open_mask: int, blocked_mask: int) -> tuple[IntArray, IntArray]:
-    """All joint outcomes of `edges` and which of them agree with what is known."""
+def _worlds(
+    edges: IntArray, open_mask: int, blocked_mask: int, p_block: FloatArray
+) -> tuple[IntArray, IntArray, FloatArray]:
+    """All joint outcomes of `edges`, which of them agree with what is known, and their
+    probability under each row of `p_block` (S, k): edges independent within a row."""
     worlds = np.arange(1 << len(edges), dtype=np.int64)
     keep = np.ones(len(worlds), dtype=bool)
+    probs = np.ones((len(p_block), len(worlds)))
     for j, edge in enumerate(edges):
         is_open = ((worlds >> j) & 1).astype(bool)
         if open_mask >> int(edge) & 1:
             keep &= is_open
         elif blocked_mask >> int(edge) & 1:
             keep &= ~is_open
-    return worlds, np.flatnonzero(keep)
+        else:
+            p = p_block[:, int(edge), None]
+            probs *= np.where(is_open[None, :], 1.0 - p, p)
+    return worlds, np.flatnonzero(keep), probs
 
 
 @dataclass(frozen=True)
@@ -76,19 +83,9 @@ class IndependentBlocking:
     def world_distribution(
         self, edges: IntArray, open_mask: int, blocked_mask: int
     ) -> tuple[IntArray, FloatArray]:
-        worlds = np.arange(1 << len(edges), dtype=np.int64)
-        probs = np.ones(len(worlds))
-        keep = np.ones(len(worlds), dtype=bool)
-        for j, edge in enumerate(edges):
-            is_open = ((worlds >> j) & 1).astype(bool)
-            if open_mask >> int(edge) & 1:
-                keep &= is_open
-            elif blocked_mask >> int(edge) & 1:
-                keep &= ~is_open
-            else:
-                p = self.p_block[int(edge)]
-                probs *= np.where(is_open, 1.0 - p, p)
-        return worlds[keep], probs[keep]
+        table = np.asarray(self.p_block, dtype=np.float64)[None, :]
+        worlds, keep, probs = _worlds(edges, open_mask, blocked_mask, table)
+        return worlds[keep], probs[0, keep]
 
 
 @dataclass(frozen=True)
@@ -137,17 +134,9 @@ class ScenarioBlocking:
     def world_distribution(
         self, edges: IntArray, open_mask: int, blocked_mask: int
     ) -> tuple[IntArray, FloatArray]:
-        worlds, keep = _outcomes(edges, open_mask, blocked_mask)
         # P(world | known) = sum over scenarios of P(s | known) P(world | s): within a
         # scenario the ambiguous edges are independent; the known ones agree by `keep`.
-        per_scenario = np.ones((len(self.weights), len(worlds)))
-        known = open_mask | blocked_mask
-        for j, edge in enumerate(edges):
-            if known >> int(edge) & 1:
-                continue
-            is_open = ((worlds >> j) & 1).astype(bool)
-            p = self.p_block[:, int(edge), None]
-            per_scenario *= np.where(is_open[None, :], 1.0 - p, p)
+        worlds, keep, per_scenario = _worlds(edges, open_mask, blocked_mask, self.p_block)
         probs = self.posterior(open_mask, blocked_mask) @ per_scenario
         return worlds[keep], probs[keep]
 

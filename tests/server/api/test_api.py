@@ -123,7 +123,7 @@ def test_bad_input_is_422_naming_the_field(client, tokens):
 
 
 def test_limits_are_stated(client, tokens):
-    k = 17
+    k = 21
     big = {
         "nodes": [{"id": i} for i in range(k + 1)],
         "edges": [{"u": i, "v": i + 1, "cost": 1, "p_block": 0.5} for i in range(k)],
@@ -131,7 +131,7 @@ def test_limits_are_stated(client, tokens):
         "targets": [k],
     }
     response = client.post("/v1/instances", json=big, headers=auth(tokens, "planner"))
-    assert response.status_code == 422 and "the limit is 16" in response.text
+    assert response.status_code == 422 and "the limit is 20" in response.text
     huge = "x" * 300_000
     response = client.post(
         "/v1/instances",

@@ -144,8 +144,8 @@ def test_mission_and_area_mistakes_are_named(area_with_run, synthetic_lake):
     twice = mission(targets=[truth["targets"][0], truth["targets"][0]])
     assert twice.status_code == 422 and "target 2 is at the same place as target 1" in twice.text
     assert mission(area_id=999).status_code == 422
-    many = mission(targets=[truth["targets"][0]] * 13)
-    assert many.status_code == 422 and "the limit is 12" in many.text
+    many = mission(targets=[truth["targets"][0]] * 16)
+    assert many.status_code == 422 and "the limit is 15" in many.text
 
     same = client.post(
         "/v1/areas", json={"name": area["name"], "bbox": [0, 0, 0.1, 0.1]}, headers=headers
