@@ -145,12 +145,24 @@ class _Graph:
         return sum(self.edge(a, b, "path").cost for a, b in itertools.pairwise(path))
 
 
-def branches(instance: Instance, policy: Policy) -> list[Branch]:
-    """Every leaf of the policy with its probability (independent edges) and cost."""
+def branches(
+    instance: Instance, policy: Policy, blocking: BlockingModel | None = None
+) -> list[Branch]:
+    """Every leaf of the policy with its probability and cost. Each attempt's odds are
+    conditioned on the outcomes before it, under `blocking` (the instance's own model:
+    with scenarios, one dry strait makes the next likelier dry)."""
     graph = _Graph(instance)
+    model = blocking or blocking_model(instance)
+    bit = {frozenset((e.u, e.v)): 1 << i for i, e in enumerate(instance.stochastic_edges)}
     found: list[Branch] = []
 
-    def visit(node: Decision, prob: float, cost: float, outcomes: tuple[Any, ...]) -> None:
+    def visit(
+        node: Decision,
+        prob: float,
+        cost: float,
+        outcomes: tuple[Any, ...],
+        known: tuple[int, int],
+    ) -> None:
         cost += graph.path_cost(node.path)
         if node.attempt is None:
             found.append(Branch(outcomes, prob, cost))
@@ -158,20 +170,25 @@ def branches(instance: Instance, policy: Policy) -> list[Branch]:
         u, v = node.attempt
         edge = graph.edge(u, v, "attempt")
         assert node.if_traversable is not None and node.if_blocked is not None
+        mask = bit.get(frozenset((u, v)), 0)
+        open_mask, blocked_mask = known
+        p = model.p_blocked(mask.bit_length() - 1, *known) if mask else edge.p_block
         visit(
             node.if_traversable,
-            prob * (1 - edge.p_block),
+            prob * (1 - p),
             cost + edge.cost,
             (*outcomes, (u, v, True)),
+            (open_mask | mask, blocked_mask),
         )
         visit(
             node.if_blocked,
-            prob * edge.p_block,
+            prob * p,
             cost + edge.attempt_cost_blocked,
             (*outcomes, (u, v, False)),
+            (open_mask, blocked_mask | mask),
         )
 
-    visit(policy.root, 1.0, 0.0, ())
+    visit(policy.root, 1.0, 0.0, (), (0, 0))
     return found
 
 

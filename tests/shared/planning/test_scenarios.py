@@ -231,3 +231,17 @@ def test_compare_judges_the_independent_planner_under_the_scenarios():
     assert independent.expected_cost == pytest.approx(180.0)
     assert result.methods["pcctp"].expected_cost == pytest.approx(166.65)
     assert independent.expected_regret > result.methods["pcctp"].expected_regret
+
+
+def test_branch_odds_and_statistics_follow_the_scenarios():
+    """Each leaf's probability is conditioned on the outcomes before it, so the statistics'
+    expected cost is the solve's, not the independent model's."""
+    from shared.planning.policy import branches, policy_statistics
+
+    truth = _straits()
+    result = solve(truth)
+    assert result.policy is not None
+    policy = Policy.model_validate(result.policy)
+    probabilities = sorted(round(b.probability, 4) for b in branches(truth, policy))
+    assert probabilities == [0.0475, 0.4525, 0.5]
+    assert policy_statistics(truth, policy).expected_cost == pytest.approx(166.65)

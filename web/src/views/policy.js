@@ -86,6 +86,15 @@ export async function policyView(policyId, missionId, studyId = null) {
     return { sail, sampled };
   }
 
+  // How likely the outcomes behind a prefix are: the server's branches carry each leaf's
+  // probability under the instance's model (with scenarios, conditioned on the outcomes
+  // before), so an attempt's odds are the mass of its blocked side over the mass before it.
+  function mass(prefix) {
+    return features
+      .filter((f) => { const key = outcomeKey(f.properties.outcomes); return !prefix || key === prefix || key.startsWith(`${prefix}|`); })
+      .reduce((sum, f) => sum + f.properties.probability, 0);
+  }
+
   // The decision tree, each decision a list item; children: one per outcome.
   function decisionItem(decision, prefix, probability, visited) {
     const { sail } = describe(decision, visited);
@@ -93,7 +102,9 @@ export async function policyView(policyId, missionId, studyId = null) {
     const node = h("span", { class: "node", dataset: { prefix } });
     if (decision.attempt) {
       const [a, b] = decision.attempt;
-      const p = pBlock.get(pairKey(a, b)) || 0;
+      const before = features.length ? mass(prefix) : 0;
+      const blockedKey = prefix + (prefix ? "|" : "") + `${pairKey(a, b)}:blocked`;
+      const p = before > 0 ? mass(blockedKey) / before : pBlock.get(pairKey(a, b)) || 0;
       node.append(sail ? `${sail}, then try ${a}–${b} ` : `try ${a}–${b} `, h("span", { class: "tag ambiguous" }, `blocked ${percent(p)}`));
       const toggle = h("span", { class: "toggle", onclick: () => item.classList.toggle("collapsed") }, "▾");
       const key = pairKey(a, b);
@@ -103,7 +114,8 @@ export async function policyView(policyId, missionId, studyId = null) {
         h("li", {}, h("span", { class: "tag traversable" }, `open ${percent(1 - p)}`), h("ul", {}, decisionItem(decision.if_traversable, yes, probability * (1 - p), new Set(visited)))),
         h("li", {}, h("span", { class: "tag blocked" }, `blocked ${percent(p)}`), h("ul", {}, decisionItem(decision.if_blocked, no, probability * p, new Set(visited))))));
     } else {
-      node.append(`${sail ? `${sail} and` : ""} finish at the start (${percent(probability)} of worlds)`);
+      const share = features.length ? mass(prefix) : probability;
+      node.append(`${sail ? `${sail} and` : ""} finish at the start (${percent(share)} of worlds)`);
       item.append(h("span", { class: "toggle" }, "•"), node);
     }
     node.addEventListener("click", (event) => {
@@ -160,6 +172,9 @@ export async function policyView(policyId, missionId, studyId = null) {
       h("dt", {}, "Expected travel"), h("dd", {}, metres(policy.expected_cost)),
       h("dt", {}, "Lower bound"), h("dd", {}, metres(policy.lower_bound)),
       h("dt", {}, "Status"), h("dd", {}, policy.status),
+      h("dt", {}, "Passages"), h("dd", { id: "blocking" }, instance.scenarios
+        ? `correlated by ${instance.scenarios.length} scenarios: ${instance.scenarios.map((sc) => `${sc.name} (${percent(sc.weight)})`).join(", ")}`
+        : "independent"),
       h("dt", {}, "Contingencies"), h("dd", {}, stats.contingencies),
       h("dt", {}, "Depth"), h("dd", {}, stats.depth),
       h("dt", {}, "Solved in"), h("dd", {}, stats.seconds !== undefined ? `${stats.seconds.toFixed(2)} s` : "–")),
@@ -185,10 +200,16 @@ function mostProbable(features) {
   return best;
 }
 
-const METHODS = { pcctp: "PCCTP (this policy)", greedy: "Greedy", tsp: "Optimistic TSP", cr: "Cyclic routing", privileged: "Clairvoyant (bound)" };
+const METHODS = {
+  pcctp: "PCCTP (this policy)",
+  pcctp_independent: "PCCTP, passages taken as independent",
+  greedy: "Greedy", tsp: "Optimistic TSP", cr: "Cyclic routing", privileged: "Clairvoyant (bound)",
+};
+const BAR_COLOURS = { pcctp: COLOURS.route, pcctp_independent: "#d08c2e", privileged: "#c9d3dc" };
 
 function showComparison(box, result) {
-  const rows = Object.entries(METHODS).filter(([k]) => result[k]).map(([k, label]) => [label, result[k]]);
+  const keys = Object.keys(METHODS).filter((k) => result[k]);
+  const rows = keys.map((k) => [METHODS[k], result[k]]);
   const table = h("table", { id: "comparison" },
     h("thead", {}, h("tr", {}, h("th", {}, "Method"), h("th", { class: "num" }, "Expected"), h("th", { class: "num" }, "Regret"))),
     h("tbody", {}, rows.map(([label, r]) => h("tr", {}, h("td", {}, label), h("td", { class: "num" }, metres(r.expected_cost)),
@@ -202,14 +223,26 @@ function showComparison(box, result) {
       ? `This policy sails ${metres(gain)} less than the best baseline (${name}), ${percent(gain / best)} of its expected travel.`
       : "Every method ties here: on this lake the uncertain passages do not change the best order of visits.";
   }
+  // With scenarios the passages are correlated: what planning as if they were not would cost,
+  // judged under the same scenarios.
+  const scenarioVerdict = result.pcctp_independent && result.pcctp
+    ? h("p", { id: "scenario-verdict" }, scenarioText(result.pcctp, result.pcctp_independent))
+    : null;
   const canvas = h("canvas", { class: "chart", id: "comparison-chart" });
-  show(box, verdict, table, canvas);
+  show(box, verdict, scenarioVerdict, table, canvas);
   // eslint-disable-next-line no-undef
   new Chart(canvas, {
     type: "bar",
-    data: { labels: rows.map(([l]) => l), datasets: [{ label: "expected travel (m)", data: rows.map(([, r]) => r.expected_cost), backgroundColor: [COLOURS.route, "#8aa1b4", "#8aa1b4", "#8aa1b4", "#c9d3dc"] }] },
+    data: { labels: rows.map(([l]) => l), datasets: [{ label: "expected travel (m)", data: rows.map(([, r]) => r.expected_cost), backgroundColor: keys.map((k) => BAR_COLOURS[k] || "#8aa1b4") }] },
     options: { animation: false, plugins: { legend: { display: false } }, scales: { y: { beginAtZero: true, title: { display: true, text: "expected travel (m)" } } } },
   });
+}
+
+function scenarioText(planned, independent) {
+  const extra = independent.expected_cost - planned.expected_cost;
+  return extra > 0.5
+    ? `The passages are correlated by scenarios. Planning as if they were independent would sail ${metres(extra)} more under the same scenarios (${metres(independent.expected_cost)} against ${metres(planned.expected_cost)}): this policy takes what one passage shows about the others.`
+    : "The passages are correlated by scenarios, but here planning as if they were independent gives the same expected travel.";
 }
 
 function executionForm(policyId) {
