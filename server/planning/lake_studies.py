@@ -102,9 +102,17 @@ def create_lake_study(
     at_most(body.time_limit_s, settings, "max_instance_seconds", "time_limit_s")
     if body.imagery.source == "stac":
         allowed = [u.rstrip("/") for u in settings.stac_urls]
-        if (body.imagery.stac_url or settings.stac_urls[0]).rstrip("/") not in allowed:
+        if not allowed:
             raise unprocessable(
-                "imagery.stac_url", "this server searches only " + ", ".join(allowed)
+                "imagery.stac_url",
+                "this server searches no STAC API (VOYAGEUR_STAC_URLS is empty); use the "
+                "synthetic source, or an admin adds a STAC API to VOYAGEUR_STAC_URLS",
+            )
+        if (body.imagery.stac_url or allowed[0]).rstrip("/") not in allowed:
+            raise unprocessable(
+                "imagery.stac_url",
+                "this server searches only " + ", ".join(allowed) + "; an admin adds others "
+                "to VOYAGEUR_STAC_URLS",
             )
     spec = LakeStudySpec.model_validate(body.model_dump(exclude={"processes"}))
     try:

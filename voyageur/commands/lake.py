@@ -251,8 +251,8 @@ def lake_study_command(
         int | None, typer.Option(min=1, help="Only the first N lakes that pass.")
     ] = None,
     target_sets: Annotated[int, typer.Option(min=1, max=20, help="Target sets per lake.")] = 5,
-    min_targets: Annotated[int, typer.Option(min=1, max=12)] = 2,
-    max_targets: Annotated[int, typer.Option(min=1, max=12)] = 10,
+    min_targets: Annotated[int, typer.Option(min=1, max=15)] = 2,
+    max_targets: Annotated[int, typer.Option(min=1, max=15)] = 10,
     scenes: Annotated[int, typer.Option(min=2, max=60, help="Synthetic scenes per lake.")] = 10,
     time_limit_s: Annotated[float, typer.Option(help="PCCTP-AO* per target set, s.")] = 30.0,
     seed: Annotated[int, typer.Option(help="The same seed, the same targets.")] = 0,

@@ -169,3 +169,22 @@ def test_a_study_killed_mid_way_resumes_without_redoing_a_lake(tmp_path):
         os.killpg(server.pid, signal.SIGKILL)
         server.wait()
         engine.dispose()
+
+
+def test_a_stac_study_on_a_server_that_searches_no_stac_api_is_refused_in_words(
+    database_url, tokens, tmp_path
+):
+    """VOYAGEUR_STAC_URLS=[] (a server that only reads local catalogues): a stac study
+    without a stac_url used to raise IndexError (a 500)."""
+    settings = Settings(
+        database_url=database_url, data_dir=tmp_path, workers=0, stac_urls=[], job_poll_s=0.1
+    )
+    with TestClient(create_app(settings), raise_server_exceptions=False) as c:
+        response = c.post(
+            "/v1/lake-studies",
+            json={"imagery": {"source": "stac"}},
+            headers=auth(tokens, "planner"),
+        )
+    assert response.status_code == 422, response.text
+    assert "searches no STAC API" in response.text
+    assert "VOYAGEUR_STAC_URLS" in response.text and "synthetic" in response.text

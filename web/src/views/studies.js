@@ -58,8 +58,8 @@ function newStudyForm() {
   const minKm = field("min_km", 1, { min: 0.1, step: 0.1 });
   const maxKm = field("max_km", 10, { min: 0.1, step: 0.1 });
   const sets = field("target_sets", 5, { min: 1, max: 20 });
-  const minTargets = field("min_targets", 2, { min: 1, max: 12 });
-  const maxTargets = field("max_targets", 10, { min: 1, max: 12 });
+  const minTargets = field("min_targets", 2, { min: 1, max: 15 });
+  const maxTargets = field("max_targets", 10, { min: 1, max: 15 });
   const message = h("div");
 
   async function start(event) {
