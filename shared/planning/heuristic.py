@@ -235,7 +235,6 @@ class ClairvoyantBound:
         home = label[p.start]
         target_comp = [label[t] for t in p.targets]
         max_regions = max(1, p.k)
-        self._blocked_cost_tables()
         if compiled and core is not None:
             self.region_targets, self.region_border = core.border_regions(
                 n_comp,
@@ -282,20 +281,23 @@ class ClairvoyantBound:
                 self.region_targets[w, r] = tmask
                 self.region_border[w, r] = border
 
-    def _blocked_cost_tables(self) -> None:
-        """Sums and maxima of blocked costs over edge masks, by bytes of the mask."""
+    @cached_property
+    def _blocked_cost_tables(self) -> tuple[FloatArray, FloatArray]:
+        """Sums and maxima of blocked costs over edge masks, by bytes of the mask (for the
+        Python search's `border_tolls`)."""
         p = self.problem
         n_bytes = max(1, -(-p.k // 8))
         blocked = [e.blocked_cost for e in p.stochastic] + [0.0] * (8 * n_bytes - p.k)
         byte = np.arange(256)
-        self._toll_sum = np.zeros((n_bytes, 256))
-        self._toll_max = np.zeros((n_bytes, 256))
+        toll_sum = np.zeros((n_bytes, 256))
+        toll_max = np.zeros((n_bytes, 256))
         for k in range(n_bytes):
             for bit in range(8):
                 on = (byte >> bit) & 1 == 1
                 cost = blocked[8 * k + bit]
-                self._toll_sum[k, on] += cost
-                self._toll_max[k, on] = np.maximum(self._toll_max[k, on], cost)
+                toll_sum[k, on] += cost
+                toll_max[k, on] = np.maximum(toll_max[k, on], cost)
+        return toll_sum, toll_max
 
     def border_tolls(
         self,
@@ -314,10 +316,11 @@ class ClairvoyantBound:
         border &= ambiguous
         total = np.zeros(border.shape)
         biggest = np.zeros(border.shape)
-        for k in range(self._toll_sum.shape[0]):
+        toll_sum, toll_max = self._blocked_cost_tables
+        for k in range(toll_sum.shape[0]):
             b = (border >> (8 * k)) & 0xFF
-            total += self._toll_sum[k, b]
-            biggest = np.maximum(biggest, self._toll_max[k, b])
+            total += toll_sum[k, b]
+            biggest = np.maximum(biggest, toll_max[k, b])
         return total - biggest
 
     def _bundle(self, open_mask: int, blocked_mask: int) -> _Worlds:

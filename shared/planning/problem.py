@@ -186,13 +186,23 @@ class Problem:
         self.all_edges = (1 << self.k) - 1
         self.blocking: BlockingModel = blocking or blocking_model(instance)
 
-        # Targets no world can reach are dropped at the outset (reported by the caller).
-        everything = self._graph_dist([self.start], self.all_edges)[0]
+        self._det_graph = csgraph_from_dense(det, null_value=np.inf)
+        n_comp, labels = connected_components(self._det_graph, directed=False)
+        self.n_components = int(n_comp)
+        """Connected components of the deterministic graph; `component[node]` labels them."""
+        self.component = [int(c) for c in labels]
+        self._edge_components = [
+            (self.component[e.u], self.component[e.v]) for e in self.stochastic
+        ]
+
+        # Targets no world can reach are dropped at the outset (reported by the caller):
+        # those outside the start's water even with every stochastic edge open.
+        everywhere = self._reachable_components(self.all_edges)
         target_nodes = [self.index[t] for t in instance.targets]
         self.dropped_targets: list[NodeId] = [
-            self.ids[t] for t in target_nodes if not np.isfinite(everything[t])
+            self.ids[t] for t in target_nodes if self.component[t] not in everywhere
         ]
-        self.targets: list[int] = [t for t in target_nodes if np.isfinite(everything[t])]
+        self.targets: list[int] = [t for t in target_nodes if self.component[t] in everywhere]
         self.T = len(self.targets)
         self.all_targets = (1 << self.T) - 1
         self.target_bit = np.full(self.n, -1, dtype=np.int64)
@@ -225,33 +235,11 @@ class Problem:
         ).reshape(self.k, 2)
         self._metrics: dict[int, Metric] = {}
         self._hopeful: dict[int, int] = {}
-        n_comp, labels = connected_components(
-            csgraph_from_dense(det, null_value=np.inf), directed=False
-        )
-        self.n_components = int(n_comp)
-        """Connected components of the deterministic graph; `component[node]` labels them."""
-        self.component = [int(c) for c in labels]
-        self._edge_components = [
-            (self.component[e.u], self.component[e.v]) for e in self.stochastic
-        ]
 
     # -- graphs -------------------------------------------------------------------------------
 
-    def _dense(self, included: int) -> FloatArray:
-        dense = self.det_dense.copy()
-        for i in bits(included):
-            e = self.stochastic[i]
-            dense[e.u, e.v] = dense[e.v, e.u] = min(dense[e.u, e.v], e.cost)
-        return dense
-
-    def _graph_dist(self, sources: list[int], included: int) -> FloatArray:
-        graph = csgraph_from_dense(self._dense(included), null_value=np.inf)
-        result: FloatArray = dijkstra(graph, directed=False, indices=sources)
-        return result
-
     def _deterministic_metric(self) -> Metric:
-        graph = csgraph_from_dense(self.det_dense, null_value=np.inf)
-        full, pred = dijkstra(graph, directed=False, return_predecessors=True)
+        full, pred = dijkstra(self._det_graph, directed=False, return_predecessors=True)
         # In node j's shortest-path tree the parent of i is the next hop from i towards j.
         hop = pred.T.astype(np.int64)
         np.fill_diagonal(hop, np.arange(self.n))
@@ -296,6 +284,15 @@ class Problem:
 
     def _reachable_targets(self, included: int) -> int:
         """Targets reachable from the start over deterministic and `included` edges."""
+        reached = self._reachable_components(included)
+        mask = 0
+        for i, t in enumerate(self.targets):
+            if self.component[t] in reached:
+                mask |= 1 << i
+        return mask
+
+    def _reachable_components(self, included: int) -> set[int]:
+        """Deterministic components joined to the start's over the `included` edges."""
         reached = {self.component[self.start]}
         grew = True
         while grew:
@@ -305,11 +302,7 @@ class Problem:
                 if (a in reached) != (b in reached):
                     reached |= {a, b}
                     grew = True
-        mask = 0
-        for i, t in enumerate(self.targets):
-            if self.component[t] in reached:
-                mask |= 1 << i
-        return mask
+        return reached
 
     def edge_label(self, edge: int) -> tuple[NodeId, NodeId]:
         e = self.stochastic[edge]
