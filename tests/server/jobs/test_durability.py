@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import os
 import signal
 import time
@@ -15,7 +14,7 @@ from server.api.security import create_token
 from server.db.engine import make_engine, migrate, session_scope
 from server.db.models import Policy
 from shared.net import free_port
-from shared.planning.generator import generate_instance
+from tests.fixtures.instances import hard_instance
 from tests.fixtures.servers import start_server
 
 
@@ -31,7 +30,7 @@ def test_job_survives_kill_minus_nine(tmp_path):
     server = start_server(tmp_path, port)
     try:
         # A hard instance, searched for a fixed 4 s: long enough to be killed in the middle.
-        hard = json.loads(generate_instance(4, 8, 14).to_json())
+        hard = hard_instance()
         instance = httpx.post(f"{base}/v1/instances", json=hard, headers=headers).json()
         job = httpx.post(
             f"{base}/v1/plan-jobs",

@@ -8,7 +8,6 @@ job that a shutdown interrupted is requeued, not failed.
 from __future__ import annotations
 
 import contextlib
-import json
 import os
 import signal
 import time
@@ -19,14 +18,13 @@ import pytest
 from distributed import LocalCluster
 
 from shared.net import free_port
-from shared.planning.generator import generate_instance
 from tests.fixtures.databases import issue_tokens
-from tests.fixtures.instances import reference_cases
+from tests.fixtures.instances import hard_instance, reference_cases
 from tests.fixtures.jobs import planner_client, submit, wait
 from tests.fixtures.servers import start_server
 from tests.fixtures.waiting import wait_until
 
-HARD = json.loads(generate_instance(4, 8, 14).to_json())
+HARD = hard_instance()
 
 
 @pytest.fixture

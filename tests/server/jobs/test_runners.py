@@ -3,7 +3,6 @@ local job starts in a process that waited for it, and at once."""
 
 from __future__ import annotations
 
-import json
 import os
 import signal
 import time
@@ -18,8 +17,7 @@ from server.db.models import Job
 from server.jobs.params import PlanParams
 from server.jobs.queue import JobQueue
 from server.jobs.runner import Attempt, ProcessLauncher
-from shared.planning.generator import generate_instance
-from tests.fixtures.instances import reference_cases
+from tests.fixtures.instances import hard_instance, reference_cases
 from tests.fixtures.jobs import planner_client, submit, wait
 from tests.fixtures.waiting import wait_until
 
@@ -46,7 +44,7 @@ def test_jobs_run_on_a_dask_cluster(tmp_path, cluster):
 
 def test_time_limit_and_cancellation_on_local_processes(tmp_path):
     client, headers = planner_client(tmp_path, workers=1)
-    hard = json.loads(generate_instance(4, 8, 14).to_json())
+    hard = hard_instance()
     with client:
         limited = submit(client, headers, hard, time_limit_s=1.5, parameters={"time_limit_s": 60})
         failed = wait(client, headers, limited["id"])

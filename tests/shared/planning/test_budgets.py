@@ -27,10 +27,10 @@ def test_expansion_budget_gives_a_valid_policy_bracketing_the_optimum():
 
 
 def test_time_limit_is_respected_on_a_hard_instance():
-    """This instance takes tens of seconds to solve exactly: stopped at its limit, the solver
+    """This instance takes minutes to solve exactly: stopped at its limit, the solver
     returns the best policy and bound so far. (How closely a limit is kept is measured by
     `voyageur bench planner --time-limit-s`, never asserted in a test.)"""
-    hard = generate_instance(4, 8, 14)
+    hard = generate_instance(0, 15, 20)
     result = solve(hard, time_limit_s=0.5)
     assert result.status is SolveStatus.APPROXIMATE
     assert "search budget ran out" in result.message
