@@ -189,6 +189,7 @@ def execute_isolated(a: Attempt, poll_s: float = 0.5) -> None:
     engine = make_engine(a.url)
     queue = JobQueue(sessionmaker(engine), a.lease_s)
     began = time.monotonic()
+    over = False
     try:
         while process.poll() is None:
             time.sleep(poll_s)
@@ -198,6 +199,10 @@ def execute_isolated(a: Attempt, poll_s: float = 0.5) -> None:
     finally:
         stop_group(process)
         engine.dispose()
+    if over:
+        # Stopped here, not dead of its own: say why, whichever side notices first (the
+        # runner's watch enforces the same limit).
+        raise RuntimeError(f"time limit of {a.time_limit_s:g} s exceeded")
     if process.returncode:
         raise RuntimeError(f"job process died (exit code {process.returncode})")
 

@@ -16,7 +16,7 @@ from server.db.engine import make_engine
 from server.db.models import Job
 from server.jobs.params import PlanParams
 from server.jobs.queue import JobQueue
-from server.jobs.runner import Attempt, ProcessLauncher
+from server.jobs.runner import Attempt, ProcessLauncher, execute_isolated
 from tests.fixtures.instances import hard_instance, reference_cases
 from tests.fixtures.jobs import planner_client, submit, wait
 from tests.fixtures.waiting import wait_until
@@ -62,11 +62,11 @@ def test_time_limit_and_cancellation_on_local_processes(tmp_path):
         assert client.get(f"/v1/jobs/{queued['id']}", headers=headers).json()["attempts"] == 0
 
 
-def _queued_plan(tmp_path) -> tuple[str, JobQueue, int, int]:
+def _queued_plan(tmp_path, document=CASE) -> tuple[str, JobQueue, int, int]:
     """A plan job claimed by worker "w" on a fresh database: (url, queue, job, attempt)."""
     client, headers = planner_client(tmp_path, workers=0)
     with client:
-        instance = client.post("/v1/instances", json=CASE, headers=headers).json()
+        instance = client.post("/v1/instances", json=document, headers=headers).json()
     url = f"sqlite:///{tmp_path / 'voyageur.db'}"
     queue = JobQueue(sessionmaker(make_engine(url)), lease_s=20)
     queue.enqueue(PlanParams(instance_id=instance["id"]))
@@ -128,3 +128,11 @@ def test_a_job_queued_through_the_server_starts_without_waiting_for_the_poll(tmp
         time.sleep(0.5)  # the runner's first look is over: it now sleeps
         done = wait(client, headers, submit(client, headers, CASE)["id"], timeout=60)
     assert done["status"] == "succeeded", done
+
+
+def test_a_dask_task_stopping_its_job_for_the_time_limit_says_so(tmp_path):
+    """The Dask task and the runner's watch enforce the same limit; when the task notices
+    first it said "job process died (exit code -15)", the SIGTERM it had sent itself."""
+    url, _, job_id, attempt = _queued_plan(tmp_path, hard_instance())
+    with pytest.raises(RuntimeError, match=r"time limit of 1 s exceeded"):
+        execute_isolated(Attempt(url, job_id, "w", attempt, 20, 1.0), poll_s=0.1)
