@@ -6,37 +6,7 @@ from __future__ import annotations
 import httpx
 
 from tests.fixtures.browser import screenshot, sign_in, wait_job
-
-
-def _straits(lon: float, lat: float) -> dict:
-    """Two straits to two targets that dry together at low water (the planner tests' lake:
-    166.65 m planned for the scenarios, 180.0 m planned as independent)."""
-    nodes = [
-        {"id": i, "lon": lon + dx, "lat": lat + dy}
-        for i, (dx, dy) in enumerate(
-            [(0, 0), (0.0009, 0.0), (-0.0009, 0.0), (0.0006, 0.0006), (-0.0006, 0.0006)]
-        )
-    ]
-    low = [{"u": 0, "v": 1, "p_block": 0.95}, {"u": 0, "v": 2, "p_block": 0.95}]
-    high = [{"u": 0, "v": 1, "p_block": 0.05}, {"u": 0, "v": 2, "p_block": 0.05}]
-    return {
-        "name": "two straits",
-        "nodes": nodes,
-        "edges": [
-            {"u": 0, "v": 1, "cost": 10, "p_block": 0.5, "blocked_cost": 40},
-            {"u": 0, "v": 2, "cost": 10, "p_block": 0.5, "blocked_cost": 40},
-            {"u": 0, "v": 3, "cost": 30},
-            {"u": 3, "v": 1, "cost": 30},
-            {"u": 0, "v": 4, "cost": 30},
-            {"u": 4, "v": 2, "cost": 30},
-        ],
-        "start": 0,
-        "targets": [1, 2],
-        "scenarios": [
-            {"name": "low water", "weight": 0.5, "p_block": low},
-            {"name": "high water", "weight": 0.5, "p_block": high},
-        ],
-    }
+from tests.fixtures.instances import two_straits
 
 
 def test_a_scenario_policy_shows_what_ignoring_the_correlation_costs(
@@ -45,7 +15,7 @@ def test_a_scenario_policy_shows_what_ignoring_the_correlation_costs(
     lon, lat = synthetic_lake.truth["start"]
     headers = {"Authorization": f"Bearer {web_server.tokens['planner']}"}
     with httpx.Client(base_url=web_server.url, headers=headers, timeout=30) as c:
-        made = c.post("/v1/instances", json=_straits(lon, lat))
+        made = c.post("/v1/instances", json=two_straits((lon, lat)))
         assert made.status_code == 201, made.text
         stored = c.get(f"/v1/instances/{made.json()['id']}").json()
         assert [s["name"] for s in stored["document"]["scenarios"]] == ["low water", "high water"]

@@ -20,7 +20,7 @@ from shared.planning.model import State
 from shared.planning.policy import Policy, world_outcomes
 from shared.planning.problem import Problem, bits
 from shared.planning.solve import SolveStatus, solve
-from tests.fixtures.instances import scenario_instances
+from tests.fixtures.instances import scenario_instances, two_straits
 
 PROPERTY = settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 SIZES = {"max_nodes": 7, "max_stochastic": 4, "max_targets": 4}
@@ -104,46 +104,8 @@ def test_one_scenario_is_the_independent_model():
     assert solve(single).expected_cost == pytest.approx(independent.expected_cost, rel=1e-12)
 
 
-def _straits(low: float = 0.5) -> Instance:
-    """Two straits to two targets; low water (weight `low`) dries both, high water neither.
-
-    From the start 0, target 1 lies behind strait 0-1 (10 m; 40 m to find it blocked) or
-    60 m round by node 3; target 2 likewise behind 0-2 or round by 4. Each strait is blocked
-    half the time, marginally.
-    """
-    return Instance.parse(
-        {
-            "nodes": [{"id": i} for i in range(5)],
-            "edges": [
-                {"u": 0, "v": 1, "cost": 10, "p_block": 0.5, "blocked_cost": 40},
-                {"u": 0, "v": 2, "cost": 10, "p_block": 0.5, "blocked_cost": 40},
-                {"u": 0, "v": 3, "cost": 30},
-                {"u": 3, "v": 1, "cost": 30},
-                {"u": 0, "v": 4, "cost": 30},
-                {"u": 4, "v": 2, "cost": 30},
-            ],
-            "start": 0,
-            "targets": [1, 2],
-            "scenarios": [
-                {
-                    "name": "low water",
-                    "weight": low,
-                    "p_block": [
-                        {"u": 0, "v": 1, "p_block": 0.95},
-                        {"u": 0, "v": 2, "p_block": 0.95},
-                    ],
-                },
-                {
-                    "name": "high water",
-                    "weight": 1 - low,
-                    "p_block": [
-                        {"u": 0, "v": 1, "p_block": 0.05},
-                        {"u": 0, "v": 2, "p_block": 0.05},
-                    ],
-                },
-            ],
-        }
-    )
+def _straits() -> Instance:
+    return Instance.parse(two_straits())
 
 
 def test_where_straits_dry_together_the_plan_changes_and_costs_less_under_the_truth():
