@@ -6,7 +6,8 @@ and the same `ClairvoyantBound` tables as the Python search, which stays as the 
 reference: the tests check that both, and the exhaustive DP, agree.
 
 It applies when the blocking model is the independent one and the problem fits its state
-encoding (positions, targets and edges as bits of one 64-bit key); `applies` says so.
+encoding (positions, targets and edges as bits of one 64-bit key); `unavailable_reason`
+says why not when it does not.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from shared.planning.model import Action, Attempt, Finish, Goto, State
 from shared.planning.native import IMPORT_ERROR, core
 from shared.planning.problem import IndependentBlocking, Problem
 
-__all__ = ["AVAILABLE", "CompiledAOStar", "applies", "unavailable_reason"]
+__all__ = ["AVAILABLE", "CompiledAOStar", "unavailable_reason"]
 
 AVAILABLE = core is not None
 """Whether the extension is built (`pip install -e .` builds it; a C++ compiler is needed)."""
@@ -45,10 +46,6 @@ def unavailable_reason(problem: Problem) -> str:
             f"the compiled core's {MAX_POSITIONS}, {MAX_TARGETS} and {MAX_EDGES}"
         )
     return ""
-
-
-def applies(problem: Problem) -> bool:
-    return not unavailable_reason(problem)
 
 
 def _problem_arrays(problem: Problem) -> dict[str, Any]:

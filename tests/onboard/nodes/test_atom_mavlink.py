@@ -43,10 +43,8 @@ def package(tmp_path: Path) -> Path:
     return write_package(instance, tmp_path / "package.json")
 
 
-@pytest.fixture
-def afloat(tmp_path, package):
-    """The Atom in this process on the simulated Rover: the autopilot, the node, the clock's
-    zero and a function stepping the node at 10 Hz for some seconds (the boat's speed then)."""
+def _atom_on_rover(tmp_path, package) -> tuple[SimulatedAutopilot, AtomNode]:
+    """A simulated Rover and an Atom in this process steering it over MAVLink."""
     port = free_port()
     sim = SimulatedAutopilot(port, ORIGIN, heading_deg=90.0)
     link = LinkOptions(state_dir=tmp_path / "atom", listen=(f"tcp/127.0.0.1:{free_port()}",))
@@ -54,6 +52,14 @@ def afloat(tmp_path, package):
         load_package(package),
         AtomOptions(gps=None, autopilot=f"udpout:127.0.0.1:{port}", link=link),
     )
+    return sim, node
+
+
+@pytest.fixture
+def afloat(tmp_path, package):
+    """The Atom in this process on the simulated Rover: the autopilot, the node, the clock's
+    zero and a function stepping the node at 10 Hz for some seconds (the boat's speed then)."""
+    sim, node = _atom_on_rover(tmp_path, package)
     began = time.monotonic()
 
     def run_for(seconds: float) -> float:
@@ -325,13 +331,7 @@ def test_a_late_camera_frame_lands_where_the_boat_was_when_it_was_taken(afloat, 
 
 
 def test_an_atom_that_stops_leaves_the_boat_holding(tmp_path, package):
-    port = free_port()
-    sim = SimulatedAutopilot(port, ORIGIN, heading_deg=90.0)
-    link = LinkOptions(state_dir=tmp_path / "atom", listen=(f"tcp/127.0.0.1:{free_port()}",))
-    node = AtomNode(
-        load_package(package),
-        AtomOptions(gps=None, autopilot=f"udpout:127.0.0.1:{port}", link=link),
-    )
+    sim, node = _atom_on_rover(tmp_path, package)
     try:
         node.run(max_wall_s=8.0)  # Ctrl-C, a stop of the service: the same way out
         assert sim.mode == "HOLD", "not left in GUIDED to coast on its timeout"
