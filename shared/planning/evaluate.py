@@ -54,6 +54,9 @@ class Comparison:
                     "expected_regret": r.expected_regret,
                     "relative_regret": r.relative_regret,
                     "seconds": round(r.seconds, 6),
+                    # The plan that ignores the correlation, for the policy page to set
+                    # beside this one: where the two plans part.
+                    **({"policy": r.policy} if name == INDEPENDENT else {}),
                 }
                 for name, r in self.methods.items()
             },

@@ -1,5 +1,6 @@
 """A policy for correlated passages, in the browser: the page says the passages are
-correlated, and the comparison shows what planning as if they were independent costs."""
+correlated, and the comparison shows what planning as if they were independent costs and
+where that plan decides differently."""
 
 from __future__ import annotations
 
@@ -43,4 +44,20 @@ def test_a_scenario_policy_shows_what_ignoring_the_correlation_costs(
     assert "(180 m against 167 m)" in verdict
     rows = page.locator("#comparison tbody tr").all_inner_texts()
     assert any(r.startswith("PCCTP, passages taken as independent") for r in rows), rows
+    # Side by side: after 0-1 is found blocked, low water is likely, so this policy goes
+    # round to 2 at once; planned as independent, the boat still tries 0-2.
+    page.wait_for_selector("#plan-contrast")
+    verdict = page.inner_text("#plan-contrast-verdict")
+    assert verdict == (
+        "The plans part at the start, 0–1 blocked: this policy will sail 240 m, sampling 1 and"
+        " 2 and finish at the start; planned as independent, the boat would try 0–2 (marked"
+        " below)."
+    ), verdict
+    mine = page.locator("#contrast-mine .node.differs").all_inner_texts()
+    theirs = page.locator("#contrast-independent .node.differs").all_inner_texts()
+    assert mine == ["sail 240 m, sampling 1 and 2 and finish at the start"], mine
+    assert theirs == ["try 0–2"], theirs
+    assert len(page.locator("#contrast-mine .node").all()) == 5
+    assert len(page.locator("#contrast-independent .node").all()) == 7
+    page.locator("#plan-contrast").scroll_into_view_if_needed()
     screenshot(page, "scenario-comparison")

@@ -147,6 +147,9 @@ export async function policyView(policyId, missionId, studyId = null) {
       const done = await api.waitJob(job.id, (j) => bar.update(j));
       if (done.status !== "succeeded") throw new Error(`comparison ${done.status}: ${done.error || ""}`);
       showComparison(compareBox, done.result);
+      if (done.result.pcctp_independent?.policy) {
+        compareBox.append(planContrast(policy.document.root, done.result.pcctp_independent.policy.root, describe, String(instance.start)));
+      }
     } catch (error) {
       show(compareBox, h("div", { class: "error" }, error.message));
     }
@@ -243,6 +246,50 @@ function scenarioText(planned, independent) {
   return extra > 0.5
     ? `The passages are correlated by scenarios. Planning as if they were independent would sail ${metres(extra)} more under the same scenarios (${metres(independent.expected_cost)} against ${metres(planned.expected_cost)}): this policy takes what one passage shows about the others.`
     : "The passages are correlated by scenarios, but here planning as if they were independent gives the same expected travel.";
+}
+
+// Two plans side by side, decision by decision along the same outcomes: this policy and
+// the one planned as if the passages were independent. The decisions where they part are
+// marked (not what follows them), and the first of them said in words.
+function planContrast(mine, theirs, describe, start) {
+  const sameDecision = (a, b) => Boolean(a && b)
+    && a.path.join(",") === b.path.join(",") && String(a.attempt) === String(b.attempt);
+  let first = null;
+
+  function step(decision, other, visited, where) {
+    const { sail } = describe(decision, visited);
+    // `other` is null below a decision where the plans parted: only the parting is marked.
+    const differs = other !== null && !sameDecision(decision, other);
+    if (differs && first === null) first = { where, text: null };
+    const text = decision.attempt
+      ? `${sail ? `${sail}, then ` : ""}try ${decision.attempt[0]}–${decision.attempt[1]}`
+      : `${sail ? `${sail} and ` : ""}finish at the start`;
+    if (differs && first.text === null) first.text = text;
+    const item = h("li", {}, h("span", { class: differs ? "node differs" : "node" }, text));
+    if (decision.attempt) {
+      const follow = (child, mate, label) => h("li", {}, h("span", { class: `tag ${label}` }, label === "blocked" ? "if blocked" : "if open"),
+        h("ul", {}, step(child, mate, new Set(visited), `${where}, ${decision.attempt.join("–")} ${label === "blocked" ? "blocked" : "open"}`)));
+      const sameAttempt = other && String(other.attempt) === String(decision.attempt);
+      item.append(h("ul", {},
+        follow(decision.if_traversable, sameAttempt ? other.if_traversable : null, "traversable"),
+        follow(decision.if_blocked, sameAttempt ? other.if_blocked : null, "blocked")));
+    }
+    return item;
+  }
+
+  const left = step(mine, theirs, new Set([start]), "at the start");
+  const leftFirst = first;
+  first = null;
+  const right = step(theirs, mine, new Set([start]), "at the start");
+  const words = leftFirst === null
+    ? "Both plans take the same decisions: here the correlation changes the odds, not the plan."
+    : `The plans part ${leftFirst.where}: this policy will ${leftFirst.text}; planned as independent, the boat would ${first.text} (marked below).`;
+  return h("div", { id: "plan-contrast" },
+    h("h4", {}, "How the plan changes"),
+    h("p", { id: "plan-contrast-verdict" }, words),
+    h("div", { class: "columns" },
+      h("div", {}, h("h5", {}, "This policy (scenarios)"), h("ul", { class: "tree", id: "contrast-mine" }, left)),
+      h("div", {}, h("h5", {}, "Passages taken as independent"), h("ul", { class: "tree", id: "contrast-independent" }, right))));
 }
 
 function executionForm(policyId) {
