@@ -27,8 +27,9 @@ from shared.planning.bench import BenchRecord
 from shared.planning.instance import Instance, NodeId
 from shared.planning.policy import Policy, branches
 from shared.planning.routes import branch_legs
+from shared.planning.season import SeasonResult
 
-__all__ = ["plot_bench", "plot_comparison", "plot_policy"]
+__all__ = ["plot_bench", "plot_comparison", "plot_policy", "plot_season"]
 
 BLOCKED = "#d33a2c"  # a passage found blocked, as on the web map
 
@@ -309,4 +310,44 @@ def plot_comparison(regrets: dict[str, list[tuple[int, float]]], out: Path) -> P
     ax.set_ylabel("average expected regret (%)")
     ax.grid(alpha=0.3)
     ax.legend(loc="best", fontsize="small")
+    return save_figure(fig, out)
+
+
+def plot_season(result: SeasonResult, out: Path) -> Path:
+    """A simulated season: how far the posteriors are from the truth, and what each
+    mission's plan is expected to sail under the truth, mission by mission."""
+    missions = [m.mission for m in result.missions]
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(7, 6), dpi=110, sharex=True)
+    top.plot(
+        missions, [m.posterior_error for m in result.missions], marker="o", label="every passage"
+    )
+    top.plot(
+        missions,
+        [np.nan if m.observed_error is None else m.observed_error for m in result.missions],
+        marker="x",
+        linestyle="--",
+        label="passages the boats attempted",
+    )
+    top.axhline(result.satellite_error, color="grey", linestyle=":", label="satellite estimate")
+    top.set_ylabel("mean |posterior - true p_block|")
+    top.set_ylim(bottom=0)
+    top.grid(alpha=0.3)
+    top.legend(loc="best", fontsize="small")
+    top.set_title(f"{result.lake}: prior worth {result.strength:g} observations")
+    km = [m.expected_travel_m / 1000 for m in result.missions]
+    bottom.plot(missions, km, marker="o", color=ROUTE, label="plan from the posteriors")
+    bottom.axhline(
+        result.satellite_travel_m / 1000,
+        color="grey",
+        linestyle=":",
+        label="plan from the satellite alone",
+    )
+    bottom.axhline(
+        result.oracle_travel_m / 1000, color="black", linestyle="--", label="plan knowing the truth"
+    )
+    bottom.set_xlabel("mission")
+    bottom.set_ylabel("expected travel under the truth (km)")
+    bottom.xaxis.set_major_locator(mticker.MaxNLocator(integer=True))
+    bottom.grid(alpha=0.3)
+    bottom.legend(loc="best", fontsize="small")
     return save_figure(fig, out)

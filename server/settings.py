@@ -89,6 +89,18 @@ class Settings(BaseSettings):
         "none by default, so the map works offline",
     )
     tile_attribution: str = Field(default="", max_length=500)
+    prior_strength: float = Field(
+        default=4.0,
+        gt=0,
+        description="what the satellite's estimate of a passage weighs against the boats' "
+        "observations of it, in observations (the Beta prior's strength)",
+    )
+    passage_match_m: float = Field(
+        default=30.0,
+        gt=0,
+        description="an observation belongs to a passage of a later lake graph when it lies "
+        "this close to the middle of the passage's waterway (metres)",
+    )
 
     @property
     def resolved_data_dir(self) -> Path:

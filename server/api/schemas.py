@@ -136,3 +136,32 @@ class ComparisonJobIn(BaseModel):
 
     instance_id: BodyId
     time_limit_s: float | None = Field(default=None, gt=0, description="PCCTP's search budget")
+
+
+class PassageObservationOut(BaseModel):
+    outcome: str = Field(description="traversable or blocked")
+    observed_at: dt.datetime
+    season: str
+    execution_id: int | None
+    edge: str = Field(description="the passage as that execution's instance names it")
+    instance_id: int
+
+
+class PassageOut(BaseModel):
+    """One uncertain passage of an instance: what the satellite said, what the boats found,
+    and the probability learnt from both."""
+
+    u: int | str
+    v: int | str
+    middle: list[float] | None = Field(description="lon, lat of the middle of its waterway")
+    p_block_satellite: float
+    p_block_planned: float = Field(description="what this instance's plans used")
+    p_block_now: float = Field(description="the posterior mean with every observation so far")
+    interval_90: list[float] = Field(description="90 % credible interval of p_block_now")
+    blocked: int
+    open: int
+    history: list[float] = Field(
+        description="the posterior mean before any observation, then after each, oldest first"
+    )
+    observations: list[PassageObservationOut]
+    prior_strength: float

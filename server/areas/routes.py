@@ -324,7 +324,12 @@ def create_mission_plan_job(
                 f"area {mission.area_id} has no imagery yet; start an imagery job for it first",
             )
     at_most(body.time_limit_s, settings, "max_job_seconds", "time_limit_s")
-    params = MissionParams(mission_id=mission.id, imagery_run_id=run.id)
+    params = MissionParams(
+        mission_id=mission.id,
+        imagery_run_id=run.id,
+        prior_strength=settings.prior_strength if body.learn else None,
+        passage_match_m=settings.passage_match_m,
+    )
     job_id = q.enqueue(params, time_limit_s=body.time_limit_s, session=session)
     return enqueued(session, job_id)
 

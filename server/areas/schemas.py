@@ -98,6 +98,11 @@ class MissionPlanIn(BaseModel):
     time_limit_s: float | None = Field(
         default=None, gt=0, description="the job is stopped (failed) after this long"
     )
+    learn: bool = Field(
+        default=True,
+        description="plan with what earlier missions found of the passages (Beta posteriors "
+        "seeded by the satellite); false plans with the satellite's estimates alone",
+    )
 
 
 class MissionPlanOut(BaseModel):

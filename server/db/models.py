@@ -337,3 +337,28 @@ class ExecutionCommand(Base):
     edge: Mapped[str | None] = mapped_column(String(100), default=None)
     issued_by: Mapped[str] = mapped_column(String(200), default="")
     issued_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
+
+
+class PassageObservation(Base):
+    """One attempt of an uncertain passage by a boat: what it found, where and when.
+
+    `edge` is the passage as its execution's instance names it ('u-v'); `lon`, `lat` the
+    middle of its waterway, by which a later lake graph of the same lake (other node ids)
+    finds it again. One row per execution and passage: a passage's state never changes
+    within a mission."""
+
+    __tablename__ = "passage_observations"
+    __table_args__ = (
+        UniqueConstraint("execution_id", "edge"),
+        Index("ix_passage_observations_lonlat", "lon", "lat"),
+    )
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    execution_id: Mapped[int] = mapped_column(ForeignKey("executions.id"), index=True)
+    instance_id: Mapped[int] = mapped_column(ForeignKey("instances.id"), index=True)
+    edge: Mapped[str] = mapped_column(String(100))
+    outcome: Mapped[str] = mapped_column(String(20))  # traversable | blocked
+    lon: Mapped[float | None] = mapped_column(Float, default=None)
+    lat: Mapped[float | None] = mapped_column(Float, default=None)
+    observed_at: Mapped[dt.datetime] = mapped_column()
+    season: Mapped[str] = mapped_column(String(10))

@@ -32,10 +32,12 @@ from server.jobs.params import (
     SceneSearch,
     StudyParams,
 )
+from server.passages import evidence_for
 from server.pipeline import build_lake_graph, fetch_water
 from server.studies import run_study, suite_documents
 from shared.planning.evaluate import compare, study_summary
 from shared.planning.instance import Instance as PcctpInstance
+from shared.planning.learning import learned_document
 from shared.planning.solve import SolveResult, SolveStatus, solve
 
 __all__ = ["HANDLERS", "Handler", "Progress"]
@@ -230,6 +232,27 @@ class _BuiltGraph:
             folder=out,
         )
 
+    def learn(self, session: Session, strength: float, match_m: float) -> None:
+        """Plan with what the boats found: each observed passage's probability becomes its
+        posterior, in the instance and on the map (`p_block_satellite` keeps the imagery's)."""
+        evidence = evidence_for(session, self.document, self.geojson, match_m)
+        self.document = learned_document(self.document, evidence, strength)
+        learnt = {
+            frozenset((str(e["u"]), str(e["v"]))): e
+            for e in self.document["edges"]
+            if "p_block_satellite" in e
+        }
+        for feature in self.geojson["features"]:
+            props = feature.get("properties", {})
+            edge = learnt.get(frozenset((str(props.get("u")), str(props.get("v")))))
+            if feature["geometry"]["type"] == "LineString" and edge is not None:
+                props.update(
+                    p_block=edge["p_block"],
+                    p_block_satellite=edge["p_block_satellite"],
+                    observations=edge["observations"],
+                )
+        self.summary = {**self.summary, "passages_learnt": len(learnt)}
+
     def store(
         self,
         s: Session,
@@ -313,6 +336,9 @@ def mission(session: Session, params: MissionParams, progress: Progress, job_id:
     progress(0.02, "building the lake graph")
     out = run_folder / "graphs" / f"job-{job_id}"
     graph = _BuiltGraph.build(run_folder, out, start, targets, graph_options)
+    if params.prior_strength is not None:
+        graph.learn(session, params.prior_strength, params.passage_match_m)
+        session.close()
     progress(0.3, f"solving ({graph.summary['edges']} edges, {graph.summary['nodes']} nodes)")
     solved = _Solved.solve(graph.document, solver_options)
 

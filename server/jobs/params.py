@@ -102,6 +102,10 @@ class LakeParams(SceneSearch):
 class MissionParams(JobParams):
     mission_id: StrictInt
     imagery_run_id: StrictInt
+    prior_strength: float | None = Field(
+        default=None, gt=0, description="learn from earlier missions with this prior; None: do not"
+    )
+    passage_match_m: float = Field(default=30.0, gt=0)
 
 
 PARAMS: dict[str, type[JobParams]] = {

@@ -27,6 +27,7 @@ from server.db.models import (
     utcnow,
 )
 from server.errors import Conflict, Forbidden, NotFound
+from server.passages import record_observations
 from shared.messages import ExecutionState
 
 __all__ = [
@@ -200,7 +201,24 @@ def store_states(
         except IntegrityError:  # a concurrent resend of the same seq: already stored
             session.rollback()
             return {"stored": 0, "duplicates": len(states)}
+    if fresh:
+        _record_passages(sessions, execution_id, list(fresh.values()))
     return {"stored": len(fresh), "duplicates": len(states) - len(fresh)}
+
+
+def _record_passages(
+    sessions: sessionmaker[Session], execution_id: int, states: list[ExecutionState]
+) -> None:
+    """What the states decided of the passages, in a transaction of its own after the states
+    are safe: a concurrent request that stored the same observation first wins, and the
+    states are never lost for it."""
+    try:
+        with session_scope(sessions) as session:
+            execution = session.get(Execution, execution_id)
+            assert execution is not None
+            record_observations(session, execution, states)
+    except IntegrityError:
+        pass  # the same passage's observation, stored by a concurrent resend
 
 
 def read_states(

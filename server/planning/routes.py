@@ -23,11 +23,19 @@ from server.api.deps import (
 )
 from server.api.jobs import enqueued
 from server.api.limits import at_most
-from server.api.schemas import ComparisonJobIn, InstanceOut, JobOut, PlanJobIn, PolicyOut
+from server.api.schemas import (
+    ComparisonJobIn,
+    InstanceOut,
+    JobOut,
+    PassageOut,
+    PlanJobIn,
+    PolicyOut,
+)
 from server.branches import BranchRoute, branch_routes, branches_geojson
 from server.db.engine import session_scope
 from server.exports import qgc_plan
 from server.jobs.params import CompareParams, PlanParams
+from server.passages import passages_report
 from server.planning import service
 from shared.planning.geometry import cost_warnings
 from shared.planning.instance import Instance as PcctpInstance
@@ -77,6 +85,20 @@ def get_instance(instance_id: RowId, session: SessionDep, _: Viewer) -> Instance
         document=row.document,
         warnings=cost_warnings(PcctpInstance.model_validate(row.document)),
     )
+
+
+@router.get("/instances/{instance_id}/passages", response_model=list[PassageOut])
+def get_passages(
+    instance_id: RowId, session: SessionDep, settings: SettingsDep, _: Viewer
+) -> list[PassageOut]:
+    """The instance's uncertain passages with the boats' evidence: every observation that
+    matches one (by place, on any lake graph of the same lake), and its Beta posterior."""
+    row = service.instance(session, instance_id)
+    strength = settings.prior_strength
+    return [
+        PassageOut(**p, prior_strength=strength)
+        for p in passages_report(session, row, strength, settings.passage_match_m)
+    ]
 
 
 @router.post("/plan-jobs", status_code=202, response_model=JobOut)

@@ -201,3 +201,88 @@ def plan_study(
     err.print(f"{out_dir / 'regret.csv'} and {plot} written")
     summary = study_summary(rows)
     print_json({k: v for k, v in summary.items() if k != "mean_regret_by_targets"})
+
+
+@app.command("season")
+def plan_season(
+    instance_path: Annotated[
+        Path | None,
+        typer.Argument(help="The lake (PCCTP instance JSON); the bundled example by default."),
+    ] = None,
+    missions: Annotated[int, typer.Option(min=1, max=500, help="Missions in the season.")] = 20,
+    strength: Annotated[
+        float,
+        typer.Option(
+            min=0.01, help="The satellite estimate's weight, in observations (the prior)."
+        ),
+    ] = 4.0,
+    truth: Annotated[
+        list[str] | None,
+        typer.Option(
+            help="U-V=P: a passage's true blocking probability (repeat); the others are drawn "
+            "from --seed."
+        ),
+    ] = None,
+    seed: Annotated[int, typer.Option(help="Draws the truth and each day's world.")] = 1,
+    time_limit: TimeLimit = 30.0,
+    out_dir: Annotated[Path, typer.Option(help="Where the table and plot go.")] = Path(
+        "artifacts/season"
+    ),
+) -> None:
+    """A simulated season: each mission plans with what the ones before it learnt of the
+    passages (Beta posteriors seeded by the satellite), on a lake whose truth differs."""
+    import csv
+
+    from server.figures import plot_season
+    from shared.planning.instance import load_instance
+    from shared.planning.season import simulate_season, true_probabilities
+
+    instance = load_instance(instance_path or example_instance_path())
+    probabilities = true_probabilities(instance, seed)
+    for item in truth or []:
+        edge, _, value = item.partition("=")
+        try:
+            p = float(value)
+        except ValueError:
+            raise typer.BadParameter(
+                f"{item!r}: write U-V=P, e.g. 9-10=0.3", param_hint="--truth"
+            ) from None
+        if edge not in probabilities:
+            raise typer.BadParameter(
+                f"{edge!r} is not a stochastic edge; choose from {', '.join(probabilities)}",
+                param_hint="--truth",
+            )
+        if not 0 <= p < 1:
+            raise typer.BadParameter(f"{item!r}: P must be in [0, 1)", param_hint="--truth")
+        probabilities[edge] = p
+    with progress_bar(counted=True) as bar:
+        task = bar.add_task("sailing the season", total=missions)
+        try:
+            result = simulate_season(
+                instance,
+                probabilities,
+                missions=missions,
+                strength=strength,
+                seed=seed,
+                time_limit_s=time_limit,
+                progress=lambda done, total: bar.update(task, completed=done),
+            )
+        except ValueError as exc:
+            raise VoyageurError(str(exc)) from None
+    out_dir.mkdir(parents=True, exist_ok=True)
+    rows = result.rows()
+    with (out_dir / "season.csv").open("w", newline="", encoding="utf-8") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    plot = plot_season(result, out_dir / "season.png")
+    err.print(f"{out_dir / 'season.csv'} and {plot} written")
+    print_json(
+        {
+            **result.summary(),
+            "truth": result.truth,
+            "satellite": result.satellite,
+            "posterior": {k: round(v, 4) for k, v in result.posterior.items()},
+            "observations": result.observations,
+        }
+    )

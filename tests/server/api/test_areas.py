@@ -10,8 +10,6 @@ import pytest
 
 from tests.fixtures.jobs import wait
 
-IMAGERY = {"years": [2019, 2020, 2021, 2022], "max_cloud_cover": 90}
-
 
 def _mercator(lon: float, lat: float) -> tuple[float, float]:
     return math.radians(lon), math.log(math.tan(math.pi / 4 + math.radians(lat) / 2))
@@ -27,25 +25,6 @@ def overlay_pixel(image, bounds, lon, lat):
     col = int((x - x0) / (x1 - x0) * width)
     row = int((y1 - y) / (y1 - y0) * height)
     return image[row, col]
-
-
-@pytest.fixture
-def area_with_run(lake_client, synthetic_lake):
-    client, headers = lake_client
-    with client:
-        area = client.post(
-            "/v1/areas",
-            json={"name": "Synthetic lake", "bbox": synthetic_lake.truth["bbox"]},
-            headers=headers,
-        )
-        assert area.status_code == 201, area.text
-        body = IMAGERY | {"catalog": str(synthetic_lake.catalog)}
-        job = client.post(f"/v1/areas/{area.json()['id']}/imagery-jobs", json=body, headers=headers)
-        assert job.status_code == 202, job.text
-        done = wait(client, headers, job.json()["id"], timeout=120)
-        assert done["status"] == "succeeded", done
-        run = client.get(f"/v1/imagery-runs/{done['result']['imagery_run_id']}", headers=headers)
-        yield client, headers, area.json(), run.json()
 
 
 def test_an_imagery_run_serves_overlays_that_sit_where_the_map_puts_them(
