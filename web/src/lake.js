@@ -64,7 +64,10 @@ export function drawGraph(geojson, { states = {}, trying = null, waterways = tru
       line.options.edgeKey = key; // for tests and tooltips: which passage this stroke is
       const what = p.kind === "windy" ? "windy open-water crossing" : "narrow passage";
       const known = state ? ` · found ${state === "traversable" ? "open" : state}` : "";
-      line.bindTooltip(h("span", {}, `${p.u}–${p.v} · ${metres(p.cost_m)} · ${what}, blocked with p = ${percent(p.p_block)}${known}`), { sticky: true });
+      const learnt = p.p_block_satellite !== undefined
+        ? ` (satellite ${percent(p.p_block_satellite)}, moved by ${p.observations} observation${p.observations === 1 ? "" : "s"})`
+        : "";
+      line.bindTooltip(h("span", {}, `${p.u}–${p.v} · ${metres(p.cost_m)} · ${what}, blocked with p = ${percent(p.p_block)}${learnt}${known}`), { sticky: true });
     });
     layer.addTo(passages);
   }

@@ -54,9 +54,23 @@ def test_the_live_demo_sails_a_planned_mission_into_the_server(tmp_path):
     assert not outside, outside[:5]
     assert 0 < outcome["max_off_path_m"] <= 15.0, outcome["max_off_path_m"]
 
-    # Run again on the same folder: the area and its imagery are reused, not copied.
+    # What the boat found of the passages it attempted is kept, one row per passage, in the
+    # states' own terms (an open passage is the one the boat then sailed through).
+    with sqlite3.connect(tmp_path / "server" / "voyageur.db") as db:
+        observed = dict(db.execute("select edge, outcome from passage_observations"))
+    final = max(states, key=lambda s: s["seq"])["edge_states"]
+    decided = {e: v for e, v in final.items() if v != "ambiguous"}
+    assert observed == decided and observed, (observed, final)
+
+    # Run again on the same folder: the area and its imagery are reused, not copied, and the
+    # mission is planned with what the first boat found.
     again = _demo(tmp_path)
     assert again.returncode == 0, again.stderr
+    with sqlite3.connect(tmp_path / "server" / "voyageur.db") as db:
+        documents = [json.loads(r[0]) for r in db.execute("select document from instances")]
+    learnt = [e for e in documents[-1]["edges"] if "p_block_satellite" in e]
+    assert len(learnt) == len(observed), learnt
+    assert all(e["observations"] == 1 and e["p_block"] != e["p_block_satellite"] for e in learnt)
     with sqlite3.connect(tmp_path / "server" / "voyageur.db") as db:
         count = {t: db.execute(f"select count(*) from {t}").fetchone()[0] for t in TABLES}
     assert count == {"areas": 1, "imagery_runs": 1, "missions": 1, "executions": 2}, count

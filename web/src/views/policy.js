@@ -43,6 +43,11 @@ export async function policyView(policyId, missionId, studyId = null) {
     missionId ? api.get(`/v1/missions/${missionId}`) : null,
     api.get(`/v1/executions?policy_id=${policyId}&limit=20`),
   ]);
+  // The boats' evidence, drawn when it comes (the page does not wait for it).
+  const evidenceBox = h("div", { id: "passages" }, h("p", { class: "muted" }, "loading what the boats found…"));
+  const evidence = api.get(`/v1/instances/${policy.instance_id}/passages`)
+    .then((passages) => show(evidenceBox, ...passageEvidence(passages)))
+    .catch((error) => show(evidenceBox, h("div", { class: "error" }, error.message)));
   const area = mission ? await api.get(`/v1/areas/${mission.area_id}`) : null;
   const from = area ? [[area.name, `#/areas/${area.id}`], [mission.name || `Mission ${mission.id}`, `#/missions/${mission.id}`]]
     : studyId ? [["Lake studies", "#/lake-studies"], [`Lake study ${studyId}`, `#/lake-studies/${studyId}`]] : [];
@@ -185,6 +190,7 @@ export async function policyView(policyId, missionId, studyId = null) {
     h("p", { class: "muted" }, "Click a decision to draw the worlds it still allows; a leaf draws its route."),
     h("ul", { class: "tree", id: "tree" }, decisionItem(policy.document.root, "", 1, new Set([String(instance.start)]))),
     h("h3", {}, "Worlds"), worlds,
+    h("h3", {}, "What the boats found"), evidenceBox,
     h("h3", {}, "Against the baselines"),
     h("p", { class: "muted", id: "regret-help" }, "Regret: how much farther a method sails, on average over the worlds, than a clairvoyant planner that knows every passage before it leaves. 0 % is the least any planner can do."),
     h("button", { class: "quiet", id: "compare-button", onclick: compareBaselines }, "Compare with greedy, TSP and cyclic routing"),
@@ -194,7 +200,7 @@ export async function policyView(policyId, missionId, studyId = null) {
     canOperate() ? executionForm(policyId) : null);
   if (features.length) drawBranches(outcomeKey(features[mostProbable(features)].properties.outcomes));
   else drawNodes(instance);
-  await imagery;
+  await Promise.all([imagery, evidence]);
 }
 
 function mostProbable(features) {
@@ -290,6 +296,35 @@ function planContrast(mine, theirs, describe, start) {
     h("div", { class: "columns" },
       h("div", {}, h("h5", {}, "This policy (scenarios)"), h("ul", { class: "tree", id: "contrast-mine" }, left)),
       h("div", {}, h("h5", {}, "Passages taken as independent"), h("ul", { class: "tree", id: "contrast-independent" }, right))));
+}
+
+// Per uncertain passage: the satellite's estimate, what this policy planned with, and what
+// every boat's attempt of it since has made of it (a Beta posterior), with the dates.
+function passageEvidence(passages) {
+  const seen = passages.filter((p) => p.observations.length);
+  const intro = seen.length
+    ? `Each boat's attempt of a passage is one observation; the satellite's estimate counts as ${passages[0].prior_strength} of them. A mission planned again on this lake uses the probability "now".`
+    : "No boat has attempted these passages yet: the plan uses the satellite's estimates. Each attempt a boat makes will move them.";
+  const items = passages.map((p) => {
+    const [lo, hi] = p.interval_90;
+    const moved = p.history.map((x) => percent(x)).join(" → ");
+    return h("li", { dataset: { edge: `${p.u}-${p.v}` } },
+      h("div", {}, h("b", {}, `${p.u}–${p.v}`), ` · satellite ${percent(p.p_block_satellite)} · planned ${percent(p.p_block_planned)} · `,
+        h("b", {}, `now ${percent(p.p_block_now)}`), h("span", { class: "muted" }, ` (90 %: ${percent(lo)}–${percent(hi)})`)),
+      p.observations.length
+        ? h("div", { class: "muted" }, `${p.blocked} blocked, ${p.open} open; moved ${moved}`)
+        : null,
+      p.observations.length
+        ? h("div", { class: "observations" }, p.observations.map((o) => h("div", { class: "observation" },
+          h("span", { class: `tag ${o.outcome}` }, o.outcome === "blocked" ? "blocked" : "open"),
+          ` ${new Date(o.observed_at).toLocaleDateString()} · ${o.season} · `,
+          o.execution_id ? h("a", { href: `#/executions/${o.execution_id}` }, `execution ${o.execution_id}`) : "")))
+        : null);
+  });
+  return [
+    h("p", { class: "muted" }, intro),
+    passages.length ? h("ul", { class: "list", id: "passage-list" }, items) : h("p", { class: "muted" }, "This instance has no uncertain passage."),
+  ];
 }
 
 function executionForm(policyId) {
