@@ -47,6 +47,7 @@ __all__ = [
     "MissionFrame",
     "OperatorCommand",
     "PackageExecution",
+    "ReplanReport",
     "SonarReturn",
     "ThrustCommand",
     "WaterlineScan",
@@ -69,6 +70,24 @@ def execution_state_key(boat: str, execution_id: int) -> str:
 
 
 EdgeStateName = Literal["ambiguous", "traversable", "blocked"]
+
+
+class ReplanReport(BaseModel):
+    """The boat's latest replan: why, from where, and what came of it. `policy` (the new
+    tree) rides along in the first states after it only, so that the server can store it and
+    draw it without every state carrying it."""
+
+    model_config = ConfigDict(extra="ignore")
+
+    number: int = Field(ge=1, description="1 for the first replan of the execution")
+    reason: str = Field(max_length=300)
+    node: str = Field(max_length=100, description="where the new policy starts")
+    status: str = Field(max_length=40, description="the solver's: exact, approximate, ...")
+    expected_cost_m: float | None = Field(default=None, ge=0)
+    seconds: float = Field(default=0.0, ge=0)
+    policy_sha256: str | None = Field(default=None, max_length=64)
+    dropped_targets: list[str] = Field(default_factory=list, max_length=64)
+    policy: dict[str, Any] | None = None
 
 
 class ExecutionState(BaseModel):
@@ -110,6 +129,15 @@ class ExecutionState(BaseModel):
         description="passages whose attempt the watchdog ended with no good fix to time it "
         "by: taken as blocked, the operator may check them",
     )
+    policy_sha256: str | None = Field(
+        default=None, max_length=64, description="the policy the boat follows now"
+    )
+    replan: ReplanReport | None = Field(
+        default=None, description="the latest replan on board; none while the package's runs"
+    )
+    added_targets: list[str] = Field(
+        default_factory=list, max_length=64, description="targets an operator added underway"
+    )
 
 
 COMMAND_VERSION = 1
@@ -124,7 +152,7 @@ def command_key(boat: str, execution_id: int) -> str:
     return COMMAND_TEMPLATE.format(boat=boat, execution=execution_id)
 
 
-CommandName = Literal["pause", "resume", "return_home", "mark_blocked", "estop"]
+CommandName = Literal["pause", "resume", "return_home", "mark_blocked", "estop", "add_target"]
 """`estop`: stop now; on an autopilot the motors are disarmed at once (the mission pauses
 until `resume`)."""
 
@@ -140,6 +168,9 @@ class OperatorCommand(BaseModel):
     command: CommandName
     edge: str | None = Field(
         default=None, max_length=100, description="'u-v' for mark_blocked; the current edge if none"
+    )
+    node: str | None = Field(
+        default=None, max_length=100, description="the graph node add_target makes a target"
     )
     issued_at: dt.datetime
     issued_by: str = Field(default="", max_length=200)
@@ -309,6 +340,16 @@ class ExecutorParameters(BaseModel):
     )
     sample_hold_s: float = Field(default=60.0, ge=0, description="the hold at each target")
     save_every_s: float = Field(default=1.0, gt=0, description="the state file's period")
+    sure_leg_factor: float = Field(
+        default=3.0,
+        ge=0,
+        description="a leg the policy takes as open that takes this many times its nominal "
+        "time (plus timer_margin_s, good-fix time only) is blocked: the boat goes back and "
+        "replans; 0 never gives up on one",
+    )
+    replan_time_limit_s: float = Field(
+        default=2.0, gt=0, description="the solver's time on board (it stops the boat meanwhile)"
+    )
 
     def overridden(self, overrides: Mapping[str, Any]) -> ExecutorParameters:
         """These parameters with a boat's overrides, validated together."""

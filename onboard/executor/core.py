@@ -25,15 +25,19 @@ from __future__ import annotations
 import itertools
 import logging
 import math
+import time
 from dataclasses import dataclass
 from typing import Any, Literal
+
+import networkx as nx
 
 from onboard.executor.arrival import Arrival, Fix, FixGate, FixVerdict
 from onboard.executor.mission import MissionMap, Point, pair, polyline_length
 from onboard.executor.state import ExecutionMemory, StateStore
 from shared.errors import PolicyError
-from shared.messages import ExecutionState, ExecutorParameters, OperatorCommand
+from shared.messages import ExecutionState, ExecutorParameters, OperatorCommand, ReplanReport
 from shared.planning.policy import Decision, Policy, policy_sha256
+from shared.planning.solve import SolveStatus, solve
 
 log = logging.getLogger(__name__)
 
@@ -61,13 +65,18 @@ class Executor:
         self.mission = mission
         self.store = store
         self.config = config or ExecutorParameters()
-        self.sha256 = policy_sha256(policy)
+        self.package_sha256 = policy_sha256(policy)
         self.gate = FixGate(self.config)
         self.last_verdict: FixVerdict = "none"
         self._prev_good = False
-        loaded = store.load(self.sha256) if store is not None else None
+        loaded = store.load(self.package_sha256) if store is not None else None
         self.resumed = loaded is not None
-        self.memory = loaded or ExecutionMemory(policy_sha256=self.sha256, node=mission.start)
+        self.memory = loaded or ExecutionMemory(
+            policy_sha256=self.package_sha256, node=mission.start
+        )
+        if self.memory.policy is not None:  # replanned on board before a restart
+            self.policy = Policy.model_validate(self.memory.policy)
+        self.sha256 = policy_sha256(self.policy)
         if not self.resumed:
             self.memory.edge_states = {k: "ambiguous" for k, p in mission.p_block.items() if p > 0}
             self._visit(mission.start)
@@ -114,6 +123,9 @@ class Executor:
         if mem.phase == "homing":
             route = mem.homing_route
             return route[1], self.mission.leg(route[0], route[1])
+        if mem.phase == "retreat":
+            far, near = mem.retreat
+            return near, self.mission.leg(far, near)
         return None
 
     def current_leg(self) -> list[Point] | None:
@@ -172,15 +184,25 @@ class Executor:
         self.memory.node = node
         if not self.memory.route or self.memory.route[-1] != node:
             self.memory.route.append(node)  # back from a blocked attempt is no new arrival
-        if node in self.mission.targets and node not in self.memory.visited:
+        if self._is_target(node) and node not in self.memory.visited:
             self.memory.visited.append(node)
             return True
         return False
 
+    def _is_target(self, node: str) -> bool:
+        return node in self.mission.targets or node in self.memory.added_targets
+
     def _arrived(self, node: str) -> None:
         mem = self.memory
         first_target = self._visit(node)
-        if mem.phase == "travel":
+        mem.leg_used_s = 0.0
+        if mem.phase == "retreat":
+            mem.retreat = []
+            if mem.retreat_then == "home":
+                self._go_home()
+                return
+            mem.phase, mem.leg = "travel", 1  # the replan below picks the decision
+        elif mem.phase == "travel":
             mem.leg += 1
         elif mem.phase == "attempt":
             a, b = self._attempt()
@@ -193,6 +215,10 @@ class Executor:
             mem.phase, mem.leg = "travel", 1
         elif mem.phase == "homing":
             mem.homing_route = mem.homing_route[1:]
+        if mem.pending_replan is not None and mem.phase not in ("homing", "done"):
+            self._replan(node)
+            if mem.phase == "homing":  # no policy from here: on the way home
+                return
         if first_target and self.config.sample_hold_s > 0 and mem.phase != "homing":
             mem.hold_left_s = self.config.sample_hold_s
             mem.phase = "hold"
@@ -214,12 +240,106 @@ class Executor:
 
     def local_stack_stuck(self) -> bool:
         """The local stack gave up against an obstacle after its retries: on an attempt that
-        is evidence enough, and the passage is blocked now. True when it ended an attempt."""
-        if self.memory.phase != "attempt" or self.memory.timer_limit_s is None:
+        is evidence enough, and the passage is blocked now; on a leg taken as open, that leg
+        is blocked and the boat goes back and replans. True when it changed the plan."""
+        phase = self.memory.phase
+        if phase == "attempt" and self.memory.timer_limit_s is not None:
+            self._timed_out("stuck")
+        elif phase in ("travel", "homing"):
+            self._leg_blocked("stuck")
+        else:
             return False
-        self._timed_out("stuck")
         self._save()
         return True
+
+    # Replanning on board
+
+    def _leg_blocked(self, why: str) -> None:
+        """The leg being sailed, taken as open, is blocked (`why`: timer, stuck, operator):
+        mark it, go back to the node it starts from, and replan there (or, homing, find
+        another way home)."""
+        mem = self.memory
+        if mem.phase == "travel":
+            path = self._path()
+            near, far = path[mem.leg - 1], path[mem.leg]
+        else:
+            near, far = mem.homing_route[0], mem.homing_route[1]
+        key = pair(near, far)
+        log.warning("%s-%s is blocked (%s): back to %s to replan", near, far, why, near)
+        mem.edge_states[key] = "blocked"
+        mem.edge_evidence[key] = why
+        mem.retreat_then = "home" if mem.phase == "homing" else "replan"
+        if mem.retreat_then == "replan":
+            mem.pending_replan = f"{near}-{far} found blocked ({why})"
+        mem.retreat, mem.phase, mem.leg_used_s = [far, near], "retreat", 0.0
+        self._enter_phase()
+
+    def _leg_limit_s(self) -> float | None:
+        """How long the leg being sailed may take (good-fix time) before it counts as blocked."""
+        c = self.config
+        goal = self._goal()
+        if c.sure_leg_factor <= 0 or goal is None:
+            return None
+        length = polyline_length(goal[1])
+        return length / c.nominal_speed_mps * c.sure_leg_factor + c.timer_margin_s
+
+    def _replan(self, node: str) -> None:
+        """Solve again from `node` with what the boat knows (the shared solver, time-limited)
+        and follow the new policy; with none (no way home over what is known), go home."""
+        mem, instance = self.memory, self.mission.instance
+        reason = mem.pending_replan or "replan"
+        mem.pending_replan = None
+        began = time.perf_counter()
+        if instance is None:
+            log.warning("cannot replan (%s): the mission has no instance; going home", reason)
+            self._go_home()
+            return
+        edges = {pair(e.u, e.v): (e.u, e.v) for e in instance.edges}
+        ids = {str(n.id): n.id for n in instance.nodes}
+        blocked_sure = {
+            k for k, v in mem.edge_states.items() if v == "blocked" and self.mission.p_block[k] == 0
+        }
+        document = instance.model_dump(mode="json", exclude_none=True)
+        document["edges"] = [
+            e for e in document["edges"] if pair(e["u"], e["v"]) not in blocked_sure
+        ]
+        targets = list(instance.targets)
+        targets += [ids[t] for t in mem.added_targets if ids[t] not in targets]
+        document["targets"] = targets
+        known = [
+            {"u": edges[k][0], "v": edges[k][1], "state": v}
+            for k, v in mem.edge_states.items()
+            if v != "ambiguous" and self.mission.p_block[k] > 0
+        ]
+        start = {
+            "current": ids[node],
+            "visited": [ids[t] for t in mem.visited],
+            "edge_states": known,
+        }
+        result = solve(document, time_limit_s=self.config.replan_time_limit_s, start_state=start)
+        report = ReplanReport(
+            number=len(mem.replans) + 1,
+            reason=reason[:300],
+            node=node,
+            status=result.status.value,
+            expected_cost_m=result.expected_cost,
+            seconds=round(time.perf_counter() - began, 4),
+            dropped_targets=[str(t) for t in result.dropped_targets],
+        )
+        if result.policy is None or result.status is SolveStatus.INVALID_INPUT:
+            log.warning("replan from %s found no policy (%s): going home", node, result.message)
+            mem.replans.append(report.model_dump(exclude={"policy"}))
+            mem.replan_seq = mem.seq + 1
+            self._go_home()
+            return
+        self.policy = Policy.model_validate(result.policy)
+        self.sha256 = policy_sha256(self.policy)
+        report = report.model_copy(update={"policy_sha256": self.sha256})
+        log.info("replanned from %s (%s): expected %.0f m more", node, reason, result.expected_cost)
+        mem.policy = result.policy
+        mem.replans.append(report.model_dump(exclude={"policy"}))
+        mem.replan_seq = mem.seq + 1
+        mem.outcomes, mem.phase, mem.leg, mem.timer_limit_s = [], "travel", 1, None
 
     # Driving it
 
@@ -250,6 +370,8 @@ class Executor:
             elif mem.phase == "attempt" and mem.timer_limit_s is not None:
                 mem.timer_used_s += covered
                 mem.timer_stalled_s = 0.0 if covered > 0 else mem.timer_stalled_s + dt
+            elif mem.phase in ("travel", "homing"):
+                mem.leg_used_s += covered
             if self._arrival is not None and fix is not None:
                 goal = self._goal()
                 if goal is not None and self._arrival.update(fix, verdict):
@@ -259,6 +381,10 @@ class Executor:
                     self._timed_out("timer")
                 elif mem.timer_stalled_s >= c.watchdog_s:
                     self._timed_out("watchdog")
+            elif mem.phase in ("travel", "homing") and mem.leg_used_s > 0:
+                limit = self._leg_limit_s()
+                if limit is not None and mem.leg_used_s > limit:
+                    self._leg_blocked("timer")
         self._since_save += dt
         changed = before != (mem.phase, len(mem.outcomes), mem.leg, len(mem.visited), mem.paused)
         if changed or self._since_save >= c.save_every_s:
@@ -300,8 +426,47 @@ class Executor:
                     mem.edge_evidence[key] = "operator"
                     if mem.phase == "attempt" and pair(*self._attempt()) == key:
                         self._timed_out("operator")
+                elif key in self.mission.legs:  # a waterway taken as open: replan without it
+                    if self._leg_key() == key:
+                        self._leg_blocked("operator")
+                    else:
+                        mem.edge_states[key] = "blocked"
+                        mem.edge_evidence[key] = "operator"
+                        mem.pending_replan = f"{key} marked blocked by an operator"
+        elif command.command == "add_target" and command.node is not None:
+            self._add_target(command.node)
         self._save()
         return True
+
+    def _leg_key(self) -> str | None:
+        """The leg being sailed that the plan takes as open (travel or homing), if any."""
+        mem = self.memory
+        if mem.phase == "travel" and mem.leg < len(self._path()):
+            path = self._path()
+            return pair(path[mem.leg - 1], path[mem.leg])
+        if mem.phase == "homing" and len(mem.homing_route) >= 2:
+            return pair(*mem.homing_route[:2])
+        return None
+
+    def _add_target(self, node: str) -> None:
+        """An operator's new target: the boat replans at the next node it reaches (at once
+        when it stands on one, sampling)."""
+        mem = self.memory
+        if node not in self.mission.nodes or self._is_target(node) or node == self.mission.start:
+            log.warning("add_target %s ignored: not a node of the graph, or already a target", node)
+            return
+        if mem.phase in ("homing", "done"):
+            log.warning("add_target %s ignored: the boat is on its way home", node)
+            return
+        mem.added_targets.append(node)
+        mem.pending_replan = f"target {node} added by an operator"
+        if mem.phase == "hold" and mem.node is not None:
+            hold = mem.hold_left_s
+            self._replan(mem.node)
+            adopted: str = mem.phase  # "travel" with a new policy, "homing" without one
+            if adopted == "travel":
+                mem.phase, mem.hold_left_s = "hold", hold  # sample first, then sail on
+            self._enter_phase()
 
     def _home_route(self) -> list[str]:
         """The way home over edges known open: first finish (or back off) the leg being
@@ -311,6 +476,8 @@ class Executor:
         if mem.phase in ("attempt", "return"):
             a, b = self._attempt()
             head = [b, a]  # back along the unknown edge to where it starts
+        elif mem.phase == "retreat":
+            head = list(mem.retreat)
         elif mem.phase == "travel":
             path = self._path()
             head = [path[mem.leg - 1], path[mem.leg]]
@@ -318,7 +485,11 @@ class Executor:
             head = mem.homing_route[:2]
         else:
             head = [mem.node or self.mission.start]
-        route = self.mission.open_route(head[-1], self.mission.start, dict(mem.edge_states))
+        try:
+            route = self.mission.open_route(head[-1], self.mission.start, dict(mem.edge_states))
+        except nx.NetworkXNoPath:
+            log.error("no way home from %s over what is known open: holding", head[-1])
+            return head
         return head[:-1] + route
 
     def _go_home(self) -> None:
@@ -335,7 +506,7 @@ class Executor:
         route = self._home_route()
         if len(route) < 2:
             return math.dist(position, self.mission.nodes[self.mission.start])
-        under_way = self.memory.phase in ("travel", "attempt", "return", "homing")
+        under_way = self.memory.phase in ("travel", "attempt", "return", "retreat", "homing")
         first = route[1] if under_way else route[0]  # sailing towards it, or standing on it
         rest = route[route.index(first) :]
         legs = sum(self.mission.leg_length(a, b) for a, b in itertools.pairwise(rest))
@@ -357,7 +528,20 @@ class Executor:
         parts = [f"{key} undecided (no good fix for the timer)" for key in mem.undecided]
         if self.gate.rejected:
             parts.append(f"{self.gate.rejected} implausible fixes rejected")
+        if mem.replans:
+            last = mem.replans[-1]
+            parts.append(f"replanned {len(mem.replans)}x, last at {last['node']}: {last['reason']}")
         return {"executor": "; ".join(parts) or "ok"}
+
+    def _replan_report(self) -> ReplanReport | None:
+        mem = self.memory
+        if not mem.replans:
+            return None
+        report = ReplanReport.model_validate(mem.replans[-1])
+        fresh = mem.seq < mem.replan_seq + REPLAN_POLICY_STATES
+        if fresh and mem.policy is not None and report.policy_sha256 == self.sha256:
+            report = report.model_copy(update={"policy": mem.policy})
+        return report
 
     def _save(self) -> None:
         self._since_save = 0.0
@@ -405,9 +589,17 @@ class Executor:
             time_scale=time_scale,
             health={**self.health(), **(health or {})},
             undecided_edges=list(mem.undecided),
+            policy_sha256=self.sha256,
+            replan=self._replan_report(),
+            added_targets=list(mem.added_targets),
         )
         self._save()  # a resumed executor never reuses a seq it has sent
         return state
+
+
+REPLAN_POLICY_STATES = 10
+"""How many states after a replan carry the new policy's tree (the server keeps the first it
+hears; a boat's history fills any it missed)."""
 
 
 def _from_nearest(leg: list[Point], here: Point) -> list[Point]:

@@ -61,6 +61,7 @@ class MissionMap:
     start: str
     targets: list[str]
     frame: LocalFrame | None = None
+    instance: Instance | None = None  # what the boat replans on
     _graph: nx.Graph = field(default_factory=nx.Graph, repr=False)
 
     @classmethod
@@ -121,6 +122,7 @@ class MissionMap:
             start=start,
             targets=[str(t) for t in instance.targets],
             frame=frame,
+            instance=instance,
         )
         for e in instance.edges:
             a, b = str(e.u), str(e.v)
@@ -142,12 +144,13 @@ class MissionMap:
         return polyline_length(self.legs[pair(a, b)])
 
     def open_route(self, source: str, target: str, edge_states: dict[str, str]) -> list[str]:
-        """Shortest node route over edges known open (deterministic or found traversable)."""
+        """Shortest node route over edges known open (deterministic or found traversable,
+        never one found blocked); `NetworkXNoPath` when there is none."""
 
         def usable(u: str, v: str, data: dict[str, Any]) -> float | None:
             key = pair(u, v)
             known = edge_states.get(key)
-            if self.p_block.get(key, 0.0) > 0 and known != "traversable":
+            if known == "blocked" or (self.p_block.get(key, 0.0) > 0 and known != "traversable"):
                 return None
             return float(data["weight"])
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -21,7 +21,7 @@ from shared.messages import EdgeStateName
 __all__ = ["MEMORY_VERSION", "ExecutionMemory", "Phase", "StateStore"]
 
 MEMORY_VERSION = 1
-Phase = Literal["travel", "attempt", "return", "hold", "homing", "done"]
+Phase = Literal["travel", "attempt", "return", "retreat", "hold", "homing", "done"]
 
 
 class ExecutionMemory(BaseModel):
@@ -50,6 +50,22 @@ class ExecutionMemory(BaseModel):
     undecided: list[str] = Field(
         default_factory=list, description="passages the watchdog ended (taken as blocked)"
     )
+    leg_used_s: float = Field(
+        default=0.0, description="good-fix time on the leg being sailed, for sure_leg_factor"
+    )
+    retreat: list[str] = Field(
+        default_factory=list, description="[far, near]: back from a leg found blocked"
+    )
+    retreat_then: Literal["replan", "home"] = "replan"
+    pending_replan: str | None = Field(
+        default=None, description="why the boat replans at the next node it reaches"
+    )
+    policy: dict[str, Any] | None = Field(
+        default=None, description="the policy replanned on board; None: the package's"
+    )
+    replans: list[dict[str, Any]] = Field(default_factory=list)
+    replan_seq: int = Field(default=0, description="the seq of the first state after a replan")
+    added_targets: list[str] = Field(default_factory=list)
     last_command_id: int = 0
     seq: int = 0
     distance_m: float = 0.0
