@@ -84,9 +84,10 @@ def branch_routes(
                 there = _cut(line, leg.turn_fraction)
                 line = there + there[-2::-1]  # out to the blockage and back the same way
             polylines.append(line)
+        here = policy.root.path[0]  # the start, or where a boat replanned from
         if not polylines:
-            polylines = [[where[instance.start], where[instance.start]]]
-        out.append(BranchRoute(branch, legs, arrivals(legs, instance.start), polylines))
+            polylines = [[where[here], where[here]]]
+        out.append(BranchRoute(branch, legs, arrivals(legs, here), polylines))
     return out
 
 

@@ -335,6 +335,7 @@ class ExecutionCommand(Base):
     execution_id: Mapped[int] = mapped_column(ForeignKey("executions.id"), index=True)
     command: Mapped[str] = mapped_column(String(40))
     edge: Mapped[str | None] = mapped_column(String(100), default=None)
+    node: Mapped[str | None] = mapped_column(String(100), default=None)  # add_target's
     issued_by: Mapped[str] = mapped_column(String(200), default="")
     issued_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
 
@@ -362,3 +363,23 @@ class PassageObservation(Base):
     lat: Mapped[float | None] = mapped_column(Float, default=None)
     observed_at: Mapped[dt.datetime] = mapped_column()
     season: Mapped[str] = mapped_column(String(10))
+
+
+class ExecutionReplan(Base):
+    """A policy a boat solved on board mid-mission, as its state carried it: why, from
+    which node, and the tree, for the live page to draw."""
+
+    __tablename__ = "execution_replans"
+    __table_args__ = (UniqueConstraint("execution_id", "number"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    execution_id: Mapped[int] = mapped_column(ForeignKey("executions.id"), index=True)
+    number: Mapped[int] = mapped_column()
+    policy_sha256: Mapped[str] = mapped_column(String(64))
+    reason: Mapped[str] = mapped_column(String(300))
+    node: Mapped[str] = mapped_column(String(100))
+    status: Mapped[str] = mapped_column(String(40))
+    expected_cost_m: Mapped[float | None] = mapped_column(Float, default=None)
+    dropped_targets: Mapped[list[str]] = mapped_column(JSON)
+    document: Mapped[dict[str, Any]]
+    received_at: Mapped[dt.datetime] = mapped_column(default=utcnow)

@@ -27,6 +27,7 @@ from server.api.deps import (
     authorize,
     unprocessable,
 )
+from server.branches import branch_routes, branches_geojson
 from server.db.engine import session_scope
 from server.db.models import (
     Execution,
@@ -44,6 +45,7 @@ from server.live.schemas import (
     ExecutionIn,
     ExecutionOut,
     LiveAuth,
+    ReplanOut,
     StatesIn,
 )
 from server.live.service import read_states, store_states
@@ -159,6 +161,39 @@ async def get_package(
             )
 
     return await run_in_threadpool(load)
+
+
+@router.get("/executions/{execution_id}/replans", response_model=list[ReplanOut])
+def get_replans(execution_id: RowId, session: SessionDep, _: Viewer) -> list[ReplanOut]:
+    """The policies the boat solved on board, oldest first, each with its branches mapped on
+    the execution's lake (what the live page draws once the boat follows one)."""
+    execution = session.get(Execution, execution_id)
+    if execution is None:
+        raise NotFound(f"execution {execution_id} does not exist")
+    _policy, instance, graph = service.package_documents(session, execution)
+    lake = PcctpInstance.model_validate(instance)
+    out = []
+    for row in service.replans(session, execution_id):
+        try:
+            routes = branch_routes(lake, PcctpPolicy.model_validate(row.document), graph)
+            mapped: dict[str, Any] | None = branches_geojson(routes)
+        except (ValueError, KeyError):  # no lon, lat: nothing to map
+            mapped = None
+        out.append(
+            ReplanOut(
+                number=row.number,
+                reason=row.reason,
+                node=row.node,
+                status=row.status,
+                expected_cost_m=row.expected_cost_m,
+                policy_sha256=row.policy_sha256,
+                dropped_targets=row.dropped_targets,
+                received_at=row.received_at,
+                policy=row.document,
+                branches=mapped,
+            )
+        )
+    return out
 
 
 @router.post("/executions/{execution_id}/states")
@@ -294,6 +329,7 @@ def _command_out(row: ExecutionCommand) -> OperatorCommand:
         execution_id=row.execution_id,
         command=row.command,
         edge=row.edge,
+        node=row.node,
         issued_at=row.issued_at,
         issued_by=row.issued_by,
     )
@@ -303,10 +339,13 @@ def _command_out(row: ExecutionCommand) -> OperatorCommand:
 def send_command(
     execution_id: RowId, body: CommandIn, request: Request, session: SessionDep, who: Operator
 ) -> OperatorCommand:
-    """Pause, resume, return home or mark an edge blocked: stored, and sent over Zenoh when the
-    server has a Zenoh link; a boat without one fetches it with GET."""
+    """Pause, resume, return home, mark an edge blocked or add a target (a graph node): stored,
+    and sent over Zenoh when the server has a Zenoh link; a boat without one fetches it with
+    GET."""
     issued_by = who.name if isinstance(who, Token) else ""
-    row, boat = service.add_command(session, execution_id, body.command, body.edge, issued_by)
+    row, boat = service.add_command(
+        session, execution_id, body.command, body.edge, issued_by, node=body.node
+    )
     signer: CommandSigner = request.app.state.signer
     command = signer.sign(_command_out(row))
     bridge = request.app.state.zenoh

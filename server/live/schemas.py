@@ -3,13 +3,23 @@
 from __future__ import annotations
 
 import datetime as dt
+from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from server.api.schemas import BodyId
 from shared.messages import CommandName, ExecutionState
 
-__all__ = ["BoatIn", "BoatOut", "CommandIn", "ExecutionIn", "ExecutionOut", "LiveAuth", "StatesIn"]
+__all__ = [
+    "BoatIn",
+    "BoatOut",
+    "CommandIn",
+    "ExecutionIn",
+    "ExecutionOut",
+    "LiveAuth",
+    "ReplanOut",
+    "StatesIn",
+]
 
 
 class BoatIn(BaseModel):
@@ -61,4 +71,35 @@ class CommandIn(BaseModel):
         max_length=100,
         pattern=r"^[^-]+-[^-]+$",
         description="'u-v' for mark_blocked; the edge being tried when none",
+    )
+    node: str | None = Field(
+        default=None,
+        min_length=1,
+        max_length=100,
+        description="add_target: the graph node to sample too (the boat replans for it)",
+    )
+
+    @model_validator(mode="after")
+    def _node_for_add_target(self) -> CommandIn:
+        if self.command == "add_target" and self.node is None:
+            raise ValueError('add_target needs the node to add: give node, e.g. "9"')
+        if self.command != "add_target" and self.node is not None:
+            raise ValueError(f"node is for add_target only, not {self.command}")
+        return self
+
+
+class ReplanOut(BaseModel):
+    """A policy the boat solved on board, with its branches to draw."""
+
+    number: int
+    reason: str
+    node: str
+    status: str
+    expected_cost_m: float | None
+    policy_sha256: str
+    dropped_targets: list[str]
+    received_at: dt.datetime
+    policy: dict[str, Any]
+    branches: dict[str, Any] | None = Field(
+        description="every branch as a geotagged route (GeoJSON), when the nodes have lon, lat"
     )

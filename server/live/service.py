@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
+from pydantic import ValidationError
 from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
@@ -20,6 +21,7 @@ from server.db.models import (
     Boat,
     Execution,
     ExecutionCommand,
+    ExecutionReplan,
     ExecutionStateRecord,
     Instance,
     LakeGraphRecord,
@@ -29,6 +31,8 @@ from server.db.models import (
 from server.errors import Conflict, Forbidden, NotFound
 from server.passages import record_observations
 from shared.messages import ExecutionState
+from shared.planning.policy import Policy as PcctpPolicy
+from shared.planning.policy import policy_sha256
 
 __all__ = [
     "add_boat",
@@ -44,6 +48,7 @@ __all__ = [
     "policy_document",
     "read_states",
     "readable_execution",
+    "replans",
     "store_states",
 ]
 
@@ -136,7 +141,12 @@ def package_documents(
 
 
 def add_command(
-    session: Session, execution_id: int, command: str, edge: str | None, issued_by: str
+    session: Session,
+    execution_id: int,
+    command: str,
+    edge: str | None,
+    issued_by: str,
+    node: str | None = None,
 ) -> tuple[ExecutionCommand, str | None]:
     """Store an operator command for an active execution: the row and the boat's name.
     `NotFound` for no such execution, `Conflict` for one that is over."""
@@ -146,7 +156,7 @@ def add_command(
     if execution.status != "active":
         raise Conflict(f"execution {execution_id} is {execution.status}")
     row = ExecutionCommand(
-        execution_id=execution_id, command=command, edge=edge, issued_by=issued_by
+        execution_id=execution_id, command=command, edge=edge, node=node, issued_by=issued_by
     )
     session.add(row)
     session.flush()
@@ -219,6 +229,54 @@ def _record_passages(
             record_observations(session, execution, states)
     except IntegrityError:
         pass  # the same passage's observation, stored by a concurrent resend
+    try:
+        with session_scope(sessions) as session:
+            _record_replans(session, execution_id, states)
+    except IntegrityError:
+        pass  # the same replan, stored by a concurrent resend
+
+
+def _record_replans(session: Session, execution_id: int, states: list[ExecutionState]) -> None:
+    """Each replan on board whose tree a state carries, once."""
+    carried = {s.replan.number: s.replan for s in states if s.replan and s.replan.policy}
+    if not carried:
+        return
+    known = set(
+        session.scalars(
+            select(ExecutionReplan.number).where(ExecutionReplan.execution_id == execution_id)
+        )
+    )
+    for number, report in sorted(carried.items()):
+        if number in known or report.policy_sha256 is None or report.policy is None:
+            continue
+        try:
+            tree = PcctpPolicy.model_validate(report.policy)
+        except ValidationError:
+            continue  # not a policy: nothing to draw (the state itself is kept)
+        if policy_sha256(tree) != report.policy_sha256:
+            continue
+        session.add(
+            ExecutionReplan(
+                execution_id=execution_id,
+                number=number,
+                policy_sha256=report.policy_sha256,
+                reason=report.reason,
+                node=report.node,
+                status=report.status,
+                expected_cost_m=report.expected_cost_m,
+                dropped_targets=report.dropped_targets,
+                document=report.policy,
+            )
+        )
+
+
+def replans(session: Session, execution_id: int) -> Sequence[ExecutionReplan]:
+    """The execution's replans on board, oldest first."""
+    return session.scalars(
+        select(ExecutionReplan)
+        .where(ExecutionReplan.execution_id == execution_id)
+        .order_by(ExecutionReplan.number)
+    ).all()
 
 
 def read_states(
