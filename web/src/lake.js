@@ -48,6 +48,12 @@ export function drawGraph(geojson, { states = {}, trying = null, waterways = tru
     }
     const key = pairKey(p.u, p.v);
     if (!(p.p_block > 0)) {
+      if (states[key] === "blocked") { // a waterway the plan took as open, found blocked
+        const line = L.geoJSON(f, { pane: "graph", style: { color: STATE_COLOUR.blocked, weight: 5, opacity: 1, className: "edge edge-sure-blocked" } });
+        line.eachLayer((l) => { l.options.edgeKey = key; l.bindTooltip(`${p.u}–${p.v} · a waterway taken as open, found blocked: the boat replanned`, { sticky: true }); });
+        line.addTo(passages);
+        continue;
+      }
       L.geoJSON(f, { pane: "graph", interactive: false, style: { color: COLOURS.waterway, weight: 2, opacity: 0.75, className: "edge edge-sure" } }).addTo(sure);
       continue;
     }

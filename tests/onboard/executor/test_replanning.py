@@ -11,7 +11,7 @@ from onboard.executor.state import StateStore
 from onboard.sim.run import Simulation, sim_clock_utc
 from onboard.sim.world import World
 from shared.geo import LocalFrame
-from shared.messages import ExecutorParameters, OperatorCommand
+from shared.messages import ExecutionState, ExecutorParameters, OperatorCommand
 from shared.planning.instance import Instance
 from shared.planning.policy import Policy, policy_sha256
 from shared.planning.solve import solve
@@ -26,7 +26,7 @@ OPEN = {"7-8": True, "9-10": True, "5-6": True, "2-7": True, "5-8": True}
 def lake():
     document = small_lake(0.25)
     policy = solve(document).policy
-    assert policy["root"]["path"][:2] == [0, 8]
+    assert policy is not None and policy["root"]["path"][:2] == [0, 8]
     return document, policy
 
 
@@ -58,20 +58,25 @@ def test_a_sure_waterway_found_blocked_is_sailed_round_not_waited_at(lake):
 
 def test_the_state_names_the_new_policy_and_carries_it_to_the_server(lake):
     sim = _sim(lake, {**OPEN, SURE_FIRST_LEG: False})
-    states = []
-    sim.run(max_sim_s=6 * 3600, on_step=lambda s: s.steps % 50 == 0 and states.append(s.state()))
+    states: list[ExecutionState] = []
+    sim.run(max_sim_s=6 * 3600, on_step=lambda s: _every(s, 50, states))
     package = policy_sha256(Policy.parse(lake[1]))
     before = [s for s in states if s.replan is None]
-    after = [s for s in states if s.replan is not None]
+    after = [(s, s.replan) for s in states if s.replan is not None]
     assert before and after and all(s.policy_sha256 == package for s in before)
-    assert {s.policy_sha256 for s in after} == {sim.executor.sha256} != {package}
-    carrying = [s for s in after if s.replan.policy is not None]
-    assert 1 <= len(carrying) <= 10 and carrying[0] is after[0]
-    assert Policy.model_validate(carrying[0].replan.policy) == sim.executor.policy
-    report = after[-1].replan
-    assert report.number == 1 and report.node == "0" and report.expected_cost_m > 0
-    assert after[-1].edge_states[SURE_FIRST_LEG] == "blocked"
-    assert "replanned 1x, last at 0: 0-8 found blocked" in after[-1].health["executor"]
+    assert {s.policy_sha256 for s, _ in after} == {sim.executor.sha256} != {package}
+    carrying = [r.policy for _, r in after if r.policy is not None]
+    assert 1 <= len(carrying) <= 10 and after[0][1].policy is not None
+    assert Policy.model_validate(carrying[0]) == sim.executor.policy
+    state, report = after[-1]
+    assert report.number == 1 and report.node == "0" and (report.expected_cost_m or 0) > 0
+    assert state.edge_states[SURE_FIRST_LEG] == "blocked"
+    assert "replanned 1x, last at 0: 0-8 found blocked" in state.health["executor"]
+
+
+def _every(sim, steps, states):
+    if sim.steps % steps == 0:
+        states.append(sim.state())
 
 
 def test_a_kill_after_the_replan_resumes_on_the_new_policy(lake, tmp_path):

@@ -12,7 +12,7 @@ from onboard.sim.run import Simulation
 from onboard.sim.world import World
 from server.api.security import TokenSpec, issue_tokens
 from shared.geo import LocalFrame
-from shared.messages import ExecutionPackage, OperatorCommand
+from shared.messages import ExecutionPackage, ExecutionState, OperatorCommand
 from shared.signing import CommandVerifier
 from tests.fixtures.instances import small_lake
 from tests.fixtures.jobs import planner_client, wait
@@ -65,6 +65,11 @@ def _boat(client, as_, execution, states):
     return Simulation(package.policy, mission, world, config=config)
 
 
+def _every(sim, steps, states):
+    if sim.steps % steps == 0:
+        states.append(sim.state())
+
+
 def _post(client, as_, execution, states):
     for i in range(0, len(states), 200):  # batches, as the REST uplink sends them
         body = {"states": [s.model_dump(mode="json") for s in states[i : i + 200]]}
@@ -75,8 +80,8 @@ def _post(client, as_, execution, states):
 def test_a_replan_on_board_reaches_the_server_mapped(api):
     client, as_, execution = api
     sim = _boat(client, as_, execution, {"0-8": False, "7-8": True})
-    states = []
-    sim.run(max_sim_s=6 * 3600, on_step=lambda s: s.steps % 40 == 0 and states.append(s.state()))
+    states: list[ExecutionState] = []
+    sim.run(max_sim_s=6 * 3600, on_step=lambda s: _every(s, 40, states))
     states.append(sim.state())
     _post(client, as_, execution, states)
     _post(client, as_, execution, states[-30:])  # a resend after a link drop: no second row

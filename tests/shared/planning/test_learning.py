@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import datetime as dt
+from typing import Any
 
 import pytest
 from scipy import integrate
@@ -63,7 +64,7 @@ def test_seasons_follow_the_hemisphere():
 
 
 def test_a_learnt_document_keeps_the_satellite_and_never_counts_evidence_twice():
-    document = {
+    document: dict[str, Any] = {
         "nodes": [{"id": 0}, {"id": 1}, {"id": 2}],
         "edges": [
             {"u": 0, "v": 1, "cost": 1.0, "p_block": 0.2},

@@ -109,17 +109,43 @@ export async function liveView(executionId) {
   let timerDeadline = null;
   let sailed = 0;
   const trail = [];
+  // A policy the boat solved on board (it met a blocked waterway, or an operator added a
+  // target): fetched once its state names it; from then on the branch drawn is the new one.
+  let replanned = null;
+  let fetchingReplan = null;
+  const replanBox = h("div", { id: "replan" });
+
+  function followReplan() {
+    const sha = last.policy_sha256;
+    if (!sha || sha === execution.policy_sha256 || (replanned && replanned.policy_sha256 === sha) || fetchingReplan === sha) return;
+    fetchingReplan = sha;
+    api.get(`/v1/executions/${executionId}/replans`).then((all) => {
+      const found = all.find((r) => r.policy_sha256 === sha);
+      fetchingReplan = null;
+      if (found) { replanned = found; render(); }
+    }).catch(() => { fetchingReplan = null; });
+  }
+
+  function replanText(report) {
+    if (!report) return null;
+    const cost = report.expected_cost_m === null || report.expected_cost_m === undefined ? "no policy: going home" : `expected ${metres(report.expected_cost_m)} more from there (${report.status})`;
+    const dropped = report.dropped_targets && report.dropped_targets.length ? `; ${report.dropped_targets.join(", ")} now out of reach` : "";
+    const drawn = replanned && replanned.policy_sha256 === report.policy_sha256 ? " The branch drawn is the new plan's." : "";
+    return h("div", { class: "warn" }, h("b", {}, `Replanned on board${report.number > 1 ? ` (${report.number}×)` : ""}: `),
+      `at node ${report.node}, ${report.reason}; ${cost}${dropped}.${drawn}`);
+  }
 
   // The branch the boat expects to sail: of those that agree with what it has learnt, the most
   // probable (drawing all of them stacks into a purple that hides the passages).
   function expectedBranch() {
-    if (!branches) return null;
+    const mapped = replanned && replanned.policy_sha256 === last.policy_sha256 ? replanned.branches : branches;
+    if (!mapped) return null;
     const normal = (edge, state) => `${pairKey(...edge)}:${state}`;
     const taken = (last.decision_path || []).map((t) => {
       const [edge, state] = t.split(":");
       return normal(edge.split("-"), state);
     });
-    const matches = branches.features.filter((f) => {
+    const matches = mapped.features.filter((f) => {
       const keys = f.properties.outcomes.map((o) => normal(o.edge, o.state));
       return taken.every((t, i) => keys[i] === t);
     });
@@ -128,6 +154,8 @@ export async function liveView(executionId) {
 
   function render() {
     if (!last) return;
+    followReplan();
+    show(replanBox, replanText(last.replan));
     lakeMap.clear("passages", "waterways", "nodes", "boat", "halo");
     const states = {};
     for (const [key, value] of Object.entries(last.edge_states || {})) {
@@ -136,14 +164,15 @@ export async function liveView(executionId) {
     }
     const trying = last.timer_edge ? pairKey(...last.timer_edge.split("-")) : null;
     drawGraph(geojson, { states, trying, waterways: false });
-    drawNodes(instance, { visited: new Set((last.visited_targets || []).map(String)) });
+    const added = last.added_targets || [];
+    drawNodes(added.length ? { ...instance, targets: [...instance.targets, ...added] } : instance, { visited: new Set((last.visited_targets || []).map(String)) });
     const branch = last.mode === "done" ? null : expectedBranch();
     if (branch) drawHalo([branch]);
     const boat = lakeMap.group("boat", { pane: "boat" });
     // Dotted, so the track never reads as a passage found blocked (solid red).
     L.polyline(trail, { pane: "boat", color: COLOURS.boat, weight: 3, opacity: 0.9, dashArray: "1 6", lineCap: "round", interactive: false }).addTo(boat);
     L.marker([last.lat, last.lon], { pane: "boat", icon: boatIcon(last.heading_rad), title: "boat", keyboard: false }).addTo(boat);
-    panel().dataset.branch = branch ? String(branch.properties.index) : "";
+    panel().dataset.branch = branch ? `${replanned && replanned.policy_sha256 === last.policy_sha256 ? `r${replanned.number}:` : ""}${branch.properties.index}` : "";
 
     const done = last.mode === "done";
     fields.mode.textContent = MODES[last.mode] || last.mode;
@@ -151,7 +180,7 @@ export async function liveView(executionId) {
     fields.speed.textContent = `${last.speed_mps.toFixed(2)} m/s`;
     for (const element of speedRow) element.hidden = done;
     fields.node.textContent = last.node ?? "–";
-    fields.visited.textContent = `${(last.visited_targets || []).length} of ${instance.targets.length}`;
+    fields.visited.textContent = `${(last.visited_targets || []).length} of ${allTargets().length}`;
     fields.sailed.textContent = metres(sailed);
     fields.seq.textContent = String(last.seq);
     const elapsed = (Date.parse(last.time_utc) - Date.parse(first.time_utc)) / 1000;
@@ -163,9 +192,11 @@ export async function liveView(executionId) {
     // A passage the watchdog ended with no fix to time it by is taken as blocked: say so, so
     // the operator can check it.
     const undecided = new Set(last.undecided_edges || []);
+    const uncertain = new Set(instance.edges.filter((e) => e.p_block > 0).map((e) => `${e.u}-${e.v}`).flatMap((k) => [k, k.split("-").reverse().join("-")]));
     show(edges, Object.entries(last.edge_states || {}).map(([edge, state]) => h("li", { class: edge === last.timer_edge ? "trying" : "" },
       h("span", { class: `tag ${state}` }, state === "ambiguous" ? (edge === last.timer_edge ? "trying now" : "not yet known") : state === "traversable" ? "open" : state),
       ` ${edge}`,
+      uncertain.has(edge) ? null : h("span", { class: "muted" }, " · a waterway the plan took as open"),
       undecided.has(edge) ? h("span", { class: "tag undecided", title: "no good GPS fix to time the attempt: taken as blocked" }, "undecided") : null)));
     for (const button of buttons) button.disabled = done;
     show(summary, done ? summaryBox(elapsed) : null);
@@ -178,10 +209,16 @@ export async function liveView(executionId) {
   // The policy visits every target this world lets it reach: those left lie beyond blockages.
   function sampledText() {
     const sampled = (last.visited_targets || []).map(String);
-    const left = instance.targets.map(String).filter((t) => !sampled.includes(t));
+    const targets = allTargets();
+    const left = targets.filter((t) => !sampled.includes(t));
     const list = sampled.length ? `: ${sampled.join(", ")}` : "";
     const why = left.length ? `; ${left.join(", ")} beyond blocked passages, out of reach` : "";
-    return `${sampled.length} of ${instance.targets.length}${list}${why}`;
+    return `${sampled.length} of ${targets.length}${list}${why}`;
+  }
+
+  // The mission's targets and those an operator added underway.
+  function allTargets() {
+    return [...instance.targets.map(String), ...(last.added_targets || []).map(String)];
   }
 
   function summaryBox(elapsed) {
@@ -258,9 +295,9 @@ export async function liveView(executionId) {
     };
   }
 
-  async function command(name) {
+  async function command(name, extra = {}) {
     try {
-      const body = { command: name };
+      const body = { command: name, ...extra };
       if (name === "mark_blocked" && last && last.timer_edge) body.edge = last.timer_edge;
       const sent = await api.post(`/v1/executions/${executionId}/commands`, body);
       show(commandBox, h("div", { class: "muted" }, `sent ${sent.command} (#${sent.id})`));
@@ -279,11 +316,23 @@ export async function liveView(executionId) {
       h("dt", {}, "Sailed"), fields.sailed, h("dt", {}, "Mission time"), fields.elapsed,
       h("dt", {}, "Expected travel"), h("dd", {}, metres(policy.expected_cost)),
       h("dt", {}, "State #"), fields.seq),
-    summary,
+    summary, replanBox,
     h("h3", {}, "Timer"), timer, timerNote,
     h("h3", {}, "Uncertain passages"), edges,
     h("h3", {}, "Health"), health,
-    canOperate() ? [h("h3", {}, "Operator"), h("div", { class: "row", id: "operator" }, buttons), commandBox] : null);
+    canOperate() ? [h("h3", {}, "Operator"), h("div", { class: "row", id: "operator" }, buttons), addTargetForm(), commandBox] : null);
+  // A node of the graph (as the policy names them) the boat should sample too: it replans at
+  // the next node it reaches.
+  function addTargetForm() {
+    const node = h("input", { name: "node", id: "add-target-node", placeholder: "node id, e.g. 9", size: 8 });
+    const button = h("button", { type: "submit" }, "Add target");
+    buttons.push(button);
+    return h("form", { class: "row", id: "add-target", onsubmit: (event) => {
+      event.preventDefault();
+      if (node.value.trim()) command("add_target", { node: node.value.trim() });
+    } }, node, button);
+  }
+
   setLink(false, "connecting");
   connect();
   return () => {
