@@ -23,6 +23,7 @@ from server.imagery.rasters import read_bands, read_probability, write_probabili
 from server.imagery.scenes import SceneCache, read_scenes
 from server.imagery.stac import SceneQuery, search_api, search_catalog
 from server.water import WaterMask, iou, ndwi, scene_water, water_probability
+from server.water.quality import seasonal_indices, write_quality
 
 __all__ = ["build_lake_graph", "fetch_water", "mask_files"]
 
@@ -85,6 +86,8 @@ def fetch_water(
     masks = [scene_water(s.green, s.nir, s.valid, swir=s.swir) for s in scenes]
     probability, count = water_probability(masks)
     write_probability(out / "water_probability.tif", probability, grid, count)
+    indices = seasonal_indices(scenes, [m.water for m in masks])
+    write_quality(out, grid, indices)
     if figures:
         from server.graph.figure import plot_probability  # Matplotlib: not for a plan's graph
 
@@ -97,7 +100,7 @@ def fetch_water(
     progress(0.95, "drawing the map overlays")
     from server.imagery.overlay import write_overlays  # Matplotlib's colour maps
 
-    overlays = write_overlays(out, probability, grid, scenes)
+    overlays = write_overlays(out, probability, grid, scenes, indices)
     summary = {
         "scenes_found": len(items),
         "scenes_used": len(scenes),

@@ -3,7 +3,7 @@ the HTTP routes."""
 
 import uuid
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, HTTPException, Query, Request
 from fastapi.responses import FileResponse, Response
@@ -34,6 +34,8 @@ from server.areas.schemas import (
     MissionOut,
     MissionPlanIn,
     MissionPlanOut,
+    SiteOut,
+    SitesOut,
     SnapIn,
 )
 from server.db.models import Area, ImageryRun, Mission
@@ -42,13 +44,15 @@ from server.imagery.grid import Grid, aoi_geometry
 from server.imagery.rasters import read_probability
 from server.jobs.params import ImageryParams, MissionParams
 from server.settings import Settings
+from server.water.quality import INDICES, suggest_sites
 from shared.errors import VoyageurError
+from shared.planning.problem import MAX_TARGETS
 
 __all__ = ["router"]
 
 router = APIRouter(prefix="/v1", route_class=CheckedRoute, responses=ERROR_RESPONSES)
 
-LAYERS = ("water", "truecolour")
+LAYERS = ("water", "truecolour", "turbidity", "chlorophyll")
 
 
 # Areas
@@ -171,7 +175,8 @@ def get_imagery_run(
 
 @router.get("/imagery-runs/{run_id}/{layer}.png", response_class=Response)
 def get_imagery_overlay(run_id: RowId, layer: str, session: SessionDep, _: Viewer) -> Response:
-    """A map overlay in Web Mercator: `water` (probability) or `truecolour`."""
+    """A map overlay in Web Mercator: `water` (probability), `truecolour`, or a water-quality
+    index (`turbidity`, `chlorophyll`) where the scenes allowed it."""
     if layer not in LAYERS:
         raise HTTPException(404, f"no layer {layer!r}; layers are {', '.join(LAYERS)}")
     return overlay_png(Path(_run(session, run_id).folder), layer, f"imagery run {run_id}")
@@ -200,6 +205,35 @@ def snap(run_id: RowId, body: SnapIn, session: SessionDep, _: Planner) -> list[d
         return snap_points(probability, grid, list(body.points), body.graph)
     except VoyageurError as exc:
         raise unprocessable("graph", str(exc)) from None
+
+
+@router.get("/imagery-runs/{run_id}/sites", response_model=SitesOut)
+def suggest_sampling_sites(
+    run_id: RowId,
+    session: SessionDep,
+    _: Planner,
+    count: Annotated[int, Query(ge=1, le=MAX_TARGETS, description="how many sites")] = 5,
+    index: Annotated[
+        Literal["ndti", "ndci"], Query(description="ndti: turbidity; ndci: chlorophyll-a")
+    ] = "ndti",
+) -> SitesOut:
+    """Sampling sites the imagery suggests: spread over the lake's sure water and over a
+    water-quality index's seasonal median (k-means in place and index), most extreme first.
+
+    Planner-level, like snap: each call clusters the run's water pixels (about a second)."""
+    folder = Path(_run(session, run_id).folder)
+    try:
+        sites, spread = suggest_sites(folder, count, index)
+    except LookupError as exc:
+        raise unprocessable("index", str(exc)) from None
+    except ValueError as exc:
+        raise unprocessable("count", str(exc)) from None
+    return SitesOut(
+        index=index,
+        title=INDICES[index],
+        percentiles=spread,
+        sites=[SiteOut(**s.as_dict()) for s in sites],
+    )
 
 
 # Missions

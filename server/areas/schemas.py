@@ -115,3 +115,17 @@ class MissionPlanOut(BaseModel):
     expected_cost: float | None
     lower_bound: float | None
     created_at: dt.datetime
+
+
+class SiteOut(BaseModel):
+    lon: float
+    lat: float
+    value: float = Field(description="the index there (seasonal median)")
+    share: float = Field(description="the fraction of the sure water its cluster stands for")
+
+
+class SitesOut(BaseModel):
+    index: str
+    title: str
+    percentiles: dict[str, float] = Field(description="p5, p50, p95 of the index over the water")
+    sites: list[SiteOut]

@@ -116,13 +116,29 @@ def _save(rgba: npt.NDArray[np.float64], path: Path) -> None:
     os.replace(tmp, path)
 
 
+INDEX_LAYERS = {
+    "ndti": ("turbidity", "YlOrBr", "turbidity (NDTI), seasonal median"),
+    "ndci": ("chlorophyll", "Greens", "chlorophyll-a (NDCI), seasonal median"),
+}
+"""Each water-quality index's layer: its name, Matplotlib colour map and title."""
+
+
+def _index_rgba(values: npt.NDArray[np.float32], lo: float, hi: float, cmap: str) -> Any:
+    t = np.clip((np.nan_to_num(values, nan=lo) - lo) / max(hi - lo, 1e-6), 0.0, 1.0)
+    rgba = plt.get_cmap(cmap)(0.15 + 0.85 * t)
+    rgba[..., 3] = np.where(np.isfinite(values), 0.85, 0.0)
+    return rgba
+
+
 def write_overlays(
     folder: str | Path,
     probability: npt.NDArray[np.float32],
     grid: Grid,
     scenes: Sequence[Scene] = (),
+    indices: dict[str, npt.NDArray[np.float32]] | None = None,
 ) -> dict[str, Any]:
-    """water.png (and truecolour.png when the scenes have colour) with overlays.json."""
+    """water.png (and truecolour.png when the scenes have colour, turbidity.png and
+    chlorophyll.png for the water-quality indices) with overlays.json."""
     out = Path(folder)
     out.mkdir(parents=True, exist_ok=True)
     layers: dict[str, Any] = {}
@@ -137,6 +153,20 @@ def write_overlays(
             "file": "truecolour.png",
             "bounds": rgb_bounds,
             "title": f"true colour, median of {len(composite_scenes(scenes))} clear scenes",
+        }
+    for index, (layer, cmap, title) in INDEX_LAYERS.items():
+        values = (indices or {}).get(index)
+        if values is None or not np.isfinite(values).any():
+            continue
+        lo, hi = (float(x) for x in np.nanpercentile(values, [2, 98]))
+        warped_index, index_bounds = web_mercator(values[None], grid)
+        _save(_index_rgba(warped_index[0], lo, hi, cmap), out / f"{layer}.png")
+        layers[layer] = {
+            "file": f"{layer}.png",
+            "bounds": index_bounds,
+            "title": f"{title}: {lo:.2f} pale to {hi:.2f} dark",
+            "index": index,
+            "range": [round(lo, 4), round(hi, 4)],
         }
     tmp = out / f".{OVERLAYS_FILE}.tmp"
     tmp.write_text(json.dumps(layers, indent=1) + "\n", encoding="utf-8")

@@ -32,6 +32,7 @@ from server.imagery.rasters import read_onto, write_bands
 __all__ = [
     "COLOUR_BANDS",
     "INVALID_SCL",
+    "REDEDGE_BAND",
     "SCL_WATER",
     "SWIR_BAND",
     "Scene",
@@ -47,6 +48,10 @@ COLOUR_BANDS = ("red", "blue")
 
 SWIR_BAND = "swir16"
 """Earth Search's asset for B11 (1.6 um, 20 m): read when an item has it, for MNDWI."""
+
+REDEDGE_BAND = "rededge1"
+"""Earth Search's asset for B05 (705 nm, 20 m): read when an item has it, for NDCI
+(chlorophyll-a)."""
 
 SCL_WATER = 6
 """SCL's water class: kept beside the mask as the processor's own opinion, to score ours."""
@@ -72,6 +77,8 @@ class Scene:
     """Red and blue reflectances, when the item has them."""
     swir: FloatArray | None = None
     """SWIR B11 reflectance, when the item has it."""
+    rededge: FloatArray | None = None
+    """Red-edge B05 reflectance, when the item has it."""
     scl_water: npt.NDArray[np.bool_] | None = None
     """Where SCL says water (class 6)."""
 
@@ -132,12 +139,12 @@ def _read(href: str, grid: Grid, resampling: Resampling) -> npt.NDArray[Any]:
 
 
 def read_scene(item: pystac.Item, grid: Grid) -> Scene:
-    """Read green, NIR, SCL (and SWIR, red and blue when present) onto the grid, masked and
-    scaled."""
+    """Read green, NIR, SCL (and SWIR, red edge, red and blue when present) onto the grid,
+    masked and scaled."""
     began = time.perf_counter()
     bands: dict[str, FloatArray] = {}
     offsets: dict[str, float] = {}
-    optional = (SWIR_BAND, *COLOUR_BANDS)
+    optional = (SWIR_BAND, REDEDGE_BAND, *COLOUR_BANDS)
     keys = ["green", "nir", *(k for k in optional if k in item.assets)]
     for key in keys:
         dn = _read(_href(item, key), grid, Resampling.bilinear).astype(np.float32)
@@ -158,6 +165,7 @@ def read_scene(item: pystac.Item, grid: Grid) -> Scene:
         valid=valid,
         colour={k: bands[k] for k in COLOUR_BANDS if k in bands},
         swir=bands.get(SWIR_BAND),
+        rededge=bands.get(REDEDGE_BAND),
         scl_water=scl == SCL_WATER,
         provenance={
             "item": item.id,
@@ -208,6 +216,7 @@ class SceneCache:
             provenance,
             colour={k: bands[k] for k in COLOUR_BANDS if k in bands},
             swir=bands.get(SWIR_BAND),
+            rededge=bands.get(REDEDGE_BAND),
             scl_water=bands["scl_water"].astype(bool) if "scl_water" in bands else None,
         )
 
@@ -216,6 +225,8 @@ class SceneCache:
         named = {"green": scene.green, "nir": scene.nir, "valid": scene.valid, **scene.colour}
         if scene.swir is not None:
             named[SWIR_BAND] = scene.swir
+        if scene.rededge is not None:
+            named[REDEDGE_BAND] = scene.rededge
         if scene.scl_water is not None:
             named["scl_water"] = scene.scl_water
         write_bands(tif, grid, named, compress="zstd")

@@ -57,6 +57,8 @@ class SyntheticLake:
 # basins: here whether the strait is dry decides the order of visits, and PCCTP sails about 5 %
 # less than the best baseline (optimistic TSP), the kind of margin of the seed paper's Fig. 8.
 TARGETS = ((80, 140), (200, 345), (200, 60))
+INFLOW = (95, 75)  # (row, col): where a turbid river comes into the main basin
+BLOOM = (200, 350)  # the middle of an algal bloom in the second basin
 CANAL_TARGETS = ((248, 369), (165, 365), (92, 167), (333, 193))
 
 
@@ -134,6 +136,13 @@ def write_synthetic_lake(
         dt.datetime(2019 + i % 4, 6, 1, 10, 30, tzinfo=dt.UTC) + dt.timedelta(days=(i // 4) % 29)
         for i in range(scenes)
     ]
+    # What the water carries: a turbid plume where a river comes into the main basin (red
+    # water), and an algal bloom in the second basin (red edge over red).
+    s = size / 400.0
+    rr, cc = np.mgrid[0:size, 0:size].astype(float)
+    plume = np.exp(-((rr - INFLOW[0] * s) ** 2 + (cc - INFLOW[1] * s) ** 2) / (45 * s) ** 2)
+    bloom = np.exp(-((rr - BLOOM[0] * s) ** 2 + (cc - BLOOM[1] * s) ** 2) / (30 * s) ** 2)
+    algae = np.random.default_rng([seed, 2])  # apart again: every other band stays as it was
     for i in range(scenes):
         water = parts["main"] | parts["second"]
         water |= parts["strait"] & strait_wet[i]
@@ -141,12 +150,12 @@ def write_synthetic_lake(
         cloud = None
         if i % 4 == 1 or i == scenes - 1:
             cloud = size * 0.45 if i == scenes - 1 else size * 0.08  # the last: mostly cloud
-        bands = _scene_bands(water, rng, tint, cloud)
+        bands = _scene_bands(water, rng, tint, cloud, (plume, bloom, algae))
         item_id = f"S2X_SYN_{dates[i]:%Y%m%d}_{i}_L2A"
         item, files = _scene_item(out, item_id, dates[i], bands, i % 2 == 0)
         item.geometry, item.bbox = _footprint(wgs_bounds), list(wgs_bounds)
         for key, (path, dn) in files.items():
-            coarse = key in ("scl", "swir16")  # 20 m bands
+            coarse = key in ("scl", "swir16", "rededge1")  # 20 m bands
             _write(path, dn, transform @ Affine.scale(2) if coarse else transform, crs)
         catalog.add_item(item)
     catalog.normalize_hrefs(str(out / "catalog"))
@@ -157,7 +166,6 @@ def write_synthetic_lake(
         (lon,), (lat,) = warp_transform(crs, "EPSG:4326", [x], [y])
         return [round(lon, 7), round(lat, 7)]
 
-    s = size / 400.0
     strait_cols = np.flatnonzero(parts["strait"].any(axis=0))
     truth = {
         "bbox": list(wgs_bounds),
@@ -177,6 +185,8 @@ def write_synthetic_lake(
         "targets": [lonlat(r * s, c * s) for r, c in (CANAL_TARGETS if canal else TARGETS)],
         "windy": True,
         "canal": canal,
+        "turbid_inflow": lonlat(INFLOW[0] * s, INFLOW[1] * s),
+        "bloom": lonlat(BLOOM[0] * s, BLOOM[1] * s),
     }
     (out / "truth.json").write_text(json.dumps(truth, indent=1), encoding="utf-8")
     return SyntheticLake(out / "catalog" / "catalog.json", truth)
@@ -312,15 +322,22 @@ def _scene_bands(
     rng: np.random.Generator,
     tint: np.random.Generator,
     cloud_radius: float | None,
+    quality: tuple[npt.NDArray[Any], npt.NDArray[Any], np.random.Generator] | None = None,
 ) -> dict[str, Any]:
     """One scene's reflectances (green, nir, swir16 for MNDWI; red and blue for the
     true-colour picture) and its SCL classes, with a cloud and its shadow when `cloud_radius`
-    is given."""
+    is given. `quality` (a turbid plume and an algal bloom, 0 to 1, and their noise) tints
+    the water's red and adds a red-edge band (rededge1) for the water-quality indices."""
     shape = water.shape
     green = np.where(water, 0.07, 0.09) + rng.normal(0, 0.006, shape)
     nir = np.where(water, 0.02, 0.28) + rng.normal(0, 0.012, shape)
     # Dark blue-green water, vegetated shores: only for the true-colour picture.
     red = np.where(water, 0.03, 0.06) + tint.normal(0, 0.004, shape)
+    rededge = None
+    if quality is not None:
+        plume, bloom, algae = quality
+        red = red + np.where(water, 0.025 * plume, 0.0)
+        rededge = np.where(water, red + 0.002 + 0.03 * bloom, 0.15) + algae.normal(0, 0.003, shape)
     blue = np.where(water, 0.06, 0.04) + tint.normal(0, 0.004, shape)
     # SWIR B11: black over water, bright over vegetation; drawn from `tint` too, so adding it
     # left every scene's green and NIR as they were.
@@ -341,8 +358,13 @@ def _scene_bands(
         red = np.where(cloud, 0.44, np.where(shadow, red * 0.4, red))
         blue = np.where(cloud, 0.47, np.where(shadow, blue * 0.4, blue))
         swir = np.where(cloud, 0.35, np.where(shadow, swir * 0.4, swir))
+        if rededge is not None:
+            rededge = np.where(cloud, 0.46, np.where(shadow, rededge * 0.4, rededge))
         scl = np.where(cloud, 9, np.where(shadow, 3, scl)).astype(np.uint8)
-    return {"green": green, "nir": nir, "red": red, "blue": blue, "swir16": swir, "scl": scl}
+    bands = {"green": green, "nir": nir, "red": red, "blue": blue, "swir16": swir, "scl": scl}
+    if rededge is not None:
+        bands["rededge1"] = rededge
+    return bands
 
 
 def _scene_item(
@@ -361,10 +383,13 @@ def _scene_item(
         key: np.clip(np.round((bands[key] + offset) / SCALE), 1, 65535).astype(np.uint16)
         for key in ("green", "nir", "red", "blue")
     }
-    swir = bands["swir16"]
-    h, w = swir.shape[0] // 2 * 2, swir.shape[1] // 2 * 2
-    swir20 = swir[:h, :w].reshape(h // 2, 2, w // 2, 2).mean(axis=(1, 3))
-    dn["swir16"] = np.clip(np.round((swir20 + offset) / SCALE), 1, 65535).astype(np.uint16)
+    for key in ("swir16", "rededge1"):
+        if key not in bands:
+            continue
+        fine = bands[key]
+        h, w = fine.shape[0] // 2 * 2, fine.shape[1] // 2 * 2
+        coarse = fine[:h, :w].reshape(h // 2, 2, w // 2, 2).mean(axis=(1, 3))
+        dn[key] = np.clip(np.round((coarse + offset) / SCALE), 1, 65535).astype(np.uint16)
     dn["scl"] = bands["scl"][::2, ::2]
     cloud_cover = float(np.isin(bands["scl"], [8, 9, 10]).mean() * 100)
     item = pystac.Item(

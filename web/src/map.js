@@ -120,7 +120,8 @@ class LakeMap {
   // The run's overlays (true colour under water probability), fitted into view.
   async showRun(run, { fit = true } = {}) {
     this.removeRun();
-    const names = ["truecolour", "water"].filter((name) => run.overlays[name]);
+    // The water-quality indices are in the layer switch, off until asked for.
+    const names = ["truecolour", "water", "turbidity", "chlorophyll"].filter((name) => run.overlays[name]);
     const urls = await Promise.all(names.map((name) => api.blobUrl(new URL(run.overlays[name].url).pathname)));
     for (const [i, name] of names.entries()) {
       const entry = run.overlays[name];
@@ -128,15 +129,22 @@ class LakeMap {
       const url = urls[i];
       const layer = L.imageOverlay(url, [[south, west], [north, east]], {
         pane: "imagery",
-        opacity: name === "water" ? 0.55 : 1,
+        opacity: name === "water" ? 0.55 : name === "truecolour" ? 1 : 0.85,
         className: `overlay-${name}`,
-      }).addTo(this.map);
+      });
+      if (name === "truecolour" || name === "water") layer.addTo(this.map);
       this.control.addOverlay(layer, entry.title);
       this.overlays[name] = layer;
     }
     this._syncControl();
     const water = run.overlays.water || run.overlays.truecolour;
     if (water && fit) this.fitBbox(water.bounds);
+  }
+
+  // Show one of the run's overlays (a water-quality index, say) over the others.
+  showOverlay(name) {
+    const layer = this.overlays[name];
+    if (layer && !this.map.hasLayer(layer)) layer.addTo(this.map);
   }
 
   fitBbox([west, south, east, north]) {

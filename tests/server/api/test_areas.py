@@ -32,7 +32,7 @@ def test_an_imagery_run_serves_overlays_that_sit_where_the_map_puts_them(
 ):
     client, headers, area, run = area_with_run
     assert run["area_id"] == area["id"] and run["summary"]["scenes_used"] == 11
-    assert set(run["overlays"]) == {"water", "truecolour"}
+    assert set(run["overlays"]) == {"water", "truecolour", "turbidity", "chlorophyll"}
     # The layer switch names what the picture is: the nine clearest of the 11 scenes.
     assert run["overlays"]["truecolour"]["title"] == "true colour, median of 9 clear scenes"
     start = synthetic_lake.truth["start"]
@@ -46,6 +46,8 @@ def test_an_imagery_run_serves_overlays_that_sit_where_the_map_puts_them(
         on_land = overlay_pixel(image, entry["bounds"], *land)
         if layer == "water":
             assert on_water[3] > 0.7 and on_land[3] == 0.0
+        elif layer in ("turbidity", "chlorophyll"):  # drawn over the water only
+            assert on_water[3] > 0.8 and on_land[3] == 0.0
         else:
             # Water is darker than vegetated shore, and bluer than it is red.
             assert on_water[3] == 1.0 and on_water[:3].sum() < on_land[:3].sum()
@@ -227,3 +229,51 @@ def _targets(client, headers, policy_id):
     policy = client.get(f"/v1/policies/{policy_id}", headers=headers).json()
     instance = client.get(f"/v1/instances/{policy['instance_id']}", headers=headers).json()
     return instance["document"]["targets"]
+
+
+def _metres(a, b):
+    dx = (a[0] - b[0]) * 111_320 * math.cos(math.radians(a[1]))
+    return math.hypot(dx, (a[1] - b[1]) * 110_540)
+
+
+def test_the_imagery_suggests_sampling_sites_spread_over_its_water_quality(
+    area_with_run, synthetic_lake
+):
+    """The synthetic lake has a turbid inflow in its main basin and an algal bloom in its
+    second: each index's most extreme suggestion lies in it, every site on sure water."""
+    client, headers, _, run = area_with_run
+    url = f"/v1/imagery-runs/{run['id']}/sites"
+    for index, hot_spot in (("ndti", "turbid_inflow"), ("ndci", "bloom")):
+        got = client.get(url, params={"count": 5, "index": index}, headers=headers)
+        assert got.status_code == 200, got.text
+        body = got.json()
+        sites = body["sites"]
+        assert len(sites) == 5 and body["index"] == index
+        values = [s["value"] for s in sites]
+        assert values == sorted(values, reverse=True)  # the most extreme first
+        top = (sites[0]["lon"], sites[0]["lat"])
+        assert _metres(top, synthetic_lake.truth[hot_spot]) < 300, (top, index)
+        # The suggestions span the index: the top above the lake's 95th percentile, the
+        # lowest below its median.
+        assert values[0] > body["percentiles"]["p95"] and values[-1] < body["percentiles"]["p50"]
+        assert sum(s["share"] for s in sites) == pytest.approx(1.0, abs=1e-3)
+        snapped = client.post(
+            f"/v1/imagery-runs/{run['id']}/snap",
+            json={"points": [[s["lon"], s["lat"]] for s in sites]},
+            headers=headers,
+        ).json()
+        assert all(p["ok"] and p["off_m"] == 0 for p in snapped), snapped  # on sure water
+        distances = [
+            _metres((a["lon"], a["lat"]), (b["lon"], b["lat"]))
+            for a in sites
+            for b in sites
+            if a is not b
+        ]
+        assert min(distances) > 100  # spread out, not heaped on one spot
+    png = client.get(run["overlays"]["turbidity"]["url"], headers=headers)
+    assert png.status_code == 200 and png.content[:4] == b"\x89PNG"
+    assert "turbidity (NDTI)" in run["overlays"]["turbidity"]["title"]
+    too_many = client.get(url, params={"count": 16}, headers=headers)
+    assert too_many.status_code == 422 and "count" in too_many.text
+    wrong = client.get(url, params={"index": "secchi"}, headers=headers)
+    assert wrong.status_code == 422 and "ndti" in wrong.text

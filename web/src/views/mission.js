@@ -141,6 +141,85 @@ async function editor(area, mission) {
   }
   const typedForm = h("form", { class: "row", id: "typed-point", onsubmit: addTyped }, typed, h("button", { type: "submit", class: "quiet" }, "Add point"));
 
+  // Sites the imagery suggests, spread over a water-quality index: shown apart from the
+  // targets until the scientist accepts (or moves, then accepts) or drops each.
+  const suggested = lakeMap.group("suggestions");
+  let suggestions = [];
+  const suggestionList = h("div", { id: "suggestions" });
+  const indices = [["ndti", "turbidity", "turbidity (NDTI)"], ["ndci", "chlorophyll", "chlorophyll-a (NDCI)"]]
+    .filter(([, layer]) => run.overlays[layer]);
+  const indexChoice = h("select", { name: "index", "aria-label": "water-quality index" },
+    indices.map(([value, , text]) => h("option", { value }, text)));
+  const siteCount = h("input", { name: "count", type: "number", min: 1, max: 15, value: 5, size: 3, "aria-label": "how many sites" });
+
+  function drawSuggestions() {
+    suggested.clearLayers();
+    suggestions.forEach((site, i) => {
+      const marker = L.marker([site.lat, site.lon], {
+        draggable: editable,
+        icon: L.divIcon({ className: "", html: h("div", { class: "marker suggestion", dataset: { kind: "suggestion" } }, `s${i + 1}`), iconSize: [22, 22], iconAnchor: [11, 11] }),
+        title: `suggested site s${i + 1}`,
+      }).addTo(suggested);
+      marker.on("dragend", () => {
+        const { lat, lng } = marker.getLatLng();
+        Object.assign(site, { lon: lng, lat, moved: true });
+        showSuggestions();
+      });
+      marker.bindPopup(() => h("div", {}, suggestionText(site, i),
+        h("div", { class: "row" },
+          h("button", { onclick: () => accept(i) }, "Accept"),
+          h("button", { class: "quiet", onclick: () => drop(i) }, "Drop"))));
+    });
+  }
+
+  function suggestionText(site, i) {
+    const moved = site.moved ? " (moved: the value is where it was suggested)" : "";
+    return `s${i + 1}: ${site.index.toUpperCase()} ${site.value.toFixed(3)}${moved}, for ${Math.round(100 * site.share)} % of the water`;
+  }
+
+  function showSuggestions(spread = null) {
+    drawSuggestions();
+    show(suggestionList, suggestions.length ? [
+      spread ? h("p", { class: "muted" }, `Over the lake's sure water the index runs ${spread.p5.toFixed(3)} to ${spread.p95.toFixed(3)} (5th to 95th percentile, median ${spread.p50.toFixed(3)}); most extreme first. Drag a site to move it.`) : null,
+      h("ul", { class: "list" }, suggestions.map((site, i) => h("li", {},
+        h("span", {}, suggestionText(site, i)), " ",
+        h("button", { class: "quiet", onclick: () => accept(i) }, "Accept"), " ",
+        h("button", { class: "quiet", onclick: () => drop(i) }, "Drop")))),
+      h("button", { id: "accept-all", onclick: () => { while (suggestions.length) accept(0); } }, "Accept all"),
+    ] : null);
+  }
+
+  function accept(i) {
+    const [site] = suggestions.splice(i, 1);
+    points.targets.push([site.lon, site.lat]);
+    lakeMap.map.closePopup();
+    showSuggestions();
+    update();
+  }
+
+  function drop(i) {
+    suggestions.splice(i, 1);
+    lakeMap.map.closePopup();
+    showSuggestions();
+  }
+
+  async function suggest() {
+    try {
+      const index = indexChoice.value;
+      const found = await api.get(`/v1/imagery-runs/${run.id}/sites?count=${Number(siteCount.value) || 5}&index=${index}`);
+      suggestions = found.sites.map((site) => ({ ...site, index }));
+      lakeMap.showOverlay(index === "ndti" ? "turbidity" : "chlorophyll");
+      showSuggestions(found.percentiles);
+    } catch (error) {
+      show(suggestionList, h("div", { class: "error" }, error.message));
+    }
+  }
+
+  const suggestForm = indices.length && editable
+    ? h("form", { class: "row", id: "suggest", onsubmit: (event) => { event.preventDefault(); suggest(); } },
+      indexChoice, siteCount, h("button", { type: "submit", class: "quiet" }, "Suggest sites"))
+    : null;
+
   async function save() {
     if (!points.start || !points.targets.length) throw new Error("place the start and at least one target");
     const body = { area_id: area.id, name: name.value.trim(), start: points.start, targets: points.targets, graph: mission.graph, solver: mission.solver };
@@ -186,6 +265,7 @@ async function editor(area, mission) {
       h("button", { class: "quiet", id: "save", onclick: () => save().then(() => toast("mission saved")).catch((e) => show(status, h("div", { class: "error" }, e.message))) }, "Save"),
       h("button", { id: "plan", onclick: plan }, "Plan")) : null,
     status,
+    suggestForm ? [h("h3", {}, "Sites the imagery suggests"), suggestForm, suggestionList] : null,
     h("h3", {}, "Plans"), plans);
   await update();
   await listPlans();
