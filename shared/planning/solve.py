@@ -16,11 +16,12 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from shared.errors import InstanceError, StartStateError
 from shared.planning.aostar import AOStar, SearchStats
 from shared.planning.baselines import tsp_rule
+from shared.planning.budget import DEFAULT_MAX_STATES, budget_policy, expected_reachable
 from shared.planning.compiled import CompiledAOStar, unavailable_reason
 from shared.planning.heuristic import DEFAULT_TABLE_BUDGET, ClairvoyantBound
 from shared.planning.instance import Instance, NodeId, format_validation_error
 from shared.planning.model import State, TreeBuilder, TreeTimeout
-from shared.planning.policy import Policy, PolicyStatistics, policy_statistics
+from shared.planning.policy import Policy, PolicyStatistics, branches, policy_statistics
 from shared.planning.problem import BlockingModel, Problem
 
 __all__ = ["EdgeState", "SolveResult", "SolveStatus", "SolverParameters", "StartState", "solve"]
@@ -50,6 +51,12 @@ class SolverParameters(BaseModel):
         ge=1,
         description="work units for the heuristic's tables; by default the solver starts "
         "small and rebuilds a stronger heuristic when the search runs long",
+    )
+    budget_m: float | None = Field(
+        default=None,
+        gt=0,
+        description="a travel budget (a battery's range): every branch sails at most this; "
+        "the policy then visits the most targets it can in expectation, then sails the least",
     )
     engine: Literal["auto", "compiled", "python"] = Field(
         default="auto",
@@ -86,6 +93,12 @@ class SolveResult:
     dropped_targets: list[NodeId] = field(default_factory=list)
     search: SearchStats = field(default_factory=SearchStats)
     seconds: float = 0.0
+    budget_m: float | None = None
+    expected_visited: float | None = None
+    """Under a budget: the targets the policy visits, in expectation."""
+    coverage: float | None = None
+    """Under a budget: the expected share of the reachable targets it visits."""
+    longest_branch_m: float | None = None
 
     @property
     def gap(self) -> float | None:
@@ -114,6 +127,16 @@ class SolveResult:
             "restarts": self.search.restarts,
             "engine": self.search.engine,
             "seconds": round(self.seconds, 6),
+            **(
+                {
+                    "budget_m": self.budget_m,
+                    "expected_visited": self.expected_visited,
+                    "coverage": self.coverage,
+                    "longest_branch_m": self.longest_branch_m,
+                }
+                if self.budget_m is not None
+                else {}
+            ),
         }
 
 
@@ -271,6 +294,13 @@ def solve(
             seconds=time.perf_counter() - began,
         )
 
+    if params.engine == "compiled" and params.budget_m is not None:
+        return SolveResult(
+            SolveStatus.INVALID_INPUT,
+            "parameters.engine: the compiled core has no travel budget; use engine 'auto' or "
+            "'python' with budget_m",
+            seconds=time.perf_counter() - began,
+        )
     if params.engine == "compiled" and unavailable_reason(problem):
         return SolveResult(
             SolveStatus.INVALID_INPUT,
@@ -287,7 +317,15 @@ def solve(
             seconds=time.perf_counter() - began,
         )
 
-    search, exact, tree, cost = _best_policy(problem, root, params, began)
+    search, exact, tree, cost = _best_policy(
+        problem, root, params.model_copy(update={"budget_m": None}), began
+    )
+    if params.budget_m is not None:
+        walked = branches(instance, Policy.model_validate({"expected_cost": cost, "root": tree}))
+        longest = max(b.cost for b in walked)
+        if not (exact and longest <= params.budget_m):
+            return _solve_within_budget(instance, problem, root, params, began)
+        # The unconstrained optimum fits in the budget: it is the budget's optimum too.
     lower = cost if exact else min(search.lower_bound, cost)
     policy_doc = {"expected_cost": cost, "root": tree}
     message = ""
@@ -297,6 +335,19 @@ def solve(
     if not exact:
         message = (message + "; " if message else "") + "search budget ran out before optimality"
     policy = Policy.model_validate(policy_doc)
+    budgeted: dict[str, Any] = {}
+    if params.budget_m is not None:
+        message = (message + "; " if message else "") + (
+            f"every branch within {params.budget_m:g} m (the longest {longest:.0f} m): the "
+            "unconstrained optimum fits"
+        )
+        reachable = expected_reachable(problem)
+        budgeted = {
+            "budget_m": params.budget_m,
+            "expected_visited": reachable,
+            "coverage": None if reachable is None else 1.0,
+            "longest_branch_m": longest,
+        }
     return SolveResult(
         status=status,
         message=message,
@@ -307,6 +358,60 @@ def solve(
         dropped_targets=dropped,
         search=search.stats,
         seconds=time.perf_counter() - began,
+        **budgeted,
+    )
+
+
+def _solve_within_budget(
+    instance: Instance, problem: Problem, root: State, params: SolverParameters, began: float
+) -> SolveResult:
+    """`solve` with `parameters.budget_m`: the budgeted search (`shared.planning.budget`)."""
+    assert params.budget_m is not None
+    budget = params.budget_m
+    limit = params.time_limit_s
+    found = budget_policy(
+        problem,
+        root,
+        budget,
+        deadline=None if limit is None else began + SEARCH_SHARE * limit,
+        max_states=params.max_expansions or DEFAULT_MAX_STATES,
+    )
+    dropped = list(problem.dropped_targets)
+    if found is None:
+        home = float(problem.known(root.open).pos_dist[root.pos, problem.pos_of[problem.start]])
+        return SolveResult(
+            SolveStatus.INFEASIBLE,
+            f"parameters.budget_m: {budget:g} m is less than the way home ({home:.0f} m); "
+            "raise the budget",
+            dropped_targets=dropped,
+            seconds=time.perf_counter() - began,
+            budget_m=budget,
+        )
+    coverage = found.coverage
+    parts = [f"every branch within {budget:g} m (the longest {found.longest_branch_m:.0f} m)"]
+    if coverage is not None and coverage < 1 - 1e-9:
+        parts.append(f"visits {100 * coverage:.1f} % of the reachable targets in expectation")
+    if not found.exact:
+        parts.append(
+            f"search stopped after {found.states} states: a greedy policy within the budget"
+        )
+    if dropped:
+        parts.append(f"dropped targets no world can reach: {dropped}")
+    policy = Policy.model_validate(found.policy)
+    return SolveResult(
+        status=SolveStatus.EXACT if found.exact else SolveStatus.APPROXIMATE,
+        message="; ".join(parts),
+        policy=found.policy,
+        expected_cost=found.expected_cost,
+        lower_bound=found.expected_cost if found.exact else None,
+        statistics=policy_statistics(instance, policy),
+        dropped_targets=dropped,
+        search=SearchStats(nodes=found.states, expanded=found.states, engine="budget"),
+        seconds=time.perf_counter() - began,
+        budget_m=budget,
+        expected_visited=found.expected_visited,
+        coverage=coverage,
+        longest_branch_m=found.longest_branch_m,
     )
 
 

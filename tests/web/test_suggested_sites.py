@@ -67,3 +67,37 @@ def test_a_scientist_takes_the_suggested_sites_as_targets(page, web_server, synt
         assert page.errors == [], page.errors
     finally:
         httpx.delete(f"{web_server.url}/v1/areas/{area['id']}", headers=headers)
+
+
+def test_a_battery_budget_set_in_the_editor_bounds_every_branch(page, web_server, synthetic_lake):
+    """Planned without a limit first; then with a budget under its longest branch, typed in
+    the mission editor: the policy page says every branch keeps within it, and what share of
+    the targets that leaves."""
+    from tests.web.test_web_map import _policy
+
+    headers = {"Authorization": f"Bearer {web_server.tokens['planner']}"}
+    free_id, _ = _policy(web_server, synthetic_lake, "Budget lake")
+    with httpx.Client(base_url=web_server.url, headers=headers, timeout=30) as c:
+        free = c.get(f"/v1/policies/{free_id}").json()
+        longest = max(b["cost"] for b in free["statistics"]["branches"])
+        area = next(a for a in c.get("/v1/areas").json() if a["name"] == "Budget lake")
+        [mission] = c.get("/v1/missions", params={"area_id": area["id"]}).json()
+    budget_km = round(0.8 * longest / 1000, 2)
+    sign_in(page, web_server, "planner")
+    page.goto(f"{web_server.url}/map/#/missions/{mission['id']}")
+    page.wait_for_selector("input[name=budget_km]")
+    page.fill("input[name=budget_km]", str(budget_km))
+    page.click("#plan")
+    page.wait_for_selector("#budget", timeout=120_000)
+    text = page.inner_text("#budget")
+    assert text.startswith(f"every branch within {budget_km:.2f} km"), text
+    policy_id = int(page.evaluate("location.hash").rsplit("/", 1)[1])
+    with httpx.Client(base_url=web_server.url, headers=headers, timeout=30) as c:
+        planned = c.get(f"/v1/policies/{policy_id}").json()
+        saved = c.get(f"/v1/missions/{mission['id']}").json()
+    assert saved["solver"]["budget_m"] == budget_km * 1000
+    assert max(b["cost"] for b in planned["statistics"]["branches"]) <= budget_km * 1000 + 1e-6
+    coverage = planned["statistics"]["coverage"]
+    assert (coverage < 1) == ("of the reachable targets" in text), (coverage, text)
+    screenshot(page, "budget-policy")
+    assert page.errors == [], page.errors

@@ -69,6 +69,15 @@ def plan_solve(
         ),
     ] = None,
     show: Annotated[bool, typer.Option("--show", help="Draw the policy tree on stderr.")] = False,
+    budget_m: Annotated[
+        float | None,
+        typer.Option(
+            "--budget-m",
+            min=0.001,
+            help="A travel budget (metres, e.g. a battery's range): every branch within it, "
+            "the most targets it allows.",
+        ),
+    ] = None,
 ) -> None:
     """Solve an instance exactly with PCCTP-AO* and print its statistics as one JSON object."""
     from shared.planning.instance import load_instance
@@ -84,7 +93,8 @@ def plan_solve(
             raise VoyageurError(f"{start_state}: cannot read the start state ({exc})") from None
     from shared.planning.geometry import cost_warnings
 
-    result = solve(instance, time_limit_s=time_limit, start_state=state)
+    parameters = {} if budget_m is None else {"budget_m": budget_m}
+    result = solve(instance, time_limit_s=time_limit, start_state=state, parameters=parameters)
     if result.status is SolveStatus.INVALID_INPUT:
         raise VoyageurError(result.message)
     if result.message:

@@ -220,9 +220,22 @@ async function editor(area, mission) {
       indexChoice, siteCount, h("button", { type: "submit", class: "quiet" }, "Suggest sites"))
     : null;
 
+  // A battery's range: every branch of the plan keeps within it (empty: no limit).
+  const budget = h("input", { name: "budget_km", type: "number", min: 0.01, step: 0.01, size: 6,
+    value: mission.solver && mission.solver.budget_m ? String(mission.solver.budget_m / 1000) : "", placeholder: "no limit" });
+
+  function solverOptions() {
+    const options = { ...(mission.solver || {}) };
+    const km = Number(budget.value);
+    if (budget.value.trim() === "") delete options.budget_m;
+    else if (!(km > 0)) throw new Error("the battery budget is a distance in km above 0 (empty: no limit)");
+    else options.budget_m = km * 1000;
+    return options;
+  }
+
   async function save() {
     if (!points.start || !points.targets.length) throw new Error("place the start and at least one target");
-    const body = { area_id: area.id, name: name.value.trim(), start: points.start, targets: points.targets, graph: mission.graph, solver: mission.solver };
+    const body = { area_id: area.id, name: name.value.trim(), start: points.start, targets: points.targets, graph: mission.graph, solver: solverOptions() };
     const saved = mission.id ? await api.put(`/v1/missions/${mission.id}`, body) : await api.post("/v1/missions", body);
     if (!mission.id) {
       mission.id = saved.id;
@@ -260,6 +273,7 @@ async function editor(area, mission) {
     h("h2", {}, mission.id ? mission.name || `Mission ${mission.id}` : "New mission"),
     editable ? h("p", { class: "muted" }, "Click the map to place the start, then each target. Drag to move; click a marker to delete it.") : null,
     h("label", {}, "Name", name),
+    editable ? h("label", {}, "Battery budget (km): every branch within it", budget) : null,
     counts, editable ? [typedForm, typedError] : null, warnings,
     editable ? h("div", { class: "row" },
       h("button", { class: "quiet", id: "save", onclick: () => save().then(() => toast("mission saved")).catch((e) => show(status, h("div", { class: "error" }, e.message))) }, "Save"),

@@ -183,6 +183,8 @@ export async function policyView(policyId, missionId, studyId = null) {
       h("dt", {}, "Passages"), h("dd", { id: "blocking" }, instance.scenarios
         ? `correlated by ${instance.scenarios.length} scenarios: ${instance.scenarios.map((sc) => `${sc.name} (${percent(sc.weight)})`).join(", ")}`
         : "independent"),
+      stats.budget_m ? [h("dt", {}, "Budget"), h("dd", { id: "budget" },
+        `every branch within ${metres(stats.budget_m)} (the longest ${metres(stats.longest_branch_m)})${stats.coverage !== null && stats.coverage !== undefined && stats.coverage < 1 - 1e-9 ? `; visits ${percent(stats.coverage)} of the reachable targets` : ""}`)] : null,
       h("dt", {}, "Contingencies"), h("dd", {}, stats.contingencies),
       h("dt", {}, "Depth"), h("dd", {}, stats.depth),
       h("dt", {}, "Solved in"), h("dd", {}, stats.seconds !== undefined ? `${stats.seconds.toFixed(2)} s` : "–")),
