@@ -33,6 +33,22 @@ def test_plan_solve_prints_only_json_and_writes_the_policy(tmp_path):
     assert checked["valid"] and checked["expected_cost"] == pytest.approx(reference, rel=1e-6)
 
 
+def test_plan_solve_keeps_every_branch_within_a_battery_budget(tmp_path):
+    lake = tmp_path / "lake.json"
+    assert voyageur("plan", "example", "--out", str(lake)).returncode == 0
+    # 500 Wh at 15 Wh/km: 33.3 km, short of the unconstrained plan's longest branch.
+    run = voyageur(
+        "plan", "solve", str(lake), "--budget-wh", "500", "--out", str(tmp_path / "p.json")
+    )
+    assert run.returncode == 0, run.stderr
+    summary = json.loads(run.stdout)
+    assert summary["status"] == "exact" and summary["budget_m"] == pytest.approx(33333.33, abs=0.01)
+    assert summary["longest_branch_m"] <= summary["budget_m"] and 0.9 < summary["coverage"] < 1
+    assert "visits 94.2 % of the reachable targets" in run.stderr
+    both = voyageur("plan", "solve", str(lake), "--budget-wh", "5", "--budget-m", "5")
+    assert both.returncode == 2 and "give one of --budget-m and --budget-wh" in both.stderr
+
+
 def test_plan_compare_reports_every_method():
     run = voyageur("plan", "compare", str(CASE))
     assert run.returncode == 0, run.stderr

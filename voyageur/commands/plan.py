@@ -78,6 +78,18 @@ def plan_solve(
             "the most targets it allows.",
         ),
     ] = None,
+    budget_wh: Annotated[
+        float | None,
+        typer.Option(
+            "--budget-wh",
+            min=0.001,
+            help="The budget as battery energy (Wh), turned into metres by --wh-per-km.",
+        ),
+    ] = None,
+    wh_per_km: Annotated[
+        float,
+        typer.Option(min=0.001, help="--budget-wh: what a kilometre costs (the boat's figure)."),
+    ] = 15.0,
 ) -> None:
     """Solve an instance exactly with PCCTP-AO* and print its statistics as one JSON object."""
     from shared.planning.instance import load_instance
@@ -93,6 +105,10 @@ def plan_solve(
             raise VoyageurError(f"{start_state}: cannot read the start state ({exc})") from None
     from shared.planning.geometry import cost_warnings
 
+    if budget_m is not None and budget_wh is not None:
+        raise typer.BadParameter("give one of --budget-m and --budget-wh", param_hint="--budget-wh")
+    if budget_wh is not None:
+        budget_m = budget_wh / wh_per_km * 1000.0
     parameters = {} if budget_m is None else {"budget_m": budget_m}
     result = solve(instance, time_limit_s=time_limit, start_state=state, parameters=parameters)
     if result.status is SolveStatus.INVALID_INPUT:
