@@ -199,6 +199,7 @@ class Executor:
         if mem.phase == "retreat":
             mem.retreat = []
             if mem.retreat_then == "home":
+                mem.phase = "hold"  # standing on the node: the way home starts here
                 self._go_home()
                 return
             mem.phase, mem.leg = "travel", 1  # the replan below picks the decision

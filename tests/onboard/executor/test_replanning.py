@@ -126,12 +126,19 @@ def test_a_target_that_is_no_node_is_refused(lake):
     assert sim.executor.memory.added_targets == [] and sim.executor.memory.pending_replan is None
 
 
-def test_a_blocked_waterway_on_the_way_home_is_sailed_round(lake):
-    sim = _sim(lake, {**OPEN, "0-4": False, "0-1": False})
+def test_a_blocked_waterway_on_the_way_home_sends_the_boat_another_way(lake):
+    """Homing finishes the leg being sailed first (0 to 8 here), and that leg is blocked:
+    the boat turns back to 0 and goes home from there, with no solver."""
+    sim = _sim(lake, {**OPEN, SURE_FIRST_LEG: False})
     for _ in range(600):
         sim.step()
-    sim.executor.battery_low("test: battery")
+    assert sim.executor.battery_low("test: battery")
+    assert sim.executor.memory.homing_route == ["0", "8", "0"]
     outcome = sim.run(max_sim_s=6 * 3600)
     assert outcome.status == "done"
     mem = sim.executor.memory
-    assert mem.route[-1] == "0" and not mem.replans  # homing needs no solver, only a way
+    assert (
+        mem.edge_states[SURE_FIRST_LEG] == "blocked"
+        and mem.edge_evidence[SURE_FIRST_LEG] == "timer"
+    )
+    assert mem.route == ["0"] and not mem.replans  # never reached 8; home needs no solver
