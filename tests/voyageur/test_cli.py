@@ -44,7 +44,8 @@ def test_plan_solve_keeps_every_branch_within_a_battery_budget(tmp_path):
     summary = json.loads(run.stdout)
     assert summary["status"] == "exact" and summary["budget_m"] == pytest.approx(33333.33, abs=0.01)
     assert summary["longest_branch_m"] <= summary["budget_m"] and 0.9 < summary["coverage"] < 1
-    assert "visits 94.2 % of the reachable targets" in run.stderr
+    assert "visits 94.2 % of the reachable targets" in summary["message"]
+    assert "note: every branch within 33333.3 m" in run.stderr  # said, not only printed
     both = voyageur("plan", "solve", str(lake), "--budget-wh", "5", "--budget-m", "5")
     assert both.returncode == 2 and "give one of --budget-m and --budget-wh" in both.stderr
 
