@@ -21,7 +21,7 @@ from typing import Any, Literal
 
 from onboard.config import BoatConfig
 from shared.errors import VoyageurError
-from shared.messages import ExecutionPackage
+from shared.messages import ExecutionPackage, ExecutorParameters
 
 __all__ = ["Check", "blocking", "preflight"]
 
@@ -90,7 +90,7 @@ def _autopilot(config: BoatConfig, package: ExecutionPackage | None) -> list[Che
             + (f": {prearm[-1]}" if state.prearm_ok is False and prearm else ""),
         )
     ]
-    max_hdop = package.executor.max_hdop if package is not None else 5.0
+    max_hdop = _max_hdop(config, package)
     if state.fix_type < 3:
         checks.append(Check("gps", "fail", f"no 3D fix (fix type {state.fix_type})"))
     else:
@@ -155,8 +155,20 @@ def _nmea(config: BoatConfig, package: ExecutionPackage | None, listen_s: float)
         return Check("gps", "fail", f"no NMEA fix heard in {listen_s:g} s on {config.gps.port}")
     if best.quality == 0 or math.isnan(best.x):
         return Check("gps", "fail", "the GPS sends sentences but has no fix")
-    status: Status = "ok" if best.hdop <= 5.0 else "warn"
-    return Check("gps", status, f"fix quality {best.quality}, HDOP {best.hdop:.1f}")
+    max_hdop = _max_hdop(config, package)
+    status: Status = "ok" if best.hdop <= max_hdop else "warn"
+    return Check(
+        "gps",
+        status,
+        f"fix quality {best.quality}, HDOP {best.hdop:.1f} (fixes count up to {max_hdop:g})",
+    )
+
+
+def _max_hdop(config: BoatConfig, package: ExecutionPackage | None) -> float:
+    """The HDOP the executor will trust on this boat: the package's, with the boat's
+    overrides (the limit the mission's fixes are judged by, not a fixed 5)."""
+    base = package.executor if package is not None else ExecutorParameters()
+    return base.overridden(config.executor).max_hdop
 
 
 def _streams(config: BoatConfig, listen_s: float) -> list[Check]:

@@ -105,6 +105,12 @@ def test_a_ready_boat_passes_and_a_missing_fix_blocks(tmp_path, package, rover):
         assert "Jetson offset learnt from" in checks["clock"]["detail"]
         assert checks["state"]["status"] == "ok" and checks["logs"]["status"] == "ok"
         assert "preflight" in run.stderr  # the table, for the person at the shore
+        # The HDOP limit is the one this boat's executor trusts, overrides included.
+        (tmp_path / "strict").mkdir()
+        strict = _config(tmp_path / "strict", port, endpoint, executor="{max_hdop: 0.5}")
+        run = voyageur("onboard", "check", "--config", str(strict), "--package", str(package))
+        gps = _checks(run)["gps"]
+        assert gps["status"] == "warn" and "HDOP 0.9 (fixes count up to 0.5)" in gps["detail"], gps
 
         sim.fix_type = 1
         sim.set_battery(10.0)
