@@ -226,6 +226,7 @@ def passages_report(
             {
                 "u": edge["u"],
                 "v": edge["v"],
+                "kind": edge.get("kind"),
                 "middle": list(middles[key]) if key in middles else None,
                 "p_block_satellite": satellite,
                 "p_block_planned": float(edge["p_block"]),

@@ -153,6 +153,9 @@ class PassageOut(BaseModel):
 
     u: int | str
     v: int | str
+    kind: str | None = Field(
+        default=None, description="pinch (a narrow passage) or windy (open water in wind)"
+    )
     middle: list[float] | None = Field(description="lon, lat of the middle of its waterway")
     p_block_satellite: float
     p_block_planned: float = Field(description="what this instance's plans used")

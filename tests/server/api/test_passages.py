@@ -88,6 +88,7 @@ def test_a_passage_found_blocked_moves_the_next_plan(area_with_run, synthetic_la
     assert report.status_code == 200, report.text
     evidence = next(r for r in report.json() if f"{r['u']}-{r['v']}" == key)
     assert evidence["p_block_satellite"] == evidence["p_block_planned"] == p
+    assert evidence["kind"] == "pinch"
     assert evidence["p_block_now"] == pytest.approx(learnt)
     assert (evidence["blocked"], evidence["open"]) == (1, 0)
     assert evidence["history"] == pytest.approx([p, learnt])

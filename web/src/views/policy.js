@@ -300,6 +300,8 @@ function planContrast(mine, theirs, describe, start) {
       h("div", {}, h("h5", {}, "Passages taken as independent"), h("ul", { class: "tree", id: "contrast-independent" }, right))));
 }
 
+const KINDS = { pinch: "narrow passage", windy: "windy crossing" };
+
 // Per uncertain passage: the satellite's estimate, what this policy planned with, and what
 // every boat's attempt of it since has made of it (a Beta posterior), with the dates.
 function passageEvidence(passages) {
@@ -311,7 +313,7 @@ function passageEvidence(passages) {
     const [lo, hi] = p.interval_90;
     const moved = p.history.map((x) => percent(x)).join(" → ");
     return h("li", { dataset: { edge: `${p.u}-${p.v}` } },
-      h("div", {}, h("b", {}, `${p.u}–${p.v}`), ` · satellite ${percent(p.p_block_satellite)} · planned ${percent(p.p_block_planned)} · `,
+      h("div", {}, h("b", {}, `${p.u}–${p.v}`), KINDS[p.kind] ? ` · ${KINDS[p.kind]}` : "", ` · satellite ${percent(p.p_block_satellite)} · planned ${percent(p.p_block_planned)} · `,
         h("b", {}, `now ${percent(p.p_block_now)}`), h("span", { class: "muted" }, ` (90 %: ${percent(lo)}–${percent(hi)})`)),
       p.observations.length
         ? h("div", { class: "muted" }, `${p.blocked} blocked, ${p.open} open; moved ${moved}`)
