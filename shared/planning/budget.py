@@ -23,12 +23,21 @@ the optimum within the whole policy, and the recursion is exact.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from shared.planning.model import Attempt, Goto, State, attempt_outcomes, goto_outcome
+from shared.planning.model import (
+    Action,
+    Attempt,
+    Finish,
+    Goto,
+    State,
+    attempt_outcomes,
+    goto_outcome,
+)
 from shared.planning.problem import Problem, bits
 
 __all__ = ["DEFAULT_MAX_STATES", "BudgetResult", "budget_policy", "expected_reachable"]
@@ -80,8 +89,16 @@ def _better(a: tuple[float, float], b: tuple[float, float]) -> bool:
 
 
 class _Search:
-    def __init__(self, problem: Problem, budget: float, deadline: float | None, max_states: int):
+    def __init__(
+        self,
+        problem: Problem,
+        budget: float,
+        deadline: float | None,
+        max_states: int,
+        guide: Callable[[State], Action] | None = None,
+    ):
         self.p = problem
+        self.guide = guide
         self.budget = budget + 1e-6  # a branch that uses the budget to the millimetre fits
         self.deadline = deadline
         self.max_states = max_states
@@ -157,9 +174,28 @@ class _Search:
         self.memo[key] = (best, choice)
         return best, choice
 
-    def greedy(self, state: State, used: float) -> _Action:
-        """Nearest target that lets the boat home, else the cheapest safe attempt, else home."""
+    def guided(self, state: State, used: float) -> _Action:
+        """The unconstrained policy's move where the budget allows it (its Finish taken one
+        target at a time, in its tour's order), else the greedy rule's."""
+        assert self.guide is not None
         options = self.actions(state, used)
+        wanted = self.guide(state)
+        if isinstance(wanted, Finish):
+            metric = self.p.known(state.open)
+            required = self.p.required(state.visited, state.blocked) & metric.reach_targets
+            if not required:
+                return _Home()
+            order = metric.tour_route(state.pos, required)
+            wanted = Goto(int(self.p.target_pos[order[0]]))
+        if any(a == wanted for a, _ in options):
+            return wanted
+        return self.greedy(state, used, options)
+
+    def greedy(
+        self, state: State, used: float, options: list[tuple[_Action, Any]] | None = None
+    ) -> _Action:
+        """Nearest target that lets the boat home, else the cheapest safe attempt, else home."""
+        options = self.actions(state, used) if options is None else options
         gotos = [(o[0], a) for a, o in options if isinstance(a, Goto)]
         if gotos:
             return min(gotos, key=lambda t: t[0])[1]
@@ -169,16 +205,31 @@ class _Search:
         return _Home()
 
 
+Rule = Callable[["_Search", State, float], _Action]
+
+
+def _searched(search: _Search, state: State, used: float) -> _Action:
+    return search.value(state, used)[1]
+
+
+def _greedy(search: _Search, state: State, used: float) -> _Action:
+    return search.greedy(state, used)
+
+
+def _guided(search: _Search, state: State, used: float) -> _Action:
+    return search.guided(state, used)
+
+
 def _tree(
-    search: _Search, state: State, used: float, exact: bool
+    search: _Search, state: State, used: float, rule: Rule
 ) -> tuple[dict[str, Any], float, float, float]:
-    """The decision tree from (state, used): (tree, expected cost, expected visited, the
-    longest branch's travel from here)."""
+    """The decision tree from (state, used) under `rule`: (tree, expected cost, expected
+    visited, the longest branch's travel from here)."""
     p = search.p
     path = [p.positions[state.pos]]
     cost = 0.0
     while True:
-        action = search.value(state, used)[1] if exact else search.greedy(state, used)
+        action = rule(search, state, used)
         metric = p.known(state.open)
         if isinstance(action, _Home):
             route, _ = metric.path(state.pos, p.start)
@@ -195,9 +246,9 @@ def _tree(
         there = p.positions[int(p.edge_pos[action.edge, 1 - action.side])]
         path += metric.path(state.pos, here)[0][1:]
         base = used + travel
-        t_open, e_open, v_open, l_open = _tree(search, s_open, base + c_open, exact)
+        t_open, e_open, v_open, l_open = _tree(search, s_open, base + c_open, rule)
         t_blocked, e_blocked, v_blocked, l_blocked = _tree(
-            search, s_blocked, base + c_blocked, exact
+            search, s_blocked, base + c_blocked, rule
         )
         decision = {
             "path": [p.ids[n] for n in path],
@@ -231,10 +282,12 @@ def budget_policy(
     *,
     deadline: float | None = None,
     max_states: int = DEFAULT_MAX_STATES,
+    guide: Callable[[State], Action] | None = None,
 ) -> BudgetResult | None:
     """The best policy within the budget from `root`; None when not even the way home from
-    `root` fits in it."""
-    search = _Search(problem, budget_m, deadline, max_states)
+    `root` fits in it. `guide` (the unconstrained optimum's rule) makes a better fallback
+    when the search cannot finish: the better of it and the greedy rule is kept."""
+    search = _Search(problem, budget_m, deadline, max_states, guide)
     if search._home_m(root) > search.budget:
         return None
     exact = True
@@ -242,7 +295,16 @@ def budget_policy(
         search.value(root, 0.0)
     except _Stop:
         exact = False
-    tree, cost, visited, longest = _tree(search, root, 0.0, exact)
+    if exact:
+        tree, cost, visited, longest = _tree(search, root, 0.0, _searched)
+    else:
+        candidates = [_tree(search, root, 0.0, _greedy)]
+        if guide is not None:
+            candidates.append(_tree(search, root, 0.0, _guided))
+        tree, cost, visited, longest = candidates[0]
+        for candidate in candidates[1:]:
+            if _better((candidate[2], candidate[1]), (visited, cost)):
+                tree, cost, visited, longest = candidate
     return BudgetResult(
         policy={"expected_cost": cost, "root": tree},
         expected_cost=cost,

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any, Literal
@@ -20,7 +20,7 @@ from shared.planning.budget import DEFAULT_MAX_STATES, budget_policy, expected_r
 from shared.planning.compiled import CompiledAOStar, unavailable_reason
 from shared.planning.heuristic import DEFAULT_TABLE_BUDGET, ClairvoyantBound
 from shared.planning.instance import Instance, NodeId, format_validation_error
-from shared.planning.model import State, TreeBuilder, TreeTimeout
+from shared.planning.model import Action, State, TreeBuilder, TreeTimeout
 from shared.planning.policy import Policy, PolicyStatistics, branches, policy_statistics
 from shared.planning.problem import BlockingModel, Problem
 
@@ -324,7 +324,8 @@ def solve(
         walked = branches(instance, Policy.model_validate({"expected_cost": cost, "root": tree}))
         longest = max(b.cost for b in walked)
         if not (exact and longest <= params.budget_m):
-            return _solve_within_budget(instance, problem, root, params, began)
+            guide = search.choose(tsp_rule(problem))
+            return _solve_within_budget(instance, problem, root, params, began, guide)
         # The unconstrained optimum fits in the budget: it is the budget's optimum too.
     lower = cost if exact else min(search.lower_bound, cost)
     policy_doc = {"expected_cost": cost, "root": tree}
@@ -363,7 +364,12 @@ def solve(
 
 
 def _solve_within_budget(
-    instance: Instance, problem: Problem, root: State, params: SolverParameters, began: float
+    instance: Instance,
+    problem: Problem,
+    root: State,
+    params: SolverParameters,
+    began: float,
+    guide: Callable[[State], Action] | None = None,
 ) -> SolveResult:
     """`solve` with `parameters.budget_m`: the budgeted search (`shared.planning.budget`)."""
     assert params.budget_m is not None
@@ -375,6 +381,7 @@ def _solve_within_budget(
         budget,
         deadline=None if limit is None else began + SEARCH_SHARE * limit,
         max_states=params.max_expansions or DEFAULT_MAX_STATES,
+        guide=guide,
     )
     dropped = list(problem.dropped_targets)
     if found is None:
@@ -393,7 +400,8 @@ def _solve_within_budget(
         parts.append(f"visits {100 * coverage:.1f} % of the reachable targets in expectation")
     if not found.exact:
         parts.append(
-            f"search stopped after {found.states} states: a greedy policy within the budget"
+            f"search stopped after {found.states} states: the unconstrained plan where the "
+            "budget allows it, a greedy rule elsewhere"
         )
     if dropped:
         parts.append(f"dropped targets no world can reach: {dropped}")

@@ -4,6 +4,7 @@ every branch within it when it is tight, and the most targets it allows."""
 from __future__ import annotations
 
 import math
+import re
 
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -133,3 +134,20 @@ def test_the_small_lake_under_its_own_longest_branch_is_the_unconstrained_optimu
     )
     summary = tighter.summary()
     assert summary["budget_m"] == 0.9 * longest and summary["coverage"] == tighter.coverage
+
+
+def test_a_search_cut_short_says_so_and_still_keeps_every_branch_within_the_budget():
+    lake = small_lake(0.25)
+    free = solve(lake)
+    assert free.statistics is not None
+    budget = 0.9 * max(b.cost for b in free.statistics.branches)
+    cut = solve(lake, parameters={"budget_m": budget, "max_expansions": 50})
+    assert cut.status is SolveStatus.APPROXIMATE
+    assert re.search(r"search stopped after 5\d states: the unconstrained plan", cut.message)
+    assert cut.policy is not None and cut.statistics is not None
+    assert max(b.cost for b in cut.statistics.branches) <= budget + 1e-6
+    # The unconstrained plan, followed where the budget allows, covers as much as the exact
+    # answer on this lake (97.8 %), where the greedy rule alone visits less.
+    exact = solve(lake, parameters={"budget_m": budget})
+    assert cut.coverage is not None and exact.coverage is not None
+    assert cut.coverage == pytest.approx(exact.coverage, abs=0.05)
