@@ -16,6 +16,11 @@ run at all (no good fix under the trees by a blockage), a watchdog ends the atte
 blocked branch, the conservative one. When the local stack gives up against an obstacle
 (`stuck` after its retries), the attempt ends blocked at once on that evidence.
 
+A leg the policy takes as open can be blocked too (a fallen tree, a boom across a channel):
+its own timer (`sure_leg_factor`), the local stack giving up on it, or an operator says so,
+and the boat goes back to the node it left and replans there with the shared solver; an
+operator's `add_target` replans at the next node (`docs/boat.md`, Replanning on board).
+
 The executor is a pure state machine driven by `update(fix, now)`; it owns no thread and no
 link, so the simulator, the Zenoh node and the tests drive the same code.
 """
@@ -266,10 +271,11 @@ class Executor:
         else:
             near, far = mem.homing_route[0], mem.homing_route[1]
         key = pair(near, far)
-        log.warning("%s-%s is blocked (%s): back to %s to replan", near, far, why, near)
+        mem.retreat_then = "home" if mem.phase == "homing" else "replan"
+        then = "to replan" if mem.retreat_then == "replan" else "and home another way"
+        log.warning("%s-%s is blocked (%s): back to %s %s", near, far, why, near, then)
         mem.edge_states[key] = "blocked"
         mem.edge_evidence[key] = why
-        mem.retreat_then = "home" if mem.phase == "homing" else "replan"
         if mem.retreat_then == "replan":
             mem.pending_replan = f"{near}-{far} found blocked ({why})"
         mem.retreat, mem.phase, mem.leg_used_s = [far, near], "retreat", 0.0
