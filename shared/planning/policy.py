@@ -243,12 +243,15 @@ def walk(
     start_node: NodeId | None = None,
     visited: set[NodeId] | None = None,
     known: Mapping[frozenset[NodeId], bool] | None = None,
+    budget_m: float | None = None,
 ) -> float:
     """Replay the policy in the world where exactly `open_edges` (stochastic) are open.
 
     Raises `PolicyError` at the first step the semantics forbid: an edge not in the instance,
     a stochastic edge used before it is known traversable, an attempt of a known edge, an end
     away from the start or with a reachable target unvisited. Returns the walk's total cost.
+    With `budget_m` (a policy planned under a travel budget) targets may be left, but the
+    walk must keep within the budget.
     """
     graph = _Graph(instance)
     states: dict[frozenset[NodeId], bool] = dict(known or {})
@@ -273,6 +276,12 @@ def walk(
         if node.attempt is None:
             if here != instance.start:
                 raise PolicyError(f"the mission ends at {here!r}, not at the start")
+            if budget_m is not None:
+                if cost > budget_m + 1e-6:
+                    raise PolicyError(
+                        f"the walk sails {cost:.1f} m, over the budget of {budget_m:g} m"
+                    )
+                return cost
             missing = (graph.targets & _reachable(instance, open_edges)) - seen
             if missing:
                 raise PolicyError(f"the mission ends with reachable targets unvisited: {missing}")

@@ -46,6 +46,17 @@ def test_plan_solve_keeps_every_branch_within_a_battery_budget(tmp_path):
     assert summary["longest_branch_m"] <= summary["budget_m"] and 0.9 < summary["coverage"] < 1
     assert "visits 94.2 % of the reachable targets" in summary["message"]
     assert "note: every branch within 33333.3 m" in run.stderr  # said, not only printed
+    # The policy checks out under its budget, and not as a full PCCTP policy (targets left).
+    policy = str(tmp_path / "p.json")
+    checked = voyageur("plan", "check", str(lake), policy, "--budget-m", "33333.34")
+    assert checked.returncode == 0, checked.stderr
+    assert json.loads(checked.stdout)["longest_walk_m"] == pytest.approx(
+        summary["longest_branch_m"]
+    )
+    strict = voyageur("plan", "check", str(lake), policy)
+    assert strict.returncode == 2 and "reachable targets unvisited" in strict.stderr
+    over = voyageur("plan", "check", str(lake), policy, "--budget-m", "20000")
+    assert over.returncode == 2 and "over the budget of 20000 m" in over.stderr
     both = voyageur("plan", "solve", str(lake), "--budget-wh", "5", "--budget-m", "5")
     assert both.returncode == 2 and "give one of --budget-m and --budget-wh" in both.stderr
 

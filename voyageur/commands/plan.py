@@ -144,14 +144,26 @@ def plan_compare(instance_path: InstanceArg, time_limit: TimeLimit = None) -> No
 
 
 @app.command("check")
-def plan_check(instance_path: InstanceArg, policy_path: Path) -> None:
+def plan_check(
+    instance_path: InstanceArg,
+    policy_path: Path,
+    budget_m: Annotated[
+        float | None,
+        typer.Option(
+            "--budget-m",
+            min=0.001,
+            help="The policy was planned under this travel budget: targets may be left, but "
+            "every walk must keep within it.",
+        ),
+    ] = None,
+) -> None:
     """Walk a policy in every world, check each step is legal, and recompute its cost."""
     from shared.planning.instance import load_instance
     from shared.planning.policy import load_policy, policy_statistics, world_outcomes
 
     instance = load_instance(instance_path)
     policy = load_policy(policy_path)
-    outcomes = list(world_outcomes(instance, policy))
+    outcomes = list(world_outcomes(instance, policy, budget_m=budget_m))
     expected = sum(o.probability * o.cost for o in outcomes)
     stats = policy_statistics(instance, policy)
     print_json(
@@ -162,6 +174,11 @@ def plan_check(instance_path: InstanceArg, policy_path: Path) -> None:
             "stated_expected_cost": policy.expected_cost,
             "contingencies": stats.contingencies,
             "depth": stats.depth,
+            **(
+                {"budget_m": budget_m, "longest_walk_m": max(o.cost for o in outcomes)}
+                if budget_m is not None
+                else {}
+            ),
         }
     )
 

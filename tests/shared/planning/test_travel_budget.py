@@ -14,7 +14,7 @@ from shared.planning.budget import budget_policy
 from shared.planning.dp import exhaustive_expected_cost
 from shared.planning.instance import Instance
 from shared.planning.model import State
-from shared.planning.policy import Policy, branches
+from shared.planning.policy import Policy, branches, world_outcomes
 from shared.planning.problem import Problem
 from shared.planning.solve import SolveStatus, solve
 from tests.fixtures.instances import small_instances, small_lake
@@ -53,6 +53,9 @@ def test_every_branch_keeps_within_a_tight_budget_and_more_budget_never_covers_l
     walked = branches(instance, Policy.model_validate(tight.policy))
     assert max(b.cost for b in walked) <= budget + 1e-6
     assert tight.expected_cost == pytest.approx(sum(b.probability * b.cost for b in walked))
+    # Walked in every world, each step legal (the world walker, not the search's own sums).
+    worlds = list(world_outcomes(instance, Policy.model_validate(tight.policy), budget_m=budget))
+    assert tight.expected_cost == pytest.approx(sum(w.probability * w.cost for w in worlds))
     assert tight.expected_visited <= loose.expected_visited + 1e-9
     half = budget_policy(problem, _root(problem), budget / 2)
     assert half is not None and half.expected_visited <= tight.expected_visited + 1e-9
