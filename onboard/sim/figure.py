@@ -9,6 +9,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
+from matplotlib.lines import Line2D
 from matplotlib.patches import Circle
 
 from onboard.sim.run import SimOutcome
@@ -34,6 +35,9 @@ def plot_mission(
             found = outcome.edges[key]["found"]
             truth = outcome.edges[key]["truth"]
             ax.plot(xs, ys, color=FOUND[found], lw=2.5, ls="-" if truth == "traversable" else "--")
+        elif key in outcome.edges and outcome.edges[key]["found"] == "blocked":
+            # A waterway the policy took as open, found blocked: the boat replanned.
+            ax.plot(xs, ys, color=FOUND["blocked"], lw=2.5, ls=":")
         else:
             ax.plot(xs, ys, color="#9aa8b5", lw=1)
     for o in world.obstacles:
@@ -51,7 +55,16 @@ def plot_mission(
     ax.set_aspect("equal")
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")
-    ax.legend(loc="best", fontsize=8)
+    handles, _ = ax.get_legend_handles_labels()
+    handles += [
+        Line2D([], [], color=FOUND["traversable"], lw=2.5, label="passage found open"),
+        Line2D([], [], color=FOUND["blocked"], lw=2.5, label="passage found blocked"),
+        Line2D([], [], color=FOUND[None], lw=2.5, label="passage not tried"),
+        Line2D([], [], color="#777777", lw=2.5, ls="--", label="dashed: truly blocked"),
+        Line2D([], [], color=FOUND["blocked"], lw=2.5, ls=":", label="sure waterway found blocked"),
+        Line2D([], [], color="#9aa8b5", lw=1, label="sure waterway"),
+    ]
+    ax.legend(handles=handles, loc="best", fontsize=8)
     ax.set_title(
         title
         or f"{outcome.targets_visited} of {outcome.targets_reachable} reachable targets, "

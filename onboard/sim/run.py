@@ -49,6 +49,7 @@ class SimOutcome:
     collisions: int = 0  # separate times the hull met an obstacle
     max_off_path_m: float = 0.0  # the boat's farthest from the waterway of its leg
     trajectory: list[Point] = field(default_factory=list, repr=False)
+    replans: list[dict[str, Any]] = field(default_factory=list)  # on board, in order
 
     @property
     def speed_factor(self) -> float:
@@ -73,6 +74,7 @@ class SimOutcome:
             "collisions": self.collisions,
             "max_off_path_m": round(self.max_off_path_m, 2),
             "route": self.route,
+            "replans": self.replans,
         }
 
 
@@ -221,6 +223,7 @@ class Simulation:
             max_off_path_m=self.max_off_path_m,
             route=list(mem.route),
             trajectory=list(self.trajectory),
+            replans=[dict(r) for r in mem.replans],
         )
 
 

@@ -79,12 +79,18 @@ def _cost_warnings(instance: Instance, mission: MissionMap) -> list[str]:
 
 
 def _forced(mission: MissionMap, open_: list[str], blocked: list[str]) -> dict[str, bool]:
+    """The edges forced open or blocked. Any edge may be blocked: a waterway the policy takes
+    as open, blocked, makes the boat replan on board."""
     states: dict[str, bool] = {}
     for text, is_open in [(e, True) for e in open_] + [(e, False) for e in blocked]:
         u, _, v = text.partition("-")
         key = pair(u, v)
-        if mission.p_block.get(key, 0) <= 0:
-            raise VoyageurError(f"edge {text}: not a stochastic edge of the instance")
+        if key not in mission.legs:
+            raise VoyageurError(f"edge {text}: not an edge of the instance")
+        if is_open and mission.p_block.get(key, 0) <= 0:
+            raise VoyageurError(
+                f"edge {text}: a sure waterway is open already; --open is for uncertain ones"
+            )
         states[key] = is_open
     return states
 
@@ -96,7 +102,13 @@ def sim_run(
     graph: GraphOpt = None,
     seed: Annotated[int, typer.Option(help="Draws the true world and the sensor noise.")] = 0,
     open_edge: Annotated[list[str], typer.Option("--open", help="U-V forced open.")] = [],  # noqa: B006
-    blocked: Annotated[list[str], typer.Option("--blocked", help="U-V forced blocked.")] = [],  # noqa: B006
+    blocked: Annotated[
+        list[str],
+        typer.Option(
+            "--blocked",
+            help="U-V forced blocked; a sure waterway blocked makes the boat replan on board.",
+        ),
+    ] = [],  # noqa: B006
     hold_s: HoldOpt = 60.0,
     out: Annotated[Path, typer.Option(help="Where the picture goes.")] = Path("artifacts/sim"),
     local_stack: Annotated[

@@ -35,9 +35,24 @@ def test_sim_run_prints_the_outcome_and_draws_the_track(tmp_path, quarter_lake):
     assert Path(outcome["picture"]).read_bytes()[:4] == b"\x89PNG"
 
 
-def test_sim_run_names_an_edge_that_is_not_stochastic(tmp_path):
+def test_sim_run_names_edges_it_cannot_force(tmp_path):
     result = voyageur("sim", "run", "--instance", str(LAKE), "--open", "0-1")
-    assert result.returncode == 2 and "edge 0-1: not a stochastic edge" in result.stderr
+    assert result.returncode == 2 and "edge 0-1: a sure waterway is open already" in result.stderr
+    result = voyageur("sim", "run", "--instance", str(LAKE), "--blocked", "0-77")
+    assert result.returncode == 2 and "edge 0-77: not an edge of the instance" in result.stderr
+
+
+def test_a_sure_waterway_blocked_in_the_simulator_makes_the_boat_replan(tmp_path, quarter_lake):
+    result = voyageur(
+        *("sim", "run", "--instance", str(quarter_lake), "--blocked", "0-8"),
+        *("--hold-s", "5", "--out", str(tmp_path)),
+    )
+    assert result.returncode == 0, result.stderr
+    outcome = json.loads(result.stdout)
+    assert outcome["status"] == "done" and outcome["targets_visited"] == 4
+    assert outcome["edges"]["0-8"] == {"truth": "blocked", "found": "blocked", "by": "timer"}
+    [replan] = outcome["replans"]
+    assert replan["node"] == "0" and replan["reason"] == "0-8 found blocked (timer)"
 
 
 def test_sim_table_writes_one_row_per_seed(tmp_path, quarter_lake):
