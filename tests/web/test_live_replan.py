@@ -83,6 +83,8 @@ def test_the_live_page_draws_the_plan_the_boat_made_on_board(page, web_server, s
     post(states[len(before) :])
     page.wait_for_selector(f"#seq:text('{states[-1].seq}')")
     page.wait_for_selector("#replan .warn")
+    # Said at once from the state; the new plan is drawn once the page has fetched it.
+    page.wait_for_selector("#replan:has-text('The branch drawn is the new plan')")
     text = page.inner_text("#replan")
     assert text.startswith("Replanned on board: at node 0, 0-8 found blocked (timer); expected")
     assert "The branch drawn is the new plan's." in text
@@ -96,4 +98,12 @@ def test_the_live_page_draws_the_plan_the_boat_made_on_board(page, web_server, s
     assert "replanned 1x, last at 0" in page.inner_text("#health")
     assert page.locator("#add-target button").is_enabled()
     screenshot(page, "live-replanned")
+    # An operator picks node 10 on the map for Add target, and sends it signed.
+    page.click(".marker[data-node='10']")
+    assert page.input_value("#add-target-node") == "10"
+    page.click("#add-target button")
+    page.wait_for_selector("#commands:has-text('sent add_target')")
+    with client("operator") as c:
+        sent = c.get(f"/v1/executions/{execution}/commands?after_id=0").json()
+    assert [(s["command"], s["node"]) for s in sent] == [("add_target", "10")]
     assert page.errors == [], page.errors

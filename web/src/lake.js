@@ -81,7 +81,7 @@ export function drawGraph(geojson, { states = {}, trying = null, waterways = tru
 
 // The start, the targets (green once sampled) and the nodes the policy names (the ends of
 // uncertain passages), each labelled with its id, as the decision tree names them.
-export function drawNodes(instance, { visited = new Set(), order = new Map() } = {}) {
+export function drawNodes(instance, { visited = new Set(), order = new Map(), onClick = null } = {}) {
   const group = lakeMap.group("nodes", { pane: "nodes" });
   const targets = new Set(instance.targets.map(String));
   const named = new Set();
@@ -93,13 +93,14 @@ export function drawNodes(instance, { visited = new Set(), order = new Map() } =
     if (!kind) continue;
     const size = kind === "junction" ? 16 : 22;
     const title = { start: `start (node ${id})`, visited: `target ${id}, sampled`, target: `target ${id}`, junction: `node ${id}` }[kind];
-    L.marker([node.lat, node.lon], {
+    const marker = L.marker([node.lat, node.lon], {
       pane: "nodes",
       // An element, not an HTML string: node ids come from whoever wrote the instance.
       icon: L.divIcon({ className: "", html: h("div", { class: `marker ${kind}`, dataset: { node: id } }, id), iconSize: [size, size], iconAnchor: [size / 2, size / 2] }),
       title,
       keyboard: false,
     }).addTo(group);
+    if (onClick) marker.on("click", () => onClick(id));
     if (order.has(id)) {
       L.marker([node.lat, node.lon], {
         pane: "nodes",

@@ -114,6 +114,8 @@ export async function liveView(executionId) {
   let replanned = null;
   let fetchingReplan = null;
   const replanBox = h("div", { id: "replan" });
+  // The node an operator's Add target names: typed, or picked by clicking a node on the map.
+  const targetNode = h("input", { name: "node", id: "add-target-node", placeholder: "node id, or click a node", size: 14 });
 
   function followReplan() {
     const sha = last.policy_sha256;
@@ -165,7 +167,10 @@ export async function liveView(executionId) {
     const trying = last.timer_edge ? pairKey(...last.timer_edge.split("-")) : null;
     drawGraph(geojson, { states, trying, waterways: false });
     const added = last.added_targets || [];
-    drawNodes(added.length ? { ...instance, targets: [...instance.targets, ...added] } : instance, { visited: new Set((last.visited_targets || []).map(String)) });
+    drawNodes(added.length ? { ...instance, targets: [...instance.targets, ...added] } : instance, {
+      visited: new Set((last.visited_targets || []).map(String)),
+      onClick: canOperate() ? (id) => { targetNode.value = id; targetNode.focus(); } : null, // a node picked for Add target
+    });
     const branch = last.mode === "done" ? null : expectedBranch();
     if (branch) drawHalo([branch]);
     const boat = lakeMap.group("boat", { pane: "boat" });
@@ -324,13 +329,12 @@ export async function liveView(executionId) {
   // A node of the graph (as the policy names them) the boat should sample too: it replans at
   // the next node it reaches.
   function addTargetForm() {
-    const node = h("input", { name: "node", id: "add-target-node", placeholder: "node id, e.g. 9", size: 8 });
     const button = h("button", { type: "submit" }, "Add target");
     buttons.push(button);
     return h("form", { class: "row", id: "add-target", onsubmit: (event) => {
       event.preventDefault();
-      if (node.value.trim()) command("add_target", { node: node.value.trim() });
-    } }, node, button);
+      if (targetNode.value.trim()) command("add_target", { node: targetNode.value.trim() });
+    } }, targetNode, button);
   }
 
   setLink(false, "connecting");
