@@ -8,6 +8,7 @@ never an arrival at the far node.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -18,12 +19,15 @@ from shared.planning.instance import Instance, NodeId
 from shared.planning.policy import Branch, Policy, branches
 from shared.planning.routes import RouteLeg, arrivals, branch_legs
 
-__all__ = ["BranchRoute", "branch_routes", "branches_geojson"]
+__all__ = ["BranchRoute", "branch_routes", "branches_geojson", "edge_paths"]
 
 LonLat = list[float]
 
 
-def _edge_paths(graph_geojson: dict[str, Any] | None) -> dict[frozenset[Any], list[LonLat]]:
+def edge_paths(
+    graph_geojson: Mapping[str, Any] | None,
+) -> dict[frozenset[Any], list[LonLat]]:
+    """Each edge's waterway in a lake graph's GeoJSON (lon, lat), keyed by its two node ids."""
     paths: dict[frozenset[Any], list[LonLat]] = {}
     for feature in (graph_geojson or {}).get("features", []):
         props = feature.get("properties", {})
@@ -65,7 +69,7 @@ def branch_routes(
     }
     if len(where) < len(instance.nodes):
         raise ValueError("the instance's nodes have no lon/lat; branches cannot be mapped")
-    paths = _edge_paths(graph_geojson)
+    paths = edge_paths(graph_geojson)
 
     def waterway(a: NodeId, b: NodeId) -> list[LonLat]:
         leg = paths.get(frozenset((a, b)))

@@ -22,6 +22,7 @@ from shapely.geometry import LineString
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from server.branches import edge_paths
 from server.db.models import (
     Execution,
     Instance,
@@ -44,25 +45,26 @@ Key = tuple[str, str]
 LonLat = tuple[float, float]
 
 
+def _uncertain(document: Mapping[str, Any]) -> list[Mapping[str, Any]]:
+    """The instance's stochastic edges (a learnt one by its satellite estimate)."""
+    return [
+        e
+        for e in document["edges"]
+        if float(e.get("p_block_satellite", e.get("p_block", 0)) or 0) > 0
+    ]
+
+
 def passage_midpoints(
     document: Mapping[str, Any], geojson: Mapping[str, Any] | None
 ) -> dict[Key, LonLat]:
     """The middle of each stochastic edge's waterway (WGS84): halfway along its path in the
     lake graph's GeoJSON, else between its endpoints; edges without coordinates are left out."""
     nodes = {str(n["id"]): n for n in document["nodes"]}
-    paths: dict[frozenset[str], list[list[float]]] = {}
-    for feature in (geojson or {}).get("features", []):
-        props = feature.get("properties", {})
-        if feature["geometry"]["type"] == "LineString" and "u" in props:
-            paths[frozenset((str(props["u"]), str(props["v"])))] = feature["geometry"][
-                "coordinates"
-            ]
+    paths = edge_paths(geojson)
     out: dict[Key, LonLat] = {}
-    for edge in document["edges"]:
-        if not float(edge.get("p_block_satellite", edge.get("p_block", 0)) or 0) > 0:
-            continue
+    for edge in _uncertain(document):
         key = (str(edge["u"]), str(edge["v"]))
-        path = paths.get(frozenset(key))
+        path = paths.get(frozenset((edge["u"], edge["v"])))
         if path and len(path) >= 2:
             frame = LocalFrame(*path[0])
             line = LineString([frame.to_xy(lon, lat) for lon, lat in path])
@@ -189,11 +191,7 @@ def evidence_for(
 ) -> dict[Key, list[Observation]]:
     """The observations of each stochastic edge of an instance document (for
     `learned_document`)."""
-    keys = [
-        (str(e["u"]), str(e["v"]))
-        for e in document["edges"]
-        if float(e.get("p_block_satellite", e.get("p_block", 0)) or 0) > 0
-    ]
+    keys = [(str(e["u"]), str(e["v"])) for e in _uncertain(document)]
     middles = passage_midpoints(document, geojson)
     found = _matching(session, instance_id, middles, keys, match_m)
     return {k: [_observation(r) for r in rows] for k, rows in found.items() if rows}
@@ -208,11 +206,7 @@ def passages_report(
     document = instance.document
     geojson = _graph_geojson(session, instance.id)
     middles = passage_midpoints(document, geojson)
-    edges = [
-        e
-        for e in document["edges"]
-        if float(e.get("p_block_satellite", e.get("p_block", 0)) or 0) > 0
-    ]
+    edges = _uncertain(document)
     keys = [(str(e["u"]), str(e["v"])) for e in edges]
     found = _matching(session, instance.id, middles, keys, match_m)
     report = []

@@ -24,7 +24,7 @@ import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -46,7 +46,6 @@ __all__ = [
 ]
 
 FloatArray = npt.NDArray[np.float32]
-Index = Literal["ndti", "ndci"]
 
 QUALITY_FILE = "water_quality.tif"
 INDICES: dict[str, str] = {

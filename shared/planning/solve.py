@@ -21,7 +21,7 @@ from shared.planning.compiled import CompiledAOStar, unavailable_reason
 from shared.planning.heuristic import DEFAULT_TABLE_BUDGET, ClairvoyantBound
 from shared.planning.instance import Instance, NodeId, format_validation_error
 from shared.planning.model import Action, State, TreeBuilder, TreeTimeout
-from shared.planning.policy import Policy, PolicyStatistics, branches, policy_statistics
+from shared.planning.policy import Policy, PolicyStatistics, policy_statistics
 from shared.planning.problem import BlockingModel, Problem
 
 __all__ = ["EdgeState", "SolveResult", "SolveStatus", "SolverParameters", "StartState", "solve"]
@@ -317,25 +317,23 @@ def solve(
             seconds=time.perf_counter() - began,
         )
 
-    search, exact, tree, cost = _best_policy(
-        problem, root, params.model_copy(update={"budget_m": None}), began
-    )
+    search, exact, tree, cost = _best_policy(problem, root, params, began)
+    policy_doc = {"expected_cost": cost, "root": tree}
+    policy = Policy.model_validate(policy_doc)
+    statistics = policy_statistics(instance, policy)
     if params.budget_m is not None:
-        walked = branches(instance, Policy.model_validate({"expected_cost": cost, "root": tree}))
-        longest = max(b.cost for b in walked)
+        longest = max(b.cost for b in statistics.branches)
         if not (exact and longest <= params.budget_m):
             guide = search.choose(tsp_rule(problem))
             return _solve_within_budget(instance, problem, root, params, began, guide)
         # The unconstrained optimum fits in the budget: it is the budget's optimum too.
     lower = cost if exact else min(search.lower_bound, cost)
-    policy_doc = {"expected_cost": cost, "root": tree}
     message = ""
     if dropped:
         message = f"dropped targets no world can reach: {dropped}"
     status = SolveStatus.EXACT if exact else SolveStatus.APPROXIMATE
     if not exact:
         message = (message + "; " if message else "") + "search budget ran out before optimality"
-    policy = Policy.model_validate(policy_doc)
     budgeted: dict[str, Any] = {}
     if params.budget_m is not None:
         message = (message + "; " if message else "") + (
@@ -355,7 +353,7 @@ def solve(
         policy=policy_doc,
         expected_cost=cost,
         lower_bound=lower,
-        statistics=policy_statistics(instance, policy),
+        statistics=statistics,
         dropped_targets=dropped,
         search=search.stats,
         seconds=time.perf_counter() - began,

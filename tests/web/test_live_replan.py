@@ -3,15 +3,13 @@ draws is the new plan's, which sails round the blocked waterway."""
 
 from __future__ import annotations
 
-import httpx
-
 from onboard.executor.mission import MissionMap
 from onboard.sim.run import Simulation
 from onboard.sim.world import World
 from shared.geo import LocalFrame
 from shared.messages import ExecutionPackage
-from tests.fixtures.browser import screenshot, sign_in, wait_job
-from tests.fixtures.instances import small_lake
+from tests.fixtures.browser import api_client, planned_execution, screenshot, sign_in
+from tests.fixtures.instances import placed, small_lake
 
 
 def _halo_second_point(page):
@@ -27,28 +25,12 @@ def _halo_second_point(page):
 
 def test_the_live_page_draws_the_plan_the_boat_made_on_board(page, web_server, synthetic_lake):
     lon, lat = synthetic_lake.truth["start"]
-    frame = LocalFrame(lon, lat)
-    lake = small_lake(0.25)
-    for node in lake["nodes"]:
-        node["lon"], node["lat"] = frame.to_lonlat(node.pop("x"), node.pop("y"))
+    lake = placed(small_lake(0.25), LocalFrame(lon, lat))
     lake["name"] = "replanned on board"
     where = {n["id"]: (n["lon"], n["lat"]) for n in lake["nodes"]}
 
-    def client(role):
-        headers = {"Authorization": f"Bearer {web_server.tokens[role]}"}
-        return httpx.Client(base_url=web_server.url, headers=headers, timeout=30)
-
-    with client("planner") as c:
-        made = c.post("/v1/instances", json=lake)
-        assert made.status_code == 201, made.text
-        job = c.post("/v1/plan-jobs", json={"instance_id": made.json()["id"]}).json()
-        policy_id = wait_job(c, job["id"])["result"]["policy_id"]
-    with client("admin") as c:
-        c.post("/v1/boats", json={"name": "ASV-1"})  # 409 if another test made it: fine
-    with client("operator") as c:
-        execution = c.post("/v1/executions", json={"boat": "ASV-1", "policy_id": policy_id})
-        execution = execution.json()["id"]
-    with client("boat") as c:
+    _, execution = planned_execution(web_server, lake)
+    with api_client(web_server, "boat") as c:
         package = ExecutionPackage.model_validate(
             c.get(f"/v1/executions/{execution}/package").json()
         )
@@ -70,7 +52,7 @@ def test_the_live_page_draws_the_plan_the_boat_made_on_board(page, web_server, s
     before = [s for s in states if s.replan is None]
 
     def post(batch):
-        with client("boat") as c:
+        with api_client(web_server, "boat") as c:
             body = {"states": [s.model_dump(mode="json") for s in batch]}
             assert c.post(f"/v1/executions/{execution}/states", json=body).status_code == 200
 
@@ -103,7 +85,7 @@ def test_the_live_page_draws_the_plan_the_boat_made_on_board(page, web_server, s
     assert page.input_value("#add-target-node") == "10"
     page.click("#add-target button")
     page.wait_for_selector("#commands:has-text('sent add_target')")
-    with client("operator") as c:
+    with api_client(web_server, "operator") as c:
         sent = c.get(f"/v1/executions/{execution}/commands?after_id=0").json()
     assert [(s["command"], s["node"]) for s in sent] == [("add_target", "10")]
     assert page.errors == [], page.errors

@@ -5,9 +5,7 @@ from __future__ import annotations
 
 import datetime as dt
 
-import httpx
-
-from tests.fixtures.browser import screenshot, sign_in, wait_job
+from tests.fixtures.browser import api_client, planned_execution, screenshot, sign_in
 from tests.fixtures.instances import two_straits
 
 
@@ -17,21 +15,7 @@ def test_the_policy_page_shows_each_passages_evidence(page, web_server, syntheti
     del lake["scenarios"]  # independent straits, blocked half the time each
     lake["name"] = "two straits, learnt"
 
-    def client(role):
-        headers = {"Authorization": f"Bearer {web_server.tokens[role]}"}
-        return httpx.Client(base_url=web_server.url, headers=headers, timeout=30)
-
-    with client("planner") as c:
-        made = c.post("/v1/instances", json=lake)
-        assert made.status_code == 201, made.text
-        job = c.post("/v1/plan-jobs", json={"instance_id": made.json()["id"]}).json()
-        policy_id = wait_job(c, job["id"])["result"]["policy_id"]
-    with client("admin") as c:
-        c.post("/v1/boats", json={"name": "ASV-1"})  # 409 if another test made it: fine
-    with client("operator") as c:
-        run = c.post("/v1/executions", json={"boat": "ASV-1", "policy_id": policy_id})
-        assert run.status_code == 201, run.text
-        execution = run.json()["id"]
+    policy_id, execution = planned_execution(web_server, lake)
 
     sign_in(page, web_server, "planner")
     page.goto(f"{web_server.url}/map/#/policies/{policy_id}")
@@ -41,7 +25,7 @@ def test_the_policy_page_shows_each_passages_evidence(page, web_server, syntheti
     # The boat finds 0-1 blocked on 2 July.
     at = dt.datetime(2026, 7, 2, 9, 30, tzinfo=dt.UTC).isoformat()
     state = {"seq": 1, "time_utc": at, "lon": lon, "lat": lat}
-    with client("boat") as c:
+    with api_client(web_server, "boat") as c:
         posted = c.post(
             f"/v1/executions/{execution}/states",
             json={"states": [{**state, "edge_states": {"0-1": "blocked", "0-2": "ambiguous"}}]},

@@ -16,6 +16,7 @@ from server.db.engine import make_engine
 from server.live.service import store_states
 from shared.messages import ExecutionState
 from tests.fixtures.browser import (
+    api_client,
     click_lonlat,
     colour_name,
     passage_pixels,
@@ -194,13 +195,10 @@ def _policy(server, synthetic_lake, name="Live lake"):
 
 def _execution(server, policy_id: int) -> int:
     """ASV-1 (registered once) set to run the policy, as an operator starts it."""
-    admin = {"Authorization": f"Bearer {server.tokens['admin']}"}
-    httpx.post(f"{server.url}/v1/boats", json={"name": "ASV-1"}, headers=admin)  # 409: known
-    started = httpx.post(
-        f"{server.url}/v1/executions",
-        json={"boat": "ASV-1", "policy_id": policy_id},
-        headers={"Authorization": f"Bearer {server.tokens['operator']}"},
-    )
+    with api_client(server, "admin") as c:
+        c.post("/v1/boats", json={"name": "ASV-1"})  # 409: known
+    with api_client(server, "operator") as c:
+        started = c.post("/v1/executions", json={"boat": "ASV-1", "policy_id": policy_id})
     assert started.status_code == 201, started.text
     return int(started.json()["id"])
 

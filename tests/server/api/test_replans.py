@@ -14,7 +14,7 @@ from server.api.security import TokenSpec, issue_tokens
 from shared.geo import LocalFrame
 from shared.messages import ExecutionPackage, ExecutionState, OperatorCommand
 from shared.signing import CommandVerifier
-from tests.fixtures.instances import small_lake
+from tests.fixtures.instances import placed, small_lake
 from tests.fixtures.jobs import planner_client, wait
 
 FRAME = LocalFrame(7.05, 46.2)
@@ -22,10 +22,7 @@ FRAME = LocalFrame(7.05, 46.2)
 
 def _placed_lake():
     """The small lake_3 with every node on Earth (lon, lat), as a server's lake graph has."""
-    document = small_lake(0.25)
-    for node in document["nodes"]:
-        node["lon"], node["lat"] = FRAME.to_lonlat(node.pop("x"), node.pop("y"))
-    return document
+    return placed(small_lake(0.25), FRAME)
 
 
 @pytest.fixture

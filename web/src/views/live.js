@@ -197,11 +197,11 @@ export async function liveView(executionId) {
     // A passage the watchdog ended with no fix to time it by is taken as blocked: say so, so
     // the operator can check it.
     const undecided = new Set(last.undecided_edges || []);
-    const uncertain = new Set(instance.edges.filter((e) => e.p_block > 0).map((e) => `${e.u}-${e.v}`).flatMap((k) => [k, k.split("-").reverse().join("-")]));
+    const uncertain = new Set(instance.edges.filter((e) => e.p_block > 0).map((e) => pairKey(e.u, e.v)));
     show(edges, Object.entries(last.edge_states || {}).map(([edge, state]) => h("li", { class: edge === last.timer_edge ? "trying" : "" },
       h("span", { class: `tag ${state}` }, state === "ambiguous" ? (edge === last.timer_edge ? "trying now" : "not yet known") : state === "traversable" ? "open" : state),
       ` ${edge}`,
-      uncertain.has(edge) ? null : h("span", { class: "muted" }, " · a waterway the plan took as open"),
+      uncertain.has(pairKey(...edge.split("-"))) ? null : h("span", { class: "muted" }, " · a waterway the plan took as open"),
       undecided.has(edge) ? h("span", { class: "tag undecided", title: "no good GPS fix to time the attempt: taken as blocked" }, "undecided") : null)));
     for (const button of buttons) button.disabled = done;
     show(summary, done ? summaryBox(elapsed) : null);
