@@ -204,8 +204,7 @@ class Executor:
         if mem.phase == "retreat":
             mem.retreat = []
             if mem.retreat_then == "home":
-                mem.phase = "hold"  # standing on the node: the way home starts here
-                self._go_home()
+                self._go_home(from_node=node)
                 return
             mem.phase, mem.leg = "travel", 1  # the replan below picks the decision
         elif mem.phase == "travel":
@@ -299,7 +298,7 @@ class Executor:
         began = time.perf_counter()
         if instance is None:
             log.warning("cannot replan (%s): the mission has no instance; going home", reason)
-            self._go_home()
+            self._go_home(from_node=node)
             return
         edges = {pair(e.u, e.v): (e.u, e.v) for e in instance.edges}
         ids = {str(n.id): n.id for n in instance.nodes}
@@ -337,7 +336,7 @@ class Executor:
             log.warning("replan from %s found no policy (%s): going home", node, result.message)
             mem.replans.append(report.model_dump(exclude={"policy"}))
             mem.replan_seq = mem.seq + 1
-            self._go_home()
+            self._go_home(from_node=node)
             return
         self.policy = Policy.model_validate(result.policy)
         self.sha256 = policy_sha256(self.policy)
@@ -475,12 +474,14 @@ class Executor:
                 mem.phase, mem.hold_left_s = "hold", hold  # sample first, then sail on
             self._enter_phase()
 
-    def _home_route(self) -> list[str]:
+    def _home_route(self, from_node: str | None = None) -> list[str]:
         """The way home over edges known open: first finish (or back off) the leg being
-        sailed, then the shortest open route."""
+        sailed, then the shortest open route; from `from_node` when the boat stands on it."""
         mem = self.memory
         head: list[str]
-        if mem.phase in ("attempt", "return"):
+        if from_node is not None:
+            head = [from_node]
+        elif mem.phase in ("attempt", "return"):
             a, b = self._attempt()
             head = [b, a]  # back along the unknown edge to where it starts
         elif mem.phase == "retreat":
@@ -499,9 +500,9 @@ class Executor:
             return head
         return head[:-1] + route
 
-    def _go_home(self) -> None:
+    def _go_home(self, from_node: str | None = None) -> None:
         mem = self.memory
-        mem.homing_route = self._home_route()
+        mem.homing_route = self._home_route(from_node)
         mem.phase, mem.paused, mem.timer_limit_s = "homing", False, None
         self._enter_phase()
 

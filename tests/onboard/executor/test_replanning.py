@@ -142,3 +142,33 @@ def test_a_blocked_waterway_on_the_way_home_sends_the_boat_another_way(lake):
         and mem.edge_evidence[SURE_FIRST_LEG] == "timer"
     )
     assert mem.route == ["0"] and not mem.replans  # never reached 8; home needs no solver
+
+
+def test_with_no_way_home_left_the_boat_never_sails_the_waterway_just_marked_blocked():
+    """Out to target 2 and back the same way; on the way back an operator marks 0-1 blocked.
+    At 1 the replan finds no way home (INFEASIBLE). The boat once went home from its old
+    path's next leg, 1 to 0, over the waterway it had just been told was blocked."""
+    document = {
+        "nodes": [
+            {"id": 0, "x": 0.0, "y": 0.0},
+            {"id": 1, "x": 100.0, "y": 0.0},
+            {"id": 2, "x": 200.0, "y": 0.0},
+        ],
+        "edges": [{"u": 0, "v": 1, "cost": 100.0}, {"u": 1, "v": 2, "cost": 100.0}],
+        "start": 0,
+        "targets": [2],
+    }
+    policy = solve(document).policy
+    assert policy is not None and policy["root"]["path"] == [0, 1, 2, 1, 0]
+    mission = MissionMap.build(Instance.parse(document), frame=LocalFrame(7.05, 46.2))
+    sim = Simulation(Policy.parse(policy), mission, World.sample(mission, 0), config=QUICK)
+    while "2" not in sim.executor.memory.visited or sim.executor.memory.phase == "hold":
+        sim.step()
+    command = OperatorCommand(
+        id=1, execution_id=1, command="mark_blocked", edge="0-1", issued_at=sim_clock_utc(sim.t)
+    )
+    assert sim.executor.apply(command)
+    sim.run(max_sim_s=3600)
+    mem = sim.executor.memory
+    assert [r["status"] for r in mem.replans] == ["infeasible"]
+    assert mem.route == ["0", "1", "2", "1"], mem.route  # stays at 1, never over 0-1
