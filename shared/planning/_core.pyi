@@ -39,3 +39,27 @@ def insert_edges(
     costs: npt.NDArray[np.float64],
     active: npt.NDArray[np.uint8],
 ) -> npt.NDArray[np.float64]: ...
+def tour_changes(
+    det: npt.NDArray[np.float64],
+    ends: npt.NDArray[np.int64],
+    costs: npt.NDArray[np.float64],
+    p_block: npt.NDArray[np.float64],
+    stop_pos: npt.NDArray[np.int64],
+) -> npt.NDArray[np.float64]: ...
+def bound_tables(
+    det: npt.NDArray[np.float64],
+    ends: npt.NDArray[np.int64],
+    costs: npt.NDArray[np.float64],
+    blocked_costs: npt.NDArray[np.float64],
+    conditioned: npt.NDArray[np.int64],
+    stop_pos: npt.NDArray[np.int64],
+) -> tuple[
+    npt.NDArray[np.uint8],
+    npt.NDArray[np.int64],
+    npt.NDArray[np.int64],
+    npt.NDArray[np.float64],
+    npt.NDArray[np.float64],
+]: ...
+def all_pairs(
+    dense: npt.NDArray[np.float64],
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64], npt.NDArray[np.int64], int]: ...

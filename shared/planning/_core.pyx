@@ -940,3 +940,330 @@ def border_regions(int n_comp, const int64_t[::1] ends_a, const int64_t[::1] end
                     region_border[w, r] = border
                 r += 1
     return targets_out, border_out
+
+
+# -- the clairvoyant bound's tables ---------------------------------------------------------------
+
+
+cdef inline void _relax(double* d, int P, int a, int b, double c, double* col_a, double* col_b,
+                        double* row_a, double* row_b) noexcept nogil:
+    """Insert the undirected edge a-b of cost c into the (P, P) metric closure `d`, relaxing
+    every pair through it: `insert_edges`' sums, in its order."""
+    cdef int x, y
+    for x in range(P):
+        col_a[x] = d[x * P + a]
+        col_b[x] = d[x * P + b]
+        row_a[x] = d[a * P + x]
+        row_b[x] = d[b * P + x]
+    for x in range(P):
+        for y in range(P):
+            d[x * P + y] = min(d[x * P + y], min(col_a[x] + c + row_b[y], col_b[x] + c + row_a[y]))
+
+
+cdef void _insert_world(double* d, int P, const int64_t[:, ::1] ends, const double[::1] costs,
+                        const unsigned char* active, double* col_a, double* col_b,
+                        double* row_a, double* row_b) noexcept nogil:
+    """`insert_edges` for one (P, P) metric, in place: the active edges in index order."""
+    cdef int j
+    for j in range(ends.shape[0]):
+        if active[j]:
+            _relax(d, P, ends[j, 0], ends[j, 1], costs[j], col_a, col_b, row_a, row_b)
+
+
+cdef double _stop_tour(const double* dist, int S, uint32_t mask, double* F,
+                       double* to_target) noexcept nogil:
+    """Held-Karp over S stops (0 = home, 1.. = targets) of one (S, S) metric: the cheapest
+    walk from home through the targets of `mask` and back (`held_karp`'s sums, one world)."""
+    cdef int T = S - 1, i, s
+    cdef uint32_t M = 1u << T, m, rest
+    cdef double tail
+    cdef double* row
+    for i in range(T):
+        for s in range(S):
+            to_target[i * S + s] = dist[s * S + i + 1]
+    for s in range(S):
+        F[s] = dist[s * S]
+    for m in range(1, M):
+        row = &F[m * S]
+        for s in range(S):
+            row[s] = INFINITY
+        rest = m
+        while rest:
+            i = lowest_bit(rest)
+            rest &= rest - 1
+            tail = F[(m ^ (1u << i)) * S + i + 1]
+            for s in range(S):
+                row[s] = min(row[s], to_target[i * S + s] + tail)
+    return F[mask * S]
+
+
+def tour_changes(const double[:, ::1] det, const int64_t[:, ::1] ends, const double[::1] costs,
+                 const double[::1] p_block, const int64_t[::1] stop_pos):
+    """`ClairvoyantBound._impact`'s tour changes: per edge, how much flipping it moves the
+    clairvoyant tour, from every edge open and from every edge in its likelier state."""
+    cdef int P = det.shape[0], K = ends.shape[0], S = stop_pos.shape[0], T = S - 1
+    cdef int R = 2 * K + 2, r, e, i, s, t
+    cdef vector[unsigned char] active
+    cdef vector[double] d, stop_d, F, to_target, tours, col_a, col_b, row_a, row_b
+    active.resize(K)
+    d.resize(P * P)
+    stop_d.resize(S * S)
+    F.resize((<size_t> 1 << T) * S)
+    to_target.resize(max(1, T * S))
+    tours.resize(R)
+    col_a.resize(P)
+    col_b.resize(P)
+    row_a.resize(P)
+    row_b.resize(P)
+    cdef uint32_t reach
+    out = np.empty(K, dtype=np.float64)
+    cdef double[::1] change = out
+    with nogil:
+        for r in range(R):
+            # Rows: every edge open, each one flipped from it, the likelier states, each
+            # one flipped from those.
+            for e in range(K):
+                if r == 0:
+                    active[e] = 1
+                elif r <= K:
+                    active[e] = e != r - 1
+                else:
+                    active[e] = p_block[e] < 0.5
+                    if r > K + 1 and e == r - K - 2:
+                        active[e] = not active[e]
+            for i in range(P * P):
+                d[i] = det[i // P, i % P]
+            _insert_world(d.data(), P, ends, costs, active.data(), col_a.data(), col_b.data(),
+                          row_a.data(), row_b.data())
+            reach = 0
+            for t in range(T):
+                if d[stop_pos[0] * P + stop_pos[t + 1]] < INFINITY:
+                    reach |= 1u << t
+            for s in range(S):
+                for t in range(S):
+                    stop_d[s * S + t] = d[stop_pos[s] * P + stop_pos[t]]
+            tours[r] = _stop_tour(stop_d.data(), S, reach, F.data(), to_target.data())
+        for e in range(K):
+            change[e] = max(fabs(tours[1 + e] - tours[0]), fabs(tours[K + 2 + e] - tours[K + 1]))
+    return out
+
+
+cdef struct _Tables:
+    # The inputs.
+    int P, K, S, T
+    const int64_t* ends  # (K, 2) positions
+    const double* costs
+    const double* blocked_costs
+    const int* j_of  # the edge's bit in a partial world, -1 when unconditioned
+    const int64_t* stop_pos
+    # Scratch: the metric after each edge (K + 1 of them, the first the deterministic one).
+    double* stack
+    double* toll
+    char* reached
+    double* col_a
+    double* col_b
+    double* row_a
+    double* row_b
+    # The outputs, per world.
+    unsigned char* open_in  # (W, K)
+    int64_t* sure
+    int64_t* hopeful
+    double* leg  # (W, P, S)
+    double* via
+
+
+cdef void _world_tables(_Tables* t, int edge, int w) noexcept nogil:
+    """Grow the partial worlds' metrics edge by edge, in index order, so that worlds sharing
+    the outcomes of the first edges share those insertions; at the last edge, fill world w."""
+    cdef int P = t.P, PP = P * P, j = -1 if edge == t.K else t.j_of[edge], i
+    cdef double* here = t.stack + <size_t> edge * PP
+    cdef double* below = here + PP
+    if edge < t.K:
+        # Blocked (a conditioned edge's 0 bit): the metric as it is.
+        if j >= 0:
+            for i in range(PP):
+                below[i] = here[i]
+            _world_tables(t, edge + 1, w)
+        # Open: every unconditioned edge, and a conditioned edge's 1 bit.
+        for i in range(PP):
+            below[i] = here[i]
+        _relax(below, P, t.ends[2 * edge], t.ends[2 * edge + 1], t.costs[edge], t.col_a,
+               t.col_b, t.row_a, t.row_b)
+        _world_tables(t, edge + 1, w if j < 0 else w | (1 << j))
+        return
+    _fill_world(t, here, w)
+
+
+cdef void _fill_world(_Tables* t, const double* m, int w) noexcept nogil:
+    """World w's row of every table, from its metric `m`."""
+    cdef int P = t.P, S = t.S, K = t.K, e, i, x, s, a, end, start = t.stop_pos[0]
+    cdef const double* det = t.stack
+    cdef unsigned char* open_in = t.open_in + <size_t> w * K
+    cdef double* leg = t.leg + <size_t> w * P * S
+    cdef double* via = t.via + <size_t> w * P * S
+    cdef bint grew = True
+    cdef double tolled
+    for e in range(K):
+        open_in[e] = t.j_of[e] < 0 or (w >> t.j_of[e]) & 1
+    # Sure: reachable over deterministic water and the open conditioned edges. Edge ends are
+    # positions, so the positions joined to the start in the deterministic metric spread
+    # over those edges until nothing grows.
+    for x in range(P):
+        t.reached[x] = det[start * P + x] < INFINITY
+    while grew:
+        grew = False
+        for e in range(K):
+            if t.j_of[e] < 0 or not open_in[e]:
+                continue
+            a = t.ends[2 * e]
+            end = t.ends[2 * e + 1]
+            if t.reached[a] == t.reached[end]:
+                continue
+            if t.reached[a]:
+                a = end
+            for x in range(P):
+                if det[a * P + x] < INFINITY:
+                    t.reached[x] = 1
+            grew = True
+    t.sure[w] = 0
+    t.hopeful[w] = 0
+    for i in range(S - 1):
+        if t.reached[t.stop_pos[i + 1]]:
+            t.sure[w] |= (<int64_t> 1) << i
+        if m[start * P + t.stop_pos[i + 1]] < INFINITY:
+            t.hopeful[w] |= (<int64_t> 1) << i
+    # toll[a]: the cheapest blocked attempt that can start at position a (any edge but a
+    # conditioned one open in this world).
+    for x in range(P):
+        t.toll[x] = INFINITY
+    for e in range(K):
+        if t.j_of[e] >= 0 and open_in[e]:
+            continue
+        for end in range(2):
+            a = t.ends[2 * e + end]
+            t.toll[a] = min(t.toll[a], t.blocked_costs[e])
+    for x in range(P):
+        for s in range(S):
+            leg[x * S + s] = m[x * P + t.stop_pos[s]]
+            via[x * S + s] = INFINITY
+    for a in range(P):
+        if t.toll[a] == INFINITY:
+            continue
+        for x in range(P):
+            for s in range(S):
+                tolled = t.toll[a] + m[a * P + t.stop_pos[s]]
+                via[x * S + s] = min(via[x * S + s], m[x * P + a] + tolled)
+
+
+def bound_tables(const double[:, ::1] det, const int64_t[:, ::1] ends, const double[::1] costs,
+                 const double[::1] blocked_costs, const int64_t[::1] conditioned,
+                 const int64_t[::1] stop_pos):
+    """`ClairvoyantBound._reference_tables` over the 2**J partial worlds of the conditioned
+    edges, the same sums in the same order: (open_in, sure, hopeful, leg, via).
+
+    Worlds are grown edge by edge, so those that agree on the first edges share their
+    insertions, and no world's (P, P) metric is kept once its rows are written. The
+    Held-Karp tables over the legs are `held_karp` and `toll_table`.
+    """
+    cdef int P = det.shape[0], K = ends.shape[0], S = stop_pos.shape[0]
+    cdef int J = conditioned.shape[0], W = 1 << J, i, j
+    cdef vector[int] j_of
+    j_of.assign(K, -1)
+    for j in range(J):
+        j_of[conditioned[j]] = j
+    open_a = np.ones((W, K), dtype=np.uint8)
+    sure_a = np.zeros(W, dtype=np.int64)
+    hopeful_a = np.zeros(W, dtype=np.int64)
+    leg_a = np.empty((W, P, S), dtype=np.float64)
+    via_a = np.empty((W, P, S), dtype=np.float64)
+    cdef unsigned char[:, ::1] open_in = open_a
+    cdef int64_t[::1] sure = sure_a, hopeful = hopeful_a
+    cdef double[:, :, ::1] leg = leg_a, via = via_a
+    cdef vector[double] stack, toll, col_a, col_b, row_a, row_b
+    cdef vector[char] reached
+    stack.resize(<size_t> (K + 1) * P * P)
+    for i in range(P * P):
+        stack[i] = det[i // P, i % P]
+    toll.resize(P)
+    reached.resize(P)
+    col_a.resize(P)
+    col_b.resize(P)
+    row_a.resize(P)
+    row_b.resize(P)
+    cdef _Tables t
+    t.P, t.K, t.S, t.T = P, K, S, S - 1
+    t.ends = &ends[0, 0] if K else NULL
+    t.costs = &costs[0] if K else NULL
+    t.blocked_costs = &blocked_costs[0] if K else NULL
+    t.j_of = j_of.data()
+    t.stop_pos = &stop_pos[0]
+    t.stack = stack.data()
+    t.toll = toll.data()
+    t.reached = reached.data()
+    t.col_a, t.col_b, t.row_a, t.row_b = col_a.data(), col_b.data(), row_a.data(), row_b.data()
+    t.open_in = &open_in[0, 0] if K else NULL
+    t.sure = &sure[0]
+    t.hopeful = &hopeful[0]
+    t.leg = &leg[0, 0, 0]
+    t.via = &via[0, 0, 0]
+    with nogil:
+        _world_tables(&t, 0, 0)
+    return open_a, sure_a, hopeful_a, leg_a, via_a
+
+
+# -- the deterministic graph ---------------------------------------------------------------------
+
+
+def all_pairs(const double[:, ::1] dense):
+    """Shortest paths between every pair of nodes of an undirected graph given as a dense
+    cost matrix (`inf` where no edge): (full, hop, component, n_components).
+
+    `full[i, j]` is the distance and `hop[i, j]` the next node from `i` towards `j` (`i` on
+    the diagonal, -1 when unreachable): the parent of `i` in the shortest-path tree grown
+    from `j` by Dijkstra, a predecessor replaced only by a strictly shorter way. Components
+    are labelled in order of their lowest node, as `scipy.sparse.csgraph` labels them.
+    """
+    cdef int n = dense.shape[0], i, j, u, v
+    full_a = np.full((n, n), np.inf)
+    hop_a = np.full((n, n), -1, dtype=np.int64)
+    label_a = np.full(n, -1, dtype=np.int64)
+    cdef double[:, ::1] full = full_a
+    cdef int64_t[:, ::1] hop = hop_a
+    cdef int64_t[::1] label = label_a
+    cdef vector[vector[pair[int, double]]] adjacency
+    adjacency.resize(n)
+    for i in range(n):
+        for j in range(n):
+            if i != j and dense[i, j] < INFINITY:
+                adjacency[i].push_back(pair[int, double](j, dense[i, j]))
+    cdef priority_queue[pair[double, int]] heap  # a max-heap: keys are negated
+    cdef pair[double, int] top
+    cdef vector[char] done
+    cdef double d
+    cdef int n_comp = 0
+    with nogil:
+        for j in range(n):
+            done.assign(n, 0)
+            full[j, j] = 0.0
+            hop[j, j] = j
+            heap.push(pair[double, int](-0.0, j))
+            while not heap.empty():
+                top = heap.top()
+                heap.pop()
+                u = top.second
+                if done[u]:
+                    continue
+                done[u] = 1
+                for i in range(<int> adjacency[u].size()):
+                    v = adjacency[u][i].first
+                    d = full[j, u] + adjacency[u][i].second
+                    if d < full[j, v]:
+                        full[j, v] = d
+                        hop[v, j] = u  # from v, the way towards j starts at u
+                        heap.push(pair[double, int](-d, v))
+            if label[j] < 0:
+                for i in range(n):
+                    if full[j, i] < INFINITY:
+                        label[i] = n_comp
+                n_comp += 1
+    return full_a, hop_a, label_a, n_comp

@@ -112,56 +112,48 @@ class ClairvoyantBound:
         room = max(0, int(math.log2(max(1, table_budget // per_world))))
         return min(problem.k, room)
 
-    def __init__(self, problem: Problem, *, table_budget: int = DEFAULT_TABLE_BUDGET) -> None:
+    def __init__(
+        self,
+        problem: Problem,
+        *,
+        table_budget: int = DEFAULT_TABLE_BUDGET,
+        compiled: bool = True,
+    ) -> None:
         self.problem = p = problem
         n_stops = p.T + 1
-        impact = self._impact()
+        compiled = compiled and core is not None
+        impact = self._impact(compiled=compiled)
         ranked = sorted(range(p.k), key=lambda e: -impact[e])
         count = self.conditioned_count(p, table_budget)
         self.conditioned = np.array(sorted(ranked[:count]), dtype=np.int64)
-        j = len(self.conditioned)
-        worlds = np.arange(1 << j, dtype=np.int64)
-        # open_in[w, e]: edge e is open in the metric of partial world w (unconditioned: open).
-        open_in = np.ones((len(worlds), p.k), dtype=bool)
-        for jj, edge in enumerate(self.conditioned):
-            open_in[:, edge] = ((worlds >> jj) & 1).astype(bool)
-        ends = p.edge_pos
-        costs = np.array([e.cost for e in p.stochastic], dtype=np.float64)
-        base = np.broadcast_to(p.det_pos_dist, (len(worlds), p.P, p.P))
-        metric = insert_edges(base, ends, costs, open_in)
-        # Targets sure to be reachable: deterministic edges and open conditioned edges only.
-        sure_open = np.zeros_like(open_in)
-        sure_open[:, self.conditioned] = open_in[:, self.conditioned]
-        pessimistic = insert_edges(base, ends, costs, sure_open)
         start_pos = p.pos_of[p.start]
+        stops = np.array([start_pos, *p.target_pos], dtype=np.int64)
+        if compiled:
+            assert core is not None
+            open_in, self.sure_targets, self.hopeful_targets, self.leg, via = core.bound_tables(
+                np.ascontiguousarray(p.det_pos_dist, dtype=np.float64),
+                np.ascontiguousarray(p.edge_pos, dtype=np.int64).reshape(p.k, 2),
+                np.array([e.cost for e in p.stochastic], dtype=np.float64),
+                np.array([e.blocked_cost for e in p.stochastic], dtype=np.float64),
+                self.conditioned,
+                stops,
+            )
+            open_in = open_in.astype(bool)
+        else:
+            open_in, self.sure_targets, self.hopeful_targets, self.leg, via = (
+                self._reference_tables(stops)
+            )
         target_bits = 1 << np.arange(p.T, dtype=np.int64)
-        sure = np.isfinite(pessimistic[:, start_pos, p.target_pos])  # (W, T)
-        self.sure_targets = (sure * target_bits).sum(axis=1)
-        hopeful = np.isfinite(metric[:, start_pos, p.target_pos])
-        self.hopeful_targets = (hopeful * target_bits).sum(axis=1)
-
-        # toll[w, a]: cheapest blocked attempt that can start at position a in world w.
-        toll = np.full((len(worlds), p.P), np.inf)
         conditioned = np.zeros(p.k, dtype=bool)
         conditioned[self.conditioned] = True
-        for edge, e in enumerate(p.stochastic):
-            can_block = ~open_in[:, edge] | ~conditioned[edge]
-            for end in p.edge_pos[edge]:
-                toll[:, end] = np.where(
-                    can_block, np.minimum(toll[:, end], e.blocked_cost), toll[:, end]
-                )
-        stops = np.array([start_pos, *p.target_pos], dtype=np.int64)
         self.stop_of = np.full(p.P, -1, dtype=np.int64)
         self.stop_of[stops] = np.arange(n_stops)
-        # leg[w, x, s]: position x to stop s; via[w, x, s]: the same leg with a toll stop on it.
-        self.leg = np.ascontiguousarray(metric[:, :, stops])
-        via = np.full_like(self.leg, np.inf)
-        for a in np.flatnonzero(np.isfinite(toll).any(axis=0)):
-            detour = metric[:, :, a, None] + (toll[:, a, None] + metric[:, a, stops])[:, None, :]
-            np.minimum(via, detour, out=via)
         self.via = via
-        self.table = held_karp_table(self.leg[:, stops, :], np.arange(1, n_stops), 0)
-        self.proof_table = _toll_table(self.table, self.leg[:, stops, :], via[:, stops, :])
+        stop_legs = np.ascontiguousarray(self.leg[:, stops, :])
+        self.table = held_karp_table(stop_legs, np.arange(1, n_stops), 0, compiled=compiled)
+        self.proof_table = _toll_table(
+            self.table, stop_legs, np.ascontiguousarray(via[:, stops, :]), compiled=compiled
+        )
         self._target_bits = target_bits
         self._worlds: dict[tuple[int, int], _Worlds] = {}
         self._cond_mask = sum(1 << int(e) for e in self.conditioned)
@@ -175,8 +167,50 @@ class ClairvoyantBound:
         if self._stacked:
             self._stack = np.empty((2, p.P, n_worlds, n_masks))
             self._filled = np.zeros(p.P, dtype=bool)
-        self._border_regions(open_in, conditioned)
+        self._border_regions(open_in, conditioned, compiled=compiled)
         self._has_regions = bool(self.region_border.any())
+
+    def _reference_tables(
+        self, stops: IntArray
+    ) -> tuple[npt.NDArray[np.bool_], IntArray, IntArray, FloatArray, FloatArray]:
+        """The per-world tables in NumPy (the compiled core's `bound_tables` does the same
+        sums): (open_in, sure, hopeful, leg, via).
+
+        `open_in[w, e]`: edge e is open in the metric of partial world w (unconditioned ones
+        are). `sure` and `hopeful` are the masks of targets reachable over deterministic and
+        open conditioned edges only, and over every edge open in w. `leg[w, x, s]` goes from
+        position x to stop s; `via[w, x, s]` is the same leg with a toll stop on it: the
+        cheapest blocked attempt that can start at some position.
+        """
+        p = self.problem
+        worlds = np.arange(1 << len(self.conditioned), dtype=np.int64)
+        open_in = np.ones((len(worlds), p.k), dtype=bool)
+        for jj, edge in enumerate(self.conditioned):
+            open_in[:, edge] = ((worlds >> jj) & 1).astype(bool)
+        ends = p.edge_pos
+        costs = np.array([e.cost for e in p.stochastic], dtype=np.float64)
+        base = np.broadcast_to(p.det_pos_dist, (len(worlds), p.P, p.P))
+        metric = insert_edges(base, ends, costs, open_in, compiled=False)
+        sure_open = np.zeros_like(open_in)
+        sure_open[:, self.conditioned] = open_in[:, self.conditioned]
+        pessimistic = insert_edges(base, ends, costs, sure_open, compiled=False)
+        start_pos = p.pos_of[p.start]
+        target_bits = 1 << np.arange(p.T, dtype=np.int64)
+        sure = (np.isfinite(pessimistic[:, start_pos, p.target_pos]) * target_bits).sum(axis=1)
+        hopeful = (np.isfinite(metric[:, start_pos, p.target_pos]) * target_bits).sum(axis=1)
+        toll = np.full((len(worlds), p.P), np.inf)
+        for edge, e in enumerate(p.stochastic):
+            can_block = ~sure_open[:, edge]
+            for end in p.edge_pos[edge]:
+                toll[:, end] = np.where(
+                    can_block, np.minimum(toll[:, end], e.blocked_cost), toll[:, end]
+                )
+        leg = np.ascontiguousarray(metric[:, :, stops])
+        via = np.full_like(leg, np.inf)
+        for a in np.flatnonzero(np.isfinite(toll).any(axis=0)):
+            detour = metric[:, :, a, None] + (toll[:, a, None] + metric[:, a, stops])[:, None, :]
+            np.minimum(via, detour, out=via)
+        return open_in, sure.astype(np.int64), hopeful.astype(np.int64), leg, via
 
     @cached_property
     def _by_stop(self) -> FloatArray:
@@ -184,30 +218,42 @@ class ClairvoyantBound:
         search's lookups (the compiled one reads the tables as they are)."""
         return np.ascontiguousarray(np.stack([self.table, self.proof_table]).transpose(0, 3, 1, 2))
 
-    def _impact(self) -> FloatArray:
+    def _impact(self, *, compiled: bool = True) -> FloatArray:
         """How much knowing each edge moves the clairvoyant tour: p (1 - p) |tour change|.
 
         Each edge is flipped in two reference worlds, every edge open and every edge in its
         likelier state (so that an edge whose alternatives are other stochastic edges still
-        shows); the edges that move the tour most are the ones worth conditioning on.
+        shows); the edges that move the tour most are the ones worth conditioning on. The
+        compiled core's `tour_changes` does the same sums; `compiled=False` runs NumPy.
         """
         p = self.problem
-        probs = np.array([e.p_block for e in p.stochastic])
-        likely = probs < 0.5
-        flip = np.eye(p.k, dtype=bool)
-        open_in = np.vstack([np.ones(p.k, bool), ~flip, likely, likely ^ flip])
+        probs = np.array([e.p_block for e in p.stochastic], dtype=np.float64)
         costs = np.array([e.cost for e in p.stochastic], dtype=np.float64)
-        base = np.broadcast_to(p.det_pos_dist, (len(open_in), p.P, p.P))
-        metric = insert_edges(base, p.edge_pos, costs, open_in)
         start_pos = p.pos_of[p.start]
-        reach = np.isfinite(metric[:, start_pos, p.target_pos])
-        masks = (reach * (1 << np.arange(p.T, dtype=np.int64))).sum(axis=1)
         stops = np.array([start_pos, *p.target_pos], dtype=np.int64)
-        table = held_karp_table(metric[:, stops][:, :, stops], np.arange(1, p.T + 1), 0)
-        tours = table[np.arange(len(open_in)), masks, 0]
-        change = np.maximum(
-            np.abs(tours[1 : p.k + 1] - tours[0]), np.abs(tours[p.k + 2 :] - tours[p.k + 1])
-        )
+        if compiled and core is not None:
+            change: FloatArray = core.tour_changes(
+                np.ascontiguousarray(p.det_pos_dist, dtype=np.float64),
+                np.ascontiguousarray(p.edge_pos, dtype=np.int64).reshape(p.k, 2),
+                costs,
+                probs,
+                stops,
+            )
+        else:
+            likely = probs < 0.5
+            flip = np.eye(p.k, dtype=bool)
+            open_in = np.vstack([np.ones(p.k, bool), ~flip, likely, likely ^ flip])
+            base = np.broadcast_to(p.det_pos_dist, (len(open_in), p.P, p.P))
+            metric = insert_edges(base, p.edge_pos, costs, open_in, compiled=False)
+            reach = np.isfinite(metric[:, start_pos, p.target_pos])
+            masks = (reach * (1 << np.arange(p.T, dtype=np.int64))).sum(axis=1)
+            table = held_karp_table(
+                metric[:, stops][:, :, stops], np.arange(1, p.T + 1), 0, compiled=False
+            )
+            tours = table[np.arange(len(open_in)), masks, 0]
+            change = np.maximum(
+                np.abs(tours[1 : p.k + 1] - tours[0]), np.abs(tours[p.k + 2 :] - tours[p.k + 1])
+            )
         entropy = probs * (1 - probs)
         # Ties (edges that change nothing here) fall back to the least predictable first.
         impact: FloatArray = entropy * change + 1e-9 * entropy

@@ -15,11 +15,13 @@ from functools import cached_property
 
 import numpy as np
 import numpy.typing as npt
+from scipy.sparse import csr_array
 from scipy.sparse.csgraph import connected_components, csgraph_from_dense, dijkstra
 
 from shared.errors import LimitError
 from shared.planning.blocking import BlockingModel, IndependentBlocking, blocking_model
 from shared.planning.instance import Instance, NodeId
+from shared.planning.native import core
 from shared.planning.tsp import held_karp_table, tour_cost, tour_order
 
 __all__ = [
@@ -168,26 +170,34 @@ class Problem:
 
         det = np.full((self.n, self.n), np.inf)
         np.fill_diagonal(det, 0.0)
+        index = self.index
         self.stochastic: list[StochasticEdge] = []
-        self.edge_at: dict[frozenset[int], tuple[int, float]] = {}
-        """Edge between two nodes: (stochastic edge index or -1, cost)."""
+        sure_u, sure_v, sure_cost = [], [], []
         for edge in instance.edges:
-            u, v = self.index[edge.u], self.index[edge.v]
-            if edge.stochastic:
-                self.edge_at[frozenset((u, v))] = (len(self.stochastic), edge.cost)
+            u, v = index[edge.u], index[edge.v]
+            if edge.p_block > 0:
                 self.stochastic.append(
                     StochasticEdge(u, v, edge.cost, edge.attempt_cost_blocked, edge.p_block)
                 )
             else:
-                self.edge_at[frozenset((u, v))] = (-1, edge.cost)
-                det[u, v] = det[v, u] = edge.cost
+                sure_u.append(u)
+                sure_v.append(v)
+                sure_cost.append(edge.cost)
+        det[sure_u, sure_v] = sure_cost
+        det[sure_v, sure_u] = sure_cost
         self.det_dense = det
         self.k = len(self.stochastic)
         self.all_edges = (1 << self.k) - 1
         self.blocking: BlockingModel = blocking or blocking_model(instance)
 
-        self._det_graph = csgraph_from_dense(det, null_value=np.inf)
-        n_comp, labels = connected_components(self._det_graph, directed=False)
+        if core is not None:
+            # Dijkstra from every node in C++: the same distances, next hops and component
+            # labels as scipy's (the tests check), without its per-call overhead.
+            full, hop, labels, n_comp = core.all_pairs(det)
+            self._det_paths: tuple[FloatArray, IntArray] | None = (full, hop)
+        else:
+            self._det_paths = None
+            n_comp, labels = connected_components(self._det_graph(), directed=False)
         self.n_components = int(n_comp)
         """Connected components of the deterministic graph; `component[node]` labels them."""
         self.component = [int(c) for c in labels]
@@ -238,8 +248,14 @@ class Problem:
 
     # -- graphs -------------------------------------------------------------------------------
 
-    def _deterministic_metric(self) -> Metric:
-        full, pred = dijkstra(self._det_graph, directed=False, return_predecessors=True)
+    def _det_graph(self) -> csr_array:
+        return csgraph_from_dense(self.det_dense, null_value=np.inf)
+
+    def _deterministic_metric(self, *, compiled: bool = True) -> Metric:
+        if compiled and self._det_paths is not None:
+            full, hop = self._det_paths
+            return Metric(self, 0, full, hop)
+        full, pred = dijkstra(self._det_graph(), directed=False, return_predecessors=True)
         # In node j's shortest-path tree the parent of i is the next hop from i towards j.
         hop = pred.T.astype(np.int64)
         np.fill_diagonal(hop, np.arange(self.n))
@@ -303,6 +319,20 @@ class Problem:
                     reached |= {a, b}
                     grew = True
         return reached
+
+    @cached_property
+    def edge_at(self) -> dict[frozenset[int], tuple[int, float]]:
+        """Edge between two nodes: (stochastic edge index or -1, cost)."""
+        found: dict[frozenset[int], tuple[int, float]] = {}
+        stochastic = 0
+        for edge in self.instance.edges:
+            pair = frozenset((self.index[edge.u], self.index[edge.v]))
+            if edge.p_block > 0:
+                found[pair] = (stochastic, edge.cost)
+                stochastic += 1
+            else:
+                found[pair] = (-1, edge.cost)
+        return found
 
     def edge_label(self, edge: int) -> tuple[NodeId, NodeId]:
         e = self.stochastic[edge]

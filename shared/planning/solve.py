@@ -4,6 +4,7 @@ bad input."""
 from __future__ import annotations
 
 import contextlib
+import math
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -182,10 +183,22 @@ SEARCH_SHARE = 0.75
 """Of a time limit, the search's share; the rest is for writing the policy tree out."""
 BUILD_MARGIN = 3.0
 """A stronger bound is built only when the time left exceeds this many times its estimate."""
-WORK_UNITS_PER_EXPANSION = 5000
-"""What one compiled expansion costs in table-building work units (about 15 us against
-3 ns): the compiled search at one level expands about as many states as the next level's
+WORK_UNITS_PER_EXPANSION = 12000
+"""What one compiled expansion costs in table-building work units (about 10 us against
+0.8 ns): the compiled search at one level expands about as many states as the next level's
 tables would cost to build, before it builds them."""
+STRONGER_GAIN = 0.03
+"""A stronger bound replaces a running search when its value at the root exceeds the
+running search's bound at the root by this share for every two more edges it conditions
+on. Two more edges are four times the partial worlds and cost several times as much per
+state; on the planner benchmark's hardest instances a few per cent more at the root is
+what it took to save that many states (a bound that hardly moves the root hardly prunes
+below it either)."""
+TURNED_DOWN_PATIENCE = 32
+"""A stronger bound turned down takes over anyway once the running search has searched this
+many times as long as when it was turned down: the root is a weak predictor, and on a
+hard instance the stronger bound is what ends the search (10 targets x 16 edges, seed 1:
+13 s with the weak bound, 0.7 s with the strong one)."""
 SECONDS_PER_WORK_UNIT = {"compiled": 3e-9, "python": 2e-8}
 """Rough cost of building tables, to decide when a stronger heuristic pays for itself (the
 compiled core builds the Held-Karp tables in C++, the Python engine in NumPy)."""
@@ -196,10 +209,13 @@ def _search(
 ) -> tuple[AOStar | CompiledAOStar, bool]:
     """Run PCCTP-AO*, strengthening the heuristic while the search runs long.
 
-    A weak bound is cheap to build but lets the search wander; a strong one costs seconds to
-    build. Each level searches for about as long as the next level's tables would take to
-    build; if it has not finished by then, the stronger bound is built and the search starts
-    again. The work thrown away is at most a constant factor of the final search.
+    A weak bound is cheap to build but lets the search wander; a strong one costs more to
+    build and more per state (a lookup in each of its partial worlds). Each level searches
+    for about as long as the next level's tables would take to build. Then the next level
+    is built, and it replaces the search only if its bound at the root beats the running
+    search's own bound there by `STRONGER_GAIN`; otherwise the search goes on and the level
+    after is weighed at the next checkpoint. The work thrown away is at most a constant
+    factor of the final search.
     """
     compiled = params.engine != "python" and not unavailable_reason(problem)
     engine = "compiled" if compiled else "python"
@@ -216,43 +232,77 @@ def _search(
         estimate = BUILD_MARGIN * budgets[levels[level_index]] * rate
         return deadline is None or deadline - time.perf_counter() > estimate
 
-    for n, level in enumerate(levels):
+    def start(level_index: int) -> AOStar | CompiledAOStar:
+        nonlocal rate
         building = time.perf_counter()
-        bound = ClairvoyantBound(problem, table_budget=budgets[level])
-        rate = max(rate, (time.perf_counter() - building) / budgets[level])
-        conditioned = len(bound.conditioned)
-        search: AOStar | CompiledAOStar = (
-            CompiledAOStar(problem, root, bound) if compiled else AOStar(problem, root, bound)
-        )
-        final = n == len(levels) - 1 or not fits(n + 1)
-        limit, expansions = deadline, params.max_expansions
-        if not final:
-            stronger = budgets[levels[n + 1]]
+        budget = budgets[levels[level_index]]
+        bound = ClairvoyantBound(problem, table_budget=budget)
+        rate = max(rate, (time.perf_counter() - building) / budget)
+        return CompiledAOStar(problem, root, bound) if compiled else AOStar(problem, root, bound)
+
+    def retire(done: AOStar | CompiledAOStar) -> None:
+        total.nodes += done.stats.nodes
+        total.expanded += done.stats.expanded
+        total.seconds += done.stats.seconds
+
+    def effort(running: AOStar | CompiledAOStar) -> float:
+        """How long a search has run: expansions for the compiled core, so that a solve does
+        the same on a busy machine as on an idle one; seconds for the Python one."""
+        return running.stats.expanded if compiled else running.stats.seconds
+
+    def patience(level_index: int) -> float:
+        """How much longer to search before weighing this level: about its build time."""
+        stronger = budgets[levels[level_index]]
+        return max(1, stronger // WORK_UNITS_PER_EXPANSION) if compiled else stronger * rate
+
+    search, used = start(0), 0
+    at_root = search.lower_bound  # the running search's bound at the root, before it searched
+    candidate = 1  # the next level to weigh
+    weigh_at = patience(1) if len(levels) > 1 else math.inf
+    turned_down: tuple[AOStar | CompiledAOStar, int, float] | None = None
+    """A stronger search not taken, its level, and the effort after which it is anyway."""
+    while True:
+        if candidate < len(levels) and not fits(candidate):
+            candidate, weigh_at = len(levels), math.inf  # no time left to build it
+        checkpoint = min(weigh_at, math.inf if turned_down is None else turned_down[2])
+        left = None if params.max_expansions is None else params.max_expansions - total.expanded
+        limit, expansions = deadline, None if left is None else max(0, left)
+        if checkpoint < math.inf:
             if compiled:
-                # Patience counted in expansions, so that a solve does the same on a busy
-                # machine as on an idle one.
-                patience = max(1, stronger // WORK_UNITS_PER_EXPANSION)
-                expansions = patience if expansions is None else min(expansions, patience)
+                stop = int(checkpoint)
+                expansions = stop if expansions is None else min(expansions, stop)
             else:
-                patience_s = time.perf_counter() + stronger * rate
-                limit = patience_s if deadline is None else min(deadline, patience_s)
+                stop_s = time.perf_counter() + checkpoint - effort(search)
+                limit = stop_s if deadline is None else min(deadline, stop_s)
         exact = search.run(deadline=limit, max_expansions=expansions)
-        if not exact and not final and not fits(n + 1):
-            # No time left to build the stronger bound: this one searches on to the deadline.
-            exact = search.run(deadline=deadline, max_expansions=params.max_expansions)
-            final = True
-        total.nodes += search.stats.nodes
-        total.expanded += search.stats.expanded
-        total.seconds += search.stats.seconds
-        total.restarts = level
-        total.conditioned_edges = conditioned
         out_of_budget = (deadline is not None and time.perf_counter() >= deadline) or (
-            params.max_expansions is not None and search.stats.expanded >= params.max_expansions
+            left is not None and search.stats.expanded >= left
         )
-        if exact or final or out_of_budget:
-            search.stats = total
-            return search, exact
-    raise AssertionError("the last level is always final")
+        if exact or out_of_budget or checkpoint == math.inf:
+            break
+        if turned_down is not None and effort(search) >= turned_down[2]:
+            # The weaker bound has searched long after all: the stronger one takes over.
+            retire(search)
+            search, used, _ = turned_down
+            at_root, turned_down = search.lower_bound, None
+            weigh_at = patience(candidate) if candidate < len(levels) else math.inf
+            continue
+        if effort(search) < weigh_at:
+            continue
+        challenger = start(candidate)
+        more_edges = len(challenger.bound.conditioned) - len(search.bound.conditioned)
+        if challenger.lower_bound > at_root * (1 + STRONGER_GAIN * more_edges / 2):
+            retire(search)
+            search, used, at_root, turned_down = challenger, candidate, challenger.lower_bound, None
+        else:
+            turned_down = (challenger, candidate, TURNED_DOWN_PATIENCE * effort(search))
+        candidate += 1
+        weigh_at = effort(search) + patience(candidate) if candidate < len(levels) else math.inf
+    retire(search)
+    total.restarts = used
+    total.conditioned_edges = len(search.bound.conditioned)
+    search.stats = total
+    return search, exact
 
 
 def solve(

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from scipy.sparse.csgraph import connected_components
 
 from shared.planning import compiled
 from shared.planning.aostar import AOStar
@@ -200,3 +201,32 @@ def test_a_compiled_solve_does_the_same_work_however_busy_the_machine():
     assert runs[0].search.restarts > 0
     assert len({(r.search.restarts, r.search.expanded, r.search.nodes) for r in runs}) == 1
     assert len({repr(r.policy) for r in runs}) == 1
+
+
+@PROPERTY
+@given(small_instances(max_nodes=8, max_stochastic=5, max_targets=5), st.sampled_from([1, 1 << 24]))
+def test_the_compiled_bound_builds_the_python_references_tables(instance, budget):
+    """`bound_tables` and `tour_changes` (worlds grown edge by edge, the sure targets by
+    reachability) give the NumPy set-up's tables to the last bit, in every partial world."""
+    problem = Problem(instance)
+    fast = ClairvoyantBound(problem, table_budget=budget)
+    reference = ClairvoyantBound(problem, table_budget=budget, compiled=False)
+    assert np.array_equal(fast._impact(), reference._impact(compiled=False))
+    for name in ("conditioned", "sure_targets", "hopeful_targets", "leg", "via", "table"):
+        assert np.array_equal(getattr(fast, name), getattr(reference, name)), name
+    assert np.array_equal(fast.proof_table, reference.proof_table)
+
+
+@PROPERTY
+@given(small_instances(max_nodes=10, max_stochastic=3, max_targets=4))
+def test_the_compiled_shortest_paths_equal_scipys(instance):
+    """`all_pairs` replaces scipy's Dijkstra and components: the same distances, next hops
+    and labels, so every route the planner writes is the one it wrote before."""
+    problem = Problem(instance)
+    fast = problem.metric(0)
+    slow = problem._deterministic_metric(compiled=False)
+    assert np.array_equal(fast.full, slow.full)
+    assert np.array_equal(fast.hop, slow.hop)
+    n, labels = connected_components(problem._det_graph(), directed=False)
+    assert problem.n_components == n
+    assert problem.component == labels.tolist()
