@@ -60,7 +60,10 @@ def speed_profile(
     idx = np.clip(np.searchsorted(s_nodes, s, side="right") - 1, 0, len(headings) - 1)
     psi = np.unwrap(headings[idx])
     ahead = max(1, round(params.turn_within_m / step))
-    turn = np.abs(np.concatenate([psi[ahead:], np.repeat(psi[-1], ahead)]) - psi)
+    # The heading `ahead` samples on (the last one's, past the path's end; a path may be
+    # shorter than the look-ahead).
+    later = psi[np.minimum(np.arange(len(psi)) + ahead, len(psi) - 1)]
+    turn = np.abs(later - psi)
     with np.errstate(divide="ignore"):
         limit = np.minimum(speed, params.w_max_rps * params.turn_within_m / turn)
     # Slow down in time: v(s)^2 <= v(s')^2 + 2 a (s' - s) for every s' ahead, which is a

@@ -62,6 +62,21 @@ def test_the_reference_slows_into_a_sharp_bend_within_the_limits():
     assert falls.max() <= 2 * params.a_max_mps2 * (along[1] - along[0]) + 1e-9
 
 
+@pytest.mark.parametrize("length_m", [0.0, 0.3, 0.9])
+def test_a_path_shorter_than_a_bend_still_gets_a_speed_profile(length_m):
+    """A local path under a metre long (the last bit of a leg, a replan from just beside its
+    goal) crashed the controller: the bend look-ahead was longer than the path. Found by
+    the closed-loop suites (rock_field, seed 2000-2019)."""
+    params = MPCParameters()
+    s_nodes = np.array([0.0, length_m / 2, length_m])
+    headings = np.array([0.0, 0.4])
+    along, allowed = speed_profile(s_nodes, headings, 1.0, params)
+    assert len(along) == len(allowed) >= 1
+    assert np.all(allowed >= 0) and np.all(allowed <= 1.0)
+    command = MPC(params).command([(0.0, 0.0), (length_m + 1e-3, 0.0)], (0.0, 0.0, 0.0), 1.0)
+    assert all(math.isfinite(c) for c in command)
+
+
 def test_it_slows_into_a_sharp_bend_instead_of_cutting_its_corner():
     # A local path round an obstacle: 90 degrees left at (10, 0). At a steady reference
     # speed the boat took the corner at 0.35 m/s, 0.35 m off the path on its inside.
