@@ -187,9 +187,15 @@ class MPC:
         return out
 
     def command(
-        self, path: list[Point], pose: tuple[float, float, float], speed_mps: float
+        self,
+        path: list[Point],
+        pose: tuple[float, float, float],
+        speed_mps: float,
+        drift_mps: Point = (0.0, 0.0),
     ) -> tuple[float, float]:
-        """Speed and turn rate for now, given the path, the pose (x, y, heading)."""
+        """Speed and turn rate for now, given the path, the pose (x, y, heading) and the
+        water's drift over the ground (a current, m/s): the boat is predicted to be set by
+        it at every step of the horizon, so the solution heads up into it."""
         p, n = self.p, self.p.horizon
         if len(path) < 2 or speed_mps <= 0:
             self.last_u = np.zeros(2)
@@ -205,6 +211,9 @@ class MPC:
         q[nz : nz + 2] = -p.r_rate * (self.last_u - ur[0])
         eq = np.zeros(nz)
         eq[:3] = np.array(pose) - zr[0]
+        # dz_{k+1} = A dz_k + B du_k + dt (drift, 0): the rows hold -dz_{k+1} + A dz_k + B du_k.
+        eq[3::3] = -p.dt_s * drift_mps[0]
+        eq[4::3] = -p.dt_s * drift_mps[1]
         lo_u = np.column_stack([p.v_min_mps - ur[:, 0], -p.w_max_rps - ur[:, 1]]).ravel()
         hi_u = np.column_stack([p.v_max_mps - ur[:, 0], p.w_max_rps - ur[:, 1]]).ravel()
         dv_ref = np.concatenate([[ur[0, 0] - self.last_u[0]], np.diff(ur[:, 0])])

@@ -85,6 +85,7 @@ class AutonomyParameters:
     clearance_m: float = 0.5  # kept between the hull and what the sensors saw
     hold_deadband_m: float = 0.3  # holding: set this far off the spot, make back for it
     hold_speed_mps: float = 0.3  # ... at most this fast
+    drift_time_constant_s: float = 5.0  # the current's estimate follows this slowly
 
 
 class Mode(StrEnum):
@@ -146,6 +147,9 @@ class LocalAutonomy:
         self.stalls = 0
         self._best_to_goal, self._best_t = math.inf, 0.0
         self._speed_estimate = 0.0
+        self.drift_mps: Point = (0.0, 0.0)
+        """The current setting the boat sideways, as its track over the ground shows it."""
+        self._pull_since_step = (0.0, 0.0)
         self._last_xy: Point | None = None
         self.replans = 0
         self.holds = 0
@@ -201,6 +205,7 @@ class LocalAutonomy:
         stays in the boat's odometry frame, obstacles keep their place relative to the boat,
         and only the global path (in the lake's frame) sees the GPS's noise. Call it with
         `PoseFilter.take_pull()` before each step."""
+        self._pull_since_step = (self._pull_since_step[0] + dx, self._pull_since_step[1] + dy)
         if dx or dy:
             self.grid.shift(dx, dy)
             self._obstacles = None
@@ -403,7 +408,9 @@ class LocalAutonomy:
         self._last_t = t
         if self._last_xy is not None and dt > 0:
             self._speed_estimate = math.dist(self._last_xy, (x, y)) / dt
+            self._estimate_drift(x, y, heading, dt)
         self._last_xy = (x, y)
+        self._pull_since_step = (0.0, 0.0)
         self.grid.follow(x, y)
         if dt > 0:
             self.grid.decay(dt)
@@ -443,7 +450,7 @@ class LocalAutonomy:
             if not self.path:
                 return self._hold(x, y, heading)
         self._hold_xy = None
-        speed, turn = self.mpc.command(self.path, pose, speed_mps)
+        speed, turn = self.mpc.command(self.path, pose, speed_mps, self.drift_mps)
         if speed > 0.0 and not self._bow_clear(x, y, heading, max(speed, self._speed_estimate)):
             speed = 0.0  # turn where it is rather than run into what is ahead
             self.brakes += 1
@@ -456,6 +463,22 @@ class LocalAutonomy:
             self._last_plan_t = -math.inf
             return Command(a.backup_mps, 0.0, Mode.EVADE)
         return Command(speed, turn, Mode.TRACK)
+
+    def _estimate_drift(self, x: float, y: float, heading: float, dt: float) -> None:
+        """Follow the current from the track: the boat moves through the water along its
+        heading, so what its ground velocity has across the heading is the water's set
+        (along the heading, the current cannot be told from the boat's own speed). The
+        pulls towards GPS fixes are not motion and are taken out."""
+        assert self._last_xy is not None
+        vx = (x - self._last_xy[0] - self._pull_since_step[0]) / dt
+        vy = (y - self._last_xy[1] - self._pull_since_step[1]) / dt
+        nx, ny = -math.sin(heading), math.cos(heading)
+        across = float(vx * nx + vy * ny)
+        k = min(1.0, dt / self.params.drift_time_constant_s)
+        self.drift_mps = (
+            self.drift_mps[0] + k * (across * nx - self.drift_mps[0]),
+            self.drift_mps[1] + k * (across * ny - self.drift_mps[1]),
+        )
 
     def _hold(self, x: float, y: float, heading: float) -> Command:
         """Keep station where the hold began: a current sets a boat with no thrust onto

@@ -12,6 +12,13 @@ raises those of its hit cell and the hit's neighbours; rays are cut at the maxim
 old evidence decays towards unknown. The obstacle map is the fused grid, median-filtered
 against speckle, then dilated by a margin that grows in shallow water (the echosounder's
 depth under the boat).
+
+A hit is the near face of something solid, so the cells behind it along the ray are marked
+too: `hit_depth_m` of them, or, for what only the sonar sees (a rock under the surface, where
+the camera sees open water), as deep as the sonar's patch there is wide across the ray. A
+sonar sees only the face turned towards it; a boat passing a shallow rock seen from the
+front would otherwise cut across its unseen flank. Taking it to be as deep as it is wide
+(up to `grow_max_m`) is the roundness prior of a rock.
 """
 
 from __future__ import annotations
@@ -44,6 +51,8 @@ class GridParameters:
     shallow_depth_m: float = 1.5
     shallow_extra_m: float = 1.0
     median_cells: int = 3
+    grow: tuple[str, str] | None = ("sonar", "camera")  # (grown sensor, sensor that vetoes)
+    grow_max_m: float = 4.0
 
 
 @dataclass
@@ -125,10 +134,11 @@ class OccupancyGrid:
                 free_cells[rr[path], cc[path]] = True
                 if hit_here and self._inside(r1, c1):
                     hit_cells[max(0, r1 - 1) : r1 + 2, max(0, c1 - 1) : c1 + 2] = True
-                    if p.hit_depth_m > 0:
+                    depth = self._depth_behind(sensor, r1, c1, dx / d, dy / d)
+                    if depth > 0:
                         # What echoed is the near face of something solid: it goes on
                         # behind, out of the sensor's sight.
-                        far = d + p.hit_depth_m
+                        far = d + depth
                         r2, c2 = self.index(origin[0] + dx / d * far, origin[1] + dy / d * far)
                         br, bc = line(r1, c1, r2, c2)  # type: ignore[no-untyped-call]
                         inside = (br >= 0) & (br < self.n) & (bc >= 0) & (bc < self.n)
@@ -137,6 +147,22 @@ class OccupancyGrid:
         layer[free_cells] -= p.miss
         layer[hit_cells] += p.hit
         np.clip(layer, -p.free_clamp, p.clamp, out=layer)
+
+    def _depth_behind(self, sensor: str, r: int, c: int, ux: float, uy: float) -> float:
+        """How deep behind a hit at cell (r, c), along the ray (ux, uy), to mark it solid."""
+        p = self.params
+        if p.grow is None or sensor != p.grow[0] or p.grow[1] not in self.layers:
+            return p.hit_depth_m
+        if self.layers[p.grow[1]][r, c] >= 0:  # the other sensor sees something, or nothing
+            return p.hit_depth_m
+        patches, _ = ndimage.label(self.layers[sensor] > 0)
+        patch = patches[r, c]
+        if patch == 0:
+            return p.hit_depth_m
+        rows, cols = np.nonzero(patches == patch)
+        across = (cols * -uy + rows * ux) * p.cell_m  # cell centres on the ray's normal
+        width = float(across.max() - across.min()) + p.cell_m
+        return min(p.grow_max_m, max(p.hit_depth_m, width))
 
     def decay(self, dt_s: float) -> None:
         factor = math.exp(-self.params.decay_per_s * dt_s)

@@ -11,18 +11,33 @@ from shapely import LineString, Point
 from onboard.control.mpc import MPC, MPCParameters, speed_profile
 
 
-def _sail(path, pose, steps, params=None):
-    """A unicycle driven exactly by the commands, as the MPC models it."""
+def _sail(path, pose, steps, params=None, current=(0.0, 0.0), told=False, speed=1.0):
+    """A unicycle driven exactly by the commands, as the MPC models it, set by a current
+    (the controller told of it or not)."""
     mpc = MPC(params)
     x, y, psi = pose
     log = []
     for _ in range(steps):
-        v, w = mpc.command(path, (x, y, psi), 1.0)
+        v, w = mpc.command(path, (x, y, psi), speed, current if told else (0.0, 0.0))
         log.append((x, y, psi, v, w))
-        x += mpc.p.dt_s * v * math.cos(psi)
-        y += mpc.p.dt_s * v * math.sin(psi)
+        x += mpc.p.dt_s * (v * math.cos(psi) + current[0])
+        y += mpc.p.dt_s * (v * math.sin(psi) + current[1])
         psi += mpc.p.dt_s * w
     return np.array(log), mpc
+
+
+def test_told_of_a_cross_current_it_heads_up_into_it_and_keeps_to_the_path():
+    """A 0.2 m/s current across the path: not told, the boat sails the path's heading and is
+    set off it until the error itself turns it; told, it crabs and stays on the line."""
+    path = [(0.0, 0.0), (300.0, 0.0)]
+    current = (0.0, 0.2)
+    blind, _ = _sail(path, (0.0, 0.0, 0.0), 600, current=current, speed=0.6)
+    told, _ = _sail(path, (0.0, 0.0, 0.0), 600, current=current, told=True, speed=0.6)
+    settled = slice(200, None)
+    assert np.abs(told[settled, 1]).max() < 0.1
+    assert np.abs(blind[settled, 1]).max() > 2 * np.abs(told[settled, 1]).max()
+    # It heads into the current: its bow points a little to the right of the path.
+    assert np.median(told[settled, 2]) < -0.15
 
 
 def test_it_converges_onto_a_straight_path_from_two_metres_off():

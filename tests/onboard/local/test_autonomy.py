@@ -181,6 +181,21 @@ def test_what_was_mapped_moves_with_the_estimate_when_a_fix_pulls_it():
     assert not stack.grid.occupied_at([(6.0, -0.5)])[0]
 
 
+def test_the_stack_reads_the_current_across_its_heading_and_not_the_gps_pulls():
+    """A boat heading east at 1 m/s, set 0.15 m/s north by a current, its estimate pulled
+    back and forth by fixes: the stack's drift is the current across its heading (what it
+    tells the MPC), and a pull is no motion."""
+    stack = LocalAutonomy([(0.0, 0.0), (400.0, 0.0)], params=AutonomyParameters())
+    x = y = 0.0
+    for k in range(300):  # 30 s at 10 Hz
+        pull = 0.3 if k % 10 == 5 else (-0.3 if k % 10 == 0 and k else 0.0)
+        x, y = x + 0.1, y + 0.015 + pull
+        stack.estimate_pulled(0.0, pull)
+        stack.step((x, y, 0.0), k * 0.1, 1.0)
+    assert stack.drift_mps[0] == pytest.approx(0.0, abs=1e-9)
+    assert stack.drift_mps[1] == pytest.approx(0.15, abs=0.01)
+
+
 def test_the_suite_summary_reports_rates_and_failures():
     outcomes = [_sailed("rock_on_path", 3)[0], _sailed("snag", 6)[0]]
     table = summarise(outcomes)

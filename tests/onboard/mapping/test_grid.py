@@ -76,3 +76,36 @@ def test_speckle_is_filtered_and_shallow_water_widens_the_margin():
     grid.integrate("sonar", (0.0, 0.0), hits=[(-6.0, 2.0)])
     deep, shallow = grid.obstacles(depth_m=5.0), grid.obstacles(depth_m=0.8)
     assert deep.any() and shallow.sum() > deep.sum() and np.all(shallow >= deep)
+
+
+def _face(grid: OccupancyGrid, centre: tuple[float, float], radius: float) -> None:
+    """The sonar sweeping the face of a round rock turned towards a boat at the origin."""
+    bearing = math.atan2(centre[1], centre[0])
+    for a in np.linspace(-0.12, 0.12, 15):
+        ux, uy = math.cos(bearing + a), math.sin(bearing + a)
+        # Where a ray from the origin meets the circle first.
+        b = ux * centre[0] + uy * centre[1]
+        disc = b * b - (centre[0] ** 2 + centre[1] ** 2 - radius**2)
+        if disc < 0:
+            continue
+        r = b - math.sqrt(disc)
+        grid.integrate("sonar", (0.0, 0.0), hits=[(r * ux, r * uy)])
+
+
+def test_what_only_the_sonar_sees_is_taken_as_deep_as_it_is_wide():
+    """A shallow rock (the camera sees open water over it) seen on its face: it is marked
+    as deep behind the face as the face is wide, so a boat passing it does not cut across
+    its unseen flank (shallow_rock seed 2017: 0.08 m from it, then 0.84 m). Seen by the
+    camera as well (a rock above the water), only the usual metre behind the face."""
+    centre, radius = (12.0, 0.0), 2.0
+    submerged = OccupancyGrid()
+    submerged.integrate("camera", (0.0, 0.0), misses=[(20.0, y) for y in np.linspace(-4, 4, 30)])
+    _face(submerged, centre, radius)
+    above = OccupancyGrid()
+    above.integrate("camera", (0.0, 0.0), hits=[(10.0, y) for y in np.linspace(-1.5, 1.5, 12)])
+    _face(above, centre, radius)
+    behind = (12.5, 0.0)  # 2.5 m behind the face, inside the rock
+    assert submerged.occupied_at([behind])[0]
+    assert not above.occupied_at([behind])[0]
+    # Not further than the rock is wide: the water beyond it stays unknown.
+    assert not submerged.occupied_at([(15.5, 0.0)])[0]
