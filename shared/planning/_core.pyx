@@ -771,34 +771,44 @@ def held_karp(const double[:, :, ::1] dist, const int64_t[::1] target_pos, int h
     through every target of `mask` to `home`. The same sums and minima, so the same values;
     the inner loop runs over positions, contiguous, so that it vectorises."""
     cdef int W = dist.shape[0], P = dist.shape[1], T = target_pos.shape[0]
-    cdef uint32_t M = 1u << T, mask, rest
+    cdef uint32_t M = 1u << T
     table = np.empty((W, M, P), dtype=np.float64)
     # to_target[w, i, p]: from position p to target i.
     to_target_a = np.ascontiguousarray(np.asarray(dist)[:, :, np.asarray(target_pos)].transpose(0, 2, 1))
     cdef const double[:, :, ::1] to_target = to_target_a
     cdef double[:, :, ::1] F = table
-    cdef int w, p, i, t
-    cdef double tail
-    cdef double* row
-    cdef const double* leg
+    cdef int w, p
     with nogil:
         for w in range(W):
             for p in range(P):
                 F[w, 0, p] = dist[w, p, home]
-            for mask in range(1, M):
-                row = &F[w, mask, 0]
-                for p in range(P):
-                    row[p] = INFINITY
-                rest = mask
-                while rest:
-                    i = lowest_bit(rest)
-                    rest &= rest - 1
-                    # Arrive at target i, then finish the rest of the mask from there.
-                    tail = F[w, mask ^ (1u << i), target_pos[i]]
-                    leg = &to_target[w, i, 0]
-                    for p in range(P):
-                        row[p] = min(row[p], leg[p] + tail)
+            _held_karp_rows(&F[w, 0, 0], &to_target[w, 0, 0] if T else NULL,
+                            &target_pos[0] if T else NULL, T, P)
     return table
+
+
+cdef void _held_karp_rows(double* F, const double* to_target, const int64_t* target_pos, int T,
+                          int P) noexcept nogil:
+    """One world's Held-Karp rows for every non-empty mask, row 0 (straight home) given:
+    F[mask, p] = min over targets i of the mask of to_target[i, p] + F[mask - i, target i]."""
+    cdef uint32_t M = 1u << T, mask, rest
+    cdef int i, p
+    cdef double tail
+    cdef double* row
+    cdef const double* leg
+    for mask in range(1, M):
+        row = &F[<size_t> mask * P]
+        for p in range(P):
+            row[p] = INFINITY
+        rest = mask
+        while rest:
+            i = lowest_bit(rest)
+            rest &= rest - 1
+            # Arrive at target i, then finish the rest of the mask from there.
+            tail = F[<size_t> (mask ^ (1u << i)) * P + target_pos[i]]
+            leg = &to_target[<size_t> i * P]
+            for p in range(P):
+                row[p] = min(row[p], leg[p] + tail)
 
 
 def toll_table(const double[:, :, ::1] table, const double[:, :, ::1] leg,
@@ -971,29 +981,16 @@ cdef void _insert_world(double* d, int P, const int64_t[:, ::1] ends, const doub
 
 
 cdef double _stop_tour(const double* dist, int S, uint32_t mask, double* F,
-                       double* to_target) noexcept nogil:
-    """Held-Karp over S stops (0 = home, 1.. = targets) of one (S, S) metric: the cheapest
-    walk from home through the targets of `mask` and back (`held_karp`'s sums, one world)."""
-    cdef int T = S - 1, i, s
-    cdef uint32_t M = 1u << T, m, rest
-    cdef double tail
-    cdef double* row
-    for i in range(T):
+                       double* to_target, const int64_t* stops) noexcept nogil:
+    """Held-Karp over S stops (0 = home, 1.. = targets, `stops` = 1..S-1) of one (S, S)
+    metric: the cheapest walk from home through the targets of `mask` and back."""
+    cdef int i, s
+    for i in range(S - 1):
         for s in range(S):
             to_target[i * S + s] = dist[s * S + i + 1]
     for s in range(S):
         F[s] = dist[s * S]
-    for m in range(1, M):
-        row = &F[m * S]
-        for s in range(S):
-            row[s] = INFINITY
-        rest = m
-        while rest:
-            i = lowest_bit(rest)
-            rest &= rest - 1
-            tail = F[(m ^ (1u << i)) * S + i + 1]
-            for s in range(S):
-                row[s] = min(row[s], to_target[i * S + s] + tail)
+    _held_karp_rows(F, to_target, stops, S - 1, S)
     return F[mask * S]
 
 
@@ -1005,6 +1002,10 @@ def tour_changes(const double[:, ::1] det, const int64_t[:, ::1] ends, const dou
     cdef int R = 2 * K + 2, r, e, i, s, t
     cdef vector[unsigned char] active
     cdef vector[double] d, stop_d, F, to_target, tours, col_a, col_b, row_a, row_b
+    cdef vector[int64_t] stops
+    for i in range(1, S):
+        stops.push_back(i)
+    stops.push_back(0)  # never read: keeps data() valid with no targets
     active.resize(K)
     d.resize(P * P)
     stop_d.resize(S * S)
@@ -1042,7 +1043,8 @@ def tour_changes(const double[:, ::1] det, const int64_t[:, ::1] ends, const dou
             for s in range(S):
                 for t in range(S):
                     stop_d[s * S + t] = d[stop_pos[s] * P + stop_pos[t]]
-            tours[r] = _stop_tour(stop_d.data(), S, reach, F.data(), to_target.data())
+            tours[r] = _stop_tour(stop_d.data(), S, reach, F.data(), to_target.data(),
+                                  stops.data())
         for e in range(K):
             change[e] = max(fabs(tours[1 + e] - tours[0]), fabs(tours[K + 2 + e] - tours[K + 1]))
     return out

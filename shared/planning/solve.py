@@ -213,9 +213,10 @@ def _search(
     build and more per state (a lookup in each of its partial worlds). Each level searches
     for about as long as the next level's tables would take to build. Then the next level
     is built, and it replaces the search only if its bound at the root beats the running
-    search's own bound there by `STRONGER_GAIN`; otherwise the search goes on and the level
-    after is weighed at the next checkpoint. The work thrown away is at most a constant
-    factor of the final search.
+    search's own bound there by `STRONGER_GAIN` per two more edges; otherwise the search
+    goes on, the level after is weighed at the next checkpoint, and the level turned down
+    takes over anyway after `TURNED_DOWN_PATIENCE` times the search it was weighed at. The
+    work thrown away is at most a constant factor of the final search.
     """
     compiled = params.engine != "python" and not unavailable_reason(problem)
     engine = "compiled" if compiled else "python"
