@@ -40,6 +40,7 @@ class MPCParameters:
     r_turn: float = 0.5
     r_rate: float = 5.0  # on the change of commands from step to step
     turn_within_m: float = 1.0  # a bend's heading change is made within this much path
+    turn_first_rad: float = math.pi / 2  # a path starting further off the bow: turn first
 
 
 def speed_profile(
@@ -192,16 +193,39 @@ class MPC:
         pose: tuple[float, float, float],
         speed_mps: float,
         drift_mps: Point = (0.0, 0.0),
+        clear_side: float = 0.0,
     ) -> tuple[float, float]:
         """Speed and turn rate for now, given the path, the pose (x, y, heading) and the
         water's drift over the ground (a current, m/s): the boat is predicted to be set by
-        it at every step of the horizon, so the solution heads up into it."""
+        it at every step of the horizon, so the solution heads up into it. `clear_side`
+        (+1 left, -1 right, 0 either) is the way to turn when the path starts behind the
+        beam and either way round will do."""
         p, n = self.p, self.p.horizon
         if len(path) < 2 or speed_mps <= 0:
             self.last_u = np.zeros(2)
             self._previous = None
             return 0.0, 0.0
-        zr, ur = _reference(path, pose[:2], min(speed_mps, p.v_max_mps), n, p.dt_s, p)
+        speed = min(speed_mps, p.v_max_mps)
+        zr, ur = _reference(path, pose[:2], speed, n, p.dt_s, p)
+        # A path that starts away from the bow (a new one doubling back) is a bend at the
+        # boat itself. Linearised about a reference heading that far off, the model moves
+        # the boat along the path whatever its bow: it asked for full speed and swung the
+        # hull wide, into the wall a path doubling back runs beside (rock_field, seed
+        # 5010). So the boat slows to the speed such a bend allows and turns, then tracks.
+        error = math.remainder(zr[0, 2] - pose[2], 2 * math.pi)
+        if abs(error) > p.turn_first_rad:
+            corner = p.w_max_rps * p.turn_within_m / abs(error)
+            v_last = float(self.last_u[0])
+            step = p.a_max_mps2 * p.dt_s
+            v = min(max(corner, v_last - step), v_last + step, speed)
+            # The short way round, unless the other side is the clear one and the turn is
+            # nearly a reversal (within 45 degrees of it).
+            side = math.copysign(1.0, error)
+            if clear_side and clear_side != side and abs(error) > 0.75 * math.pi:
+                side = clear_side
+            self.last_u = np.array([max(v, p.v_min_mps), side * p.w_max_rps])
+            self._previous = None
+            return float(self.last_u[0]), float(self.last_u[1])
         # Heading of the reference, unwrapped to be near the boat's.
         zr[:, 2] += 2 * math.pi * round((pose[2] - zr[0, 2]) / (2 * math.pi))
         nz, nu = self._nz, self._nu

@@ -450,7 +450,9 @@ class LocalAutonomy:
             if not self.path:
                 return self._hold(x, y, heading)
         self._hold_xy = None
-        speed, turn = self.mpc.command(self.path, pose, speed_mps, self.drift_mps)
+        speed, turn = self.mpc.command(
+            self.path, pose, speed_mps, self.drift_mps, self._clear_side(x, y, heading)
+        )
         if speed > 0.0 and not self._bow_clear(x, y, heading, max(speed, self._speed_estimate)):
             speed = 0.0  # turn where it is rather than run into what is ahead
             self.brakes += 1
@@ -555,6 +557,21 @@ class LocalAutonomy:
             self._best_to_goal, self._best_t = d, t
             return False
         return t - self._best_t > self.params.stall_s
+
+    def _clear_side(self, x: float, y: float, heading: float) -> float:
+        """+1 when less was sensed (before inflation) within 3 m on the left than on the
+        right, -1 the other way, 0 when alike: where a boat turning round should swing."""
+        reach = 3.0
+        offsets = np.arange(-reach, reach + 1e-9, self.grid.params.cell_m)
+        ox, oy = np.meshgrid(offsets, offsets)
+        inside = ox**2 + oy**2 <= reach**2
+        pts = np.column_stack([x + ox[inside], y + oy[inside]])
+        occupied = self.grid.occupied_at(pts)
+        if not occupied.any():
+            return 0.0
+        left = (-math.sin(heading) * ox[inside] + math.cos(heading) * oy[inside]) > 0
+        on_left, on_right = int((occupied & left).sum()), int((occupied & ~left).sum())
+        return 0.0 if on_left == on_right else (1.0 if on_left < on_right else -1.0)
 
     def _bow_clear(self, x: float, y: float, heading: float, speed: float) -> bool:
         """No sensed obstacle (before inflation) in the strip the bow sweeps in the next

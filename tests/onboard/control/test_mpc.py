@@ -92,6 +92,37 @@ def test_a_path_shorter_than_a_bend_still_gets_a_speed_profile(length_m):
     assert all(math.isfinite(c) for c in command)
 
 
+def test_a_new_path_doubling_back_is_turned_onto_slowly_not_swung_wide():
+    """At full speed east, the local path is replaced by one back west beside the boat (a
+    replan that doubles back along a wall). Taken at full speed the turn swung the hull
+    2 m on past the turning point, and into the wall (rock_field, seed 5010)."""
+    mpc = MPC()
+    x, y, psi = 0.0, 0.0, 0.0
+    east = [(0.0, 0.0), (100.0, 0.0)]
+    for _ in range(100):  # 10 s at full speed
+        v, w = mpc.command(east, (x, y, psi), 1.0)
+        x, y, psi = x + 0.1 * v * math.cos(psi), y + 0.1 * v * math.sin(psi), psi + 0.1 * w
+    assert v > 0.9
+    turn_x = x
+    back = [(x, y + 1.0), (x - 30.0, y + 1.0)]
+    furthest = x
+    for _ in range(150):
+        v, w = mpc.command(back, (x, y, psi), 1.0)
+        x, y, psi = x + 0.1 * v * math.cos(psi), y + 0.1 * v * math.sin(psi), psi + 0.1 * w
+        furthest = max(furthest, x)
+    assert furthest - turn_x < 1.2  # 2.0 m before
+    assert x < turn_x - 3.0  # and it is on its way back
+
+
+def test_turning_round_it_swings_to_the_clear_side_when_told_of_one():
+    """A path back the way the boat came, a little to its right: the short way round is to
+    the right, but with a wall on the right it turns left."""
+    path = [(0.0, -0.5), (-30.0, -1.0)]
+    short = MPC().command(path, (0.0, 0.0, 0.0), 1.0)
+    away = MPC().command(path, (0.0, 0.0, 0.0), 1.0, clear_side=1.0)
+    assert short[1] < 0 < away[1]
+
+
 def test_it_slows_into_a_sharp_bend_instead_of_cutting_its_corner():
     # A local path round an obstacle: 90 degrees left at (10, 0). At a steady reference
     # speed the boat took the corner at 0.35 m/s, 0.35 m off the path on its inside.

@@ -196,6 +196,15 @@ def test_the_stack_reads_the_current_across_its_heading_and_not_the_gps_pulls():
     assert stack.drift_mps[1] == pytest.approx(0.15, abs=0.01)
 
 
+def test_the_clear_side_is_the_one_away_from_what_was_sensed():
+    stack = LocalAutonomy([(0.0, 0.0), (50.0, 0.0)])
+    assert stack._clear_side(0.0, 0.0, 0.0) == 0.0
+    for _ in range(3):  # a rock 2 m off the starboard side of a boat heading east
+        stack.observe_camera((0.0, 0.0), hits=[(0.5, -2.0), (0.0, -2.0)], misses=[])
+    assert stack._clear_side(0.0, 0.0, 0.0) == 1.0
+    assert stack._clear_side(0.0, 0.0, math.pi) == -1.0  # heading west, it is to port
+
+
 def test_the_suite_summary_reports_rates_and_failures():
     outcomes = [_sailed("rock_on_path", 3)[0], _sailed("snag", 6)[0]]
     table = summarise(outcomes)
