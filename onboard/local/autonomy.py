@@ -6,7 +6,9 @@ follow, and at what speed) and the thrusters. Every control step (0.1 s) it
 1. scrolls and decays the grid and folds in the camera's waterline points and the sonar's
    confirmed detections (`observe_camera`, `observe_sonar`);
 2. keeps a Lateral BIT* tree rooted at a goal on the global path some 30 m ahead, moving
-   the goal on as the boat nears it; replans when the current local path is cut by an
+   the goal on as the boat nears it, and keeping off the obstacles' margins where there is
+   room (a path along a margin's edge has no clearance to lose to a current or to the
+   pose estimate's error); replans when the current local path is cut by an
    obstacle, and once a second to improve it. A search the computer cannot finish within
    the planner's deadline goes on over the next steps, the boat following its old path as
    far as that is still clear. With no solution for a second (from searches that ended) it
@@ -36,6 +38,7 @@ from enum import StrEnum
 
 import numpy as np
 import numpy.typing as npt
+from scipy import ndimage
 
 from onboard.control.mpc import MPC, MPCParameters
 from onboard.local.hull import Hull
@@ -154,6 +157,7 @@ class LocalAutonomy:
         self.replans = 0
         self.holds = 0
         self._obstacles: npt.NDArray[np.bool_] | None = None
+        self._room: Array | None = None  # metres to the obstacles' margin, per cell
         self._hold_xy: Point | None = None  # where the boat keeps station while holding
 
     @property
@@ -218,10 +222,27 @@ class LocalAutonomy:
 
     # The obstacle map the planner checks against
 
-    def blocked(self, xy: Array) -> npt.NDArray[np.bool_]:
+    def _obstacle_map(self) -> npt.NDArray[np.bool_]:
         if self._obstacles is None:
             self._obstacles = self.grid.obstacles(self.depth_m)
-        return self.grid.lookup(self._obstacles, xy)
+            self._room = None
+        return self._obstacles
+
+    def blocked(self, xy: Array) -> npt.NDArray[np.bool_]:
+        """Whether world points lie in an obstacle's margin (the hull's centre keeps out)."""
+        return self.grid.lookup(self._obstacle_map(), xy)
+
+    def room_m(self, xy: Array) -> Array:
+        """Metres from world points to the nearest obstacle's margin (<= 0: in it; inf: off
+        the grid or nothing sensed): what Lateral BIT* keeps paths off where it can."""
+        mask = self._obstacle_map()
+        if self._room is None:
+            if mask.any():
+                cells = ndimage.distance_transform_edt(~mask)
+                self._room = (cells - 0.5) * self.grid.params.cell_m
+            else:
+                self._room = np.full(mask.shape, math.inf)
+        return self.grid.lookup(self._room, xy, outside=math.inf)
 
     # Planning
 
@@ -380,7 +401,7 @@ class LocalAutonomy:
 
     def _plan(self, here: Point, t: float) -> None:
         improve = t - self._last_improve_t >= self.params.improve_s
-        result = self.planner.plan(here, self.blocked, improve=improve)
+        result = self.planner.plan(here, self.blocked, improve=improve, room=self.room_m)
         self.replans += 1
         self._last_plan_t = t
         if improve:

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -194,14 +195,16 @@ class OccupancyGrid:
         dilated: npt.NDArray[np.bool_] = ndimage.binary_dilation(occupied, structure=disk)
         return dilated
 
-    def lookup(self, mask: npt.NDArray[np.bool_], xy: npt.ArrayLike) -> npt.NDArray[np.bool_]:
-        """`mask` (a grid-shaped layer) at world points (N x 2); False off the grid."""
+    def lookup(
+        self, mask: npt.NDArray[Any], xy: npt.ArrayLike, outside: Any = False
+    ) -> npt.NDArray[Any]:
+        """A grid-shaped layer (`mask`) at world points (N x 2); `outside` off the grid."""
         pts = np.asarray(xy, dtype=float).reshape(-1, 2)
         c, half = self.params.cell_m, self.n // 2
         cols = np.floor((pts[:, 0] - self.offset[0]) / c).astype(np.intp) - self.centre[0] + half
         rows = np.floor((pts[:, 1] - self.offset[1]) / c).astype(np.intp) - self.centre[1] + half
         inside = (rows >= 0) & (rows < self.n) & (cols >= 0) & (cols < self.n)
-        out = np.zeros(len(pts), dtype=bool)
+        out = np.full(len(pts), outside, dtype=mask.dtype)
         out[inside] = mask[rows[inside], cols[inside]]
         return out
 

@@ -11,7 +11,12 @@ to its left), as VT&R3 and the seed paper's boat use it:
 - samples are pre-seeded along the global path, then drawn in batches (400 first, 150
   after) in a window of the path ahead (at most 40 m along by 30 m across), within the
   informed set once a solution is known;
-- edges are checked lazily, in the plane, against the occupancy grid's obstacle map.
+- edges are checked lazily, in the plane, against the occupancy grid's obstacle map;
+- given the room an obstacle map leaves (metres beyond its margin), an edge also pays for
+  running within `near_m` of that margin, so that where there is room the path keeps off
+  it: a path along the margin's edge leaves a boat set by a current, or a pose estimate a
+  few decimetres off, no clearance to lose. (The hard margin stays what keeps the hull off;
+  this is what keeps it from grazing that margin.)
 
 A search stops at its first solution plus `improve_batches` batches, or when `max_batches`
 batches are spent without one. One that runs out of a call's `deadline_s` before any
@@ -38,6 +43,7 @@ __all__ = ["LateralBIT", "LateralBITParameters", "PlanResult", "PlanStatus", "Wi
 
 Array = npt.NDArray[np.float64]
 Blocked = Callable[[Array], npt.NDArray[np.bool_]]  # plane points (n, 2) -> in collision
+Room = Callable[[Array], Array]  # plane points (n, 2) -> metres beyond the margin (<= 0: in it)
 
 
 @dataclass(frozen=True)
@@ -56,6 +62,8 @@ class LateralBITParameters:
     deadline_s: float = 1.0  # per call; a search cut short goes on at the next call
     min_expansions: int = 10  # ... after at least this much work in every call
     resume_within_m: float = 2.0  # ... unless the boat moved further meanwhile
+    near_m: float = 1.5  # with a room map: edges within this of the margin cost more,
+    near_weight: float = 2.0  # ... up to 1 + this times as much right at its edge
 
 
 @dataclass(frozen=True)
@@ -149,7 +157,7 @@ class _Search:
     qv: list[tuple[float, int]] | None = None  # None: between batches
     qe: list[tuple[float, int, int]] = field(default_factory=list)
     expanded: set[int] = field(default_factory=set)
-    cache: dict[tuple[int, int], bool] = field(default_factory=dict)
+    cache: dict[tuple[int, int], float] = field(default_factory=dict)  # surcharge; inf: blocked
 
 
 class LateralBIT:
@@ -172,6 +180,7 @@ class LateralBIT:
         self.out_of_time = False
         self._pending: _Search | None = None
         self._expansions = 0  # in the current call
+        self._room: Room | None = None  # this call's room map (None: no nearness cost)
 
     # Costs
 
@@ -185,21 +194,29 @@ class LateralBIT:
 
     def _free_many(
         self, a: Array, b: Array, blocked: Blocked, start_xy: Array
-    ) -> npt.NDArray[np.bool_]:
-        """Which plane segments a[i] -> b[i] miss every obstacle: all checked in one call.
+    ) -> tuple[npt.NDArray[np.bool_], Array]:
+        """Which plane segments a[i] -> b[i] miss every obstacle, and each one's surcharge
+        for running near one (0 without a room map): all checked in one call.
 
         Edges are short (a few metres), so a straight segment between the mapped ends stands
         for the (p, q) line; the boat's own surroundings are not checked, so that a boat
-        drifting into an obstacle's margin can still plan its way out."""
+        drifting into an obstacle's margin can still plan its way out. The surcharge is
+        `near_weight` times the mean of (1 - room / near_m)^2 over the edge's points (0 for a
+        point `near_m` or more beyond the margin): the edge costs 1 + surcharge times its
+        cost in open water."""
         a, b = np.atleast_2d(a), np.atleast_2d(b)
         longest = float(np.hypot(*(b - a).T).max()) if len(a) else 0.0
         n = max(2, math.ceil(longest / self.p.check_step_m) + 1)
         t = np.linspace(0.0, 1.0, n)[None, :, None]
         pts = (a[:, None, :] + (b - a)[:, None, :] * t).reshape(-1, 2)
-        hit = blocked(pts)
-        hit &= np.hypot(*(pts - start_xy).T) > self.p.start_clearance_m
+        away = np.hypot(*(pts - start_xy).T) > self.p.start_clearance_m
+        surcharge = np.zeros(len(a))
+        if self._room is not None:
+            closeness = np.clip(1.0 - self._room(pts) / self.p.near_m, 0.0, 1.0) ** 2
+            surcharge = self.p.near_weight * closeness.reshape(len(a), n).mean(axis=1)
+        hit = blocked(pts) & away
         free: npt.NDArray[np.bool_] = np.logical_not(hit.reshape(len(a), n).any(axis=1))
-        return free
+        return free, surcharge
 
     # The tree
 
@@ -295,7 +312,11 @@ class LateralBIT:
     # Planning
 
     def plan(
-        self, start_xy: tuple[float, float], blocked: Blocked, improve: bool = True
+        self,
+        start_xy: tuple[float, float],
+        blocked: Blocked,
+        improve: bool = True,
+        room: Room | None = None,
     ) -> PlanResult:
         """The cheapest collision-free path from the boat to the goal found within the
         budget (`SOLVED`), or why there is none yet (`SEARCHING`, `NO_PATH`). The tree (and
@@ -309,8 +330,13 @@ class LateralBIT:
         stops where it is (`SEARCHING`) and the next call goes on from there,
         even if a new obstacle cut the tree meanwhile, unless the boat moved more than
         `resume_within_m`. Each call does at least `min_expansions` vertex expansions
-        first, so a slow computer still finishes every search, only over more calls."""
+        first, so a slow computer still finishes every search, only over more calls.
+
+        With `room` (metres of water beyond the obstacles' margin at plane points), edges
+        near that margin cost more (`near_m`, `near_weight`); the tree's costs are brought
+        up to date with the map at every call."""
         began = time.perf_counter()
+        self._room = room
         if self.tree is None or self.goal is None:
             raise RuntimeError("LateralBIT.plan before reset(goal, window)")
         self.out_of_time = False
@@ -365,9 +391,9 @@ class LateralBIT:
                 if search.best_parent >= 0:
                     search.best_parent = int(index[search.best_parent])
                 self._cache = search.cache = {
-                    (int(index[i]), int(index[j])): ok
-                    for (i, j), ok in self._cache.items()
-                    if index[i] >= 0 and index[j] >= 0
+                    (int(index[i]), int(index[j]) if j >= 0 else -1): surcharge
+                    for (i, j), surcharge in self._cache.items()
+                    if index[i] >= 0 and (j < 0 or index[j] >= 0)
                 }
             self._sample(self.p.batch, search.c_best, start)
             if not found and out_of_time():  # the next batch at the next call
@@ -451,14 +477,16 @@ class LateralBIT:
                 break
             if x < 0:  # v to the boat (checked when queued)
                 # Queued before a cut (in an earlier call), v may lead nowhere now.
-                value = float(tree.g[v] + self._cost(tree.pq[v], start))
+                surcharge = self._surcharge(v, -1, sxy, blocked)
+                value = float(tree.g[v] + self._cost(tree.pq[v], start) * (1.0 + surcharge))
                 if value >= search.c_best:
                     continue
                 search.c_best, search.best_parent = value, v
                 if search.first_s is None:
                     search.first_s = search.spent_s + time.perf_counter() - began
                 continue
-            g_new = float(tree.g[v] + self._cost(tree.pq[v], tree.pq[x]))
+            surcharge = self._surcharge(v, x, sxy, blocked)
+            g_new = float(tree.g[v] + self._cost(tree.pq[v], tree.pq[x]) * (1.0 + surcharge))
             if g_new + h[x] >= search.c_best or g_new >= tree.g[x] - 1e-9:
                 continue
             self._set_parent(x, v, g_new)
@@ -496,16 +524,30 @@ class LateralBIT:
         near = near[(tree.parent[near] >= 0) | (near == 0)]
         if near.size == 0:
             return -1, math.inf
-        values = tree.g[near] + self._cost(tree.pq[near], start)
-        order = np.argsort(values)
-        near, values = near[order], values[order]
-        free = self._free_many(
+        free, surcharge = self._free_many(
             tree.xy[near], np.broadcast_to(start_xy, (len(near), 2)), blocked, start_xy
         )
         if not free.any():
             return -1, math.inf
-        k = int(np.argmax(free))
+        costs = self._cost(tree.pq[near], start) * (1.0 + surcharge)
+        values = np.where(free, tree.g[near] + costs, np.inf)
+        k = int(np.argmin(values))
         return int(near[k]), float(values[k])
+
+    def _surcharge(self, v: int, x: int, start_xy: Array, blocked: Blocked) -> float:
+        """The surcharge of the edge v-x (x = -1: v to the boat) for running near an
+        obstacle, from the search's cache or, when a cut cleared that, checked again (inf:
+        blocked now)."""
+        key = (v, x) if x < 0 or v < x else (x, v)
+        surcharge = self._cache.get(key)
+        if surcharge is None:
+            tree = self.tree
+            assert tree is not None
+            end = start_xy if x < 0 else tree.xy[x]
+            free, extra = self._free_many(tree.xy[v], end, blocked, start_xy)
+            surcharge = float(extra[0]) if free[0] else math.inf
+            self._cache[key] = surcharge
+        return surcharge
 
     def _result(
         self,
@@ -563,8 +605,12 @@ class LateralBIT:
         gv = float(tree.g[v])
         if h[v] <= self._radius:
             value = gv + float(self._cost(pq[v], start))
-            if value < c_best and self._free_many(xy[v], start_xy, blocked, start_xy)[0]:
-                heapq.heappush(qe, (value, v, -1))
+            if value < c_best:
+                value = gv + float(self._cost(pq[v], start)) * (
+                    1.0 + self._surcharge(v, -1, start_xy, blocked)
+                )
+                if value < c_best:
+                    heapq.heappush(qe, (value, v, -1))
         near = np.asarray(self._kd.query_ball_point(pq[v], self._radius), dtype=np.intp)
         near = near[(near != v) & (near != tree.parent[v])]
         if near.size == 0:
@@ -575,31 +621,61 @@ class LateralBIT:
         near, values = near[better], values[better]
         if near.size == 0:
             return
+        # Each edge's surcharge, known from the cache or checked now (inf: blocked).
         cache = self._cache
-        known = np.array([cache.get((v, int(x)) if v < x else (int(x), v), -1) for x in near])
-        todo = known < 0
+        keys = [(v, int(x)) if v < x else (int(x), v) for x in near]
+        known = np.array([cache.get(k, math.nan) for k in keys])
+        todo = np.isnan(known)
         if todo.any():
-            free = self._free_many(
+            free, surcharge = self._free_many(
                 np.broadcast_to(xy[v], (int(todo.sum()), 2)), xy[near[todo]], blocked, start_xy
             )
             self._checks += int(todo.sum())
-            known[todo] = free
-            for x, ok in zip(near[todo], free, strict=True):
-                cache[(v, int(x)) if v < x else (int(x), v)] = bool(ok)
-        for x, value in zip(near[known == 1], values[known == 1], strict=True):
-            heapq.heappush(qe, (float(value), v, int(x)))
+            known[todo] = np.where(free, surcharge, math.inf)
+            for i, value in zip(np.flatnonzero(todo), known[todo], strict=True):
+                cache[keys[i]] = float(value)
+        values = np.where(np.isfinite(known), values + costs[better] * known, math.inf)
+        for x, value in zip(near, values, strict=True):
+            if value < c_best:
+                heapq.heappush(qe, (float(value), v, int(x)))
 
     def _repair(self, start_xy: Array, blocked: Blocked) -> bool:
         """Prune what a new obstacle cut: every tree edge now in collision loses the part of
-        the tree on the boat's side of it (its child's subtree), which is then re-grown."""
+        the tree on the boat's side of it (its child's subtree), which is then re-grown.
+        With a room map, the edges left are costed again (the map moved on since they were
+        added) and a search still going on re-queues the vertices whose cost changed."""
         tree = self.tree
         assert tree is not None
         children = np.flatnonzero(tree.parent >= 0)
         if children.size == 0:
             return False
         parents = tree.parent[children]
-        free = self._free_many(tree.xy[parents], tree.xy[children], blocked, start_xy)
+        free, surcharge = self._free_many(tree.xy[parents], tree.xy[children], blocked, start_xy)
         for child in children[~free]:
             if tree.parent[child] >= 0:  # not already cut with an ancestor
                 self._detach(int(child))
+        if self._room is not None:
+            edge = np.full(tree.n, math.nan)
+            edge[children] = self._cost(tree.pq[parents], tree.pq[children]) * (1.0 + surcharge)
+            self._recost(edge)
         return not bool(free.all())
+
+    def _recost(self, edge: Array) -> None:
+        """Every tree vertex's cost to the goal from its edge costs (`edge[i]`: i's edge to
+        its parent), root first; a pending search's queue learns the changed ones."""
+        tree = self.tree
+        assert tree is not None
+        old = tree.g.copy()
+        order = [0]
+        for i in order:  # grows as it goes: breadth first from the goal
+            for c in tree.children[i]:
+                tree.g[c] = tree.g[i] + edge[c]
+                order.append(c)
+        search = self._pending
+        if search is None or search.qv is None:
+            return
+        with np.errstate(invalid="ignore"):  # inf - inf: cut off before and now
+            changed = np.flatnonzero(np.abs(tree.g - old) > 1e-9)
+        for v in changed:
+            search.expanded.discard(int(v))
+            heapq.heappush(search.qv, (float(tree.g[v] + search.h[v]), int(v)))

@@ -166,3 +166,56 @@ def test_searches_resumed_over_a_changing_map_stay_sound():
             assert _clear_of(result.path_xy, rocks)
             assert result.path_xy[-1] == pytest.approx((30.0, 0.0))
     assert found >= 3
+
+
+def _room(*circles):
+    """Metres from each point to the nearest circle's edge (<= 0: inside one)."""
+
+    def room(xy):
+        out = np.full(len(xy), np.inf)
+        for x, y, r in circles:
+            out = np.minimum(out, np.hypot(xy[:, 0] - x, xy[:, 1] - y) - r)
+        return out
+
+    return room
+
+
+def _least_room(path, room, step=0.1):
+    least = math.inf
+    for a, b in itertools.pairwise(np.asarray(path)):
+        n = max(2, math.ceil(math.dist(a, b) / step))
+        least = min(least, float(room(a + (b - a) * np.linspace(0, 1, n)[:, None]).min()))
+    return least
+
+
+# Two rocks' margins leave an opening from q = -0.3 to q = 3.7 at p = 15: the global path
+# runs through it 0.3 m from the lower margin's edge.
+OPENING = ((15.0, -3.3, 3.0), (15.0, 6.7, 3.0))
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_where_there_is_room_the_path_keeps_off_the_obstacles_margin(seed):
+    blocked, room = _circles(*OPENING), _room(*OPENING)
+    hugging = LateralBIT(STRAIGHT, seed=seed)
+    hugging.reset((30.0, 0.0), Window(-5, 35, -15, 15))
+    plain = hugging.plan((0.0, 0.0), blocked)
+    assert plain.solved and _least_room(plain.path_xy, room) < 0.5  # the shortest grazes it
+    keeping_off = LateralBIT(STRAIGHT, seed=seed)
+    keeping_off.reset((30.0, 0.0), Window(-5, 35, -15, 15))
+    result = keeping_off.plan((0.0, 0.0), blocked, room=room)
+    assert result.solved and _clear_of(result.path_xy, blocked)
+    assert _least_room(result.path_xy, room) > 0.7
+    assert result.cost < 30.0 * 1.3  # a small detour, not the window's edge
+
+
+def test_an_obstacle_seen_beside_the_tree_reprices_it_and_the_path_moves_off():
+    """The tree was grown in open water; then a rock is seen whose margin passes 0.3 m from
+    the path without cutting it. The tree's costs follow the map, so the next search moves
+    the path off rather than keep the one it priced before."""
+    planner = LateralBIT(STRAIGHT, seed=5)
+    planner.reset((30.0, 0.0), Window(-5, 35, -15, 15))
+    assert planner.plan((0.0, 0.0), _circles(), room=_room()).solved
+    blocked, room = _circles(*OPENING), _room(*OPENING)
+    result = planner.plan((0.0, 0.0), blocked, room=room)
+    assert result.solved and not result.repaired  # nothing was cut
+    assert _least_room(result.path_xy, room) > 0.7
