@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import time
 from collections import deque
 from dataclasses import dataclass, field, replace
 from enum import StrEnum
@@ -158,6 +159,7 @@ class LocalAutonomy:
         self.holds = 0
         self._obstacles: npt.NDArray[np.bool_] | None = None
         self._room: Array | None = None  # metres to the obstacles' margin, per cell
+        self._step_began = time.perf_counter()  # the planning deadline is per control step
         self._hold_xy: Point | None = None  # where the boat keeps station while holding
 
     @property
@@ -401,7 +403,12 @@ class LocalAutonomy:
 
     def _plan(self, here: Point, t: float) -> None:
         improve = t - self._last_improve_t >= self.params.improve_s
-        result = self.planner.plan(here, self.blocked, improve=improve, room=self.room_m)
+        # One deadline per control step: a step that plans twice (a sideways move begun
+        # after its replan) gives the second search only what the first left.
+        budget = max(0.0, self.planner_params.deadline_s - (time.perf_counter() - self._step_began))
+        result = self.planner.plan(
+            here, self.blocked, improve=improve, room=self.room_m, deadline_s=budget
+        )
         self.replans += 1
         self._last_plan_t = t
         if improve:
@@ -422,6 +429,7 @@ class LocalAutonomy:
     def step(self, pose: tuple[float, float, float], t: float, speed_mps: float) -> Command:
         """The command for now, from the pose (x, y, heading) at time t (seconds)."""
         a = self.params
+        self._step_began = time.perf_counter()
         x, y, heading = pose
         if self._last_t is None:
             self._last_valid_t = t  # the one-second grace starts now

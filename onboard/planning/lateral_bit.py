@@ -317,6 +317,7 @@ class LateralBIT:
         blocked: Blocked,
         improve: bool = True,
         room: Room | None = None,
+        deadline_s: float | None = None,
     ) -> PlanResult:
         """The cheapest collision-free path from the boat to the goal found within the
         budget (`SOLVED`), or why there is none yet (`SEARCHING`, `NO_PATH`). The tree (and
@@ -334,7 +335,8 @@ class LateralBIT:
 
         With `room` (metres of water beyond the obstacles' margin at plane points), edges
         near that margin cost more (`near_m`, `near_weight`); the tree's costs are brought
-        up to date with the map at every call."""
+        up to date with the map at every call. `deadline_s` stands for the parameters' for
+        this call (a caller that has already spent part of its own budget)."""
         began = time.perf_counter()
         self._room = room
         if self.tree is None or self.goal is None:
@@ -351,10 +353,11 @@ class LateralBIT:
         start, sxy = search.start, np.asarray(search.start_xy)
         self._expansions = 0  # at least min_expansions in each call before the deadline counts
 
+        limit_s = self.p.deadline_s if deadline_s is None else deadline_s
+
         def out_of_time() -> bool:
             return (
-                self._expansions >= self.p.min_expansions
-                and time.perf_counter() - began > self.p.deadline_s
+                self._expansions >= self.p.min_expansions and time.perf_counter() - began > limit_s
             )
 
         while True:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import functools
 import math
+import time
 
 import numpy as np
 import pytest
@@ -117,6 +118,45 @@ def test_searches_cut_short_by_a_slow_computer_hold_until_one_ends():
     assert all(searching), "each step's search was cut short and went on at the next"
     assert len(commands) > 15, "holding on past the second a finished search would wait"
     assert {c.mode for c in commands[:-1]} == {"hold"}
+
+
+def test_a_step_that_plans_twice_keeps_one_deadline():
+    """Walled off, the step that begins a sideways move plans twice (its replan, then the
+    move's first search): the second search gets only what the first left of the step's
+    deadline, so the 10 Hz loop is not held up for two deadlines."""
+    params = LateralBITParameters(deadline_s=0.05)
+    calls: list[tuple[int, float | None, float]] = []
+    step = 0
+
+    def logged(plan):
+        def timed(*args, **kwargs):
+            tic = time.perf_counter()
+            result = plan(*args, **kwargs)
+            calls.append((step, kwargs.get("deadline_s"), time.perf_counter() - tic))
+            return result
+
+        return timed
+
+    path = [(0.0, 0.0), (100.0, 0.0)]
+    stack = LocalAutonomy(path, planner_params=params)
+    stack.planner.plan = logged(stack.planner.plan)  # type: ignore[method-assign]
+    wall = [Obstacle(12.0, float(y), 1.2) for y in np.arange(-20, 20.5, 1.0)]
+    camera = CameraModel(fov_rad=math.radians(170), columns=120)
+    rng = np.random.default_rng(0)
+    for step in range(300):
+        hits, misses = camera.scan(0.0, 0.0, 0.0, wall, rng)
+        stack.observe_camera((0.0, 0.0), hits, misses)
+        stack.step((0.0, 0.0, 0.0), step * 0.1, 1.0)
+        if stack.q_centre != 0.0:
+            break
+    assert stack.q_centre != 0.0, "the boat began a sideways move"
+    steps = [k for k in {c[0] for c in calls} if sum(c[0] == k for c in calls) > 1]
+    assert steps, "some step planned twice"
+    for k in steps:
+        spent = 0.0
+        for _, deadline, took in (c for c in calls if c[0] == k):
+            assert deadline is not None and deadline <= params.deadline_s - spent + 1e-9
+            spent += took
 
 
 class _Current:
