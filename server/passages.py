@@ -78,9 +78,10 @@ def passage_midpoints(
 
 
 def _graph_geojson(session: Session, instance_id: int) -> dict[str, Any] | None:
-    return session.scalar(
+    geojson: dict[str, Any] | None = session.scalar(
         select(LakeGraphRecord.geojson).where(LakeGraphRecord.instance_id == instance_id)
     )
+    return geojson
 
 
 def record_observations(

@@ -220,10 +220,9 @@ class Executor:
             mem.phase, mem.leg = "travel", 1
         elif mem.phase == "homing":
             mem.homing_route = mem.homing_route[1:]
-        if mem.pending_replan is not None and mem.phase not in ("homing", "done"):
-            self._replan(node)
-            if mem.phase == "homing":  # no policy from here: on the way home
-                return
+        replan_due = mem.pending_replan is not None and mem.phase not in ("homing", "done")
+        if replan_due and not self._replan(node):  # no policy from here: on the way home
+            return
         if first_target and self.config.sample_hold_s > 0 and mem.phase != "homing":
             mem.hold_left_s = self.config.sample_hold_s
             mem.phase = "hold"
@@ -289,9 +288,10 @@ class Executor:
         length = polyline_length(goal[1])
         return length / c.nominal_speed_mps * c.sure_leg_factor + c.timer_margin_s
 
-    def _replan(self, node: str) -> None:
+    def _replan(self, node: str) -> bool:
         """Solve again from `node` with what the boat knows (the shared solver, time-limited)
-        and follow the new policy; with none (no way home over what is known), go home."""
+        and follow the new policy; with none (no way home over what is known), go home.
+        True when it found a policy, False when the boat now goes home."""
         mem, instance = self.memory, self.mission.instance
         reason = mem.pending_replan or "replan"
         mem.pending_replan = None
@@ -299,7 +299,7 @@ class Executor:
         if instance is None:
             log.warning("cannot replan (%s): the mission has no instance; going home", reason)
             self._go_home(from_node=node)
-            return
+            return False
         edges = {pair(e.u, e.v): (e.u, e.v) for e in instance.edges}
         ids = {str(n.id): n.id for n in instance.nodes}
         blocked_sure = {
@@ -337,7 +337,7 @@ class Executor:
             mem.replans.append(report.model_dump(exclude={"policy"}))
             mem.replan_seq = mem.seq + 1
             self._go_home(from_node=node)
-            return
+            return False
         self.policy = Policy.model_validate(result.policy)
         self.sha256 = policy_sha256(self.policy)
         report = report.model_copy(update={"policy_sha256": self.sha256})
@@ -346,6 +346,7 @@ class Executor:
         mem.replans.append(report.model_dump(exclude={"policy"}))
         mem.replan_seq = mem.seq + 1
         mem.outcomes, mem.phase, mem.leg, mem.timer_limit_s = [], "travel", 1, None
+        return True
 
     # Driving it
 
@@ -468,9 +469,7 @@ class Executor:
         mem.pending_replan = f"target {node} added by an operator"
         if mem.phase == "hold" and mem.node is not None:
             hold = mem.hold_left_s
-            self._replan(mem.node)
-            adopted: str = mem.phase  # "travel" with a new policy, "homing" without one
-            if adopted == "travel":
+            if self._replan(mem.node):  # a new policy ("travel"), else on the way home
                 mem.phase, mem.hold_left_s = "hold", hold  # sample first, then sail on
             self._enter_phase()
 

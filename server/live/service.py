@@ -102,12 +102,13 @@ def readable_execution(session: Session, execution_id: int, boat_of_token: str |
 
 def last_state(session: Session, execution_id: int) -> dict[str, Any] | None:
     """The newest state an execution sent, if any."""
-    return session.scalar(
+    state: dict[str, Any] | None = session.scalar(
         select(ExecutionStateRecord.state)
         .where(ExecutionStateRecord.execution_id == execution_id)
         .order_by(ExecutionStateRecord.seq.desc())
         .limit(1)
     )
+    return state
 
 
 def executions(session: Session, policy_id: int | None, limit: int) -> Sequence[Execution]:

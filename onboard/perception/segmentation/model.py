@@ -52,8 +52,8 @@ class BasicBlock(nn.Module):
         identity = x if self.downsample is None else self.downsample(x)
         out: Tensor = self.relu(self.bn1(self.conv1(x)))
         out = self.bn2(self.conv2(out))
-        out = self.relu(out + identity)
-        return out
+        result: Tensor = self.relu(out + identity)
+        return result
 
 
 def _layer(cin: int, cout: int, stride: int) -> nn.Sequential:
