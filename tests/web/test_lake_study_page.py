@@ -3,12 +3,9 @@ read the Fig. 8 table, find the lakes on the map by their colour, open a lake's 
 
 from __future__ import annotations
 
-import io
-
 import httpx
-from PIL import Image
 
-from tests.fixtures.browser import screenshot, sign_in
+from tests.fixtures.browser import screenshot, settled, sign_in
 
 # The map's colour for a lake by how much less PCCTP sails than the best baseline (m).
 BINS = [(1000, "#00441b"), (300, "#238b45"), (100, "#74c476"), (1, "#c7e9c0"), (-1e18, "#9aa5b1")]
@@ -50,7 +47,7 @@ def test_a_lake_study_from_the_form_to_a_lakes_policy(page, web_server):
     # Each lake is a dot in the colour of its gain; a person sees that colour on the map.
     dots = page.locator("path.study-lake")
     assert dots.count() == 2
-    shot = Image.open(io.BytesIO(page.screenshot())).convert("RGB")
+    shot = settled(page)
     for i, lake in enumerate(study["lakes"]):
         assert dots.nth(i).get_attribute("fill") == _colour(lake["gain_m"])
         box = dots.nth(i).bounding_box()
