@@ -140,6 +140,11 @@ class _Tree:
         return out
 
 
+def _edge_key(v: int, x: int) -> tuple[int, int]:
+    """The search cache's key for the edge v-x: (lower, higher), or (v, -1) for v to the boat."""
+    return (v, x) if x < 0 or v < x else (x, v)
+
+
 @dataclass
 class _Search:
     """A search in progress: its queues survive a call cut short by the deadline."""
@@ -541,7 +546,7 @@ class LateralBIT:
         """The surcharge of the edge v-x (x = -1: v to the boat) for running near an
         obstacle, from the search's cache or, when a cut cleared that, checked again (inf:
         blocked now)."""
-        key = (v, x) if x < 0 or v < x else (x, v)
+        key = _edge_key(v, x)
         surcharge = self._cache.get(key)
         if surcharge is None:
             tree = self.tree
@@ -607,11 +612,9 @@ class LateralBIT:
         pq, xy = tree.pq, tree.xy
         gv = float(tree.g[v])
         if h[v] <= self._radius:
-            value = gv + float(self._cost(pq[v], start))
-            if value < c_best:
-                value = gv + float(self._cost(pq[v], start)) * (
-                    1.0 + self._surcharge(v, -1, start_xy, blocked)
-                )
+            open_water = float(self._cost(pq[v], start))
+            if gv + open_water < c_best:  # the surcharge only adds: check the edge only then
+                value = gv + open_water * (1.0 + self._surcharge(v, -1, start_xy, blocked))
                 if value < c_best:
                     heapq.heappush(qe, (value, v, -1))
         near = np.asarray(self._kd.query_ball_point(pq[v], self._radius), dtype=np.intp)
@@ -626,7 +629,7 @@ class LateralBIT:
             return
         # Each edge's surcharge, known from the cache or checked now (inf: blocked).
         cache = self._cache
-        keys = [(v, int(x)) if v < x else (int(x), v) for x in near]
+        keys = [_edge_key(v, int(x)) for x in near]
         known = np.array([cache.get(k, math.nan) for k in keys])
         todo = np.isnan(known)
         if todo.any():
