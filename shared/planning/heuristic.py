@@ -98,6 +98,11 @@ class _Worlds:
     region_border: IntArray
 
 
+def _work_per_world(problem: Problem) -> int:
+    """Held-Karp work for one partial world: masks x stops x targets."""
+    return (1 << problem.T) * (problem.T + 1) * max(1, problem.T)
+
+
 class ClairvoyantBound:
     """Expected clairvoyant cost-to-go over partial worlds of the most uncertain edges.
 
@@ -108,9 +113,22 @@ class ClairvoyantBound:
     @staticmethod
     def conditioned_count(problem: Problem, table_budget: int) -> int:
         """How many edges a bound with this budget conditions on (without building it)."""
-        per_world = (1 << problem.T) * (problem.T + 1) * max(1, problem.T)
-        room = max(0, int(math.log2(max(1, table_budget // per_world))))
+        room = max(0, int(math.log2(max(1, table_budget // _work_per_world(problem)))))
         return min(problem.k, room)
+
+    @staticmethod
+    def work_units(problem: Problem, table_budget: int) -> int:
+        """The work (world x mask x stop x target) that building such a bound takes: the
+        budget is a ceiling, and a problem with few edges or targets uses far less of it."""
+        count = ClairvoyantBound.conditioned_count(problem, table_budget)
+        return (1 << count) * _work_per_world(problem)
+
+    @staticmethod
+    def table_bytes(problem: Problem, table_budget: int) -> int:
+        """The memory such a bound's tables take: per partial world and stop, the plain and
+        the tolled Held-Karp columns and the legs with and without a toll."""
+        worlds = 1 << ClairvoyantBound.conditioned_count(problem, table_budget)
+        return worlds * (problem.T + 1) * 2 * ((1 << problem.T) + problem.P) * 8
 
     def __init__(
         self,
@@ -118,11 +136,15 @@ class ClairvoyantBound:
         *,
         table_budget: int = DEFAULT_TABLE_BUDGET,
         compiled: bool = True,
+        impact: FloatArray | None = None,
     ) -> None:
+        """`impact` is `edge_impact(problem)`, for a caller building several bounds of
+        one problem (it costs 2k + 2 Held-Karp tables of its own)."""
         self.problem = p = problem
         n_stops = p.T + 1
         compiled = compiled and core is not None
-        impact = self._impact(compiled=compiled)
+        if impact is None:
+            impact = self.edge_impact(p, compiled=compiled)
         ranked = sorted(range(p.k), key=lambda e: -impact[e])
         count = self.conditioned_count(p, table_budget)
         self.conditioned = np.array(sorted(ranked[:count]), dtype=np.int64)
@@ -218,7 +240,8 @@ class ClairvoyantBound:
         search's lookups (the compiled one reads the tables as they are)."""
         return np.ascontiguousarray(np.stack([self.table, self.proof_table]).transpose(0, 3, 1, 2))
 
-    def _impact(self, *, compiled: bool = True) -> FloatArray:
+    @staticmethod
+    def edge_impact(p: Problem, *, compiled: bool = True) -> FloatArray:
         """How much knowing each edge moves the clairvoyant tour: p (1 - p) |tour change|.
 
         Each edge is flipped in two reference worlds, every edge open and every edge in its
@@ -226,7 +249,6 @@ class ClairvoyantBound:
         shows); the edges that move the tour most are the ones worth conditioning on. The
         compiled core's `tour_changes` does the same sums; `compiled=False` runs NumPy.
         """
-        p = self.problem
         probs = np.array([e.p_block for e in p.stochastic], dtype=np.float64)
         costs = np.array([e.cost for e in p.stochastic], dtype=np.float64)
         start_pos = p.pos_of[p.start]

@@ -171,14 +171,21 @@ def _root_state(problem: Problem, start: StartState | None) -> State:
 
 
 BUDGET_SCHEDULE = {
-    "compiled": (1 << 20, 1 << 22, DEFAULT_TABLE_BUDGET),
+    "compiled": (1 << 20, 1 << 22, DEFAULT_TABLE_BUDGET, 1 << 26, 1 << 28),
     "python": (1 << 20, 1 << 23, DEFAULT_TABLE_BUDGET << 2),
 }
 """Heuristic table budgets tried in turn (work units, see `ClairvoyantBound`), per engine.
 
 The compiled search expands states so fast that a bound over more partial worlds costs more
 per state (a lookup in each world, memory-bound) than it saves in states: on the hardest
-suite instances and on 8 targets x 14 edges it stops paying beyond 2**24 work units."""
+suite instances and on 8 targets x 14 edges it stops paying beyond 2**24 work units. With 15
+targets one partial world alone takes 2**23 units, so 2**24 conditions on a single edge and
+bounds half the policy; there the 2**26 and 2**28 levels (three and five edges, 0.3 and 1.3 s
+to build) are what bring an anytime answer within a few per cent. The tables of 2**28 units
+take about 270 MB."""
+TABLE_BYTES = 1 << 29
+"""The most memory a stronger level's tables may take (512 MiB): a problem with few targets
+and many edges conditions on so many worlds that its largest levels would take gigabytes."""
 SEARCH_SHARE = 0.75
 """Of a time limit, the search's share; the rest is for writing the policy tree out."""
 BUILD_MARGIN = 3.0
@@ -221,24 +228,36 @@ def _search(
     compiled = params.engine != "python" and not unavailable_reason(problem)
     engine = "compiled" if compiled else "python"
     budgets = BUDGET_SCHEDULE[engine] if params.table_budget is None else (params.table_budget,)
-    # Only levels that condition on more edges than the one before are worth building.
+    # Only levels that condition on more edges than the one before are worth building, and
+    # only those whose tables fit in memory.
     counts = [ClairvoyantBound.conditioned_count(problem, b) for b in budgets]
-    levels = [i for i, c in enumerate(counts) if i == 0 or c > counts[i - 1]]
+    levels = [
+        i
+        for i, c in enumerate(counts)
+        if i == 0
+        or (c > counts[i - 1] and ClairvoyantBound.table_bytes(problem, budgets[i]) <= TABLE_BYTES)
+    ]
     total = SearchStats(engine=engine)
     # Seconds per work unit, as measured on this instance's own tables (at least the prior).
     rate = SECONDS_PER_WORK_UNIT[engine]
 
+    impact = ClairvoyantBound.edge_impact(problem)  # the same at every level
+
+    def work(level_index: int) -> int:
+        """The table work of `levels[level_index]`: what its budget buys on this problem."""
+        return ClairvoyantBound.work_units(problem, budgets[levels[level_index]])
+
     def fits(level_index: int) -> bool:
         """Whether the tables of `levels[level_index]` can be built before the deadline."""
-        estimate = BUILD_MARGIN * budgets[levels[level_index]] * rate
+        estimate = BUILD_MARGIN * work(level_index) * rate
         return deadline is None or deadline - time.perf_counter() > estimate
 
     def start(level_index: int) -> AOStar | CompiledAOStar:
         nonlocal rate
         building = time.perf_counter()
         budget = budgets[levels[level_index]]
-        bound = ClairvoyantBound(problem, table_budget=budget)
-        rate = max(rate, (time.perf_counter() - building) / budget)
+        bound = ClairvoyantBound(problem, table_budget=budget, impact=impact)
+        rate = max(rate, (time.perf_counter() - building) / work(level_index))
         return CompiledAOStar(problem, root, bound) if compiled else AOStar(problem, root, bound)
 
     def retire(done: AOStar | CompiledAOStar) -> None:
@@ -253,7 +272,7 @@ def _search(
 
     def patience(level_index: int) -> float:
         """How much longer to search before weighing this level: about its build time."""
-        stronger = budgets[levels[level_index]]
+        stronger = work(level_index)
         return max(1, stronger // WORK_UNITS_PER_EXPANSION) if compiled else stronger * rate
 
     search, used = start(0), 0

@@ -52,3 +52,15 @@ def test_enough_budget_is_exact():
     result = solve(MEDIUM, parameters={"max_expansions": 100_000})
     assert result.status is SolveStatus.EXACT
     assert result.expected_cost == pytest.approx(exhaustive_expected_cost(MEDIUM), rel=1e-9)
+
+
+def test_a_large_lake_gets_the_stronger_bounds_its_time_limit_can_build():
+    """15 targets x 20 edges: the first levels' tables condition on no edge at all, and the
+    bound they give is half the policy. Building the next levels was judged by the first
+    ones' cost per unit of *budget*, which a problem this size uses little of, so none was
+    ever built (gap 54 % at 6 s, 47 % at 60 s). Judged by the work they really take, levels
+    conditioning on three and more edges fit well inside the limit."""
+    result = solve(generate_instance(1, 15, 20), time_limit_s=6)
+    assert result.status is SolveStatus.APPROXIMATE
+    assert result.search is not None and result.search.conditioned_edges >= 3
+    assert result.gap is not None and result.gap < 0.25

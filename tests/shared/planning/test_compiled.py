@@ -211,7 +211,9 @@ def test_the_compiled_bound_builds_the_python_references_tables(instance, budget
     problem = Problem(instance)
     fast = ClairvoyantBound(problem, table_budget=budget)
     reference = ClairvoyantBound(problem, table_budget=budget, compiled=False)
-    assert np.array_equal(fast._impact(), reference._impact(compiled=False))
+    assert np.array_equal(
+        ClairvoyantBound.edge_impact(problem), ClairvoyantBound.edge_impact(problem, compiled=False)
+    )
     for name in ("conditioned", "sure_targets", "hopeful_targets", "leg", "via", "table"):
         assert np.array_equal(getattr(fast, name), getattr(reference, name)), name
     assert np.array_equal(fast.proof_table, reference.proof_table)
