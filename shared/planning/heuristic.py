@@ -39,7 +39,7 @@ from shared.planning.native import core
 from shared.planning.problem import Problem
 from shared.planning.tsp import held_karp_table, masks_by_popcount
 
-__all__ = ["DEFAULT_TABLE_BUDGET", "ClairvoyantBound", "insert_edges"]
+__all__ = ["CHOICE_SHARE", "DEFAULT_TABLE_BUDGET", "ClairvoyantBound", "insert_edges"]
 
 STACK_BUDGET = 1 << 21
 """Entries per table up to which all positions' columns are kept stacked."""
@@ -84,6 +84,151 @@ def insert_edges(
         via_ba = sub[:, :, b, None] + costs[j] + sub[:, None, a, :]
         d[rows] = np.minimum(sub, np.minimum(via_ab, via_ba))
     return d
+
+
+def _reference_tables(
+    p: Problem, conditioned: IntArray, stops: IntArray
+) -> tuple[npt.NDArray[np.bool_], IntArray, IntArray, FloatArray, FloatArray]:
+    """The per-world tables in NumPy (the compiled core's `bound_tables` does the same
+    sums): (open_in, sure, hopeful, leg, via).
+
+    `open_in[w, e]`: edge e is open in the metric of partial world w (unconditioned ones
+    are). `sure` and `hopeful` are the masks of targets reachable over deterministic and
+    open conditioned edges only, and over every edge open in w. `leg[w, x, s]` goes from
+    position x to stop s; `via[w, x, s]` is the same leg with a toll stop on it: the
+    cheapest blocked attempt that can start at some position.
+    """
+    worlds = np.arange(1 << len(conditioned), dtype=np.int64)
+    open_in = np.ones((len(worlds), p.k), dtype=bool)
+    for jj, edge in enumerate(conditioned):
+        open_in[:, edge] = ((worlds >> jj) & 1).astype(bool)
+    ends = p.edge_pos
+    costs = np.array([e.cost for e in p.stochastic], dtype=np.float64)
+    base = np.broadcast_to(p.det_pos_dist, (len(worlds), p.P, p.P))
+    metric = insert_edges(base, ends, costs, open_in, compiled=False)
+    sure_open = np.zeros_like(open_in)
+    sure_open[:, conditioned] = open_in[:, conditioned]
+    pessimistic = insert_edges(base, ends, costs, sure_open, compiled=False)
+    start_pos = p.pos_of[p.start]
+    target_bits = 1 << np.arange(p.T, dtype=np.int64)
+    sure = (np.isfinite(pessimistic[:, start_pos, p.target_pos]) * target_bits).sum(axis=1)
+    hopeful = (np.isfinite(metric[:, start_pos, p.target_pos]) * target_bits).sum(axis=1)
+    toll = np.full((len(worlds), p.P), np.inf)
+    for edge, e in enumerate(p.stochastic):
+        can_block = ~sure_open[:, edge]
+        for end in p.edge_pos[edge]:
+            toll[:, end] = np.where(
+                can_block, np.minimum(toll[:, end], e.blocked_cost), toll[:, end]
+            )
+    leg = np.ascontiguousarray(metric[:, :, stops])
+    via = np.full_like(leg, np.inf)
+    for a in np.flatnonzero(np.isfinite(toll).any(axis=0)):
+        detour = metric[:, :, a, None] + (toll[:, a, None] + metric[:, a, stops])[:, None, :]
+        np.minimum(via, detour, out=via)
+    return open_in, sure.astype(np.int64), hopeful.astype(np.int64), leg, via
+
+
+def _world_tables(
+    p: Problem, conditioned: IntArray, stops: IntArray, *, compiled: bool
+) -> tuple[npt.NDArray[np.bool_], IntArray, IntArray, FloatArray, FloatArray]:
+    """(open_in, sure, hopeful, leg, via) over the partial worlds of `conditioned`: from the
+    compiled core's `bound_tables`, or from the NumPy reference (the same sums)."""
+    if not compiled or core is None:
+        return _reference_tables(p, conditioned, stops)
+    open_in, sure, hopeful, leg, via = core.bound_tables(
+        np.ascontiguousarray(p.det_pos_dist, dtype=np.float64),
+        np.ascontiguousarray(p.edge_pos, dtype=np.int64).reshape(p.k, 2),
+        np.array([e.cost for e in p.stochastic], dtype=np.float64),
+        np.array([e.blocked_cost for e in p.stochastic], dtype=np.float64),
+        conditioned,
+        stops,
+    )
+    return open_in.astype(bool), sure, hopeful, leg, via
+
+
+CHOICE_SHARE = 0.25
+"""Of a bound's table work, the most that choosing its edges may spend (see
+`_choose_conditioned`); past it the remaining edges are taken by impact."""
+
+
+def _choose_conditioned(
+    p: Problem, count: int, impact: FloatArray, stops: IntArray, *, share: float, compiled: bool
+) -> IntArray:
+    """The `count` edges to condition on, chosen one at a time for what they add to a
+    cheap stand-in of the bound at the start: the expected minimum spanning tree over the
+    start and the surely reachable targets of each partial world.
+
+    Ranking by impact alone flips one edge with every other open, so it misses an edge whose
+    alternative is another stochastic edge, or an edge that decides whether a whole region
+    is surely reachable: on 15 targets x 20 edges, seed 0, the edge the greedy choice takes
+    first raises the bound at the start from 5 807 m (the impact ranking's first) to 19 893 m.
+    The choice costs a candidate's partial worlds' metrics, a small share of the Held-Karp
+    tables it serves; it stops at `share` of them and takes the rest by impact. Ties
+    go to impact, so a problem where no edge moves the stand-in keeps the impact ranking.
+    """
+    ranked = sorted(range(p.k), key=lambda e: -impact[e])
+    chosen: list[int] = []
+    if count < p.k:
+        allowance = share * (1 << count) * _work_per_world(p)
+        per_world = p.P * p.P * max(1, p.k) + len(stops) ** 2
+        p_open = 1.0 - np.array([e.p_block for e in p.stochastic], dtype=np.float64)
+        while len(chosen) < count:
+            candidates = [e for e in ranked if e not in chosen]
+            cost = len(candidates) * (2 << len(chosen)) * per_world
+            if cost > allowance:
+                break
+            allowance -= cost
+            spreads = [
+                _sure_spread(
+                    p,
+                    np.array(sorted([*chosen, e]), dtype=np.int64),
+                    stops,
+                    p_open,
+                    compiled=compiled,
+                )
+                for e in candidates
+            ]
+            chosen.append(candidates[int(np.argmax(spreads))])
+    chosen += [e for e in ranked if e not in chosen][: count - len(chosen)]
+    return np.array(sorted(chosen), dtype=np.int64)
+
+
+def _sure_spread(
+    p: Problem, edges: IntArray, stops: IntArray, p_open: FloatArray, *, compiled: bool
+) -> float:
+    """The expected length of the minimum spanning tree over the start and the surely
+    reachable targets, over the partial worlds of `edges` (a lower bound on each world's
+    tour through them, and cheap)."""
+    _, sure, _, leg, _ = _world_tables(p, edges, stops, compiled=compiled)
+    worlds = np.arange(len(sure), dtype=np.int64)
+    is_open = ((worlds[:, None] >> np.arange(len(edges))) & 1).astype(bool)
+    probs = np.where(is_open, p_open[edges], 1.0 - p_open[edges]).prod(axis=1)
+    d = leg[:, stops, :]
+    include = np.ones((len(sure), len(stops)), dtype=bool)
+    include[:, 1:] = ((sure[:, None] >> np.arange(p.T)) & 1).astype(bool)
+    return float(probs @ _spanning_lengths(np.minimum(d, d.transpose(0, 2, 1)), include))
+
+
+def _spanning_lengths(d: FloatArray, include: npt.NDArray[np.bool_]) -> FloatArray:
+    """Prim's algorithm in every world at once: the minimum spanning tree's length over the
+    stops `include[w]` marks (stop 0 always), in the symmetric metric `d[w]`."""
+    n_worlds, n = include.shape
+    rows = np.arange(n_worlds)
+    done = ~include
+    done[:, 0] = True
+    nearest = d[:, 0, :].copy()
+    total = np.zeros(n_worlds)
+    for _ in range(n - 1):
+        reach = np.where(done, np.inf, nearest)
+        nxt = reach.argmin(axis=1)
+        step = reach[rows, nxt]
+        grow = np.isfinite(step)
+        if not grow.any():
+            break
+        total[grow] += step[grow]
+        done[rows[grow], nxt[grow]] = True
+        np.minimum(nearest, np.where(grow[:, None], d[rows, nxt], np.inf), out=nearest)
+    return total
 
 
 @dataclass(frozen=True, slots=True)
@@ -137,34 +282,27 @@ class ClairvoyantBound:
         table_budget: int = DEFAULT_TABLE_BUDGET,
         compiled: bool = True,
         impact: FloatArray | None = None,
+        choice_share: float = 0.0,
     ) -> None:
         """`impact` is `edge_impact(problem)`, for a caller building several bounds of
-        one problem (it costs 2k + 2 Held-Karp tables of its own)."""
+        one problem (it costs 2k + 2 Held-Karp tables of its own). `choice_share` is the
+        share of the tables' work that choosing the conditioned edges for the bound at the
+        start may spend (`_choose_conditioned`; `CHOICE_SHARE` is the solver's); 0 takes
+        the edges of highest impact."""
         self.problem = p = problem
         n_stops = p.T + 1
         compiled = compiled and core is not None
         if impact is None:
             impact = self.edge_impact(p, compiled=compiled)
-        ranked = sorted(range(p.k), key=lambda e: -impact[e])
-        count = self.conditioned_count(p, table_budget)
-        self.conditioned = np.array(sorted(ranked[:count]), dtype=np.int64)
         start_pos = p.pos_of[p.start]
         stops = np.array([start_pos, *p.target_pos], dtype=np.int64)
-        if compiled:
-            assert core is not None
-            open_in, self.sure_targets, self.hopeful_targets, self.leg, via = core.bound_tables(
-                np.ascontiguousarray(p.det_pos_dist, dtype=np.float64),
-                np.ascontiguousarray(p.edge_pos, dtype=np.int64).reshape(p.k, 2),
-                np.array([e.cost for e in p.stochastic], dtype=np.float64),
-                np.array([e.blocked_cost for e in p.stochastic], dtype=np.float64),
-                self.conditioned,
-                stops,
-            )
-            open_in = open_in.astype(bool)
-        else:
-            open_in, self.sure_targets, self.hopeful_targets, self.leg, via = (
-                self._reference_tables(stops)
-            )
+        count = self.conditioned_count(p, table_budget)
+        self.conditioned = _choose_conditioned(
+            p, count, impact, stops, share=choice_share, compiled=compiled
+        )
+        open_in, self.sure_targets, self.hopeful_targets, self.leg, via = _world_tables(
+            p, self.conditioned, stops, compiled=compiled
+        )
         target_bits = 1 << np.arange(p.T, dtype=np.int64)
         conditioned = np.zeros(p.k, dtype=bool)
         conditioned[self.conditioned] = True
@@ -191,48 +329,6 @@ class ClairvoyantBound:
             self._filled = np.zeros(p.P, dtype=bool)
         self._border_regions(open_in, conditioned, compiled=compiled)
         self._has_regions = bool(self.region_border.any())
-
-    def _reference_tables(
-        self, stops: IntArray
-    ) -> tuple[npt.NDArray[np.bool_], IntArray, IntArray, FloatArray, FloatArray]:
-        """The per-world tables in NumPy (the compiled core's `bound_tables` does the same
-        sums): (open_in, sure, hopeful, leg, via).
-
-        `open_in[w, e]`: edge e is open in the metric of partial world w (unconditioned ones
-        are). `sure` and `hopeful` are the masks of targets reachable over deterministic and
-        open conditioned edges only, and over every edge open in w. `leg[w, x, s]` goes from
-        position x to stop s; `via[w, x, s]` is the same leg with a toll stop on it: the
-        cheapest blocked attempt that can start at some position.
-        """
-        p = self.problem
-        worlds = np.arange(1 << len(self.conditioned), dtype=np.int64)
-        open_in = np.ones((len(worlds), p.k), dtype=bool)
-        for jj, edge in enumerate(self.conditioned):
-            open_in[:, edge] = ((worlds >> jj) & 1).astype(bool)
-        ends = p.edge_pos
-        costs = np.array([e.cost for e in p.stochastic], dtype=np.float64)
-        base = np.broadcast_to(p.det_pos_dist, (len(worlds), p.P, p.P))
-        metric = insert_edges(base, ends, costs, open_in, compiled=False)
-        sure_open = np.zeros_like(open_in)
-        sure_open[:, self.conditioned] = open_in[:, self.conditioned]
-        pessimistic = insert_edges(base, ends, costs, sure_open, compiled=False)
-        start_pos = p.pos_of[p.start]
-        target_bits = 1 << np.arange(p.T, dtype=np.int64)
-        sure = (np.isfinite(pessimistic[:, start_pos, p.target_pos]) * target_bits).sum(axis=1)
-        hopeful = (np.isfinite(metric[:, start_pos, p.target_pos]) * target_bits).sum(axis=1)
-        toll = np.full((len(worlds), p.P), np.inf)
-        for edge, e in enumerate(p.stochastic):
-            can_block = ~sure_open[:, edge]
-            for end in p.edge_pos[edge]:
-                toll[:, end] = np.where(
-                    can_block, np.minimum(toll[:, end], e.blocked_cost), toll[:, end]
-                )
-        leg = np.ascontiguousarray(metric[:, :, stops])
-        via = np.full_like(leg, np.inf)
-        for a in np.flatnonzero(np.isfinite(toll).any(axis=0)):
-            detour = metric[:, :, a, None] + (toll[:, a, None] + metric[:, a, stops])[:, None, :]
-            np.minimum(via, detour, out=via)
-        return open_in, sure.astype(np.int64), hopeful.astype(np.int64), leg, via
 
     @cached_property
     def _by_stop(self) -> FloatArray:

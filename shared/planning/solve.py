@@ -19,7 +19,7 @@ from shared.planning.aostar import AOStar, SearchStats
 from shared.planning.baselines import tsp_rule
 from shared.planning.budget import DEFAULT_MAX_STATES, budget_policy, expected_reachable
 from shared.planning.compiled import CompiledAOStar, unavailable_reason
-from shared.planning.heuristic import DEFAULT_TABLE_BUDGET, ClairvoyantBound
+from shared.planning.heuristic import CHOICE_SHARE, DEFAULT_TABLE_BUDGET, ClairvoyantBound
 from shared.planning.instance import Instance, NodeId, format_validation_error
 from shared.planning.model import Action, State, TreeBuilder, TreeTimeout
 from shared.planning.policy import Policy, PolicyStatistics, policy_statistics
@@ -182,7 +182,13 @@ suite instances and on 8 targets x 14 edges it stops paying beyond 2**24 work un
 targets one partial world alone takes 2**23 units, so 2**24 conditions on a single edge and
 bounds half the policy; there the 2**26 and 2**28 levels (three and five edges, 0.3 and 1.3 s
 to build) are what bring an anytime answer within a few per cent. The tables of 2**28 units
-take about 270 MB."""
+take about 270 MB.
+
+Past 2**24 the edges are chosen for the bound at the root (`CHOICE_SHARE`), not ranked by
+impact: at 15 x 20 that takes seeds 0 and 3 from 6.1 and 7.5 % to 2.0 % and exact. Below it
+the choice is not made: a first level already strong at the root makes the next one look
+no stronger there, the schedule turns it down, and the suite's slowest instances took twice
+as long."""
 TABLE_BYTES = 1 << 29
 """The most memory a stronger level's tables may take (512 MiB): a problem with few targets
 and many edges conditions on so many worlds that its largest levels would take gigabytes."""
@@ -256,7 +262,9 @@ def _search(
         nonlocal rate
         building = time.perf_counter()
         budget = budgets[levels[level_index]]
-        bound = ClairvoyantBound(problem, table_budget=budget, impact=impact)
+        # Edges chosen for the root only where tables are dear (see `BUDGET_SCHEDULE`).
+        share = CHOICE_SHARE if budget > DEFAULT_TABLE_BUDGET else 0.0
+        bound = ClairvoyantBound(problem, table_budget=budget, impact=impact, choice_share=share)
         rate = max(rate, (time.perf_counter() - building) / work(level_index))
         return CompiledAOStar(problem, root, bound) if compiled else AOStar(problem, root, bound)
 

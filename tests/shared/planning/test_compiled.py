@@ -7,6 +7,8 @@ tables equal to their NumPy references to the last bit.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -15,9 +17,10 @@ from scipy.sparse.csgraph import connected_components
 
 from shared.planning import compiled
 from shared.planning.aostar import AOStar
+from shared.planning.compiled import CompiledAOStar
 from shared.planning.dp import ExhaustiveDP
 from shared.planning.generator import generate_instance
-from shared.planning.heuristic import ClairvoyantBound, _toll_table, insert_edges
+from shared.planning.heuristic import CHOICE_SHARE, ClairvoyantBound, _toll_table, insert_edges
 from shared.planning.instance import Instance
 from shared.planning.model import State
 from shared.planning.policy import Policy, world_outcomes
@@ -204,13 +207,18 @@ def test_a_compiled_solve_does_the_same_work_however_busy_the_machine():
 
 
 @PROPERTY
-@given(small_instances(max_nodes=8, max_stochastic=5, max_targets=5), st.sampled_from([1, 1 << 24]))
-def test_the_compiled_bound_builds_the_python_references_tables(instance, budget):
+@given(
+    small_instances(max_nodes=8, max_stochastic=5, max_targets=5),
+    st.sampled_from([1, 1 << 11, 1 << 24]),
+    st.sampled_from([0.0, math.inf]),
+)
+def test_the_compiled_bound_builds_the_python_references_tables(instance, budget, share):
     """`bound_tables` and `tour_changes` (worlds grown edge by edge, the sure targets by
-    reachability) give the NumPy set-up's tables to the last bit, in every partial world."""
+    reachability) give the NumPy set-up's tables to the last bit, in every partial world,
+    and so the same edges are chosen to condition on."""
     problem = Problem(instance)
-    fast = ClairvoyantBound(problem, table_budget=budget)
-    reference = ClairvoyantBound(problem, table_budget=budget, compiled=False)
+    fast = ClairvoyantBound(problem, table_budget=budget, choice_share=share)
+    reference = ClairvoyantBound(problem, table_budget=budget, compiled=False, choice_share=share)
     assert np.array_equal(
         ClairvoyantBound.edge_impact(problem), ClairvoyantBound.edge_impact(problem, compiled=False)
     )
@@ -232,3 +240,23 @@ def test_the_compiled_shortest_paths_equal_scipys(instance):
     n, labels = connected_components(problem._det_graph(), directed=False)
     assert problem.n_components == n
     assert problem.component == labels.tolist()
+
+
+def test_edges_chosen_for_the_root_find_the_region_the_impact_ranking_misses():
+    """15 targets x 20 edges, seed 0: flipping one edge with every other open, the ranking
+    by impact misses the edge that decides whether most targets are surely reachable, and
+    its three edges bound the start at 25.8 km. Chosen one at a time for the bound at the
+    start, the three edges bound it 23 % higher, and the bound stays admissible."""
+    problem = Problem(generate_instance(0, 15, 20))
+    root = State(problem.pos_of[problem.start], 0, 0, 0)
+    impact = ClairvoyantBound.edge_impact(problem)
+    ranked = ClairvoyantBound(problem, table_budget=1 << 26, impact=impact)
+    chosen = ClairvoyantBound(
+        problem, table_budget=1 << 26, impact=impact, choice_share=CHOICE_SHARE
+    )
+    assert len(chosen.conditioned) == len(ranked.conditioned) == 3
+    assert 19 in chosen.conditioned and 19 not in ranked.conditioned
+    at_start = CompiledAOStar(problem, root, chosen).lower_bound
+    assert at_start > 1.2 * CompiledAOStar(problem, root, ranked).lower_bound
+    # Admissible: below the expected cost of a policy the solver finds (38 975 m in 60 s).
+    assert at_start <= solve(problem.instance, parameters={"max_expansions": 2000}).expected_cost

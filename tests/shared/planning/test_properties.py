@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import math
 
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -58,9 +59,12 @@ def _as_start(problem: Problem, state: State) -> dict:
 def test_heuristic_never_exceeds_the_true_cost_to_go(instance):
     problem = Problem(instance)
     root = State(problem.pos_of[problem.start], 0, 0, 0)
-    # A tiny table budget forces partial worlds, the looser (still admissible) regime.
-    for budget in (1, 1 << 24):
-        search = AOStar(problem, root, ClairvoyantBound(problem, table_budget=budget))
+    # A tiny table budget forces partial worlds, the looser (still admissible) regime; one
+    # edge of several, chosen for the root rather than by impact, must be admissible too.
+    one_edge = 2 * (1 << problem.T) * (problem.T + 1) * max(1, problem.T)
+    for budget, share in ((1, 0.0), (one_edge, math.inf), (1 << 24, 0.0)):
+        bound = ClairvoyantBound(problem, table_budget=budget, choice_share=share)
+        search = AOStar(problem, root, bound)
         search.run()
         dp = ExhaustiveDP(instance)
         for state, node in search.nodes.items():
