@@ -259,4 +259,5 @@ def test_edges_chosen_for_the_root_find_the_region_the_impact_ranking_misses():
     at_start = CompiledAOStar(problem, root, chosen).lower_bound
     assert at_start > 1.2 * CompiledAOStar(problem, root, ranked).lower_bound
     # Admissible: below the expected cost of a policy the solver finds (38 975 m in 60 s).
-    assert at_start <= solve(problem.instance, parameters={"max_expansions": 2000}).expected_cost
+    policy = solve(problem.instance, parameters={"max_expansions": 2000})
+    assert policy.expected_cost is not None and at_start <= policy.expected_cost
