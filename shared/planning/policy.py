@@ -10,7 +10,7 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Self
@@ -24,10 +24,12 @@ from shared.planning.instance import Edge, Instance, NodeId, format_validation_e
 
 __all__ = [
     "Branch",
+    "BranchOutcome",
     "Decision",
     "Policy",
     "PolicyStatistics",
     "WorldOutcome",
+    "branch_outcomes",
     "branches",
     "document_sha256",
     "load_policy",
@@ -253,13 +255,46 @@ def walk(
     With `budget_m` (a policy planned under a travel budget) targets may be left, but the
     walk must keep within the budget.
     """
+    reachable = _reachable(instance, open_edges)
+    ((_, cost),) = _leaves(
+        instance,
+        policy,
+        lambda pair: (pair in open_edges,),
+        lambda _states: reachable,
+        start_node=start_node,
+        visited=visited,
+        known=known,
+        budget_m=budget_m,
+    )
+    return cost
+
+
+def _leaves(
+    instance: Instance,
+    policy: Policy,
+    outcomes_of: Callable[[frozenset[NodeId]], tuple[bool, ...]],
+    reachable_in: Callable[[dict[frozenset[NodeId], bool]], set[NodeId]],
+    *,
+    start_node: NodeId | None = None,
+    visited: set[NodeId] | None = None,
+    known: Mapping[frozenset[NodeId], bool] | None = None,
+    budget_m: float | None = None,
+) -> Iterator[tuple[dict[frozenset[NodeId], bool], float]]:
+    """Follow the policy, at each attempt into the outcomes `outcomes_of` gives (one for a
+    walk in a world, both for every branch), checking each step as `walk` documents; yields
+    each end's edge states and cost. `reachable_in(states)` is the set of nodes the mission
+    must have visited every reachable target of, given what it learnt on the way."""
     graph = _Graph(instance)
-    states: dict[frozenset[NodeId], bool] = dict(known or {})
-    seen = set(visited or ())
-    here = instance.start if start_node is None else start_node
-    cost = 0.0
-    node: Decision | None = policy.root
-    while node is not None:
+
+    def follow(
+        node: Decision | None,
+        here: NodeId,
+        states: dict[frozenset[NodeId], bool],
+        seen: set[NodeId],
+        cost: float,
+    ) -> Iterator[tuple[dict[frozenset[NodeId], bool], float]]:
+        if node is None:
+            raise PolicyError("policy tree ended without a final decision")
         if node.path[0] != here:
             raise PolicyError(f"a decision starts at {node.path[0]!r} but the robot is at {here!r}")
         seen.add(here)
@@ -281,24 +316,79 @@ def walk(
                     raise PolicyError(
                         f"the walk sails {cost:.1f} m, over the budget of {budget_m:g} m"
                     )
-                return cost
-            missing = (graph.targets & _reachable(instance, open_edges)) - seen
-            if missing:
-                raise PolicyError(f"the mission ends with reachable targets unvisited: {missing}")
-            return cost
+            else:
+                missing = (graph.targets & reachable_in(states)) - seen
+                if missing:
+                    raise PolicyError(
+                        f"the mission ends with reachable targets unvisited: {missing}"
+                    )
+            yield states, cost
+            return
         u, v = node.attempt
         edge = graph.edge(u, v, "attempt")
         pair = frozenset((u, v))
         if not edge.stochastic or pair in states:
             raise PolicyError(f"attempt of {u!r}-{v!r}, which is not an ambiguous edge")
-        states[pair] = pair in open_edges
-        if states[pair]:
-            cost += edge.cost
-            here, node = v, node.if_traversable
-        else:
-            cost += edge.attempt_cost_blocked
-            node = node.if_blocked
-    raise PolicyError("policy tree ended without a final decision")
+        for is_open in outcomes_of(pair):
+            learnt = {**states, pair: is_open}
+            if is_open:
+                yield from follow(node.if_traversable, v, learnt, set(seen), cost + edge.cost)
+            else:
+                blocked = cost + edge.attempt_cost_blocked
+                yield from follow(node.if_blocked, here, learnt, set(seen), blocked)
+
+    here = instance.start if start_node is None else start_node
+    yield from follow(policy.root, here, dict(known or {}), set(visited or ()), 0.0)
+
+
+@dataclass(frozen=True)
+class BranchOutcome:
+    """One branch of a policy: what it learnt of each edge it tried (in order), the
+    probability of learning exactly that, and its cost. Every world follows one branch."""
+
+    learnt: tuple[tuple[frozenset[NodeId], bool], ...]
+    probability: float
+    cost: float
+
+
+def branch_outcomes(
+    instance: Instance,
+    policy: Policy,
+    *,
+    blocking: BlockingModel | None = None,
+    known: Mapping[frozenset[NodeId], bool] | None = None,
+    **walk_args: Any,
+) -> Iterator[BranchOutcome]:
+    """Walk the policy once per branch, with `walk`'s checks, each branch with its
+    probability under `blocking` (the instance's own model by default).
+
+    The same answer as `world_outcomes` summed over the worlds that follow each branch, in
+    one walk per contingency rather than one per world: a 20-edge policy has 2**20 worlds
+    and about a hundred branches. A branch's end is checked against every world that
+    follows it at once: the targets reachable when every edge it never tried is open."""
+    model = blocking or blocking_model(instance)
+    stochastic = [frozenset((e.u, e.v)) for e in instance.edges if e.stochastic]
+    index = {pair: i for i, pair in enumerate(stochastic)}
+    known = dict(known or {})
+    open_mask = sum(1 << index[p] for p, ok in known.items() if ok and p in index)
+    blocked_mask = sum(1 << index[p] for p, ok in known.items() if not ok and p in index)
+
+    def optimistic(states: dict[frozenset[NodeId], bool]) -> set[NodeId]:
+        return _reachable(instance, {p for p in stochastic if states.get(p) is not False})
+
+    for states, cost in _leaves(
+        instance, policy, lambda _pair: (True, False), optimistic, known=known, **walk_args
+    ):
+        learnt = tuple((p, ok) for p, ok in states.items() if p not in known)
+        probability, opened, shut = 1.0, open_mask, blocked_mask
+        for pair, ok in learnt:
+            p_blocked = model.p_blocked(index[pair], opened, shut)
+            probability *= (1.0 - p_blocked) if ok else p_blocked
+            if ok:
+                opened |= 1 << index[pair]
+            else:
+                shut |= 1 << index[pair]
+        yield BranchOutcome(learnt, probability, cost)
 
 
 @dataclass(frozen=True)

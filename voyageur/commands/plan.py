@@ -159,17 +159,19 @@ def plan_check(
 ) -> None:
     """Walk a policy in every world, check each step is legal, and recompute its cost."""
     from shared.planning.instance import load_instance
-    from shared.planning.policy import load_policy, policy_statistics, world_outcomes
+    from shared.planning.policy import branch_outcomes, load_policy, policy_statistics
 
     instance = load_instance(instance_path)
     policy = load_policy(policy_path)
-    outcomes = list(world_outcomes(instance, policy, budget_m=budget_m))
+    # One walk per branch stands for every world that follows it: 2**20 worlds, ~100 walks.
+    outcomes = list(branch_outcomes(instance, policy, budget_m=budget_m))
     expected = sum(o.probability * o.cost for o in outcomes)
     stats = policy_statistics(instance, policy)
     print_json(
         {
             "valid": True,
-            "worlds": len(outcomes),
+            "worlds": 2 ** sum(1 for e in instance.edges if e.stochastic),
+            "branches": len(outcomes),
             "expected_cost": expected,
             "stated_expected_cost": policy.expected_cost,
             "contingencies": stats.contingencies,

@@ -9,13 +9,14 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from shared.errors import PolicyError
 from shared.planning.aostar import AOStar
 from shared.planning.baselines import BASELINES, privileged_expected_cost
 from shared.planning.dp import ExhaustiveDP
 from shared.planning.heuristic import ClairvoyantBound
 from shared.planning.instance import Instance
 from shared.planning.model import State, TreeBuilder
-from shared.planning.policy import Decision, Policy, world_outcomes
+from shared.planning.policy import Decision, Policy, branch_outcomes, world_outcomes
 from shared.planning.problem import Problem, bits
 from shared.planning.solve import SolveStatus, solve
 from tests.fixtures.instances import small_instances
@@ -120,6 +121,34 @@ def test_replanning_mid_mission_agrees_with_the_subtree(instance, rng):
     )
     assert replanned.status is SolveStatus.EXACT
     assert replanned.expected_cost == pytest.approx(subtree_cost, rel=1e-9, abs=1e-9)
+
+
+@PROPERTY
+@given(small_instances(), st.sampled_from(["solved", "greedy", "truncated"]))
+def test_one_walk_per_branch_says_what_one_walk_per_world_says(instance, which):
+    """`branch_outcomes` (what `voyageur plan check` walks) against `world_outcomes`: the
+    same expected cost, probabilities summing to one, and a policy that ends a branch early
+    refused by both."""
+    problem = Problem(instance)
+    root = State(problem.pos_of[problem.start], 0, 0, 0)
+    if which == "greedy":
+        tree, _ = TreeBuilder(problem, BASELINES["greedy"](problem, root)).build(root)
+    else:
+        result = solve(instance)
+        assert result.policy is not None
+        tree = result.policy["root"]
+    if which == "truncated":  # the first decision goes straight home: targets left unvisited
+        tree = {"path": [instance.start], "attempt": None}
+    policy = Policy.model_validate({"expected_cost": 0, "root": tree})
+    try:
+        by_world = sum(o.probability * o.cost for o in world_outcomes(instance, policy))
+    except PolicyError as exc:
+        with pytest.raises(PolicyError, match=str(exc).split(":")[0]):
+            list(branch_outcomes(instance, policy))
+        return
+    branches = list(branch_outcomes(instance, policy))
+    assert sum(b.probability for b in branches) == pytest.approx(1.0, rel=1e-12)
+    assert sum(b.probability * b.cost for b in branches) == pytest.approx(by_world, rel=1e-9)
 
 
 def _expected(node: Decision, edges: dict) -> float:
