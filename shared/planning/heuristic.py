@@ -171,7 +171,6 @@ def _choose_conditioned(
     if count < p.k:
         allowance = share * (1 << count) * _work_per_world(p)
         per_world = p.P * p.P * max(1, p.k) + len(stops) ** 2
-        p_open = 1.0 - np.array([e.p_block for e in p.stochastic], dtype=np.float64)
         while len(chosen) < count:
             candidates = [e for e in ranked if e not in chosen]
             cost = len(candidates) * (2 << len(chosen)) * per_world
@@ -179,13 +178,7 @@ def _choose_conditioned(
                 break
             allowance -= cost
             spreads = [
-                _sure_spread(
-                    p,
-                    np.array(sorted([*chosen, e]), dtype=np.int64),
-                    stops,
-                    p_open,
-                    compiled=compiled,
-                )
+                _sure_spread(p, np.array(sorted([*chosen, e]), dtype=np.int64), stops, compiled)
                 for e in candidates
             ]
             chosen.append(candidates[int(np.argmax(spreads))])
@@ -193,19 +186,15 @@ def _choose_conditioned(
     return np.array(sorted(chosen), dtype=np.int64)
 
 
-def _sure_spread(
-    p: Problem, edges: IntArray, stops: IntArray, p_open: FloatArray, *, compiled: bool
-) -> float:
+def _sure_spread(p: Problem, edges: IntArray, stops: IntArray, compiled: bool) -> float:
     """The expected length of the minimum spanning tree over the start and the surely
     reachable targets, over the partial worlds of `edges` (a lower bound on each world's
-    tour through them, and cheap)."""
+    tour through them, and cheap), each world weighed by the problem's blocking model."""
     _, sure, _, leg, _ = _world_tables(p, edges, stops, compiled=compiled)
-    worlds = np.arange(len(sure), dtype=np.int64)
-    is_open = ((worlds[:, None] >> np.arange(len(edges))) & 1).astype(bool)
-    probs = np.where(is_open, p_open[edges], 1.0 - p_open[edges]).prod(axis=1)
-    d = leg[:, stops, :]
-    include = np.ones((len(sure), len(stops)), dtype=bool)
-    include[:, 1:] = ((sure[:, None] >> np.arange(p.T)) & 1).astype(bool)
+    worlds, probs = p.blocking.world_distribution(edges, 0, 0)  # nothing known: every world
+    d = leg[worlds][:, stops, :]
+    include = np.ones((len(worlds), len(stops)), dtype=bool)
+    include[:, 1:] = ((sure[worlds, None] >> np.arange(p.T)) & 1).astype(bool)
     return float(probs @ _spanning_lengths(np.minimum(d, d.transpose(0, 2, 1)), include))
 
 
