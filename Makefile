@@ -27,12 +27,15 @@ lint: install
 	$(BIN)/mypy .
 	$(BIN)/lint-imports
 
-# The web map's tests drive Debian's Chromium (never a downloaded browser).
+# The web map's tests drive Debian's Chromium (never a downloaded browser); the API's load
+# tests drive Debian's wrk.
 browser:
-	@command -v chromium >/dev/null || { \
-	  echo "== installing Debian's chromium for the web map's tests"; \
+	@missing=""; command -v chromium >/dev/null || missing="chromium"; \
+	command -v wrk >/dev/null || missing="$$missing wrk"; \
+	[ -z "$$missing" ] || { \
+	  echo "== installing Debian's$$missing for the web map's and the API's tests"; \
 	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
-	  $$SUDO apt-get update -qq && $$SUDO apt-get install -y -qq chromium >/dev/null; }
+	  $$SUDO apt-get update -qq && $$SUDO apt-get install -y -qq $$missing >/dev/null; }
 
 # Both cores: tests are spread over two workers, each taking the next test as it finishes.
 test: lint browser

@@ -397,25 +397,52 @@ def water_bench_command(
 
 @app.command("api")
 def api_bench(
-    clients: Annotated[int, typer.Option(min=1, max=500)] = 50,
-    requests_per_client: Annotated[int, typer.Option(min=1, max=10_000)] = 40,
+    clients: Annotated[
+        list[int] | None,
+        typer.Option(min=1, max=2000, help="Concurrent clients; repeat for several counts."),
+    ] = None,
+    family: Annotated[
+        list[str] | None,
+        typer.Option(help="Route families: policy, states, areas, live; repeat. Default all."),
+    ] = None,
+    database_url: Annotated[
+        str | None,
+        typer.Option(
+            help="A PostgreSQL URL: the bench creates a database of its own there and drops "
+            "it after. Default: SQLite in a temporary folder."
+        ),
+    ] = None,
     api_processes: Annotated[
         int, typer.Option(min=1, max=8, help="Server processes (uvicorn workers).")
-    ] = 2,
+    ] = 1,
     duration_s: Annotated[
-        float, typer.Option(min=1, max=120, help="Seconds of load (with wrk).")
+        float, typer.Option(min=1, max=120, help="Seconds of load per run (with wrk).")
     ] = 10,
+    states: Annotated[
+        int, typer.Option(min=0, max=100_000, help="States stored before the load.")
+    ] = 300,
 ) -> None:
-    """GET a stored policy from many concurrent clients on loopback; latency percentiles."""
+    """Each route family under a crowd on loopback: p50/p99, errors, a probe on another
+    route, the first request after, the server's memory."""
     from shared.planning.instance import load_instance
-    from voyageur.loadtest import bench_policy_reads
+    from voyageur import loadtest
 
-    result = bench_policy_reads(
+    def said(run: dict[str, Any]) -> None:
+        latency = run.get("latency_ms") or run.get("delay_ms") or {}
+        err.print(
+            f"{run['family']:>6} x {run['clients']:<5} p50 {latency.get('median', '-')} ms, "
+            f"p99 {latency.get('p99', '-')} ms, errors {run.get('errors', run.get('missed'))}"
+        )
+
+    result = loadtest.bench_api(
         load_instance(example_instance_path()),
-        clients=clients,
-        requests_per_client=requests_per_client,
-        server_workers=api_processes,
+        families=tuple(family or loadtest.FAMILIES),
+        clients=tuple(clients or (16, 200)),
+        database_url=database_url,
+        server_processes=api_processes,
         duration_s=duration_s,
+        states=states,
+        on_result=said,
     )
     print_json(result)
 
