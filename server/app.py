@@ -4,6 +4,7 @@ import asyncio
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
+from anyio import to_thread
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from sqlalchemy.exc import IntegrityError
@@ -11,6 +12,7 @@ from sqlalchemy.orm import sessionmaker
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from server.api import jobs, web
+from server.api.admission import Admission, AdmissionControl, DatabaseGate
 from server.api.checks import (
     BodyLimit,
     conflict,
@@ -44,7 +46,13 @@ def create_app(settings: Settings | None = None, *, run_jobs: bool = True) -> Fa
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         migrate(url)
-        engine = make_engine(url)
+        engine = make_engine(url, settings.database_connections)
+        # Sync routes run on AnyIO's worker threads: enough for every admitted request and
+        # the streams' reads, so none of them waits on a thread while holding a connection.
+        to_thread.current_default_thread_limiter().total_tokens = max(
+            40, settings.database_connections
+        )
+        app.state.stream_gate = DatabaseGate(settings.stream_database_slots)
         app.state.sessions = sessionmaker(engine, expire_on_commit=False)
         app.state.queue = JobQueue(
             app.state.sessions, settings.job_lease_s, settings.max_job_seconds
@@ -83,6 +91,12 @@ def create_app(settings: Settings | None = None, *, run_jobs: bool = True) -> Fa
     app.state.settings = settings
     app.state.tokens = TokenCache()
     app.state.policy_cache = {}
+    app.state.admission = Admission(
+        settings.max_concurrent_requests,
+        settings.max_waiting_requests,
+        settings.max_queue_wait_s,
+    )
+    app.add_middleware(AdmissionControl, admission=app.state.admission)
     app.add_middleware(BodyLimit, max_bytes=settings.max_request_bytes)
     app.add_exception_handler(RequestValidationError, validation_failed)
     app.add_exception_handler(IntegrityError, conflict)

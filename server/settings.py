@@ -42,6 +42,25 @@ class Settings(BaseSettings):
     job_lease_s: float = Field(default=20.0, gt=0, description="a running job's lease")
     job_poll_s: float = Field(default=0.5, gt=0)
     max_request_bytes: int = Field(default=5_000_000, gt=0)
+    max_concurrent_requests: int = Field(
+        default=16,
+        ge=1,
+        le=256,
+        description="API requests one server process runs at once; the rest queue, each "
+        "route family in turn (the database pool holds this many and the streams' share)",
+    )
+    max_waiting_requests: int = Field(
+        default=4000, ge=0, description="requests that may queue; past it a 503 at once"
+    )
+    max_queue_wait_s: float = Field(
+        default=2.0, gt=0, le=60, description="a request not started within this gets a 503"
+    )
+    stream_database_slots: int = Field(
+        default=4,
+        ge=1,
+        le=64,
+        description="database reads all live streams of a process may run at once",
+    )
     max_targets: int = Field(default=MAX_TARGETS, ge=1, le=MAX_TARGETS)
     max_stochastic_edges: int = Field(default=MAX_STOCHASTIC_EDGES, ge=0, le=MAX_STOCHASTIC_EDGES)
     catalog_roots: list[Path] = Field(
@@ -101,6 +120,12 @@ class Settings(BaseSettings):
         description="an observation belongs to a passage of a later lake graph when it lies "
         "this close to the middle of the passage's waterway (metres)",
     )
+
+    @property
+    def database_connections(self) -> int:
+        """The pool one API process needs: every running request, the streams' reads, and a
+        few for the Zenoh bridge and start-up."""
+        return self.max_concurrent_requests + self.stream_database_slots + 4
 
     @property
     def resolved_data_dir(self) -> Path:

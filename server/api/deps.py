@@ -4,6 +4,7 @@ import datetime as dt
 import threading
 import time
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from typing import Annotated
 
 from fastapi import Depends, HTTPException, Request, status
@@ -20,6 +21,7 @@ from server.settings import Settings
 
 __all__ = [
     "Admin",
+    "Caller",
     "Credentials",
     "Operator",
     "Planner",
@@ -40,6 +42,20 @@ RowId = Annotated[int, PathParam(ge=1, le=MAX_ID, description="a row id")]
 Credentials = Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)]
 
 
+@dataclass(frozen=True)
+class Caller:
+    """Who a verified token belongs to: a snapshot, safe to keep past its session."""
+
+    name: str
+    role: str
+    boat: str | None
+    expires_at: dt.datetime | None
+
+    @classmethod
+    def of(cls, token: Token) -> "Caller":
+        return cls(token.name, token.role, token.boat, token.expires_at)
+
+
 class TokenCache:
     """Verified tokens for a few seconds, so hot reads need no database round trip.
 
@@ -48,27 +64,32 @@ class TokenCache:
 
     def __init__(self, ttl_s: float = 5.0) -> None:
         self.ttl_s = ttl_s
-        self._entries: dict[str, tuple[float, str, str | None]] = {}
+        self._entries: dict[str, tuple[float, Caller]] = {}
         self._lock = threading.Lock()
 
-    def get(self, token: str) -> tuple[str, str | None] | None:
+    def token(self, token: str) -> Caller | None:
+        """Who the verified token belongs to, while it is cached."""
         with self._lock:
             found = self._entries.get(token)
         if found is None or found[0] < time.monotonic():
             return None
-        return found[1], found[2]
+        return found[1]
 
-    def put(
-        self, token: str, role: str, boat: str | None, expires_at: dt.datetime | None = None
-    ) -> None:
+    def get(self, token: str) -> tuple[str, str | None] | None:
+        found = self.token(token)
+        return None if found is None else (found.role, found.boat)
+
+    def put(self, token: str, row: Token) -> Caller:
         """Keep a verified token for `ttl_s`, and never past its own expiry."""
+        caller = Caller.of(row)
         keep_s = self.ttl_s
-        if expires_at is not None:
-            keep_s = min(keep_s, (expires_at - utcnow()).total_seconds())
+        if caller.expires_at is not None:
+            keep_s = min(keep_s, (caller.expires_at - utcnow()).total_seconds())
         with self._lock:
             if len(self._entries) > 10_000:
                 self._entries.clear()
-            self._entries[token] = (time.monotonic() + keep_s, role, boat)
+            self._entries[token] = (time.monotonic() + keep_s, caller)
+        return caller
 
 
 def get_settings(request: Request) -> Settings:
@@ -107,32 +128,35 @@ def _check_role(role: str, needed: str) -> None:
         )
 
 
-def principal(needed: str) -> Callable[..., Token | None]:
-    """A dependency: the caller's token, which must have the role `needed`."""
+def principal(needed: str) -> Callable[..., Caller | None]:
+    """A dependency: who is calling (None: anonymous on a public-read server), whose token
+    must have the role `needed`."""
 
-    def check(request: Request, session: SessionDep, credentials: Credentials) -> Token | None:
+    def check(request: Request, session: SessionDep, credentials: Credentials) -> Caller | None:
         settings: Settings = request.app.state.settings
         if credentials is None:
             if needed == "viewer" and settings.public_read:
                 return None
             raise _unauthorized("a bearer token is required (voyageur server token create)")
-        try:
-            token = find_token(session, credentials.credentials)
-        except TokenRefused as exc:
-            raise _unauthorized(str(exc)) from None
-        _check_role(token.role, needed)
-        request.app.state.tokens.put(
-            credentials.credentials, token.role, token.boat, token.expires_at
-        )
-        return token
+        cache: TokenCache = request.app.state.tokens
+        caller = cache.token(credentials.credentials)
+        if caller is None:
+            try:
+                caller = cache.put(
+                    credentials.credentials, find_token(session, credentials.credentials)
+                )
+            except TokenRefused as exc:
+                raise _unauthorized(str(exc)) from None
+        _check_role(caller.role, needed)
+        return caller
 
     return check
 
 
-Viewer = Annotated[Token | None, Depends(principal("viewer"))]
-Planner = Annotated[Token | None, Depends(principal("planner"))]
-Operator = Annotated[Token | None, Depends(principal("operator"))]
-Admin = Annotated[Token | None, Depends(principal("admin"))]
+Viewer = Annotated[Caller | None, Depends(principal("viewer"))]
+Planner = Annotated[Caller | None, Depends(principal("planner"))]
+Operator = Annotated[Caller | None, Depends(principal("operator"))]
+Admin = Annotated[Caller | None, Depends(principal("admin"))]
 
 
 async def authorize(
@@ -162,10 +186,13 @@ async def authorize(
                 return find_token(session, text)
 
         try:
-            token = await run_in_threadpool(lookup)
+            if request.scope["type"] == "websocket":  # streams share a few connections
+                token = await request.app.state.stream_gate.run(lookup)
+            else:
+                token = await run_in_threadpool(lookup)
         except TokenRefused as exc:
             raise _unauthorized(str(exc)) from None
-        cache.put(text, token.role, token.boat, token.expires_at)
+        cache.put(text, token)
         found = token.role, token.boat
     if found[0] not in allow_roles:
         _check_role(found[0], needed)

@@ -10,6 +10,7 @@ from sqlalchemy.orm import Session
 
 from server.api.checks import ERROR_RESPONSES, CheckedRoute
 from server.api.deps import (
+    Caller,
     Planner,
     QueueDep,
     RowId,
@@ -18,7 +19,7 @@ from server.api.deps import (
 )
 from server.api.schemas import JobOut
 from server.api.security import role_allows
-from server.db.models import Job, JobLog, Token
+from server.db.models import Job, JobLog
 
 __all__ = ["enqueued", "job_out", "public_error", "router"]
 
@@ -36,11 +37,11 @@ def public_error(text: str) -> str:
     return _PATH.sub(r"\1", first)[:500]
 
 
-def _sees_all(who: Token | None) -> bool:
+def _sees_all(who: Caller | None) -> bool:
     return who is not None and role_allows(who.role, "admin")
 
 
-def job_out(job: Job, who: Token | None = None) -> JobOut:
+def job_out(job: Job, who: Caller | None = None) -> JobOut:
     """A job as the caller may see it: admins get the traceback and server paths."""
     out = JobOut.model_validate(job, from_attributes=True)
     if _sees_all(who):

@@ -27,13 +27,28 @@ def _sqlite_file(url: str) -> Path | None:
     return Path(path) if path and path != ":memory:" else None
 
 
-def make_engine(url: str) -> Engine:
-    """An engine; SQLite gets WAL, foreign keys and a busy timeout so workers can share it."""
+POOL_TIMEOUT_S = 10.0
+"""The longest a thread waits for a pooled connection. The API never should (its admission
+control and the pool are sized together); a wait this long is a defect, and says so."""
+
+
+def make_engine(url: str, connections: int | None = None) -> Engine:
+    """An engine; SQLite gets WAL, foreign keys and a busy timeout so workers can share it.
+
+    `connections`: the pool's size, for a process that knows how many it runs at once (the
+    API: `Settings.database_connections`); SQLAlchemy's default (5, overflow 10) otherwise."""
+    pool: dict[str, Any] = {}
+    if connections is not None:
+        pool = {"pool_size": connections, "max_overflow": 0, "pool_timeout": POOL_TIMEOUT_S}
     if url.startswith("sqlite"):
         path = _sqlite_file(url)
         if path is not None:
             path.parent.mkdir(parents=True, exist_ok=True)
-        engine = create_engine(url, connect_args={"timeout": 30, "check_same_thread": False})
+        else:
+            pool = {}  # in-memory SQLite: one connection, a pool of its own kind
+        engine = create_engine(
+            url, connect_args={"timeout": 30, "check_same_thread": False}, **pool
+        )
 
         @event.listens_for(engine, "connect")
         def _pragmas(dbapi_connection: Any, _record: Any) -> None:
@@ -44,7 +59,7 @@ def make_engine(url: str) -> Engine:
             cursor.close()
 
         return engine
-    return create_engine(url, pool_pre_ping=True)
+    return create_engine(url, pool_pre_ping=True, **pool)
 
 
 # Any constant shared by every Voyageur process: the advisory lock's key on PostgreSQL.

@@ -12,12 +12,22 @@ import contextlib
 import time
 from typing import Annotated, Any
 
-from fastapi import APIRouter, HTTPException, Query, Request, WebSocket, WebSocketDisconnect
+from fastapi import (
+    APIRouter,
+    HTTPException,
+    Query,
+    Request,
+    Response,
+    WebSocket,
+    WebSocketDisconnect,
+)
 from fastapi.concurrency import run_in_threadpool
 from sqlalchemy.orm import Session
 
+from server.api.admission import DatabaseGate
 from server.api.checks import ERROR_RESPONSES, CheckedRoute
 from server.api.deps import (
+    MAX_ID,
     Admin,
     Credentials,
     Operator,
@@ -33,11 +43,10 @@ from server.db.models import (
     Execution,
     ExecutionCommand,
     Policy,
-    Token,
 )
 from server.errors import NotFound
 from server.live import service
-from server.live.hub import LiveHub
+from server.live.hub import LiveHub, State
 from server.live.schemas import (
     BoatIn,
     BoatOut,
@@ -48,7 +57,7 @@ from server.live.schemas import (
     ReplanOut,
     StatesIn,
 )
-from server.live.service import read_states, store_states
+from server.live.service import json_array, read_states, store_states
 from shared.messages import (
     EdgePath,
     ExecutionPackage,
@@ -211,23 +220,40 @@ async def post_states(
     return result
 
 
-def _states_after(request: Any, execution_id: int, after_seq: int) -> list[dict[str, Any]]:
+HISTORY_PAGE = 1000
+MAX_SEQ = 2**62
+
+
+def _states_after(request: Any, execution_id: int, after_seq: int) -> list[State]:
     with session_scope(request.app.state.sessions) as session:
-        return read_states(session, execution_id, after_seq)
+        return read_states(session, execution_id, after_seq, HISTORY_PAGE)
 
 
-@router.get("/executions/{execution_id}/states")
-def get_states(
+@router.get(
+    "/executions/{execution_id}/states",
+    response_model=list[dict[str, Any]],
+    response_class=Response,
+    responses={200: {"content": {"application/json": {}}}},
+)
+async def get_states(
     execution_id: RowId,
-    session: SessionDep,
-    _: Viewer,
-    after_seq: Annotated[int, Query(ge=-1, le=2**62)] = -1,
-    limit: Annotated[int, Query(ge=1, le=1000)] = 1000,
-) -> list[dict[str, Any]]:
-    """The history after `after_seq`, oldest first: what a client missed while away."""
-    if not service.execution_exists(session, execution_id):
-        raise NotFound(f"execution {execution_id} does not exist")
-    return read_states(session, execution_id, after_seq, limit)
+    request: Request,
+    credentials: Credentials,
+    after_seq: Annotated[int, Query(ge=-1, le=MAX_SEQ)] = -1,
+    limit: Annotated[int, Query(ge=1, le=HISTORY_PAGE)] = HISTORY_PAGE,
+) -> Response:
+    """The history after `after_seq`, oldest first, at most `limit` (a page: ask again after
+    the last seq for the next): what a client missed while away."""
+    await authorize(request, credentials, "viewer")
+
+    def load() -> list[State]:
+        with session_scope(request.app.state.sessions) as session:
+            if not service.execution_exists(session, execution_id):
+                raise NotFound(f"execution {execution_id} does not exist")
+            return read_states(session, execution_id, after_seq, limit)
+
+    rows = await run_in_threadpool(load)
+    return Response(json_array([text for _seq, text in rows]), media_type="application/json")
 
 
 async def _socket_token(websocket: WebSocket) -> str | None:
@@ -260,50 +286,76 @@ async def _until_disconnect(websocket: WebSocket) -> None:
             pass
 
 
+def _stream_start(text: str) -> int:
+    """The stream's `after_seq`: an integer within the seq column, or a 422 saying so."""
+    try:
+        after_seq = int(text)
+    except ValueError:
+        after_seq = None
+    if after_seq is None or not -1 <= after_seq <= MAX_SEQ:
+        raise HTTPException(422, f"after_seq must be an integer from -1 to 2^62, not {text[:40]!r}")
+    return after_seq
+
+
 @router.websocket("/executions/{execution_id}/live")
-async def live_states(websocket: WebSocket, execution_id: int, after_seq: int = -1) -> None:
+async def live_states(websocket: WebSocket, execution_id: str, after_seq: str = "-1") -> None:
     """History after `after_seq`, then every new state, as JSON messages.
 
     The socket is accepted first, so refusals reach the client as close codes: 4401 (no,
     unknown, expired or revoked token; also when a token is revoked mid-stream), 4403 (the
-    role may not read), 4404 (no such execution); uvicorn's 1012 when the server shuts down.
+    role may not read), 4404 (no such execution), 4422 (an `after_seq` or execution id that is
+    not an integer in range); uvicorn's 1012 when the server shuts down.
     """
     await websocket.accept()
     token: str | None = None
     try:
+        start = _stream_start(after_seq)
+        if not execution_id.isdigit() or not 1 <= int(execution_id) <= MAX_ID:
+            raise HTTPException(422, f"no execution is numbered {execution_id[:40]!r}")
+        execution = int(execution_id)
         token = await _socket_token(websocket)
         await authorize(websocket, None, "viewer", token_text=token)  # type: ignore[arg-type]
 
         def exists() -> bool:
             with session_scope(websocket.app.state.sessions) as session:
-                return service.execution_exists(session, execution_id)
+                return service.execution_exists(session, execution)
 
-        if not await run_in_threadpool(exists):
-            raise HTTPException(404, f"execution {execution_id} does not exist")
+        if not await websocket.app.state.stream_gate.run(exists):
+            raise HTTPException(404, f"execution {execution} does not exist")
     except HTTPException as exc:
-        code = {401: 4401, 403: 4403, 404: 4404}.get(exc.status_code, 4400)
+        code = {401: 4401, 403: 4403, 404: 4404, 422: 4422}.get(exc.status_code, 4400)
         with contextlib.suppress(WebSocketDisconnect, RuntimeError):
             await websocket.close(code=code, reason=str(exc.detail)[:120])
         return
     except WebSocketDisconnect:
         return
-    await _stream(websocket, execution_id, after_seq, token)
+    await _stream(websocket, execution, start, token)
 
 
 async def _stream(
     websocket: WebSocket, execution_id: int, after_seq: int, token: str | None
 ) -> None:
     hub: LiveHub = websocket.app.state.live
+    gate: DatabaseGate = websocket.app.state.stream_gate
     event = hub.subscribe(execution_id)
     gone = asyncio.create_task(_until_disconnect(websocket))
+
+    async def read_after(seq: int) -> list[State]:
+        return await gate.run(_states_after, websocket, execution_id, seq)
+
     last = after_seq
     checked = time.monotonic()
     try:
         while not gone.done():
             event.clear()  # before reading: a state stored during the read wakes the next wait
-            for state in await run_in_threadpool(_states_after, websocket, execution_id, last):
-                await websocket.send_json(state)
-                last = max(last, int(state["seq"]))
+            shared = await hub.newer(execution_id, last, read_after)
+            # Behind the shared feed: this watcher pages the history itself.
+            fresh = shared if shared is not None else await read_after(last)
+            for seq, text in fresh:
+                await websocket.send_text(text)
+                last = max(last, seq)
+            if len(fresh) >= HISTORY_PAGE:
+                continue  # more history to come: no wait
             woken = asyncio.create_task(event.wait())
             await asyncio.wait({gone, woken}, timeout=POLL_S, return_when="FIRST_COMPLETED")
             woken.cancel()
@@ -342,7 +394,7 @@ def send_command(
     """Pause, resume, return home, mark an edge blocked or add a target (a graph node): stored,
     and sent over Zenoh when the server has a Zenoh link; a boat without one fetches it with
     GET."""
-    issued_by = who.name if isinstance(who, Token) else ""
+    issued_by = who.name if who is not None else ""
     row, boat = service.add_command(
         session, execution_id, body.command, body.edge, issued_by, node=body.node
     )

@@ -12,7 +12,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from pydantic import ValidationError
-from sqlalchemy import select
+from sqlalchemy import Text, cast, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
 
@@ -43,6 +43,7 @@ __all__ = [
     "commands_after",
     "execution_exists",
     "executions",
+    "json_array",
     "last_state",
     "package_documents",
     "policy_document",
@@ -282,14 +283,20 @@ def replans(session: Session, execution_id: int) -> Sequence[ExecutionReplan]:
 
 def read_states(
     session: Session, execution_id: int, after_seq: int, limit: int = 1000
-) -> list[dict[str, Any]]:
-    """The states after `after_seq`, oldest first, at most `limit`."""
-    rows = session.scalars(
-        select(ExecutionStateRecord)
+) -> list[tuple[int, str]]:
+    """The states after `after_seq`, oldest first, at most `limit`: (seq, the state's JSON as
+    stored), so a page of a long history is sent on without being decoded and encoded again."""
+    rows = session.execute(
+        select(ExecutionStateRecord.seq, cast(ExecutionStateRecord.state, Text))
         .where(
             ExecutionStateRecord.execution_id == execution_id, ExecutionStateRecord.seq > after_seq
         )
         .order_by(ExecutionStateRecord.seq)
         .limit(limit)
     )
-    return [r.state for r in rows]
+    return [(int(seq), text) for seq, text in rows]
+
+
+def json_array(texts: Sequence[str]) -> bytes:
+    """JSON texts as one JSON array."""
+    return ("[" + ",".join(texts) + "]").encode()

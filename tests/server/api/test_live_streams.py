@@ -121,6 +121,23 @@ def test_refusals_reach_the_client_as_the_documented_close_codes(server, executi
         assert _close_code(silent) == 4401  # no token message within 5 s
 
 
+@pytest.mark.parametrize("after_seq", [str(2**63 + 5), "-2", "ten"])
+def test_a_stream_start_out_of_range_is_refused_with_its_own_close_code(
+    server, execution, after_seq
+):
+    """An after_seq above 2^63 once crashed the handler (the database's integer overflowed)
+    and the socket closed without a code."""
+    url = f"ws://127.0.0.1:{server.port}/v1/executions/{execution}/live?after_seq={after_seq}"
+    with connect(url, open_timeout=10) as ws:
+        with contextlib.suppress(ConnectionClosed):  # refused before the token is read
+            ws.send(json.dumps({"token": server.tokens["viewer"]}))
+        with pytest.raises(ConnectionClosed) as closed:
+            ws.recv(timeout=10)
+    assert closed.value.rcvd is not None and closed.value.rcvd.code == 4422
+    assert "after_seq must be an integer" in closed.value.rcvd.reason
+    assert "Traceback" not in server.log
+
+
 def test_no_token_reaches_the_server_log(server, execution):
     secret = server.tokens["operator"]
     httpx.get(f"{server.url}/map/", params={"token": secret})  # a printed live link
