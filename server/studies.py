@@ -11,16 +11,17 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import ConfigDict, Field
 
 from server.lifetime import die_with_parent
+from shared.inputs import StrictInput
 from shared.planning.evaluate import INDEPENDENT, METHODS, study_row
 from shared.planning.generator import SuiteSpec, generate_suite, water_level_scenarios
 
 __all__ = ["StudySpec", "regret_csv", "regret_plot", "run_study", "suite_documents"]
 
 
-class StudySpec(BaseModel):
+class StudySpec(StrictInput):
     """A generated suite: every (targets, edges) size in range, `per_cell` seeds each."""
 
     model_config = ConfigDict(extra="forbid", strict=True)  # no true/false for a count

@@ -26,7 +26,6 @@ __all__ = [
     "err",
     "example_instance_path",
     "frame_size",
-    "lonlat",
     "print_json",
     "progress_bar",
     "write_json",
@@ -81,17 +80,6 @@ def write_json(path: Path, payload: Any) -> None:
 def example_instance_path() -> Path:
     """The bundled example lake instance."""
     return Path(str(resources.files("shared.planning") / "examples" / "example_lake.json"))
-
-
-def lonlat(text: str, option: str) -> tuple[float, float]:
-    """LON,LAT in degrees from the command line, checked."""
-    try:
-        lon, lat = (float(v) for v in text.split(","))
-    except ValueError:
-        raise VoyageurError(f"{option} {text!r}: give LON,LAT in degrees, e.g. 7.05,46.2") from None
-    if not (-180 <= lon <= 180 and -90 <= lat <= 90):
-        raise VoyageurError(f"{option} {text!r}: longitude within ±180, latitude within ±90")
-    return lon, lat
 
 
 def frame_size(text: str, option: str) -> tuple[int, int]:

@@ -3,7 +3,8 @@
 - `BodyLimit` counts a body's bytes as they arrive (with or without Content-Length) and
   answers 413 once it is over the limit, without reading the rest.
 - `CheckedRoute` refuses query parameters the route does not take, and walks a JSON body
-  before the route runs: a number that is not finite (NaN,
+  before the route runs (after refusing a NUL or a byte that is not UTF-8 in the query
+  string): a body nested deeper than `MAX_DEPTH`, a number that is not finite (NaN,
   Infinity, 1e999), a NUL or a lone UTF-16 surrogate in any string or key gets a 422 naming
   its place. Databases cannot store them (PostgreSQL refuses NUL and lone surrogates; JSON
   has no NaN), so without this SQLite and PostgreSQL answered differently, or 500.
@@ -17,6 +18,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Coroutine
 from typing import Any
+from urllib.parse import unquote_to_bytes
 
 from fastapi import HTTPException, Request, Response
 from fastapi.dependencies.models import Dependant
@@ -42,6 +44,9 @@ __all__ = [
 ]
 
 MAX_ERRORS = 20
+MAX_DEPTH = 64
+"""The deepest a JSON body may nest: no document of this API needs a tenth of it, and one a
+thousand deep once took Python's parser past its recursion limit (a 500)."""
 
 
 _PROBLEM = {
@@ -122,10 +127,13 @@ def _bad_value(value: Any) -> str | None:
 
 
 def _find_bad(value: Any, where: tuple[str | int, ...]) -> tuple[tuple[str | int, ...], str] | None:
-    """The first place in a JSON document whose value no database can store, and why."""
+    """The first place in a JSON document whose value no database can store, or that nests
+    deeper than `MAX_DEPTH`, and why."""
     stack = [(value, where)]
     while stack:
         item, at = stack.pop()
+        if len(at) > MAX_DEPTH + len(where):
+            return at[: len(where) + 3], f"nests deeper than {MAX_DEPTH} levels"
         if isinstance(item, dict):
             for key, child in reversed(item.items()):
                 if (why := _bad_value(key)) is not None:
@@ -135,6 +143,20 @@ def _find_bad(value: Any, where: tuple[str | int, ...]) -> tuple[tuple[str | int
             stack.extend((child, (*at, i)) for i, child in reversed(list(enumerate(item))))
         elif (why := _bad_value(item)) is not None:
             return at, why
+    return None
+
+
+def _bad_query(raw: bytes) -> str | None:
+    """Why a raw query string cannot be taken: a NUL, or bytes that are not UTF-8 (a lone
+    surrogate is not: PostgreSQL refuses both, so SQLite must too)."""
+    for part in raw.split(b"&"):
+        decoded = unquote_to_bytes(part.replace(b"+", b" "))
+        if b"\x00" in decoded:
+            return "must not contain a NUL character (%00)"
+        try:
+            decoded.decode("utf-8")
+        except UnicodeDecodeError:
+            return "must be UTF-8 text (no lone UTF-16 surrogate such as %ED%A0%80)"
     return None
 
 
@@ -154,6 +176,11 @@ class CheckedRoute(APIRoute):
         known = _query_names(self.dependant)
 
         async def checked(request: Request) -> Response:
+            raw_query: bytes = request.scope.get("query_string", b"")
+            if raw_query and (why := _bad_query(raw_query)) is not None:
+                raise RequestValidationError(
+                    [{"loc": ("query",), "msg": f"the query string {why}", "type": "value_error"}]
+                )
             unknown = sorted(set(request.query_params) - known)
             if unknown:  # a typo (?after_sq=) would otherwise be ignored without a word
                 takes = ", ".join(sorted(known)) or "no query parameters"
@@ -174,6 +201,16 @@ class CheckedRoute(APIRoute):
                     body = await request.json()  # cached: the route reads the same document
                 except ValueError:
                     body = None  # FastAPI answers malformed JSON with its own 422
+                except RecursionError:
+                    raise RequestValidationError(
+                        [
+                            {
+                                "loc": ("body",),
+                                "msg": f"the JSON body nests deeper than {MAX_DEPTH} levels",
+                                "type": "value_error",
+                            }
+                        ]
+                    ) from None
                 bad = _find_bad(body, ("body",))
                 if bad is not None:
                     where, why = bad

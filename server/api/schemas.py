@@ -11,6 +11,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from server.graph.build import GraphParameters
 from server.jobs.params import SceneSearch
 from server.studies import StudySpec
+from shared.inputs import LonLat, StrictInput
 from shared.planning.solve import SolverParameters
 
 __all__ = [
@@ -46,7 +47,7 @@ class InstanceOut(BaseModel):
     )
 
 
-class PlanJobIn(BaseModel):
+class PlanJobIn(StrictInput):
     model_config = ConfigDict(extra="forbid")
 
     instance_id: BodyId
@@ -84,7 +85,7 @@ class PolicyOut(BaseModel):
     graph_id: int | None = Field(default=None, description="the lake graph it was solved on")
 
 
-class StudyIn(BaseModel):
+class StudyIn(StrictInput):
     model_config = ConfigDict(extra="forbid")
 
     suite: StudySpec = Field(default_factory=StudySpec)
@@ -115,8 +116,8 @@ class LakeJobIn(ImageryQueryIn):
         default=None, description="west, south, east, north in degrees"
     )
     area: dict[str, Any] | None = Field(default=None, description="a GeoJSON polygon")
-    start: tuple[float, float]
-    targets: list[tuple[float, float]] = Field(min_length=1, max_length=12)
+    start: LonLat
+    targets: list[LonLat] = Field(min_length=1, max_length=12)
     graph: GraphParameters = Field(default_factory=GraphParameters)
 
 
@@ -131,7 +132,7 @@ class GraphOut(BaseModel):
     geojson: dict[str, Any]
 
 
-class ComparisonJobIn(BaseModel):
+class ComparisonJobIn(StrictInput):
     model_config = ConfigDict(extra="forbid")
 
     instance_id: BodyId

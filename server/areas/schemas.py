@@ -9,6 +9,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from server.api.schemas import BodyId
 from server.graph.build import GraphParameters
+from shared.inputs import LonLat, StrictInput
 from shared.planning.solve import SolverParameters
 
 __all__ = [
@@ -23,7 +24,7 @@ __all__ = [
 ]
 
 
-class AreaIn(BaseModel):
+class AreaIn(StrictInput):
     """A named area: give its outline as bbox or as a GeoJSON polygon."""
 
     model_config = ConfigDict(extra="forbid")
@@ -57,22 +58,22 @@ class ImageryRunOut(BaseModel):
     created_at: dt.datetime
 
 
-class SnapIn(BaseModel):
+class SnapIn(StrictInput):
     model_config = ConfigDict(extra="forbid")
 
-    points: list[tuple[float, float]] = Field(min_length=1, max_length=100)
+    points: list[LonLat] = Field(min_length=1, max_length=100)
     graph: GraphParameters = Field(default_factory=GraphParameters)
 
 
-class MissionIn(BaseModel):
+class MissionIn(StrictInput):
     """A start and targets in an area, with the options to build the graph and solve."""
 
     model_config = ConfigDict(extra="forbid")
 
     area_id: BodyId
     name: str = Field(default="", max_length=200)
-    start: tuple[float, float] = Field(description="lon, lat")
-    targets: list[tuple[float, float]] = Field(min_length=1, description="lon, lat each")
+    start: LonLat = Field(description="lon, lat")
+    targets: list[LonLat] = Field(min_length=1, description="lon, lat each")
     graph: GraphParameters = Field(default_factory=GraphParameters)
     solver: SolverParameters = Field(default_factory=SolverParameters)
 
@@ -89,7 +90,7 @@ class MissionOut(BaseModel):
     updated_at: dt.datetime
 
 
-class MissionPlanIn(BaseModel):
+class MissionPlanIn(StrictInput):
     model_config = ConfigDict(extra="forbid")
 
     imagery_run_id: BodyId | None = Field(

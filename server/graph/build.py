@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 import rasterio.features
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import ConfigDict, Field
 from rasterio.warp import transform_geom
 from scipy import ndimage
 from scipy.sparse import coo_matrix
@@ -42,6 +42,7 @@ from skimage.graph import MCP_Geometric
 from server.errors import GraphError
 from server.graph.cache import PathCache
 from server.imagery.grid import Grid
+from shared.inputs import StrictInput
 
 __all__ = ["GraphParameters", "LakeGraph", "build_graph", "snap_points"]
 
@@ -51,7 +52,7 @@ WINDY_PENALTY = 20.0
 Pixel = tuple[int, int]
 
 
-class GraphParameters(BaseModel):
+class GraphParameters(StrictInput):
     """Declared, typed graph-building parameters (a stored job carries them as a dict)."""
 
     model_config = ConfigDict(extra="forbid")

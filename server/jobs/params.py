@@ -10,10 +10,11 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field, StrictInt, ValidationError
+from pydantic import ConfigDict, Field, StrictInt, ValidationError
 
 from server.imagery.stac import SceneQuery, seasonal_windows
 from server.studies import StudySpec
+from shared.inputs import LonLat, StrictInput
 
 __all__ = [
     "PARAMS",
@@ -31,7 +32,7 @@ __all__ = [
 ]
 
 
-class JobParams(BaseModel):
+class JobParams(StrictInput):
     """What every job's parameters are: closed (an unknown field is an error) and frozen."""
 
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -93,8 +94,8 @@ class ImageryParams(SceneSearch):
 class LakeParams(SceneSearch):
     name: str = ""
     area: Any  # a bbox (west, south, east, north) or a GeoJSON polygon
-    start: tuple[float, float]
-    targets: list[tuple[float, float]]
+    start: LonLat
+    targets: list[LonLat]
     graph: dict[str, Any] = Field(default_factory=dict)  # GraphParameters, as given
     folder: Path
 

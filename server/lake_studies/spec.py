@@ -4,9 +4,10 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import ConfigDict, Field, model_validator
 
 from server.graph.build import GraphParameters
+from shared.inputs import StrictInput
 
 __all__ = ["BUNDLED_SETS", "LakeImagery", "LakeStudySpec"]
 
@@ -16,7 +17,7 @@ BUNDLED_SETS = {
 """Named outline sets shipped in `shared.data` (Natural Earth, public domain)."""
 
 
-class _Closed(BaseModel):
+class _Closed(StrictInput):
     # Strict: no true/false for a number, no "3" for a count.
     model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
 

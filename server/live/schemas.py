@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 import datetime as dt
+import re
 from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from server.api.schemas import BodyId
+from shared.inputs import EDGE_PATTERN, EdgeName, NodeName, StrictInput, misnamed
 from shared.messages import CommandName, ExecutionState
+
+_EDGE = re.compile(EDGE_PATTERN)
 
 __all__ = [
     "BoatIn",
@@ -22,7 +26,7 @@ __all__ = [
 ]
 
 
-class BoatIn(BaseModel):
+class BoatIn(StrictInput):
     model_config = ConfigDict(extra="forbid")
     name: str = Field(min_length=1, max_length=200, pattern=r"^[A-Za-z0-9_.\-]+$")
 
@@ -32,7 +36,7 @@ class BoatOut(BaseModel):
     name: str
 
 
-class ExecutionIn(BaseModel):
+class ExecutionIn(StrictInput):
     model_config = ConfigDict(extra="forbid")
     boat: str = Field(min_length=1, max_length=200)
     policy_id: BodyId
@@ -51,31 +55,42 @@ class ExecutionOut(BaseModel):
     )
 
 
-class StatesIn(BaseModel):
+class StatesIn(StrictInput):
     model_config = ConfigDict(extra="forbid")
     states: list[ExecutionState] = Field(min_length=1, max_length=1000)
 
+    @model_validator(mode="after")
+    def _node_names(self) -> StatesIn:
+        """The nodes and edges a state names are names (no markup for a page to render)."""
+        for i, state in enumerate(self.states):
+            nodes = [state.node, *state.visited_targets, *state.added_targets]
+            edges = [state.timer_edge, *state.edge_states, *state.undecided_edges]
+            bad = misnamed(n for n in nodes if n is not None) + [
+                e for e in edges if e is not None and not _EDGE.match(e)
+            ]
+            if bad:
+                raise ValueError(
+                    f"states[{i}] names {bad[0]!r}: nodes are 1 to 64 letters, digits, '_' "
+                    "or '.', edges two of them joined by '-'"
+                )
+        return self
 
-class LiveAuth(BaseModel):
+
+class LiveAuth(StrictInput):
     """The first message of a live stream: the caller's token (null on a public-read server)."""
 
     model_config = ConfigDict(extra="forbid")
     token: str | None = Field(default=None, max_length=500)
 
 
-class CommandIn(BaseModel):
+class CommandIn(StrictInput):
     model_config = ConfigDict(extra="forbid")
     command: CommandName
-    edge: str | None = Field(
-        default=None,
-        max_length=100,
-        pattern=r"^[^-]+-[^-]+$",
-        description="'u-v' for mark_blocked; the edge being tried when none",
+    edge: EdgeName | None = Field(
+        default=None, description="'u-v' for mark_blocked; the edge being tried when none"
     )
-    node: str | None = Field(
+    node: NodeName | None = Field(
         default=None,
-        min_length=1,
-        max_length=100,
         description="add_target: the graph node to sample too (the boat replans for it)",
     )
 

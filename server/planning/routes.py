@@ -39,6 +39,7 @@ from server.passages import passages_report
 from server.planning import service
 from shared.planning.geometry import cost_warnings
 from shared.planning.instance import Instance as PcctpInstance
+from shared.planning.instance import misnamed_nodes
 from shared.planning.policy import Policy as Policy_
 
 __all__ = ["router"]
@@ -52,6 +53,8 @@ def create_instance(
     body: PcctpInstance, session: SessionDep, settings: SettingsDep, _: Planner
 ) -> InstanceOut:
     targets, edges = len(body.targets), len(body.stochastic_edges)
+    if why := misnamed_nodes(body):
+        raise unprocessable("nodes", why)
     if targets > settings.max_targets:
         raise unprocessable("targets", f"{targets} targets; the limit is {settings.max_targets}")
     if edges > settings.max_stochastic_edges:

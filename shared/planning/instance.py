@@ -13,7 +13,6 @@ from pathlib import Path
 from typing import Any, Self
 
 from pydantic import (
-    BaseModel,
     ConfigDict,
     Field,
     StrictFloat,
@@ -24,6 +23,7 @@ from pydantic import (
 )
 
 from shared.errors import InstanceError
+from shared.inputs import StrictInput, misnamed
 
 __all__ = [
     "Edge",
@@ -35,6 +35,7 @@ __all__ = [
     "format_validation_error",
     "json_syntax_error",
     "load_instance",
+    "misnamed_nodes",
     "scaled",
 ]
 
@@ -42,7 +43,7 @@ NodeId = StrictInt | StrictStr
 """A node id: an integer or a string, unique within the instance."""
 
 
-class Node(BaseModel):
+class Node(StrictInput):
     """A graph node; coordinates are optional and only used for maps and generators."""
 
     model_config = ConfigDict(extra="allow", frozen=True)
@@ -54,7 +55,7 @@ class Node(BaseModel):
     lat: StrictFloat | StrictInt | None = None
 
 
-class Edge(BaseModel):
+class Edge(StrictInput):
     """An undirected edge; stochastic when `p_block` > 0."""
 
     model_config = ConfigDict(extra="allow", frozen=True)
@@ -75,7 +76,7 @@ class Edge(BaseModel):
         return self.cost if self.blocked_cost is None else self.blocked_cost
 
 
-class ScenarioEdge(BaseModel):
+class ScenarioEdge(StrictInput):
     """A stochastic edge's blocking probability within one scenario."""
 
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -87,7 +88,7 @@ class ScenarioEdge(BaseModel):
     )
 
 
-class Scenario(BaseModel):
+class Scenario(StrictInput):
     """A latent environment state (low water, a strong wind): its prior weight, and the
     edges whose blocking probability differs from their own `p_block` in it."""
 
@@ -98,7 +99,7 @@ class Scenario(BaseModel):
     p_block: list[ScenarioEdge] = Field(default_factory=list)
 
 
-class Instance(BaseModel):
+class Instance(StrictInput):
     """A PCCTP instance: graph, start and targets, validated as a whole.
 
     `scenarios` (optional, a key this project adds to the exchange format) correlates the
@@ -252,9 +253,24 @@ def load_instance(path: str | Path) -> Instance:
     except json.JSONDecodeError as exc:
         raise InstanceError(f"{path}: {json_syntax_error(exc)}") from None
     try:
-        return Instance.parse(text)
+        instance = Instance.parse(text)
     except InstanceError as exc:
         raise InstanceError(f"{path}: {exc}") from None
+    if why := misnamed_nodes(instance):
+        raise InstanceError(f"{path}: {why}")
+    return instance
+
+
+def misnamed_nodes(instance: Instance) -> str | None:
+    """Why the instance's node ids cannot enter (a name a page could render as markup), or
+    None. Checked where an instance enters, not where a stored one is read."""
+    bad = misnamed(node.id for node in instance.nodes)
+    if not bad:
+        return None
+    return (
+        f"node id {bad[0]!r} is not a name: node ids are integers or 1 to 64 letters, digits, "
+        "'_' or '.'" + (f" ({len(bad)} such ids)" if len(bad) > 1 else "")
+    )
 
 
 def scaled(document: dict[str, Any], factor: float) -> dict[str, Any]:

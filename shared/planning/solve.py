@@ -15,6 +15,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from shared.errors import InstanceError, StartStateError
+from shared.inputs import StrictInput
 from shared.planning.aostar import AOStar, SearchStats
 from shared.planning.baselines import tsp_rule
 from shared.planning.budget import DEFAULT_MAX_STATES, budget_policy, expected_reachable
@@ -39,7 +40,7 @@ class SolveStatus(StrEnum):
     """The instance or start state is malformed; see the message."""
 
 
-class SolverParameters(BaseModel):
+class SolverParameters(StrictInput):
     """Declared, typed solver parameters, so that a stored job can carry them as a dict."""
 
     model_config = ConfigDict(extra="forbid")

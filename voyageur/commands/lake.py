@@ -10,7 +10,8 @@ from typing import Annotated, Any
 import typer
 
 from shared.errors import VoyageurError
-from voyageur.console import command_group, lonlat, print_json, progress_bar
+from shared.inputs import parse_lonlat
+from voyageur.console import command_group, print_json, progress_bar
 
 __all__ = ["app"]
 
@@ -103,8 +104,8 @@ def graph_build_command(
 
     summary = build_lake_graph(
         water,
-        lonlat(start, "--start"),
-        [lonlat(t, "--target") for t in target],
+        parse_lonlat(start, "--start"),
+        [parse_lonlat(t, "--target") for t in target],
         out_dir,
         {
             "windy_p_block": windy_p,
@@ -230,8 +231,8 @@ def lake_build_command(
     )
     graph = build_lake_graph(
         out_dir / "water_probability.tif",
-        lonlat(start, "--start"),
-        [lonlat(t, "--target") for t in target],
+        parse_lonlat(start, "--start"),
+        [parse_lonlat(t, "--target") for t in target],
         out_dir,
         {"windy_p_block": windy_p},
     )

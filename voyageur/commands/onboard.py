@@ -11,7 +11,8 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 from shared.errors import VoyageurError
-from voyageur.console import command_group, err, lonlat, print_json
+from shared.inputs import parse_lonlat
+from voyageur.console import command_group, err, print_json
 
 if TYPE_CHECKING:
     from onboard.comms.link import LinkOptions
@@ -217,7 +218,7 @@ def atom(
         wh_per_km=wh_per_km,
         link=_link(state_dir, listen, connect, mode, command_key, server, token, log_dir, tls_dir),
         executor=executor_overrides(executor, hold_s),
-        origin_lonlat=lonlat(origin, "--origin") if origin else None,
+        origin_lonlat=parse_lonlat(origin, "--origin") if origin else None,
         start_paused=start_paused,
     )
     print_json(AtomNode(load_package(package), options).run(max_wall_s))
@@ -258,7 +259,7 @@ def sim(
         seed=seed,
         speedup=speedup,
         executor=executor_overrides(executor, hold_s),
-        origin_lonlat=lonlat(origin, "--origin") if origin else None,
+        origin_lonlat=parse_lonlat(origin, "--origin") if origin else None,
         start_paused=start_paused,
         local_stack=local_stack,
         hidden_rocks=hidden_rocks,

@@ -15,6 +15,7 @@ from onboard.executor.mission import MissionMap, pair
 from onboard.sim.run import Simulation
 from onboard.sim.world import World
 from shared.errors import VoyageurError
+from shared.inputs import parse_lonlat
 from shared.messages import EdgePath, ExecutorParameters
 from shared.planning.instance import Instance, load_instance
 from shared.planning.policy import Policy, load_policy
@@ -23,7 +24,6 @@ from voyageur.console import (
     command_group,
     err,
     frame_size,
-    lonlat,
     print_json,
     progress_bar,
     write_json,
@@ -378,7 +378,7 @@ def sim_hardware(
         seed=seed,
         hidden_rocks=hidden_rocks,
         obstacles=tuple(_rock(r) for r in rock),
-        origin_lonlat=lonlat(origin, "--origin") if origin else None,
+        origin_lonlat=parse_lonlat(origin, "--origin") if origin else None,
         jetson=jetson,
         tls_dir=tls_dir,
     )
@@ -410,7 +410,7 @@ def sim_autopilot(
     if not 1 <= port <= 65535:
         raise VoyageurError(f"--port {port}: give a UDP port from 1 to 65535")
     key = signing_key_file(key_file, "--key-file")
-    sim = SimulatedAutopilot(port, lonlat(origin, "--origin"), heading_deg=heading, key=key)
+    sim = SimulatedAutopilot(port, parse_lonlat(origin, "--origin"), heading_deg=heading, key=key)
     began = time.monotonic()
     try:
         while max_wall_s is None or time.monotonic() - began < max_wall_s:

@@ -173,3 +173,22 @@ def test_bad_coordinates_are_named(tmp_path):
         str(tmp_path),
     )
     assert run.returncode == 2 and "--start 'east': give LON,LAT in degrees" in run.stderr
+
+
+def test_a_start_off_the_globe_is_refused_as_the_api_refuses_it(tmp_path):
+    """The command line and the API share one LonLat type (`shared.inputs`)."""
+    for point in ("7.05,95", "200,46.2", "nan,46.2"):
+        run = voyageur(
+            "lake",
+            "graph",
+            "--water",
+            "x.tif",
+            "--start",
+            point,
+            "--target",
+            "1,1",
+            "--out-dir",
+            str(tmp_path),
+        )
+        assert run.returncode == 2, run.stderr
+        assert f"--start '{point}': longitude within ±180, latitude within ±90" in run.stderr
