@@ -9,15 +9,20 @@ from __future__ import annotations
 
 import httpx
 import pytest
+from sqlalchemy.orm import sessionmaker
 
-from tests.fixtures.browser import screenshot, sign_in, wait_job
+from server.db.engine import make_engine, session_scope
+from server.db.models import Instance
+from tests.fixtures.browser import api_client, screenshot, sign_in, wait_job
 
 # Each payload, were it parsed as HTML, would leave a `.hostile` element and set window.__xss.
 HOSTILE = '<img class=hostile src=x onerror="window.__xss=(window.__xss||0)+1">'
 
 
-def _hostile_policy(server, synthetic_lake) -> tuple[int, int]:
-    """An area and a mission with hostile names, and a solved instance whose node ids are."""
+def _hostile_policy(server, synthetic_lake) -> tuple[int, int, int]:
+    """An area with a hostile name, and a solved instance whose node ids are hostile: refused
+    by the API today, so stored straight into the database as an older server stored it, and
+    sailed by ASV-1: (area id, policy id, execution id)."""
     truth = synthetic_lake.truth
     lon, lat = truth["start"]
     headers = {"Authorization": f"Bearer {server.tokens['planner']}"}
@@ -42,11 +47,48 @@ def _hostile_policy(server, synthetic_lake) -> tuple[int, int]:
             "start": ids[0],
             "targets": ids[1:],
         }
-        made = c.post("/v1/instances", json=instance)
-        assert made.status_code == 201, made.text
-        job = c.post("/v1/plan-jobs", json={"instance_id": made.json()["id"]}).json()
+        refused = c.post("/v1/instances", json=instance)
+        assert refused.status_code == 422, refused.text
+        assert "is not a name" in refused.text
+        instance_id = _store_as_before(server, instance)
+        job = c.post("/v1/plan-jobs", json={"instance_id": instance_id}).json()
         policy_id = wait_job(c, job["id"])["result"]["policy_id"]
-    return area.json()["id"], policy_id
+    with api_client(server, "admin") as c:
+        c.post("/v1/boats", json={"name": "ASV-1"})  # 409 once another test made it: fine
+    with api_client(server, "operator") as c:
+        run = c.post("/v1/executions", json={"boat": "ASV-1", "policy_id": policy_id})
+        assert run.status_code == 201, run.text
+    execution_id = int(run.json()["id"])
+    with api_client(server, "boat") as c:  # the live page draws the lake once the boat reports
+        state = {"seq": 0, "time_utc": "2026-06-01T10:00:00Z", "lon": lon, "lat": lat}
+        posted = c.post(f"/v1/executions/{execution_id}/states", json={"states": [state]})
+        assert posted.status_code == 200, posted.text
+    return area.json()["id"], policy_id, execution_id
+
+
+def _store_as_before(server, document) -> int:
+    """An instance row written as the server wrote one before node ids had a pattern."""
+    engine = make_engine(server.database_url)
+    try:
+        with session_scope(sessionmaker(engine)) as s:
+            row = Instance(name=document["name"], document=document, targets=2, stochastic_edges=1)
+            s.add(row)
+            s.flush()
+            return int(row.id)
+    finally:
+        engine.dispose()
+
+
+def _tooltips(page, group: str) -> list[str]:
+    """The text of every tooltip of a layer group, each opened as on hover."""
+    page.evaluate(
+        """group => { const g = window.voyageur.lakeMap.groups[group]; if (!g) return;
+        const open = l => l.getTooltip && l.getTooltip()
+          ? l.openTooltip() : l.eachLayer && l.eachLayer(open);
+        g.eachLayer(open); }""",
+        group,
+    )
+    return page.locator(".leaflet-tooltip").all_inner_texts()
 
 
 def _ran(page) -> dict:
@@ -59,8 +101,8 @@ def _ran(page) -> dict:
 def hostile(web_server, synthetic_lake):
     """The hostile area and policy, the area deleted afterwards: its outline lies over the
     synthetic lake, where the next tests click the map to draw theirs."""
-    area_id, policy_id = _hostile_policy(web_server, synthetic_lake)
-    yield area_id, policy_id
+    area_id, policy_id, execution_id = _hostile_policy(web_server, synthetic_lake)
+    yield area_id, policy_id, execution_id
     deleted = httpx.delete(
         f"{web_server.url}/v1/areas/{area_id}",
         headers={"Authorization": f"Bearer {web_server.tokens['planner']}"},
@@ -69,7 +111,7 @@ def hostile(web_server, synthetic_lake):
 
 
 def test_hostile_names_are_shown_as_text_and_never_run(page, web_server, hostile):
-    area_id, policy_id = hostile
+    area_id, policy_id, execution_id = hostile
     sign_in(page, web_server, "planner")
 
     # The areas list: names in the list and in every outline's tooltip (opened, as on hover).
@@ -94,7 +136,18 @@ def test_hostile_names_are_shown_as_text_and_never_run(page, web_server, hostile
     markers = page.locator(".marker[data-node]").all_inner_texts()
     assert sorted(markers) == sorted([f"start{HOSTILE}", f"a{HOSTILE}", f"b{HOSTILE}"])
     assert HOSTILE in page.inner_text("#tree")
+    passage = f"a{HOSTILE}–b{HOSTILE}"
+    assert any(passage in t for t in _tooltips(page, "passages")), passage
     screenshot(page, "hostile-names-policy")
+    assert _ran(page) == {"ran": 0, "elements": 0}
+
+    # The live page of an execution of that policy: the same names, as text.
+    page.goto(f"{web_server.url}/map/#/executions/{execution_id}")
+    page.wait_for_selector(".marker[data-node]")
+    markers = page.locator(".marker[data-node]").all_inner_texts()
+    assert sorted(set(markers)) == sorted([f"start{HOSTILE}", f"a{HOSTILE}", f"b{HOSTILE}"])
+    assert any(passage in t for t in _tooltips(page, "passages")), passage
+    screenshot(page, "hostile-names-live")
     assert _ran(page) == {"ran": 0, "elements": 0}
 
 

@@ -50,7 +50,7 @@ export function drawGraph(geojson, { states = {}, trying = null, waterways = tru
     if (!(p.p_block > 0)) {
       if (states[key] === "blocked") { // a waterway the plan took as open, found blocked
         const line = L.geoJSON(f, { pane: "graph", style: { color: STATE_COLOUR.blocked, weight: 5, opacity: 1, className: "edge edge-sure-blocked" } });
-        line.eachLayer((l) => { l.options.edgeKey = key; l.bindTooltip(`${p.u}–${p.v} · a waterway taken as open, found blocked: the boat replanned`, { sticky: true }); });
+        line.eachLayer((l) => { l.options.edgeKey = key; l.bindTooltip(h("span", {}, `${p.u}–${p.v} · a waterway taken as open, found blocked: the boat replanned`), { sticky: true }); });
         line.addTo(passages);
         continue;
       }

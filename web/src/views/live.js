@@ -38,12 +38,28 @@ const LIVE_LEGEND = [
   [swatch.marker("start", "0"), "start; node ids as the policy names them"],
 ];
 
+const SVG = "http://www.w3.org/2000/svg";
+
+function svg(tag, attributes, ...children) {
+  const element = document.createElementNS(SVG, tag);
+  for (const [key, value] of Object.entries(attributes)) element.setAttribute(key, value);
+  element.append(...children);
+  return element;
+}
+
 function boatIcon(headingRad) {
   const degrees = (headingRad * 180) / Math.PI;
   // Half-filled: a node marker under the boat (the start, at first) stays readable.
+  const arrow = svg("path", {
+    d: "M0,-13 L9,11 L0,6 L-9,11 Z", fill: COLOURS.boat, "fill-opacity": "0.55",
+    stroke: COLOURS.boat, "stroke-width": "2.5", "stroke-linejoin": "round",
+  });
   return L.divIcon({
     className: "",
-    html: `<svg class="boat-icon" width="30" height="30" viewBox="-15 -15 30 30" style="transform: rotate(${degrees}deg)"><path d="M0,-13 L9,11 L0,6 L-9,11 Z" fill="${COLOURS.boat}" fill-opacity="0.55" stroke="${COLOURS.boat}" stroke-width="2.5" stroke-linejoin="round"/></svg>`,
+    html: svg("svg", {
+      class: "boat-icon", width: "30", height: "30", viewBox: "-15 -15 30 30",
+      style: `transform: rotate(${degrees}deg)`,
+    }, arrow),
     iconSize: [30, 30],
     iconAnchor: [15, 15],
   });
@@ -289,7 +305,7 @@ export async function liveView(executionId) {
     };
     socket.onclose = (event) => {
       if (stopped) return;
-      if (event.code === 4401 || event.code === 4403 || event.code === 4404) {
+      if ([4401, 4403, 4404, 4422].includes(event.code)) {
         setLink(false, `refused: ${event.reason}`);
         return;
       }

@@ -150,12 +150,12 @@ export async function studyView(studyId) {
       const open = () => selectLake(lake, study);
       const tip = `${lake.name}: ${lake.status === "failed" ? "failed" : `PCCTP sails ${metres(Math.max(0, lake.gain_m))} less`}`;
       L.geoJSON(feature, { pane: "graph", style: { color: colour, weight: 2, fillColor: colour, fillOpacity: 0.45 } })
-        .bindTooltip(tip).on("click", open).addTo(outlines);
+        .bindTooltip(h("span", {}, tip)).on("click", open).addTo(outlines);
       const [west, south, east, north] = lake.bbox;
       L.circleMarker([(south + north) / 2, (west + east) / 2], {
         pane: "nodes", radius: 6, color: "#fff", weight: 1.5, fillColor: colour, fillOpacity: 1,
         className: `study-lake lake-${lake.status}`,
-      }).bindTooltip(tip).on("click", open).addTo(dots);
+      }).bindTooltip(h("span", {}, tip)).on("click", open).addTo(dots);
     }
     const boxes = study.lakes.filter((l) => l.bbox.length === 4);
     if (chosen === null && boxes.length) { // every lake finished so far in view
