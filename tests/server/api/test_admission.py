@@ -9,6 +9,7 @@ import pytest
 
 from server.api.admission import Admission, Overloaded, family_of
 from server.live.hub import LiveHub, StateFeed
+from tests.fixtures.aio import run_async
 
 
 def test_waiters_are_served_one_family_at_a_time_in_turn():
@@ -33,7 +34,7 @@ def test_waiters_are_served_one_family_at_a_time_in_turn():
         await asyncio.gather(*crowd, probe)
         return started
 
-    started = asyncio.run(run())
+    started = run_async(run())
     assert started.index("probe") == 1, started
     assert sorted(started) == sorted([*(f"crowd {i}" for i in range(5)), "probe"])
 
@@ -52,7 +53,7 @@ def test_past_the_queue_or_the_wait_a_request_is_refused_at_once():
         await asyncio.wait_for(admission.acquire("c"), 5)  # the slot came back
         return str(full.value), str(late.value), admission.refused
 
-    full, late, refused = asyncio.run(run())
+    full, late, refused = run_async(run())
     assert "waiting already" in full and "no room within" in late and refused == 2
 
 
@@ -70,7 +71,7 @@ def test_a_request_cancelled_while_it_waits_gives_no_slot_away():
         await asyncio.wait_for(admission.acquire("b"), 5)
         return admission.waiting
 
-    assert asyncio.run(run()) == 0
+    assert run_async(run()) == 0
 
 
 def test_route_families_are_the_first_two_path_segments():
@@ -99,7 +100,7 @@ def test_two_hundred_watchers_of_a_boat_share_one_read_per_state():
         got = await asyncio.gather(*(hub.newer(1, 9, read_after) for _ in range(200)))
         return reads, [[seq for seq, _ in g or []] for g in got]
 
-    reads, seqs = asyncio.run(run())
+    reads, seqs = run_async(run())
     assert reads == 2  # one when the feed opened, one for the state published
     assert all(s == [10] for s in seqs)
 

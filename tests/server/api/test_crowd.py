@@ -16,6 +16,7 @@ import httpx
 import pytest
 
 from shared.planning.instance import load_instance
+from tests.fixtures.aio import run_async
 from voyageur.console import example_instance_path
 from voyageur.loadtest import api_server, bench_database, seed_policy, seed_routes
 
@@ -70,7 +71,7 @@ def test_a_crowd_on_one_route_gets_answers_and_starves_no_other(crowded):
             other = await probe.get("/v1/areas", headers=seeded.header("viewer"))
         return await crowd, other.status_code
 
-    seen, probed = asyncio.run(crowd_and_probe())
+    seen, probed = run_async(crowd_and_probe())
     assert set(seen) <= {"200", "busy"}, seen  # a 503 always says when to come back
     assert seen["200"] > 0, seen
     assert probed == 200
