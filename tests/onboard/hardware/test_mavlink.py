@@ -100,7 +100,7 @@ def test_refusals_and_silence_are_said_in_words(pair):
     sim, link = pair
     link.wait_heartbeat(5)
     sim.fix_type = 1
-    with pytest.raises(AutopilotError, match="refused MAV_CMD_COMPONENT_ARM_DISARM: denied"):
+    with pytest.raises(AutopilotError, match="refused MAV_CMD_COMPONENT_ARM_DISARM: failed"):
         link.arm()
     with pytest.raises(ValueError, match="no Rover mode 'CRUISE'; the modes are MANUAL"):
         link.set_mode("CRUISE")
@@ -136,3 +136,14 @@ def test_a_signed_autopilot_takes_only_frames_signed_with_its_key():
 def test_an_endpoint_that_cannot_open_is_named():
     with pytest.raises(AutopilotError, match="cannot open the autopilot link /dev/ttyNOPE"):
         AutopilotLink("/dev/ttyNOPE")
+
+
+def test_parameters_are_read_and_set_with_the_autopilots_read_back(pair):
+    """A ground station's parameter protocol: Rover's defaults read, a value set and echoed,
+    a name the firmware lacks named in the error."""
+    sim, link = pair
+    assert link.param("FENCE_ENABLE") == 0 and link.param("FS_ACTION") == 2  # Rover's
+    assert link.set_param("FENCE_ENABLE", 1) == 1
+    assert sim.params["FENCE_ENABLE"] == 1
+    with pytest.raises(AutopilotError, match="parameter NO_SUCH_PARAM"):
+        link.param("NO_SUCH_PARAM", timeout_s=1.0)
