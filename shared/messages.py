@@ -208,18 +208,25 @@ class GpsFix(BaseModel):
     speed_mps: float
 
 
+EventKind = Literal[
+    "stuck", "pilot", "disarmed", "autopilot_lost", "autopilot_back", "battery", "fence", "refused"
+]
+
+
 class ExecutorEvent(BaseModel):
     """Something the executor was told besides fixes and commands (for logs and replay):
     `stuck`, the local stack gave up on the leg it was sailing; `pilot`, a pilot took the
-    boat with the autopilot's mode switch, and `autopilot_lost`, its heartbeat stopped (both
-    pause the mission); `battery`, too little left for more than the way home; `fence`, the
-    boat outside its fence (paused, held)."""
+    boat with the autopilot's mode switch, `disarmed`, someone but the Atom disarmed it (an RC
+    switch, a ground station), and `autopilot_lost`, its heartbeat stopped (all pause the
+    mission); `autopilot_back`, its heartbeat returned; `battery`, too little left for more
+    than the way home; `fence`, the boat outside its fence (paused: the autopilot's fence
+    action has it); `refused`, the autopilot refused a command (its reason in `detail`)."""
 
     model_config = ConfigDict(extra="ignore")
 
     schema_version: int = Field(default=1, ge=1)
     time_s: float = Field(description="the boat's monotonic clock")
-    kind: Literal["stuck", "pilot", "autopilot_lost", "battery", "fence"]
+    kind: EventKind
     detail: str = Field(default="", max_length=200, description="e.g. the pilot's mode")
 
 

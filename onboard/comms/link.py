@@ -19,7 +19,7 @@ import queue
 from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import zenoh
 from pydantic import BaseModel, ValidationError
@@ -32,6 +32,7 @@ from onboard.executor.core import Guidance
 from shared.geo import LocalFrame
 from shared.logs import LineHandler
 from shared.messages import (
+    EventKind,
     ExecutionState,
     ExecutorEvent,
     GlobalPath,
@@ -218,7 +219,7 @@ class BoatLink:
 
     def record_event(
         self,
-        kind: Literal["stuck", "pilot", "autopilot_lost", "battery", "fence"],
+        kind: EventKind,
         t: float,
         detail: str = "",
     ) -> None:

@@ -159,6 +159,7 @@ class AutopilotLink:
         self._send_lock = threading.Lock()
         self._acks: dict[int, int] = {}
         self._mission: list[Any] = []  # the mission protocol's requests and acks, in order
+        self._params: dict[str, float] = {}  # PARAM_VALUEs heard, by name
         self._ack = threading.Condition(self._lock)
         self._wanted_mode: str | None = None
         self._stop = threading.Event()
@@ -261,6 +262,10 @@ class AutopilotLink:
                 self._ack.notify_all()
             elif kind == "FENCE_STATUS":
                 s = replace(s, fence_breached=bool(m.breach_status))
+            elif kind == "PARAM_VALUE":
+                name = m.param_id if isinstance(m.param_id, str) else m.param_id.decode()
+                self._params[name.rstrip("\x00")] = float(m.param_value)
+                self._ack.notify_all()
             elif kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"):
                 self._mission.append(m)
                 self._ack.notify_all()
@@ -399,6 +404,52 @@ class AutopilotLink:
                     fence,
                 )
             )
+
+    def param(self, name: str, timeout_s: float = 3.0) -> float:
+        """A parameter's value, read from the autopilot (PARAM_REQUEST_READ, then its
+        PARAM_VALUE); `AutopilotError` when it does not answer (no such parameter)."""
+        with self._lock:
+            self._params.pop(name, None)
+        return self._await_param(
+            name, mav.MAVLink_param_request_read_message(*self.target, name.encode(), -1), timeout_s
+        )
+
+    def set_param(self, name: str, value: float, timeout_s: float = 3.0) -> float:
+        """Set a parameter and read back what the autopilot holds now (its PARAM_VALUE echo):
+        `AutopilotError` when it does not answer or holds another value."""
+        with self._lock:
+            self._params.pop(name, None)
+        message = mav.MAVLink_param_set_message(
+            *self.target, name.encode(), float(value), mav.MAV_PARAM_TYPE_REAL32
+        )
+        held = self._await_param(name, message, timeout_s)
+        if not math.isclose(held, value, abs_tol=1e-6):
+            raise AutopilotError(f"the autopilot holds {name} = {held:g}, not the {value:g} asked")
+        return held
+
+    def _await_param(self, name: str, message: Any, timeout_s: float) -> float:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            self._send(message)  # again each 0.5 s: a lost frame is MAVLink's to resend
+            with self._ack:
+                self._ack.wait_for(
+                    lambda: name in self._params,
+                    timeout=max(0.0, min(0.5, deadline - time.monotonic())),
+                )
+                found = self._params.get(name)
+            if found is not None:
+                return found
+            if time.monotonic() >= deadline:
+                raise AutopilotError(
+                    f"the autopilot did not answer for parameter {name} in {timeout_s:g} s "
+                    "(no such parameter on this firmware?)"
+                )
+
+    def loiter(self) -> None:
+        """Hold position (LOITER), unless a pilot has the boat. Not HOLD: on a boat HOLD
+        cuts the throttle and it drifts."""
+        if self.state().pilot_mode is None:
+            self.set_mode("LOITER")
 
     def hold(self) -> None:
         """Stop the boat where it is (HOLD), unless a pilot has it."""

@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import logging
 import math
-import threading
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -50,6 +49,7 @@ from onboard.local.autonomy import Command, LocalAutonomy, Mode
 from onboard.local.clock import ClockOffset, PoseHistory
 from onboard.local.legs import ATOM_DEADLINE_S, LegAutonomy
 from onboard.local.pose import PoseFilter
+from onboard.nodes.autopilot_driver import AutopilotDriver
 from onboard.rate import RateLoop
 from shared.errors import ConfigError, PolicyError
 from shared.messages import (
@@ -141,11 +141,6 @@ class AtomNode:
         )
         self._positions = 0
         self.fence = mission_fence(self.mission)  # the waterways + 30 m, local metres
-        self.fence_uploaded = False
-        self._fence_noted = False
-        self._pilot_noted: str | None = None
-        self._engaging: threading.Thread | None = None
-        self._held = False
         self._battery_checked_t = -math.inf
         self.link = BoatLink(
             self.boat,
@@ -153,6 +148,18 @@ class AtomNode:
             link,
             resumed=self.executor.resumed,
             record={**PERCEPTION, "thrust": ThrustCommand},
+        )
+        self.driver = (
+            AutopilotDriver(
+                self.autopilot,
+                self.executor,
+                self.fence,
+                self.frame,
+                self.link.record_event,
+                timeout_s=options.autopilot_timeout_s,
+            )
+            if self.autopilot is not None
+            else None
         )
         self.heard = _Heard()
         self.jetson_clock = ClockOffset()  # the Jetson's stamps on this clock
@@ -270,8 +277,8 @@ class AtomNode:
         self._read_gps(now)
         for command in self.link.pending_commands(now):
             self.executor.apply(command)
-            if command.command == "estop" and self.autopilot is not None:
-                self._estop()
+            if command.command == "estop" and self.driver is not None:
+                self.driver.estop()
             if self.last_fix is not None:
                 self.guidance = self.executor.guidance(self.last_fix)
         phase = self.executor.memory.phase
@@ -301,8 +308,10 @@ class AtomNode:
             turn_rps=max(-3.0, min(3.0, self.command.turn_rps)),
             mode=self.command.mode,
         )
-        if self.autopilot is not None:
-            self._drive_autopilot(thrust, now)
+        if self.driver is not None:
+            self._check_battery(now)
+            outside = self.pose.ready and not self.fence.contains(Point(self.pose.x, self.pose.y))
+            self.driver.drive(thrust.speed_mps, thrust.turn_rps, now, outside, self.executor.done)
         else:
             self.thrust_pub.put(thrust.model_dump_json().encode())
         if self.link.recorder is not None:
@@ -310,58 +319,11 @@ class AtomNode:
         self.thrusts += 1
         return thrust
 
-    def _drive_autopilot(self, thrust: ThrustCommand, now: float) -> None:
-        """The command as a GUIDED set-point. A pilot's mode switch wins: the executor pauses
-        and says so, and the boat stays the pilot's until the operator resumes the mission.
-        A silent autopilot cannot be driven: the mission pauses."""
-        assert self.autopilot is not None
-        state = self.autopilot.state()
-        memory = self.executor.memory
-        outside = self.pose.ready and not self.fence.contains(Point(self.pose.x, self.pose.y))
-        if (state.fence_breached or outside) and not self._fence_noted:
-            # The autopilot's fence action holds the boat; the Atom's own check does too.
-            self._fence_noted = True
-            memory.paused = True
-            where = "the autopilot says" if state.fence_breached else "the Atom's pose says"
-            log.warning("outside the fence (%s): the mission is paused", where)
-            self.link.record_event("fence", now, where)
-            self._engage("HOLD")
-            return
-        if self._fence_noted:
-            if not memory.paused and not state.fence_breached and not outside:
-                self._fence_noted = False  # back inside, and the operator resumed
-            elif memory.paused:
-                return
-        if state.pilot_mode is not None and self._pilot_noted != state.pilot_mode:
-            self._pilot_noted = state.pilot_mode
-            memory.paused = True
-            log.warning("the pilot took the boat (%s): the mission is paused", state.pilot_mode)
-            self.link.record_event("pilot", now, state.pilot_mode)
-            return
-        if state.heartbeat_s is None:
-            return  # not heard yet since start: nothing to drive, nothing lost
-        silent = state.heartbeat_age_s() > self.options.autopilot_timeout_s
-        if silent and not memory.paused:
-            memory.paused = True
-            log.warning("no heartbeat from the autopilot: the mission is paused")
-            self.link.record_event("autopilot_lost", now)
-        self._check_battery(state.battery_percent, now)
-        if self.executor.done:
-            if not self._held:
-                self._held = True
-                self._engage("HOLD")
-            return
-        if state.pilot_mode is not None and memory.paused:
-            return  # the pilot has it
-        if (state.mode != "GUIDED" or not state.armed) and not memory.paused and not silent:
-            self._pilot_noted = None
-            self._engage("GUIDED")  # started, resumed by the operator, or handed back
-            return
-        self.autopilot.drive(thrust.speed_mps, thrust.turn_rps)
-
-    def _check_battery(self, percent: int | None, now: float) -> None:
+    def _check_battery(self, now: float) -> None:
         """Home by the way known open, the targets left skipped, once the battery holds less
         than the way home needs (with its margin) on top of the floor."""
+        assert self.autopilot is not None
+        percent = self.autopilot.state().battery_percent
         capacity = self.options.battery_wh
         if capacity is None or percent is None or not self.pose.ready:
             return
@@ -384,44 +346,6 @@ class AtomNode:
                 if self.last_fix is not None:
                     self.guidance = self.executor.guidance(self.last_fix)
 
-    def _estop(self) -> None:
-        """The operator's emergency stop: disarm at once, on a thread of its own (it waits for
-        the ACK; the control loop must not)."""
-        autopilot = self.autopilot
-        assert autopilot is not None
-        log.warning("emergency stop: disarming the motors")
-
-        def disarm() -> None:
-            try:
-                autopilot.estop()
-            except AutopilotError as exc:
-                log.error("emergency stop: %s", exc)
-
-        threading.Thread(target=disarm, name="autopilot-estop", daemon=True).start()
-
-    def _engage(self, mode: str) -> None:
-        """Arm and change mode in the background: each waits for its ACK, and the control
-        loop must not."""
-        if self._engaging is not None and self._engaging.is_alive():
-            return
-        autopilot = self.autopilot
-        assert autopilot is not None
-
-        def engage() -> None:
-            try:
-                if mode == "GUIDED" and not self.fence_uploaded:
-                    lonlats = [self.frame.to_lonlat(x, y) for x, y in self.fence.exterior.coords]
-                    autopilot.upload_fence(lonlats[:-1])  # the ring's closing point once
-                    self.fence_uploaded = True
-                if mode == "GUIDED" and not autopilot.state().armed:
-                    autopilot.arm()
-                autopilot.set_mode(mode)
-            except AutopilotError as exc:
-                log.warning("autopilot: %s", exc)
-
-        self._engaging = threading.Thread(target=engage, name="autopilot-mode", daemon=True)
-        self._engaging.start()
-
     def health(self, now: float) -> dict[str, str]:
         fix = self.last_fix
         age = now - self.last_fix_t
@@ -437,7 +361,7 @@ class AtomNode:
         out = {
             **self.executor.health(),
             "gps": gps,
-            **({"autopilot": self._autopilot_health()} if self.autopilot is not None else {}),
+            **({"autopilot": self.driver.health()} if self.driver is not None else {}),
             "local": self.command.mode,
             **(
                 {"perception_age": f"{self.perception_age_s * 1000:.0f} ms"}
@@ -456,21 +380,6 @@ class AtomNode:
                 else f"silent {now - heard:.0f} s"
             )
         return out
-
-    def _autopilot_health(self) -> str:
-        assert self.autopilot is not None
-        state = self.autopilot.state()
-        age = state.heartbeat_age_s()
-        if age > self.options.autopilot_timeout_s:
-            return "never heard" if math.isinf(age) else f"silent {age:.0f} s"
-        if self._fence_noted:
-            return "outside the fence: held"
-        if state.pilot_mode is not None:
-            return f"the pilot has it ({state.pilot_mode})"
-        battery = (
-            f", battery {state.battery_percent} %" if state.battery_percent is not None else ""
-        )
-        return f"{state.mode}, {'armed' if state.armed else 'disarmed'}{battery}"
 
     def _publish(self, now: float) -> None:
         if self.last_fix is None:
@@ -530,7 +439,7 @@ class AtomNode:
         if self.autopilot is not None:
             if self.autopilot.state().heartbeat_age_s() < self.options.autopilot_timeout_s:
                 try:
-                    self.autopilot.hold()  # leaving the boat: it holds, unless a pilot has it
+                    self.autopilot.loiter()  # leaving the boat: it holds, unless a pilot has it
                 except AutopilotError as exc:
                     log.warning("autopilot: %s", exc)
             self.autopilot.close()

@@ -123,7 +123,7 @@ def test_a_whole_mission_in_guided_on_the_autopilots_pose(tmp_path, package):
     home = math.hypot(sim.boat.x, sim.boat.y)
     assert home < 8.0, f"the boat ended {home:.1f} m from home"
     assert sim.setpoints_heard > 200, "driven by GUIDED set-points"
-    assert sim.mode == "HOLD", "held once the mission was done"
+    assert sim.mode == "LOITER", "holding its position once the mission was done"
     assert ("MAV_CMD_COMPONENT_ARM_DISARM", "MAV_RESULT_ACCEPTED") in sim.commands
     assert sim.battery_wh < sim.capacity_wh
 
@@ -227,7 +227,9 @@ def test_the_atom_wants_one_position_source(tmp_path, package):
         AtomNode(load_package(package), AtomOptions(gps=None, link=link))
 
 
-def test_the_fence_is_uploaded_and_a_breach_holds_the_boat(afloat):
+def test_the_fence_is_turned_on_and_a_breach_is_the_autopilots_to_handle(afloat):
+    """Rover's fence is off by default (FENCE_ENABLE 0): uploaded, it did nothing, and on a
+    breach the Atom put the boat in HOLD, replacing ArduPilot's RTL; on a boat HOLD drifts."""
     sim, node, began, run_for = afloat
 
     wait_until(lambda: run_for(0.5) > 0.3, 60, "under way in GUIDED")
@@ -237,14 +239,82 @@ def test_the_fence_is_uploaded_and_a_breach_holds_the_boat(afloat):
     frame = LocalFrame(*ORIGIN)
     assert sim.fence.contains(ShapelyPoint(*frame.to_lonlat(15.0, 25.0)))
     assert not sim.fence.contains(ShapelyPoint(*frame.to_lonlat(15.0, 40.0)))
+    assert sim.params["FENCE_ENABLE"] == 1 and sim.params["FENCE_ACTION"] == 1  # RTL
+    assert int(sim.params["FENCE_TYPE"]) & 4, "the polygon fence is on"
+    modes_asked = sum(1 for name, _ in sim.commands if name == "MAV_CMD_DO_SET_MODE")
     sim.boat.y = 45.0  # a gust, a current, a bad fix: the boat is out of the fence
     run_for(2.5)
-    assert sim.breaches == 1 and sim.mode == "HOLD", "the autopilot's fence action"
+    assert sim.breaches == 1 and sim.mode == "RTL", "the autopilot's fence action"
+    assert "Fence Breached" in sim.texts
     assert node.executor.memory.paused
-    assert node.health(time.monotonic() - began)["autopilot"] == "outside the fence: held"
+    assert node.health(time.monotonic() - began)["autopilot"] == "outside the fence: RTL"
+    heard = sim.setpoints_heard
+    run_for(2.0)
+    assert sim.setpoints_heard == heard and sim.mode == "RTL", "the Atom keeps its hands off"
+    assert sum(1 for name, _ in sim.commands if name == "MAV_CMD_DO_SET_MODE") == modes_asked
+    assert sim.boat.y < 45.0, "RTL sails it back towards home"
+
+
+@pytest.mark.parametrize("who", ["rc", "gcs"])
+def test_a_human_disarm_is_never_undone(afloat, who):
+    """The Atom re-armed the boat 0.02-1.1 s after an RC disarm and 1.1 s after a ground
+    station's, and the mission carried on."""
+    sim, node, began, run_for = afloat
+
+    wait_until(lambda: run_for(0.5) > 0.3, 60, "under way in GUIDED")
+    arms = sum(1 for name, _ in sim.commands if name == "MAV_CMD_COMPONENT_ARM_DISARM")
+    sim.rc_disarm() if who == "rc" else sim.gcs_disarm()
+    run_for(4.0)
+    assert not sim.armed, "still disarmed: a human's disarm stands"
+    assert sum(1 for name, _ in sim.commands if name == "MAV_CMD_COMPONENT_ARM_DISARM") == arms + (
+        who == "gcs"
+    )
+    assert node.executor.memory.paused
+    health = node.health(time.monotonic() - began)["autopilot"]
+    assert health.startswith("disarmed by someone else") and "resume to re-arm" in health
+    _resume(node, 1)  # the operator's deliberate word
+    run_for(3.0)
+    assert sim.armed and sim.mode == "GUIDED" and not node.executor.memory.paused
+
+
+def test_a_brief_autopilot_silence_rides_through_and_a_long_one_resumes_by_itself(afloat):
+    """A 3 s silence paused the mission until an operator resumed it, drifting meanwhile."""
+    sim, node, _, run_for = afloat
+
+    wait_until(lambda: run_for(0.5) > 0.3, 60, "under way in GUIDED")
+    sim.go_silent(1.5)  # under the Atom's 3 s
+    run_for(2.5)
+    assert not node.executor.memory.paused
+    sim.go_silent(4.5)  # past it: paused while silent
+    run_for(4.0)
+    assert node.executor.memory.paused
+    wait_until(lambda: run_for(0.5) > 0 and not node.executor.memory.paused, 10, "resumed")
     heard = sim.setpoints_heard
     run_for(1.0)
-    assert sim.setpoints_heard == heard
+    assert sim.setpoints_heard > heard and sim.mode == "GUIDED"
+
+
+def test_an_arming_refusal_is_said_with_the_autopilots_reason_and_not_hammered(
+    tmp_path, package, caplog
+):
+    """With no GPS fix the Atom retried arming 549 times in 50 s, each refusal logged
+    without the autopilot's reason."""
+    sim, node = _atom_on_rover(tmp_path, package)
+    sim.fix_type = 1
+    began = time.monotonic()
+    try:
+        with caplog.at_level("WARNING", logger="onboard.nodes.autopilot_driver"):
+            end = time.monotonic() + 7.0
+            while time.monotonic() < end:
+                node.step(time.monotonic() - began, 0.1)
+                time.sleep(0.1)
+        arms = [c for c in sim.commands if c[0] == "MAV_CMD_COMPONENT_ARM_DISARM"]
+        assert 1 <= len(arms) <= 2, arms  # one try, and one more after 5 s
+        assert all(result == "MAV_RESULT_FAILED" for _, result in arms)
+        assert any("PreArm: GPS 1: Bad fix" in r.getMessage() for r in caplog.records)
+    finally:
+        node.close()
+        sim.close()
 
 
 def test_an_emergency_stop_disarms_at_once_and_resume_rearms(afloat, monkeypatch):
@@ -334,6 +404,6 @@ def test_an_atom_that_stops_leaves_the_boat_holding(tmp_path, package):
     sim, node = _atom_on_rover(tmp_path, package)
     try:
         node.run(max_wall_s=8.0)  # Ctrl-C, a stop of the service: the same way out
-        assert sim.mode == "HOLD", "not left in GUIDED to coast on its timeout"
+        assert sim.mode == "LOITER", "not left in GUIDED to coast on its timeout"
     finally:
         sim.close()
