@@ -155,7 +155,10 @@ def test_a_step_that_plans_twice_keeps_one_deadline():
     for k in steps:
         spent = 0.0
         for _, deadline, took in (c for c in calls if c[0] == k):
-            assert deadline is not None and deadline <= params.deadline_s - spent + 1e-9
+            # A first search that overran the deadline (a slow or loaded machine) leaves the
+            # second nothing: 0, never a negative budget.
+            left = max(0.0, params.deadline_s - spent)
+            assert deadline is not None and deadline <= left + 1e-9
             spent += took
 
 

@@ -79,7 +79,9 @@ def test_no_operation_answers_a_hostile_case_with_a_server_error(admin_token):
     errors = []
     for method, path in _operations():
         url = _concrete(path)
-        cases = [(name, body, "") for name, body in HOSTILE_BODIES.items()]
+        cases: list[tuple[str, bytes | None, str]] = [
+            (name, body, "") for name, body in HOSTILE_BODIES.items()
+        ]
         cases += [(f"query {q}", None, f"?q={q}") for q in HOSTILE_QUERIES]
         for name, body, query in cases:
             if body is not None and method not in {"POST", "PUT", "PATCH"}:

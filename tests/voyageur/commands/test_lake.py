@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 import rasterio
 
 from tests.fixtures import FIXTURES
@@ -159,36 +160,19 @@ def test_lake_build_chains_fetch_mask_graph(synthetic_lake, tmp_path):
     assert again.returncode == 2 and "start (0.000000, 0.000000) lies outside" in again.stderr
 
 
-def test_bad_coordinates_are_named(tmp_path):
+@pytest.mark.parametrize(
+    ("point", "why"),
+    [
+        ("east", "give LON,LAT in degrees"),
+        # The command line and the API share one LonLat type (`shared.inputs`).
+        ("7.05,95", "longitude within ±180, latitude within ±90"),
+        ("200,46.2", "longitude within ±180, latitude within ±90"),
+        ("nan,46.2", "longitude within ±180, latitude within ±90"),
+    ],
+)
+def test_bad_coordinates_are_named(tmp_path, point, why):
     run = voyageur(
-        "lake",
-        "graph",
-        "--water",
-        "x.tif",
-        "--start",
-        "east",
-        "--target",
-        "1,1",
-        "--out-dir",
-        str(tmp_path),
-    )
-    assert run.returncode == 2 and "--start 'east': give LON,LAT in degrees" in run.stderr
-
-
-def test_a_start_off_the_globe_is_refused_as_the_api_refuses_it(tmp_path):
-    """The command line and the API share one LonLat type (`shared.inputs`)."""
-    for point in ("7.05,95", "200,46.2", "nan,46.2"):
-        run = voyageur(
-            "lake",
-            "graph",
-            "--water",
-            "x.tif",
-            "--start",
-            point,
-            "--target",
-            "1,1",
-            "--out-dir",
-            str(tmp_path),
-        )
-        assert run.returncode == 2, run.stderr
-        assert f"--start '{point}': longitude within ±180, latitude within ±90" in run.stderr
+        "lake", "graph", "--water", "x.tif", "--start", point, "--target", "1,1",
+        "--out-dir", str(tmp_path),
+    )  # fmt: skip
+    assert run.returncode == 2 and f"--start '{point}': {why}" in run.stderr
