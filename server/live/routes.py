@@ -395,6 +395,11 @@ def send_command(
     and sent over Zenoh when the server has a Zenoh link; a boat without one fetches it with
     GET."""
     issued_by = who.name if who is not None else ""
+    execution = session.get(Execution, execution_id)
+    if execution is not None and (
+        why := service.unknown_place(session, execution, body.node, body.edge)
+    ):
+        raise unprocessable(*why)
     row, boat = service.add_command(
         session, execution_id, body.command, body.edge, issued_by, node=body.node
     )

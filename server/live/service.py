@@ -51,6 +51,7 @@ __all__ = [
     "readable_execution",
     "replans",
     "store_states",
+    "unknown_place",
 ]
 
 
@@ -164,6 +165,24 @@ def add_command(
     session.flush()
     boat = session.get(Boat, execution.boat_id)
     return row, boat.name if boat is not None else None
+
+
+def unknown_place(
+    session: Session, execution: Execution, node: str | None, edge: str | None
+) -> tuple[str, str] | None:
+    """(field, why) when a command names a node or an edge its execution's lake graph does
+    not have: the boat would drop it without a word."""
+    _policy, instance, _graph = package_documents(session, execution)
+    nodes = [str(n["id"]) for n in instance.get("nodes", [])]
+    if node is not None and node not in nodes:
+        shown = ", ".join(nodes[:20]) + (" ..." if len(nodes) > 20 else "")
+        return "node", f"node {node!r} is not in this execution's lake graph (its nodes: {shown})"
+    if edge is not None:
+        u, _, v = edge.partition("-")
+        pairs = {frozenset((str(e["u"]), str(e["v"]))) for e in instance.get("edges", [])}
+        if frozenset((u, v)) not in pairs:
+            return "edge", f"edge {edge!r} is not in this execution's lake graph"
+    return None
 
 
 def commands_after(

@@ -158,6 +158,25 @@ def test_operators_command_boats_and_boats_fetch_only_their_own(setup, execution
     assert client.get(url, headers=h(tokens, "other_boat")).status_code == 403
 
 
+def test_a_command_naming_a_place_the_lake_lacks_is_refused(setup, execution):
+    """ "Add target 99" was accepted and dropped on board without a word (issue 42, 12)."""
+    client, tokens = setup
+    url = f"/v1/executions/{execution}/commands"
+    missing = client.post(
+        url, json={"command": "add_target", "node": "99"}, headers=h(tokens, "operator")
+    )
+    assert missing.status_code == 422, missing.text
+    assert "node '99' is not in this execution's lake graph (its nodes: 0, 1" in missing.text
+    no_edge = client.post(
+        url, json={"command": "mark_blocked", "edge": "0-3"}, headers=h(tokens, "operator")
+    )
+    assert no_edge.status_code == 422 and "edge '0-3' is not" in no_edge.text
+    added = client.post(
+        url, json={"command": "add_target", "node": "3"}, headers=h(tokens, "operator")
+    )
+    assert added.status_code == 201, added.text
+
+
 def test_me_names_the_role_and_config_needs_no_token(setup):
     client, tokens = setup
     assert client.get("/v1/me", headers=h(tokens, "operator")).json() == {
