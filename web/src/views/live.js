@@ -171,7 +171,13 @@ export async function liveView(executionId) {
   }
 
   function render() {
-    if (!last) return;
+    if (!last) { // no word from the boat yet: its lake and nodes, so the page is never blank
+      lakeMap.clear("passages", "waterways", "nodes", "boat", "halo");
+      drawGraph(geojson, { waterways: false });
+      drawNodes(instance, {});
+      fields.mode.textContent = "no word from the boat yet";
+      return;
+    }
     followReplan();
     show(replanBox, replanText(last.replan));
     lakeMap.clear("passages", "waterways", "nodes", "boat", "halo");
@@ -354,6 +360,7 @@ export async function liveView(executionId) {
   }
 
   setLink(false, "connecting");
+  render();
   connect();
   return () => {
     stopped = true;
