@@ -77,6 +77,7 @@ class AtomOptions:
     link: LinkOptions
     autopilot: str | None = None  # MAVLink endpoint: the EKF's pose in, GUIDED set-points out
     autopilot_key: bytes | None = None  # MAVLink 2 signing
+    autopilot_baud: int = 57600  # a serial endpoint's rate (boat.yaml's autopilot.baud)
     autopilot_timeout_s: float = 3.0  # no heartbeat this long: the autopilot is lost
     battery_wh: float | None = None  # the pack's capacity: with it, the battery failsafe
     wh_per_km: float = 15.0  # what a kilometre costs at cruise (a small ASV: 50 W at 1 m/s)
@@ -135,7 +136,7 @@ class AtomNode:
         # A bad address fails before the Zenoh link opens.
         self.gps_port = GpsPort(options.gps) if options.gps is not None else None
         self.autopilot = (
-            AutopilotLink(options.autopilot, key=options.autopilot_key)
+            AutopilotLink(options.autopilot, baud=options.autopilot_baud, key=options.autopilot_key)
             if options.autopilot is not None
             else None
         )

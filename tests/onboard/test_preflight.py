@@ -175,6 +175,30 @@ def test_onboard_run_sails_from_the_configuration(tmp_path, package, rover):
     assert sim.armed and sim.setpoints_heard > 10, "armed, GUIDED and driven from the file"
 
 
+def test_onboard_run_opens_the_autopilot_at_the_configured_baud(tmp_path, package, monkeypatch):
+    """`onboard run` ignored boat.yaml's autopilot.baud and opened the port at 57600."""
+    import onboard.nodes.atom as atom
+
+    opened = {}
+
+    class Recorded:
+        def __init__(self, package, options):
+            opened["baud"] = options.autopilot_baud
+
+        def run(self, max_wall_s):
+            return {}
+
+    monkeypatch.setattr(atom, "AtomNode", Recorded)
+    config = tmp_path / "boat.yaml"
+    config.write_text(
+        "boat: ASV-1\nautopilot: {endpoint: /dev/ttyACM0, baud: 921600}\n"
+        f"state_dir: {tmp_path / 'state'}\nlog_dir: {tmp_path / 'logs'}\n"
+    )
+    run = voyageur("onboard", "run", "--config", str(config), "--package", str(package))
+    assert run.returncode == 0, run.stderr
+    assert opened == {"baud": 921600}
+
+
 def test_the_shipped_example_configuration_is_valid():
     example = Path(__file__).parents[2] / "deploy" / "systemd" / "boat.yaml.example"
     config = load_config(example)

@@ -508,6 +508,7 @@ def run(
         autopilot=boat.autopilot.endpoint if boat.autopilot is not None else None,
         autopilot_key=signing_key(passphrase) if passphrase else None,
         autopilot_timeout_s=boat.autopilot.timeout_s if boat.autopilot is not None else 3.0,
+        autopilot_baud=boat.autopilot.baud if boat.autopilot is not None else 57600,
         battery_wh=boat.battery.capacity_wh if boat.battery is not None else None,
         wh_per_km=boat.battery.wh_per_km if boat.battery is not None else 15.0,
         battery_floor=boat.battery.reserve_percent / 100 if boat.battery is not None else 0.15,
