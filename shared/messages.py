@@ -138,6 +138,13 @@ class ExecutionState(BaseModel):
     added_targets: list[str] = Field(
         default_factory=list, max_length=64, description="targets an operator added underway"
     )
+    last_command_id: int | None = Field(
+        default=None,
+        ge=1,
+        le=2**62,
+        description="the newest operator command the boat has received and applied: the "
+        "acknowledgement a page shows each command's lifecycle by",
+    )
 
 
 COMMAND_VERSION = 1

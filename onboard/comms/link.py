@@ -123,7 +123,12 @@ class BoatLink:
         if self._log_lines is not None:
             logging.getLogger().addHandler(self._log_lines)  # the log, beside what it explains
         self.uplink = (
-            RestUplink(options.server_url, options.token or "", execution_id)
+            RestUplink(
+                options.server_url,
+                options.token or "",
+                execution_id,
+                on_command=self.accept_command,
+            )
             if options.server_url
             else None
         )
@@ -167,6 +172,11 @@ class BoatLink:
             self.rejected += 1
             log.warning("dropped a malformed command: %s", exc)
             return
+        self.accept_command(command)
+
+    def accept_command(self, command: OperatorCommand) -> None:
+        """A command from Zenoh or the REST uplink: kept for the control loop if it is signed
+        by the server's key, for this execution, and fresh; counted as rejected if not."""
         if self.verifier is None or not self.verifier.verify(command):
             self.rejected += 1
             log.warning("dropped command %s: its signature does not verify", command.id)

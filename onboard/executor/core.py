@@ -599,6 +599,7 @@ class Executor:
             policy_sha256=self.sha256,
             replan=self._replan_report(),
             added_targets=list(mem.added_targets),
+            last_command_id=mem.last_command_id or None,
         )
         self._save()  # a resumed executor never reuses a seq it has sent
         return state

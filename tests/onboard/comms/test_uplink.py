@@ -84,3 +84,73 @@ def test_states_queue_while_the_server_is_down_and_all_arrive(server):
         headers={"Authorization": f"Bearer {server.tokens['operator']}"},
     ).json()
     assert [s["seq"] for s in got] == list(range(120))
+
+
+def test_a_rest_boat_fetches_its_commands_and_verifies_them(server):
+    """A boat that reaches the server only over REST answered "sent" to an emergency stop
+    and sailed on: nothing on board fetched commands (issue 42, finding 10)."""
+    from shared.signing import CommandVerifier
+
+    execution = _execution(server)
+    operator = {"Authorization": f"Bearer {server.tokens['operator']}"}
+    key = httpx.get(f"{server.url}/v1/command-key").json()["public_key"]
+    verifier = CommandVerifier(key)
+    got = []
+
+    def on_command(command):
+        if verifier.verify(command):
+            got.append(command)
+
+    uplink = RestUplink(
+        server.url, server.tokens["boat"], execution, on_command=on_command, command_poll_s=0.2
+    )
+    try:
+        for name in ("pause", "estop"):
+            sent = httpx.post(
+                f"{server.url}/v1/executions/{execution}/commands",
+                json={"command": name},
+                headers=operator,
+            )
+            assert sent.status_code == 201, sent.text
+        wait_until(lambda: len(got) == 2, 20, "both commands fetched")
+        assert [c.command for c in got] == ["pause", "estop"]
+        time.sleep(0.6)  # more polls: nothing fetched twice
+        assert uplink.commands_fetched == 2 and uplink.last_command_id == got[-1].id
+    finally:
+        uplink.close()
+
+
+def test_the_boats_link_takes_a_rest_command_as_it_takes_one_over_zenoh(server, tmp_path):
+    """Signed by the server and fresh: kept for the control loop; its id then acknowledged
+    in the boat's state (`last_command_id`), which is what the live page reads."""
+    from onboard.comms.link import BoatLink, LinkOptions
+    from shared.net import free_port
+
+    execution = _execution(server)
+    key = httpx.get(f"{server.url}/v1/command-key").json()["public_key"]
+    options = LinkOptions(
+        state_dir=tmp_path / "boat",
+        listen=(f"tcp/127.0.0.1:{free_port()}",),
+        command_key=key,
+        server_url=server.url,
+        token=server.tokens["boat"],
+    )
+    link = BoatLink("ASV-1", execution, options, resumed=False)
+    try:
+        assert link.uplink is not None
+        sent = httpx.post(
+            f"{server.url}/v1/executions/{execution}/commands",
+            json={"command": "estop"},
+            headers={"Authorization": f"Bearer {server.tokens['operator']}"},
+        ).json()
+        taken: list = []
+
+        def took() -> bool:
+            taken.extend(link.pending_commands(0.0))
+            return bool(taken)
+
+        wait_until(took, 20, "the estop")
+        assert [(c.id, c.command) for c in taken] == [(sent["id"], "estop")]
+        assert link.rejected == 0
+    finally:
+        link.close()

@@ -211,8 +211,10 @@ def test_operator_commands_pause_mark_blocked_and_send_the_boat_home(lake):
     sim.executor.apply(command(2, "resume"))
     while sim.executor.memory.phase != "attempt":
         sim.step()
-    attempted = sim.executor.state(sim.last_fix, "2026-06-01T10:00:00Z").timer_edge
+    said = sim.executor.state(sim.last_fix, "2026-06-01T10:00:00Z")
+    attempted = said.timer_edge
     assert attempted is not None
+    assert said.last_command_id == 2, "the state acknowledges the commands applied"
     sim.executor.apply(command(3, "mark_blocked"))
     assert str(sim.executor.memory.phase) == "return"
     assert sim.executor.memory.edge_states[attempted] == "blocked"
