@@ -84,7 +84,7 @@ def test_the_live_page_draws_the_plan_the_boat_made_on_board(page, web_server, s
     page.click(".marker[data-node='10']")
     assert page.input_value("#add-target-node") == "10"
     page.click("#add-target button")
-    page.wait_for_selector("#commands:has-text('sent add_target')")
+    page.wait_for_selector("#commands .command:has-text('add_target (#')")
     with api_client(web_server, "operator") as c:
         sent = c.get(f"/v1/executions/{execution}/commands?after_id=0").json()
     assert [(s["command"], s["node"]) for s in sent] == [("add_target", "10")]

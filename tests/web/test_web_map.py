@@ -283,7 +283,7 @@ def test_the_live_page_follows_a_boat_and_catches_up_after_the_link_drops(
     screenshot(page, "live-after-reconnect")
 
     page.click("#operator button:text('Pause')")
-    page.wait_for_selector("#commands:has-text('sent pause')")
+    page.wait_for_selector("#commands .command:has-text('pause (#')")
     commands = httpx.get(
         f"{web_server.url}/v1/executions/{execution}/commands", headers=boat
     ).json()

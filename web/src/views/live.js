@@ -39,6 +39,7 @@ const LIVE_LEGEND = [
 ];
 
 const SVG = "http://www.w3.org/2000/svg";
+const CONFIRM_S = 10; // a command no state from the boat acknowledges by then: said in red
 
 function svg(tag, attributes, ...children) {
   const element = document.createElementNS(SVG, tag);
@@ -260,6 +261,7 @@ export async function liveView(executionId) {
   }
 
   function tick() {
+    showCommands();
     if (!timerDeadline) {
       timer.textContent = "no timer running";
       timerNote.textContent = "";
@@ -322,15 +324,40 @@ export async function liveView(executionId) {
     };
   }
 
+  // Each command's lifecycle: sent, then applied once a state from the boat acknowledges its
+  // id (`last_command_id`), or "not confirmed" in red past CONFIRM_S.
+  const sentCommands = new Map();
+  let commandError = null;
+
+  function showCommands() {
+    const now = performance.now();
+    const lines = [...sentCommands].reverse().slice(0, 5).map(([id, c]) => {
+      if (c.appliedAt === undefined && last && last.last_command_id >= id) c.appliedAt = now;
+      const late = c.appliedAt === undefined && (now - c.at) / 1000 > CONFIRM_S;
+      const status = c.appliedAt !== undefined ? "applied" : late ? "unconfirmed" : "sent";
+      const took = c.appliedAt !== undefined ? (c.appliedAt - c.at) / 1000 : 0;
+      const words = {
+        applied: `applied on board after ${took < 1 ? "under a second" : `${Math.round(took)} s`}`,
+        unconfirmed: `not confirmed by the boat after ${CONFIRM_S} s`,
+        sent: "sent, waiting for the boat",
+      }[status];
+      return h("div", { class: `command ${status === "unconfirmed" ? "error" : status === "sent" ? "muted" : "applied"}`, dataset: { command: id, status } },
+        `${c.name} (#${id}): ${words}`);
+    });
+    show(commandBox, commandError ? h("div", { class: "error" }, commandError) : null, lines);
+  }
+
   async function command(name, extra = {}) {
     try {
       const body = { command: name, ...extra };
       if (name === "mark_blocked" && last && last.timer_edge) body.edge = last.timer_edge;
       const sent = await api.post(`/v1/executions/${executionId}/commands`, body);
-      show(commandBox, h("div", { class: "muted" }, `sent ${sent.command} (#${sent.id})`));
+      commandError = null;
+      sentCommands.set(sent.id, { name: sent.command, at: performance.now() });
     } catch (error) {
-      show(commandBox, h("div", { class: "error" }, error.message));
+      commandError = error.message;
     }
+    showCommands();
   }
 
   show(panel(),
