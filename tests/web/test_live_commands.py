@@ -65,3 +65,38 @@ def test_a_command_shows_sent_then_applied_or_not_confirmed(page, web_server, sy
             == "applied"
         )
         screenshot(page, "live-command-lifecycle")
+
+
+def test_the_page_says_how_long_the_boat_has_been_quiet(page, web_server, synthetic_lake):
+    """45 s after the boat process was killed the page still showed a green "live" (its own
+    link to the server) and nothing else (issue 42, finding 11)."""
+    lon, lat = synthetic_lake.truth["start"]
+    document = {
+        "name": "a quiet boat",
+        "nodes": [
+            {"id": "home", "lon": lon, "lat": lat},
+            {"id": "far", "lon": lon + 0.002, "lat": lat + 0.001},
+        ],
+        "edges": [{"u": "home", "v": "far", "cost": 200}],
+        "start": "home",
+        "targets": ["far"],
+    }
+    _policy, execution = planned_execution(web_server, document)
+    states = f"/v1/executions/{execution}/states"
+    with api_client(web_server, "boat") as boat:
+        page.clock.install()
+        sign_in(page, web_server, "viewer")
+        page.goto(f"{web_server.url}/map/#/executions/{execution}")
+        page.wait_for_selector("#heard:text('nothing yet')")
+        assert boat.post(states, json={"states": [_state(0, lon, lat)]}).status_code == 200
+        page.wait_for_selector("#heard[data-level=fresh]")
+        page.clock.fast_forward(6_000)
+        page.wait_for_selector("#heard[data-level=quiet]")
+        assert page.inner_text("#heard").startswith("no word from the boat for 6 s")
+        page.clock.fast_forward(40_000)
+        page.wait_for_selector("#heard[data-level=silent]")
+        assert page.inner_text("#heard") == "no word from the boat for 46 s"
+        assert "live" in page.inner_text("#link"), "the page's own link is another matter"
+        screenshot(page, "live-boat-silent")
+        assert boat.post(states, json={"states": [_state(1, lon, lat)]}).status_code == 200
+        page.wait_for_selector("#heard[data-level=fresh]")

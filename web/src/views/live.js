@@ -40,6 +40,8 @@ const LIVE_LEGEND = [
 
 const SVG = "http://www.w3.org/2000/svg";
 const CONFIRM_S = 10; // a command no state from the boat acknowledges by then: said in red
+const QUIET_S = 5; // no state from the boat for this long: amber
+const SILENT_S = 30; // ...and this long: red
 
 function svg(tag, attributes, ...children) {
   const element = document.createElementNS(SVG, tag);
@@ -93,6 +95,7 @@ export async function liveView(executionId) {
   const link = document.getElementById("link");
   const fields = {
     mode: h("dd", { id: "mode" }, "–"),
+    heard: h("dd", { id: "heard" }, "–"),
     position: h("dd", { id: "position" }, "–"),
     speed: h("dd", { id: "speed" }, "–"),
     node: h("dd", { id: "node" }, "–"),
@@ -260,8 +263,25 @@ export async function liveView(executionId) {
         h("dt", {}, "Passages found"), h("dd", {}, found.length ? found.map(([e, s]) => `${e} ${s === "traversable" ? "open" : s}`).join(", ") : "none tried")));
   }
 
+  // How long since the boat last said anything (since this page connected, for a boat that
+  // said nothing new since): apart from the page's own link to the server.
+  let heardAt = null;
+  function showHeard() {
+    if (heardAt === null || (last && last.mode === "done")) {
+      fields.heard.textContent = heardAt === null ? "nothing yet" : "the mission is over";
+      fields.heard.className = "";
+      return;
+    }
+    const quiet = (performance.now() - heardAt) / 1000;
+    const level = quiet >= SILENT_S ? "silent" : quiet >= QUIET_S ? "quiet" : "fresh";
+    fields.heard.className = `heard ${level}`;
+    fields.heard.dataset.level = level;
+    fields.heard.textContent = level === "fresh" ? "just now" : `no word from the boat for ${Math.floor(quiet)} s`;
+  }
+
   function tick() {
     showCommands();
+    showHeard();
     if (!timerDeadline) {
       timer.textContent = "no timer running";
       timerNote.textContent = "";
@@ -277,6 +297,7 @@ export async function liveView(executionId) {
 
   function receive(state) {
     if (state.seq <= lastSeq) return; // a replay of what we have
+    heardAt = performance.now(); // a new state: a replay after a reconnect says nothing new
     lastSeq = state.seq;
     if (!first) first = state;
     last = state;
@@ -364,7 +385,8 @@ export async function liveView(executionId) {
     h("h2", {}, `Execution ${executionId} · ${execution.boat}`),
     scaleNote,
     h("dl", { class: "stats" },
-      h("dt", {}, "Doing"), fields.mode, h("dt", {}, "Position"), fields.position,
+      h("dt", {}, "Doing"), fields.mode, h("dt", {}, "Last word"), fields.heard,
+      h("dt", {}, "Position"), fields.position,
       ...speedRow, h("dt", {}, "Last node"), fields.node,
       h("dt", {}, "Targets sampled"), fields.visited,
       h("dt", {}, "Sailed"), fields.sailed, h("dt", {}, "Mission time"), fields.elapsed,
