@@ -14,10 +14,10 @@ def _state(seq: int, lon: float, lat: float, **extra) -> dict:
     return {"seq": seq, "time_utc": now, "lon": lon, "lat": lat, **extra}
 
 
-def test_a_command_shows_sent_then_applied_or_not_confirmed(page, web_server, synthetic_lake):
-    lon, lat = synthetic_lake.truth["start"]
-    document = {
-        "name": "commands",
+def _two_nodes(name: str, lon: float, lat: float) -> dict:
+    """A start and one target 200 m away on the synthetic lake."""
+    return {
+        "name": name,
         "nodes": [
             {"id": "home", "lon": lon, "lat": lat},
             {"id": "far", "lon": lon + 0.002, "lat": lat + 0.001},
@@ -26,7 +26,11 @@ def test_a_command_shows_sent_then_applied_or_not_confirmed(page, web_server, sy
         "start": "home",
         "targets": ["far"],
     }
-    _policy, execution = planned_execution(web_server, document)
+
+
+def test_a_command_shows_sent_then_applied_or_not_confirmed(page, web_server, synthetic_lake):
+    lon, lat = synthetic_lake.truth["start"]
+    _policy, execution = planned_execution(web_server, _two_nodes("commands", lon, lat))
     states = f"/v1/executions/{execution}/states"
     with api_client(web_server, "boat") as boat:
         assert boat.post(states, json={"states": [_state(0, lon, lat)]}).status_code == 200
@@ -71,17 +75,7 @@ def test_the_page_says_how_long_the_boat_has_been_quiet(page, web_server, synthe
     """45 s after the boat process was killed the page still showed a green "live" (its own
     link to the server) and nothing else (issue 42, finding 11)."""
     lon, lat = synthetic_lake.truth["start"]
-    document = {
-        "name": "a quiet boat",
-        "nodes": [
-            {"id": "home", "lon": lon, "lat": lat},
-            {"id": "far", "lon": lon + 0.002, "lat": lat + 0.001},
-        ],
-        "edges": [{"u": "home", "v": "far", "cost": 200}],
-        "start": "home",
-        "targets": ["far"],
-    }
-    _policy, execution = planned_execution(web_server, document)
+    _policy, execution = planned_execution(web_server, _two_nodes("a quiet boat", lon, lat))
     states = f"/v1/executions/{execution}/states"
     with api_client(web_server, "boat") as boat:
         page.clock.install()
