@@ -48,6 +48,7 @@ class RestUplink:
         self.on_command, self.command_poll_s = on_command, command_poll_s
         self.last_command_id = 0
         self.commands_fetched = 0
+        self.command_polls = 0  # answered asks for commands
         self.batch, self.retry_s = batch, retry_s
         self.queue: deque[ExecutionState] = deque(maxlen=max_queued)
         self.sent = 0
@@ -106,6 +107,7 @@ class RestUplink:
                     listed = response.json()
                 except (httpx.HTTPError, ValueError):
                     continue  # the link is down: asked again at the next poll
+                self.command_polls += 1
                 for item in listed:
                     try:
                         command = OperatorCommand.model_validate(item)

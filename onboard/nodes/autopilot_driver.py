@@ -63,9 +63,11 @@ class AutopilotDriver:
         *,
         timeout_s: float = 3.0,
         retry_s: float = 5.0,
+        clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.link, self.executor, self.fence, self.frame = link, executor, fence, frame
         self.record, self.timeout_s, self.retry_s = record, timeout_s, retry_s
+        self.clock = clock  # when an arming refusal may be retried
         self.fence_uploaded = False
         self.fence_on = False
         self.fence_noted = False
@@ -104,7 +106,7 @@ class AutopilotDriver:
         if memory.paused:
             return  # the operator's pause, or one of the rules above: nothing to drive
         if state.mode != "GUIDED" or not state.armed:
-            if time.monotonic() >= self._retry_at:
+            if self.clock() >= self._retry_at:
                 self.pilot_noted = self.disarm_noted = None
                 self._estopped = self._armed_seen = False  # armed from here on by the Atom
                 self._engage("GUIDED")  # started, or resumed by the operator
@@ -211,9 +213,9 @@ class AutopilotDriver:
             except AutopilotError as exc:
                 said = link.state().messages
                 why = f"{exc}" + (f" ({said[-1]})" if said else "")
-                self._retry_at = time.monotonic() + self.retry_s
+                self._retry_at = self.clock() + self.retry_s
                 log.warning("autopilot: %s; again in %g s", why, self.retry_s)
-                self.record("refused", time.monotonic(), why[:200])
+                self.record("refused", self.clock(), why[:200])
 
         self._engaging = threading.Thread(target=engage, name="autopilot-mode", daemon=True)
         self._engaging.start()

@@ -144,6 +144,11 @@ class SimulatedAutopilot:
         """No frame at all for a while: a loose cable, a rebooting autopilot."""
         self.silent_until = time.monotonic() + seconds
 
+    @property
+    def silent(self) -> bool:
+        """Inside a `go_silent` spell."""
+        return time.monotonic() < self.silent_until
+
     def set_battery(self, percent: float) -> None:
         self.battery_wh = self.capacity_wh * percent / 100.0
 

@@ -114,7 +114,8 @@ def test_a_rest_boat_fetches_its_commands_and_verifies_them(server):
             assert sent.status_code == 201, sent.text
         wait_until(lambda: len(got) == 2, 20, "both commands fetched")
         assert [c.command for c in got] == ["pause", "estop"]
-        time.sleep(0.6)  # more polls: nothing fetched twice
+        polled = uplink.command_polls
+        wait_until(lambda: uplink.command_polls >= polled + 3, 20, "three more polls")
         assert uplink.commands_fetched == 2 and uplink.last_command_id == got[-1].id
     finally:
         uplink.close()

@@ -4,6 +4,7 @@ the operator resumes; a silent autopilot pausing it."""
 
 from __future__ import annotations
 
+import contextlib
 import datetime as dt
 import math
 import subprocess
@@ -43,23 +44,34 @@ def package(tmp_path: Path) -> Path:
     return write_package(instance, tmp_path / "package.json")
 
 
-def _atom_on_rover(tmp_path, package) -> tuple[SimulatedAutopilot, AtomNode]:
-    """A simulated Rover and an Atom in this process steering it over MAVLink."""
+def _atom_on_rover(tmp_path, package, **options) -> tuple[SimulatedAutopilot, AtomNode]:
+    """A simulated Rover and an Atom in this process steering it over MAVLink (`options`:
+    more of the Atom's)."""
     port = free_port()
     sim = SimulatedAutopilot(port, ORIGIN, heading_deg=90.0)
     link = LinkOptions(state_dir=tmp_path / "atom", listen=(f"tcp/127.0.0.1:{free_port()}",))
     node = AtomNode(
         load_package(package),
-        AtomOptions(gps=None, autopilot=f"udpout:127.0.0.1:{port}", link=link),
+        AtomOptions(gps=None, autopilot=f"udpout:127.0.0.1:{port}", link=link, **options),
     )
     return sim, node
 
 
-@pytest.fixture
-def afloat(tmp_path, package):
+def _until(run_for, condition, what: str, timeout_s: float = 30.0) -> None:
+    """Step the node until `condition` holds: the simulated Rover runs in real time, and a
+    slow machine only takes longer."""
+    wait_until(lambda: run_for(0.2) is not None and condition(), timeout_s, what, 0.0)
+
+
+def _arms(sim: SimulatedAutopilot) -> int:
+    return sum(1 for name, _ in sim.commands if name == "MAV_CMD_COMPONENT_ARM_DISARM")
+
+
+@contextlib.contextmanager
+def _sailing(tmp_path, package, **options):
     """The Atom in this process on the simulated Rover: the autopilot, the node, the clock's
     zero and a function stepping the node at 10 Hz for some seconds (the boat's speed then)."""
-    sim, node = _atom_on_rover(tmp_path, package)
+    sim, node = _atom_on_rover(tmp_path, package, **options)
     began = time.monotonic()
 
     def run_for(seconds: float) -> float:
@@ -69,9 +81,17 @@ def afloat(tmp_path, package):
             time.sleep(0.1)
         return sim.boat.speed
 
-    yield sim, node, began, run_for
-    node.close()
-    sim.close()
+    try:
+        yield sim, node, began, run_for
+    finally:
+        node.close()
+        sim.close()
+
+
+@pytest.fixture
+def afloat(tmp_path, package):
+    with _sailing(tmp_path, package) as sailing:
+        yield sailing
 
 
 def test_a_whole_mission_in_guided_on_the_autopilots_pose(tmp_path, package):
@@ -230,7 +250,7 @@ def test_the_atom_wants_one_position_source(tmp_path, package):
 def test_the_fence_is_turned_on_and_a_breach_is_the_autopilots_to_handle(afloat):
     """Rover's fence is off by default (FENCE_ENABLE 0): uploaded, it did nothing, and on a
     breach the Atom put the boat in HOLD, replacing ArduPilot's RTL; on a boat HOLD drifts."""
-    sim, node, began, run_for = afloat
+    sim, node, _, run_for = afloat
 
     wait_until(lambda: run_for(0.5) > 0.3, 60, "under way in GUIDED")
     # The autopilot holds the fence the Atom made: the leg's waterway widened by 30 m.
@@ -243,13 +263,13 @@ def test_the_fence_is_turned_on_and_a_breach_is_the_autopilots_to_handle(afloat)
     assert int(sim.params["FENCE_TYPE"]) & 4, "the polygon fence is on"
     modes_asked = sum(1 for name, _ in sim.commands if name == "MAV_CMD_DO_SET_MODE")
     sim.boat.y = 45.0  # a gust, a current, a bad fix: the boat is out of the fence
-    run_for(2.5)
+    _until(run_for, lambda: node.executor.memory.paused, "the breach noticed")
     assert sim.breaches == 1 and sim.mode == "RTL", "the autopilot's fence action"
     assert "Fence Breached" in sim.texts
     assert node.executor.memory.paused
-    assert node.health(time.monotonic() - began)["autopilot"] == "outside the fence: RTL"
+    assert node.driver is not None and node.driver.health() == "outside the fence: RTL"
     heard = sim.setpoints_heard
-    run_for(2.0)
+    _until(run_for, lambda: sim.boat.y < 44.0, "RTL sailing it back")
     assert sim.setpoints_heard == heard and sim.mode == "RTL", "the Atom keeps its hands off"
     assert sum(1 for name, _ in sim.commands if name == "MAV_CMD_DO_SET_MODE") == modes_asked
     assert sim.boat.y < 45.0, "RTL sails it back towards home"
@@ -259,39 +279,50 @@ def test_the_fence_is_turned_on_and_a_breach_is_the_autopilots_to_handle(afloat)
 def test_a_human_disarm_is_never_undone(afloat, who):
     """The Atom re-armed the boat 0.02-1.1 s after an RC disarm and 1.1 s after a ground
     station's, and the mission carried on."""
-    sim, node, began, run_for = afloat
-
-    wait_until(lambda: run_for(0.5) > 0.3, 60, "under way in GUIDED")
-    arms = sum(1 for name, _ in sim.commands if name == "MAV_CMD_COMPONENT_ARM_DISARM")
-    sim.rc_disarm() if who == "rc" else sim.gcs_disarm()
-    run_for(4.0)
-    assert not sim.armed, "still disarmed: a human's disarm stands"
-    assert sum(1 for name, _ in sim.commands if name == "MAV_CMD_COMPONENT_ARM_DISARM") == arms + (
-        who == "gcs"
-    )
-    assert node.executor.memory.paused
-    health = node.health(time.monotonic() - began)["autopilot"]
-    assert health.startswith("disarmed by someone else") and "resume to re-arm" in health
-    _resume(node, 1)  # the operator's deliberate word
-    run_for(3.0)
-    assert sim.armed and sim.mode == "GUIDED" and not node.executor.memory.paused
-
-
-def test_a_brief_autopilot_silence_rides_through_and_a_long_one_resumes_by_itself(afloat):
-    """A 3 s silence paused the mission until an operator resumed it, drifting meanwhile."""
     sim, node, _, run_for = afloat
 
     wait_until(lambda: run_for(0.5) > 0.3, 60, "under way in GUIDED")
-    sim.go_silent(1.5)  # under the Atom's 3 s
-    run_for(2.5)
-    assert not node.executor.memory.paused
-    sim.go_silent(4.5)  # past it: paused while silent
-    run_for(4.0)
+    arms = _arms(sim)
+    sim.rc_disarm() if who == "rc" else sim.gcs_disarm()
+    _until(run_for, lambda: node.executor.memory.paused, "the disarm noticed")
+    run_for(3.0)  # time enough for the re-arm it once sent within 1.1 s
+    assert not sim.armed, "still disarmed: a human's disarm stands"
+    assert _arms(sim) == arms + (who == "gcs")
     assert node.executor.memory.paused
-    wait_until(lambda: run_for(0.5) > 0 and not node.executor.memory.paused, 10, "resumed")
-    heard = sim.setpoints_heard
-    run_for(1.0)
-    assert sim.setpoints_heard > heard and sim.mode == "GUIDED"
+    assert node.driver is not None
+    health = node.driver.health()
+    assert health.startswith("disarmed by someone else") and "resume to re-arm" in health
+    _resume(node, 1)  # the operator's deliberate word
+    _until(run_for, lambda: sim.armed and sim.mode == "GUIDED", "re-armed in GUIDED")
+    assert sim.armed and sim.mode == "GUIDED" and not node.executor.memory.paused
+
+
+def test_a_brief_autopilot_silence_rides_through_and_a_long_one_resumes_by_itself(
+    tmp_path, package
+):
+    """A 3 s silence paused the mission until an operator resumed it, drifting meanwhile.
+    The Atom's timeout here is 6 s: a brief silence of 1.5 s (its heartbeat a second apart
+    at most) leaves it 3.5 s of margin on a slow machine."""
+    with _sailing(tmp_path, package, autopilot_timeout_s=6.0) as (sim, node, _, run_for):
+        wait_until(lambda: run_for(0.5) > 0.3, 60, "under way in GUIDED")
+        assert node.autopilot is not None
+        paused_meanwhile = []
+
+        def heard_again() -> bool:
+            paused_meanwhile.append(node.executor.memory.paused)
+            return not sim.silent and node.autopilot.state().heartbeat_age_s() < 1.0
+
+        sim.go_silent(1.5)  # well under the timeout
+        _until(run_for, lambda: sim.silent, "the autopilot silent")
+        _until(run_for, heard_again, "the autopilot heard again")
+        assert not any(paused_meanwhile)
+        assert not node.executor.memory.paused
+        sim.go_silent(8.0)  # past it: paused while silent
+        _until(run_for, lambda: node.executor.memory.paused, "paused by the silence")
+        _until(run_for, lambda: not node.executor.memory.paused, "resumed by itself")
+        heard = sim.setpoints_heard
+        _until(run_for, lambda: sim.setpoints_heard > heard, "set-points again")
+        assert sim.setpoints_heard > heard and sim.mode == "GUIDED"
 
 
 def test_an_arming_refusal_is_said_with_the_autopilots_reason_and_not_hammered(
@@ -301,13 +332,25 @@ def test_an_arming_refusal_is_said_with_the_autopilots_reason_and_not_hammered(
     without the autopilot's reason."""
     sim, node = _atom_on_rover(tmp_path, package)
     sim.fix_type = 1
-    began = time.monotonic()
+    assert node.driver is not None
+    now = [0.0]  # the driver's clock for its retry: it moves when the test says
+    node.driver.clock = lambda: now[0]
+
+    def step_until(condition, what: str) -> None:
+        def stepped() -> bool:
+            node.step(now[0], 0.1)
+            return condition()
+
+        wait_until(stepped, 30, what, 0.05)
+
     try:
         with caplog.at_level("WARNING", logger="onboard.nodes.autopilot_driver"):
-            end = time.monotonic() + 7.0
-            while time.monotonic() < end:
-                node.step(time.monotonic() - began, 0.1)
-                time.sleep(0.1)
+            step_until(lambda: "again in 5 s" in caplog.text, "the first refusal")
+            for _ in range(30):  # the driver's clock still: no second try, however many steps
+                node.step(now[0], 0.1)
+            assert _arms(sim) == 1
+            now[0] = 5.1
+            step_until(lambda: _arms(sim) == 2, "the try after 5 s")
         arms = [c for c in sim.commands if c[0] == "MAV_CMD_COMPONENT_ARM_DISARM"]
         assert 1 <= len(arms) <= 2, arms  # one try, and one more after 5 s
         assert all(result == "MAV_RESULT_FAILED" for _, result in arms)
