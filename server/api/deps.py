@@ -75,10 +75,6 @@ class TokenCache:
             return None
         return found[1]
 
-    def get(self, token: str) -> tuple[str, str | None] | None:
-        found = self.token(token)
-        return None if found is None else (found.role, found.boat)
-
     def put(self, token: str, row: Token) -> Caller:
         """Keep a verified token for `ttl_s`, and never past its own expiry."""
         caller = Caller.of(row)
@@ -177,8 +173,8 @@ async def authorize(
             return None
         raise _unauthorized("a bearer token is required (voyageur server token create)")
     cache: TokenCache = request.app.state.tokens
-    found = cache.get(text)
-    if found is None:
+    caller = cache.token(text)
+    if caller is None:
         sessions: sessionmaker[Session] = request.app.state.sessions
 
         def lookup() -> Token:
@@ -192,11 +188,10 @@ async def authorize(
                 token = await run_in_threadpool(lookup)
         except TokenRefused as exc:
             raise _unauthorized(str(exc)) from None
-        cache.put(text, token)
-        found = token.role, token.boat
-    if found[0] not in allow_roles:
-        _check_role(found[0], needed)
-    return found
+        caller = cache.put(text, token)
+    if caller.role not in allow_roles:
+        _check_role(caller.role, needed)
+    return caller.role, caller.boat
 
 
 def bbox_query(text: str | None) -> tuple[float, float, float, float] | None:
